@@ -1,0 +1,268 @@
+"""Parameters of the virtual collision sensor, in one validated dataclass.
+
+Every number the paper gives is used as published (T_s = 0.2 s, delta = 0.5,
+alpha slightly above 1, a 10-20 Hz low-pass filter, three learning cycles).
+Every number it does not give (derivative limits, noise statistics, buffer
+length, filter order) is a named field here, with its default and the reason
+for it in the docstring of :class:`SensorParams`.
+
+Per-joint fields accept a scalar (the same value on every joint) or a
+sequence of length ``n_joints``; they are stored as tuples of floats.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+#: Fields that hold one value per joint.
+PER_JOINT_FIELDS = (
+    "steady_rate_limit",
+    "steady_accel_limit",
+    "noise_floor",
+    "coll_bias0",
+    "coll_bias_min",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorParams:
+    """Every parameter of the virtual collision sensor.
+
+    Parameters
+    ----------
+    n_joints : int
+        Number of joints n (default 6, an industrial arm).
+    dt : float
+        Sample period in s (default 0.001: the 1 kHz current loop of an
+        industrial controller).
+    filter_cutoff_hz : float
+        Cut-off of the low-pass filter applied to both currents, in Hz
+        (default 15: the middle of the 10-20 Hz band of Section 3.2). Must be
+        below the Nyquist frequency 1 / (2 dt).
+    filter_order : int
+        Order of the Butterworth low-pass (default 2: -40 dB/decade removes
+        the current-sensor noise while its group delay at 15 Hz, about 15 ms,
+        stays well inside the tens of ms detection budget). 1 to 8.
+    steady_rate_limit : float or sequence
+        |dI_DM/dt| below which I_DM counts as constant, in A/s (default 1.0:
+        a 12 kg class arm moving at constant speed changes its gravity current
+        by well under 1 A/s, while an acceleration ramp changes it by tens of
+        A/s). Steady state needs this and `steady_accel_limit` (Section 3.2).
+    steady_accel_limit : float or sequence
+        |d2I_DM/dt2| below which I_DM counts as constant, in A/s^2 (default
+        50: the second derivative of a filtered constant-speed current stays
+        far below this, the start of a jerk-limited ramp exceeds it).
+    noise_tau_s : float
+        Time constant of the on-line mean and variance of the derivative error
+        e = dI/dt - dI_DM/dt that give the noise limits Th_max / Th_min
+        (Section 3.2.1), in s (default 0.5: long enough to average many noise
+        samples at 1 kHz, short enough to follow a change of the motion).
+    noise_k : float
+        Th_max / Th_min = mean(e) +/- noise_k * std(e) (default 3: 99.7 % of
+        Gaussian noise inside the limits).
+    impulse_k : float
+        The "much higher bound" of the impulse state, in the same standard
+        deviations (default 12: four times the noise limits).
+    noise_floor : float or sequence
+        Lower bound of std(e), in A/s (default 0.5: the derivative of 10 mA
+        rms sensor noise after the 15 Hz filter is of this order; the floor
+        keeps the limits from collapsing on noise-free data).
+    ts_steady_s : float
+        Sampling time T_s of the steady-state model error, eq. (8), in s
+        (default 0.2, the paper's value).
+    delta : float
+        Weight delta of eq. (9), in [0, 1] (default 0.5, the paper's value).
+    us_buffer_len : int
+        Number of unsteady samples kept for eqs. (10) and (11) (default 200:
+        0.2 s at 1 kHz, the same span as T_s).
+    alpha : float
+        Factor of eq. (17), S_coll = alpha * S, must be above 1 (default 1.1:
+        "slightly greater than one"; it is also the margin by which a slowly
+        growing residue can exceed the learned sensitivity before the
+        adaptation of eq. (14) has followed it).
+    coll_bias0 : float or sequence
+        Coll_bias0, the sensitivity used until adaptation is requested
+        (Remark 3), in A, must be positive (default 1.0 A: with the drives of
+        our 12 kg class testbed, about 5 % of the rated current, a heuristic
+        constant as in [15]).
+    coll_bias_min : float or sequence
+        Smallest sensitivity the Set service may apply, in A (default 0.05:
+        a joint that never produced a virtual collision during learning would
+        otherwise get Coll_bias = 0 and flag every noise peak).
+    tau_a_s : float
+        Time constant tau_a of the adaptation law, eq. (14), in s (default
+        300: a rise time of about 11 minutes, "some minutes or tens of
+        minutes" of Section 4).
+    learning_time_s : float
+        Minimum learning time, in s (default 10). Used when
+        `learning_cycles` is 0.
+    learning_cycles : int
+        When positive, the learning time is `learning_cycles` *
+        `cycle_period_s` (the paper uses 3 cycles). Default 0: use
+        `learning_time_s`.
+    cycle_period_s : float
+        Period of the cyclic program, in s; required when `learning_cycles`
+        is positive (default 0: unknown).
+    """
+
+    n_joints: int = 6
+    dt: float = 0.001
+    filter_cutoff_hz: float = 15.0
+    filter_order: int = 2
+    steady_rate_limit: Any = 1.0
+    steady_accel_limit: Any = 50.0
+    noise_tau_s: float = 0.5
+    noise_k: float = 3.0
+    impulse_k: float = 12.0
+    noise_floor: Any = 0.5
+    ts_steady_s: float = 0.2
+    delta: float = 0.5
+    us_buffer_len: int = 200
+    alpha: float = 1.1
+    coll_bias0: Any = 1.0
+    coll_bias_min: Any = 0.05
+    tau_a_s: float = 300.0
+    learning_time_s: float = 10.0
+    learning_cycles: int = 0
+    cycle_period_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        n = self.n_joints
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"n_joints: must be a positive integer, got {n!r}")
+        for name in PER_JOINT_FIELDS:
+            object.__setattr__(self, name, _per_joint(name, getattr(self, name), n))
+        for f in dataclasses.fields(self):
+            if f.name in PER_JOINT_FIELDS or f.name == "n_joints":
+                continue
+            value = getattr(self, f.name)
+            if f.type == "int":
+                if isinstance(value, bool) or not isinstance(value, int):
+                    if isinstance(value, float) and value.is_integer():
+                        value = int(value)
+                        object.__setattr__(self, f.name, value)
+                    else:
+                        raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+            else:
+                value = _finite(f.name, value)
+                object.__setattr__(self, f.name, value)
+        self._validate()
+
+    def _validate(self) -> None:
+        def need(cond: bool, name: str, what: str) -> None:
+            if not cond:
+                raise ValueError(f"{name}: {what}, got {getattr(self, name)!r}")
+
+        need(self.dt > 0, "dt", "must be positive (s)")
+        nyquist = 0.5 / self.dt
+        need(0 < self.filter_cutoff_hz < nyquist, "filter_cutoff_hz",
+             f"must be in (0, {nyquist:g}) Hz, below the Nyquist frequency")
+        need(1 <= self.filter_order <= 8, "filter_order", "must be 1 to 8")
+        for name in ("steady_rate_limit", "steady_accel_limit", "noise_floor", "coll_bias0"):
+            need(all(v > 0 for v in getattr(self, name)), name, "must be positive on every joint")
+        need(all(v >= 0 for v in self.coll_bias_min), "coll_bias_min", "must be >= 0")
+        need(self.noise_tau_s >= self.dt, "noise_tau_s", "must be at least dt")
+        need(self.noise_k > 0, "noise_k", "must be positive")
+        need(self.impulse_k > self.noise_k, "impulse_k", "must be above noise_k")
+        need(self.ts_steady_s >= self.dt, "ts_steady_s", "must be at least dt")
+        need(0.0 <= self.delta <= 1.0, "delta", "must be in [0, 1]")
+        need(1 <= self.us_buffer_len <= 1_000_000, "us_buffer_len", "must be 1 to 1e6 samples")
+        need(self.alpha > 1.0, "alpha", "must be above 1 (eq. 17)")
+        need(self.tau_a_s > 0, "tau_a_s", "must be positive (s)")
+        need(self.learning_time_s >= 0, "learning_time_s", "must be >= 0 (s)")
+        need(self.learning_cycles >= 0, "learning_cycles", "must be >= 0")
+        need(self.cycle_period_s >= 0, "cycle_period_s", "must be >= 0 (s)")
+        if self.learning_cycles > 0:
+            need(self.cycle_period_s > 0, "cycle_period_s",
+                 "must be positive when learning_cycles is set")
+
+    # -- derived quantities -------------------------------------------------
+    @property
+    def learning_duration_s(self) -> float:
+        """Learning time in s: cycles times period, or `learning_time_s`."""
+        if self.learning_cycles > 0:
+            return self.learning_cycles * self.cycle_period_s
+        return self.learning_time_s
+
+    @property
+    def learning_samples(self) -> int:
+        """Learning time in samples (rounded to the nearest sample)."""
+        return int(round(self.learning_duration_s / self.dt))
+
+    @property
+    def ts_steady_samples(self) -> int:
+        """T_s of eq. (8) in samples, at least 1."""
+        return max(1, int(round(self.ts_steady_s / self.dt)))
+
+    # -- I/O -----------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (per-joint fields as lists), suitable for TOML or JSON."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], **overrides: Any) -> SensorParams:
+        """Build from a dict; unknown keys raise ``ValueError`` naming them."""
+        data = {**data, **overrides}
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{unknown[0]}: unknown sensor parameter "
+                             f"(known: {', '.join(sorted(known))})")
+        return cls(**data)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, **overrides: Any) -> SensorParams:
+        """Read a TOML file: keys at top level or in a ``[sensor]`` table."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{path}: parameter file not found") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        if "sensor" in data and isinstance(data["sensor"], dict):
+            data = data["sensor"]
+        return cls.from_dict(data, **overrides)
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write every field to a TOML file readable by :meth:`from_toml`."""
+        import tomli_w
+
+        Path(path).write_text(tomli_w.dumps({"sensor": self.to_dict()}))
+
+    def replace(self, **changes: Any) -> SensorParams:
+        """Copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"{name}: must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: must be finite, got {value!r}")
+    return v
+
+
+def _per_joint(name: str, value: Any, n: int) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name}: must be a number or a sequence of {n} numbers, got {value!r}")
+    if isinstance(value, Sequence) or hasattr(value, "__len__"):
+        values = list(value)
+        if len(values) != n:
+            raise ValueError(f"{name}: needs {n} values (one per joint), got {len(values)}")
+        return tuple(_finite(f"{name}[{i + 1}]", v) for i, v in enumerate(values))
+    v = _finite(name, value)
+    return (v,) * n
