@@ -1,0 +1,688 @@
+"""The virtual collision sensor: the reference implementation (the specification).
+
+Indri, Trapani, Lazzero, "Development of a Virtual Collision Sensor for
+Industrial Robots", Sensors 2017, 17, 1148, Sections 2 to 5. The sensor sees
+two signals per joint, the measured motor current I_i and the current I_DM,i
+predicted by the controller's internal dynamic model, and nothing else.
+
+This module is the readable specification; ``vcs_fmu/csrc/vcs_core.c`` is the
+C implementation the FMU ships. Both perform the same floating-point
+operations in the same order, and a back-to-back test keeps them equal. Any
+change here is made there in the same commit.
+
+One sample, per joint i (the order of the steps is part of the specification)
+-------------------------------------------------------------------------------
+0. Sensitivity FSM (Section 4, Figure 10), once for all joints, at the start
+   of the sample: IDLE -> INIT on a rising edge of ``adapt_request`` (from any
+   state); INIT -> LEARNING on the next sample; LEARNING -> ADAPT after
+   ``params.learning_samples`` LEARNING samples, applying the Set service
+   (eq. 15) and the Adapt service (t_adapt unlocked); ADAPT -> IDLE on the
+   next sample, with the adaptation law (14) left active.
+1. Pre-processing (Sections 3.2, 5): both currents through the same
+   Butterworth low-pass (``filter_order``, ``filter_cutoff_hz``, designed by
+   :func:`scipy.signal.butter` for the sample rate 1/dt, run as second-order
+   sections in transposed direct form II, started at steady state on the first
+   sample); backward differences give dI/dt and d2I/dt2 of both.
+2. Residue, eq. (1): R = I_f - I_DM,f (both filtered).
+3. Motion FSM (Sections 3.2, 3.2.1), from the derivative error
+   e = dI/dt - dI_DM/dt, its on-line mean mu and standard deviation sigma
+   (exponentially weighted, time constant ``noise_tau_s``, sigma never below
+   ``noise_floor``), the noise limits Th_max/min = mu +/- noise_k sigma and the
+   impulse limits mu +/- impulse_k sigma. A derivative is "outside the limits"
+   when its magnitude exceeds noise_k sigma; its sign is then its trend.
+
+   The new state depends on the conditions below, tested in this order; the
+   first that holds wins, whatever the previous state (so every state is
+   reachable from every state, and each row is one edge family):
+
+   ===  =========================================================  ============
+   row  condition                                                  new state
+   ===  =========================================================  ============
+   1    |dI_DM/dt| <= steady_rate_limit and                        steady
+        |d2I_DM/dt2| <= steady_accel_limit (I_DM only, Sec. 3.2)
+   2    |e - mu| > impulse_k sigma                                 impulse
+   3    |e - mu| <= noise_k sigma  (Figure 8a)                     moving
+   4    both derivatives outside the limits, same sign (Fig. 8b)   moving
+   5    otherwise, the measured current changed trend last         reversing
+   6    otherwise, I_DM changed trend last (or neither yet)        reversing_dm
+   ===  =========================================================  ============
+
+   mu and sigma are updated (after the classification) only on samples
+   classified steady or moving: reversing, reversing_dm and impulse samples
+   are the anomalies the limits must not learn.
+4. Model error estimate:
+   steady state, eqs. (7) and (8): err_ss is the running maximum of |R| since
+   the steady state was entered, ERR_ss = (|R(t_ss)| + sum err_ss) / (N + 1)
+   with |R(t_ss)| the residue of the last sample before the transition;
+   m_err takes ERR_ss on the entry sample and every T_s after it and holds it
+   in between.
+   Every other state (unsteady), eqs. (9) to (11): err_us is the running
+   maximum of |R| since the unsteady state was entered; it is pushed into a
+   ring buffer of ``us_buffer_len`` samples that persists across unsteady
+   intervals; ERR_us is the mean of that buffer (eq. 11); the squared
+   differences (ERR_us(tau) - err_us(tau))^2 go into a second ring buffer of
+   the same length, and est_err = ERR_us + 3 sqrt(mean of it) (eq. 10);
+   m_err = delta est_err + (1 - delta) err_us (eq. 9).
+5. Sensitivity, eq. (14): with the adaptation active,
+   Coll_bias = C + exp(-t_adapt / tau_a) (Coll_0 - C), C = max(Coll_Ident,
+   coll_bias_min); before any adaptation (Remark 3) Coll_bias = Coll_0 =
+   Coll_bias0.
+6. Thresholds: S = m_err + Coll_bias (eq. 4), S_coll = alpha S (eq. 17),
+   S_Ident = m_err + Coll_Ident (eq. 12).
+7. Collision test, eq. (3): Collision = |R| > S_coll, tested in every state
+   but moving (false in moving).
+8. Bias estimation block (Figure 9, always active), in the states where the
+   test runs and when the main test did not flag a collision: if
+   |R| > S_Ident, Coll_Ident = |R| - m_err (eq. 13); with the adaptation
+   active this is a new estimate k: Coll_0 = Coll_bias, t_adapt = 0 (eq. 16).
+   (A sample the main test flags is a collision, not normal behaviour; it must
+   not teach the sensitivity. This gate is our choice; the paper is silent.)
+9. With the adaptation active, t_adapt advances by dt.
+
+Input faults
+------------
+A NaN or infinite sample on either current of joint i sets ``input_fault[i]``
+and asserts ``collision[i]``: a sensor that cannot see must stop the robot.
+The joint's internal state is left as it was (the bad sample never enters the
+filters or the statistics) and its other outputs hold their last values; the
+joint resumes with the next finite sample.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+from scipy import signal
+
+from vcs_fmu.params import SensorParams
+
+
+class JointState(IntEnum):
+    """States of the per-joint motion FSM (Section 3.2, Figure 6)."""
+
+    STEADY = 0
+    MOVING = 1
+    REVERSING = 2
+    REVERSING_DM = 3
+    IMPULSE = 4
+
+
+class AdaptState(IntEnum):
+    """States of the sensitivity learning and adaptation FSM (Figure 10)."""
+
+    IDLE = 0
+    INIT = 1
+    LEARNING = 2
+    ADAPT = 3
+
+
+#: Names of the per-joint float outputs, in the order of the trace.
+FLOAT_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
+#: Every signal a sample or a trace carries, after ``time``.
+SIGNALS = FLOAT_SIGNALS + (
+    "collision", "collision_any", "joint_state", "adapt_state", "input_fault",
+)
+
+
+def design_lowpass(params: SensorParams) -> np.ndarray:
+    """Butterworth low-pass of Section 3.2 as second-order sections.
+
+    Parameters
+    ----------
+    params : SensorParams
+        Uses ``filter_order``, ``filter_cutoff_hz`` and ``dt``.
+
+    Returns
+    -------
+    sos : ndarray, shape (n_sections, 6)
+        Rows ``[b0, b1, b2, 1, a1, a2]`` of :func:`scipy.signal.butter` with
+        ``fs = 1/dt`` (bilinear transform with frequency pre-warping, so the
+        -3 dB point is exactly at the cut-off).
+    """
+    return signal.butter(params.filter_order, params.filter_cutoff_hz,
+                         btype="low", fs=1.0 / params.dt, output="sos")
+
+
+@dataclasses.dataclass
+class SensorSample:
+    """Outputs of one sample (arrays of length n, ``adapt_state`` a scalar).
+
+    Attributes
+    ----------
+    residue : R_i of eq. (1), filtered, in A.
+    model_error : m_err,i of eqs. (8)/(9), in A.
+    coll_bias : Coll_bias,i of eq. (14), in A.
+    threshold : S_coll,i = alpha (m_err,i + Coll_bias,i), eqs. (4), (17), in A.
+    threshold_ident : S_Ident,i = m_err,i + Coll_Ident,i, eq. (12), in A.
+    collision : Collision_i of eq. (3) (or an input fault), bool.
+    collision_any : any joint in collision.
+    joint_state : :class:`JointState` per joint (int).
+    adapt_state : :class:`AdaptState` (int).
+    input_fault : NaN or Inf seen on joint i in this sample.
+    """
+
+    residue: np.ndarray
+    model_error: np.ndarray
+    coll_bias: np.ndarray
+    threshold: np.ndarray
+    threshold_ident: np.ndarray
+    collision: np.ndarray
+    collision_any: bool
+    joint_state: np.ndarray
+    adapt_state: int
+    input_fault: np.ndarray
+
+
+@dataclasses.dataclass
+class SensorTrace:
+    """Outputs of :meth:`VirtualCollisionSensor.run`, time first.
+
+    Float signals have shape (T, n) in A; ``collision`` and ``input_fault``
+    are bool (T, n); ``joint_state`` int (T, n); ``collision_any`` bool (T,);
+    ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt.
+    """
+
+    time: np.ndarray
+    residue: np.ndarray
+    model_error: np.ndarray
+    coll_bias: np.ndarray
+    threshold: np.ndarray
+    threshold_ident: np.ndarray
+    collision: np.ndarray
+    collision_any: np.ndarray
+    joint_state: np.ndarray
+    adapt_state: np.ndarray
+    input_fault: np.ndarray
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """Every signal by name (``time`` first)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def first_detection(self) -> tuple[int | None, list[int]]:
+        """Index of the first sample with ``collision_any`` and its joints (1-based)."""
+        hits = np.flatnonzero(self.collision_any)
+        if hits.size == 0:
+            return None, []
+        k = int(hits[0])
+        return k, [int(j) + 1 for j in np.flatnonzero(self.collision[k])]
+
+
+class _Joint:
+    """State of one joint: plain floats and ints, copied by value."""
+
+    __slots__ = (
+        "init", "zi", "zm", "yi", "ym", "di", "dm",
+        "mu", "var", "trend_i", "trend_dm", "last_changed_i", "state",
+        "r_prev", "ss_rt", "ss_max", "ss_sum", "ss_n", "m_ss",
+        "us_max", "buf_err", "buf_dev", "buf_pos", "buf_n", "sum_err", "sum_dev",
+        "m_err", "c_ident", "c0", "c_target",
+        "o_res", "o_cb", "o_thr", "o_thri",
+    )
+
+    def __init__(self, n_sections: int, buffer_len: int, coll_bias0: float) -> None:
+        self.init = False
+        self.zi = [0.0] * (2 * n_sections)   # filter state of I (2 per section)
+        self.zm = [0.0] * (2 * n_sections)   # filter state of I_DM
+        self.yi = 0.0                        # previous filtered I
+        self.ym = 0.0                        # previous filtered I_DM
+        self.di = 0.0                        # previous dI/dt
+        self.dm = 0.0                        # previous dI_DM/dt
+        self.mu = 0.0                        # mean of e = dI/dt - dI_DM/dt
+        self.var = 0.0                       # variance of e (floored when used)
+        self.trend_i = 0                     # last significant sign of dI/dt
+        self.trend_dm = 0                    # last significant sign of dI_DM/dt
+        self.last_changed_i = False          # True when I changed trend after I_DM
+        self.state = int(JointState.STEADY)
+        self.r_prev = 0.0                    # |R| of the previous sample
+        self.ss_rt = 0.0                     # |R(t_ss)| of eq. (7)
+        self.ss_max = 0.0                    # err_ss: running max of |R| (eq. 7)
+        self.ss_sum = 0.0                    # sum of err_ss over the steady interval
+        self.ss_n = 0                        # N of eq. (7)
+        self.m_ss = 0.0                      # m_err held between T_s samples (eq. 8)
+        self.us_max = 0.0                    # err_us: running max of |R| (eq. 9)
+        self.buf_err = [0.0] * buffer_len    # err_us(tau) samples (eqs. 10, 11)
+        self.buf_dev = [0.0] * buffer_len    # (ERR_us(tau) - err_us(tau))^2 (eq. 10)
+        self.buf_pos = 0
+        self.buf_n = 0
+        self.sum_err = 0.0
+        self.sum_dev = 0.0
+        self.m_err = 0.0
+        self.c_ident = 0.0                   # Coll_Ident (eqs. 12, 13)
+        self.c0 = coll_bias0                 # Coll_0 of eq. (14)
+        self.c_target = coll_bias0           # max(Coll_Ident^(k), coll_bias_min)
+        self.o_res = 0.0
+        self.o_cb = coll_bias0
+        self.o_thr = 0.0
+        self.o_thri = 0.0
+
+
+class VirtualCollisionSensor:
+    """The virtual collision sensor of Indri et al. (2017), n joints.
+
+    Parameters
+    ----------
+    params : SensorParams, optional
+        Every parameter; default ``SensorParams()`` (6 joints, 1 kHz).
+
+    Notes
+    -----
+    The algorithm, step by step with its equation numbers, is in the module
+    docstring. Feed one sample at a time with :meth:`step`, or whole arrays
+    with :meth:`run`; both give the same results. :meth:`get_state` and
+    :meth:`set_state` copy and restore the whole state (a co-simulation master
+    may roll a step back).
+
+    Examples
+    --------
+    >>> sensor = VirtualCollisionSensor(SensorParams(n_joints=2))
+    >>> out = sensor.step([1.0, 2.0], [1.0, 2.0])
+    >>> bool(out.collision_any)
+    False
+    """
+
+    def __init__(self, params: SensorParams | None = None) -> None:
+        self.params = params if params is not None else SensorParams()
+        if not isinstance(self.params, SensorParams):
+            raise TypeError("params must be a SensorParams")
+        sos = design_lowpass(self.params)
+        # (b0, b1, b2, a1, a2) per section, plain floats for the scalar loop
+        self._sos = [tuple(float(v) for v in (s[0], s[1], s[2], s[4], s[5])) for s in sos]
+        self.reset()
+
+    # -- state ---------------------------------------------------------------
+    def reset(self) -> None:
+        """Return to the state after construction."""
+        p = self.params
+        self._joints = [_Joint(len(self._sos), p.us_buffer_len, p.coll_bias0[i])
+                        for i in range(p.n_joints)]
+        self._adapt_state = int(AdaptState.IDLE)
+        self._req_prev = False
+        self._learn_count = 0
+        self._adapt_active = False
+        self._adapt_count = 0          # t_adapt = adapt_count * dt (eq. 14)
+        self._k = 0                    # samples processed
+        self.set_time: float | None = None  # time the Set service applied
+
+    def get_state(self) -> dict[str, Any]:
+        """A deep copy of the whole state, for :meth:`set_state`."""
+        return copy.deepcopy({
+            "joints": self._joints, "adapt_state": self._adapt_state,
+            "req_prev": self._req_prev, "learn_count": self._learn_count,
+            "adapt_active": self._adapt_active, "adapt_count": self._adapt_count,
+            "k": self._k, "set_time": self.set_time,
+            "n_joints": self.params.n_joints,
+        })
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state taken by :meth:`get_state` (of a sensor with the same n)."""
+        if state.get("n_joints") != self.params.n_joints:
+            raise ValueError("state: taken from a sensor with a different n_joints")
+        s = copy.deepcopy(state)
+        self._joints = s["joints"]
+        self._adapt_state = s["adapt_state"]
+        self._req_prev = s["req_prev"]
+        self._learn_count = s["learn_count"]
+        self._adapt_active = s["adapt_active"]
+        self._adapt_count = s["adapt_count"]
+        self._k = s["k"]
+        self.set_time = s["set_time"]
+
+    @property
+    def adapt_state(self) -> AdaptState:
+        """Current state of the sensitivity FSM."""
+        return AdaptState(self._adapt_state)
+
+    @property
+    def coll_ident(self) -> np.ndarray:
+        """Coll_Ident per joint (eq. 13), in A."""
+        return np.array([j.c_ident for j in self._joints])
+
+    # -- one sample ------------------------------------------------------------
+    def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
+        """Process one sample.
+
+        Parameters
+        ----------
+        measured_current : array_like, shape (n,)
+            I_i, measured motor currents, in A.
+        model_current : array_like, shape (n,)
+            I_DM,i, currents of the internal dynamic model (eq. 2), in A.
+        adapt_request : bool
+            AdaptReq; its rising edge starts Init, Learning, Set, Adapt.
+
+        Returns
+        -------
+        SensorSample
+        """
+        n = self.params.n_joints
+        meas = _as_vector("measured_current", measured_current, n)
+        model = _as_vector("model_current", model_current, n)
+        row = self._update(meas, model, bool(adapt_request))
+        res, me, cb, thr, thri, col, js, fault = row
+        return SensorSample(
+            residue=np.array(res), model_error=np.array(me), coll_bias=np.array(cb),
+            threshold=np.array(thr), threshold_ident=np.array(thri),
+            collision=np.array(col, dtype=bool), collision_any=bool(any(col)),
+            joint_state=np.array(js, dtype=np.int8), adapt_state=self._adapt_state,
+            input_fault=np.array(fault, dtype=bool),
+        )
+
+    def run(self, measured_current, model_current, adapt_request=None,
+            progress=None) -> SensorTrace:
+        """Process whole arrays, sample after sample, from the current state.
+
+        Parameters
+        ----------
+        measured_current, model_current : array_like, shape (T, n)
+            Currents in A.
+        adapt_request : array_like of bool, shape (T,), optional
+            AdaptReq per sample (default: never).
+        progress : callable, optional
+            Called as ``progress(k, T)`` every 10,000 samples.
+
+        Returns
+        -------
+        SensorTrace
+        """
+        n = self.params.n_joints
+        meas = np.asarray(measured_current, dtype=float)
+        model = np.asarray(model_current, dtype=float)
+        for name, arr in (("measured_current", meas), ("model_current", model)):
+            if arr.ndim != 2 or arr.shape[1] != n:
+                raise ValueError(f"{name}: expected shape (T, {n}), got {arr.shape}")
+        if meas.shape != model.shape:
+            raise ValueError(f"model_current: shape {model.shape} differs from "
+                             f"measured_current {meas.shape}")
+        T = meas.shape[0]
+        if adapt_request is None:
+            req = [False] * T
+        else:
+            req_arr = np.asarray(adapt_request).reshape(-1)
+            if req_arr.shape[0] != T:
+                raise ValueError(f"adapt_request: expected {T} samples, got {req_arr.shape[0]}")
+            req = [bool(v) for v in req_arr]
+        t0 = self._k
+        rows = []
+        adapt = []
+        meas_l = meas.tolist()
+        model_l = model.tolist()
+        update = self._update
+        for k in range(T):
+            rows.append(update(meas_l[k], model_l[k], req[k]))
+            adapt.append(self._adapt_state)
+            if progress is not None and k % 10_000 == 0:
+                progress(k, T)
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(8)]
+
+        def arr(i, dtype):
+            a = np.array(cols[i], dtype=dtype)
+            return a.reshape(T, n)
+
+        collision = arr(5, bool)
+        return SensorTrace(
+            time=(t0 + np.arange(T)) * self.params.dt,
+            residue=arr(0, float), model_error=arr(1, float), coll_bias=arr(2, float),
+            threshold=arr(3, float), threshold_ident=arr(4, float),
+            collision=collision, collision_any=collision.any(axis=1),
+            joint_state=arr(6, np.int8), adapt_state=np.array(adapt, dtype=np.int8),
+            input_fault=arr(7, bool),
+        )
+
+    # -- the algorithm -----------------------------------------------------------
+    def _adapt_fsm(self, req: bool) -> None:
+        """Step 0: the sensitivity FSM of Figure 10 and its services."""
+        p = self.params
+        edge = req and not self._req_prev
+        self._req_prev = req
+        st = self._adapt_state
+        if edge:
+            # Init service: Coll_Ident = 0, t_adapt = 0 and locked.
+            st = AdaptState.INIT
+            self._adapt_active = False
+            self._adapt_count = 0
+            for j in self._joints:
+                j.c_ident = 0.0
+                j.c0 = j.o_cb            # continue from the applied sensitivity
+            self._adapt_state = int(st)
+            return
+        if st == AdaptState.INIT:
+            st = AdaptState.LEARNING
+            self._learn_count = 0
+        elif st == AdaptState.ADAPT:
+            st = AdaptState.IDLE
+        if st == AdaptState.LEARNING:
+            if self._learn_count >= p.learning_samples:
+                # LearningEnd: Set service (eq. 15), then Adapt service.
+                for i, j in enumerate(self._joints):
+                    j.c_target = max(j.c_ident, p.coll_bias_min[i])
+                    j.c0 = j.c_target
+                self._adapt_active = True
+                self._adapt_count = 0
+                self.set_time = self._k * p.dt
+                st = AdaptState.ADAPT
+            else:
+                self._learn_count += 1
+        self._adapt_state = int(st)
+
+    def _update(self, meas, model, req: bool):
+        """One sample for all joints; returns the per-joint output lists."""
+        p = self.params
+        self._adapt_fsm(req)
+        dt = p.dt
+        inv_dt = 1.0 / dt
+        sos = self._sos
+        a_n = dt / p.noise_tau_s
+        noise_k = p.noise_k
+        impulse_k = p.impulse_k
+        delta = p.delta
+        alpha = p.alpha
+        buf_len = p.us_buffer_len
+        ts_n = p.ts_steady_samples
+        active = self._adapt_active
+        decay = math.exp(-(self._adapt_count * dt) / p.tau_a_s) if active else 1.0
+        restart = False
+
+        n = p.n_joints
+        o_res = [0.0] * n
+        o_me = [0.0] * n
+        o_cb = [0.0] * n
+        o_thr = [0.0] * n
+        o_thri = [0.0] * n
+        o_col = [False] * n
+        o_js = [0] * n
+        o_fault = [False] * n
+        for i in range(n):
+            j = self._joints[i]
+            x_i = meas[i]
+            x_m = model[i]
+            if not (math.isfinite(x_i) and math.isfinite(x_m)):
+                # Input fault: hold the state, assert the collision.
+                o_res[i] = j.o_res
+                o_me[i] = j.m_err
+                o_cb[i] = j.o_cb
+                o_thr[i] = j.o_thr
+                o_thri[i] = j.o_thri
+                o_col[i] = True
+                o_js[i] = j.state
+                o_fault[i] = True
+                continue
+
+            # 1. Pre-processing: the same low-pass on both currents.
+            if not j.init:
+                _filter_steady_start(sos, j.zi, x_i)
+                _filter_steady_start(sos, j.zm, x_m)
+            y_i = _filter_step(sos, j.zi, x_i)
+            y_m = _filter_step(sos, j.zm, x_m)
+            if not j.init:
+                j.yi = y_i
+                j.ym = y_m
+            d_i = (y_i - j.yi) * inv_dt
+            d_m = (y_m - j.ym) * inv_dt
+            dd_m = (d_m - j.dm) * inv_dt
+            j.yi = y_i
+            j.ym = y_m
+            j.di = d_i
+            j.dm = d_m
+
+            # 2. Residue, eq. (1).
+            r = y_i - y_m
+            r_abs = abs(r)
+
+            # 3. Motion FSM (rows of the table in the module docstring).
+            sigma = math.sqrt(j.var)
+            if sigma < p.noise_floor[i]:
+                sigma = p.noise_floor[i]
+            band = noise_k * sigma
+            e = d_i - d_m
+            dev = e - j.mu
+            s_i = 1 if d_i > band else (-1 if d_i < -band else 0)
+            s_m = 1 if d_m > band else (-1 if d_m < -band else 0)
+            if s_m != 0 and s_m != j.trend_dm:
+                j.trend_dm = s_m
+                j.last_changed_i = False
+            if s_i != 0 and s_i != j.trend_i:
+                j.trend_i = s_i
+                j.last_changed_i = True
+            prev_state = j.state
+            if not j.init:
+                prev_state = -1          # first sample: enter whichever state
+            if abs(d_m) <= p.steady_rate_limit[i] and abs(dd_m) <= p.steady_accel_limit[i]:
+                state = 0                                    # row 1: steady
+            elif abs(dev) > impulse_k * sigma:
+                state = 4                                    # row 2: impulse
+            elif abs(dev) <= band:
+                state = 1                                    # row 3: moving
+            elif s_i != 0 and s_i == s_m:
+                state = 1                                    # row 4: moving
+            elif j.last_changed_i:
+                state = 2                                    # row 5: reversing
+            else:
+                state = 3                                    # row 6: reversing_dm
+            if state <= 1:
+                # statistics of e, learned in steady and moving only
+                j.mu += a_n * dev
+                j.var += a_n * (dev * dev - j.var)
+            j.state = state
+
+            # 4. Model error estimate.
+            if state == 0:
+                if prev_state != 0:
+                    # entering the steady state at t_ss, eq. (7)
+                    j.ss_rt = j.r_prev if j.init else r_abs
+                    j.ss_max = r_abs
+                    j.ss_sum = 0.0
+                    j.ss_n = 0
+                if r_abs > j.ss_max:
+                    j.ss_max = r_abs
+                j.ss_sum += j.ss_max
+                j.ss_n += 1
+                err_ss = (j.ss_rt + j.ss_sum) / (j.ss_n + 1)          # eq. (7)
+                if (j.ss_n - 1) % ts_n == 0:
+                    j.m_ss = err_ss                                  # eq. (8)
+                m_err = j.m_ss
+            else:
+                if prev_state == 0 or prev_state == -1:
+                    j.us_max = r_abs     # entering an unsteady state
+                elif r_abs > j.us_max:
+                    j.us_max = r_abs
+                err_us = j.us_max
+                pos = j.buf_pos
+                if j.buf_n == buf_len:
+                    j.sum_err -= j.buf_err[pos]
+                    j.sum_dev -= j.buf_dev[pos]
+                else:
+                    j.buf_n += 1
+                j.buf_err[pos] = err_us
+                j.sum_err += err_us
+                big_err = j.sum_err / j.buf_n                        # eq. (11)
+                d = big_err - err_us
+                d2 = d * d
+                j.buf_dev[pos] = d2
+                j.sum_dev += d2
+                j.buf_pos = pos + 1 if pos + 1 < buf_len else 0
+                mean_dev = j.sum_dev / j.buf_n
+                if mean_dev < 0.0:
+                    mean_dev = 0.0       # running-sum round-off
+                est_err = big_err + 3.0 * math.sqrt(mean_dev)        # eq. (10)
+                m_err = delta * est_err + (1.0 - delta) * err_us     # eq. (9)
+            j.m_err = m_err
+
+            # 5. Sensitivity, eq. (14) (Remark 3: Coll_0 until adaptation).
+            if active:
+                cb = j.c_target + decay * (j.c0 - j.c_target)
+            else:
+                cb = j.c0
+
+            # 6. Thresholds, eqs. (4), (17), (12).
+            thr = alpha * (m_err + cb)
+            thri = m_err + j.c_ident
+
+            # 7. Collision test, eq. (3), skipped in the moving state.
+            tested = state != 1
+            col = tested and r_abs > thr
+
+            # 8. Bias estimation block (Figure 9), eq. (13), eq. (16).
+            if tested and not col and r_abs > thri:
+                j.c_ident = r_abs - m_err
+                if active:
+                    j.c0 = cb
+                    j.c_target = max(j.c_ident, p.coll_bias_min[i])
+                    restart = True
+
+            j.r_prev = r_abs
+            j.init = True
+            j.o_res = r
+            j.o_cb = cb
+            j.o_thr = thr
+            j.o_thri = thri
+            o_res[i] = r
+            o_me[i] = m_err
+            o_cb[i] = cb
+            o_thr[i] = thr
+            o_thri[i] = thri
+            o_col[i] = col
+            o_js[i] = state
+        # 9. t_adapt advances; eq. (16) restarts it after a new estimate.
+        if active:
+            if restart:
+                self._adapt_count = 0
+            else:
+                self._adapt_count += 1
+        self._k += 1
+        return o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault
+
+
+def _filter_steady_start(sos, z, x0: float) -> None:
+    """Set transposed-DF-II section states to the steady state of input x0."""
+    x = x0
+    for s in range(len(sos)):
+        b0, b1, b2, a1, a2 = sos[s]
+        y = x * ((b0 + b1 + b2) / (1.0 + a1 + a2))
+        z1 = b2 * x - a2 * y
+        z0 = b1 * x - a1 * y + z1
+        z[2 * s] = z0
+        z[2 * s + 1] = z1
+        x = y
+
+
+def _filter_step(sos, z, x: float) -> float:
+    """One sample through the cascade of sections (transposed direct form II)."""
+    for s in range(len(sos)):
+        b0, b1, b2, a1, a2 = sos[s]
+        y = b0 * x + z[2 * s]
+        z[2 * s] = b1 * x - a1 * y + z[2 * s + 1]
+        z[2 * s + 1] = b2 * x - a2 * y
+        x = y
+    return x
+
+
+def _as_vector(name: str, value, n: int) -> list[float]:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} values, got {arr.shape[0]}")
+    return arr.tolist()
