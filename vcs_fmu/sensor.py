@@ -94,7 +94,6 @@ import copy
 import dataclasses
 import math
 from enum import IntEnum
-from typing import Any
 
 import numpy as np
 from scipy import signal
@@ -260,6 +259,43 @@ class _Joint:
         self.o_thr = 0.0
         self.o_thri = 0.0
 
+    def __deepcopy__(self, memo) -> _Joint:
+        new = object.__new__(_Joint)
+        for name in _Joint.__slots__:
+            v = getattr(self, name)
+            setattr(new, name, v[:] if type(v) is list else v)
+        return new
+
+
+class SensorState:
+    """The whole state of a sensor: per-joint states and the sensitivity FSM.
+
+    Copies (``copy.deepcopy``) are fast and independent, so a Drake context
+    can hold it as abstract state and an FMU-like master can roll back.
+    """
+
+    __slots__ = ("joints", "adapt_state", "req_prev", "learn_count", "adapt_active",
+                 "adapt_count", "k", "set_time", "last")
+
+    def __init__(self, params: SensorParams, n_sections: int) -> None:
+        self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
+                       for i in range(params.n_joints)]
+        self.adapt_state = int(AdaptState.IDLE)
+        self.req_prev = False
+        self.learn_count = 0
+        self.adapt_active = False
+        self.adapt_count = 0          # t_adapt = adapt_count * dt (eq. 14)
+        self.k = 0                    # samples processed
+        self.set_time = None          # time the Set service applied, s
+        self.last = None              # outputs of the last sample (tuple of lists)
+
+    def __deepcopy__(self, memo) -> SensorState:
+        new = object.__new__(SensorState)
+        new.joints = [copy.deepcopy(j) for j in self.joints]
+        for name in SensorState.__slots__[1:]:
+            setattr(new, name, getattr(self, name))
+        return new
+
 
 class VirtualCollisionSensor:
     """The virtual collision sensor of Indri et al. (2017), n joints.
@@ -297,50 +333,32 @@ class VirtualCollisionSensor:
     # -- state ---------------------------------------------------------------
     def reset(self) -> None:
         """Return to the state after construction."""
-        p = self.params
-        self._joints = [_Joint(len(self._sos), p.us_buffer_len, p.coll_bias0[i])
-                        for i in range(p.n_joints)]
-        self._adapt_state = int(AdaptState.IDLE)
-        self._req_prev = False
-        self._learn_count = 0
-        self._adapt_active = False
-        self._adapt_count = 0          # t_adapt = adapt_count * dt (eq. 14)
-        self._k = 0                    # samples processed
-        self.set_time: float | None = None  # time the Set service applied
+        self._state = SensorState(self.params, len(self._sos))
 
-    def get_state(self) -> dict[str, Any]:
-        """A deep copy of the whole state, for :meth:`set_state`."""
-        return copy.deepcopy({
-            "joints": self._joints, "adapt_state": self._adapt_state,
-            "req_prev": self._req_prev, "learn_count": self._learn_count,
-            "adapt_active": self._adapt_active, "adapt_count": self._adapt_count,
-            "k": self._k, "set_time": self.set_time,
-            "n_joints": self.params.n_joints,
-        })
+    def get_state(self) -> SensorState:
+        """An independent copy of the whole state, for :meth:`set_state`."""
+        return copy.deepcopy(self._state)
 
-    def set_state(self, state: dict[str, Any]) -> None:
+    def set_state(self, state: SensorState) -> None:
         """Restore a state taken by :meth:`get_state` (of a sensor with the same n)."""
-        if state.get("n_joints") != self.params.n_joints:
-            raise ValueError("state: taken from a sensor with a different n_joints")
-        s = copy.deepcopy(state)
-        self._joints = s["joints"]
-        self._adapt_state = s["adapt_state"]
-        self._req_prev = s["req_prev"]
-        self._learn_count = s["learn_count"]
-        self._adapt_active = s["adapt_active"]
-        self._adapt_count = s["adapt_count"]
-        self._k = s["k"]
-        self.set_time = s["set_time"]
+        if not isinstance(state, SensorState) or len(state.joints) != self.params.n_joints:
+            raise ValueError("state: not a SensorState of a sensor with the same n_joints")
+        self._state = copy.deepcopy(state)
+
+    @property
+    def set_time(self) -> float | None:
+        """Time at which the Set service applied the learned sensitivity, s."""
+        return self._state.set_time
 
     @property
     def adapt_state(self) -> AdaptState:
         """Current state of the sensitivity FSM."""
-        return AdaptState(self._adapt_state)
+        return AdaptState(self._state.adapt_state)
 
     @property
     def coll_ident(self) -> np.ndarray:
         """Coll_Ident per joint (eq. 13), in A."""
-        return np.array([j.c_ident for j in self._joints])
+        return np.array([j.c_ident for j in self._state.joints])
 
     # -- one sample ------------------------------------------------------------
     def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
@@ -368,7 +386,7 @@ class VirtualCollisionSensor:
             residue=np.array(res), model_error=np.array(me), coll_bias=np.array(cb),
             threshold=np.array(thr), threshold_ident=np.array(thri),
             collision=np.array(col, dtype=bool), collision_any=bool(any(col)),
-            joint_state=np.array(js, dtype=np.int8), adapt_state=self._adapt_state,
+            joint_state=np.array(js, dtype=np.int8), adapt_state=self._state.adapt_state,
             input_fault=np.array(fault, dtype=bool),
         )
 
@@ -406,7 +424,7 @@ class VirtualCollisionSensor:
             if req_arr.shape[0] != T:
                 raise ValueError(f"adapt_request: expected {T} samples, got {req_arr.shape[0]}")
             req = [bool(v) for v in req_arr]
-        t0 = self._k
+        t0 = self._state.k
         rows = []
         adapt = []
         meas_l = meas.tolist()
@@ -414,7 +432,7 @@ class VirtualCollisionSensor:
         update = self._update
         for k in range(T):
             rows.append(update(meas_l[k], model_l[k], req[k]))
-            adapt.append(self._adapt_state)
+            adapt.append(self._state.adapt_state)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
         cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(8)]
@@ -437,41 +455,43 @@ class VirtualCollisionSensor:
     def _adapt_fsm(self, req: bool) -> None:
         """Step 0: the sensitivity FSM of Figure 10 and its services."""
         p = self.params
-        edge = req and not self._req_prev
-        self._req_prev = req
-        st = self._adapt_state
+        S = self._state
+        edge = req and not S.req_prev
+        S.req_prev = req
+        st = S.adapt_state
         if edge:
             # Init service: Coll_Ident = 0, t_adapt = 0 and locked.
             st = AdaptState.INIT
-            self._adapt_active = False
-            self._adapt_count = 0
-            for j in self._joints:
+            S.adapt_active = False
+            S.adapt_count = 0
+            for j in S.joints:
                 j.c_ident = 0.0
                 j.c0 = j.o_cb            # continue from the applied sensitivity
-            self._adapt_state = int(st)
+            S.adapt_state = int(st)
             return
         if st == AdaptState.INIT:
             st = AdaptState.LEARNING
-            self._learn_count = 0
+            S.learn_count = 0
         elif st == AdaptState.ADAPT:
             st = AdaptState.IDLE
         if st == AdaptState.LEARNING:
-            if self._learn_count >= p.learning_samples:
+            if S.learn_count >= p.learning_samples:
                 # LearningEnd: Set service (eq. 15), then Adapt service.
-                for i, j in enumerate(self._joints):
+                for i, j in enumerate(S.joints):
                     j.c_target = max(j.c_ident, p.coll_bias_min[i])
                     j.c0 = j.c_target
-                self._adapt_active = True
-                self._adapt_count = 0
-                self.set_time = self._k * p.dt
+                S.adapt_active = True
+                S.adapt_count = 0
+                S.set_time = S.k * p.dt
                 st = AdaptState.ADAPT
             else:
-                self._learn_count += 1
-        self._adapt_state = int(st)
+                S.learn_count += 1
+        S.adapt_state = int(st)
 
     def _update(self, meas, model, req: bool):
         """One sample for all joints; returns the per-joint output lists."""
         p = self.params
+        S = self._state
         self._adapt_fsm(req)
         dt = p.dt
         inv_dt = 1.0 / dt
@@ -483,8 +503,8 @@ class VirtualCollisionSensor:
         alpha = p.alpha
         buf_len = p.us_buffer_len
         ts_n = p.ts_steady_samples
-        active = self._adapt_active
-        decay = math.exp(-(self._adapt_count * dt) / p.tau_a_s) if active else 1.0
+        active = S.adapt_active
+        decay = math.exp(-(S.adapt_count * dt) / p.tau_a_s) if active else 1.0
         restart = False
 
         n = p.n_joints
@@ -497,7 +517,7 @@ class VirtualCollisionSensor:
         o_js = [0] * n
         o_fault = [False] * n
         for i in range(n):
-            j = self._joints[i]
+            j = S.joints[i]
             x_i = meas[i]
             x_m = model[i]
             if not (math.isfinite(x_i) and math.isfinite(x_m)):
@@ -650,11 +670,12 @@ class VirtualCollisionSensor:
         # 9. t_adapt advances; eq. (16) restarts it after a new estimate.
         if active:
             if restart:
-                self._adapt_count = 0
+                S.adapt_count = 0
             else:
-                self._adapt_count += 1
-        self._k += 1
-        return o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault
+                S.adapt_count += 1
+        S.k += 1
+        S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
+        return S.last
 
 
 def _filter_steady_start(sos, z, x0: float) -> None:

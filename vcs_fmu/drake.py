@@ -1,0 +1,142 @@
+"""The virtual collision sensor as a Drake system.
+
+Drop :class:`VirtualCollisionSensorSystem` into a ``DiagramBuilder`` next to a
+``MultibodyPlant``: connect the measured motor currents and the currents of
+the controller's internal dynamic model, read ``collision_any``.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from vcs_fmu.params import SensorParams
+from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
+
+# (port name, index in SensorState.last, size is n joints?)
+_VECTOR_OUTPUTS = (
+    ("residue", 0), ("model_error", 1), ("coll_bias", 2), ("threshold", 3),
+    ("threshold_ident", 4), ("collision", 5), ("joint_state", 6), ("input_fault", 7),
+)
+
+
+class VirtualCollisionSensorSystem(LeafSystem):
+    """The virtual collision sensor of Indri et al. (2017) as a Drake ``LeafSystem``.
+
+    .. pydrake_system::
+
+        name: VirtualCollisionSensorSystem
+        input_ports:
+        - measured_current
+        - model_current
+        - adapt_request
+        output_ports:
+        - residue
+        - model_error
+        - coll_bias
+        - threshold
+        - threshold_ident
+        - collision
+        - collision_any
+        - joint_state
+        - adapt_state
+        - input_fault
+
+    Every input and every per-joint output has size n (``params.n_joints``);
+    ``adapt_request``, ``collision_any`` and ``adapt_state`` have size 1.
+    Currents are in A. ``adapt_request`` counts as requested above 0.5; its
+    rising edge starts Init, Learning, Set and Adapt (Section 4). Boolean
+    outputs are 0.0 / 1.0; ``joint_state`` and ``adapt_state`` carry the
+    integer codes of :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`.
+
+    The whole sensor state lives in the context (one abstract state holding a
+    :class:`vcs_fmu.sensor.SensorState`), updated by a periodic unrestricted
+    update every ``params.dt`` starting at t = 0: a context can be cloned,
+    reset and simulated twice with the same result. Outputs are those of the
+    latest update (a sample-and-hold, no direct feedthrough), so the system
+    can sit in a feedback loop with the controller it supervises.
+
+    Parameters
+    ----------
+    params : SensorParams, optional
+        Sensor parameters (default ``SensorParams()``).
+    """
+
+    def __init__(self, params: SensorParams | None = None) -> None:
+        super().__init__()
+        self.params = params if params is not None else SensorParams()
+        n = self.params.n_joints
+        # The algorithm; its own state is replaced by the context's at each update.
+        self._engine = VirtualCollisionSensor(self.params)
+        initial = self._engine.get_state()
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        self._measured = self.DeclareVectorInputPort("measured_current", n)
+        self._model = self.DeclareVectorInputPort("model_current", n)
+        self._request = self.DeclareVectorInputPort("adapt_request", 1)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=self.params.dt, offset_sec=0.0, update=self._update)
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        self._defaults = self._default_outputs()
+        for name, index in _VECTOR_OUTPUTS:
+            self.DeclareVectorOutputPort(
+                name, n, self._make_output(index), prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("collision_any", 1, self._calc_collision_any,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("adapt_state", 1, self._calc_adapt_state,
+                                     prerequisites_of_calc=ticket)
+
+    # -- ports by name, in Drake's style -----------------------------------------
+    def get_measured_current_input_port(self):
+        return self._measured
+
+    def get_model_current_input_port(self):
+        return self._model
+
+    def get_adapt_request_input_port(self):
+        return self._request
+
+    def get_collision_any_output_port(self):
+        return self.GetOutputPort("collision_any")
+
+    # -- state ----------------------------------------------------------------
+    def get_sensor_state(self, context) -> SensorState:
+        """The sensor state held in ``context`` (read only)."""
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _default_outputs(self):
+        p = self.params
+        n = p.n_joints
+        zeros = [0.0] * n
+        cb = list(p.coll_bias0)
+        return (zeros, zeros, cb, [p.alpha * c for c in cb], zeros,
+                [False] * n, [0] * n, [False] * n)
+
+    def _update(self, context, state) -> None:
+        measured = self._measured.Eval(context)
+        model = self._model.Eval(context)
+        request = self._request.Eval(context)[0] > 0.5
+        # `state` holds a copy of the context's state: advance it in place.
+        mem = state.get_mutable_abstract_state(self._state_index).get_mutable_value()
+        if mem is self.get_sensor_state(context):   # never mutate the context's own
+            mem = copy.deepcopy(mem)
+            state.get_mutable_abstract_state(self._state_index).set_value(mem)
+        self._engine._state = mem
+        self._engine._update(measured.tolist(), model.tolist(), request)
+
+    def _last(self, context):
+        last = self.get_sensor_state(context).last
+        return self._defaults if last is None else last
+
+    def _make_output(self, index: int):
+        def calc(context, output: BasicVector) -> None:
+            output.SetFromVector(np.asarray(self._last(context)[index], dtype=float))
+        return calc
+
+    def _calc_collision_any(self, context, output: BasicVector) -> None:
+        output.SetAtIndex(0, 1.0 if any(self._last(context)[5]) else 0.0)
+
+    def _calc_adapt_state(self, context, output: BasicVector) -> None:
+        output.SetAtIndex(0, float(self.get_sensor_state(context).adapt_state))
