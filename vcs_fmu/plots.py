@@ -1,0 +1,116 @@
+"""Plots of the sensor signals, one PNG per joint, after Figure 11 of the paper.
+
+Each figure shows |R| (the residue), the threshold applied in the collision
+test S_coll = alpha S, the identified threshold S_Ident, the collision flags
+as marks, the joint's motion-FSM state as background bands, and optional
+vertical lines (collision onsets, the Set instant).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+#: Background colour per joint state (steady white, as in the paper's Figure 2).
+STATE_COLOURS = {
+    0: ("steady", "#ffffff"),
+    1: ("moving", "#dbe9f6"),
+    2: ("reversing", "#fde0c5"),
+    3: ("reversing_dm", "#fff3b0"),
+    4: ("impulse", "#f6c6c6"),
+}
+
+
+def _runs(values: np.ndarray):
+    """(start, stop, value) of runs of equal values (stop exclusive)."""
+    if values.size == 0:
+        return []
+    change = np.flatnonzero(np.diff(values)) + 1
+    starts = np.concatenate(([0], change))
+    stops = np.concatenate((change, [values.size]))
+    return [(int(a), int(b), int(values[a])) for a, b in zip(starts, stops, strict=True)]
+
+
+def plot_joint(ax, time, residue, threshold, threshold_ident, collision, joint_state,
+               markers=()) -> None:
+    """Draw one joint's panel on ``ax``."""
+    time = np.asarray(time)
+    dt = float(time[1] - time[0]) if time.size > 1 else 1.0
+    for a, b, s in _runs(np.asarray(joint_state)):
+        if s != 0:
+            ax.axvspan(time[a], time[b - 1] + dt, color=STATE_COLOURS[s][1], lw=0, zorder=0)
+    ax.plot(time, np.abs(residue), color="tab:red", lw=0.8, label="|R|")
+    ax.plot(time, threshold, color="k", lw=1.0, label=r"$\alpha S$ (applied)")
+    if threshold_ident is not None:
+        ax.plot(time, threshold_ident, color="tab:green", lw=0.8, ls="--",
+                label=r"$S_{Ident}$ (identified)")
+    col = np.asarray(collision, dtype=bool)
+    if col.any():
+        ax.plot(time[col], np.abs(np.asarray(residue))[col], "x", color="m", ms=4,
+                label="collision")
+    for t, label, colour in markers:
+        ax.axvline(t, color=colour, lw=1.0, ls=":")
+        ax.text(t, 1.0, label, transform=ax.get_xaxis_transform(), fontsize=7,
+                color=colour, ha="left", va="top", rotation=90)
+    ax.set_ylabel("current (A)")
+    ax.grid(True, lw=0.3)
+
+
+def plot_sensor_joints(trace: dict, out_dir: str | Path, prefix: str = "joint",
+                       markers=(), title: str = "", max_points: int = 200_000) -> list[Path]:
+    """Write one PNG per joint; return their paths.
+
+    Parameters
+    ----------
+    trace : dict
+        ``time`` (T,), ``residue``, ``threshold``, ``threshold_ident``,
+        ``collision``, ``joint_state`` (T, n).
+    out_dir : path
+        Folder for ``{prefix}{i}.png``, i 1-based.
+    markers : sequence of (time_s, label, colour)
+        Vertical lines, e.g. collision onsets and the Set instant.
+    max_points : int
+        Longer traces are decimated (every k-th sample; collision marks kept).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    time = np.asarray(trace["time"])
+    T = time.size
+    step = max(1, T // max_points)
+    n = np.asarray(trace["residue"]).shape[1]
+    paths = []
+    legend_states = [Patch(color=c, label=name, ec="0.7") for name, c in STATE_COLOURS.values()]
+    for i in range(n):
+        fig, ax = plt.subplots(figsize=(11, 3.6), layout="constrained")
+        col = np.asarray(trace["collision"])[:, i]
+        sl = slice(None, None, step)
+        ident = trace.get("threshold_ident")
+        plot_joint(ax, time[sl], np.asarray(trace["residue"])[sl, i],
+                   np.asarray(trace["threshold"])[sl, i],
+                   None if ident is None else np.asarray(ident)[sl, i],
+                   col if step == 1 else _any_in_blocks(col, step),
+                   np.asarray(trace["joint_state"])[sl, i], markers)
+        ax.set_xlabel("time (s)")
+        ax.set_title(f"{title} axis {i + 1}".strip())
+        handles, _ = ax.get_legend_handles_labels()
+        ax.legend(handles=handles + legend_states, fontsize=7, ncol=2, loc="upper left")
+        p = out_dir / f"{prefix}{i + 1}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _any_in_blocks(col: np.ndarray, step: int) -> np.ndarray:
+    """For decimated plots: a block of `step` samples is marked if any sample is."""
+    T = col.size
+    k = -(-T // step)
+    pad = np.zeros(k * step, dtype=bool)
+    pad[:T] = col
+    return pad.reshape(k, step).any(axis=1)

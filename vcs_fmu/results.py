@@ -1,0 +1,165 @@
+"""Scoring detections against ground truth, and the ``result.json`` of a run.
+
+Used by ``vcs replay`` (ground truth from a label column), ``vcs simulate``
+(ground truth from Drake's contact results) and ``vcs evaluate``.
+
+Rules
+-----
+- A *detection episode* is a run of samples with ``collision_any`` true.
+- A real collision (an *event*, from its onset to its end) is detected by the
+  first episode that starts in [onset, end + ``window_s``]; its detection
+  delay is the start of that episode minus the onset.
+- ``axes_detected`` are the joints (1-based) flagged at any sample from the
+  onset to ``axes_window_s`` after the detection (and not after the end of
+  the event window): the axes "able to detect the collision" of the paper's
+  Tables 2 and 4.
+- An episode that starts outside every event window is a false alarm; its
+  ``axes`` are the joints flagged on its first sample.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def episodes(collision_any: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) sample index of each run of true values."""
+    c = np.asarray(collision_any, dtype=bool).astype(np.int8)
+    if c.size == 0:
+        return []
+    edges = np.diff(np.concatenate(([0], c, [0])))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+
+def events_from_labels(time: np.ndarray, label: np.ndarray, obstacle: str = "label"):
+    """Ground-truth events from a 0/1 label per sample (runs of 1)."""
+    return [{"onset_time": float(time[a]), "end_time": float(time[b]), "obstacle": obstacle,
+             "peak_contact_force": None} for a, b in episodes(np.asarray(label) > 0.5)]
+
+
+def score_detections(time, collision, events, window_s: float = 0.5,
+                     axes_window_s: float = 0.2):
+    """Match detections to ground-truth events.
+
+    Parameters
+    ----------
+    time : (T,) s.
+    collision : (T, n) bool, per-joint collision flags of the sensor.
+    events : list of dict
+        Each with ``onset_time`` and optionally ``end_time`` (s),
+        ``obstacle`` and ``peak_contact_force`` (N).
+    window_s : float
+        How long after the end of an event a detection still counts, s.
+    axes_window_s : float
+        How long after the detection flagged joints count as detecting axes, s.
+
+    Returns
+    -------
+    collisions : list of dict
+        One per event: ``onset_time``, ``obstacle``, ``detected``,
+        ``detection_time``, ``detection_delay``, ``axes_detected``,
+        ``peak_contact_force``.
+    false_alarms : list of dict
+        Each ``time`` and ``axes`` (1-based).
+    """
+    time = np.asarray(time, dtype=float)
+    collision = np.asarray(collision, dtype=bool)
+    if collision.ndim == 1:
+        collision = collision[:, None]
+    any_ = collision.any(axis=1)
+    eps = episodes(any_)
+    used = set()
+    collisions = []
+    windows = []
+    for ev in events:
+        onset = float(ev["onset_time"])
+        end = float(ev.get("end_time", onset) if ev.get("end_time") is not None else onset)
+        w_end = max(end, onset) + window_s
+        windows.append((onset, w_end))
+        hit = None
+        for idx, (a, _b) in enumerate(eps):
+            if onset <= time[a] <= w_end:
+                hit = idx
+                break
+        rec: dict[str, Any] = {
+            "onset_time": onset,
+            "obstacle": ev.get("obstacle"),
+            "detected": hit is not None,
+            "detection_time": None,
+            "detection_delay": None,
+            "axes_detected": [],
+            "peak_contact_force": ev.get("peak_contact_force"),
+        }
+        if hit is not None:
+            used.add(hit)
+            a = eps[hit][0]
+            t_det = float(time[a])
+            rec["detection_time"] = t_det
+            rec["detection_delay"] = t_det - onset
+            sl = (time >= onset) & (time <= min(t_det + axes_window_s, w_end))
+            rec["axes_detected"] = [int(j) + 1 for j in np.flatnonzero(collision[sl].any(axis=0))]
+        collisions.append(rec)
+    false_alarms = []
+    for idx, (a, _b) in enumerate(eps):
+        if idx in used:
+            continue
+        t = float(time[a])
+        if any(lo <= t <= hi for lo, hi in windows):
+            continue   # a later episode of an already detected collision
+        false_alarms.append({"time": t, "axes": [int(j) + 1 for j in np.flatnonzero(collision[a])]})
+    return collisions, false_alarms
+
+
+def _clean(obj):
+    """JSON-safe: numpy scalars to Python, NaN/Inf to None."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_result(path: str | Path, result: dict[str, Any]) -> Path:
+    """Write ``result.json`` (pretty, JSON-safe) and return its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(result), indent=2) + "\n")
+    return path
+
+
+def summary_lines(result: dict[str, Any]) -> list[str]:
+    """A short human summary of a ``result.json`` dict."""
+    lines = [f"{result.get('scenario')}: {result.get('duration', 0):.2f} s simulated/replayed "
+             f"with the {result.get('sensor')} sensor"]
+    cols = result.get("collisions") or []
+    for c in cols:
+        if c["detected"]:
+            force = c.get("peak_contact_force")
+            f = f", peak force {force:.0f} N" if force is not None else ""
+            lines.append(f"  collision with {c['obstacle']} at {c['onset_time']:.3f} s: DETECTED "
+                         f"after {1e3 * c['detection_delay']:.0f} ms by axes "
+                         f"{c['axes_detected']}{f}")
+        else:
+            lines.append(f"  collision with {c['obstacle']} at {c['onset_time']:.3f} s: MISSED")
+    fa = result.get("false_alarms") or []
+    lines.append(f"  false alarms: {len(fa)}"
+                 + (f" (first at {fa[0]['time']:.3f} s, axes {fa[0]['axes']})" if fa else ""))
+    ad = result.get("adaptation") or {}
+    if ad.get("requested"):
+        st = ad.get("set_time")
+        lines.append("  adaptation: " + (f"learned sensitivity applied at {st:.3f} s"
+                                         if st is not None else "requested, not yet applied"))
+    return lines
