@@ -1,0 +1,96 @@
+"""The sensor as a Drake LeafSystem: ports, declared state, equality with the reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from vcs_fmu import SensorParams, VirtualCollisionSensor
+from vcs_fmu.drake import VirtualCollisionSensorSystem
+from vcs_fmu.synthetic import cyclic_currents, inject_collision
+
+PORTS_IN = ["measured_current", "model_current", "adapt_request"]
+PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
+             "collision_any", "joint_state", "adapt_state", "input_fault"]
+
+
+def _diagram(trace, params, request_time):
+    """Sensor fed by zero-order-hold sources of a synthetic trace, outputs logged."""
+    builder = DiagramBuilder()
+    sensor = builder.AddSystem(VirtualCollisionSensorSystem(params))
+    t = trace.time
+    for name, data in (("measured_current", trace.measured_current),
+                       ("model_current", trace.model_current),
+                       ("adapt_request", (t >= request_time).astype(float)[:, None])):
+        # hold each sample over [t_k, t_k+1): the sensor samples at t_k exactly
+        tt = np.append(t, t[-1] + params.dt)
+        dd = np.vstack([data, data[-1:]]).T
+        src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(tt, dd)))
+        builder.Connect(src.get_output_port(), sensor.GetInputPort(name))
+    logs = {name: LogVectorOutput(sensor.GetOutputPort(name), builder, params.dt)
+            for name in ("residue", "threshold", "collision", "joint_state", "adapt_state")}
+    return builder.Build(), logs
+
+
+@pytest.fixture(scope="module")
+def setup():
+    params = SensorParams(learning_cycles=2, cycle_period_s=2.0)
+    trace = inject_collision(cyclic_currents(cycles=4, seed=3), 6.4, joints=(2,))
+    return params, trace
+
+
+def test_ports_are_named_as_in_the_design():
+    system = VirtualCollisionSensorSystem(SensorParams(n_joints=3))
+    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] \
+        == PORTS_IN
+    names = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
+    assert sorted(names) == sorted(PORTS_OUT)
+    assert system.GetOutputPort("collision").size() == 3
+    assert system.GetOutputPort("collision_any").size() == 1
+    assert "pydrake_system" in VirtualCollisionSensorSystem.__doc__
+
+
+def test_simulating_twice_from_the_same_context_gives_identical_outputs(setup):
+    params, trace = setup
+    diagram, logs = _diagram(trace, params, 0.5)
+    sim = Simulator(diagram)
+    context = sim.get_mutable_context()
+    initial = context.Clone()
+    sim.AdvanceTo(7.0)
+    first = {k: log.FindLog(context).data().copy() for k, log in logs.items()}
+    context.SetTimeStateAndParametersFrom(initial)
+    for log in logs.values():
+        log.FindMutableLog(context).Clear()
+    sim.Initialize()
+    sim.AdvanceTo(7.0)
+    for k, log in logs.items():
+        np.testing.assert_array_equal(log.FindLog(context).data(), first[k], err_msg=k)
+    assert first["collision"].any()     # the injected collision was seen
+
+
+def test_drake_system_equals_the_reference_sensor(setup):
+    params, trace = setup
+    diagram, logs = _diagram(trace, params, 0.5)
+    sim = Simulator(diagram)
+    sim.AdvanceTo(7.0)
+    context = sim.get_context()
+    ref = VirtualCollisionSensor(params).run(trace.measured_current[:7001],
+                                             trace.model_current[:7001],
+                                             trace.time[:7001] >= 0.5)
+    # The logger samples at t_k before the update at t_k: its sample k holds
+    # the outputs of the update at t_(k-1), i.e. reference sample k - 1.
+    times = logs["residue"].FindLog(context).sample_times()
+    k = np.round(times / params.dt).astype(int)[1:] - 1
+    assert k.size > 6000
+
+    def logged(name):
+        return logs[name].FindLog(context).data().T[1:]
+
+    np.testing.assert_allclose(logged("residue"), ref.residue[k], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(logged("collision") > 0.5, ref.collision[k])
+    np.testing.assert_array_equal(logged("joint_state"), ref.joint_state[k])
+    np.testing.assert_array_equal(logged("adapt_state")[:, 0], ref.adapt_state[k])
