@@ -1,0 +1,92 @@
+"""Synthetic current traces for the C core, FMU and back-to-back tests.
+
+Not a robot simulation (that is the Drake testbed): just currents with the
+features the sensor reacts to, reproducible from a seed. The model current
+I_DM follows a cyclic program of jerk-limited moves (steady, acceleration,
+constant speed, deceleration); the measured current is I_DM with a model
+error (gain and offset), a lagging current loop, sensor noise and
+quantisation, and an optional collision: a current ramp on some joints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Trace:
+    """Inputs of the sensor, time first: currents (T, n) in A, request (T,)."""
+
+    dt: float
+    measured_current: np.ndarray
+    model_current: np.ndarray
+    adapt_request: np.ndarray
+    collision_sample: int | None = None
+
+    @property
+    def n_samples(self) -> int:
+        return self.measured_current.shape[0]
+
+
+def _smooth_step(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10 - 15 * x + 6 * x * x)
+
+
+def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.001,
+                    seed: int = 0, cycle_s: float = 2.0, collision_time_s: float | None = None,
+                    collision_joints: tuple[int, ...] = (1, 2), collision_rate_a_s: float = 60.0,
+                    noise_a: float = 0.01, adapt_request_time_s: float | None = None,
+                    nan_samples: tuple[int, ...] = ()) -> Trace:
+    """A reproducible trace (see the module docstring).
+
+    Parameters
+    ----------
+    collision_time_s : float, optional
+        Onset of the collision; its current grows at ``collision_rate_a_s`` A/s
+        on the 0-based ``collision_joints``.
+    adapt_request_time_s : float, optional
+        ``adapt_request`` is True from this time on.
+    nan_samples : tuple of int
+        Samples whose measured current of joint 0 is NaN (input faults).
+    """
+    rng = np.random.default_rng(seed)
+    T = int(round(duration_s / dt))
+    t = np.arange(T) * dt
+    phase = (t % cycle_s) / cycle_s
+    gravity = rng.uniform(-3.0, 3.0, n_joints)
+    amp = rng.uniform(2.0, 6.0, n_joints)
+    # a move in the first and the third quarter of the cycle, back and forth
+    pos = _smooth_step((phase - 0.05) / 0.35) - _smooth_step((phase - 0.55) / 0.35)
+    vel = np.gradient(pos, dt)
+    acc = np.gradient(vel, dt)
+    model = gravity + np.outer(pos, rng.uniform(-1.0, 1.0, n_joints)) \
+        + np.outer(acc, amp * 0.02) + np.outer(vel, amp * 0.2)
+    # measured: model error, lagging loop, noise, quantisation
+    gain = 1.0 + rng.uniform(-0.08, 0.08, n_joints)
+    offset = rng.uniform(-0.15, 0.15, n_joints)
+    target = model * gain + offset + np.outer(np.sign(vel) * (np.abs(vel) > 1e-3), 0.2 * amp / 6)
+    meas = np.empty_like(target)
+    tau = 0.004
+    a = dt / (tau + dt)
+    state = target[0].copy()
+    for k in range(T):
+        state += a * (target[k] - state)
+        meas[k] = state
+    meas += rng.normal(0.0, noise_a, meas.shape)
+    meas = np.round(meas / 0.002) * 0.002
+    col_k = None
+    if collision_time_s is not None:
+        col_k = int(round(collision_time_s / dt))
+        ramp = np.clip(t - collision_time_s, 0.0, None) * collision_rate_a_s
+        for j in collision_joints:
+            meas[:, j] += ramp * (1 if j % 2 == 0 else -1)
+    req = np.zeros(T, dtype=bool)
+    if adapt_request_time_s is not None:
+        req[t >= adapt_request_time_s] = True
+    for k in nan_samples:
+        meas[k, 0] = np.nan
+    return Trace(dt=dt, measured_current=meas, model_current=model, adapt_request=req,
+                 collision_sample=col_k)

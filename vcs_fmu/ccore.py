@@ -1,0 +1,361 @@
+"""ctypes binding of the C core (``vcs_fmu/csrc/vcs_core.c``), for tests and benchmarks.
+
+The C core is what the FMU ships; this binding runs it without FMI, with the
+interface of :class:`vcs_fmu.sensor.VirtualCollisionSensor`, so the two can be
+compared sample by sample. The shared library is compiled on first use with
+the machine's C compiler into a cache folder outside the source tree (keyed
+by a hash of the sources and flags), never into the repository.
+
+Examples
+--------
+>>> from vcs_fmu import SensorParams
+>>> from vcs_fmu.ccore import CSensor
+>>> sensor = CSensor(SensorParams(n_joints=2))          # doctest: +SKIP
+>>> trace = sensor.run(measured, model)                  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
+from vcs_fmu.sensor import SensorSample, SensorTrace
+
+#: Folder of the C sources.
+CSRC = Path(__file__).resolve().parent / "csrc"
+#: Flags that keep the C arithmetic equal to Python's (no contraction into FMA).
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared")
+
+_MAX_SECTIONS = 4
+
+
+def find_c_compiler() -> str | None:
+    """The C compiler to use: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on PATH."""
+    env = os.environ.get("CC")
+    if env:
+        found = shutil.which(env.split()[0])
+        return env if found else None
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return name
+    return None
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("VCS_CCORE_CACHE")
+    if base:
+        return Path(base)
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    return Path(tempfile.gettempdir()) / f"vcs_fmu-ccore-{uid}"
+
+
+def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
+                 extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile ``vcs_core.c`` into a shared library and return its path.
+
+    Parameters
+    ----------
+    out_dir : path, optional
+        Where to put the library (default: a cache folder in the temp dir).
+    cc : str, optional
+        C compiler command (default :func:`find_c_compiler`).
+    extra_flags : tuple of str
+        More compiler flags (for example sanitizers).
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compilation failed.
+    """
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found: set $CC or install cc, gcc or clang")
+    sources = [CSRC / "vcs_core.c"]
+    flags = list(CFLAGS) + list(extra_flags)
+    digest = hashlib.sha256()
+    for src in sources + [CSRC / "vcs_core.h"]:
+        digest.update(src.read_bytes())
+    digest.update(" ".join([cc, *flags]).encode())
+    out_dir = Path(out_dir) if out_dir is not None else _cache_dir() / digest.hexdigest()[:16]
+    lib = out_dir / "libvcs_core.so"
+    if lib.exists():
+        return lib
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / f"libvcs_core.{os.getpid()}.tmp.so"
+    cmd = [*cc.split(), *flags, "-I", str(CSRC), *map(str, sources), "-o", str(tmp), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling the C core failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    os.replace(tmp, lib)
+    return lib
+
+
+class _ParamError(ctypes.Structure):
+    _fields_ = [("field", ctypes.c_char_p), ("joint", ctypes.c_int), ("what", ctypes.c_char_p)]
+
+
+class _JointOutput(ctypes.Structure):
+    _fields_ = [
+        ("residue", ctypes.c_double), ("model_error", ctypes.c_double),
+        ("coll_bias", ctypes.c_double), ("threshold", ctypes.c_double),
+        ("threshold_ident", ctypes.c_double), ("collision", ctypes.c_int32),
+        ("joint_state", ctypes.c_int32), ("input_fault", ctypes.c_int32),
+    ]
+
+
+class _TraceBuffers(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_void_p) for name in (
+        "residue", "model_error", "coll_bias", "threshold", "threshold_ident",
+        "collision", "collision_any", "joint_state", "adapt_state", "input_fault")]
+
+
+class _ParamInfo(ctypes.Structure):
+    _fields_ = [("name", ctypes.c_char_p), ("type", ctypes.c_int), ("per_joint", ctypes.c_int),
+                ("offset", ctypes.c_size_t)]
+
+
+_LIBS: dict[str, ctypes.CDLL] = {}
+
+
+def load_core(path: str | Path | None = None) -> ctypes.CDLL:
+    """Load (compiling if needed) the C core and declare its functions."""
+    path = str(path if path is not None else compile_core())
+    if path in _LIBS:
+        return _LIBS[path]
+    lib = ctypes.CDLL(path)
+    vp, i32, i64, d = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.c_double
+    sig = {
+        "vcs_sensor_new": (vp, [i32, i32, vp, vp, vp]),
+        "vcs_sensor_free": (None, [vp]),
+        "vcs_sensor_param_address": (vp, [vp, ctypes.c_int, i32]),
+        "vcs_sensor_configure": (ctypes.c_int, [vp, ctypes.POINTER(_ParamError)]),
+        "vcs_sensor_reset": (None, [vp]),
+        "vcs_sensor_step": (ctypes.c_int, [vp, vp, vp, ctypes.c_int]),
+        "vcs_sensor_run": (ctypes.c_int, [vp, i64, vp, vp, vp, ctypes.c_int,
+                                          ctypes.POINTER(_TraceBuffers)]),
+        "vcs_sensor_output": (ctypes.POINTER(_JointOutput), [vp, i32]),
+        "vcs_sensor_collision_any": (ctypes.c_int, [vp]),
+        "vcs_sensor_adapt_state": (ctypes.c_int, [vp]),
+        "vcs_sensor_sample_count": (i64, [vp]),
+        "vcs_sensor_set_sample": (i64, [vp]),
+        "vcs_sensor_coll_ident": (d, [vp, i32]),
+        "vcs_sensor_state_size": (ctypes.c_size_t, [vp]),
+        "vcs_sensor_state_get": (ctypes.c_size_t, [vp, vp, ctypes.c_size_t]),
+        "vcs_sensor_state_set": (ctypes.c_int, [vp, vp, ctypes.c_size_t]),
+        "vcs_design_lowpass": (ctypes.c_int, [i32, d, d, vp]),
+        "vcs_param_count": (ctypes.c_int, []),
+        "vcs_param_info": (ctypes.POINTER(_ParamInfo), [ctypes.c_int]),
+        "vcs_param_index": (ctypes.c_int, [ctypes.c_char_p]),
+    }
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype = res
+        fn.argtypes = args
+    _LIBS[path] = lib
+    return lib
+
+
+def param_names(lib: ctypes.CDLL | None = None) -> list[str]:
+    """Names of the parameters in the C core's table, in its order."""
+    lib = lib or load_core()
+    return [lib.vcs_param_info(i).contents.name.decode() for i in range(lib.vcs_param_count())]
+
+
+def design_lowpass(order: int, cutoff_hz: float, dt: float) -> np.ndarray:
+    """The C core's Butterworth design: rows (b0, b1, b2, a1, a2)."""
+    lib = load_core()
+    buf = np.zeros((_MAX_SECTIONS, 5))
+    n = lib.vcs_design_lowpass(order, cutoff_hz, dt, buf.ctypes.data)
+    if n < 1:
+        raise ValueError("filter_cutoff_hz: gives no valid low-pass filter")
+    return buf[:n].copy()
+
+
+def _ptr(a: np.ndarray | None) -> int | None:
+    return None if a is None else a.ctypes.data
+
+
+class CSensor:
+    """The C core with the interface of :class:`~vcs_fmu.sensor.VirtualCollisionSensor`.
+
+    Parameters
+    ----------
+    params : SensorParams, optional
+        Copied into the C instance's parameters (default ``SensorParams()``).
+    buffer_capacity : int, optional
+        Capacity of the unsteady-state buffers (default ``params.us_buffer_len``).
+    lib : path, optional
+        Shared library to use (default: compiled on first use).
+
+    Raises
+    ------
+    ValueError
+        The C core rejected a parameter (the message names it).
+    """
+
+    def __init__(self, params: SensorParams | None = None, buffer_capacity: int | None = None,
+                 lib: str | Path | None = None) -> None:
+        self.params = params if params is not None else SensorParams()
+        self._lib = load_core(lib)
+        n = self.params.n_joints
+        cap = buffer_capacity if buffer_capacity is not None else self.params.us_buffer_len
+        self._h = self._lib.vcs_sensor_new(n, cap, None, None, None)
+        if not self._h:
+            raise MemoryError("vcs_sensor_new failed")
+        for name, value in self.params.to_dict().items():
+            self._set_param(name, value)
+        err = _ParamError()
+        if self._lib.vcs_sensor_configure(self._h, ctypes.byref(err)) != 0:
+            field = err.field.decode()
+            if err.joint:
+                field += f"[{err.joint}]"
+            raise ValueError(f"{field}: {err.what.decode()}")
+
+    def _set_param(self, name: str, value) -> None:
+        lib = self._lib
+        idx = lib.vcs_param_index(name.encode())
+        if idx < 0:
+            raise ValueError(f"{name}: unknown to the C core")
+        info = lib.vcs_param_info(idx).contents
+        values = list(value) if name in PER_JOINT_FIELDS else [value]
+        for j, v in enumerate(values):
+            addr = lib.vcs_sensor_param_address(self._h, idx, j)
+            if info.type == 0:
+                ctypes.c_double.from_address(addr).value = float(v)
+            else:
+                ctypes.c_int32.from_address(addr).value = int(v)
+
+    def __del__(self) -> None:
+        h = getattr(self, "_h", None)
+        if h:
+            self._lib.vcs_sensor_free(h)
+            self._h = None
+
+    # -- state -----------------------------------------------------------------
+    def reset(self) -> None:
+        """Return to the state after construction."""
+        self._lib.vcs_sensor_reset(self._h)
+
+    def get_state(self) -> bytes:
+        """The serialised state (parameters included)."""
+        size = self._lib.vcs_sensor_state_size(self._h)
+        buf = ctypes.create_string_buffer(size)
+        if self._lib.vcs_sensor_state_get(self._h, buf, size) != size:
+            raise RuntimeError("vcs_sensor_state_get failed")
+        return buf.raw
+
+    def set_state(self, state: bytes) -> None:
+        """Restore a state from :meth:`get_state`; ``ValueError`` if it does not fit."""
+        buf = ctypes.create_string_buffer(state, len(state))
+        if self._lib.vcs_sensor_state_set(self._h, buf, len(state)) != 0:
+            raise ValueError("state: does not fit this sensor")
+
+    @property
+    def adapt_state(self) -> int:
+        """Current state of the sensitivity FSM (an ``AdaptState`` value)."""
+        return self._lib.vcs_sensor_adapt_state(self._h)
+
+    @property
+    def coll_ident(self) -> np.ndarray:
+        """Coll_Ident per joint (eq. 13), in A."""
+        return np.array([self._lib.vcs_sensor_coll_ident(self._h, i)
+                         for i in range(self.params.n_joints)])
+
+    @property
+    def set_time(self) -> float | None:
+        """Time the Set service applied the learned sensitivity, in s (None before)."""
+        k = self._lib.vcs_sensor_set_sample(self._h)
+        return None if k < 0 else k * self.params.dt
+
+    @property
+    def sample_count(self) -> int:
+        """Samples processed since the last reset."""
+        return self._lib.vcs_sensor_sample_count(self._h)
+
+    # -- stepping ------------------------------------------------------------------
+    def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
+        """One sample, as :meth:`VirtualCollisionSensor.step`."""
+        n = self.params.n_joints
+        meas = np.ascontiguousarray(measured_current, dtype=float).reshape(-1)
+        model = np.ascontiguousarray(model_current, dtype=float).reshape(-1)
+        for name, a in (("measured_current", meas), ("model_current", model)):
+            if a.shape[0] != n:
+                raise ValueError(f"{name}: expected {n} values, got {a.shape[0]}")
+        if self._lib.vcs_sensor_step(self._h, meas.ctypes.data, model.ctypes.data,
+                                     int(bool(adapt_request))) != 0:
+            raise RuntimeError("vcs_sensor_step failed")
+        outs = [self._lib.vcs_sensor_output(self._h, i).contents for i in range(n)]
+        col = np.array([o.collision for o in outs], dtype=bool)
+        return SensorSample(
+            residue=np.array([o.residue for o in outs]),
+            model_error=np.array([o.model_error for o in outs]),
+            coll_bias=np.array([o.coll_bias for o in outs]),
+            threshold=np.array([o.threshold for o in outs]),
+            threshold_ident=np.array([o.threshold_ident for o in outs]),
+            collision=col, collision_any=bool(col.any()),
+            joint_state=np.array([o.joint_state for o in outs], dtype=np.int8),
+            adapt_state=self.adapt_state,
+            input_fault=np.array([o.input_fault for o in outs], dtype=bool),
+        )
+
+    def run(self, measured_current, model_current, adapt_request=None,
+            store: bool = True) -> SensorTrace | None:
+        """Whole arrays through the batch entry point ``vcs_sensor_run``.
+
+        Parameters
+        ----------
+        measured_current, model_current : array_like, shape (T, n)
+            Currents in A.
+        adapt_request : array_like of bool, shape (T,), optional
+        store : bool
+            False runs without storing any output (for benchmarks); returns None.
+        """
+        n = self.params.n_joints
+        meas = np.ascontiguousarray(measured_current, dtype=float)
+        model = np.ascontiguousarray(model_current, dtype=float)
+        for name, a in (("measured_current", meas), ("model_current", model)):
+            if a.ndim != 2 or a.shape[1] != n:
+                raise ValueError(f"{name}: expected shape (T, {n}), got {a.shape}")
+        if meas.shape != model.shape:
+            raise ValueError("model_current: shape differs from measured_current")
+        T = meas.shape[0]
+        req = None
+        if adapt_request is not None:
+            req = np.ascontiguousarray(np.asarray(adapt_request).reshape(-1), dtype=np.uint8)
+            if req.shape[0] != T:
+                raise ValueError(f"adapt_request: expected {T} samples, got {req.shape[0]}")
+        t0 = self.sample_count
+        if not store:
+            rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
+                                          _ptr(req), 0, None)
+            if rc != 0:
+                raise RuntimeError("vcs_sensor_run failed")
+            return None
+        f = {k: np.empty((T, n)) for k in
+             ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")}
+        col = np.empty((T, n), dtype=np.uint8)
+        fault = np.empty((T, n), dtype=np.uint8)
+        js = np.empty((T, n), dtype=np.int8)
+        col_any = np.empty(T, dtype=np.uint8)
+        ad = np.empty(T, dtype=np.int8)
+        bufs = _TraceBuffers(
+            _ptr(f["residue"]), _ptr(f["model_error"]), _ptr(f["coll_bias"]),
+            _ptr(f["threshold"]), _ptr(f["threshold_ident"]), _ptr(col), _ptr(col_any),
+            _ptr(js), _ptr(ad), _ptr(fault))
+        rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
+                                      _ptr(req), 0, ctypes.byref(bufs))
+        if rc != 0:
+            raise RuntimeError("vcs_sensor_run failed")
+        return SensorTrace(
+            time=(t0 + np.arange(T)) * self.params.dt,
+            collision=col.astype(bool), collision_any=col_any.astype(bool),
+            joint_state=js, adapt_state=ad, input_fault=fault.astype(bool), **f,
+        )
