@@ -1,0 +1,188 @@
+"""The arm: its model file in a MultibodyPlant, and the drive data of each joint.
+
+Drake reads the kinematics, masses, joint limits, gear ratios and rotor
+inertias from the URDF/SDFormat file. The data Drake has no tag for (torque
+constant K_I of eq. (2), current limit, friction, acceleration limit) come
+from ``<vcs:drive joint="..." .../>`` elements in the same file, and
+``[drives]`` of the scenario overrides or completes them; an arm file without
+them (any other robot) runs when the scenario gives them.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JointIndex, RevoluteJoint
+
+from drake_plant.scenario import Scenario, ScenarioError, per_joint
+
+_DRIVE_ATTRS = {
+    "torque_constant": "torque_constant_nm_a",
+    "current_limit": "current_limit_a",
+    "coulomb_nm": "coulomb_nm",
+    "viscous_nm_s": "viscous_nm_s",
+    "max_accel_deg_s2": "max_accel_deg_s2",
+}
+
+
+@dataclass
+class DriveData:
+    """Per-joint drive constants, arrays of length n (joint order of the plant).
+
+    Attributes
+    ----------
+    torque_constant_nm_a : ndarray
+        K_I, joint torque per motor current, in Nm/A (eq. 2).
+    current_limit_a : ndarray
+        Peak current the drive delivers, in A.
+    coulomb_nm, viscous_nm_s : ndarray
+        Coulomb friction in Nm and viscous friction in Nm s/rad, at the
+        joint, warm.
+    max_accel_rad_s2, max_vel_rad_s : ndarray
+        Planner limits, in rad/s^2 and rad/s.
+    lower_rad, upper_rad : ndarray
+        Joint position limits, in rad.
+    gear_ratio, rotor_inertia_kg_m2 : ndarray
+        From the model file, for the record (Drake adds N^2 J_r to M(q)).
+    """
+
+    torque_constant_nm_a: np.ndarray
+    current_limit_a: np.ndarray
+    coulomb_nm: np.ndarray
+    viscous_nm_s: np.ndarray
+    max_accel_rad_s2: np.ndarray
+    max_vel_rad_s: np.ndarray
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    gear_ratio: np.ndarray
+    rotor_inertia_kg_m2: np.ndarray
+
+
+def read_drive_elements(path: Path) -> dict[str, dict[str, float]]:
+    """The ``<vcs:drive>`` elements of a model file, by joint name."""
+    out: dict[str, dict[str, float]] = {}
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ScenarioError(f"{path}: not a valid XML model file: {exc}") from None
+    for el in root.iter():
+        if isinstance(el.tag, str) and el.tag.endswith("}drive") and "joint" in el.attrib:
+            vals = {}
+            for k, v in el.attrib.items():
+                if k in _DRIVE_ATTRS:
+                    try:
+                        vals[_DRIVE_ATTRS[k]] = float(v)
+                    except ValueError:
+                        raise ScenarioError(f"{path}: vcs:drive joint={el.attrib['joint']!r} "
+                                            f"{k}: not a number: {v!r}") from None
+            out[el.attrib["joint"]] = vals
+    return out
+
+
+def add_arm(plant: MultibodyPlant, scenario: Scenario):
+    """Parse the scenario's arm file into ``plant`` and weld its base.
+
+    Returns
+    -------
+    model_instance : ModelInstanceIndex
+    """
+    path = scenario.arm_path
+    try:
+        models = Parser(plant, "arm").AddModels(str(path))
+    except RuntimeError as exc:
+        raise ScenarioError(f"{path}: Drake could not parse the arm file: "
+                            f"{str(exc).splitlines()[0]}") from None
+    if len(models) != 1:
+        raise ScenarioError(f"{path}: must hold exactly one model, found {len(models)}")
+    instance = models[0]
+    bodies = plant.GetBodyIndices(instance)
+    base = plant.get_body(bodies[0])
+    X = RigidTransform(np.array(scenario.arm["base_xyz_m"]))
+    plant.WeldFrames(plant.world_frame(), base.body_frame(), X)
+    return instance
+
+
+def arm_joints(plant: MultibodyPlant, instance) -> list[RevoluteJoint]:
+    """The actuated one-dof joints of the arm, in plant velocity order."""
+    joints = []
+    for ji in plant.GetJointIndices(instance):
+        j = plant.get_joint(JointIndex(int(ji)))
+        if j.num_velocities() == 1:
+            joints.append(j)
+    joints.sort(key=lambda j: j.velocity_start())
+    return joints
+
+
+def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData:
+    """Collect the drive constants per joint from the model file and the scenario.
+
+    The scenario's ``[drives]`` values win over the file's ``<vcs:drive>``.
+    A quantity given by neither raises ``ValueError`` naming the key.
+    """
+    joints = arm_joints(plant, instance)
+    n = len(joints)
+    file_drives = read_drive_elements(scenario.arm_path)
+    d = scenario.drives
+    where = f"{scenario.path}: [drives]"
+    values = {}
+    for key in _DRIVE_ATTRS.values():
+        if d.get(key) is not None:
+            values[key] = np.array(per_joint(f"{where} {key}", d[key], n))
+            continue
+        col = []
+        for j in joints:
+            v = file_drives.get(j.name(), {}).get(key)
+            if v is None:
+                raise ScenarioError(
+                    f"{where} {key}: the arm file {scenario.arm_path.name} gives no {key} for "
+                    f"joint {j.name()!r}; set it in the scenario (one value per joint)")
+            col.append(v)
+        values[key] = np.array(col)
+    actuators = {plant.get_joint_actuator(a).joint().name(): plant.get_joint_actuator(a)
+                 for a in plant.GetJointActuatorIndices(instance)}
+    missing = [j.name() for j in joints if j.name() not in actuators]
+    if missing:
+        raise ScenarioError(f"{scenario.arm_path}: joint {missing[0]!r} has no actuator "
+                            f"(give it a nonzero effort limit / transmission)")
+    vel = np.array([j.velocity_upper_limits()[0] for j in joints])
+    if not np.all(np.isfinite(vel)) or np.any(vel <= 0):
+        raise ScenarioError(f"{scenario.arm_path}: every joint needs a velocity limit")
+    return DriveData(
+        torque_constant_nm_a=values["torque_constant_nm_a"],
+        current_limit_a=values["current_limit_a"],
+        coulomb_nm=values["coulomb_nm"],
+        viscous_nm_s=values["viscous_nm_s"],
+        max_accel_rad_s2=np.radians(values["max_accel_deg_s2"]),
+        max_vel_rad_s=vel,
+        lower_rad=np.array([j.position_lower_limits()[0] for j in joints]),
+        upper_rad=np.array([j.position_upper_limits()[0] for j in joints]),
+        gear_ratio=np.array([actuators[j.name()].default_gear_ratio() for j in joints]),
+        rotor_inertia_kg_m2=np.array([actuators[j.name()].default_rotor_inertia()
+                                      for j in joints]),
+    )
+
+
+def tcp_frame_and_offset(plant: MultibodyPlant, instance, scenario: Scenario):
+    """The tool frame (a body frame of the arm) and the TCP offset in it, in m."""
+    name = scenario.arm["tcp_link"]
+    if name is None:
+        bodies = plant.GetBodyIndices(instance)
+        body = plant.get_body(bodies[-1])
+    else:
+        if not plant.HasBodyNamed(name, instance):
+            raise ScenarioError(f"{scenario.path}: [arm] tcp_link: no link {name!r} in "
+                                f"{scenario.arm_path.name}")
+        body = plant.GetBodyByName(name, instance)
+    return body.body_frame(), np.array(scenario.arm["tcp_offset_m"])
+
+
+def deg(values) -> np.ndarray:
+    """Degrees to radians for a list."""
+    return np.array([math.radians(v) for v in values])

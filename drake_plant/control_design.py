@@ -1,0 +1,104 @@
+"""PID gains of the joint regulators, designed with python-control.
+
+Each joint, linearised about the home configuration, is a rotating inertia
+J_i (the diagonal of M(q_home), reflected rotor inertia N^2 J_r included)
+with viscous friction b_i, driven by the motor torque K_I,i I through the
+current loop (a first-order lag of the drive's bandwidth) and one control
+period of computation delay plus the half period of the zero-order hold
+(a first-order Pade approximation of 1.5 dt):
+
+    G_i(s) = K_I,i / (J_i s^2 + b_i s) * 1 / (tau_c s + 1) * e^{-1.5 dt s}
+
+The regulator I_r = Kp e + Ki int(e) + Kd e' (e = q_d - q, in A) is placed
+as a second-order loop of natural frequency w_n = 2 pi ``bandwidth_hz`` and
+damping ``damping``: Kp = J w_n^2 / K_I, Kd = 2 zeta J w_n / K_I, and
+Ki = ``integral_ratio`` w_n Kp. python-control then gives each joint's
+crossover, phase margin, gain margin and closed-loop -3 dB bandwidth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+
+@dataclass
+class JointDesign:
+    """Gains and the margins they give for one joint (units in the names)."""
+
+    kp_a_rad: float
+    ki_a_rad_s: float
+    kd_a_s_rad: float
+    inertia_kg_m2: float
+    crossover_hz: float
+    phase_margin_deg: float
+    gain_margin_db: float
+    bandwidth_hz: float
+
+
+def joint_loop(inertia, viscous, torque_constant, current_bw_hz, dt, kp, ki, kd):
+    """Open-loop transfer function L(s) = C(s) G(s) of one joint."""
+    s = control.tf("s")
+    tau_c = 1.0 / (2 * math.pi * current_bw_hz)
+    num, den = control.pade(1.5 * dt, 1)
+    delay = control.tf(num, den)
+    plant = torque_constant / (inertia * s ** 2 + viscous * s) / (tau_c * s + 1) * delay
+    pid = kp + ki / s + kd * s
+    return pid * plant
+
+
+def design_joint(inertia, viscous, torque_constant, current_bw_hz, dt,
+                 bandwidth_hz=8.0, damping=0.9, integral_ratio=0.2,
+                 kp=None, ki=None, kd=None) -> JointDesign:
+    """Gains for one joint (explicit gains win) and their margins.
+
+    Parameters
+    ----------
+    inertia : float
+        J, in kg m^2.
+    viscous : float
+        b, in Nm s/rad.
+    torque_constant : float
+        K_I, in Nm/A.
+    current_bw_hz : float
+        Current loop bandwidth, in Hz.
+    dt : float
+        Control period, in s.
+    bandwidth_hz, damping, integral_ratio : float
+        Design targets (see module docstring).
+    kp, ki, kd : float, optional
+        Explicit gains in A/rad, A/(rad s), A s/rad.
+    """
+    wn = 2 * math.pi * bandwidth_hz
+    kp = inertia * wn ** 2 / torque_constant if kp is None else kp
+    kd = 2 * damping * inertia * wn / torque_constant if kd is None else kd
+    ki = integral_ratio * wn * kp if ki is None else ki
+    L = joint_loop(inertia, viscous, torque_constant, current_bw_hz, dt, kp, ki, kd)
+    gm, pm, _wcg, wcp = control.margin(L)
+    T = control.feedback(L, 1)
+    bw = control.bandwidth(T)
+    return JointDesign(
+        kp_a_rad=float(kp), ki_a_rad_s=float(ki), kd_a_s_rad=float(kd),
+        inertia_kg_m2=float(inertia), crossover_hz=float(wcp) / (2 * math.pi),
+        phase_margin_deg=float(pm),
+        gain_margin_db=float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
+        bandwidth_hz=float(bw) / (2 * math.pi))
+
+
+def design_all(inertias, viscous, torque_constants, current_bw_hz, dt, controller: dict,
+               n: int, where: str) -> list[JointDesign]:
+    """Gains for every joint from the ``[controller]`` section."""
+    from drake_plant.scenario import per_joint
+
+    def opt(key):
+        v = controller.get(key)
+        return [None] * n if v is None else per_joint(f"{where} {key}", v, n)
+
+    kps, kis, kds = opt("kp_a_rad"), opt("ki_a_rad_s"), opt("kd_a_s_rad")
+    return [design_joint(inertias[i], viscous[i], torque_constants[i], current_bw_hz, dt,
+                         controller["bandwidth_hz"], controller["damping"],
+                         controller["integral_ratio"], kps[i], kis[i], kds[i])
+            for i in range(n)]

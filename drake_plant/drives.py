@@ -1,0 +1,281 @@
+"""Drives, friction, joint regulators and the program, in one vectorised system.
+
+One Python system for all joints keeps the testbed fast (a Drake event per
+system per step dominates the cost of small Python systems). Per joint i, every
+control period dt:
+
+1. Program: the path coordinate s (samples into the cycle) advances by the
+   path rate r (1 in normal running). A reaction to ``collision_any`` changes
+   r: "stop" ramps it to 0 in ``stop_time_s`` and holds the pose (a category 1
+   stop); "retract" ramps it to -0.5 and runs the path backwards for
+   ``retract_time_s``, then stops. The reference is the cycle table at s:
+   q_d = Q(s), q'_d = Q'(s) r, q''_d = Q''(s) r^2 + Q'(s) r'.
+2. Feedforward: I_ff = I_DM, eq. (2), from the precomputed table of the
+   internal model (it depends only on the reference), or computed on line from
+   the time-scaled reference during a reaction.
+3. Regulator: I_r = Kp e + Ki int(e) + Kd e', e = q_d - q (encoder), then
+   I = I_ff + I_r saturated at the current limit, with back-calculation
+   anti-windup of time constant T_t = sqrt(Kd / Ki) (Astrom and Hagglund,
+   Advanced PID Control, 2006, sec. 3.5).
+4. Current loop: the motor current follows the command through a first-order
+   lag of bandwidth f_c (exact zero-order-hold discretisation,
+   a = exp(-2 pi f_c dt)).
+5. Current sensor: measured current = quantised(motor current + Gaussian
+   noise of ``noise_rms_a``) with step ``quantization_a``.
+6. Joint torque into the plant: tau = K_I I_motor - w(t) (F_c tanh(q'/v_s) +
+   F_v q'), friction smooth through zero velocity, scaled by the warm-up
+   factor w(t) = 1 + (w_0 - 1) exp(-t / tau_w) + drift t (a cold gearbox has
+   more friction; it drifts as the robot warms up).
+
+The sensor sees ``measured_current`` and ``model_current`` only.
+
+.. pydrake_system::
+
+    name: ArmDrivesAndController
+    input_ports:
+    - arm_state
+    - collision_any
+    output_ports:
+    - joint_torque
+    - measured_current
+    - model_current
+    - adapt_request
+    - command_current
+    - motor_current
+    - reference_position
+    - path_rate
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from drake_plant.arm import DriveData
+from drake_plant.control_design import JointDesign
+from drake_plant.internal_model import InternalModel
+from drake_plant.trajectory import ReferenceTable
+
+
+@dataclass
+class DriveSettings:
+    """Drive properties shared by the joints (from ``[drives]``), units in names."""
+
+    current_loop_bandwidth_hz: float
+    noise_rms_a: np.ndarray
+    quantization_a: np.ndarray
+    friction_smoothing_rad_s: float
+    warmup_factor_start: float
+    warmup_tau_s: float
+    drift_per_hour: float
+    seed: int
+
+    def warmup_factor(self, t_s: float) -> float:
+        """Friction scale w(t) at time t (s), 1 when warm."""
+        return (1.0 + (self.warmup_factor_start - 1.0) * math.exp(-t_s / self.warmup_tau_s)
+                + self.drift_per_hour * t_s / 3600.0)
+
+
+# State layout: blocks of n, then scalars.
+_I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF = range(6)
+_N_BLOCKS = 6
+_S, _RATE, _T_REACT, _ADAPT, _STEP = range(5)
+
+
+class ArmDrivesAndController(LeafSystem):
+    """Program, feedforward, PID, current loop, current sensor and friction.
+
+    Parameters
+    ----------
+    reference : ReferenceTable
+        One cycle of q_d, q'_d, q''_d.
+    i_dm_table : ndarray, shape (N, n)
+        I_DM of eq. (2) for every reference sample, in A.
+    model : InternalModel
+        For I_DM during a reaction (time-scaled reference).
+    drives : DriveData
+        True drive constants.
+    settings : DriveSettings
+        Current loop, noise, friction smoothing, warm-up.
+    gains : list of JointDesign
+        Regulator gains.
+    reaction : dict
+        ``[reaction]`` of the scenario.
+    adapt_request_s : float or None
+        Time from which ``adapt_request`` is 1 (None: never).
+    n_steps : int
+        Length of the run in steps (sizes the noise table).
+    anti_windup : bool
+        Back-calculation on (True) or off.
+    """
+
+    def __init__(self, reference: ReferenceTable, i_dm_table: np.ndarray, model: InternalModel,
+                 drives: DriveData, settings: DriveSettings, gains: list[JointDesign],
+                 reaction: dict, adapt_request_s: float | None, n_steps: int,
+                 anti_windup: bool = True):
+        super().__init__()
+        n = reference.q.shape[1]
+        self.n = n
+        self.dt = reference.dt
+        self.ref = reference
+        self.i_dm_table = i_dm_table
+        self.model = model
+        self.drives = drives
+        self.settings = settings
+        self.kp = np.array([g.kp_a_rad for g in gains])
+        self.ki = np.array([g.ki_a_rad_s for g in gains])
+        self.kd = np.array([g.kd_a_s_rad for g in gains])
+        with np.errstate(divide="ignore"):
+            tt = np.sqrt(self.kd / self.ki)
+        self.aw_gain = np.where((self.ki > 0) & anti_windup, 1.0 / (self.ki * tt), 0.0)
+        self.aw_gain = np.nan_to_num(self.aw_gain)
+        self.k_i = drives.torque_constant_nm_a
+        self.i_max = drives.current_limit_a
+        self.lag = math.exp(-2 * math.pi * settings.current_loop_bandwidth_hz * self.dt)
+        self.reaction_mode = reaction["mode"]
+        self.stop_time = reaction["stop_time_s"]
+        self.retract_time = reaction["retract_time_s"]
+        self.adapt_request_s = adapt_request_s
+        rng = np.random.default_rng(settings.seed)
+        self.noise = rng.standard_normal((n_steps + 2, n)) * settings.noise_rms_a
+        self.quant = np.asarray(settings.quantization_a, float)
+
+        self._state_index = self.DeclareDiscreteState(_N_BLOCKS * n + 5)
+        self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
+        self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
+        state_only = {self.xd_ticket()}
+        self.DeclareVectorOutputPort(
+            "joint_torque", n, self._calc_torque,
+            prerequisites_of_calc={self.xd_ticket(), self.arm_state_port.ticket()})
+        for name, block in (("measured_current", _I_MEAS), ("model_current", _I_DM),
+                            ("command_current", _I_CMD), ("motor_current", _I_MOTOR),
+                            ("reference_position", _Q_REF)):
+            self.DeclareVectorOutputPort(name, n, self._block_calc(block),
+                                         prerequisites_of_calc=state_only)
+        self.DeclareVectorOutputPort("adapt_request", 1, self._scalar_calc(_ADAPT),
+                                     prerequisites_of_calc=state_only)
+        self.DeclareVectorOutputPort("path_rate", 1, self._scalar_calc(_RATE),
+                                     prerequisites_of_calc=state_only)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
+
+    # -- state ----------------------------------------------------------------
+    def initial_state(self, q0: np.ndarray) -> np.ndarray:
+        """Discrete state at t = 0: at rest on the reference, motor current = I_DM(0)."""
+        n = self.n
+        x = np.zeros(_N_BLOCKS * n + 5)
+        idm0 = self.i_dm_table[0]
+        x[_I_MOTOR * n:(_I_MOTOR + 1) * n] = idm0
+        x[_I_MEAS * n:(_I_MEAS + 1) * n] = idm0
+        x[_I_DM * n:(_I_DM + 1) * n] = idm0
+        x[_I_CMD * n:(_I_CMD + 1) * n] = idm0
+        x[_Q_REF * n:(_Q_REF + 1) * n] = q0
+        x[_N_BLOCKS * n + _RATE] = 1.0
+        x[_N_BLOCKS * n + _T_REACT] = -1.0
+        return x
+
+    def _block_calc(self, block):
+        n = self.n
+
+        def calc(context, output: BasicVector):
+            x = context.get_discrete_state_vector().get_value()
+            output.SetFromVector(x[block * n:(block + 1) * n])
+        return calc
+
+    def _scalar_calc(self, index):
+        off = _N_BLOCKS * self.n + index
+
+        def calc(context, output: BasicVector):
+            output.SetAtIndex(0, context.get_discrete_state_vector().GetAtIndex(off))
+        return calc
+
+    def _calc_torque(self, context, output: BasicVector):
+        n = self.n
+        x = context.get_discrete_state_vector().get_value()
+        v = self.arm_state_port.Eval(context)[n:]
+        t = x[_N_BLOCKS * n + _STEP] * self.dt
+        w = self.settings.warmup_factor(t)
+        fric = w * (self.drives.coulomb_nm * np.tanh(v / self.settings.friction_smoothing_rad_s)
+                    + self.drives.viscous_nm_s * v)
+        output.SetFromVector(self.k_i * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] - fric)
+
+    # -- reaction -------------------------------------------------------------
+    def _rate(self, tau: float) -> tuple[float, float]:
+        """Path rate r and its derivative r' (1/s) tau s after the reaction began."""
+        ts = self.stop_time
+        if self.reaction_mode == "stop":
+            if tau < ts:
+                return 1.0 - tau / ts, -1.0 / ts
+            return 0.0, 0.0
+        # retract: 1 -> -0.5 in ts, hold for retract_time, -0.5 -> 0 in ts / 2
+        if tau < ts:
+            return 1.0 - 1.5 * tau / ts, -1.5 / ts
+        if tau < ts + self.retract_time:
+            return -0.5, 0.0
+        if tau < 1.5 * ts + self.retract_time:
+            return -0.5 + (tau - ts - self.retract_time) / ts, 1.0 / ts
+        return 0.0, 0.0
+
+    def _lookup(self, table: np.ndarray, s: float) -> np.ndarray:
+        N = table.shape[0]
+        k0 = math.floor(s)
+        f = s - k0
+        a = table[k0 % N]
+        if f < 1e-12:
+            return a
+        return a + f * (table[(k0 + 1) % N] - a)
+
+    # -- update ---------------------------------------------------------------
+    def _update(self, context, discrete_state):
+        n = self.n
+        dt = self.dt
+        x = context.get_discrete_state_vector().get_value()
+        sc = _N_BLOCKS * n
+        s, t_react, step = x[sc + _S], x[sc + _T_REACT], int(x[sc + _STEP])
+        t = step * dt
+        qv = self.arm_state_port.Eval(context)
+        q, v = qv[:n], qv[n:]
+
+        if self.reaction_mode != "none" and t_react < 0 and self.collision_port.HasValue(context):
+            if self.collision_port.Eval(context)[0] > 0.5:
+                t_react = t
+        if t_react < 0:
+            rate, rate_dot = 1.0, 0.0
+            k = int(round(s)) % self.ref.n_samples
+            q_ref = self.ref.q[k]
+            qd_ref = self.ref.qd[k]
+            i_dm = self.i_dm_table[k]
+        else:
+            rate, rate_dot = self._rate(t - t_react)
+            q_ref = self._lookup(self.ref.q, s)
+            qd_tab = self._lookup(self.ref.qd, s)
+            qdd_tab = self._lookup(self.ref.qdd, s)
+            qd_ref = qd_tab * rate
+            i_dm = self.model.currents(q_ref, qd_ref, qdd_tab * rate * rate + qd_tab * rate_dot)
+
+        integ = x[_INTEG * n:(_INTEG + 1) * n]
+        e = q_ref - q
+        i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v)
+        i_sat = np.clip(i_cmd, -self.i_max, self.i_max)
+        integ = integ + dt * (e + self.aw_gain * (i_sat - i_cmd))
+        i_motor = self.lag * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] + (1.0 - self.lag) * i_sat
+        meas = i_motor + self.noise[min(step + 1, len(self.noise) - 1)]
+        meas = np.where(self.quant > 0, np.round(meas / np.where(self.quant > 0, self.quant, 1))
+                        * self.quant, meas)
+
+        new = np.empty_like(x)
+        new[_I_MOTOR * n:(_I_MOTOR + 1) * n] = i_motor
+        new[_INTEG * n:(_INTEG + 1) * n] = integ
+        new[_I_MEAS * n:(_I_MEAS + 1) * n] = meas
+        new[_I_DM * n:(_I_DM + 1) * n] = i_dm
+        new[_I_CMD * n:(_I_CMD + 1) * n] = i_sat
+        new[_Q_REF * n:(_Q_REF + 1) * n] = q_ref
+        new[sc + _S] = s + rate
+        new[sc + _RATE] = rate
+        new[sc + _T_REACT] = t_react
+        new[sc + _ADAPT] = 1.0 if (self.adapt_request_s is not None
+                                   and t >= self.adapt_request_s) else 0.0
+        new[sc + _STEP] = step + 1
+        discrete_state.get_mutable_vector().SetFromVector(new)

@@ -1,0 +1,162 @@
+"""Ground truth from Drake's contact results: which obstacle, when, how hard.
+
+:class:`ContactForceMonitor` turns the plant's contact results into one
+contact-force magnitude per obstacle (arm/obstacle pairs only: a box pressing
+on its own table does not count), sampled with the control period. After the
+run, :func:`contact_events` finds each real contact (onset = first sample
+above ``contact_threshold_n``; the contact ends when the force stays below it
+for ``contact_gap_s``) and its peak force, and :func:`score_detections`
+matches the sensor's ``collision_any`` against them. The sensor never sees
+any of this.
+
+.. pydrake_system::
+
+    name: ContactForceMonitor
+    input_ports:
+    - contact_results
+    output_ports:
+    - contact_force
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import ContactResults
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+class ContactForceMonitor(LeafSystem):
+    """Per-obstacle magnitude of the arm's contact force, in N.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        The finalized plant.
+    arm_instance : ModelInstanceIndex
+        The arm.
+    obstacle_bodies : list of list of RigidBody
+        Bodies of each obstacle (body and support).
+    """
+
+    def __init__(self, plant, arm_instance, obstacle_bodies):
+        super().__init__()
+        self.m = len(obstacle_bodies)
+        self.arm_bodies = {int(b) for b in plant.GetBodyIndices(arm_instance)}
+        self.body_to_obstacle = {}
+        self.geom_to_obstacle = {}
+        self.arm_geoms = set()
+        for b in plant.GetBodyIndices(arm_instance):
+            self.arm_geoms.update(plant.GetCollisionGeometriesForBody(plant.get_body(b)))
+        for i, bodies in enumerate(obstacle_bodies):
+            for b in bodies:
+                self.body_to_obstacle[int(b.index())] = i
+                for g in plant.GetCollisionGeometriesForBody(b):
+                    self.geom_to_obstacle[g] = i
+        self.port = self.DeclareAbstractInputPort("contact_results",
+                                                  AbstractValue.Make(ContactResults()))
+        self.DeclareVectorOutputPort("contact_force", max(self.m, 1), self._calc)
+
+    def _calc(self, context, output: BasicVector):
+        f = np.zeros(max(self.m, 1))
+        results: ContactResults = self.port.Eval(context)
+        for k in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(k)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            if a in self.arm_bodies and b in self.body_to_obstacle:
+                f[self.body_to_obstacle[b]] += np.linalg.norm(info.contact_force())
+            elif b in self.arm_bodies and a in self.body_to_obstacle:
+                f[self.body_to_obstacle[a]] += np.linalg.norm(info.contact_force())
+        for k in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(k)
+            surf = info.contact_surface()
+            gm, gn = surf.id_M(), surf.id_N()
+            if gm in self.arm_geoms and gn in self.geom_to_obstacle:
+                i = self.geom_to_obstacle[gn]
+            elif gn in self.arm_geoms and gm in self.geom_to_obstacle:
+                i = self.geom_to_obstacle[gm]
+            else:
+                continue
+            f[i] += np.linalg.norm(info.F_Ac_W().translational())
+        output.SetFromVector(f)
+
+
+@dataclass
+class ContactEvent:
+    """One real contact: obstacle, onset and end time (s), peak force (N)."""
+
+    obstacle: str
+    onset_index: int
+    end_index: int
+    onset_time: float
+    end_time: float
+    peak_contact_force: float
+
+
+@dataclass
+class Scoring:
+    """Collisions (one per contact event) and false alarms of a run."""
+
+    collisions: list[dict] = field(default_factory=list)
+    false_alarms: list[dict] = field(default_factory=list)
+
+
+def contact_events(time: np.ndarray, force: np.ndarray, names: list[str], threshold_n: float,
+                   gap_s: float) -> list[ContactEvent]:
+    """Contact events per obstacle from sampled force magnitudes (T, m)."""
+    events = []
+    if force.size == 0:
+        return events
+    dt = float(time[1] - time[0]) if len(time) > 1 else 1e-3
+    gap = max(1, int(round(gap_s / dt)))
+    for i, name in enumerate(names):
+        above = np.flatnonzero(force[:, i] > threshold_n)
+        if above.size == 0:
+            continue
+        splits = np.flatnonzero(np.diff(above) > gap)
+        starts = np.concatenate([[above[0]], above[splits + 1]])
+        ends = np.concatenate([above[splits], [above[-1]]])
+        for s, e in zip(starts, ends, strict=True):
+            events.append(ContactEvent(name, int(s), int(e), float(time[s]), float(time[e]),
+                                       float(np.max(force[s:e + 1, i]))))
+    events.sort(key=lambda ev: ev.onset_time)
+    return events
+
+
+def score_detections(time: np.ndarray, collision: np.ndarray, events: list[ContactEvent],
+                     window_s: float) -> Scoring:
+    """Match ``collision`` flags (T, n) against contact events.
+
+    A contact is detected when ``collision_any`` is true in
+    [onset, onset + window]; detection_time is its first such sample,
+    axes_detected (1-based) the joints flagged in that window. Every rising
+    edge of ``collision_any`` outside [onset, end + window] of all contacts
+    is a false alarm (time, and the joints flagged at that sample).
+    """
+    out = Scoring()
+    coll = np.asarray(collision) > 0.5
+    any_ = coll.any(axis=1)
+    dt = float(time[1] - time[0]) if len(time) > 1 else 1e-3
+    w = int(round(window_s / dt))
+    covered = np.zeros(len(time), bool)
+    for ev in events:
+        lo, hi = ev.onset_index, min(len(time), ev.onset_index + w + 1)
+        hits = np.flatnonzero(any_[lo:hi])
+        rec = dict(onset_time=ev.onset_time, obstacle=ev.obstacle, detected=bool(hits.size),
+                   detection_time=None, detection_delay=None, axes_detected=[],
+                   peak_contact_force=ev.peak_contact_force, end_time=ev.end_time)
+        if hits.size:
+            k = lo + int(hits[0])
+            rec["detection_time"] = float(time[k])
+            rec["detection_delay"] = float(time[k] - ev.onset_time)
+            rec["axes_detected"] = [int(j) + 1 for j in np.flatnonzero(coll[lo:hi].any(axis=0))]
+        out.collisions.append(rec)
+        covered[lo:min(len(time), ev.end_index + w + 1)] = True
+    rising = np.flatnonzero(any_ & ~np.concatenate([[False], any_[:-1]]))
+    for k in rising:
+        if not covered[k]:
+            out.false_alarms.append(dict(time=float(time[k]),
+                                         axes=[int(j) + 1 for j in np.flatnonzero(coll[k])]))
+    return out

@@ -1,0 +1,385 @@
+"""The testbed diagram: arm plant, drives and controller, sensor, ground truth.
+
+:func:`build_testbed` wires, from a :class:`~drake_plant.scenario.Scenario`::
+
+    MultibodyPlant (arm + obstacles, discrete, 1 ms) --arm_state--> ArmDrivesAndController
+    ArmDrivesAndController --joint_torque--> plant actuation
+    ArmDrivesAndController --measured_current, model_current, adapt_request--> sensor
+    sensor --collision_any--> ArmDrivesAndController (reaction: none, stop, retract)
+    plant --contact_results--> ContactForceMonitor (ground truth, not seen by the sensor)
+
+The sensor is passed in: any System with input ports ``measured_current``,
+``model_current``, ``adapt_request`` and output ports ``collision_any`` and the
+other sensor signals (``vcs_fmu.drake.VirtualCollisionSensorSystem``, or an
+FMU wrapped as a System); ``None`` builds the testbed without a sensor.
+:func:`run_testbed` simulates it, places the obstacles at their times and
+returns every logged signal and the ground-truth scoring.
+"""
+
+from __future__ import annotations
+
+import math
+import time as wall
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_plant import obstacles as obs
+from drake_plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
+from drake_plant.control_design import design_all
+from drake_plant.drives import ArmDrivesAndController, DriveSettings
+from drake_plant.ground_truth import ContactForceMonitor, contact_events, score_detections
+from drake_plant.internal_model import InternalModel
+from drake_plant.scenario import Scenario, ScenarioError, per_joint
+from drake_plant.trajectory import ArmKinematics, ReferenceTable, build_reference
+
+SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "collision",
+                  "collision_any", "joint_state", "adapt_state", "input_fault")
+DRIVE_SIGNALS = ("measured_current", "model_current", "command_current", "motor_current",
+                 "reference_position", "path_rate", "adapt_request")
+
+
+@dataclass
+class ArmModel:
+    """The arm alone (continuous plant): kinematics, internal model, design."""
+
+    plant: MultibodyPlant
+    instance: Any
+    drives: Any
+    kinematics: ArmKinematics
+    joint_names: list[str]
+
+
+@dataclass
+class Testbed:
+    """A built testbed; see :func:`build_testbed`."""
+
+    scenario: Scenario
+    diagram: Any
+    plant: MultibodyPlant
+    scene_graph: Any
+    arm_instance: Any
+    drives_system: ArmDrivesAndController
+    monitor: ContactForceMonitor
+    sensor_system: Any
+    reference: ReferenceTable
+    i_dm_table: np.ndarray
+    model: InternalModel
+    designs: list
+    placed: list
+    loggers: dict
+    arm_geometry_ids: list
+    duration_s: float
+    dt: float
+    adapt_request_s: float | None
+    joint_names: list[str]
+    n_joints: int
+    meshcat: Any = None
+    visualizer: Any = None
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced: signals (time first), contacts, scoring."""
+
+    signals: dict[str, np.ndarray]
+    events: list
+    collisions: list
+    false_alarms: list
+    obstacle_names: list[str]
+    wall_time_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def load_arm(scenario: Scenario) -> ArmModel:
+    """The arm alone in a continuous plant, with its drive data and kinematics."""
+    plant = MultibodyPlant(0.0)
+    instance = add_arm(plant, scenario)
+    plant.Finalize()
+    drives = drive_data(plant, instance, scenario)
+    frame, offset = tcp_frame_and_offset(plant, instance, scenario)
+    n = plant.num_velocities()
+    task = scenario.arm["cartesian_task"] or ("pose" if n >= 6 else "position")
+    if task not in ("pose", "position"):
+        raise ScenarioError(f"{scenario.path}: [arm] cartesian_task: must be 'pose' or "
+                            f"'position', got {task!r}")
+    kin = ArmKinematics(plant, frame, offset, full_pose=(task == "pose"))
+    return ArmModel(plant, instance, drives, kin, [j.name() for j in arm_joints(plant, instance)])
+
+
+def cycle_reference(scenario: Scenario, arm: ArmModel, dt: float) -> ReferenceTable:
+    """The reference table of one cycle of the scenario's program."""
+    n = arm.plant.num_velocities()
+    home = np.radians(per_joint(f"{scenario.path}: [program] home_deg",
+                                scenario.program["home_deg"], n))
+    return build_reference(scenario.moves, home, arm.drives, arm.kinematics, dt,
+                           str(scenario.path) + ":")
+
+
+def sensor_params(scenario: Scenario, n_joints: int, dt: float, cycle_period_s: float):
+    """``vcs_fmu.SensorParams`` from ``[sensor]``: n and dt from the testbed; the
+    cycle period from the program when learning is given in cycles."""
+    from vcs_fmu.params import SensorParams
+
+    d = dict(scenario.sensor)
+    if d.get("learning_cycles", 0) and "cycle_period_s" not in d:
+        d["cycle_period_s"] = cycle_period_s
+    try:
+        return SensorParams.from_dict(d, n_joints=n_joints, dt=dt)
+    except ValueError as exc:
+        raise ScenarioError(f"{scenario.path}: [sensor] {exc}") from None
+
+
+def run_length(scenario: Scenario, period_s: float, dt: float) -> tuple[float, float | None]:
+    """Duration of the run and the adapt-request time, in s."""
+    run = scenario.run
+    duration = run["duration_s"] if run["duration_s"] is not None else run["cycles"] * period_s
+    duration = round(duration / dt) * dt
+    req = run["adapt_request_s"]
+    if req is None and run["adapt_request_cycle"] is not None:
+        req = (run["adapt_request_cycle"] - 1) * period_s
+    return duration, req
+
+
+def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
+                  arm: ArmModel | None = None) -> Testbed:
+    """Build the diagram of a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`drake_plant.scenario.load_scenario`.
+    sensor_system : System, optional
+        The virtual collision sensor (ports as in DESIGN.md); None: no sensor,
+        no reaction.
+    meshcat : Meshcat, optional
+        Adds a MeshcatVisualizer (30 Hz) for a replay page.
+    arm : ArmModel, optional
+        A pre-built arm (saves parsing twice).
+
+    Returns
+    -------
+    Testbed
+
+    Raises
+    ------
+    ValueError
+        Bad scenario values, an obstacle that intersects the arm when placed.
+    FileNotFoundError
+        A missing arm file.
+    """
+    dt = scenario.run["time_step_s"]
+    arm = arm or load_arm(scenario)
+    n = arm.plant.num_velocities()
+    ref = cycle_reference(scenario, arm, dt)
+    model = InternalModel(arm.plant, arm.instance, arm.drives, scenario)
+    i_dm = model.table(ref.q, ref.qd, ref.qdd)
+    duration, adapt_s = run_length(scenario, ref.period_s, dt)
+    n_steps = int(round(duration / dt))
+
+    d = scenario.drives
+    w = f"{scenario.path}: [drives]"
+    settings = DriveSettings(
+        current_loop_bandwidth_hz=d["current_loop_bandwidth_hz"],
+        noise_rms_a=np.array(per_joint(f"{w} noise_rms_a", d["noise_rms_a"], n)),
+        quantization_a=np.array(per_joint(f"{w} quantization_a", d["quantization_a"], n)),
+        friction_smoothing_rad_s=d["friction_smoothing_rad_s"],
+        warmup_factor_start=d["warmup_factor_start"], warmup_tau_s=d["warmup_tau_s"],
+        drift_per_hour=d["drift_per_hour"], seed=d["seed"])
+    ctx = arm.plant.CreateDefaultContext()
+    arm.plant.SetPositions(ctx, ref.q[0])
+    inertias = np.diag(arm.plant.CalcMassMatrix(ctx))
+    designs = design_all(inertias, arm.drives.viscous_nm_s, arm.drives.torque_constant_nm_a,
+                         settings.current_loop_bandwidth_hz, dt, scenario.controller, n,
+                         f"{scenario.path}: [controller]")
+
+    builder = DiagramBuilder()
+    approx = scenario.run["contact_approximation"]
+    config = MultibodyPlantConfig(time_step=dt, discrete_contact_approximation=approx,
+                                  contact_model="hydroelastic_with_fallback")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    instance = add_arm(plant, scenario)
+    arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
+    placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
+    plant.Finalize()
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
+    joints = arm_joints(plant, instance)
+    acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
+    if [a.joint().name() for a in acts] != [j.name() for j in joints]:
+        raise ScenarioError(f"{scenario.arm_path}: actuators must be declared in joint order")
+
+    drives_sys = builder.AddSystem(ArmDrivesAndController(
+        ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
+        anti_windup=scenario.controller["anti_windup"]))
+    drives_sys.set_name("drives_and_controller")
+    builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
+    builder.Connect(drives_sys.GetOutputPort("joint_torque"),
+                    plant.get_actuation_input_port(instance))
+    monitor = builder.AddSystem(ContactForceMonitor(plant, instance, [p.bodies for p in placed]))
+    monitor.set_name("ground_truth")
+    builder.Connect(plant.get_contact_results_output_port(), monitor.GetInputPort(
+        "contact_results"))
+
+    loggers = {}
+    for name in DRIVE_SIGNALS:
+        loggers[name] = LogVectorOutput(drives_sys.GetOutputPort(name), builder, dt)
+    loggers["arm_state"] = LogVectorOutput(plant.get_state_output_port(instance), builder, dt)
+    loggers["contact_force"] = LogVectorOutput(monitor.GetOutputPort("contact_force"), builder,
+                                               dt)
+    if sensor_system is not None:
+        builder.AddSystem(sensor_system)
+        builder.Connect(drives_sys.GetOutputPort("measured_current"),
+                        sensor_system.GetInputPort("measured_current"))
+        builder.Connect(drives_sys.GetOutputPort("model_current"),
+                        sensor_system.GetInputPort("model_current"))
+        builder.Connect(drives_sys.GetOutputPort("adapt_request"),
+                        sensor_system.GetInputPort("adapt_request"))
+        builder.Connect(sensor_system.GetOutputPort("collision_any"),
+                        drives_sys.GetInputPort("collision_any"))
+        for name in SENSOR_SIGNALS:
+            if sensor_system.HasOutputPort(name):
+                loggers[name] = LogVectorOutput(sensor_system.GetOutputPort(name), builder, dt)
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
+        params = MeshcatVisualizerParams()
+        params.publish_period = 1.0 / 30.0
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    diagram = builder.Build()
+    tb = Testbed(scenario=scenario, diagram=diagram, plant=plant, scene_graph=scene_graph,
+                 arm_instance=instance, drives_system=drives_sys, monitor=monitor,
+                 sensor_system=sensor_system, reference=ref, i_dm_table=i_dm, model=model,
+                 designs=designs, placed=placed, loggers=loggers, arm_geometry_ids=arm_geoms,
+                 duration_s=duration, dt=dt, adapt_request_s=adapt_s, joint_names=arm.joint_names,
+                 n_joints=n, meshcat=meshcat, visualizer=visualizer)
+    check_placements(tb)
+    return tb
+
+
+def _arm_q_at(tb: Testbed, t: float) -> np.ndarray:
+    return tb.reference.q[tb.reference.index(t)]
+
+
+def check_placements(tb: Testbed) -> None:
+    """Raise ``ValueError`` if an obstacle intersects the arm when it is placed."""
+    context = tb.diagram.CreateDefaultContext()
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    sc = tb.scene_graph.GetMyContextFromRoot(context)
+    obs.park_all(tb.plant, pc, tb.placed)
+    for ob in tb.placed:
+        tb.plant.SetPositions(pc, tb.arm_instance, _arm_q_at(tb, ob.place_time_s))
+        obs.place(tb.plant, pc, ob)
+        hits = obs.intersections(tb.plant, tb.scene_graph, pc, sc, tb.arm_geometry_ids,
+                                 ob.bodies)
+        if hits:
+            arm_body, ob_body, depth = hits[0]
+            raise ScenarioError(
+                f"{tb.scenario.path}: [[obstacles]] {ob.spec.name!r}: intersects the arm "
+                f"(link {arm_body!r} inside {ob_body!r} by {depth * 1000:.0f} mm) when placed "
+                f"at t = {ob.place_time_s:.3f} s; move it (position_m) or change place_cycle / "
+                f"place_time_s")
+
+
+def run_testbed(tb: Testbed, progress: Callable[[float, float], None] | None = None,
+                chunk_s: float = 0.25) -> RunResult:
+    """Simulate the testbed for its duration and score the sensor against the truth.
+
+    Parameters
+    ----------
+    tb : Testbed
+    progress : callable, optional
+        ``progress(t_sim_s, duration_s)`` after each chunk.
+    chunk_s : float
+        Simulated time between progress calls, in s.
+    """
+    simulator = Simulator(tb.diagram)
+    context = simulator.get_mutable_context()
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    tb.plant.SetPositions(pc, tb.arm_instance, tb.reference.q[0])
+    tb.plant.SetVelocities(pc, tb.arm_instance, np.zeros(tb.n_joints))
+    obs.park_all(tb.plant, pc, tb.placed)
+    dc = tb.drives_system.GetMyMutableContextFromRoot(context)
+    dc.SetDiscreteState(tb.drives_system.initial_state(tb.reference.q[0]))
+    if tb.meshcat is not None:
+        tb.visualizer.StartRecording()
+    simulator.Initialize()
+    pending = sorted((ob for ob in tb.placed if ob.place_time_s > 0),
+                     key=lambda ob: ob.place_time_s)
+    t0 = wall.perf_counter()
+    t = 0.0
+    end = tb.duration_s
+    while t < end - 1e-12:
+        t_next = min(end, t + chunk_s)
+        if pending and pending[0].place_time_s <= t_next:
+            t_next = pending[0].place_time_s
+        simulator.AdvanceTo(t_next)
+        t = t_next
+        while pending and pending[0].place_time_s <= t + 1e-12:
+            obs.place(tb.plant, pc, pending.pop(0))
+        if progress is not None:
+            progress(t, end)
+    wall_s = wall.perf_counter() - t0
+    if tb.meshcat is not None:
+        tb.visualizer.StopRecording()
+        tb.visualizer.PublishRecording()
+    return collect(tb, context, wall_s)
+
+
+def collect(tb: Testbed, context, wall_s: float) -> RunResult:
+    """Gather the logs of a finished run into arrays and score it."""
+    n = tb.n_joints
+    signals: dict[str, np.ndarray] = {}
+    time = None
+    for name, logger in tb.loggers.items():
+        log = logger.FindLog(context)
+        data = log.data().T.copy()
+        if time is None:
+            time = log.sample_times().copy()
+        signals[name] = data[: len(time)]
+    signals["time"] = time
+    state = signals.pop("arm_state")
+    signals["position"] = state[:, :n]
+    signals["velocity"] = state[:, n:]
+    for key in ("path_rate", "adapt_request", "collision_any", "adapt_state"):
+        if key in signals:
+            signals[key] = signals[key][:, 0]
+    names = [p.spec.name for p in tb.placed]
+    force = signals["contact_force"][:, : len(names)] if names else np.zeros((len(time), 0))
+    signals["contact_force"] = force
+    run = tb.scenario.run
+    events = contact_events(time, force, names, run["contact_threshold_n"], run["contact_gap_s"])
+    collision = signals.get("collision", np.zeros((len(time), n)))
+    scoring = score_detections(time, collision, events, run["detection_window_s"])
+    return RunResult(signals=signals, events=events, collisions=scoring.collisions,
+                     false_alarms=scoring.false_alarms, obstacle_names=names, wall_time_s=wall_s)
+
+
+def adaptation_summary(tb: Testbed, res: RunResult) -> dict:
+    """``adaptation`` of result.json: requested, set_time, final coll_bias per joint."""
+    sig = res.signals
+    out = {"requested": tb.adapt_request_s is not None and tb.adapt_request_s < tb.duration_s,
+           "request_time": tb.adapt_request_s, "set_time": None, "coll_bias": None}
+    if "coll_bias" in sig:
+        out["coll_bias"] = [float(v) for v in sig["coll_bias"][-1]]
+    if "adapt_state" in sig and out["requested"]:
+        st = sig["adapt_state"]
+        learning = np.flatnonzero(st == 2)
+        if learning.size:
+            after = np.flatnonzero((np.arange(len(st)) > learning[0]) & (st != 2))
+            if after.size:
+                out["set_time"] = float(sig["time"][after[0]])
+    return out
+
+
+def speed_ratio(res: RunResult, duration_s: float) -> float:
+    """Simulated seconds per wall-clock second."""
+    return duration_s / res.wall_time_s if res.wall_time_s > 0 else math.inf
