@@ -142,6 +142,8 @@ class ArmDrivesAndController(LeafSystem):
         rng = np.random.default_rng(settings.seed)
         self.noise = rng.standard_normal((n_steps + 2, n)) * settings.noise_rms_a
         self.quant = np.asarray(settings.quantization_a, float)
+        # Cache of the constant I_DM while holding (a pure function of s; not state).
+        self._hold_cache = None
 
         self._state_index = self.DeclareDiscreteState(_N_BLOCKS * n + 5)
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
@@ -253,7 +255,14 @@ class ArmDrivesAndController(LeafSystem):
             qd_tab = self._lookup(self.ref.qd, s)
             qdd_tab = self._lookup(self.ref.qdd, s)
             qd_ref = qd_tab * rate
-            i_dm = self.model.currents(q_ref, qd_ref, qdd_tab * rate * rate + qd_tab * rate_dot)
+            if rate == 0.0 and rate_dot == 0.0:
+                # Holding still: I_DM is constant, compute it once per hold.
+                if self._hold_cache is None or self._hold_cache[0] != s:
+                    self._hold_cache = (s, self.model.currents(q_ref, 0 * q_ref, 0 * q_ref))
+                i_dm = self._hold_cache[1]
+            else:
+                i_dm = self.model.currents(q_ref, qd_ref,
+                                           qdd_tab * rate * rate + qd_tab * rate_dot)
 
         integ = x[_INTEG * n:(_INTEG + 1) * n]
         e = q_ref - q

@@ -35,13 +35,13 @@ from drake_plant import obstacles as obs
 from drake_plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
 from drake_plant.control_design import design_all
 from drake_plant.drives import ArmDrivesAndController, DriveSettings
-from drake_plant.ground_truth import ContactForceMonitor, contact_events, score_detections
+from drake_plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.internal_model import InternalModel
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from drake_plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 
-SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "collision",
-                  "collision_any", "joint_state", "adapt_state", "input_fault")
+SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
+                  "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
 DRIVE_SIGNALS = ("measured_current", "model_current", "command_current", "motor_current",
                  "reference_position", "path_rate", "adapt_request")
 
@@ -358,9 +358,15 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
     run = tb.scenario.run
     events = contact_events(time, force, names, run["contact_threshold_n"], run["contact_gap_s"])
     collision = signals.get("collision", np.zeros((len(time), n)))
-    scoring = score_detections(time, collision, events, run["detection_window_s"])
-    return RunResult(signals=signals, events=events, collisions=scoring.collisions,
-                     false_alarms=scoring.false_alarms, obstacle_names=names, wall_time_s=wall_s)
+    from vcs_fmu.results import score_detections
+
+    collisions, false_alarms = score_detections(
+        time, collision > 0.5,
+        [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
+              peak_contact_force=ev.peak_contact_force) for ev in events],
+        window_s=run["detection_window_s"])
+    return RunResult(signals=signals, events=events, collisions=collisions,
+                     false_alarms=false_alarms, obstacle_names=names, wall_time_s=wall_s)
 
 
 def adaptation_summary(tb: Testbed, res: RunResult) -> dict:

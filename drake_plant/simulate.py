@@ -1,0 +1,322 @@
+"""``vcs simulate``: run a scenario on the Drake testbed with the sensor in the loop.
+
+:func:`simulate_scenario` is the one call behind the command: it loads and
+validates the scenario, builds the testbed with the chosen sensor, runs it,
+scores the sensor against Drake's contact results and writes, into the
+output folder:
+
+- ``result.json`` (DESIGN.md: scenario, sensor, dt, duration, collisions,
+  false_alarms, adaptation; plus a ``testbed`` record: arm, controller design,
+  reaction, simulation speed);
+- ``trace.csv``: time and, per joint, every current (measured, model,
+  command, motor), position and reference, every sensor signal, and the
+  contact force per obstacle (readable by ``vcs replay``);
+- ``joint<i>.png``: |R| against the applied threshold with the joint states
+  as background bands, detections marked; ``contact_force.png``: contact
+  force per obstacle with onsets and detections;
+- with ``html=True``, ``replay.html``: a self-contained Meshcat replay page.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as wall
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drake_plant.scenario import Scenario, load_scenario
+from drake_plant.testbed import (
+    RunResult,
+    Testbed,
+    adaptation_summary,
+    build_testbed,
+    cycle_reference,
+    load_arm,
+    run_testbed,
+    sensor_params,
+)
+
+
+def make_sensor_system(kind: str, params):
+    """The sensor as a Drake System: ``"python"`` (reference) or ``"fmu"``."""
+    if kind == "python":
+        from vcs_fmu.drake import VirtualCollisionSensorSystem
+
+        return VirtualCollisionSensorSystem(params)
+    if kind == "fmu":
+        try:
+            from fmu_build.drake_system import FmuSensorSystem  # written with the FMU
+        except ImportError:
+            raise ValueError("--sensor fmu: the FMU sensor system (fmu_build.drake_system."
+                             "FmuSensorSystem) is not available in this checkout") from None
+        return FmuSensorSystem(params)
+    if kind == "none":
+        return None
+    raise ValueError(f"--sensor: unknown sensor {kind!r} (python, fmu)")
+
+
+class Progress:
+    """A one-line progress display on stderr for runs longer than a few seconds."""
+
+    def __init__(self, enabled: bool, min_wall_s: float = 2.0):
+        self.enabled = enabled
+        self.t0 = wall.perf_counter()
+        self.min_wall_s = min_wall_s
+        self.shown = False
+        self.last = 0.0
+
+    def __call__(self, t_sim: float, duration: float) -> None:
+        if not self.enabled:
+            return
+        now = wall.perf_counter()
+        el = now - self.t0
+        if el < self.min_wall_s or (now - self.last < 0.5 and t_sim < duration):
+            return
+        self.last = now
+        self.shown = True
+        rate = t_sim / el if el > 0 else 0.0
+        eta = (duration - t_sim) / rate if rate > 0 else math.inf
+        print(f"\r  simulated {t_sim:7.2f} / {duration:.2f} s  ({rate:4.1f} x real time, "
+              f"{eta:5.0f} s left)", end="", file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self.shown:
+            print(file=sys.stderr)
+
+
+def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
+                      out_dir: str | Path | None = None, html: bool = False,
+                      quiet: bool = True, plots: bool = True, write_trace: bool = True,
+                      overrides: dict[str, dict[str, Any]] | None = None):
+    """Run one scenario and write its outputs.
+
+    Parameters
+    ----------
+    scenario : path or Scenario
+        The scenario file (or an already loaded one).
+    sensor : {"python", "fmu", "none"}
+        Which sensor implementation runs in the loop.
+    out_dir : path, optional
+        Output folder (default ``out/<scenario name>``); None with
+        ``write_trace=False`` and ``plots=False`` writes nothing.
+    html : bool
+        Also write ``replay.html`` (Meshcat).
+    quiet : bool
+        No progress display.
+    plots, write_trace : bool
+        Write the PNGs / ``trace.csv``.
+    overrides : dict, optional
+        ``{section: {key: value}}`` applied after loading (tests use it to
+        shorten runs), e.g. ``{"run": {"cycles": 1.0}}``.
+
+    Returns
+    -------
+    result : dict
+        The content of ``result.json``.
+    run : RunResult
+    testbed : Testbed
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    for section, values in (overrides or {}).items():
+        getattr(sc, section).update(values)
+    dt = sc.run["time_step_s"]
+    arm = load_arm(sc)
+    ref = cycle_reference(sc, arm, dt)
+    n = arm.plant.num_velocities()
+    params = sensor_params(sc, n, dt, ref.period_s)
+    sensor_system = make_sensor_system(sensor, params)
+    meshcat = None
+    if html:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    tb = build_testbed(sc, sensor_system, meshcat=meshcat, arm=arm)
+    progress = Progress(not quiet)
+    res = run_testbed(tb, progress=progress)
+    progress.done()
+    result = make_result(tb, res, sensor, params)
+    if out_dir is None and (plots or write_trace or html):
+        out_dir = Path("out") / sc.name
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        from vcs_fmu.results import write_result
+
+        write_result(out / "result.json", result)
+        if write_trace:
+            write_trace_csv(out / "trace.csv", tb, res)
+        if plots:
+            write_plots(out, tb, res, result)
+        if html and meshcat is not None:
+            (out / "replay.html").write_text(meshcat.StaticHtml())
+    return result, res, tb
+
+
+def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
+    """The ``result.json`` dict of a run (DESIGN.md, plus a ``testbed`` record)."""
+    sig = res.signals
+    peak = {name: float(np.max(sig["contact_force"][:, i])) if len(sig["time"]) else 0.0
+            for i, name in enumerate(res.obstacle_names)}
+    first_det = None
+    if "collision_any" in sig:
+        on = np.flatnonzero(sig["collision_any"] > 0.5)
+        first_det = float(sig["time"][on[0]]) if on.size else None
+    return {
+        "scenario": tb.scenario.name,
+        "scenario_file": str(tb.scenario.path),
+        "sensor": sensor,
+        "dt": tb.dt,
+        "duration": tb.duration_s,
+        "collisions": res.collisions,
+        "false_alarms": res.false_alarms,
+        "adaptation": adaptation_summary(tb, res),
+        "testbed": {
+            "arm_file": str(tb.scenario.arm_path),
+            "joints": tb.joint_names,
+            "cycle_period_s": tb.reference.period_s,
+            "cycles": tb.duration_s / tb.reference.period_s,
+            "reaction": tb.scenario.reaction["mode"],
+            "first_collision_any_time": first_det,
+            "peak_contact_force_by_obstacle": peak,
+            "obstacle_placement_time": {p.spec.name: p.place_time_s for p in tb.placed},
+            "payload_true_kg": tb.model.payload_true_kg,
+            "payload_declared_kg": tb.model.payload_declared_kg,
+            "controller": [
+                {"joint": i + 1, "kp_a_rad": d.kp_a_rad, "ki_a_rad_s": d.ki_a_rad_s,
+                 "kd_a_s_rad": d.kd_a_s_rad, "inertia_kg_m2": d.inertia_kg_m2,
+                 "crossover_hz": d.crossover_hz, "phase_margin_deg": d.phase_margin_deg,
+                 "gain_margin_db": d.gain_margin_db, "closed_loop_bandwidth_hz": d.bandwidth_hz}
+                for i, d in enumerate(tb.designs)],
+            "max_abs_residue_a": (np.max(np.abs(sig["measured_current"] - sig["model_current"]),
+                                         axis=0).tolist() if len(sig["time"]) else []),
+            "wall_time_s": res.wall_time_s,
+            "sim_seconds_per_wall_second": (tb.duration_s / res.wall_time_s
+                                            if res.wall_time_s > 0 else None),
+            "sensor_params": params.to_dict() if params is not None else None,
+        },
+    }
+
+
+def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
+    """Column names and data of ``trace.csv`` (time first)."""
+    sig = res.signals
+    n = tb.n_joints
+    names = ["time"]
+    cols = [sig["time"][:, None]]
+    per_joint = ("measured_current", "model_current", "command_current", "motor_current",
+                 "position", "reference_position", "residue", "threshold", "model_error",
+                 "coll_bias", "collision", "joint_state", "input_fault")
+    for key in per_joint:
+        if key in sig:
+            names += [f"{key}_{i + 1}" for i in range(n)]
+            cols.append(sig[key][:, :n])
+    for key in ("collision_any", "adapt_request", "adapt_state", "path_rate"):
+        if key in sig:
+            names.append(key)
+            cols.append(sig[key][:, None])
+    for i, name in enumerate(res.obstacle_names):
+        names.append(f"contact_force_{name}")
+        cols.append(sig["contact_force"][:, i:i + 1])
+    if res.obstacle_names:
+        names.append("contact")
+        thr = tb.scenario.run["contact_threshold_n"]
+        cols.append((sig["contact_force"].max(axis=1, keepdims=True) > thr).astype(float))
+    return names, np.hstack(cols)
+
+
+def write_trace_csv(path: Path, tb: Testbed, res: RunResult) -> None:
+    """Write every logged signal to a CSV file."""
+    names, data = trace_columns(tb, res)
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.7g")
+
+
+def write_plots(out: Path, tb: Testbed, res: RunResult, result: dict) -> list[Path]:
+    """Per-joint sensor plots and the contact-force plot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sig = res.signals
+    markers = []
+    for c in result["collisions"]:
+        markers.append((c["onset_time"], f"contact {c['obstacle']}", "tab:red"))
+        if c["detected"]:
+            markers.append((c["detection_time"], "detected", "m"))
+    for fa in result["false_alarms"][:20]:
+        markers.append((fa["time"], "false alarm", "tab:orange"))
+    st = result["adaptation"].get("set_time")
+    if st is not None:
+        markers.append((st, "Set", "tab:green"))
+    paths = []
+    if "residue" in sig:
+        from vcs_fmu.plots import plot_sensor_joints
+
+        trace = {k: sig[k] for k in ("time", "residue", "threshold", "collision", "joint_state")}
+        if "threshold_ident" in sig:
+            trace["threshold_ident"] = sig["threshold_ident"]
+        paths += plot_sensor_joints(trace, out, prefix="joint", markers=markers,
+                                    title=tb.scenario.name)
+    fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, layout="constrained")
+    t = sig["time"]
+    ax = axes[0]
+    for i, name in enumerate(res.obstacle_names):
+        ax.plot(t, sig["contact_force"][:, i], lw=1.0, label=f"contact force {name}")
+    for tm, label, colour in markers:
+        ax.axvline(tm, color=colour, ls=":", lw=1.0)
+        ax.text(tm, 1.0, label, transform=ax.get_xaxis_transform(), fontsize=7, color=colour,
+                rotation=90, va="top")
+    ax.set_ylabel("force (N)")
+    ax.grid(True, lw=0.3)
+    if res.obstacle_names:
+        ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(f"{tb.scenario.name}: ground truth (Drake contact results)")
+    ax = axes[1]
+    for i in range(tb.n_joints):
+        ax.plot(t, sig["measured_current"][:, i] - sig["model_current"][:, i], lw=0.6,
+                label=f"I - I_DM axis {i + 1}")
+    if "collision_any" in sig:
+        ax2 = ax.twinx()
+        ax2.fill_between(t, 0, sig["collision_any"], color="m", alpha=0.15, step="post")
+        ax2.set_ylim(0, 1.05)
+        ax2.set_yticks([])
+    ax.set_ylabel("unfiltered residue (A)")
+    ax.set_xlabel("time (s)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, ncol=3, loc="upper left")
+    p = out / "contact_force.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    return paths
+
+
+def summary(result: dict) -> list[str]:
+    """Human summary lines (the sensor's, then the testbed's)."""
+    from vcs_fmu.results import summary_lines
+
+    lines = summary_lines(result)
+    tbr = result["testbed"]
+    peaks = ", ".join(f"{k} {v:.0f} N" for k, v in tbr["peak_contact_force_by_obstacle"].items())
+    lines.append(f"  reaction: {tbr['reaction']}; peak contact force: {peaks or 'no obstacles'}")
+    if tbr["sim_seconds_per_wall_second"]:
+        lines.append(f"  {tbr['cycles']:.1f} cycles of {tbr['cycle_period_s']:.2f} s; "
+                     f"{tbr['sim_seconds_per_wall_second']:.1f} simulated s per wall s")
+    return lines
+
+
+def cli_simulate(args) -> int:
+    """Entry of ``vcs simulate`` (see :mod:`vcs_fmu.cli`); returns the exit code."""
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("out") / sc.name
+    result, _res, _tb = simulate_scenario(sc, sensor=args.sensor, out_dir=out,
+                                          html=getattr(args, "html", False),
+                                          quiet=getattr(args, "quiet", False))
+    for line in summary(result):
+        print(line)
+    print(f"  outputs in {out}/ (result.json, trace.csv, *.png"
+          f"{', replay.html' if getattr(args, 'html', False) else ''})")
+    return 0
