@@ -182,12 +182,13 @@ class ArmKinematics:
             err = float(np.linalg.norm(e))
             if err < tol:
                 return q, True
-            JJt = J @ J.T + lam2 * np.eye(J.shape[0])
-            dq = J.T @ np.linalg.solve(JJt, e)
             if not self.full_pose or self.n > 6:
-                # Posture term in the null space keeps a redundant arm repeatable.
-                N = np.eye(self.n) - J.T @ np.linalg.solve(JJt, J)
-                dq += 0.1 * N @ (q_posture - q)
+                # Redundant: minimum-norm step plus a posture term in the exact null
+                # space, so a redundant arm repeats the same joint path every cycle.
+                Jp = np.linalg.pinv(J, rcond=1e-6)
+                dq = Jp @ e + 0.1 * (np.eye(self.n) - Jp @ J) @ (q_posture - q)
+            else:
+                dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(J.shape[0]), e)
             q = q + dq
         return q, False
 
