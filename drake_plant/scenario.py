@@ -474,6 +474,7 @@ def load_scenario(path: str | Path) -> Scenario:
                                 f"(arm joints, [run] time_step_s); remove it")
 
     meta = sec["scenario"]
+    resolve_arm_file(sec["arm"]["file"], path)
     return Scenario(
         path=path, name=meta["name"] or path.stem, description=meta["description"],
         arm=sec["arm"], drives=sec["drives"], model_error=sec["model_error"],
