@@ -111,7 +111,7 @@ static int fail(VcsParamError *e, const char *field, int joint, const char *what
 }
 
 /* isfinite() for every real parameter: SensorParams rejects NaN and Inf. */
-static int finite(double x) { return isfinite(x) ? 1 : 0; }
+static int is_finite_real(double x) { return isfinite(x) ? 1 : 0; }
 
 /* Learning time in samples, int(round(duration / dt)) with round half to
  * even as Python's round (nearbyint in the default rounding mode). */
@@ -136,11 +136,11 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         if (info->per_joint) {
             for (j = 0; j < n; j++) {
                 double v = *(const double *)((const char *)&jp[j] + info->offset);
-                if (!finite(v)) return fail(e, info->name, j + 1, "must be finite");
+                if (!is_finite_real(v)) return fail(e, info->name, j + 1, "must be finite");
             }
         } else {
             double v = *(const double *)((const char *)p + info->offset);
-            if (!finite(v)) return fail(e, info->name, 0, "must be finite");
+            if (!is_finite_real(v)) return fail(e, info->name, 0, "must be finite");
         }
     }
     /* SensorParams._validate, rule after rule, in its order */
@@ -566,6 +566,7 @@ void vcs_sensor_reset(VcsSensor *s) {
         j->o_cb = cb0;
         /* outputs before the first sample: as the FMU start values */
         j->out.coll_bias = cb0;
+        j->out.threshold = s->params.alpha * cb0;
         j->out.joint_state = VCS_STEADY;
         /* the buffers are written before they are read: no need to clear */
     }

@@ -1,0 +1,244 @@
+"""Build the sensor FMU: generate, compile, pack, validate.
+
+:func:`build_fmu` does the whole job in one call::
+
+    from fmu_build.build import build_fmu
+    build_fmu("VirtualCollisionSensor.fmu", n_joints=6, fmi_version="3")
+
+1. the variables are derived from :class:`vcs_fmu.SensorParams`
+   (:mod:`fmu_build.variables`);
+2. ``modelDescription.xml``, ``sources/vcs_variables.h`` and (FMI 3)
+   ``sources/buildDescription.xml`` are written from them;
+3. the C sources (the core from ``vcs_fmu/csrc``, the model and FMI wrappers
+   from ``fmu_build/csrc``) are compiled with the machine's C compiler against
+   the FMI headers that ship with fmpy, into ``binaries/<platform>/``;
+4. binary and sources are packed into the ``.fmu`` (so ``fmpy compile`` can
+   rebuild it), and ``fmpy.validation.validate_fmu`` checks the result.
+"""
+
+from __future__ import annotations
+
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from fmu_build import model_description as md
+from fmu_build.variables import build_variables, check_units_cover_params
+from vcs_fmu.params import SensorParams
+
+HERE = Path(__file__).resolve().parent
+CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
+MODEL_SRC = HERE / "csrc"
+#: Capacity of the unsteady-state buffers of a built FMU (largest us_buffer_len).
+DEFAULT_BUFFER_CAPACITY = 20_000
+#: Compiler flags: C99, and the arithmetic of the Python reference (no FMA
+#: contraction, no fast-math).
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared",
+          "-fvisibility=hidden", "-Wall", "-Wextra")
+
+
+class BuildError(RuntimeError):
+    """The compiler failed or the built FMU did not validate."""
+
+
+def fmi_headers_dir() -> Path:
+    """The FMI 2 and FMI 3 headers shipped with fmpy."""
+    import fmpy
+
+    path = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (path / "fmi2Functions.h").exists() or not (path / "fmi3Functions.h").exists():
+        raise BuildError(f"the FMI headers are missing from fmpy ({path})")
+    return path
+
+
+def find_c_compiler() -> str | None:
+    """``$CC`` or the first of cc, gcc, clang on PATH (None if there is none)."""
+    from vcs_fmu.ccore import find_c_compiler as find
+
+    return find()
+
+
+def platform_dir(fmi_version: str) -> str:
+    """Folder under ``binaries/``: FMI 2 ``linux64``, FMI 3 ``x86_64-linux`` (and so on)."""
+    import fmpy
+
+    return fmpy.platform if fmi_version == "2" else fmpy.platform_tuple
+
+
+def shared_library_suffix() -> str:
+    return {"Windows": ".dll", "Darwin": ".dylib"}.get(platform.system(), ".so")
+
+
+def stage_sources(stage: Path, n_joints: int, fmi_version: str,
+                  params: SensorParams | None = None,
+                  buffer_capacity: int = DEFAULT_BUFFER_CAPACITY) -> tuple[str, float]:
+    """Write the unpacked FMU (XML and sources, no binary) into ``stage``.
+
+    Returns the instantiation token and the default step size (dt).
+    """
+    check_units_cover_params()
+    params = params if params is not None else SensorParams(n_joints=n_joints)
+    if params.us_buffer_len > buffer_capacity:
+        raise ValueError(f"us_buffer_len: {params.us_buffer_len} exceeds the buffer capacity "
+                         f"{buffer_capacity} of the FMU")
+    variables = build_variables(n_joints, fmi_version, params)
+    sources = stage / "sources"
+    sources.mkdir(parents=True, exist_ok=True)
+    blob = b""
+    for name in ("vcs_core.c", "vcs_core.h"):
+        shutil.copyfile(CORE_SRC / name, sources / name)
+        blob += (CORE_SRC / name).read_bytes()
+    for name in ("vcs_model.c", "vcs_model.h", "fmi2_functions.c", "fmi3_functions.c"):
+        shutil.copyfile(MODEL_SRC / name, sources / name)
+        blob += (MODEL_SRC / name).read_bytes()
+    blob += str(buffer_capacity).encode()
+    token = md.instantiation_token(fmi_version, variables, blob)
+    (sources / "vcs_variables.h").write_text(
+        md.variables_header(variables, fmi_version, n_joints, token, buffer_capacity))
+    if fmi_version == "2":
+        xml = md.model_description_fmi2(variables, token, params.dt)
+    else:
+        xml = md.model_description_fmi3(variables, token, params.dt)
+        (sources / "buildDescription.xml").write_bytes(md.build_description_fmi3())
+    (stage / "modelDescription.xml").write_bytes(xml)
+    doc = stage / "documentation"
+    doc.mkdir(exist_ok=True)
+    (doc / "index.html").write_text(_documentation(n_joints, fmi_version))
+    return token, params.dt
+
+
+def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
+                   extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile ``stage/sources`` into ``stage/binaries/<platform>/<id><suffix>``."""
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
+                         "(e.g. apt-get install gcc) or set CC")
+    out_dir = stage / "binaries" / platform_dir(fmi_version)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / (md.MODEL_IDENTIFIER + shared_library_suffix())
+    src = stage / "sources"
+    cmd = [*cc.split(), *CFLAGS, *extra_flags, "-I", str(src), "-I", str(fmi_headers_dir()),
+           *[str(src / s) for s in md.C_SOURCES], "-o", str(lib), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"compiling the FMU failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    return lib
+
+
+def pack(stage: Path, out: Path) -> Path:
+    """Zip the staged folder into ``out``."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for path in sorted(stage.rglob("*")):
+            if path.is_file():
+                zf.write(path, path.relative_to(stage).as_posix())
+    tmp.replace(out)
+    return out
+
+
+def validate(path: str | Path) -> list[str]:
+    """Problems ``fmpy.validation.validate_fmu`` finds (empty list: none)."""
+    from fmpy.validation import validate_fmu
+
+    return list(validate_fmu(str(path)))
+
+
+def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
+              fmi_version: str = "2", params: SensorParams | None = None,
+              buffer_capacity: int = DEFAULT_BUFFER_CAPACITY, cc: str | None = None,
+              check: bool = True) -> Path:
+    """Build the co-simulation FMU of the sensor.
+
+    Parameters
+    ----------
+    out : path
+        The ``.fmu`` file to write.
+    n_joints : int
+        Joints the FMU is built for (its arrays and scalar families have n entries).
+    fmi_version : {"2", "3"}
+    params : SensorParams, optional
+        Start values of the parameters (default ``SensorParams(n_joints=n_joints)``).
+    buffer_capacity : int
+        Largest ``us_buffer_len`` the FMU accepts (memory is allocated once, at
+        instantiation: 16 bytes per joint and sample of capacity).
+    cc : str, optional
+        C compiler command (default ``$CC``, cc, gcc or clang).
+    check : bool
+        Run fmpy's validation and raise :class:`BuildError` on any problem.
+
+    Returns
+    -------
+    Path of the written FMU.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, or no C compiler on the machine.
+    BuildError
+        Compilation or validation failed.
+    """
+    fmi_version = str(fmi_version)
+    if fmi_version not in ("2", "3"):
+        raise ValueError(f"fmi_version: must be 2 or 3, got {fmi_version!r}")
+    if isinstance(n_joints, bool) or not isinstance(n_joints, int) or not 1 <= n_joints <= 1000:
+        raise ValueError(f"joints: must be an integer from 1 to 1000, got {n_joints!r}")
+    if params is not None and params.n_joints != n_joints:
+        raise ValueError(f"params: built for {params.n_joints} joints, the FMU for {n_joints}")
+    if not 1 <= buffer_capacity <= 1_000_000:
+        raise ValueError("buffer_capacity: must be 1 to 1e6 samples")
+    out = Path(out)
+    if out.suffix.lower() != ".fmu":
+        raise ValueError(f"out: an FMU file name ends in .fmu, got {str(out)!r}")
+    if (cc or find_c_compiler()) is None:
+        raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
+                         "(e.g. apt-get install gcc) or set CC")
+    with tempfile.TemporaryDirectory(prefix="vcs-fmu-") as tmp:
+        stage = Path(tmp) / "fmu"
+        stage.mkdir()
+        stage_sources(stage, n_joints, fmi_version, params, buffer_capacity)
+        compile_binary(stage, fmi_version, cc)
+        pack(stage, out)
+    if check:
+        problems = validate(out)
+        if problems:
+            raise BuildError(f"{out}: fmpy validation found {len(problems)} problem(s):\n"
+                             + "\n".join(problems))
+    return out
+
+
+def cli_build_fmu(args) -> int:
+    """``vcs build-fmu``: args.joints, args.fmi_version ("2" or "3"), args.out."""
+    n = args.joints
+    version = str(args.fmi_version)
+    out = Path(args.out) if args.out else Path("VirtualCollisionSensor.fmu")
+    try:
+        path = build_fmu(out, n_joints=n, fmi_version=version)
+    except BuildError as exc:
+        print(f"vcs build-fmu: error: {exc}", file=sys.stderr)
+        return 1
+    print(f"{path}: FMI {version}.0 co-simulation FMU, {n} joints, "
+          f"binary for {platform_dir(version)}, sources included; fmpy validation: no problems")
+    return 0
+
+
+def _documentation(n_joints: int, fmi_version: str) -> str:
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>VirtualCollisionSensor</title></head>
+<body>
+<h1>Virtual collision sensor (FMI {fmi_version}.0 co-simulation, {n_joints} joints)</h1>
+<p>{md.DESCRIPTION}</p>
+<p>Inputs per joint: measured_current, model_current (A); adapt_request (its rising edge
+starts Init, Learning, Set and Adapt). Outputs: residue, model_error, coll_bias, threshold,
+threshold_ident (A), collision, joint_state, input_fault per joint; collision_any,
+adapt_state, input_fault_any. Parameters: the fields of vcs_fmu.SensorParams.</p>
+<p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
+dt; the inputs are held over the step and every internal sample is run. The outputs after a
+step are those of its last sample (sample-and-hold, no direct feedthrough).</p>
+</body></html>
+"""

@@ -1,0 +1,620 @@
+/*
+ * The model behind the FMI wrappers (see vcs_model.h).  FMI-free: the
+ * wrappers fmi2_functions.c / fmi3_functions.c translate FMI types.
+ */
+#include "vcs_model.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+#define VCS_MODEL_MAGIC 0x564d4f44u  /* "VMOD" */
+#define VCS_FMUSTATE_MAGIC 0x56535431u /* "VST1" */
+
+static const VcsVariableInfo VARIABLES[VCS_N_VARIABLES] = VCS_VARIABLE_TABLE;
+static const double START_VALUES[VCS_N_START] = VCS_START_TABLE;
+
+/* ------------------------------------------------------------------------ */
+/* Logging                                                                  */
+/* ------------------------------------------------------------------------ */
+
+static int category_enabled(const VcsModel *m, const char *category) {
+    if (strcmp(category, "logEvents") == 0) return m->log_events;
+    if (strcmp(category, "logCalls") == 0) return m->log_calls;
+    return 1; /* logStatusWarning, logStatusError: always */
+}
+
+void vcs_model_log(VcsModel *m, VcsStatus status, const char *category, const char *fmt, ...) {
+    char buf[512];
+    va_list ap;
+    if (m == NULL || m->log == NULL || fmt == NULL) return;
+    if (category == NULL)
+        category = status >= VCS_ERROR ? "logStatusError"
+                   : status == VCS_WARNING ? "logStatusWarning" : "logEvents";
+    if (!category_enabled(m, category)) return;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    m->log(m->log_env, m->instance_name, status, category, buf);
+}
+
+/* Messages of the core: events and input-fault warnings. */
+static void core_log(void *env, VcsLogLevel level, const char *message) {
+    VcsModel *m = (VcsModel *)env;
+    if (level == VCS_LOG_EVENT)
+        vcs_model_log(m, VCS_OK, "logEvents", "%s", message);
+    else if (level == VCS_LOG_WARNING)
+        vcs_model_log(m, VCS_WARNING, "logStatusWarning", "%s", message);
+    else
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "%s", message);
+}
+
+int vcs_model_valid(const VcsModel *m) { return m != NULL && m->magic == VCS_MODEL_MAGIC; }
+
+static const char *mode_name(VcsMode mode) {
+    switch (mode) {
+    case VCS_MODE_INSTANTIATED: return "instantiated";
+    case VCS_MODE_INITIALIZATION: return "initialization mode";
+    case VCS_MODE_STEP: return "step mode";
+    case VCS_MODE_TERMINATED: return "terminated";
+    default: return "error";
+    }
+}
+
+/* Refuse a call outside the modes in mask. */
+static int not_allowed(VcsModel *m, const char *fn, int mask) {
+    if ((int)m->mode & mask) return 0;
+    vcs_model_log(m, VCS_ERROR, "logStatusError", "%s: not allowed in %s", fn,
+                  mode_name(m->mode));
+    return 1;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Variables                                                                */
+/* ------------------------------------------------------------------------ */
+
+typedef struct {
+    const char *name;
+    VcsVarType type;
+    size_t offset; /* in VcsJointOutput */
+} OutputField;
+
+static const OutputField JOINT_OUTPUTS[] = {
+    {"residue", VT_REAL, offsetof(VcsJointOutput, residue)},
+    {"model_error", VT_REAL, offsetof(VcsJointOutput, model_error)},
+    {"coll_bias", VT_REAL, offsetof(VcsJointOutput, coll_bias)},
+    {"threshold", VT_REAL, offsetof(VcsJointOutput, threshold)},
+    {"threshold_ident", VT_REAL, offsetof(VcsJointOutput, threshold_ident)},
+    {"collision", VT_BOOL, offsetof(VcsJointOutput, collision)},
+    {"joint_state", VT_ENUM, offsetof(VcsJointOutput, joint_state)},
+    {"input_fault", VT_BOOL, offsetof(VcsJointOutput, input_fault)},
+};
+
+static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
+    size_t i;
+    VcsSensor *s = m->core;
+    b->count = v->count;
+    b->start = v->start;
+    b->stride = 0;
+    if (v->first < 0 || v->count < 1 || v->first + v->count > VCS_N_JOINTS) return -1;
+    if (strcmp(v->base, "time") == 0) {
+        b->type = VT_REAL; b->kind = VK_TIME; b->base = (char *)&m->time;
+        return 0;
+    }
+    if (strcmp(v->base, "measured_current") == 0 || strcmp(v->base, "model_current") == 0) {
+        double *arr = v->base[1] == 'e' ? m->measured_current : m->model_current;
+        b->type = VT_REAL; b->kind = VK_INPUT;
+        b->base = (char *)&arr[v->first]; b->stride = sizeof(double);
+        return 0;
+    }
+    if (strcmp(v->base, "adapt_request") == 0) {
+        b->type = VT_BOOL; b->kind = VK_INPUT; b->base = (char *)&m->adapt_request;
+        return 0;
+    }
+    for (i = 0; i < sizeof JOINT_OUTPUTS / sizeof JOINT_OUTPUTS[0]; i++) {
+        if (strcmp(v->base, JOINT_OUTPUTS[i].name) == 0) {
+            b->type = JOINT_OUTPUTS[i].type; b->kind = VK_OUTPUT;
+            b->base = (char *)&s->joints[v->first].out + JOINT_OUTPUTS[i].offset;
+            b->stride = sizeof(VcsJoint);
+            return 0;
+        }
+    }
+    if (strcmp(v->base, "collision_any") == 0) {
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->collision_any;
+        return 0;
+    }
+    if (strcmp(v->base, "input_fault_any") == 0) {
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->input_fault_any;
+        return 0;
+    }
+    if (strcmp(v->base, "adapt_state") == 0) {
+        b->type = VT_ENUM; b->kind = VK_OUTPUT; b->base = (char *)&s->adapt_state;
+        return 0;
+    }
+    {
+        int idx = vcs_param_index(v->base);
+        const VcsParamInfo *info = vcs_param_info(idx);
+        if (info == NULL) return -1;
+        b->type = info->type == VCS_PARAM_REAL ? VT_REAL : VT_INT;
+        b->kind = VK_PARAM;
+        b->base = (char *)vcs_sensor_param_address(s, idx, v->first);
+        b->stride = info->per_joint ? sizeof(VcsJointParams) : 0;
+        if (b->base == NULL || (!info->per_joint && v->count != 1)) return -1;
+        return 0;
+    }
+}
+
+static void apply_start_values(VcsModel *m) {
+    int i, k;
+    for (i = 0; i < VCS_N_VARIABLES; i++) {
+        VcsBinding *b = &m->bind[i];
+        if (b->start < 0 || (b->kind != VK_INPUT && b->kind != VK_PARAM)) continue;
+        for (k = 0; k < b->count; k++) {
+            char *p = b->base + (size_t)k * b->stride;
+            double v = START_VALUES[b->start + k];
+            if (b->type == VT_REAL)
+                *(double *)p = v;
+            else
+                *(int32_t *)p = (int32_t)v;
+        }
+    }
+}
+
+static void *model_alloc(VcsModel *m, size_t size) { return m->alloc(m->mem_env, 1, size); }
+
+VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLogFn log,
+                        void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env,
+                        int logging_on) {
+    VcsModel tmp, *m;
+    int i;
+    memset(&tmp, 0, sizeof tmp);
+    tmp.log = log;
+    tmp.log_env = log_env;
+    snprintf(tmp.instance_name, sizeof tmp.instance_name, "%s",
+             instance_name != NULL ? instance_name : "?");
+    if (instance_name == NULL || instance_name[0] == '\0') {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: missing instance name");
+        return NULL;
+    }
+    if (token == NULL || strcmp(token, VCS_INSTANTIATION_TOKEN) != 0) {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError",
+                      "instantiate: token %s does not match this binary (%s): the model"
+                      " description and the binary come from different builds",
+                      token != NULL ? token : "(null)", VCS_INSTANTIATION_TOKEN);
+        return NULL;
+    }
+    if (alloc == NULL || free_fn == NULL) {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: no memory functions");
+        return NULL;
+    }
+    m = (VcsModel *)alloc(mem_env, 1, sizeof(VcsModel));
+    if (m == NULL) {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: out of memory");
+        return NULL;
+    }
+    memcpy(m, &tmp, sizeof tmp);
+    m->alloc = alloc;
+    m->free = free_fn;
+    m->mem_env = mem_env;
+    m->log_events = logging_on ? 1 : 0;
+    m->log_calls = 0;
+    m->core = vcs_sensor_new(VCS_N_JOINTS, VCS_US_BUFFER_CAPACITY, alloc, free_fn, mem_env);
+    if (m->core == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "instantiate: out of memory");
+        free_fn(mem_env, m);
+        return NULL;
+    }
+    vcs_sensor_set_logger(m->core, core_log, m);
+    for (i = 0; i < VCS_N_VARIABLES; i++) {
+        if (VARIABLES[i].vr != (uint32_t)i || bind_variable(m, &VARIABLES[i], &m->bind[i]) != 0) {
+            vcs_model_log(m, VCS_ERROR, "logStatusError",
+                          "instantiate: variable table entry %d (%s) does not fit the model", i,
+                          VARIABLES[i].base);
+            vcs_sensor_free(m->core);
+            free_fn(mem_env, m);
+            return NULL;
+        }
+    }
+    apply_start_values(m);
+    vcs_sensor_reset(m->core);
+    m->mode = VCS_MODE_INSTANTIATED;
+    m->magic = VCS_MODEL_MAGIC;
+    return m;
+}
+
+void vcs_model_free(VcsModel *m) {
+    if (!vcs_model_valid(m)) return;
+    m->magic = 0;
+    vcs_sensor_free(m->core);
+    m->free(m->mem_env, m);
+}
+
+VcsStatus vcs_model_set_debug_logging(VcsModel *m, int on, size_t n, const char *const cats[]) {
+    size_t i;
+    if (!on) {
+        m->log_events = 0;
+        m->log_calls = 0;
+        return VCS_OK;
+    }
+    if (n == 0) {
+        m->log_events = 1;
+        m->log_calls = 1;
+        return VCS_OK;
+    }
+    if (cats == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "setDebugLogging: categories is NULL");
+        return VCS_ERROR;
+    }
+    for (i = 0; i < n; i++) {
+        const char *c = cats[i];
+        if (c == NULL) {
+            vcs_model_log(m, VCS_ERROR, "logStatusError", "setDebugLogging: category is NULL");
+            return VCS_ERROR;
+        }
+        if (strcmp(c, "logEvents") == 0) m->log_events = 1;
+        else if (strcmp(c, "logCalls") == 0) m->log_calls = 1;
+        else if (strcmp(c, "logStatusWarning") != 0 && strcmp(c, "logStatusError") != 0) {
+            vcs_model_log(m, VCS_ERROR, "logStatusError",
+                          "setDebugLogging: unknown log category \"%s\" (known: logEvents,"
+                          " logStatusWarning, logStatusError, logCalls)", c);
+            return VCS_ERROR;
+        }
+    }
+    return VCS_OK;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Modes                                                                    */
+/* ------------------------------------------------------------------------ */
+
+VcsStatus vcs_model_enter_initialization(VcsModel *m, double start_time) {
+    if (not_allowed(m, "enterInitializationMode", VCS_MODE_INSTANTIATED)) return VCS_ERROR;
+    if (!isfinite(start_time)) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "enterInitializationMode: start time is not finite");
+        return VCS_ERROR;
+    }
+    m->start_time = start_time;
+    m->time = start_time;
+    m->mode = VCS_MODE_INITIALIZATION;
+    vcs_model_log(m, VCS_OK, "logCalls", "enterInitializationMode(startTime=%g)", start_time);
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_exit_initialization(VcsModel *m) {
+    VcsParamError e;
+    if (not_allowed(m, "exitInitializationMode", VCS_MODE_INITIALIZATION)) return VCS_ERROR;
+    if (m->core->params.n_joints != VCS_N_JOINTS) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "invalid parameter n_joints = %d: this FMU was built for %d joints"
+                      " (vcs build-fmu --joints %d)", (int)m->core->params.n_joints,
+                      VCS_N_JOINTS, (int)m->core->params.n_joints);
+        m->mode = VCS_MODE_ERROR;
+        return VCS_ERROR;
+    }
+    if (vcs_sensor_configure(m->core, &e) != 0) {
+        if (e.joint > 0)
+            vcs_model_log(m, VCS_ERROR, "logStatusError", "invalid parameter %s[%d]: %s",
+                          e.field, e.joint, e.what);
+        else
+            vcs_model_log(m, VCS_ERROR, "logStatusError", "invalid parameter %s: %s", e.field,
+                          e.what);
+        m->mode = VCS_MODE_ERROR;
+        return VCS_ERROR;
+    }
+    m->step_k0 = vcs_sensor_sample_count(m->core);
+    m->mode = VCS_MODE_STEP;
+    vcs_model_log(m, VCS_OK, "logCalls", "exitInitializationMode: %d joints, dt = %g s",
+                  VCS_N_JOINTS, m->core->params.dt);
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
+    double dt, ratio, n;
+    int64_t samples;
+    if (not_allowed(m, "doStep", VCS_MODE_STEP)) return VCS_ERROR;
+    dt = m->core->params.dt;
+    if (!(isfinite(t) && isfinite(h) && h > 0)) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "doStep: communication step size %g s must be positive and finite", h);
+        return VCS_ERROR;
+    }
+    ratio = h / dt;
+    n = nearbyint(ratio);
+    if (!(n >= 1 && n < 4.0e18) || fabs(h - n * dt) > 1e-6 * dt) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "doStep: communication step size %.17g s is not a whole multiple of the"
+                      " sample period dt = %.17g s (h/dt = %.9g); use a step of k*dt", h, dt,
+                      ratio);
+        return VCS_ERROR;
+    }
+    samples = (int64_t)n;
+    vcs_sensor_run(m->core, samples, m->measured_current, m->model_current,
+                   m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0", 1, NULL);
+    m->time = t + h;
+    return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;
+}
+
+VcsStatus vcs_model_terminate(VcsModel *m) {
+    if (not_allowed(m, "terminate", VCS_MODE_INITIALIZATION | VCS_MODE_STEP))
+        return VCS_ERROR;
+    m->mode = VCS_MODE_TERMINATED;
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_reset(VcsModel *m) {
+    vcs_params_default(&m->core->params, m->core->jparams, VCS_N_JOINTS);
+    apply_start_values(m);
+    m->core->configured = 0;
+    vcs_sensor_reset(m->core);
+    m->time = 0.0;
+    m->start_time = 0.0;
+    m->step_k0 = 0;
+    m->mode = VCS_MODE_INSTANTIATED;
+    return VCS_OK;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Get and set                                                              */
+/* ------------------------------------------------------------------------ */
+
+static int kind_fits(VcsValueKind kind, VcsVarType type) {
+    switch (kind) {
+    case VCS_VALUE_FLOAT64: return type == VT_REAL;
+#if FMI_VERSION == 2
+    case VCS_VALUE_INT32: return type == VT_INT || type == VT_ENUM;
+#else
+    case VCS_VALUE_INT32: return type == VT_INT;
+#endif
+    case VCS_VALUE_INT64: return type == VT_ENUM;
+    case VCS_VALUE_BOOL_INT:
+    case VCS_VALUE_BOOL_U8: return type == VT_BOOL;
+    }
+    return 0;
+}
+
+static const char *KIND_NAMES[] = {"Float64/Real", "Int32/Integer", "Int64/Enumeration",
+                                   "Boolean", "Boolean"};
+
+/* Check the value references and the number of values before touching any. */
+static int check_refs(VcsModel *m, const char *fn, VcsValueKind kind, const uint32_t vr[],
+                      size_t n_vr, const void *values, size_t n_values, int setting) {
+    size_t i, total = 0;
+    if (n_vr == 0) return 0;
+    if (vr == NULL || values == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "%s: null pointer for %s", fn,
+                      vr == NULL ? "the value references" : "the values");
+        return -1;
+    }
+    for (i = 0; i < n_vr; i++) {
+        const VcsBinding *b;
+        if (vr[i] >= (uint32_t)VCS_N_VARIABLES) {
+            vcs_model_log(m, VCS_ERROR, "logStatusError", "%s: unknown value reference %u", fn,
+                          (unsigned)vr[i]);
+            return -1;
+        }
+        b = &m->bind[vr[i]];
+        if (!kind_fits(kind, b->type)) {
+            vcs_model_log(m, VCS_ERROR, "logStatusError",
+                          "%s: variable %s (value reference %u) is not of type %s", fn,
+                          VARIABLES[vr[i]].base, (unsigned)vr[i], KIND_NAMES[kind]);
+            return -1;
+        }
+        if (setting) {
+            if (b->kind == VK_OUTPUT || b->kind == VK_TIME) {
+                vcs_model_log(m, VCS_ERROR, "logStatusError",
+                              "%s: variable %s (value reference %u) is an %s and cannot be set",
+                              fn, VARIABLES[vr[i]].base, (unsigned)vr[i],
+                              b->kind == VK_OUTPUT ? "output" : "independent variable");
+                return -1;
+            }
+            if (b->kind == VK_PARAM &&
+                !(m->mode & (VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION))) {
+                vcs_model_log(m, VCS_ERROR, "logStatusError",
+                              "%s: parameter %s has variability fixed: set it before the end of"
+                              " initialization", fn, VARIABLES[vr[i]].base);
+                return -1;
+            }
+        }
+        total += (size_t)b->count;
+    }
+    if (total != n_values) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "%s: %u values given, the variables have %u", fn, (unsigned)n_values,
+                      (unsigned)total);
+        return -1;
+    }
+    return 0;
+}
+
+VcsStatus vcs_model_get(VcsModel *m, VcsValueKind kind, const uint32_t vr[], size_t n_vr,
+                        void *values, size_t n_values) {
+    size_t i, at = 0;
+    int k;
+    if (not_allowed(m, "get", VCS_MODE_INITIALIZATION | VCS_MODE_STEP | VCS_MODE_TERMINATED |
+                                   VCS_MODE_ERROR))
+        return VCS_ERROR;
+    if (check_refs(m, "get", kind, vr, n_vr, values, n_values, 0) != 0) return VCS_ERROR;
+    if (m->mode == VCS_MODE_INITIALIZATION) vcs_sensor_reset(m->core); /* outputs from params */
+    for (i = 0; i < n_vr; i++) {
+        const VcsBinding *b = &m->bind[vr[i]];
+        for (k = 0; k < b->count; k++, at++) {
+            const char *p = b->base + (size_t)k * b->stride;
+            switch (kind) {
+            case VCS_VALUE_FLOAT64: ((double *)values)[at] = *(const double *)p; break;
+            case VCS_VALUE_INT32: ((int32_t *)values)[at] = *(const int32_t *)p; break;
+            case VCS_VALUE_INT64: ((int64_t *)values)[at] = *(const int32_t *)p; break;
+            case VCS_VALUE_BOOL_INT: ((int *)values)[at] = *(const int32_t *)p != 0; break;
+            case VCS_VALUE_BOOL_U8: ((uint8_t *)values)[at] = *(const int32_t *)p != 0; break;
+            }
+        }
+    }
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_set(VcsModel *m, VcsValueKind kind, const uint32_t vr[], size_t n_vr,
+                        const void *values, size_t n_values) {
+    size_t i, at = 0;
+    int k;
+    if (not_allowed(m, "set", VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION | VCS_MODE_STEP))
+        return VCS_ERROR;
+    if (check_refs(m, "set", kind, vr, n_vr, values, n_values, 1) != 0) return VCS_ERROR;
+    for (i = 0; i < n_vr; i++) {
+        const VcsBinding *b = &m->bind[vr[i]];
+        for (k = 0; k < b->count; k++, at++) {
+            char *p = b->base + (size_t)k * b->stride;
+            switch (kind) {
+            case VCS_VALUE_FLOAT64: *(double *)p = ((const double *)values)[at]; break;
+            case VCS_VALUE_INT32: *(int32_t *)p = ((const int32_t *)values)[at]; break;
+            case VCS_VALUE_INT64: {
+                int64_t v = ((const int64_t *)values)[at];
+                *(int32_t *)p = (v > INT32_MAX || v < INT32_MIN) ? -1 : (int32_t)v;
+                break;
+            }
+            case VCS_VALUE_BOOL_INT: *(int32_t *)p = ((const int *)values)[at] != 0; break;
+            case VCS_VALUE_BOOL_U8: *(int32_t *)p = ((const uint8_t *)values)[at] != 0; break;
+            }
+        }
+    }
+    return VCS_OK;
+}
+
+/* ------------------------------------------------------------------------ */
+/* FMU state                                                                */
+/* ------------------------------------------------------------------------ */
+
+typedef struct {
+    uint32_t magic;
+    uint32_t n_joints;
+    uint64_t size;       /* bytes of the whole state, header included */
+    double start_time, time;
+    int64_t step_k0;
+    double measured_current[VCS_N_JOINTS];
+    double model_current[VCS_N_JOINTS];
+    int32_t adapt_request;
+    int32_t pad;
+} ModelStateHeader;
+
+#define STATE_MODES (VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION | VCS_MODE_STEP | \
+                     VCS_MODE_TERMINATED)
+
+VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
+    size_t core_size, size;
+    ModelStateHeader h;
+    unsigned char *buf;
+    if (not_allowed(m, "getFMUState", STATE_MODES)) return VCS_ERROR;
+    if (state == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "getFMUState: null pointer");
+        return VCS_ERROR;
+    }
+    core_size = vcs_sensor_state_size(m->core);
+    size = sizeof h + core_size;
+    if (*state != NULL) { /* FMI: overwrite a state given back by the master */
+        ModelStateHeader old;
+        memcpy(&old, *state, sizeof old);
+        if (old.magic != VCS_FMUSTATE_MAGIC || old.size != size) {
+            m->free(m->mem_env, *state);
+            *state = NULL;
+        }
+    }
+    buf = (unsigned char *)(*state != NULL ? *state : model_alloc(m, size));
+    if (buf == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "getFMUState: out of memory");
+        return VCS_ERROR;
+    }
+    memset(&h, 0, sizeof h);
+    h.magic = VCS_FMUSTATE_MAGIC;
+    h.n_joints = VCS_N_JOINTS;
+    h.size = size;
+    h.start_time = m->start_time;
+    h.time = m->time;
+    h.step_k0 = m->step_k0;
+    memcpy(h.measured_current, m->measured_current, sizeof h.measured_current);
+    memcpy(h.model_current, m->model_current, sizeof h.model_current);
+    h.adapt_request = m->adapt_request;
+    memcpy(buf, &h, sizeof h);
+    if (vcs_sensor_state_get(m->core, buf + sizeof h, core_size) != core_size) {
+        if (*state == NULL) m->free(m->mem_env, buf);
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "getFMUState: core state failed");
+        return VCS_ERROR;
+    }
+    *state = buf;
+    return VCS_OK;
+}
+
+static int state_header(const void *state, size_t limit, ModelStateHeader *h) {
+    if (state == NULL || limit < sizeof *h) return -1;
+    memcpy(h, state, sizeof *h);
+    if (h->magic != VCS_FMUSTATE_MAGIC || h->n_joints != VCS_N_JOINTS ||
+        h->size < sizeof *h || h->size > limit)
+        return -1;
+    return 0;
+}
+
+VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
+    ModelStateHeader h;
+    const unsigned char *buf = (const unsigned char *)state;
+    if (not_allowed(m, "setFMUState", STATE_MODES)) return VCS_ERROR;
+    if (state_header(state, (size_t)-1, &h) != 0 ||
+        vcs_sensor_state_set(m->core, buf + sizeof h, (size_t)h.size - sizeof h) != 0) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "setFMUState: not a state of this FMU (or of another number of joints)");
+        return VCS_ERROR;
+    }
+    m->start_time = h.start_time;
+    m->time = h.time;
+    m->step_k0 = h.step_k0;
+    memcpy(m->measured_current, h.measured_current, sizeof h.measured_current);
+    memcpy(m->model_current, h.model_current, sizeof h.model_current);
+    m->adapt_request = h.adapt_request;
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_free_state(VcsModel *m, void **state) {
+    if (state == NULL) return VCS_OK;
+    if (*state != NULL) m->free(m->mem_env, *state);
+    *state = NULL;
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_state_size(VcsModel *m, const void *state, size_t *size) {
+    ModelStateHeader h;
+    if (size == NULL || state_header(state, (size_t)-1, &h) != 0) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "serializedFMUStateSize: bad state");
+        return VCS_ERROR;
+    }
+    *size = (size_t)h.size;
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_serialize(VcsModel *m, const void *state, unsigned char *buf, size_t size) {
+    ModelStateHeader h;
+    if (buf == NULL || state_header(state, (size_t)-1, &h) != 0 || size < h.size) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "serializeFMUState: bad state or buffer too small");
+        return VCS_ERROR;
+    }
+    memcpy(buf, state, (size_t)h.size);
+    return VCS_OK;
+}
+
+VcsStatus vcs_model_deserialize(VcsModel *m, const unsigned char *buf, size_t size,
+                                void **state) {
+    ModelStateHeader h;
+    void *copy;
+    if (state == NULL || state_header(buf, size, &h) != 0 || h.size != size) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "deserializeFMUState: not a serialised state of this FMU");
+        return VCS_ERROR;
+    }
+    copy = model_alloc(m, size);
+    if (copy == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "deserializeFMUState: out of memory");
+        return VCS_ERROR;
+    }
+    memcpy(copy, buf, size);
+    if (*state != NULL) m->free(m->mem_env, *state);
+    *state = copy;
+    return VCS_OK;
+}

@@ -1,0 +1,133 @@
+/*
+ * The model behind the FMI wrappers: variables by value reference, the FMU's
+ * modes, the communication step, the FMU state and the log.  Shared by
+ * fmi2_functions.c and fmi3_functions.c (one of the two is compiled, chosen by
+ * FMI_VERSION in the generated vcs_variables.h).  No FMI header is included
+ * here or in vcs_core: the wrappers translate FMI types to these.
+ */
+#ifndef VCS_MODEL_H
+#define VCS_MODEL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "vcs_core.h"
+#include "vcs_variables.h"
+
+#ifndef FMI_VERSION
+#error "FMI_VERSION must be defined (vcs_variables.h, written by fmu_build)"
+#endif
+
+/* Statuses, in the order of fmi2Status / fmi3Status. */
+typedef enum {
+    VCS_OK = 0,
+    VCS_WARNING = 1,
+    VCS_DISCARD = 2,
+    VCS_ERROR = 3,
+    VCS_FATAL = 4
+} VcsStatus;
+
+/* Modes of the FMI state machine (co-simulation). */
+typedef enum {
+    VCS_MODE_INSTANTIATED = 1,
+    VCS_MODE_INITIALIZATION = 2,
+    VCS_MODE_STEP = 4,
+    VCS_MODE_TERMINATED = 8,
+    VCS_MODE_ERROR = 16
+} VcsMode;
+
+/* Value kinds the wrappers pass (the C type of the values array). */
+typedef enum {
+    VCS_VALUE_FLOAT64 = 0, /* double                        */
+    VCS_VALUE_INT32 = 1,   /* int32_t: Integer / Int32      */
+    VCS_VALUE_INT64 = 2,   /* int64_t: FMI 3 Enumeration    */
+    VCS_VALUE_BOOL_INT = 3,/* int: fmi2Boolean              */
+    VCS_VALUE_BOOL_U8 = 4  /* bool / uint8_t: fmi3Boolean   */
+} VcsValueKind;
+
+/* Log sink: status, category (one of the LogCategories) and the message. */
+typedef void (*VcsModelLogFn)(void *env, const char *instance_name, VcsStatus status,
+                              const char *category, const char *message);
+
+/* One row of the generated variable table. */
+typedef struct {
+    uint32_t vr;
+    const char *base;   /* signal or parameter name                  */
+    int32_t first;      /* 0-based first joint                       */
+    int32_t count;      /* elements: 1, or n for FMI 3 arrays        */
+    int32_t start;      /* index into the start values, -1: none     */
+} VcsVariableInfo;
+
+/* Where a variable lives, resolved once at instantiation. */
+typedef enum { VT_REAL, VT_INT, VT_BOOL, VT_ENUM } VcsVarType;
+typedef enum { VK_TIME, VK_INPUT, VK_OUTPUT, VK_PARAM } VcsVarKind;
+
+typedef struct {
+    VcsVarType type;
+    VcsVarKind kind;
+    char *base;         /* address of element 0 of joint `first`     */
+    size_t stride;      /* bytes between joints                      */
+    int32_t count;
+    int32_t start;
+} VcsBinding;
+
+typedef struct {
+    uint32_t magic;
+    char instance_name[128];
+    VcsModelLogFn log;
+    void *log_env;
+    VcsAllocFn alloc;
+    VcsFreeFn free;
+    void *mem_env;
+    int log_events;     /* category logEvents enabled  */
+    int log_calls;      /* category logCalls enabled   */
+    VcsMode mode;
+    double start_time;
+    double time;
+    int64_t step_k0;    /* sample count at exit of initialization */
+    double measured_current[VCS_N_JOINTS];
+    double model_current[VCS_N_JOINTS];
+    int32_t adapt_request;
+    VcsSensor *core;
+    VcsBinding bind[VCS_N_VARIABLES];
+} VcsModel;
+
+/* Instantiate: NULL on failure (then reported through log if possible). */
+VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLogFn log,
+                        void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env,
+                        int logging_on);
+void vcs_model_free(VcsModel *m);
+
+VcsStatus vcs_model_set_debug_logging(VcsModel *m, int logging_on, size_t n_categories,
+                                      const char *const categories[]);
+VcsStatus vcs_model_enter_initialization(VcsModel *m, double start_time);
+VcsStatus vcs_model_exit_initialization(VcsModel *m);
+VcsStatus vcs_model_do_step(VcsModel *m, double t, double h);
+VcsStatus vcs_model_terminate(VcsModel *m);
+VcsStatus vcs_model_reset(VcsModel *m);
+
+VcsStatus vcs_model_get(VcsModel *m, VcsValueKind kind, const uint32_t vr[], size_t n_vr,
+                        void *values, size_t n_values);
+VcsStatus vcs_model_set(VcsModel *m, VcsValueKind kind, const uint32_t vr[], size_t n_vr,
+                        const void *values, size_t n_values);
+
+/* FMU state: an opaque copy made with the instance's allocator. */
+VcsStatus vcs_model_get_state(VcsModel *m, void **state);
+VcsStatus vcs_model_set_state(VcsModel *m, const void *state);
+VcsStatus vcs_model_free_state(VcsModel *m, void **state);
+VcsStatus vcs_model_state_size(VcsModel *m, const void *state, size_t *size);
+VcsStatus vcs_model_serialize(VcsModel *m, const void *state, unsigned char *buf, size_t size);
+VcsStatus vcs_model_deserialize(VcsModel *m, const unsigned char *buf, size_t size,
+                                void **state);
+
+/* Report an error or a message (category chosen from the status). */
+void vcs_model_log(VcsModel *m, VcsStatus status, const char *category, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 4, 5)))
+#endif
+    ;
+
+/* Nonzero if m is a live instance (NULL and foreign pointers give 0). */
+int vcs_model_valid(const VcsModel *m);
+
+#endif /* VCS_MODEL_H */

@@ -1,0 +1,246 @@
+"""Write ``modelDescription.xml``, ``buildDescription.xml`` and ``vcs_variables.h``.
+
+All three come from the same list of :class:`fmu_build.variables.Variable`,
+so the XML and the binary agree on every value reference by construction.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+import xml.etree.ElementTree as ET
+
+from fmu_build.variables import ENUMERATIONS, UNIT_DEFINITIONS, Variable
+
+MODEL_NAME = "VirtualCollisionSensor"
+MODEL_IDENTIFIER = "VirtualCollisionSensor"
+DESCRIPTION = ("Virtual collision sensor for industrial robots (Indri, Trapani, Lazzero, "
+               "Sensors 2017, 17, 1148): detects collisions from the measured motor currents "
+               "and the currents of the controller's internal dynamic model.")
+GENERATION_TOOL = "vcs-fmu fmu_build"
+
+#: Log categories (FMI LogCategories) the C model uses.
+LOG_CATEGORIES = (
+    ("logEvents", "collision onsets and phases of the sensitivity adaptation"),
+    ("logStatusWarning", "warnings, e.g. NaN or infinite input currents (always on)"),
+    ("logStatusError", "errors: invalid parameters, calls out of order (always on)"),
+    ("logCalls", "initialization calls"),
+)
+
+#: C sources of an FMU, in the order they are listed.
+C_SOURCES = ("vcs_core.c", "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c")
+#: Headers that travel with them.
+C_HEADERS = ("vcs_core.h", "vcs_model.h", "vcs_variables.h")
+
+
+def instantiation_token(fmi_version: str, variables: list[Variable], sources: bytes) -> str:
+    """A GUID-shaped token from everything that defines the binary's interface."""
+    h = hashlib.sha256()
+    h.update(fmi_version.encode())
+    for v in variables:
+        h.update(repr(dataclasses_astuple(v)).encode())
+    h.update(sources)
+    d = h.hexdigest()
+    return "{" + f"{d[0:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}" + "}"
+
+
+def dataclasses_astuple(v: Variable) -> tuple:
+    import dataclasses
+
+    return dataclasses.astuple(v)
+
+
+def _fmt(value, typ: str) -> str:
+    if typ == "Boolean":
+        return "true" if value else "false"
+    if typ in ("Integer", "Enumeration"):
+        return str(int(value))
+    return repr(float(value))
+
+
+def _fmi3_type(v: Variable) -> str:
+    return {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
+            "Enumeration": "Enumeration"}[v.type]
+
+
+def _xml_to_string(root: ET.Element) -> bytes:
+    ET.indent(root, space="  ")
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
+def _units(parent: ET.Element, variables: list[Variable]) -> None:
+    used = sorted({v.unit for v in variables if v.unit})
+    if not used:
+        return
+    ud = ET.SubElement(parent, "UnitDefinitions")
+    for name in used:
+        u = ET.SubElement(ud, "Unit", name=name)
+        ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in UNIT_DEFINITIONS[name].items()})
+
+
+def _log_categories(parent: ET.Element) -> None:
+    lc = ET.SubElement(parent, "LogCategories")
+    for name, desc in LOG_CATEGORIES:
+        ET.SubElement(lc, "Category", name=name, description=desc)
+
+
+def _default_experiment(parent: ET.Element, dt: float) -> None:
+    ET.SubElement(parent, "DefaultExperiment", startTime="0.0", stopTime="10.0",
+                  stepSize=repr(float(dt)))
+
+
+def model_description_fmi2(variables: list[Variable], token: str, dt: float) -> bytes:
+    """``modelDescription.xml`` for FMI 2.0 co-simulation."""
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": MODEL_NAME, "guid": token,
+        "description": DESCRIPTION, "generationTool": GENERATION_TOOL,
+        "generationDateAndTime": _now(), "variableNamingConvention": "structured",
+        "numberOfEventIndicators": "0",
+    })
+    cs = ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": MODEL_IDENTIFIER,
+        "canHandleVariableCommunicationStepSize": "true",
+        "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+    })
+    sf = ET.SubElement(cs, "SourceFiles")
+    for name in C_SOURCES:
+        ET.SubElement(sf, "File", name=name)
+    _units(root, variables)
+    td = ET.SubElement(root, "TypeDefinitions")
+    for name, items in ENUMERATIONS.items():
+        st = ET.SubElement(td, "SimpleType", name=name)
+        en = ET.SubElement(st, "Enumeration")
+        for item, value, desc in items:
+            ET.SubElement(en, "Item", name=item, value=str(value), description=desc)
+    _log_categories(root)
+    _default_experiment(root, dt)
+    mv = ET.SubElement(root, "ModelVariables")
+    index = {}
+    for i, v in enumerate(variables, start=1):
+        index[v.vr] = i
+        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial:
+            attrs["initial"] = v.initial
+        sv = ET.SubElement(mv, "ScalarVariable", attrs)
+        tattrs = {}
+        if v.declared_type:
+            tattrs["declaredType"] = v.declared_type
+        if v.unit and v.type == "Real":
+            tattrs["unit"] = v.unit
+        if v.start:
+            tattrs["start"] = _fmt(v.start[0], v.type)
+        ET.SubElement(sv, v.type, tattrs)
+    ms = ET.SubElement(root, "ModelStructure")
+    outputs = [v for v in variables if v.causality == "output"]
+    oe = ET.SubElement(ms, "Outputs")
+    for v in outputs:
+        # sample-and-hold: no output depends directly on an input
+        ET.SubElement(oe, "Unknown", index=str(index[v.vr]), dependencies="")
+    ie = ET.SubElement(ms, "InitialUnknowns")
+    for v in outputs:
+        ET.SubElement(ie, "Unknown", index=str(index[v.vr]))
+    return _xml_to_string(root)
+
+
+def model_description_fmi3(variables: list[Variable], token: str, dt: float) -> bytes:
+    """``modelDescription.xml`` for FMI 3.0 co-simulation."""
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": MODEL_NAME, "instantiationToken": token,
+        "description": DESCRIPTION, "generationTool": GENERATION_TOOL,
+        "generationDateAndTime": _now(), "variableNamingConvention": "structured",
+    })
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": MODEL_IDENTIFIER,
+        "canHandleVariableCommunicationStepSize": "true",
+        "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+        "hasEventMode": "false", "providesIntermediateUpdate": "false",
+    })
+    _units(root, variables)
+    td = ET.SubElement(root, "TypeDefinitions")
+    for name, items in ENUMERATIONS.items():
+        et = ET.SubElement(td, "EnumerationType", name=name)
+        for item, value, desc in items:
+            ET.SubElement(et, "Item", name=item, value=str(value), description=desc)
+    _log_categories(root)
+    _default_experiment(root, dt)
+    mv = ET.SubElement(root, "ModelVariables")
+    for v in variables:
+        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.declared_type:
+            attrs["declaredType"] = v.declared_type
+        if v.initial:
+            attrs["initial"] = v.initial
+        if v.unit and v.type == "Real":
+            attrs["unit"] = v.unit
+        if v.start:
+            attrs["start"] = " ".join(_fmt(s, v.type) for s in v.start)
+        el = ET.SubElement(mv, _fmi3_type(v), attrs)
+        if v.per_joint:
+            ET.SubElement(el, "Dimension", start=str(v.count))
+    ms = ET.SubElement(root, "ModelStructure")
+    outputs = [v for v in variables if v.causality == "output"]
+    for v in outputs:
+        ET.SubElement(ms, "Output", valueReference=str(v.vr), dependencies="")
+    for v in outputs:
+        ET.SubElement(ms, "InitialUnknown", valueReference=str(v.vr))
+    return _xml_to_string(root)
+
+
+def build_description_fmi3() -> bytes:
+    """``sources/buildDescription.xml`` (FMI 3), read by ``fmpy compile``."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=MODEL_IDENTIFIER)
+    sfs = ET.SubElement(bc, "SourceFileSet", language="C99")
+    for name in C_SOURCES:
+        ET.SubElement(sfs, "SourceFile", name=name)
+    return _xml_to_string(root)
+
+
+def variables_header(variables: list[Variable], fmi_version: str, n_joints: int, token: str,
+                     buffer_capacity: int) -> str:
+    """``vcs_variables.h``: the build switch (FMI_VERSION) and the variable table."""
+    starts: list[float] = []
+    rows = []
+    for v in variables:
+        if v.start and v.causality in ("input", "parameter"):
+            first = len(starts)
+            starts.extend(float(s) for s in v.start)
+        else:
+            first = -1
+        rows.append(f"    {{{v.vr}u, \"{v.base}\", {v.first_joint}, {v.count}, {first}}}, "
+                    f"/* {v.name} */")
+    lines = [
+        "/* Generated by fmu_build (vcs build-fmu): do not edit. */",
+        "#ifndef VCS_VARIABLES_H",
+        "#define VCS_VARIABLES_H",
+        "",
+        "/* The build switch: 2 compiles fmi2_functions.c, 3 fmi3_functions.c. */",
+        f"#define FMI_VERSION {int(fmi_version)}",
+        f"#define VCS_N_JOINTS {n_joints}",
+        f'#define VCS_MODEL_IDENTIFIER "{MODEL_IDENTIFIER}"',
+        f'#define VCS_INSTANTIATION_TOKEN "{token}"',
+        "/* capacity of the unsteady-state buffers: the largest us_buffer_len */",
+        f"#define VCS_US_BUFFER_CAPACITY {buffer_capacity}",
+        f"#define VCS_N_VARIABLES {len(variables)}",
+        f"#define VCS_N_START {max(1, len(starts))}",
+        "",
+        "/* value reference, signal or parameter, first joint (0-based), elements,",
+        " * index of the first start value (-1: none) */",
+        "#define VCS_VARIABLE_TABLE { \\",
+        *[r + " \\" for r in rows],
+        "}",
+        "",
+        "#define VCS_START_TABLE { \\",
+        *[f"    {s!r}, \\" for s in (starts or [0.0])],
+        "}",
+        "",
+        "#endif /* VCS_VARIABLES_H */",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
