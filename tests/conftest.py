@@ -61,8 +61,12 @@ def piecewise_ramp(n_samples: int, dt: float, slopes, start_value: float = 0.0) 
     return start_value + np.concatenate(([0.0], np.cumsum(rate[1:]) * dt))
 
 
-def reference_motion_states(params: SensorParams, measured, model, joint: int = 0) -> np.ndarray:
-    """The motion FSM of the specification table, with frozen noise statistics.
+#: State of each row of the transition table (JointState values).
+ROW_STATE = {1: 0, 2: 4, 3: 1, 4: 1, 5: 2, 6: 3}
+
+
+def reference_motion_rows(params: SensorParams, measured, model, joint: int = 0) -> np.ndarray:
+    """The row of the motion-FSM table that decides each sample, frozen statistics.
 
     For tests whose ``noise_tau_s`` is so long that mu stays 0 and sigma stays
     at ``noise_floor``: the limits are then the constants noise_k * floor and
@@ -78,7 +82,7 @@ def reference_motion_states(params: SensorParams, measured, model, joint: int = 
     accel_lim = params.steady_accel_limit[joint]
     trend_i = trend_m = 0
     i_changed_last = False
-    states = np.empty(len(d_i), dtype=int)
+    rows = np.empty(len(d_i), dtype=int)
     for k, (a, b, c) in enumerate(zip(d_i, d_m, dd_m, strict=True)):
         s_i = int(np.sign(a)) if abs(a) > band else 0
         s_m = int(np.sign(b)) if abs(b) > band else 0
@@ -88,15 +92,15 @@ def reference_motion_states(params: SensorParams, measured, model, joint: int = 
             trend_i, i_changed_last = s_i, True
         e = a - b
         if abs(b) <= rate_lim and abs(c) <= accel_lim:
-            states[k] = 0                       # row 1, steady
+            rows[k] = 1                         # steady
         elif abs(e) > impulse:
-            states[k] = 4                       # row 2, impulse
+            rows[k] = 2                         # impulse
         elif abs(e) <= band:
-            states[k] = 1                       # row 3, moving
+            rows[k] = 3                         # moving, small error
         elif s_i != 0 and s_i == s_m:
-            states[k] = 1                       # row 4, moving
+            rows[k] = 4                         # moving, same sign
         elif i_changed_last:
-            states[k] = 2                       # row 5, reversing
+            rows[k] = 5                         # reversing
         else:
-            states[k] = 3                       # row 6, reversing_dm
-    return states
+            rows[k] = 6                         # reversing_dm
+    return rows
