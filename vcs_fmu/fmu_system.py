@@ -1,0 +1,468 @@
+"""Any FMI 2.0 or 3.0 co-simulation FMU as a Drake system, through fmpy.
+
+:class:`FmuCoSimulation` is one instance of an FMU with vector access by
+variable name (FMI 2 scalars ``x[1]`` ... ``x[n]`` and FMI 3 arrays ``x``
+look the same). :class:`FmuSystem` wraps it into a Drake ``LeafSystem``
+with one vector input port per chosen input and one vector output port per
+chosen output, stepped every ``period``. :func:`make_sensor_fmu_system`
+builds (or takes) the sensor FMU and gives a system with the same ports as
+:class:`vcs_fmu.drake.VirtualCollisionSensorSystem`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import logging
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from vcs_fmu.params import SensorParams
+
+_log = logging.getLogger("vcs_fmu.fmu")
+
+_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class _Var:
+    """Value references of a named (possibly vector) variable, and its type."""
+
+    __slots__ = ("name", "vrs", "size", "type", "causality", "variability")
+
+    def __init__(self, name, vrs, size, typ, causality, variability):
+        self.name = name
+        self.vrs = vrs
+        self.size = size
+        self.type = typ
+        self.causality = causality
+        self.variability = variability
+
+
+class FmuCoSimulation:
+    """One co-simulation instance of an FMI 2.0 or 3.0 FMU, through fmpy.
+
+    Parameters
+    ----------
+    filename : path
+        The ``.fmu`` file.
+    instance_name : str
+        Instance name passed to the FMU.
+    start_values : mapping, optional
+        Variable name -> value (a scalar, or a sequence for a vector
+        variable), set after instantiation, before initialization.
+    log : callable, optional
+        ``log(status, category, message)`` for every message of the FMU
+        (default: the ``vcs_fmu.fmu`` Python logger).
+    logging_on : bool
+        Debug logging of the FMU (its event categories).
+    unzipdir : path, optional
+        Already extracted FMU (default: extracted into a temporary folder,
+        removed by :meth:`free`).
+    start_time : float
+
+    Notes
+    -----
+    Every message of the FMU is also kept in :attr:`messages` as
+    ``(status, category, message)`` tuples.
+    """
+
+    def __init__(self, filename: str | Path, instance_name: str = "instance",
+                 start_values: Mapping[str, Any] | None = None,
+                 log: Callable[[int, str, str], None] | None = None, logging_on: bool = False,
+                 unzipdir: str | Path | None = None, start_time: float = 0.0,
+                 initialize: bool = True) -> None:
+        from fmpy import extract, read_model_description
+
+        self.filename = str(filename)
+        self.model_description = md = read_model_description(self.filename)
+        if md.coSimulation is None:
+            raise ValueError(f"{filename}: not a co-simulation FMU")
+        self.fmi3 = md.fmiVersion.startswith("3")
+        self._own_dir = unzipdir is None
+        self.unzipdir = str(unzipdir) if unzipdir is not None else extract(self.filename)
+        self.messages: list[tuple[int, str, str]] = []
+        self._user_log = log
+        self._vars = {v.name: v for v in md.modelVariables}
+        self._cache: dict[str, _Var] = {}
+        self.time = start_time
+        kwargs = dict(guid=md.guid, unzipDirectory=self.unzipdir,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Slave
+
+            self.fmu = FMU3Slave(**kwargs)
+            self.fmu.instantiate(loggingOn=logging_on, logMessage=self._log3)
+        else:
+            from fmpy.fmi2 import (
+                FMU2Slave,
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+            )
+            from fmpy.fmi2 import calloc as _calloc
+            from fmpy.fmi2 import free as _free
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(self._log2)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_free)
+            self._callbacks = cb        # keep alive as long as the instance
+            self.fmu = FMU2Slave(**kwargs)
+            self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
+            self.fmu.setupExperiment(startTime=start_time)
+        self._start_time = start_time
+        self._initialized = False
+        if start_values:
+            for name, value in start_values.items():
+                self.set(name, value)
+        if initialize:
+            self.initialize()
+
+    # -- logging ---------------------------------------------------------------
+    def _record(self, status: int, category: bytes | None, message: bytes | None) -> None:
+        cat = category.decode(errors="replace") if category else ""
+        msg = message.decode(errors="replace") if message else ""
+        self.messages.append((int(status), cat, msg))
+        if self._user_log is not None:
+            self._user_log(int(status), cat, msg)
+        else:
+            level = logging.ERROR if status >= 3 else (
+                logging.WARNING if status == 1 else logging.DEBUG)
+            _log.log(level, "%s [%s] %s", _STATUS.get(int(status), status), cat, msg)
+
+    def _log2(self, env, instance_name, status, category, message):
+        self._record(status, category, message)
+
+    def _log3(self, env, status, category, message):
+        self._record(status, category, message)
+
+    # -- variables ---------------------------------------------------------------
+    def variable(self, name: str) -> _Var:
+        """Resolve ``name``: a scalar, an FMI 3 array, or FMI 2 scalars ``name[1..n]``."""
+        if name in self._cache:
+            return self._cache[name]
+        if name in self._vars:
+            v = self._vars[name]
+            size = int(np.prod(v.shape)) if v.shape else 1
+            var = _Var(name, [v.valueReference], size, v.type, v.causality, v.variability)
+        else:
+            elems = []
+            for i in itertools.count(1):
+                v = self._vars.get(f"{name}[{i}]")
+                if v is None:
+                    break
+                elems.append(v)
+            if not elems:
+                raise KeyError(f"{name}: no such variable in {self.filename}")
+            v = elems[0]
+            var = _Var(name, [e.valueReference for e in elems], len(elems), v.type,
+                       v.causality, v.variability)
+        self._cache[name] = var
+        return var
+
+    def get(self, name: str) -> np.ndarray:
+        """Values of a variable, as a 1-D array (float, int or bool)."""
+        v = self.variable(name)
+        f = self.fmu
+        t = v.type
+        if t in ("Real", "Float64"):
+            vals = f.getReal(v.vrs) if not self.fmi3 else f.getFloat64(v.vrs, v.size)
+            return np.array(vals, dtype=float)
+        if t == "Boolean":
+            vals = f.getBoolean(v.vrs) if not self.fmi3 else f.getBoolean(v.vrs, v.size)
+            return np.array(vals, dtype=bool)
+        if t in ("Integer", "Int32"):
+            vals = f.getInteger(v.vrs) if not self.fmi3 else f.getInt32(v.vrs, v.size)
+            return np.array(vals, dtype=np.int64)
+        if t == "Enumeration":
+            vals = f.getInteger(v.vrs) if not self.fmi3 else f.getInt64(v.vrs, v.size)
+            return np.array(vals, dtype=np.int64)
+        raise TypeError(f"{name}: type {t} not supported")
+
+    def set(self, name: str, value) -> None:
+        """Set a variable from a scalar or a sequence of its size."""
+        v = self.variable(name)
+        vals = np.atleast_1d(np.asarray(value)).ravel()
+        if vals.size == 1 and v.size > 1:
+            vals = np.repeat(vals, v.size)
+        if vals.size != v.size:
+            raise ValueError(f"{name}: expected {v.size} values, got {vals.size}")
+        f = self.fmu
+        t = v.type
+        if t in ("Real", "Float64"):
+            data = [float(x) for x in vals]
+            f.setReal(v.vrs, data) if not self.fmi3 else f.setFloat64(v.vrs, data)
+        elif t == "Boolean":
+            data = [bool(x) for x in vals]
+            f.setBoolean(v.vrs, data)
+        elif t in ("Integer", "Int32"):
+            data = [int(x) for x in vals]
+            f.setInteger(v.vrs, data) if not self.fmi3 else f.setInt32(v.vrs, data)
+        elif t == "Enumeration":
+            data = [int(x) for x in vals]
+            f.setInteger(v.vrs, data) if not self.fmi3 else f.setInt64(v.vrs, data)
+        else:
+            raise TypeError(f"{name}: type {t} not supported")
+
+    # -- life cycle --------------------------------------------------------------
+    def initialize(self) -> None:
+        """Enter and exit initialization mode (after the start values are set)."""
+        if self.fmi3:
+            self.fmu.enterInitializationMode(startTime=self._start_time)
+        else:
+            self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self._initialized = True
+        self.time = self._start_time
+
+    def do_step(self, h: float, t: float | None = None) -> None:
+        """One communication step of size ``h`` from ``t`` (default: the current time)."""
+        t = self.time if t is None else t
+        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        self.time = t + h
+
+    def get_state(self) -> bytes:
+        """The serialised FMU state."""
+        f = self.fmu
+        st = f.getFMUState()
+        try:
+            return bytes(f.serializeFMUState(st) if self.fmi3 else f.serializeFMUstate(st))
+        finally:
+            f.freeFMUState(st)
+
+    def set_state(self, blob: bytes, time: float | None = None) -> None:
+        """Restore a state from :meth:`get_state`."""
+        f = self.fmu
+        st = f.deserializeFMUState(blob) if self.fmi3 else f.deSerializeFMUstate(blob)
+        try:
+            f.setFMUState(st)
+        finally:
+            f.freeFMUState(st)
+        if time is not None:
+            self.time = time
+
+    def reset(self, start_values: Mapping[str, Any] | None = None,
+              initialize: bool = True) -> None:
+        """FMI reset, new start values, and initialization again."""
+        self.fmu.reset()
+        if not self.fmi3:
+            self.fmu.setupExperiment(startTime=self._start_time)
+        for name, value in (start_values or {}).items():
+            self.set(name, value)
+        self._initialized = False
+        if initialize:
+            self.initialize()
+
+    def free(self) -> None:
+        """Terminate (when initialized), free the instance and the extracted files."""
+        f = getattr(self, "fmu", None)
+        if f is None:
+            return
+        try:
+            if self._initialized:
+                f.terminate()
+        except Exception:  # noqa: BLE001 - freeing must not fail
+            pass
+        f.freeInstance()
+        self.fmu = None
+        if self._own_dir:
+            shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+    def __enter__(self) -> FmuCoSimulation:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.free()
+
+
+# ---------------------------------------------------------------------------------
+# Drake
+# ---------------------------------------------------------------------------------
+
+
+class _FmuStateValue:
+    """Abstract state of :class:`FmuSystem`: a serialised FMU state and its token."""
+
+    __slots__ = ("token", "blob", "time")
+
+    def __init__(self, token: int, blob: bytes, time: float) -> None:
+        self.token = token
+        self.blob = blob
+        self.time = time
+
+    def __deepcopy__(self, memo) -> _FmuStateValue:
+        return _FmuStateValue(self.token, self.blob, self.time)   # bytes are immutable
+
+
+class FmuSystem(LeafSystem):
+    """A co-simulation FMU (FMI 2.0 or 3.0) stepped every ``period``, through fmpy.
+
+    .. pydrake_system::
+
+        name: FmuSystem
+        input_ports:
+        - <one per name in inputs>
+        output_ports:
+        - <one per name in outputs>
+
+    Each port is a vector: a scalar variable has size 1, an FMI 3 array or
+    a family of FMI 2 scalars ``x[1]`` ... ``x[n]`` has size n. Boolean
+    inputs count as true above 0.5; Boolean and enumeration outputs are
+    given as 0.0 / 1.0 and integer codes.
+
+    A periodic unrestricted update at t = k ``period`` (k = 0, 1, ...)
+    sets the inputs, calls ``doStep(t, period)`` and stores the outputs.
+    The FMU's state lives in the context (its serialised FMU state, as
+    abstract state; the outputs, as discrete state): a context can be
+    cloned, reset and simulated twice with the same result. The FMU
+    instance is only the engine: when the state to advance is not the one
+    it holds, the FMU state is restored from the context first.
+
+    Parameters
+    ----------
+    filename : path
+        The ``.fmu`` file.
+    inputs, outputs : sequence of str
+        Variable names, each made a port of that name.
+    period : float
+        Communication step, in s (for the sensor FMU a whole multiple of dt).
+    start_values : mapping, optional
+        Parameters and other start values, by variable name.
+    """
+
+    def __init__(self, filename: str | Path, inputs: Sequence[str], outputs: Sequence[str],
+                 period: float, start_values: Mapping[str, Any] | None = None) -> None:
+        super().__init__()
+        if not period > 0:
+            raise ValueError(f"period: must be positive, got {period!r}")
+        self.period = float(period)
+        self._fmu = FmuCoSimulation(filename, instance_name="drake",
+                                    start_values=start_values)
+        self._in = [self._fmu.variable(n) for n in inputs]
+        self._out = [self._fmu.variable(n) for n in outputs]
+        for v in self._in:
+            if v.causality != "input":
+                raise ValueError(f"{v.name}: not an input of the FMU")
+        sizes = [v.size for v in self._out]
+        self._slices = []
+        at = 0
+        for s in sizes:
+            self._slices.append(slice(at, at + s))
+            at += s
+        self._tokens = itertools.count(1)
+        blob = self._fmu.get_state()
+        self._live_token = 0
+        initial_out = self._read_outputs()
+        self._fmu_state = self.DeclareAbstractState(
+            AbstractValue.Make(_FmuStateValue(0, blob, 0.0)))
+        self._out_state = self.DeclareDiscreteState(BasicVector(initial_out))
+        self._in_ports = [self.DeclareVectorInputPort(v.name, v.size) for v in self._in]
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=self.period, offset_sec=0.0, update=self._update)
+        ticket = {self.discrete_state_ticket(self._out_state)}
+        for v, sl in zip(self._out, self._slices, strict=True):
+            self.DeclareVectorOutputPort(v.name, v.size, self._make_calc(sl),
+                                         prerequisites_of_calc=ticket)
+
+    @property
+    def fmu(self) -> FmuCoSimulation:
+        """The engine instance (its state is the context's only after an update)."""
+        return self._fmu
+
+    def _read_outputs(self) -> np.ndarray:
+        parts = [np.asarray(self._fmu.get(v.name), dtype=float) for v in self._out]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _update(self, context, state) -> None:
+        held = context.get_abstract_state(self._fmu_state).get_value()
+        if held.token != self._live_token:
+            self._fmu.set_state(held.blob, time=held.time)
+        for v, port in zip(self._in, self._in_ports, strict=True):
+            u = port.Eval(context)
+            if v.type == "Boolean":
+                self._fmu.set(v.name, np.asarray(u) > 0.5)
+            else:
+                self._fmu.set(v.name, u)
+        t = context.get_time()
+        self._fmu.do_step(self.period, t=t)
+        token = next(self._tokens)
+        self._live_token = token
+        new = _FmuStateValue(token, self._fmu.get_state(), t + self.period)
+        state.get_mutable_abstract_state(self._fmu_state).set_value(new)
+        state.get_mutable_discrete_state(self._out_state).SetFromVector(
+            self._read_outputs())
+
+    def _make_calc(self, sl: slice):
+        def calc(context, output) -> None:
+            output.SetFromVector(context.get_discrete_state(self._out_state).value()[sl])
+        return calc
+
+
+#: Inputs and outputs of the sensor, named as the ports of VirtualCollisionSensorSystem.
+SENSOR_INPUTS = ("measured_current", "model_current", "adapt_request")
+SENSOR_OUTPUTS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
+                  "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
+
+
+def sensor_start_values(params: SensorParams) -> dict[str, Any]:
+    """Every SensorParams field as an FMU start value (per-joint fields as vectors)."""
+    return params.to_dict()
+
+
+def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
+    """The sensor FMU for n joints, built once into a cache folder (not the repository)."""
+    from fmu_build.build import build_fmu
+    from vcs_fmu.ccore import _cache_dir
+
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for p in sorted((here / "csrc").glob("*.[ch]")) + sorted(
+            (here.parent / "fmu_build").rglob("*.[chp]*")):
+        if p.is_file() and p.suffix in (".c", ".h", ".py"):
+            digest.update(p.read_bytes())
+    digest.update((here / "params.py").read_bytes())
+    folder = _cache_dir() / "fmu" / digest.hexdigest()[:16]
+    path = folder / f"VirtualCollisionSensor_fmi{fmi_version}_{n_joints}j.fmu"
+    if not path.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=folder)) / path.name
+        build_fmu(tmp, n_joints=n_joints, fmi_version=fmi_version)
+        os.replace(tmp, path)
+        shutil.rmtree(tmp.parent, ignore_errors=True)
+    return path
+
+
+def make_sensor_fmu_system(params: SensorParams | None = None, fmu_path: str | Path | None = None,
+                           fmi_version: str = "2"):
+    """The sensor FMU as a Drake system with the ports of ``VirtualCollisionSensorSystem``.
+
+    Parameters
+    ----------
+    params : SensorParams, optional
+        Set as start values of the FMU's parameters (default ``SensorParams()``).
+    fmu_path : path, optional
+        A sensor FMU built by ``vcs build-fmu`` for ``params.n_joints`` joints
+        (default: built once into a cache folder).
+    fmi_version : {"2", "3"}
+        FMI version of the FMU built when ``fmu_path`` is not given.
+
+    Returns
+    -------
+    FmuSystem stepped every ``params.dt``, input ports measured_current,
+    model_current, adapt_request, output ports as the Python sensor system.
+    """
+    params = params if params is not None else SensorParams()
+    path = fmu_path if fmu_path is not None else sensor_fmu_path(params.n_joints, fmi_version)
+    system = FmuSystem(path, SENSOR_INPUTS, SENSOR_OUTPUTS, period=params.dt,
+                       start_values=sensor_start_values(params))
+    system.set_name("VirtualCollisionSensorFmu")
+    return system
