@@ -63,7 +63,8 @@ def plot_joint(ax, time, residue, threshold, threshold_ident, collision, joint_s
 
 
 def plot_sensor_joints(trace: dict, out_dir: str | Path, prefix: str = "joint",
-                       markers=(), title: str = "", max_points: int = 200_000) -> list[Path]:
+                       markers=(), title: str = "", max_points: int = 200_000,
+                       zoom: tuple[float, float] | None = None) -> list[Path]:
     """Write one PNG per joint; return their paths.
 
     Parameters
@@ -77,6 +78,9 @@ def plot_sensor_joints(trace: dict, out_dir: str | Path, prefix: str = "joint",
         Vertical lines, e.g. collision onsets and the Set instant.
     max_points : int
         Longer traces are decimated (every k-th sample; collision marks kept).
+    zoom : (t0, t1), optional
+        Adds a second panel over this time window at full resolution (for
+        instance around a collision onset).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -86,20 +90,33 @@ def plot_sensor_joints(trace: dict, out_dir: str | Path, prefix: str = "joint",
     n = np.asarray(trace["residue"]).shape[1]
     paths = []
     legend_states = [Patch(color=c, label=name, ec="0.7") for name, c in STATE_COLOURS.values()]
+    keys = ("residue", "threshold", "threshold_ident", "collision", "joint_state")
+    data = {k: (None if trace.get(k) is None else np.asarray(trace[k])) for k in keys}
     for i in range(n):
-        fig, ax = plt.subplots(figsize=(11, 3.6), layout="constrained")
-        col = np.asarray(trace["collision"])[:, i]
+        rows = 2 if zoom is not None else 1
+        fig, axes = plt.subplots(rows, 1, figsize=(11, 3.6 * rows), layout="constrained",
+                                 squeeze=False)
+        ax = axes[0, 0]
+        col = data["collision"][:, i]
         sl = slice(None, None, step)
-        ident = trace.get("threshold_ident")
-        plot_joint(ax, time[sl], np.asarray(trace["residue"])[sl, i],
-                   np.asarray(trace["threshold"])[sl, i],
-                   None if ident is None else np.asarray(ident)[sl, i],
+        ident = data["threshold_ident"]
+        plot_joint(ax, time[sl], data["residue"][sl, i], data["threshold"][sl, i],
+                   None if ident is None else ident[sl, i],
                    col if step == 1 else _any_in_blocks(col, step),
-                   np.asarray(trace["joint_state"])[sl, i], markers)
-        ax.set_xlabel("time (s)")
+                   data["joint_state"][sl, i], markers)
         ax.set_title(f"{title} axis {i + 1}".strip())
         handles, _ = ax.get_legend_handles_labels()
         ax.legend(handles=handles + legend_states, fontsize=7, ncol=2, loc="upper left")
+        if zoom is not None:
+            z = (time >= zoom[0]) & (time <= zoom[1])
+            axz = axes[1, 0]
+            if z.any():
+                plot_joint(axz, time[z], data["residue"][z, i], data["threshold"][z, i],
+                           None if ident is None else ident[z, i], col[z],
+                           data["joint_state"][z, i],
+                           [m for m in markers if zoom[0] <= m[0] <= zoom[1]])
+            axz.set_title(f"zoom {zoom[0]:.2f} to {zoom[1]:.2f} s", fontsize=9)
+        axes[-1, 0].set_xlabel("time (s)")
         p = out_dir / f"{prefix}{i + 1}.png"
         fig.savefig(p, dpi=110)
         plt.close(fig)

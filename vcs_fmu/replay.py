@@ -274,8 +274,10 @@ def replay(path, params: SensorParams | None = None, out_dir=None, plots: bool =
         if plots:
             from vcs_fmu.plots import plot_sensor_joints
 
+            onsets = [m[0] for m in markers if m[1] == "onset"]
+            zoom = (onsets[0] - 0.3, onsets[0] + 0.5) if onsets else None
             result["plots"] = [str(p) for p in plot_sensor_joints(
-                trace_d, out_dir, markers=markers, title=path.name)]
+                trace_d, out_dir, markers=markers, title=path.name, zoom=zoom)]
     return result
 
 
