@@ -142,6 +142,10 @@ class ArmDrivesAndController(LeafSystem):
         rng = np.random.default_rng(settings.seed)
         self.noise = rng.standard_normal((n_steps + 2, n)) * settings.noise_rms_a
         self.quant = np.asarray(settings.quantization_a, float)
+        self._quantise = bool(np.all(self.quant > 0))
+        self._inv_quant = 1.0 / np.where(self.quant > 0, self.quant, 1.0)
+        if not self._quantise and np.any(self.quant > 0):
+            raise ValueError("[drives] quantization_a: must be > 0 on every joint or 0 on all")
         # Cache of the constant I_DM while holding (a pure function of s; not state).
         self._hold_cache = None
 
@@ -160,6 +164,9 @@ class ArmDrivesAndController(LeafSystem):
         self.DeclareVectorOutputPort("adapt_request", 1, self._scalar_calc(_ADAPT),
                                      prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("path_rate", 1, self._scalar_calc(_RATE),
+                                     prerequisites_of_calc=state_only)
+        # Everything worth logging in one port: one Python call per logged sample.
+        self.DeclareVectorOutputPort("log", _N_BLOCKS * n + 5, self._calc_log,
                                      prerequisites_of_calc=state_only)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
 
@@ -192,6 +199,22 @@ class ArmDrivesAndController(LeafSystem):
         def calc(context, output: BasicVector):
             output.SetAtIndex(0, context.get_discrete_state_vector().GetAtIndex(off))
         return calc
+
+    def _calc_log(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state_vector().get_value())
+
+    def split_log(self, data: np.ndarray) -> dict[str, np.ndarray]:
+        """Named signals from samples of the ``log`` port (rows = samples)."""
+        n = self.n
+        sc = _N_BLOCKS * n
+        out = {}
+        for name, block in (("motor_current", _I_MOTOR), ("measured_current", _I_MEAS),
+                            ("model_current", _I_DM), ("command_current", _I_CMD),
+                            ("reference_position", _Q_REF)):
+            out[name] = data[:, block * n:(block + 1) * n]
+        out["path_rate"] = data[:, sc + _RATE]
+        out["adapt_request"] = data[:, sc + _ADAPT]
+        return out
 
     def _calc_torque(self, context, output: BasicVector):
         n = self.n
@@ -267,24 +290,16 @@ class ArmDrivesAndController(LeafSystem):
         integ = x[_INTEG * n:(_INTEG + 1) * n]
         e = q_ref - q
         i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v)
-        i_sat = np.clip(i_cmd, -self.i_max, self.i_max)
+        i_sat = np.minimum(np.maximum(i_cmd, -self.i_max), self.i_max)
         integ = integ + dt * (e + self.aw_gain * (i_sat - i_cmd))
         i_motor = self.lag * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] + (1.0 - self.lag) * i_sat
         meas = i_motor + self.noise[min(step + 1, len(self.noise) - 1)]
-        meas = np.where(self.quant > 0, np.round(meas / np.where(self.quant > 0, self.quant, 1))
-                        * self.quant, meas)
+        if self._quantise:
+            meas = np.round(meas * self._inv_quant) * self.quant
 
-        new = np.empty_like(x)
-        new[_I_MOTOR * n:(_I_MOTOR + 1) * n] = i_motor
-        new[_INTEG * n:(_INTEG + 1) * n] = integ
-        new[_I_MEAS * n:(_I_MEAS + 1) * n] = meas
-        new[_I_DM * n:(_I_DM + 1) * n] = i_dm
-        new[_I_CMD * n:(_I_CMD + 1) * n] = i_sat
-        new[_Q_REF * n:(_Q_REF + 1) * n] = q_ref
-        new[sc + _S] = s + rate
-        new[sc + _RATE] = rate
-        new[sc + _T_REACT] = t_react
-        new[sc + _ADAPT] = 1.0 if (self.adapt_request_s is not None
-                                   and t >= self.adapt_request_s) else 0.0
-        new[sc + _STEP] = step + 1
+        adapt = 1.0 if (self.adapt_request_s is not None and t >= self.adapt_request_s) else 0.0
+        # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF; then the scalars
+        # _S, _RATE, _T_REACT, _ADAPT, _STEP.
+        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref,
+                              (s + rate, rate, t_react, adapt, step + 1.0)])
         discrete_state.get_mutable_vector().SetFromVector(new)

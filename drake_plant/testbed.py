@@ -229,8 +229,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         "contact_results"))
 
     loggers = {}
-    for name in DRIVE_SIGNALS:
-        loggers[name] = LogVectorOutput(drives_sys.GetOutputPort(name), builder, dt)
+    loggers["drives_log"] = LogVectorOutput(drives_sys.GetOutputPort("log"), builder, dt)
     loggers["arm_state"] = LogVectorOutput(plant.get_state_output_port(instance), builder, dt)
     loggers["contact_force"] = LogVectorOutput(monitor.GetOutputPort("contact_force"), builder,
                                                dt)
@@ -346,10 +345,11 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
             time = log.sample_times().copy()
         signals[name] = data[: len(time)]
     signals["time"] = time
+    signals.update(tb.drives_system.split_log(signals.pop("drives_log")))
     state = signals.pop("arm_state")
     signals["position"] = state[:, :n]
     signals["velocity"] = state[:, n:]
-    for key in ("path_rate", "adapt_request", "collision_any", "adapt_state"):
+    for key in ("collision_any", "adapt_state"):
         if key in signals:
             signals[key] = signals[key][:, 0]
     names = [p.spec.name for p in tb.placed]

@@ -1,0 +1,61 @@
+"""Simulation speed of the testbed: simulated seconds per wall-clock second.
+
+Runs the default scenario (or the one given) with the sensor in the loop and
+prints the ratio (goal: at least 5), and the testbed alone (no sensor) for
+comparison, so the cost of the sensor implementation is visible.
+
+Usage::
+
+    .venv/bin/python benchmarks/sim_speed.py [SCENARIO.toml] [--cycles N]
+        [--sensor python|fmu|none|all]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float, float]:
+    """(simulated s, wall s of the simulation loop, wall s including set-up)."""
+    from drake_plant.scenario import load_scenario
+    from drake_plant.simulate import simulate_scenario
+
+    sc = load_scenario(path)
+    if cycles is not None:
+        sc.run["cycles"] = cycles
+        sc.run["duration_s"] = None
+    t0 = time.perf_counter()
+    result, res, tb = simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
+                                        write_trace=False)
+    total = time.perf_counter() - t0
+    return tb.duration_s, res.wall_time_s, total
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "default.toml"))
+    parser.add_argument("--cycles", type=float, default=None,
+                        help="cycles to run (default: the scenario's)")
+    parser.add_argument("--sensor", default="all", choices=["python", "fmu", "none", "all"])
+    args = parser.parse_args()
+    sensors = ["none", "python", "fmu"] if args.sensor == "all" else [args.sensor]
+    print(f"scenario {args.scenario}")
+    for sensor in sensors:
+        try:
+            sim, loop, total = measure(Path(args.scenario), sensor, args.cycles)
+        except ValueError as exc:
+            print(f"  sensor {sensor:6s}: skipped ({exc})")
+            continue
+        label = "testbed only" if sensor == "none" else f"{sensor} sensor in the loop"
+        print(f"  sensor {sensor:6s}: {sim:6.1f} simulated s in {loop:6.1f} wall s -> "
+              f"{sim / loop:4.1f} simulated s per wall s ({label}; "
+              f"{1e6 * loop / (sim / 1e-3):.0f} us per 1 ms step; set-up "
+              f"{total - loop:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()
