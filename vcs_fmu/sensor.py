@@ -74,10 +74,13 @@ One sample, per joint i (the order of the steps is part of the specification)
 8. Bias estimation block (Figure 9, always active), in the states where the
    test runs and when the main test did not flag a collision: if
    |R| > S_Ident, Coll_Ident = |R| - m_err (eq. 13); with the adaptation
-   active this is a new estimate k: Coll_0 = Coll_bias, t_adapt = 0 (eq. 16).
+   active this is a new estimate k: Coll_0 = Coll_bias, t_adapt = 0 (eq. 16),
+   for this joint only (Figure 9 is per joint, and so is t_adapt).
    (A sample the main test flags is a collision, not normal behaviour; it must
    not teach the sensitivity. This gate is our choice; the paper is silent.)
-9. With the adaptation active, t_adapt advances by dt.
+9. With the adaptation active, the joint's t_adapt advances by dt, so that
+   t_adapt = 0 on the sample of the Set service or of a new estimate and
+   Coll_bias(t) follows eq. (14) in closed form from that sample on.
 
 Input faults
 ------------
@@ -219,7 +222,7 @@ class _Joint:
         "mu", "var", "trend_i", "trend_dm", "last_changed_i", "state",
         "r_prev", "ss_rt", "ss_max", "ss_sum", "ss_n", "m_ss",
         "us_max", "buf_err", "buf_dev", "buf_pos", "buf_n", "sum_err", "sum_dev",
-        "m_err", "c_ident", "c0", "c_target",
+        "m_err", "c_ident", "c0", "c_target", "adapt_count",
         "o_res", "o_cb", "o_thr", "o_thri",
     )
 
@@ -254,6 +257,7 @@ class _Joint:
         self.c_ident = 0.0                   # Coll_Ident (eqs. 12, 13)
         self.c0 = coll_bias0                 # Coll_0 of eq. (14)
         self.c_target = coll_bias0           # max(Coll_Ident^(k), coll_bias_min)
+        self.adapt_count = 0                 # t_adapt = adapt_count * dt (eq. 14)
         self.o_res = 0.0
         self.o_cb = coll_bias0
         self.o_thr = 0.0
@@ -275,7 +279,7 @@ class SensorState:
     """
 
     __slots__ = ("joints", "adapt_state", "req_prev", "learn_count", "adapt_active",
-                 "adapt_count", "k", "set_time", "last")
+                 "k", "set_time", "last")
 
     def __init__(self, params: SensorParams, n_sections: int) -> None:
         self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
@@ -284,7 +288,6 @@ class SensorState:
         self.req_prev = False
         self.learn_count = 0
         self.adapt_active = False
-        self.adapt_count = 0          # t_adapt = adapt_count * dt (eq. 14)
         self.k = 0                    # samples processed
         self.set_time = None          # time the Set service applied, s
         self.last = None              # outputs of the last sample (tuple of lists)
@@ -463,8 +466,8 @@ class VirtualCollisionSensor:
             # Init service: Coll_Ident = 0, t_adapt = 0 and locked.
             st = AdaptState.INIT
             S.adapt_active = False
-            S.adapt_count = 0
             for j in S.joints:
+                j.adapt_count = 0
                 j.c_ident = 0.0
                 j.c0 = j.o_cb            # continue from the applied sensitivity
             S.adapt_state = int(st)
@@ -480,8 +483,8 @@ class VirtualCollisionSensor:
                 for i, j in enumerate(S.joints):
                     j.c_target = max(j.c_ident, p.coll_bias_min[i])
                     j.c0 = j.c_target
+                    j.adapt_count = 0
                 S.adapt_active = True
-                S.adapt_count = 0
                 S.set_time = S.k * p.dt
                 st = AdaptState.ADAPT
             else:
@@ -504,8 +507,7 @@ class VirtualCollisionSensor:
         buf_len = p.us_buffer_len
         ts_n = p.ts_steady_samples
         active = S.adapt_active
-        decay = math.exp(-(S.adapt_count * dt) / p.tau_a_s) if active else 1.0
-        restart = False
+        tau_a = p.tau_a_s
 
         n = p.n_joints
         o_res = [0.0] * n
@@ -634,6 +636,7 @@ class VirtualCollisionSensor:
 
             # 5. Sensitivity, eq. (14) (Remark 3: Coll_0 until adaptation).
             if active:
+                decay = math.exp(-(j.adapt_count * dt) / tau_a)
                 cb = j.c_target + decay * (j.c0 - j.c_target)
             else:
                 cb = j.c0
@@ -652,7 +655,12 @@ class VirtualCollisionSensor:
                 if active:
                     j.c0 = cb
                     j.c_target = max(j.c_ident, p.coll_bias_min[i])
-                    restart = True
+                    j.adapt_count = 0
+
+            # 9. With the adaptation active, t_adapt advances by dt (it is 0
+            # on the sample of the Set service or of a new estimate).
+            if active:
+                j.adapt_count += 1
 
             j.r_prev = r_abs
             j.init = True
@@ -667,12 +675,6 @@ class VirtualCollisionSensor:
             o_thri[i] = thri
             o_col[i] = col
             o_js[i] = state
-        # 9. t_adapt advances; eq. (16) restarts it after a new estimate.
-        if active:
-            if restart:
-                S.adapt_count = 0
-            else:
-                S.adapt_count += 1
         S.k += 1
         S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
         return S.last

@@ -574,7 +574,6 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->req_prev = 0;
     s->learn_count = 0;
     s->adapt_active = 0;
-    s->adapt_count = 0;
     s->k = 0;
     s->set_sample = -1;
     s->collision_any = 0;
@@ -599,8 +598,8 @@ static void adapt_fsm(VcsSensor *s, int req) {
     if (edge) {
         /* Init service: Coll_Ident = 0, t_adapt = 0 and locked. */
         s->adapt_active = 0;
-        s->adapt_count = 0;
         for (i = 0; i < s->n_joints; i++) {
+            s->joints[i].adapt_count = 0;
             s->joints[i].c_ident = 0.0;
             s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
         }
@@ -627,9 +626,9 @@ static void adapt_fsm(VcsSensor *s, int req) {
                 double mn = s->jparams[i].coll_bias_min;
                 j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
                 j->c0 = j->c_target;
+                j->adapt_count = 0;
             }
             s->adapt_active = 1;
-            s->adapt_count = 0;
             s->set_sample = s->k;
             st = VCS_ADAPT;
         } else {
@@ -690,12 +689,11 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
     const double (*sos)[5] = (const double (*)[5])s->sos;
     const size_t cap = (size_t)s->buffer_capacity;
     double decay;
-    int active, restart = 0, any_col = 0, any_fault = 0;
+    int active, any_col = 0, any_fault = 0;
     int32_t i;
 
     adapt_fsm(s, req);
     active = s->adapt_active;
-    decay = active ? exp(-((double)s->adapt_count * dt) / p->tau_a_s) : 1.0;
 
     for (i = 0; i < s->n_joints; i++) {
         VcsJoint *j = &s->joints[i];
@@ -838,8 +836,10 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         j->m_err = m_err;
 
         /* 5. Sensitivity, eq. (14) (Remark 3: Coll_0 until adaptation). */
-        if (active)
+        if (active) {
+            decay = exp(-((double)j->adapt_count * dt) / p->tau_a_s);
             cb = j->c_target + decay * (j->c0 - j->c_target);
+        }
         else
             cb = j->c0;
 
@@ -858,9 +858,13 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
                 double mn = jp->coll_bias_min;
                 j->c0 = cb;
                 j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
-                restart = 1;
+                j->adapt_count = 0;
             }
         }
+
+        /* 9. With the adaptation active, this joint's t_adapt advances by dt
+         * (it is 0 on the sample of the Set service or of a new estimate). */
+        if (active) j->adapt_count += 1;
 
         if (col && !j->out.collision && s->log != NULL) {
             char buf[160];
@@ -883,13 +887,6 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         j->out.joint_state = state;
         j->out.input_fault = 0;
         any_col |= col;
-    }
-    /* 9. t_adapt advances; eq. (16) restarts it after a new estimate. */
-    if (active) {
-        if (restart)
-            s->adapt_count = 0;
-        else
-            s->adapt_count += 1;
     }
     s->k += 1;
     s->collision_any = any_col;
@@ -977,7 +974,7 @@ typedef struct {
     int32_t adapt_state, req_prev;
     int64_t learn_count;
     int32_t adapt_active;
-    int64_t adapt_count, k, set_sample;
+    int64_t k, set_sample;
     int32_t collision_any, input_fault_any;
 } StateScalars;
 
@@ -1020,7 +1017,6 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
     sc.req_prev = s->req_prev;
     sc.learn_count = s->learn_count;
     sc.adapt_active = s->adapt_active;
-    sc.adapt_count = s->adapt_count;
     sc.k = s->k;
     sc.set_sample = s->set_sample;
     sc.collision_any = s->collision_any;
@@ -1096,7 +1092,6 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     s->req_prev = sc.req_prev;
     s->learn_count = sc.learn_count;
     s->adapt_active = sc.adapt_active;
-    s->adapt_count = sc.adapt_count;
     s->k = sc.k;
     s->set_sample = sc.set_sample;
     s->collision_any = sc.collision_any;

@@ -119,6 +119,7 @@ typedef struct {
     int32_t buf_pos, buf_n;
     double sum_err, sum_dev;
     double m_err, c_ident, c0, c_target;
+    int64_t adapt_count;            /* t_adapt = adapt_count dt (eq. 14) */
     double o_res, o_cb, o_thr, o_thri;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
@@ -148,7 +149,6 @@ typedef struct {
     int32_t req_prev;
     int64_t learn_count;
     int32_t adapt_active;
-    int64_t adapt_count;        /* t_adapt = adapt_count dt     */
     int64_t k;                  /* samples processed            */
     int64_t set_sample;         /* sample of the Set service, -1 */
     int32_t collision_any;
