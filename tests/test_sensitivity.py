@@ -260,3 +260,43 @@ def test_coll_bias_after_a_new_estimate_relaxes_from_coll_bias_at_that_instant()
     np.testing.assert_allclose(trace.threshold[:, 0], 1.1 * (M_ERR + cb), rtol=1e-12)
 
 
+def test_coll_bias_follows_the_closed_form_of_eq14_from_the_estimate_instant():
+    """t_adapt = 0 on the sample of the last estimate and advances by dt after it."""
+    params, measured, model, req = adaptation_scenario()
+    trace = VirtualCollisionSensor(params).run(measured, model, req)
+    cb = trace.coll_bias[:, 0]
+    k_last, target = last_estimate(params, measured, model, 500)
+    coll_0 = cb[k_last]
+    k = np.arange(k_last, len(cb))
+    t_adapt = (k - k_last) * params.dt
+    closed_form = target + np.exp(-t_adapt / TAU_A) * (coll_0 - target)
+    np.testing.assert_allclose(cb[k_last:], closed_form, rtol=1e-12)
+
+
+def test_after_set_the_adaptation_law_holds_coll_bias_until_a_new_estimate():
+    params, measured, model, req = adaptation_scenario()
+    trace = VirtualCollisionSensor(params).run(measured, model, req)
+    k_adapt = 150 + 1 + params.learning_samples
+    cb = trace.coll_bias[:, 0]
+    assert np.all(cb[k_adapt:540] == cb[k_adapt])           # Coll_0 = target: eq. (14) is flat
+    assert cb[k_adapt] < 0.3
+
+
+def test_a_new_estimate_on_one_joint_does_not_move_coll_bias_of_another():
+    """t_adapt and Coll_0 are per joint (Figure 9, eq. 16)."""
+    params = params_for(n_joints=2, learning_time_s=0.2, tau_a_s=0.1)
+    n = 1200
+    measured, model = currents(n, [(0, 50, 60, 0.3), (1, 80, 60, 0.5),       # learning
+                                   (0, 400, 60, 0.32),                        # new estimate, j1
+                                   (1, 700, 60, 0.52)], 2)                    # new estimate, j2
+    trace = VirtualCollisionSensor(params).run(measured, model, request(n, (10, n)))
+    cb1 = trace.coll_bias[:, 0]
+    k1, target1 = last_estimate(params, measured[:, :1], model[:, :1], 380)
+    assert not trace.collision_any.any()
+    assert trace.coll_bias[750, 1] > trace.coll_bias[690, 1]                # joint 2 adapting
+    # joint 1 approaches its own target monotonically, whatever joint 2 does
+    assert np.all(np.diff(cb1[k1:]) >= 0.0)
+    coll_0 = cb1[k1]
+    t_adapt = (np.arange(k1, n) - k1) * params.dt
+    np.testing.assert_allclose(cb1[k1:], target1 + np.exp(-t_adapt / 0.1) * (coll_0 - target1),
+                               rtol=1e-12)
