@@ -23,6 +23,37 @@ _VECTOR_OUTPUTS = (
 )
 
 
+class _SharedState:
+    """Copy-on-write holder of a :class:`SensorState` in a Drake context.
+
+    Drake copies abstract state (``copy.deepcopy``) into a scratch state
+    before each unrestricted update and back into the context after it. A
+    copy of this holder shares the sensor state and marks both holders
+    shared; the update copies the sensor state once before changing it. So
+    each sample costs one real copy instead of two, and no context ever sees
+    another's changes.
+    """
+
+    __slots__ = ("state", "shared")
+
+    def __init__(self, state: SensorState) -> None:
+        self.state = state
+        self.shared = False
+
+    def __deepcopy__(self, memo) -> _SharedState:
+        self.shared = True
+        twin = _SharedState(self.state)
+        twin.shared = True
+        return twin
+
+    def mutable(self) -> SensorState:
+        """The sensor state, private to this holder from now on."""
+        if self.shared:
+            self.state = self.state.__deepcopy__(None)
+            self.shared = False
+        return self.state
+
+
 class VirtualCollisionSensorSystem(LeafSystem):
     """The virtual collision sensor of Indri et al. (2017) as a Drake ``LeafSystem``.
 
@@ -71,7 +102,7 @@ class VirtualCollisionSensorSystem(LeafSystem):
         n = self.params.n_joints
         # The algorithm; its own state is replaced by the context's at each update.
         self._engine = VirtualCollisionSensor(self.params)
-        initial = self._engine.get_state()
+        initial = _SharedState(self._engine.get_state())
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self._measured = self.DeclareVectorInputPort("measured_current", n)
         self._model = self.DeclareVectorInputPort("model_current", n)
@@ -104,7 +135,7 @@ class VirtualCollisionSensorSystem(LeafSystem):
     # -- state ----------------------------------------------------------------
     def get_sensor_state(self, context) -> SensorState:
         """The sensor state held in ``context`` (read only)."""
-        return context.get_abstract_state(self._state_index).get_value()
+        return context.get_abstract_state(self._state_index).get_value().state
 
     def _default_outputs(self):
         p = self.params
@@ -118,12 +149,12 @@ class VirtualCollisionSensorSystem(LeafSystem):
         measured = self._measured.Eval(context)
         model = self._model.Eval(context)
         request = self._request.Eval(context)[0] > 0.5
-        # `state` holds a copy of the context's state: advance it in place.
-        mem = state.get_mutable_abstract_state(self._state_index).get_mutable_value()
-        if mem is self.get_sensor_state(context):   # never mutate the context's own
-            mem = copy.deepcopy(mem)
-            state.get_mutable_abstract_state(self._state_index).set_value(mem)
-        self._engine._state = mem
+        # `state` holds a copy of the context's holder: unshare, then advance.
+        holder = state.get_mutable_abstract_state(self._state_index).get_mutable_value()
+        if holder is context.get_abstract_state(self._state_index).get_value():
+            holder = copy.deepcopy(holder)      # never change the context's own
+            state.get_mutable_abstract_state(self._state_index).set_value(holder)
+        self._engine._state = holder.mutable()
         self._engine._update(measured.tolist(), model.tolist(), request)
 
     def _last(self, context):

@@ -264,11 +264,46 @@ class _Joint:
         self.o_thri = 0.0
 
     def __deepcopy__(self, memo) -> _Joint:
+        # explicit, attribute by attribute: a Drake context copies the state twice
+        # per sample, and this is several times faster than a generic loop
         new = object.__new__(_Joint)
-        for name in _Joint.__slots__:
-            v = getattr(self, name)
-            setattr(new, name, v[:] if type(v) is list else v)
+        new.init = self.init
+        new.zi = self.zi[:]
+        new.zm = self.zm[:]
+        new.yi = self.yi
+        new.ym = self.ym
+        new.di = self.di
+        new.dm = self.dm
+        new.mu = self.mu
+        new.var = self.var
+        new.trend_i = self.trend_i
+        new.trend_dm = self.trend_dm
+        new.last_changed_i = self.last_changed_i
+        new.state = self.state
+        new.r_prev = self.r_prev
+        new.ss_rt = self.ss_rt
+        new.ss_max = self.ss_max
+        new.ss_sum = self.ss_sum
+        new.ss_n = self.ss_n
+        new.m_ss = self.m_ss
+        new.us_max = self.us_max
+        new.buf_err = self.buf_err[:]
+        new.buf_dev = self.buf_dev[:]
+        new.buf_pos = self.buf_pos
+        new.buf_n = self.buf_n
+        new.sum_err = self.sum_err
+        new.sum_dev = self.sum_dev
+        new.m_err = self.m_err
+        new.c_ident = self.c_ident
+        new.c0 = self.c0
+        new.c_target = self.c_target
+        new.adapt_count = self.adapt_count
+        new.o_res = self.o_res
+        new.o_cb = self.o_cb
+        new.o_thr = self.o_thr
+        new.o_thri = self.o_thri
         return new
+
 
 
 class SensorState:
@@ -294,7 +329,7 @@ class SensorState:
 
     def __deepcopy__(self, memo) -> SensorState:
         new = object.__new__(SensorState)
-        new.joints = [copy.deepcopy(j) for j in self.joints]
+        new.joints = [j.__deepcopy__(memo) for j in self.joints]
         for name in SensorState.__slots__[1:]:
             setattr(new, name, getattr(self, name))
         return new
