@@ -207,7 +207,8 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
     names = ["time"]
     cols = [sig["time"][:, None]]
     per_joint = ("measured_current", "model_current", "command_current", "motor_current",
-                 "position", "reference_position", "residue", "threshold", "model_error",
+                 "position", "reference_position", "residue", "threshold", "threshold_ident",
+                 "model_error",
                  "coll_bias", "collision", "joint_state", "input_fault")
     for key in per_joint:
         if key in sig:
@@ -302,6 +303,16 @@ def summary(result: dict) -> list[str]:
     tbr = result["testbed"]
     peaks = ", ".join(f"{k} {v:.0f} N" for k, v in tbr["peak_contact_force_by_obstacle"].items())
     lines.append(f"  reaction: {tbr['reaction']}; peak contact force: {peaks or 'no obstacles'}")
+    ctl = tbr["controller"]
+
+    def span(key, fmt):
+        vals = [c[key] for c in ctl]
+        return f"{min(vals):{fmt}}-{max(vals):{fmt}}"
+
+    lines.append(f"  controller (python-control, linearised joints): crossover "
+                 f"{span('crossover_hz', '.1f')} Hz, phase margin "
+                 f"{span('phase_margin_deg', '.0f')} deg, closed-loop bandwidth "
+                 f"{span('closed_loop_bandwidth_hz', '.0f')} Hz")
     if tbr["sim_seconds_per_wall_second"]:
         lines.append(f"  {tbr['cycles']:.1f} cycles of {tbr['cycle_period_s']:.2f} s; "
                      f"{tbr['sim_seconds_per_wall_second']:.1f} simulated s per wall s")
