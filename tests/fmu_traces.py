@@ -90,3 +90,34 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
         meas[k, 0] = np.nan
     return Trace(dt=dt, measured_current=meas, model_current=model, adapt_request=req,
                  collision_sample=col_k)
+
+
+_BUILT: dict[tuple[str, int], object] = {}
+
+
+def built_fmu(tmp_path_factory, fmi_version: str, n_joints: int = 6):
+    """Path of the sensor FMU, built once per test session into a temporary folder."""
+    from fmu_build.build import build_fmu
+
+    key = (fmi_version, n_joints)
+    if key not in _BUILT:
+        folder = tmp_path_factory.mktemp(f"fmu{fmi_version}_{n_joints}")
+        _BUILT[key] = build_fmu(folder / "VirtualCollisionSensor.fmu", n_joints=n_joints,
+                                fmi_version=fmi_version)
+    return _BUILT[key]
+
+
+def run_fmu_per_sample(fmu, trace: Trace) -> dict[str, np.ndarray]:
+    """Step an initialised FmuCoSimulation one sample at a time; outputs (T, n) per signal."""
+    names = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
+             "collision", "joint_state", "input_fault", "collision_any", "adapt_state")
+    out = {k: [] for k in names}
+    for k in range(trace.n_samples):
+        fmu.set("measured_current", trace.measured_current[k])
+        fmu.set("model_current", trace.model_current[k])
+        fmu.set("adapt_request", bool(trace.adapt_request[k]))
+        fmu.do_step(trace.dt)
+        for name in names:
+            out[name].append(fmu.get(name))
+    return {k: np.array(v) if k not in ("collision_any", "adapt_state")
+            else np.array(v)[:, 0] for k, v in out.items()}

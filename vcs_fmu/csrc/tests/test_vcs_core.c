@@ -1,0 +1,331 @@
+/*
+ * Unit tests of the C core, meant to run under AddressSanitizer and
+ * UndefinedBehaviorSanitizer (tests/test_c_core_sanitizers.py compiles and
+ * runs them with -fsanitize=address,undefined).  Exit status 0: all passed.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "vcs_core.h"
+
+static int failures = 0;
+
+#define CHECK(cond)                                                              \
+    do {                                                                         \
+        if (!(cond)) {                                                           \
+            fprintf(stderr, "%s:%d: check failed: %s\n", __FILE__, __LINE__, #cond); \
+            failures++;                                                          \
+        }                                                                        \
+    } while (0)
+
+/* an allocator that counts its calls */
+typedef struct { int allocs, frees; } Counter;
+
+static void *count_alloc(void *env, size_t n, size_t size) {
+    ((Counter *)env)->allocs++;
+    return calloc(n, size);
+}
+
+static void count_free(void *env, void *p) {
+    ((Counter *)env)->frees++;
+    free(p);
+}
+
+/* a reproducible pseudo-random number in [-1, 1) */
+static double lcg(unsigned long *s) {
+    *s = *s * 6364136223846793005ul + 1442695040888963407ul;
+    return (double)((*s >> 11) & 0xfffffffful) / 2147483648.0 - 1.0;
+}
+
+/* T samples of n joints: moves, noise, a collision ramp on joint 1 after t_col */
+static void make_trace(int T, int n, double dt, int t_col, double *meas, double *model) {
+    unsigned long seed = 12345u;
+    int k, j;
+    for (k = 0; k < T; k++) {
+        double t = k * dt;
+        for (j = 0; j < n; j++) {
+            double m = 2.0 + j + 3.0 * sin(2.0 * 3.141592653589793 * 0.5 * t + j);
+            double x = 1.05 * m + 0.1 + 0.01 * lcg(&seed);
+            if (t_col >= 0 && k >= t_col && j == 1) x += 80.0 * (k - t_col) * dt;
+            model[k * n + j] = m;
+            meas[k * n + j] = x;
+        }
+    }
+}
+
+static VcsSensor *new_sensor(int n, int cap, Counter *c) {
+    VcsSensor *s = vcs_sensor_new(n, cap, c ? count_alloc : NULL, c ? count_free : NULL, c);
+    CHECK(s != NULL);
+    return s;
+}
+
+static void test_memory_is_allocated_once(void) {
+    enum { T = 3000, N = 6 };
+    static double meas[T * N], model[T * N];
+    static double residue[T * N];
+    static uint8_t col_any[T];
+    VcsTraceBuffers out;
+    Counter c = {0, 0};
+    VcsSensor *s = new_sensor(N, 200, &c);
+    VcsParamError e;
+    make_trace(T, N, 0.001, 2000, meas, model);
+    CHECK(c.allocs == 1);
+    CHECK(vcs_sensor_configure(s, &e) == 0);
+    memset(&out, 0, sizeof out);
+    out.residue = residue;
+    out.collision_any = col_any;
+    CHECK(vcs_sensor_run(s, T, meas, model, NULL, 0, &out) == 0);
+    CHECK(c.allocs == 1); /* nothing allocated after instantiation */
+    {
+        int k, first = -1;
+        for (k = 0; k < T; k++)
+            if (col_any[k] && first < 0) first = k;
+        CHECK(first >= 2000 && first < 2200); /* the ramp is detected, not before */
+        for (k = 0; k < T * N; k++) CHECK(isfinite(residue[k]));
+    }
+    vcs_sensor_free(s);
+    CHECK(c.frees == 1);
+}
+
+static void test_step_equals_batch(void) {
+    enum { T = 2500, N = 3 };
+    static double meas[T * N], model[T * N], r1[T * N], r2[T * N];
+    static uint8_t req[T];
+    VcsTraceBuffers out;
+    VcsSensor *a = new_sensor(N, 200, NULL), *b = new_sensor(N, 200, NULL);
+    int k, j;
+    make_trace(T, N, 0.001, 1800, meas, model);
+    for (k = 0; k < T; k++) req[k] = k > 100;
+    vcs_sensor_params(a)->learning_time_s = 1.0;
+    vcs_sensor_params(b)->learning_time_s = 1.0;
+    CHECK(vcs_sensor_configure(a, NULL) == 0);
+    CHECK(vcs_sensor_configure(b, NULL) == 0);
+    memset(&out, 0, sizeof out);
+    out.residue = r1;
+    CHECK(vcs_sensor_run(a, T, meas, model, req, 0, &out) == 0);
+    for (k = 0; k < T; k++) {
+        CHECK(vcs_sensor_step(b, meas + k * N, model + k * N, req[k]) == 0);
+        for (j = 0; j < N; j++) r2[k * N + j] = vcs_sensor_output(b, j)->residue;
+    }
+    CHECK(memcmp(r1, r2, sizeof r1) == 0);
+    CHECK(vcs_sensor_adapt_state(a) == vcs_sensor_adapt_state(b));
+    CHECK(vcs_sensor_set_sample(a) > 0 && vcs_sensor_set_sample(a) == vcs_sensor_set_sample(b));
+    vcs_sensor_free(a);
+    vcs_sensor_free(b);
+}
+
+static void test_state_round_trip(void) {
+    enum { T = 1500, N = 2 };
+    static double meas[T * N], model[T * N], ra[T * N], rb[T * N];
+    VcsTraceBuffers out;
+    VcsSensor *s = new_sensor(N, 50, NULL), *other = new_sensor(N, 50, NULL);
+    size_t size, written;
+    unsigned char *buf;
+    make_trace(T, N, 0.001, -1, meas, model);
+    vcs_sensor_params(s)->us_buffer_len = 37;
+    CHECK(vcs_sensor_configure(s, NULL) == 0);
+    CHECK(vcs_sensor_run(s, 700, meas, model, NULL, 0, NULL) == 0);
+    size = vcs_sensor_state_size(s);
+    buf = (unsigned char *)malloc(size);
+    CHECK(vcs_sensor_state_get(s, buf, size - 1) == 0); /* too small */
+    written = vcs_sensor_state_get(s, buf, size);
+    CHECK(written == size);
+    memset(&out, 0, sizeof out);
+    out.residue = ra;
+    CHECK(vcs_sensor_run(s, T - 700, meas + 700 * N, model + 700 * N, NULL, 0, &out) == 0);
+    /* restore into another instance (unconfigured, other parameters) */
+    CHECK(vcs_sensor_state_set(other, buf, size) == 0);
+    out.residue = rb;
+    CHECK(vcs_sensor_run(other, T - 700, meas + 700 * N, model + 700 * N, NULL, 0, &out) == 0);
+    CHECK(memcmp(ra, rb, (size_t)(T - 700) * N * sizeof(double)) == 0);
+    /* bad states are refused and change nothing */
+    CHECK(vcs_sensor_state_set(other, buf, size - 8) == -1);
+    buf[0] ^= 0xff;
+    CHECK(vcs_sensor_state_set(other, buf, size) == -1);
+    buf[0] ^= 0xff;
+    CHECK(vcs_sensor_state_set(other, NULL, size) == -1);
+    CHECK(vcs_sensor_state_set(other, buf, 3) == -1);
+    {
+        VcsSensor *three = new_sensor(3, 50, NULL);
+        CHECK(vcs_sensor_state_set(three, buf, size) == -1); /* other n_joints */
+        vcs_sensor_free(three);
+    }
+    {
+        VcsSensor *small = new_sensor(N, 10, NULL); /* buffer capacity below 37 */
+        CHECK(vcs_sensor_state_set(small, buf, size) == -1);
+        vcs_sensor_free(small);
+    }
+    free(buf);
+    vcs_sensor_free(s);
+    vcs_sensor_free(other);
+}
+
+static void test_input_fault(void) {
+    double meas[2] = {1.0, 2.0}, model[2] = {1.0, 2.0};
+    VcsSensor *s = new_sensor(2, 200, NULL);
+    int k;
+    CHECK(vcs_sensor_configure(s, NULL) == 0);
+    for (k = 0; k < 100; k++) CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    CHECK(!vcs_sensor_collision_any(s));
+    meas[0] = NAN;
+    CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    CHECK(vcs_sensor_output(s, 0)->input_fault == 1);
+    CHECK(vcs_sensor_output(s, 0)->collision == 1);
+    CHECK(vcs_sensor_output(s, 1)->input_fault == 0);
+    CHECK(vcs_sensor_collision_any(s) && vcs_sensor_input_fault_any(s));
+    meas[0] = 1.0;
+    model[1] = INFINITY;
+    CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    CHECK(vcs_sensor_output(s, 0)->input_fault == 0 && vcs_sensor_output(s, 1)->input_fault == 1);
+    model[1] = 2.0;
+    for (k = 0; k < 10; k++) CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    CHECK(!vcs_sensor_collision_any(s) && !vcs_sensor_input_fault_any(s));
+    CHECK(isfinite(vcs_sensor_output(s, 0)->residue));
+    vcs_sensor_free(s);
+}
+
+static void expect_bad(const char *field, int joint, void (*mutate)(VcsSensor *)) {
+    VcsSensor *s = new_sensor(3, 200, NULL);
+    VcsParamError e;
+    double meas[3] = {0, 0, 0};
+    memset(&e, 0, sizeof e);
+    mutate(s);
+    CHECK(vcs_sensor_configure(s, &e) == -1);
+    CHECK(e.field != NULL && strcmp(e.field, field) == 0);
+    if (e.field != NULL && strcmp(e.field, field) != 0)
+        fprintf(stderr, "  expected %s, got %s (%s)\n", field, e.field, e.what);
+    CHECK(e.joint == joint);
+    CHECK(e.what != NULL && strlen(e.what) > 0);
+    CHECK(vcs_sensor_step(s, meas, meas, 0) == -1); /* unconfigured: refuses */
+    vcs_sensor_free(s);
+}
+
+static void m_dt(VcsSensor *s) { vcs_sensor_params(s)->dt = 0.0; }
+static void m_nan_dt(VcsSensor *s) { vcs_sensor_params(s)->dt = NAN; }
+static void m_cutoff(VcsSensor *s) { vcs_sensor_params(s)->filter_cutoff_hz = 600.0; }
+static void m_order(VcsSensor *s) { vcs_sensor_params(s)->filter_order = 9; }
+static void m_rate(VcsSensor *s) { vcs_sensor_joint_params(s, 2)->steady_rate_limit = -1.0; }
+static void m_bias0(VcsSensor *s) { vcs_sensor_joint_params(s, 1)->coll_bias0 = 0.0; }
+static void m_bias_inf(VcsSensor *s) { vcs_sensor_joint_params(s, 0)->coll_bias0 = INFINITY; }
+static void m_bmin(VcsSensor *s) { vcs_sensor_joint_params(s, 0)->coll_bias_min = -0.1; }
+static void m_impulse(VcsSensor *s) { vcs_sensor_params(s)->impulse_k = 2.0; }
+static void m_delta(VcsSensor *s) { vcs_sensor_params(s)->delta = 1.5; }
+static void m_buf(VcsSensor *s) { vcs_sensor_params(s)->us_buffer_len = 0; }
+static void m_cap(VcsSensor *s) { vcs_sensor_params(s)->us_buffer_len = 201; }
+static void m_alpha(VcsSensor *s) { vcs_sensor_params(s)->alpha = 1.0; }
+static void m_tau(VcsSensor *s) { vcs_sensor_params(s)->tau_a_s = 0.0; }
+static void m_cycles(VcsSensor *s) { vcs_sensor_params(s)->learning_cycles = 3; }
+static void m_n(VcsSensor *s) { vcs_sensor_params(s)->n_joints = 4; }
+static void m_noise_tau(VcsSensor *s) { vcs_sensor_params(s)->noise_tau_s = 0.0001; }
+static void m_learn(VcsSensor *s) { vcs_sensor_params(s)->learning_time_s = 1e300; }
+
+static void test_invalid_parameters_are_named(void) {
+    expect_bad("dt", 0, m_dt);
+    expect_bad("dt", 0, m_nan_dt);
+    expect_bad("filter_cutoff_hz", 0, m_cutoff);
+    expect_bad("filter_order", 0, m_order);
+    expect_bad("steady_rate_limit", 3, m_rate);
+    expect_bad("coll_bias0", 2, m_bias0);
+    expect_bad("coll_bias0", 1, m_bias_inf);
+    expect_bad("coll_bias_min", 1, m_bmin);
+    expect_bad("impulse_k", 0, m_impulse);
+    expect_bad("delta", 0, m_delta);
+    expect_bad("us_buffer_len", 0, m_buf);
+    expect_bad("us_buffer_len", 0, m_cap);
+    expect_bad("alpha", 0, m_alpha);
+    expect_bad("tau_a_s", 0, m_tau);
+    expect_bad("cycle_period_s", 0, m_cycles);
+    expect_bad("n_joints", 0, m_n);
+    expect_bad("noise_tau_s", 0, m_noise_tau);
+    expect_bad("learning_time_s", 0, m_learn);
+}
+
+static void test_null_and_bad_arguments(void) {
+    double sos[VCS_MAX_SECTIONS][5];
+    double x[2] = {0, 0};
+    VcsSensor *s;
+    CHECK(vcs_sensor_new(0, 10, NULL, NULL, NULL) == NULL);
+    CHECK(vcs_sensor_new(2, 0, NULL, NULL, NULL) == NULL);
+    CHECK(vcs_sensor_step(NULL, x, x, 0) == -1);
+    CHECK(vcs_sensor_run(NULL, 1, x, x, NULL, 0, NULL) == -1);
+    CHECK(vcs_sensor_configure(NULL, NULL) == -1);
+    CHECK(vcs_sensor_state_size(NULL) == 0);
+    CHECK(vcs_sensor_output(NULL, 0) == NULL);
+    vcs_sensor_free(NULL);
+    vcs_sensor_reset(NULL);
+    s = new_sensor(2, 10, NULL);
+    vcs_sensor_params(s)->us_buffer_len = 10;
+    CHECK(vcs_sensor_configure(s, NULL) == 0);
+    CHECK(vcs_sensor_step(s, NULL, x, 0) == -1);
+    CHECK(vcs_sensor_run(s, -1, x, x, NULL, 0, NULL) == -1);
+    CHECK(vcs_sensor_output(s, 2) == NULL);
+    CHECK(vcs_sensor_output(s, -1) == NULL);
+    CHECK(vcs_sensor_joint_params(s, 5) == NULL);
+    CHECK(vcs_sensor_param_address(s, 999, 0) == NULL);
+    CHECK(vcs_sensor_param_address(s, vcs_param_index("coll_bias0"), 2) == NULL);
+    CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
+    CHECK(vcs_param_count() == 20);
+    CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
+    CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
+    CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
+    CHECK(vcs_design_lowpass(2, NAN, 0.001, sos) == -1);
+    CHECK(vcs_design_lowpass(2, 10.0, 0.001, NULL) == -1);
+    {
+        int order;
+        for (order = 1; order <= 8; order++) {
+            int ns = vcs_design_lowpass(order, 499.9, 0.001, sos), i, k;
+            CHECK(ns == (order + 1) / 2);
+            for (i = 0; i < ns; i++)
+                for (k = 0; k < 5; k++) CHECK(isfinite(sos[i][k]));
+            ns = vcs_design_lowpass(order, 0.01, 0.001, sos);
+            CHECK(ns == (order + 1) / 2);
+        }
+    }
+    vcs_sensor_free(s);
+}
+
+static int events = 0, warnings = 0;
+
+static void count_log(void *env, VcsLogLevel level, const char *msg) {
+    (void)env;
+    CHECK(msg != NULL && strlen(msg) > 0);
+    if (level == VCS_LOG_EVENT) events++;
+    if (level == VCS_LOG_WARNING) warnings++;
+}
+
+static void test_log_messages(void) {
+    enum { T = 3000, N = 2 };
+    static double meas[T * N], model[T * N];
+    static uint8_t req[T];
+    VcsSensor *s = new_sensor(N, 200, NULL);
+    int k;
+    make_trace(T, N, 0.001, 2500, meas, model);
+    for (k = 0; k < T; k++) req[k] = k >= 10;
+    meas[50 * N] = NAN;
+    meas[51 * N] = NAN;
+    vcs_sensor_set_logger(s, count_log, NULL);
+    vcs_sensor_params(s)->learning_time_s = 1.0;
+    CHECK(vcs_sensor_configure(s, NULL) == 0);
+    CHECK(vcs_sensor_run(s, T, meas, model, req, 0, NULL) == 0);
+    CHECK(warnings == 1);  /* one warning per fault onset, not per sample */
+    CHECK(events >= 4);    /* init, learning, adapt, idle, collision */
+    vcs_sensor_free(s);
+}
+
+int main(void) {
+    test_memory_is_allocated_once();
+    test_step_equals_batch();
+    test_state_round_trip();
+    test_input_fault();
+    test_invalid_parameters_are_named();
+    test_null_and_bad_arguments();
+    test_log_messages();
+    if (failures) {
+        fprintf(stderr, "%d check(s) failed\n", failures);
+        return 1;
+    }
+    printf("all C core tests passed\n");
+    return 0;
+}
