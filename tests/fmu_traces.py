@@ -81,7 +81,7 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
     if collision_time_s is not None:
         col_k = int(round(collision_time_s / dt))
         ramp = np.clip(t - collision_time_s, 0.0, None) * collision_rate_a_s
-        for j in collision_joints:
+        for j in [j for j in collision_joints if j < n_joints]:
             meas[:, j] += ramp * (1 if j % 2 == 0 else -1)
     req = np.zeros(T, dtype=bool)
     if adapt_request_time_s is not None:

@@ -206,7 +206,8 @@ class CSensor:
         self.params = params if params is not None else SensorParams()
         self._lib = load_core(lib)
         n = self.params.n_joints
-        cap = buffer_capacity if buffer_capacity is not None else self.params.us_buffer_len
+        cap = (buffer_capacity if buffer_capacity is not None
+               else max(1, self.params.us_buffer_len))
         self._h = self._lib.vcs_sensor_new(n, cap, None, None, None)
         if not self._h:
             raise MemoryError("vcs_sensor_new failed")

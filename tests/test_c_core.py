@@ -1,0 +1,149 @@
+"""The C core through its ctypes binding: design, parameters, state, stepping."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from fmu_traces import synthetic_trace
+from scipy import signal
+
+from vcs_fmu import SensorParams, VirtualCollisionSensor
+from vcs_fmu.ccore import CSensor, design_lowpass, find_c_compiler, load_core, param_names
+
+pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
+
+
+@pytest.mark.parametrize("order", range(1, 9))
+def test_lowpass_design_is_bit_identical_to_scipy(order):
+    for dt in (0.001, 0.0005, 0.004):
+        fs = 1.0 / dt
+        for fc in (0.5, 10.0, 15.0, 20.0, 0.1 * fs, 0.3 * fs, 0.499 * fs):
+            ref = signal.butter(order, fc, fs=fs, output="sos")[:, [0, 1, 2, 4, 5]]
+            np.testing.assert_array_equal(design_lowpass(order, fc, dt), ref)
+
+
+def test_parameter_table_lists_every_sensor_param_in_order():
+    assert param_names() == [f.name for f in dataclasses.fields(SensorParams)]
+
+
+def test_c_defaults_equal_the_sensor_params_defaults():
+    import ctypes
+
+    lib = load_core()
+    defaults = SensorParams(n_joints=2)
+    h = lib.vcs_sensor_new(2, 200, None, None, None)
+    try:
+        for i, name in enumerate(param_names()):
+            info = lib.vcs_param_info(i).contents
+            values = getattr(defaults, name)
+            values = values if isinstance(values, tuple) else (values,)
+            for j, expected in enumerate(values):
+                addr = lib.vcs_sensor_param_address(h, i, j)
+                ctype = ctypes.c_double if info.type == 0 else ctypes.c_int32
+                assert ctype.from_address(addr).value == expected, name
+    finally:
+        lib.vcs_sensor_free(h)
+
+
+# Every rule of SensorParams._validate, broken once: the C core must name the same field.
+BAD = [
+    ("dt", -0.001), ("filter_cutoff_hz", 500.0), ("filter_order", 0), ("filter_order", 9),
+    ("steady_rate_limit", 0.0), ("steady_accel_limit", -1.0), ("noise_floor", 0.0),
+    ("coll_bias0", 0.0), ("coll_bias_min", -0.01), ("noise_tau_s", 0.0001), ("noise_k", 0.0),
+    ("impulse_k", 2.0), ("ts_steady_s", 0.0001), ("delta", 1.01), ("us_buffer_len", 0),
+    ("alpha", 1.0), ("tau_a_s", 0.0), ("learning_time_s", -1.0), ("learning_cycles", -1),
+    ("cycle_period_s", -1.0),
+]
+
+
+@pytest.mark.parametrize(("field", "value"), BAD)
+def test_invalid_parameter_is_rejected_naming_the_field_as_python_does(field, value):
+    good = SensorParams(n_joints=2)
+    with pytest.raises(ValueError, match=f"^{field}"):
+        good.replace(**{field: value})
+    # bypass the Python validation to reach the C checks
+    bad = dataclasses.replace(good)
+    object.__setattr__(bad, field, (value,) * 2 if isinstance(getattr(good, field), tuple)
+                       else value)
+    with pytest.raises(ValueError, match=f"^{field}"):
+        CSensor(bad)
+
+
+def test_learning_cycles_need_a_cycle_period_in_c_too():
+    bad = dataclasses.replace(SensorParams(n_joints=1))
+    object.__setattr__(bad, "learning_cycles", 3)
+    with pytest.raises(ValueError, match="^cycle_period_s"):
+        CSensor(bad)
+
+
+def test_batch_run_equals_step_by_step():
+    tr = synthetic_trace(n_joints=3, duration_s=2.0, collision_time_s=1.5,
+                         adapt_request_time_s=0.2)
+    p = SensorParams(n_joints=3, learning_time_s=0.5)
+    batch = CSensor(p).run(tr.measured_current, tr.model_current, tr.adapt_request)
+    one = CSensor(p)
+    rows = [one.step(tr.measured_current[k], tr.model_current[k], tr.adapt_request[k])
+            for k in range(tr.n_samples)]
+    np.testing.assert_array_equal(batch.residue, np.array([r.residue for r in rows]))
+    np.testing.assert_array_equal(batch.collision, np.array([r.collision for r in rows]))
+    np.testing.assert_array_equal(batch.adapt_state, np.array([r.adapt_state for r in rows]))
+
+
+def test_state_round_trip_continues_identically():
+    tr = synthetic_trace(n_joints=2, duration_s=3.0, collision_time_s=2.5)
+    p = SensorParams(n_joints=2, us_buffer_len=50)
+    a = CSensor(p)
+    a.run(tr.measured_current[:1000], tr.model_current[:1000])
+    saved = a.get_state()
+    first = a.run(tr.measured_current[1000:], tr.model_current[1000:])
+    b = CSensor(p)
+    b.set_state(saved)
+    second = b.run(tr.measured_current[1000:], tr.model_current[1000:])
+    np.testing.assert_array_equal(first.threshold, second.threshold)
+    np.testing.assert_array_equal(first.collision, second.collision)
+    with pytest.raises(ValueError):
+        CSensor(SensorParams(n_joints=3)).set_state(saved)
+    with pytest.raises(ValueError):
+        b.set_state(saved[:-3])
+
+
+def test_two_instances_in_one_process_are_independent():
+    tr = synthetic_trace(n_joints=2, duration_s=2.0, collision_time_s=1.2)
+    quiet = synthetic_trace(n_joints=2, duration_s=2.0, seed=5)
+    p = SensorParams(n_joints=2)
+    alone = CSensor(p).run(tr.measured_current, tr.model_current)
+    a, b = CSensor(p), CSensor(p)
+    for k in range(0, tr.n_samples, 100):   # interleaved
+        a.run(tr.measured_current[k:k + 100], tr.model_current[k:k + 100])
+        b.run(quiet.measured_current[k:k + 100], quiet.model_current[k:k + 100])
+    a2 = CSensor(p)
+    again = a2.run(tr.measured_current, tr.model_current)
+    np.testing.assert_array_equal(alone.residue, again.residue)
+    assert a.sample_count == b.sample_count == tr.n_samples
+
+
+def test_reset_returns_to_the_initial_state():
+    tr = synthetic_trace(n_joints=2, duration_s=1.0, adapt_request_time_s=0.1)
+    p = SensorParams(n_joints=2, learning_time_s=0.3)
+    s = CSensor(p)
+    first = s.run(tr.measured_current, tr.model_current, tr.adapt_request)
+    assert s.set_time is not None
+    s.reset()
+    assert s.set_time is None and s.sample_count == 0
+    second = s.run(tr.measured_current, tr.model_current, tr.adapt_request)
+    np.testing.assert_array_equal(first.coll_bias, second.coll_bias)
+
+
+def test_nan_input_sets_input_fault_and_collision_like_python():
+    tr = synthetic_trace(n_joints=2, duration_s=0.5, nan_samples=(0, 100, 101, 300))
+    tr.model_current[200, 1] = np.inf
+    p = SensorParams(n_joints=2)
+    c = CSensor(p).run(tr.measured_current, tr.model_current)
+    py = VirtualCollisionSensor(p).run(tr.measured_current, tr.model_current)
+    assert c.input_fault[[0, 100, 101, 300], 0].all() and c.input_fault[200, 1]
+    assert c.collision[[0, 100, 101, 300], 0].all()
+    assert not c.input_fault[[50, 102], 0].any()
+    np.testing.assert_array_equal(c.input_fault, py.input_fault)
+    np.testing.assert_array_equal(c.threshold, py.threshold)
