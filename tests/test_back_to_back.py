@@ -1,0 +1,140 @@
+"""Back-to-back: the Python reference against the C core and the FMU (FMI 2 and 3).
+
+On the same traces, every implementation must give the same collision flags,
+joint states and adaptation states at every sample, and float outputs equal
+to within 1e-9 (in practice they are bit-identical: the C core performs the
+same operations in the same order).
+
+The FMU is stepped one sample per ``doStep`` through fmpy; fmpy records the
+outputs after each step, so FMU step k holds sample k of the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmu_traces import built_fmu, run_fmu_per_sample, synthetic_trace
+
+from vcs_fmu import SensorParams, VirtualCollisionSensor
+from vcs_fmu.ccore import CSensor, find_c_compiler
+
+pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
+
+FLOATS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
+EXACT = ("collision", "joint_state", "input_fault", "collision_any", "adapt_state")
+TOL = 1e-9
+
+CASES = {
+    "collision": (dict(duration_s=4.0, collision_time_s=3.1), {}),
+    "adaptation_and_faults": (
+        dict(duration_s=6.0, adapt_request_time_s=0.4, collision_time_s=5.6, seed=1,
+             nan_samples=(50, 51, 2500)),
+        dict(learning_time_s=3.0, tau_a_s=1.5)),
+    "other_filter_and_buffer": (
+        dict(duration_s=3.2, seed=3, noise_a=0.05, collision_time_s=2.85),
+        dict(filter_order=5, filter_cutoff_hz=12.0, us_buffer_len=37, delta=0.2,
+             ts_steady_s=0.05)),
+}
+
+
+def assert_same(ref, other, label):
+    for name in FLOATS:
+        a, b = np.asarray(getattr(ref, name)), np.asarray(other[name])
+        assert a.shape == b.shape, (label, name)
+        both_nan = np.isnan(a) & np.isnan(b)
+        diff = np.where(both_nan, 0.0, np.abs(a - b))
+        assert np.max(diff) <= TOL, (label, name, float(np.max(diff)))
+    for name in EXACT:
+        a = np.asarray(getattr(ref, name)).astype(np.int64)
+        b = np.asarray(other[name]).astype(np.int64)
+        mismatch = np.flatnonzero((a != b).reshape(a.shape[0], -1).any(axis=1))
+        assert mismatch.size == 0, (label, name, mismatch[:5])
+
+
+def reference(trace, params):
+    return VirtualCollisionSensor(params).run(trace.measured_current, trace.model_current,
+                                              trace.adapt_request)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_c_core_equals_python(case):
+    tkw, pkw = CASES[case]
+    trace = synthetic_trace(**tkw)
+    params = SensorParams(**pkw)
+    ref = reference(trace, params)
+    c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request)
+    assert_same(ref, c.as_dict(), f"C {case}")
+    if trace.collision_sample is not None:
+        assert ref.first_detection()[0] is not None   # the trace exercises detection
+
+
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case):
+    from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+
+    tkw, pkw = CASES[case]
+    trace = synthetic_trace(**tkw)
+    params = SensorParams(**pkw)
+    ref = reference(trace, params)
+    path = built_fmu(tmp_path_factory, fmi_version)
+    with FmuCoSimulation(path, start_values=sensor_start_values(params)) as fmu:
+        out = run_fmu_per_sample(fmu, trace)
+    assert_same(ref, out, f"FMI {fmi_version} {case}")
+
+
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_fmu_long_steps_hold_the_inputs_and_run_every_sample(tmp_path_factory, fmi_version):
+    from vcs_fmu.fmu_system import FmuCoSimulation
+
+    trace = synthetic_trace(duration_s=2.0, collision_time_s=1.5)
+    m = 5                                       # samples per communication step
+    held_meas = np.repeat(trace.measured_current[::m], m, axis=0)
+    held_model = np.repeat(trace.model_current[::m], m, axis=0)
+    ref = VirtualCollisionSensor(SensorParams()).run(held_meas, held_model)
+    path = built_fmu(tmp_path_factory, fmi_version)
+    with FmuCoSimulation(path) as fmu:
+        for s in range(trace.n_samples // m):
+            fmu.set("measured_current", trace.measured_current[s * m])
+            fmu.set("model_current", trace.model_current[s * m])
+            fmu.do_step(m * trace.dt)
+            k = s * m + m - 1                   # the last sample of the step
+            np.testing.assert_array_equal(fmu.get("residue"), ref.residue[k])
+            np.testing.assert_array_equal(fmu.get("collision"), ref.collision[k])
+            np.testing.assert_array_equal(fmu.get("joint_state"), ref.joint_state[k])
+
+
+@pytest.fixture(scope="module")
+def drake_trace():
+    """Currents of the 4-axis testbed arm hitting a cardboard box after learning."""
+    pytest.importorskip("pydrake")
+    from fmu_traces import Trace
+
+    from drake_plant.scenario import load_scenario
+    from drake_plant.testbed import build_testbed, run_testbed, sensor_params
+
+    sc = load_scenario("scenarios/test_arm.toml")
+    tb = build_testbed(sc, sensor_system=None)
+    res = run_testbed(tb)
+    sig = res.signals
+    trace = Trace(dt=tb.dt, measured_current=np.asarray(sig["measured_current"]),
+                  model_current=np.asarray(sig["model_current"]),
+                  adapt_request=np.asarray(sig["adapt_request"]) > 0.5)
+    return trace, sensor_params(sc, tb.n_joints, tb.dt, tb.reference.period_s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, fmi_version):
+    from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+
+    trace, params = drake_trace
+    ref = reference(trace, params)
+    assert ref.first_detection()[0] is not None
+    assert (ref.adapt_state == 3).any()            # the learned sensitivity was set
+    c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request)
+    assert_same(ref, c.as_dict(), "C drake")
+    path = built_fmu(tmp_path_factory, fmi_version, params.n_joints)
+    with FmuCoSimulation(path, start_values=sensor_start_values(params)) as fmu:
+        out = run_fmu_per_sample(fmu, trace)
+    assert_same(ref, out, f"FMI {fmi_version} drake")
