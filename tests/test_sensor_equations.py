@@ -307,6 +307,22 @@ def test_eq3_a_residue_rising_to_just_below_the_threshold_is_no_collision():
     assert not trace.collision_any.any()
 
 
+@pytest.mark.parametrize("margin", [-1e-7, 1e-7])
+def test_eq3_residue_a_hair_above_threshold_is_a_collision_a_hair_below_is_not(margin):
+    base, measured, model = collision_scenario(alpha=1.1, step_a=1.5)
+    r = np.abs(expected_residue(base, measured, model))
+    peak = int(np.argmax(r))
+    # choose Coll_bias0 so that S_coll = alpha (m_err + Coll_bias0) = |R|max + margin
+    coll_bias0 = (r[peak] + margin) / 1.1 - r[0]
+    params = base.replace(coll_bias0=coll_bias0)
+    _, trace = run1(params, measured, model)
+    assert trace.threshold[peak, 0] == pytest.approx(r[peak] + margin, abs=1e-12)
+    expected = np.zeros(len(r), dtype=bool)
+    if margin < 0:
+        expected[peak] = True                          # only the peak sample is above
+    np.testing.assert_array_equal(trace.collision[:, 0], expected)
+
+
 def test_threshold_output_is_alpha_times_model_error_plus_coll_bias_on_every_sample():
     params = SensorParams(n_joints=2, alpha=1.3, learning_time_s=0.3, tau_a_s=0.2)
     t = np.arange(2500) * params.dt

@@ -300,6 +300,23 @@ def test_get_state_is_an_independent_copy():
     assert (snapshot.joints[0].zi, snapshot.joints[0].buf_err, snapshot.k) == before
 
 
+def test_get_state_copies_every_field_of_every_joint():
+    params, meas, model, req = api_inputs()
+    sensor = VirtualCollisionSensor(params)
+    sensor.run(meas[:1500], model[:1500], req[:1500])
+    live = sensor._state                                     # white box: the state it runs on
+    snapshot = sensor.get_state()
+    for joint, copied in zip(live.joints, snapshot.joints, strict=True):
+        for name in type(joint).__slots__:
+            assert getattr(copied, name) == getattr(joint, name), name
+            value = getattr(joint, name)
+            if isinstance(value, list):
+                assert getattr(copied, name) is not value, f"{name} is shared"
+    for name in type(live).__slots__:
+        if name != "joints":
+            assert getattr(snapshot, name) == getattr(live, name), name
+
+
 def test_reset_returns_to_the_state_after_construction():
     params, meas, model, req = api_inputs()
     fresh = VirtualCollisionSensor(params).run(meas, model, req)
