@@ -184,14 +184,20 @@ def test_steady_accel_limit_leaves_steady_on_a_fast_small_oscillation():
 
 
 # -- the noise statistics ---------------------------------------------------------
-def test_noise_statistics_learn_on_steady_and_moving_only():
+@pytest.mark.parametrize("reversal", [REVERSING, REVERSING_DM], ids=lambda s: s.name.lower())
+def test_noise_statistics_learn_on_steady_and_moving_only(reversal):
     """mu and var of e follow the EWMA on steady/moving samples and hold otherwise."""
     tau = 0.05
     params = SensorParams(n_joints=1, dt=DT, noise_tau_s=tau, noise_floor=0.5)
     rng = np.random.default_rng(7)
-    model = ramp([(100, 2.0), (600, 0.0)])
-    measured = (ramp([(110, 2.0), (300, -2.0), (400, 2.0), (600, 0.0)])
-                + step_at(500, 1.0) + 0.002 * rng.standard_normal(N))
+    noise = 0.002 * rng.standard_normal(N)
+    reversing = [(100, 2.0), (300, -2.0), (400, 2.0), (600, 0.0)]
+    if reversal == REVERSING:                    # the measured current reverses
+        model = ramp([(100, 2.0), (600, 0.0)])
+        measured = ramp([(10 + k, v) for k, v in reversing]) + step_at(500, 1.0) + noise
+    else:                                        # I_DM reverses, the measured current not
+        model = ramp(reversing)
+        measured = ramp([(90, 2.0), (600, 0.0)]) + step_at(500, 1.0) + noise
     e = (backward_derivatives(lowpass(params, measured), DT)[0]
          - backward_derivatives(lowpass(params, model), DT)[0])
     a_n = DT / tau
@@ -212,7 +218,7 @@ def test_noise_statistics_learn_on_steady_and_moving_only():
         else:
             assert now == held, f"sample {k} ({JointState(state).name}) changed the statistics"
         held = now
-    assert seen[REVERSING] > 10 and seen[IMPULSE] > 10 and seen[MOVING] > 100
+    assert seen[reversal] > 50 and seen[IMPULSE] > 10 and seen[MOVING] > 100
     assert var > 0.0
 
 
