@@ -115,6 +115,14 @@ class FmuCoSimulation:
             cb.logger = fmi2CallbackLoggerTYPE(self._log2)
             cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc)
             cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_free)
+            try:    # a native proxy formats the variadic message before Python sees it
+                from ctypes import byref
+
+                from fmpy.logging import addLoggerProxy
+
+                addLoggerProxy(byref(cb))
+            except Exception:  # noqa: BLE001 - without it, messages arrive unformatted
+                pass
             self._callbacks = cb        # keep alive as long as the instance
             self.fmu = FMU2Slave(**kwargs)
             self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
