@@ -5,9 +5,9 @@ contact-force magnitude per obstacle (arm/obstacle pairs only: a box pressing
 on its own table does not count), sampled with the control period. After the
 run, :func:`contact_events` finds each real contact (onset = first sample
 above ``contact_threshold_n``; the contact ends when the force stays below it
-for ``contact_gap_s``) and its peak force, and :func:`score_detections`
-matches the sensor's ``collision_any`` against them. The sensor never sees
-any of this.
+for ``contact_gap_s``) and its peak force, and
+:func:`vcs_fmu.results.score_detections` matches the sensor's flags against
+them. The sensor never sees any of this.
 
 .. pydrake_system::
 
@@ -20,7 +20,7 @@ any of this.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -95,14 +95,6 @@ class ContactEvent:
     peak_contact_force: float
 
 
-@dataclass
-class Scoring:
-    """Collisions (one per contact event) and false alarms of a run."""
-
-    collisions: list[dict] = field(default_factory=list)
-    false_alarms: list[dict] = field(default_factory=list)
-
-
 def contact_events(time: np.ndarray, force: np.ndarray, names: list[str], threshold_n: float,
                    gap_s: float) -> list[ContactEvent]:
     """Contact events per obstacle from sampled force magnitudes (T, m)."""
@@ -123,40 +115,3 @@ def contact_events(time: np.ndarray, force: np.ndarray, names: list[str], thresh
                                        float(np.max(force[s:e + 1, i]))))
     events.sort(key=lambda ev: ev.onset_time)
     return events
-
-
-def score_detections(time: np.ndarray, collision: np.ndarray, events: list[ContactEvent],
-                     window_s: float) -> Scoring:
-    """Match ``collision`` flags (T, n) against contact events.
-
-    A contact is detected when ``collision_any`` is true in
-    [onset, onset + window]; detection_time is its first such sample,
-    axes_detected (1-based) the joints flagged in that window. Every rising
-    edge of ``collision_any`` outside [onset, end + window] of all contacts
-    is a false alarm (time, and the joints flagged at that sample).
-    """
-    out = Scoring()
-    coll = np.asarray(collision) > 0.5
-    any_ = coll.any(axis=1)
-    dt = float(time[1] - time[0]) if len(time) > 1 else 1e-3
-    w = int(round(window_s / dt))
-    covered = np.zeros(len(time), bool)
-    for ev in events:
-        lo, hi = ev.onset_index, min(len(time), ev.onset_index + w + 1)
-        hits = np.flatnonzero(any_[lo:hi])
-        rec = dict(onset_time=ev.onset_time, obstacle=ev.obstacle, detected=bool(hits.size),
-                   detection_time=None, detection_delay=None, axes_detected=[],
-                   peak_contact_force=ev.peak_contact_force, end_time=ev.end_time)
-        if hits.size:
-            k = lo + int(hits[0])
-            rec["detection_time"] = float(time[k])
-            rec["detection_delay"] = float(time[k] - ev.onset_time)
-            rec["axes_detected"] = [int(j) + 1 for j in np.flatnonzero(coll[lo:hi].any(axis=0))]
-        out.collisions.append(rec)
-        covered[lo:min(len(time), ev.end_index + w + 1)] = True
-    rising = np.flatnonzero(any_ & ~np.concatenate([[False], any_[:-1]]))
-    for k in rising:
-        if not covered[k]:
-            out.false_alarms.append(dict(time=float(time[k]),
-                                         axes=[int(j) + 1 for j in np.flatnonzero(coll[k])]))
-    return out

@@ -92,7 +92,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
     },
     "reaction": {
         "mode": ("str", "stop"),
-        "stop_time_s": ("float", 0.1),
+        "stop_time_s": ("float", 0.05),
         "retract_time_s": ("float", 0.3),
     },
     "run": {
@@ -102,7 +102,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
         "adapt_request_cycle": ("int", None),
         "contact_threshold_n": ("float", 1.0),
         "detection_window_s": ("float", 0.5),
-        "contact_gap_s": ("float", 0.2),
+        "contact_gap_s": ("float", 1.0),
         "time_step_s": ("float", 0.001),
         "contact_approximation": ("str", "lagged"),
     },

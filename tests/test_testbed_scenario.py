@@ -49,7 +49,7 @@ def test_unknown_move_key_is_named(tmp_path):
 
 
 def test_wrong_type_is_named(tmp_path):
-    p = _write(tmp_path, _base().replace("cycles = 5", 'cycles = "five"'))
+    p = _write(tmp_path, _base().replace("cycles = 4", 'cycles = "four"'))
     with pytest.raises(ValueError, match=r"\[run\] cycles: must be a number"):
         load_scenario(p)
 
