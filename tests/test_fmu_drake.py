@@ -1,0 +1,133 @@
+"""The FMU in Drake: the generic FmuSystem and the sensor FMU system."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmu_traces import built_fmu, synthetic_trace
+
+from vcs_fmu import SensorParams
+from vcs_fmu.ccore import find_c_compiler
+
+pytest.importorskip("pydrake")
+pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
+
+from pydrake.systems.analysis import Simulator  # noqa: E402
+from pydrake.systems.framework import DiagramBuilder  # noqa: E402
+from pydrake.systems.primitives import (  # noqa: E402
+    ConstantVectorSource,
+    LogVectorOutput,
+    TrajectorySource,
+)
+from pydrake.trajectories import PiecewisePolynomial  # noqa: E402
+
+from vcs_fmu.drake import VirtualCollisionSensorSystem  # noqa: E402
+from vcs_fmu.fmu_system import (  # noqa: E402
+    SENSOR_OUTPUTS,
+    FmuSystem,
+    make_sensor_fmu_system,
+)
+
+LOGGED = ("residue", "threshold", "collision", "joint_state", "adapt_state", "collision_any")
+
+
+def run_diagram(sensor, trace, request_time=None, twice=False):
+    """Feed a trace to a sensor system; the logged outputs (T, size) by port name."""
+    b = DiagramBuilder()
+    b.AddSystem(sensor)
+    t = np.arange(trace.n_samples) * trace.dt
+    for name, data in (("measured_current", trace.measured_current),
+                       ("model_current", trace.model_current)):
+        src = b.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, data.T)))
+        b.Connect(src.get_output_port(), sensor.GetInputPort(name))
+    if request_time is None:
+        req = b.AddSystem(ConstantVectorSource([0.0]))
+    else:
+        r = (t >= request_time).astype(float)[None, :]
+        req = b.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, r)))
+    b.Connect(req.get_output_port(), sensor.GetInputPort("adapt_request"))
+    logs = {n: LogVectorOutput(sensor.GetOutputPort(n), b, trace.dt) for n in LOGGED}
+    diagram = b.Build()
+    sim = Simulator(diagram)
+    end = (trace.n_samples - 1) * trace.dt
+    sim.AdvanceTo(end)
+    out = {n: lg.FindLog(sim.get_context()).data().T.copy() for n, lg in logs.items()}
+    if twice:   # the same diagram again from a fresh context: the same result
+        sim2 = Simulator(diagram, diagram.CreateDefaultContext())
+        sim2.AdvanceTo(end)
+        out2 = {n: lg.FindLog(sim2.get_context()).data().T.copy() for n, lg in logs.items()}
+        return out, out2
+    return out
+
+
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_sensor_fmu_system_equals_the_python_drake_system(tmp_path_factory, fmi_version):
+    trace = synthetic_trace(duration_s=3.0, collision_time_s=2.2, adapt_request_time_s=0.3)
+    params = SensorParams(learning_time_s=1.0, tau_a_s=1.0)
+    py = run_diagram(VirtualCollisionSensorSystem(params), trace, request_time=0.3)
+    fmu_sys = make_sensor_fmu_system(params, fmu_path=built_fmu(tmp_path_factory, fmi_version))
+    fm = run_diagram(fmu_sys, trace, request_time=0.3)
+    for name in LOGGED:
+        np.testing.assert_array_equal(fm[name], py[name], err_msg=name)
+    assert fm["collision_any"].any() and (fm["adapt_state"] == 3).any()
+
+
+def test_sensor_fmu_system_has_the_ports_of_the_python_system(tmp_path_factory):
+    params = SensorParams(n_joints=6)
+    fmu_sys = make_sensor_fmu_system(params, fmu_path=built_fmu(tmp_path_factory, "2"))
+    py = VirtualCollisionSensorSystem(params)
+
+    def ports(s):
+        ins = {s.get_input_port(i).get_name(): s.get_input_port(i).size()
+               for i in range(s.num_input_ports())}
+        outs = {s.get_output_port(i).get_name(): s.get_output_port(i).size()
+                for i in range(s.num_output_ports())}
+        return ins, outs
+
+    assert ports(fmu_sys) == ports(py)
+    assert set(SENSOR_OUTPUTS) == set(ports(py)[1])
+
+
+def test_context_holds_the_fmu_state_so_a_second_run_repeats_the_first(tmp_path_factory):
+    trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
+    sys_ = make_sensor_fmu_system(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "3"))
+    first, second = run_diagram(sys_, trace, twice=True)
+    for name in LOGGED:
+        np.testing.assert_array_equal(first[name], second[name], err_msg=name)
+
+
+def test_generic_fmu_system_with_chosen_ports_and_a_longer_period(tmp_path_factory):
+    path = built_fmu(tmp_path_factory, "2")
+    sys_ = FmuSystem(path, inputs=["measured_current", "model_current"],
+                     outputs=["collision_any", "coll_bias"], period=0.005,
+                     start_values={"coll_bias0": 2.0})
+    assert sys_.num_input_ports() == 2 and sys_.get_output_port(1).size() == 6
+    ctx = sys_.CreateDefaultContext()
+    sys_.get_input_port(0).FixValue(ctx, np.ones(6))
+    sys_.get_input_port(1).FixValue(ctx, np.ones(6))
+    np.testing.assert_array_equal(sys_.get_output_port(1).Eval(ctx), 2.0 * np.ones(6))
+    sim = Simulator(sys_, ctx)
+    sim.AdvanceTo(0.1)
+    assert sys_.get_output_port(0).Eval(ctx)[0] == 0.0
+    assert sys_.fmu.time == pytest.approx(0.1)   # updates at 0, 0.005, ..., 0.095
+    with pytest.raises(ValueError, match="not an input"):
+        FmuSystem(path, inputs=["residue"], outputs=[], period=0.001)
+
+
+@pytest.mark.slow
+def test_vcs_simulate_with_the_fmu_gives_the_python_result(tmp_path):
+    from drake_plant.simulate import simulate_scenario
+
+    results = {}
+    for sensor in ("python", "fmu"):
+        result, _, _ = simulate_scenario("scenarios/test_arm.toml", sensor=sensor,
+                                         out_dir=None, plots=False, write_trace=False)
+        result = dict(result)
+        result.pop("sensor")
+        tb = dict(result.pop("testbed"))
+        for key in ("wall_time_s", "sim_seconds_per_wall_second"):
+            tb.pop(key, None)
+        result["testbed"] = tb
+        results[sensor] = result
+    assert results["fmu"] == results["python"]
+    assert results["python"]["collisions"][0]["detected"]
