@@ -240,3 +240,18 @@ def test_toml_missing_file_and_syntax_error_raise_value_error_naming_the_file(tm
     broken.write_text("[sensor\ndelta = \n")
     with pytest.raises(ValueError, match="broken.toml: not valid TOML"):
         SensorParams.from_toml(broken)
+
+
+def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
+    params = SensorParams(n_joints=np.int64(2), us_buffer_len=np.int64(5),
+                          coll_bias0=np.array(2.0))
+    assert params.n_joints == 2 and type(params.n_joints) is int
+    assert params.us_buffer_len == 5 and type(params.us_buffer_len) is int
+    assert params.coll_bias0 == (2.0, 2.0)
+
+
+def test_replace_with_another_joint_count_keeps_uniform_per_joint_values():
+    params = SensorParams(coll_bias0=0.7).replace(n_joints=3)
+    assert params.coll_bias0 == (0.7, 0.7, 0.7)
+    with pytest.raises(ValueError, match="coll_bias0"):
+        SensorParams(coll_bias0=[1, 2, 3, 4, 5, 6]).replace(n_joints=2)

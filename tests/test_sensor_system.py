@@ -350,10 +350,6 @@ def test_step_with_a_wrong_shape_raises_naming_the_argument(args, name):
         sensor.step(*args)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "step() flattens any array with n values: a (2, 3) array is taken as the 6 joint "
-    "currents of a 6-joint sensor, although step() documents shape (n,); "
-    "_as_vector should reject arr.ndim > 1"))
 def test_step_rejects_a_two_dimensional_array_even_with_n_values():
     sensor = VirtualCollisionSensor(params_for(6))
     with pytest.raises(ValueError, match=r"^measured_current\b"):

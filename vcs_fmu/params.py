@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -133,8 +134,10 @@ class SensorParams:
 
     def __post_init__(self) -> None:
         n = self.n_joints
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise ValueError(f"n_joints: must be a positive integer, got {n!r}")
+        n = int(n)
+        object.__setattr__(self, "n_joints", n)
         for name in PER_JOINT_FIELDS:
             object.__setattr__(self, name, _per_joint(name, getattr(self, name), n))
         for f in dataclasses.fields(self):
@@ -142,12 +145,12 @@ class SensorParams:
                 continue
             value = getattr(self, f.name)
             if f.type == "int":
-                if isinstance(value, bool) or not isinstance(value, int):
-                    if isinstance(value, float) and value.is_integer():
+                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                    if isinstance(value, numbers.Real) and float(value).is_integer():
                         value = int(value)
-                        object.__setattr__(self, f.name, value)
                     else:
                         raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+                object.__setattr__(self, f.name, int(value))
             else:
                 value = _finite(f.name, value)
                 object.__setattr__(self, f.name, value)
@@ -240,7 +243,16 @@ class SensorParams:
         Path(path).write_text(tomli_w.dumps({"sensor": self.to_dict()}))
 
     def replace(self, **changes: Any) -> SensorParams:
-        """Copy with some fields changed (validated again)."""
+        """Copy with some fields changed (validated again).
+
+        When ``n_joints`` changes, per-joint fields that hold the same value
+        on every joint carry over as that value; others must be given anew.
+        """
+        if "n_joints" in changes and changes["n_joints"] != self.n_joints:
+            for name in PER_JOINT_FIELDS:
+                values = getattr(self, name)
+                if name not in changes and len(set(values)) == 1:
+                    changes[name] = values[0]
         return dataclasses.replace(self, **changes)
 
 
@@ -257,6 +269,8 @@ def _finite(name: str, value: Any) -> float:
 
 
 def _per_joint(name: str, value: Any, n: int) -> tuple[float, ...]:
+    if getattr(value, "ndim", None) == 0:      # a 0-d numpy array is a scalar
+        value = value.item()
     if isinstance(value, (str, bytes)):
         raise ValueError(f"{name}: must be a number or a sequence of {n} numbers, got {value!r}")
     if isinstance(value, Sequence) or hasattr(value, "__len__"):

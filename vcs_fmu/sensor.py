@@ -740,7 +740,10 @@ def _filter_step(sos, z, x: float) -> float:
 
 
 def _as_vector(name: str, value, n: int) -> list[float]:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1:
+        raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
+    arr = arr.reshape(-1)
     if arr.shape[0] != n:
         raise ValueError(f"{name}: expected {n} values, got {arr.shape[0]}")
     return arr.tolist()
