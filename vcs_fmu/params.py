@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 #: Fields that hold one value per joint.
 PER_JOINT_FIELDS = (
     "steady_rate_limit",
@@ -145,7 +147,9 @@ class SensorParams:
                 continue
             value = getattr(self, f.name)
             if f.type == "int":
-                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                if isinstance(value, (bool, np.bool_)):
+                    raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+                if not isinstance(value, numbers.Integral):
                     if isinstance(value, numbers.Real) and float(value).is_integer():
                         value = int(value)
                     else:
