@@ -14,6 +14,14 @@ as a second-order loop of natural frequency w_n = 2 pi ``bandwidth_hz`` and
 damping ``damping``: Kp = J w_n^2 / K_I, Kd = 2 zeta J w_n / K_I, and
 Ki = ``integral_ratio`` w_n Kp. python-control then gives each joint's
 crossover, phase margin, gain margin and closed-loop -3 dB bandwidth.
+
+With the defaults (8 Hz, zeta 0.9, Ki = 0.2 w_n Kp, 300 Hz current loop,
+1 ms period) every joint of the NS12-class arm at its home pose gets a
+crossover of 14.5-14.6 Hz, a phase margin of 62-65 deg and a closed-loop
+bandwidth of 22-23 Hz (printed by ``vcs simulate`` and listed per joint in
+``result.json``); the margins do not depend on J, which the gains scale out,
+only on the lags. Away from home the inertia of axes 1-3 changes by up to a
+factor of about 2, which moves the crossover by up to sqrt(2) either way.
 """
 
 from __future__ import annotations
