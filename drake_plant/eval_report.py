@@ -1,0 +1,570 @@
+"""The report of ``vcs evaluate``: tables shaped like the paper's, PNGs, evaluation.json.
+
+:func:`write_report` turns the assembled evaluation (see
+:func:`drake_plant.evaluate.assemble`) and the raw task results (for the
+figures) into ``report.md``; every number in it comes from the run that
+wrote it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+DOT, DASH = "●", "–"
+
+
+def _ms(x: float | None) -> str:
+    return "missed" if x is None else f"{1000 * x:.0f} ms"
+
+
+def _s(x: float | None, digits: int = 3) -> str:
+    return "missed" if x is None else f"{x:.{digits}f}"
+
+
+def _f(x: float | None, digits: int = 0) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def _first(summary: dict | None) -> dict | None:
+    if not summary:
+        return None
+    cols = summary.get("collisions") or []
+    return cols[0] if cols else None
+
+
+def _dt(summary: dict | None) -> float | None:
+    c = _first(summary)
+    return c["detection_delay"] if c and c["detected"] else None
+
+
+def _axes_cells(axes: list[int], n: int = 6) -> str:
+    return " | ".join(DOT if j in axes else DASH for j in range(1, n + 1))
+
+
+def _fa(summary: dict | None) -> str:
+    if summary is None:
+        return "–"
+    return str(len(summary.get("false_alarms", [])))
+
+
+def table1(ev: dict) -> list[str]:
+    """Table 1: detection times basic vs adaptive, ours and the paper's."""
+    from drake_plant.evaluate import reduction_pct
+
+    lines = ["| Performed test | DT adapt (s) | DT basic (s) | Reduction % | "
+             "paper DT adapt (s) | paper DT basic (s) | paper reduction % | "
+             "observer DT (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for t in ev["tests"]:
+        if t["table"] != 1:
+            continue
+        a, b = _dt(t["adaptive"]), _dt(t["basic"])
+        red = reduction_pct(b, a)
+        lines.append(f"| {t['label']} | {_s(a)} | {_s(b)} | {_f(red, 1)} | "
+                     f"{_s(t.get('paper_dt_adapt_s'))} | {_s(t.get('paper_dt_basic_s'))} | "
+                     f"{_f(t.get('paper_reduction_pct'), 1)} | {_s(_dt(t.get('observer')))} |")
+    return lines
+
+
+def table2(ev: dict) -> list[str]:
+    """Table 2: axes that detect the collision, basic and adaptive (and the observer)."""
+    lines = ["| | Performed test | Ax 1 | Ax 2 | Ax 3 | Ax 4 | Ax 5 | Ax 6 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for mode, title in (("basic", "Basic"), ("adaptive", "Adaptive"), ("observer", "Observer")):
+        for t in ev["tests"]:
+            if t["table"] != 1 or t.get(mode) is None:
+                continue
+            c = _first(t[mode])
+            axes = c["axes_detected"] if c else []
+            lines.append(f"| {title} | {t['label']} | {_axes_cells(axes)} |")
+    return lines
+
+
+def table3(ev: dict) -> list[str]:
+    """Table 3: detection times per material (adaptive), ours and the paper's."""
+    lines = ["| Performed test | DT adapt (s) | paper DT adapt (s) | DT basic (s) | "
+             "observer DT (s) |", "|---|---|---|---|---|"]
+    for t in ev["tests"]:
+        if t["table"] != 3:
+            continue
+        lines.append(f"| {t['label']} | {_s(_dt(t['adaptive']))} | "
+                     f"{_s(t.get('paper_dt_adapt_s'))} | {_s(_dt(t['basic']))} | "
+                     f"{_s(_dt(t.get('observer')))} |")
+    return lines
+
+
+def table4(ev: dict) -> list[str]:
+    """Table 4: axes that detect, per material (adaptive), ours and the paper's."""
+    lines = ["| | Performed test | Ax 1 | Ax 2 | Ax 3 | Ax 4 | Ax 5 | Ax 6 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for who in ("ours", "paper"):
+        for t in ev["tests"]:
+            if t["table"] != 3:
+                continue
+            if who == "ours":
+                c = _first(t["adaptive"])
+                axes = c["axes_detected"] if c else []
+            else:
+                axes = t.get("paper_axes_adapt") or []
+            lines.append(f"| Adaptive ({who}) | {t['label']} | {_axes_cells(axes)} |")
+    return lines
+
+
+def false_alarm_table(ev: dict) -> list[str]:
+    """False alarms of the three detectors on every run."""
+    lines = ["| Run | simulated (s) | basic | adaptive | observer |", "|---|---|---|---|---|"]
+    soak = ev.get("soak")
+    if soak:
+        lines.append(f"| soak ({soak['cycles']:.0f} cycles, no contact) | "
+                     f"{soak['duration_s']:.0f} | {_fa(soak.get('basic'))} | "
+                     f"{_fa(soak.get('adaptive'))} | "
+                     f"{'0 (thresholds set here)' if 'observer' in soak else '–'} |")
+    for t in ev["tests"]:
+        lines.append(f"| {t['name']} | {t['duration_s']:.1f} | {_fa(t['basic'])} | "
+                     f"{_fa(t['adaptive'])} | {_fa(t.get('observer'))} |")
+    for p in ev.get("payload_left", []):
+        lines.append(f"| payload_left +{p['added_kg']:g} kg | – | {_fa(p['basic'])} | "
+                     f"{_fa(p['adaptive'])} | {_fa(p.get('observer'))} |")
+    if "electrode" in ev:
+        e = ev["electrode"]
+        lines.append(f"| electrode | – | {_fa(e['basic'])} | {_fa(e['adaptive'])} | "
+                     f"{_fa(e.get('observer'))} |")
+    return lines
+
+
+def _flag(summary: dict | None) -> str:
+    c = _first(summary)
+    if c is None:
+        return "–"
+    if not c["detected"]:
+        return "not flagged"
+    return f"flagged after {_ms(c['detection_delay'])}, axes {c['axes_detected']}"
+
+
+def payload_table(ev: dict) -> list[str]:
+    """Remark 1: a workpiece left in the gripper."""
+    lines = ["| workpiece left (kg) | true / declared payload (kg) | basic | adaptive | "
+             "observer |", "|---|---|---|---|---|"]
+    for p in ev.get("payload_left", []):
+        m = p["meta"]
+        lines.append(f"| {p['added_kg']:g} | {m.get('payload_after_kg', 0):.1f} / "
+                     f"{m.get('payload_declared_kg', 0):.1f} | {_flag(p['basic'])} | "
+                     f"{_flag(p['adaptive'])} | {_flag(p.get('observer'))} |")
+    return lines
+
+
+def electrode_table(ev: dict) -> list[str]:
+    """The stuck welding electrode."""
+    e = ev["electrode"]
+    lines = ["| detector | detection after | spring force at detection (N) | axes |",
+             "|---|---|---|---|"]
+    for mode in ("basic", "adaptive", "observer"):
+        c = _first(e.get(mode))
+        if c is None:
+            continue
+        lines.append(f"| {mode} | {_ms(c['detection_delay']) if c['detected'] else 'missed'} | "
+                     f"{_f(c.get('force_at_detection_n'))} | {c['axes_detected']} |")
+    return lines
+
+
+def baseline_table(ev: dict) -> list[str]:
+    """The momentum observer beside the sensor, per test."""
+    lines = ["| test | adaptive DT | basic DT | observer DT | observer axes | "
+             "observer false alarms | sensor (adaptive) false alarms |",
+             "|---|---|---|---|---|---|---|"]
+    for t in ev["tests"]:
+        if t.get("observer") is None:
+            continue
+        c = _first(t["observer"])
+        lines.append(f"| {t['name']} | {_ms(_dt(t['adaptive']))} | {_ms(_dt(t['basic']))} | "
+                     f"{_ms(_dt(t['observer']))} | {c['axes_detected'] if c else '–'} | "
+                     f"{len(t['observer']['false_alarms'])} | "
+                     f"{len(t['adaptive']['false_alarms'])} |")
+    return lines
+
+
+def sensitivity_rows(ev: dict) -> list[dict]:
+    """One row per test and approach speed: force at detection, basic and adaptive."""
+    rows = []
+    for t in ev["tests"]:
+        if t["table"] == 0:
+            continue
+        entries = [{"scale": 1.0, "basic": t["basic"], "adaptive": t["adaptive"],
+                    "events": t["events"]}] + list(t.get("sweep", []))
+        for x in sorted(entries, key=lambda e: -e["scale"]):
+            row = {"name": t["name"], "label": t["label"], "scale": x["scale"]}
+            ev0 = x["events"][0] if x["events"] else None
+            row["peak_n"] = ev0["peak_contact_force"] if ev0 else None
+            for mode in ("basic", "adaptive"):
+                c = _first(x[mode])
+                row[mode] = c.get("force_at_detection_n") if c and c["detected"] else None
+                row[mode + "_detected"] = bool(c and c["detected"])
+            rows.append(row)
+    return rows
+
+
+def sensitivity_table(ev: dict) -> list[str]:
+    """Smallest contact force detected, per material and location."""
+    rows = sensitivity_rows(ev)
+    lines = ["| test | speed scale | peak contact force (N) | force at detection, basic (N) | "
+             "force at detection, adaptive (N) |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['label']} | {r['scale']:g} | {_f(r['peak_n'])} | "
+                     f"{_f(r['basic']) if r['basic_detected'] else 'missed'} | "
+                     f"{_f(r['adaptive']) if r['adaptive_detected'] else 'missed'} |")
+    lines += ["", "| test | smallest force detected, basic (N) | smallest, adaptive (N) |",
+              "|---|---|---|"]
+    for name in dict.fromkeys(r["label"] for r in rows):
+        sel = [r for r in rows if r["label"] == name]
+        lo = {m: min((r[m] for r in sel if r[m] is not None), default=None)
+              for m in ("basic", "adaptive")}
+        lines.append(f"| {name} | {_f(lo['basic'])} | {_f(lo['adaptive'])} |")
+    return lines
+
+
+def reaction_table(ev: dict) -> list[str]:
+    """Peak contact force with the stop reaction against no reaction."""
+    lines = ["| test | peak force, no reaction (N) | stop, adaptive in the loop (N) | "
+             "DT in the loop | stop, basic in the loop (N) | DT in the loop |",
+             "|---|---|---|---|---|---|"]
+    for t in ev["tests"]:
+        ra, rb = t.get("reaction_adaptive"), t.get("reaction_basic")
+        if ra is None and rb is None:
+            continue
+        none = t["events"][0]["peak_contact_force"] if t["events"] else None
+
+        def cell(r):
+            if r is None:
+                return "–", "–"
+            c = _first(r)
+            return _f(r["first_peak_force_n"]), _ms(c["detection_delay"]) if c and \
+                c["detected"] else "missed"
+
+        a, ad = cell(ra)
+        b, bd = cell(rb)
+        lines.append(f"| {t['name']} | {_f(none)} | {a} | {ad} | {b} | {bd} |")
+    if "electrode" in ev:
+        e = ev["electrode"]
+        c = _first({"collisions": e.get("stop_collisions") or []})
+        lines.append(f"| electrode (spring force) | {_f(e['none_peak_force_n'])} | "
+                     f"{_f(e['stop_peak_force_n'])} | "
+                     f"{_ms(c['detection_delay']) if c and c['detected'] else 'missed'} | – | – |")
+    return lines
+
+
+# -- figures ------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig_detection_times(ev: dict, path: Path) -> Path | None:
+    """Bars: detection time per test, ours (basic, adaptive, observer) and the paper's."""
+    tests = [t for t in ev["tests"] if t["table"] in (1, 3)]
+    if not tests:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
+    x = np.arange(len(tests))
+    series = [("basic (ours)", lambda t: _dt(t["basic"]), "tab:orange", None),
+              ("adaptive (ours)", lambda t: _dt(t["adaptive"]), "tab:blue", None),
+              ("observer (ours)", lambda t: _dt(t.get("observer")), "tab:gray", None),
+              ("basic (paper)", lambda t: t.get("paper_dt_basic_s"), "tab:orange", "//"),
+              ("adaptive (paper)", lambda t: t.get("paper_dt_adapt_s"), "tab:blue", "//")]
+    w = 0.16
+    for i, (label, get, colour, hatch) in enumerate(series):
+        vals = [get(t) for t in tests]
+        h = [1000 * v if v is not None else 0 for v in vals]
+        ax.bar(x + (i - 2) * w, h, w, label=label, color=colour if hatch is None else "white",
+               edgecolor=colour, hatch=hatch)
+    ax.set_xticks(x, [t["label"] for t in tests], rotation=15, fontsize=8)
+    ax.set_ylabel("detection time (ms)")
+    ax.set_title("Detection time per test (Tables 1 and 3): ours and the paper's")
+    ax.legend(fontsize=8)
+    ax.grid(True, axis="y", lw=0.3)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def fig_materials(ev: dict, results: dict, path: Path) -> Path | None:
+    """Figure 15 analogue: residue of the first detecting axis, aligned at detection."""
+    tests = [t for t in ev["tests"] if t["table"] == 3]
+    figs = [(t, results.get(f"test {t['file']}", {}).get("figure")) for t in tests]
+    figs = [(t, f) for t, f in figs if f]
+    if not figs:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained")
+    for t, f in figs:
+        j = (f["first_axes"] or [6])[0] - 1
+        tt = 1000 * np.asarray(f["t"])
+        line = axes[0].plot(tt, np.abs(np.asarray(f["residue"])[:, j]), lw=1.0,
+                            label=f"{t['label']}: |R| axis {j + 1}")
+        axes[0].plot(tt, np.asarray(f["threshold"])[:, j], lw=0.8, ls="--",
+                     color=line[0].get_color())
+        if f["force"]:
+            axes[1].plot(tt, f["force"], lw=1.0, label=t["label"])
+    axes[0].axvline(0, color="m", ls=":", lw=1)
+    axes[1].axvline(0, color="m", ls=":", lw=1)
+    axes[0].set_ylabel("|R| and S_coll (A)")
+    axes[0].set_title("Collisions with three materials, adaptive sensor, aligned at detection "
+                      "(cf. paper Figure 15)")
+    axes[0].legend(fontsize=8)
+    axes[1].set_ylabel("contact force (N)")
+    axes[1].set_xlabel("time from detection (ms)")
+    axes[1].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(True, lw=0.3)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def fig_sensitivity(ev: dict, path: Path) -> Path | None:
+    """Force at detection against approach-speed scale, per test."""
+    rows = sensitivity_rows(ev)
+    if not rows:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
+    for name in dict.fromkeys(r["label"] for r in rows):
+        sel = sorted((r for r in rows if r["label"] == name), key=lambda r: r["scale"])
+        s = [r["scale"] for r in sel]
+        line = ax.plot(s, [r["adaptive"] if r["adaptive"] is not None else np.nan for r in sel],
+                       "o-", label=f"{name} adaptive")
+        ax.plot(s, [r["basic"] if r["basic"] is not None else np.nan for r in sel], "s--",
+                color=line[0].get_color(), alpha=0.6)
+    ax.set_xlabel("approach speed, fraction of the test's (1 = Section 6 test)")
+    ax.set_ylabel("contact force at detection (N)")
+    ax.set_yscale("log")
+    ax.set_title("Sensitivity: force the sensor needed (solid adaptive, dashed basic)")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(True, which="both", lw=0.3)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def fig_reaction(ev: dict, path: Path) -> Path | None:
+    """Peak contact force: no reaction against stop (adaptive / basic in the loop)."""
+    tests = [t for t in ev["tests"] if t.get("reaction_adaptive") or t.get("reaction_basic")]
+    if not tests:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
+    x = np.arange(len(tests))
+    w = 0.27
+    none = [t["events"][0]["peak_contact_force"] if t["events"] else 0 for t in tests]
+    sa = [t.get("reaction_adaptive", {}).get("first_peak_force_n", 0) for t in tests]
+    sb = [t.get("reaction_basic", {}).get("first_peak_force_n", 0) for t in tests]
+    ax.bar(x - w, none, w, label="no reaction", color="tab:red")
+    ax.bar(x, sb, w, label="stop, basic sensor", color="tab:orange")
+    ax.bar(x + w, sa, w, label="stop, adaptive sensor", color="tab:blue")
+    ax.set_xticks(x, [t["name"] for t in tests], rotation=15, fontsize=8)
+    ax.set_ylabel("peak contact force (N)")
+    ax.set_title("Reaction: peak force of the first contact")
+    ax.legend(fontsize=8)
+    ax.grid(True, axis="y", lw=0.3)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def fig_soak(ev: dict, results: dict, path: Path) -> Path | None:
+    """The hour of the soak: how close each detector came to a false alarm."""
+    b = results.get("soak: basic sensor")
+    a = results.get("soak: adaptive sensor")
+    o = results.get("soak: observer")
+    if not (a or b):
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
+    for x, label, colour in ((b, "basic: max |R| / S_coll", "tab:orange"),
+                             (a, "adaptive: max |R| / S_coll", "tab:blue")):
+        if x is None:
+            continue
+        r = np.asarray(x["ratio_max_per_s"]).max(axis=1)
+        ax.plot(np.arange(len(r)) / 60.0, r, lw=0.6, color=colour, label=label)
+    if o is not None and ev.get("observer"):
+        thr = np.asarray(ev["observer"]["threshold_nm"])
+        r = (np.asarray(o["res_max_per_s"]) / thr).max(axis=1)
+        ax.plot(np.arange(len(r)) / 60.0, r, lw=0.6, color="tab:gray",
+                label="observer: max |r| / threshold")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("largest ratio per second, over the joints")
+    ax.set_title("Soak: residue over threshold (a false alarm is a ratio above 1)")
+    ax.legend(fontsize=8)
+    ax.grid(True, lw=0.3)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def fig_electrode(ev: dict, results: dict, path: Path) -> Path | None:
+    """Spring force of the stuck electrode, without reaction and with the stop."""
+    x = results.get("electrode")
+    if x is None:
+        return None
+    plt = _plt()
+    t = np.asarray(x["time"])
+    t0 = x["attach_time_s"]
+    sel = (t > t0 - 0.2) & (t < t0 + 1.5)
+    fig, ax = plt.subplots(figsize=(9, 3.5), layout="constrained")
+    ax.plot(t[sel] - t0, np.asarray(x["force"])[sel], label="no reaction", color="tab:red")
+    ax.plot(t[sel] - t0, np.asarray(x["stop_force"])[:len(t)][sel], label="stop (adaptive)",
+            color="tab:blue")
+    for mode, colour in (("basic", "tab:orange"), ("adaptive", "tab:blue")):
+        c = _first(x[mode])
+        if c and c["detected"]:
+            ax.axvline(c["detection_time"] - t0, color=colour, ls=":",
+                       label=f"{mode} detects (replay)")
+    ax.set_xlabel("time from sticking (s)")
+    ax.set_ylabel("spring force (N)")
+    ax.set_title("Stuck welding electrode")
+    ax.legend(fontsize=8)
+    ax.grid(True, lw=0.3)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+# -- the report ---------------------------------------------------------------------------
+def summary_lines(ev: dict) -> list[str]:
+    """A short human summary for the terminal."""
+    from drake_plant.evaluate import all_detected_no_false_alarm
+
+    lines = [f"vcs evaluate: {len(ev['tests'])} collision tests"]
+    for t in ev["tests"]:
+        lines.append(f"  {t['name']}: DT basic {_ms(_dt(t['basic']))}, adaptive "
+                     f"{_ms(_dt(t['adaptive']))}, observer {_ms(_dt(t.get('observer')))}")
+    soak = ev.get("soak")
+    if soak:
+        lines.append(f"  soak {soak['duration_s']:.0f} s: false alarms basic "
+                     f"{_fa(soak.get('basic'))}, adaptive {_fa(soak.get('adaptive'))}")
+    problems = all_detected_no_false_alarm(ev)
+    lines.append("  every collision detected, no false alarm of the adaptive sensor" if not
+                 problems else "  problems: " + "; ".join(problems))
+    return lines
+
+
+def write_report(ev: dict, results: dict, out: Path) -> Path:
+    """Write ``report.md``, the PNGs and ``evaluation.json`` into ``out``."""
+    from drake_plant.evaluate import all_detected_no_false_alarm, write_json
+
+    out = Path(out)
+    figs = {
+        "detection_times": fig_detection_times(ev, out / "detection_times.png"),
+        "materials": fig_materials(ev, results, out / "materials.png"),
+        "sensitivity": fig_sensitivity(ev, out / "sensitivity.png"),
+        "reaction": fig_reaction(ev, out / "reaction.png"),
+        "soak": fig_soak(ev, results, out / "soak.png"),
+        "electrode": fig_electrode(ev, results, out / "electrode.png"),
+    }
+    write_json(out / "evaluation.json", ev)
+    md: list[str] = [f"# {ev['title']}", ""]
+    md += [f"Generated by `{ev['command']}` in {ev['wall_time_s'] / 60:.1f} min "
+           f"(sensor: {ev['sensor']} reference{' replays' if ev['sensor'] == 'python' else ''})."
+           + (" **Reduced set** (make test)." if ev.get("reduced") else ""), ""]
+    md += ["Paper: Indri, Trapani, Lazzero, *Development of a Virtual Collision Sensor for "
+           "Industrial Robots*, Sensors 2017, 17, 1148, Section 6. DT = detection time after "
+           "the contact onset (Drake contact force above 1 N). Basic = constant Coll_bias0 "
+           "(no adaptation request); adaptive = three learning cycles, then Set and Adapt. "
+           "Each scenario is simulated once without reaction and the recorded currents are "
+           "replayed through both sensors and the momentum observer; the reaction runs have "
+           "the sensor in the loop.", ""]
+
+    def fig(key, caption):
+        if figs.get(key):
+            md.extend([f"![{caption}]({figs[key].name})", ""])
+
+    if any(t["table"] == 1 for t in ev["tests"]):
+        md += ["## Table 1: detection times, basic against adaptive (15 kg cardboard box)", ""]
+        md += table1(ev) + [""]
+        md += ["## Table 2: axes that detect the collision", "",
+               "Paper (Table 2; its cells are not legible in our copy of the text): the "
+               "basic version detects with no more than two axes, the adaptive one with "
+               "almost all joints, in some cases all of them.", ""]
+        md += table2(ev) + [""]
+    if any(t["table"] == 3 for t in ev["tests"]):
+        md += ["## Table 3: detection times per material (adaptive sensor)", ""]
+        md += table3(ev) + [""]
+        md += ["## Table 4: axes that detect the collision per material (adaptive sensor)", ""]
+        md += table4(ev) + [""]
+    fig("detection_times", "detection times")
+    fig("materials", "materials")
+    md += ["## False alarms", ""]
+    soak = ev.get("soak")
+    if soak:
+        m = soak.get("meta", {})
+        md += [f"Soak: {soak['duration_s']:.0f} s simulated ({soak['cycles']:.0f} cycles of "
+               f"{soak['period_s']:.2f} s) without contact, current noise, friction warm-up and "
+               f"payload declared {m.get('payload_declared_kg', 0):.1f} kg for "
+               f"{m.get('payload_true_kg', 0):.1f} kg carried "
+               f"(scenario `{ev.get('soak_file', 'soak.toml')}`).", ""]
+        for mode in ("basic", "adaptive"):
+            x = soak.get(mode)
+            if x and x["false_alarms"]:
+                fa = x["false_alarms"]
+                axes = sorted({a for f in fa for a in f["axes"]})
+                md.append(f"- {mode}: {len(fa)} false alarms, first at {fa[0]['time']:.1f} s, "
+                          f"axes {axes}")
+            elif x:
+                md.append(f"- {mode}: no false alarm")
+        if soak.get("adaptive", {}).get("coll_bias"):
+            cb = ", ".join(f"{v:.3f}" for v in soak["adaptive"]["coll_bias"])
+            md.append(f"- adaptive: learned sensitivity applied at "
+                      f"{soak['adaptive']['set_time']:.1f} s; Coll_bias at the end of the "
+                      f"hour [{cb}] A (Coll_bias0 = 1 A)")
+        md.append("")
+    md += false_alarm_table(ev) + [""]
+    fig("soak", "soak")
+    if ev.get("payload_left"):
+        md += ["## Remark 1: a workpiece left in the gripper", "",
+               "The payload grows by the workpiece's mass at the start of \"up from place\" "
+               "in cycle 4 (after the learning); the internal model keeps the declared "
+               "payload.", ""]
+        md += payload_table(ev) + [""]
+    if "electrode" in ev:
+        e = ev["electrode"]
+        md += ["## The stuck welding electrode", "",
+               f"At the end of the weld dwell in cycle 4 ({e['attach_time_s']:.3f} s) a spring "
+               f"of {e['spec']['stiffness_n_m']:.0f} N/m and {e['spec']['damping_n_s_m']:.0f} "
+               f"N s/m ties the TCP to the weld point; it tears at "
+               f"{e['spec']['break_force_n']:.0f} N.", ""]
+        md += electrode_table(ev) + [""]
+        fig("electrode", "electrode")
+    if ev.get("observer"):
+        o = ev["observer"]
+        thr = ", ".join(f"{v:.2f}" for v in o["threshold_nm"])
+        md += ["## Baseline: generalised-momentum observer (De Luca and Mattone)", "",
+               f"Fed by the controller's internal model (the same wrong masses, inertias, "
+               f"friction and torque constants), gain K_O = 50 1/s; constant thresholds "
+               f"{o['margin']:g} x the largest |r_i| of the soak: [{thr}] Nm.", ""]
+        md += baseline_table(ev) + [""]
+    if any(t.get("sweep") for t in ev["tests"]):
+        md += ["## Sensitivity: smallest contact force detected", "",
+               "Each Table 1 / Table 3 test again with its linear moves slower; the force is "
+               "the ground-truth contact force at the detection sample.", ""]
+        md += sensitivity_table(ev) + [""]
+        fig("sensitivity", "sensitivity")
+    if any(t.get("reaction_adaptive") for t in ev["tests"]):
+        md += ["## Reaction: peak contact force, stop against no reaction", ""]
+        md += reaction_table(ev) + [""]
+        fig("reaction", "reaction")
+    problems = all_detected_no_false_alarm(ev)
+    md += ["## Checks", ""]
+    md += (["Every collision detected by both sensors; no false alarm of the adaptive sensor."]
+           if not problems else [f"- {p}" for p in problems])
+    md.append("")
+    path = out / "report.md"
+    path.write_text("\n".join(md))
+    return path
+
