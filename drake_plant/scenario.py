@@ -103,6 +103,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
         "contact_threshold_n": ("float", 1.0),
         "detection_window_s": ("float", 0.5),
         "contact_gap_s": ("float", 1.0),
+        "min_collision_force_n": ("float", 20.0),
         "time_step_s": ("float", 0.001),
         "contact_approximation": ("str", "lagged"),
     },
@@ -394,6 +395,7 @@ def load_scenario(path: str | Path) -> Scenario:
     _positive(w, run, ("duration_s",), upper=1e6)
     _positive(w, run, ("adapt_request_s",), allow_zero=True)
     _positive(w, run, ("contact_threshold_n", "detection_window_s", "contact_gap_s"))
+    _positive(w, run, ("min_collision_force_n",), allow_zero=True)
     if run["time_step_s"] != 0.001:
         _positive(w, run, ("time_step_s",), upper=0.01)
     if run["contact_approximation"] not in ("lagged", "sap", "tamsi", "similar"):

@@ -356,7 +356,14 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
     force = signals["contact_force"][:, : len(names)] if names else np.zeros((len(time), 0))
     signals["contact_force"] = force
     run = tb.scenario.run
-    events = contact_events(time, force, names, run["contact_threshold_n"], run["contact_gap_s"])
+    all_events = contact_events(time, force, names, run["contact_threshold_n"],
+                                run["contact_gap_s"])
+    # Touches whose force never reaches min_collision_force_n (a box settling
+    # against the stopped arm) are recorded, not scored as collisions.
+    events = [ev for ev in all_events if ev.peak_contact_force >= run["min_collision_force_n"]]
+    touches = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle,
+                    peak_contact_force=ev.peak_contact_force)
+               for ev in all_events if ev.peak_contact_force < run["min_collision_force_n"]]
     collision = signals.get("collision", np.zeros((len(time), n)))
     from vcs_fmu.results import score_detections
 
@@ -370,7 +377,7 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
              for p in tb.placed}
     return RunResult(signals=signals, events=events, collisions=collisions,
                      false_alarms=false_alarms, obstacle_names=names, wall_time_s=wall_s,
-                     extra={"final_obstacle_position_m": final})
+                     extra={"final_obstacle_position_m": final, "touches": touches})
 
 
 def adaptation_summary(tb: Testbed, res: RunResult) -> dict:
