@@ -436,7 +436,10 @@ VcsStatus vcs_model_get(VcsModel *m, VcsValueKind kind, const uint32_t vr[], siz
                                    VCS_MODE_ERROR))
         return VCS_ERROR;
     if (check_refs(m, "get", kind, vr, n_vr, values, n_values, 0) != 0) return VCS_ERROR;
-    if (m->mode == VCS_MODE_INITIALIZATION) vcs_sensor_reset(m->core); /* outputs from params */
+    /* in initialization mode the outputs follow the parameters (threshold = alpha
+     * coll_bias0 ...): refresh them, unless a restored FMU state has run samples */
+    if (m->mode == VCS_MODE_INITIALIZATION && vcs_sensor_sample_count(m->core) == 0)
+        vcs_sensor_reset(m->core);
     for (i = 0; i < n_vr; i++) {
         const VcsBinding *b = &m->bind[vr[i]];
         for (k = 0; k < b->count; k++, at++) {
