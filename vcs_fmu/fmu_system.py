@@ -17,6 +17,7 @@ import logging
 import os
 import shutil
 import tempfile
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -88,6 +89,8 @@ class FmuCoSimulation:
         self.fmi3 = md.fmiVersion.startswith("3")
         self._own_dir = unzipdir is None
         self.unzipdir = str(unzipdir) if unzipdir is not None else extract(self.filename)
+        if self._own_dir:   # removed with the object even if free() is never called
+            weakref.finalize(self, shutil.rmtree, self.unzipdir, True)
         self.messages: list[tuple[int, str, str]] = []
         self._user_log = log
         self._vars = {v.name: v for v in md.modelVariables}
