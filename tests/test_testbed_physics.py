@@ -165,3 +165,75 @@ def test_free_box_is_pushed_along_its_table():
     # The box ends displaced in +y, the direction of the move.
     final = res.extra["final_obstacle_position_m"]["cardboard_box"]
     assert final[1] > tb.placed[0].X_place.translation()[1] + 0.02
+
+
+SDF_ARM = """<?xml version="1.0"?>
+<sdf version="1.9" xmlns:drake="http://drake.mit.edu">
+  <model name="two_link">
+    <link name="base">
+      <inertial><mass>20</mass><inertia><ixx>1</ixx><iyy>1</iyy><izz>1</izz></inertia></inertial>
+    </link>
+    <link name="upper">
+      <pose>0 0 0.5 0 0 0</pose>
+      <inertial><pose>0.25 0 0 0 0 0</pose><mass>8</mass>
+        <inertia><ixx>0.02</ixx><iyy>0.2</iyy><izz>0.2</izz></inertia></inertial>
+      <collision name="c"><pose>0.25 0 0 0 0 0</pose><geometry><box><size>0.5 0.1 0.1</size>
+        </box></geometry></collision>
+    </link>
+    <link name="lower">
+      <pose>0.5 0 0.5 0 0 0</pose>
+      <inertial><pose>0.2 0 0 0 0 0</pose><mass>4</mass>
+        <inertia><ixx>0.01</ixx><iyy>0.06</iyy><izz>0.06</izz></inertia></inertial>
+      <collision name="c"><pose>0.2 0 0 0 0 0</pose><geometry><box><size>0.4 0.08 0.08</size>
+        </box></geometry></collision>
+    </link>
+    <joint name="shoulder" type="revolute">
+      <parent>base</parent><child>upper</child>
+      <axis><xyz>0 1 0</xyz><limit><lower>-2</lower><upper>2</upper><effort>300</effort>
+        <velocity>2.5</velocity></limit></axis>
+      <drake:gear_ratio>100</drake:gear_ratio><drake:rotor_inertia>5e-5</drake:rotor_inertia>
+    </joint>
+    <joint name="elbow" type="revolute">
+      <parent>upper</parent><child>lower</child>
+      <axis><xyz>0 1 0</xyz><limit><lower>-2.5</lower><upper>2.5</upper><effort>150</effort>
+        <velocity>3.0</velocity></limit></axis>
+      <drake:gear_ratio>80</drake:gear_ratio><drake:rotor_inertia>3e-5</drake:rotor_inertia>
+    </joint>
+  </model>
+</sdf>
+"""
+
+
+def test_an_sdformat_arm_of_two_joints_runs_with_drives_from_the_scenario(tmp_path):
+    (tmp_path / "two_link.sdf").write_text(SDF_ARM)
+    (tmp_path / "s.toml").write_text("""
+[arm]
+file = "two_link.sdf"
+tcp_link = "lower"
+tcp_offset_m = [0.4, 0.0, 0.0]
+cartesian_task = "position"
+[drives]
+torque_constant_nm_a = [15.0, 8.0]
+current_limit_a = [20.0, 15.0]
+coulomb_nm = [5.0, 3.0]
+viscous_nm_s = [4.0, 2.0]
+max_accel_deg_s2 = [200.0, 300.0]
+[program]
+home_deg = [0, 30]
+[[program.moves]]
+kind = "joint"
+to_deg = [40, -30]
+speed = 0.5
+accel = 0.5
+dwell_s = 0.2
+[run]
+cycles = 1
+""")
+    sc = load_scenario(tmp_path / "s.toml")
+    tb = build_testbed(sc)
+    assert tb.n_joints == 2 and tb.joint_names == ["shoulder", "elbow"]
+    res = run_testbed(tb)
+    err = res.signals["reference_position"][1:] - res.signals["position"][1:]
+    assert np.max(np.abs(err)) < math.radians(0.5)
+    # Gravity on the shoulder: about (8 x 0.25 + 4 x 0.7) 9.81 / 15 ~ 3 A at 0 deg.
+    assert 1.0 < np.max(np.abs(res.signals["model_current"][:, 0])) < 6.0
