@@ -30,6 +30,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/sensor_speed.py
+	$(PY) benchmarks/fmu_speed.py
+	$(PY) benchmarks/sim_speed.py
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

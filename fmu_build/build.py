@@ -217,8 +217,13 @@ def cli_build_fmu(args) -> int:
     n = args.joints
     version = str(args.fmi_version)
     out = Path(args.out) if args.out else Path("VirtualCollisionSensor.fmu")
+    params = None
+    if getattr(args, "params", None):
+        from vcs_fmu.params import SensorParams
+
+        params = SensorParams.from_toml(args.params, n_joints=n)
     try:
-        path = build_fmu(out, n_joints=n, fmi_version=version)
+        path = build_fmu(out, n_joints=n, fmi_version=version, params=params)
     except BuildError as exc:
         print(f"vcs build-fmu: error: {exc}", file=sys.stderr)
         return 1

@@ -29,6 +29,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--joints", type=int, default=6)
     p.add_argument("--fmi-version", choices=["2", "3"], default="2")
     p.add_argument("--out", default=None, help="FMU file (default VirtualCollisionSensor.fmu)")
+    p.add_argument("--params", default=None,
+                   help="sensor parameters (TOML) used as the FMU's start values")
 
     p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV)")
     p.add_argument("trace", help="CSV with a time column and per-joint currents")
