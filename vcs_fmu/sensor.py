@@ -82,6 +82,21 @@ One sample, per joint i (the order of the steps is part of the specification)
    t_adapt = 0 on the sample of the Set service or of a new estimate and
    Coll_bias(t) follows eq. (14) in closed form from that sample on.
 
+What follows from the paper's design (kept as published)
+--------------------------------------------------------
+- No test runs in the moving state, which includes both derivatives outside
+  the limits with the same sign (row 4): a collision that pushes the current
+  the way I_DM is already going is not tested until the state changes.
+- In the unsteady states err_us includes the current sample, so
+  m_err >= (1 - delta) |R| and a collision is flagged there only when
+  |R| > alpha (delta est_err + Coll_bias) / (1 - alpha (1 - delta)), about
+  2.4 (0.5 est_err + Coll_bias) with the defaults; the steady state, whose
+  m_err is held for T_s, is where small collisions are caught.
+- A residue absorbed while untested (moving) becomes part of |R(t_ss)| in
+  eq. (7) when the steady state is entered: a collision whose force then stops
+  growing is not flagged. A robot that keeps pushing against an obstacle
+  (its reference moving on) keeps raising the residue and is flagged.
+
 Input faults
 ------------
 A NaN or infinite sample on either current of joint i sets ``input_fault[i]``
