@@ -39,6 +39,10 @@ from drake_plant.scenario import Obstacle
 PARK_X_M = 60.0
 ARM_RESOLUTION_HINT_M = 0.04
 OBSTACLE_RESOLUTION_HINT_M = 0.02
+#: Supports without hydroelastic properties: a box on its table is in point contact
+#: (cheap). True gives the table rigid hydroelastic properties and a pressure patch
+#: under the box; measured 1.4-1.6 x the wall time of a run with the box placed.
+SUPPORT_RIGID_HYDROELASTIC = False
 
 
 @dataclass
@@ -84,7 +88,8 @@ def _inertia(spec: Obstacle, mass: float) -> SpatialInertia:
     return SpatialInertia.SolidSphereWithMass(mass, spec.radius_m)
 
 
-def _props(material: Material, compliant: bool, arm_mu: tuple[float, float]):
+def _props(material: Material, compliant: bool, arm_mu: tuple[float, float],
+           rigid: bool = False):
     props = ProximityProperties()
     friction = CoulombFriction(geometry_friction(material.friction_static, arm_mu[0]),
                                geometry_friction(material.friction_dynamic, arm_mu[1]))
@@ -93,6 +98,8 @@ def _props(material: Material, compliant: bool, arm_mu: tuple[float, float]):
     if compliant:
         AddCompliantHydroelasticProperties(OBSTACLE_RESOLUTION_HINT_M,
                                            material.hydroelastic_modulus_pa, props)
+    elif rigid:
+        AddRigidHydroelasticProperties(OBSTACLE_RESOLUTION_HINT_M * 5, props)
     return props
 
 
@@ -149,7 +156,8 @@ def add_obstacles(plant: MultibodyPlant, obstacles: list[Obstacle], cycle_period
             sbox = Box(sx, sy, sz)
             plant.RegisterCollisionGeometry(support_body, RigidTransform(), sbox,
                                             f"{spec.name}_support_collision",
-                                            _props(smat, False, arm_mu))
+                                            _props(smat, False, arm_mu,
+                                                   rigid=SUPPORT_RIGID_HYDROELASTIC))
             plant.RegisterVisualGeometry(support_body, RigidTransform(), sbox,
                                          f"{spec.name}_support_visual", np.array(smat.color))
             top = spec.position_m[2] - _half_height(spec)
@@ -170,7 +178,35 @@ def add_obstacles(plant: MultibodyPlant, obstacles: list[Obstacle], cycle_period
 
 def park_pose(i: int, j: int = 0) -> RigidTransform:
     """Parking pose of body j of obstacle i, far from the cell and from each other."""
-    return RigidTransform(np.array([PARK_X_M + 5.0 * i, 5.0 * j, 0.0]))
+    return RigidTransform(np.array([PARK_X_M + 5.0 * i, 5.0 * j, 10.0]))
+
+
+def add_floor(plant: MultibodyPlant):
+    """The floor at z = 0 (a 40 m x 40 m slab, point contact): where a box knocked off
+    its table lands. Returns its geometry id; only free obstacles collide with it
+    (see :func:`floor_filter`)."""
+    props = ProximityProperties()
+    # Concrete floor: stiff, little rebound, friction about 0.6 against cardboard/wood.
+    AddContactMaterial(1.0, 1.0e7, CoulombFriction(0.6, 0.5), props)
+    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
+                                 Box(6.0, 6.0, 0.01), "floor_visual",
+                                 np.array([0.75, 0.75, 0.72, 1.0]))
+    return plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.5]),
+                                           Box(40.0, 40.0, 1.0), "floor_collision", props)
+
+
+def floor_filter(plant: MultibodyPlant, floor_id, arm_geometry_ids, placed) -> object:
+    """Geometry set the floor must not collide with: the arm and fixed obstacle bodies."""
+    from pydrake.geometry import GeometrySet
+
+    ids = list(arm_geometry_ids)
+    for ob in placed:
+        bodies = [] if ob.spec.is_free else [ob.body]
+        if ob.support_body is not None:
+            bodies.append(ob.support_body)
+        for b in bodies:
+            ids += plant.GetCollisionGeometriesForBody(b)
+    return GeometrySet(ids)
 
 
 def park_all(plant: MultibodyPlant, plant_context, placed: list[PlacedObstacle]) -> None:
@@ -226,5 +262,5 @@ def intersections(plant: MultibodyPlant, scene_graph, plant_context, sg_context,
     return hits
 
 
-__all__ = ["PlacedObstacle", "add_obstacles", "intersections", "make_arm_rigid_hydroelastic",
-           "park_all", "place", "Role"]
+__all__ = ["PlacedObstacle", "add_floor", "add_obstacles", "floor_filter", "intersections",
+           "make_arm_rigid_hydroelastic", "park_all", "place", "Role"]

@@ -208,9 +208,13 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     instance = add_arm(plant, scenario)
     arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
     placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
+    floor = obs.add_floor(plant) if placed else None
     plant.Finalize()
-    scene_graph.collision_filter_manager().Apply(
-        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
+    filters = scene_graph.collision_filter_manager()
+    filters.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
+    if floor is not None:
+        filters.Apply(CollisionFilterDeclaration().ExcludeBetween(
+            GeometrySet(floor), obs.floor_filter(plant, floor, arm_geoms, placed)))
     joints = arm_joints(plant, instance)
     acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
     if [a.joint().name() for a in acts] != [j.name() for j in joints]:
