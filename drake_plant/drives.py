@@ -216,6 +216,14 @@ class ArmDrivesAndController(LeafSystem):
         out["adapt_request"] = data[:, sc + _ADAPT]
         return out
 
+    def named_state(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """The discrete state vector as named arrays (``integral_rad_s``: int(e) dt)."""
+        n = self.n
+        out = self.split_log(np.asarray(x)[None, :])
+        out = {k: v[0] for k, v in out.items()}
+        out["integral_rad_s"] = np.asarray(x)[_INTEG * n:(_INTEG + 1) * n].copy()
+        return out
+
     def _calc_torque(self, context, output: BasicVector):
         n = self.n
         x = context.get_discrete_state_vector().get_value()

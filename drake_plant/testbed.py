@@ -376,12 +376,15 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
         [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
               peak_contact_force=ev.peak_contact_force) for ev in events],
         window_s=run["detection_window_s"])
+    dc = tb.drives_system.GetMyContextFromRoot(context)
+    drives_final = tb.drives_system.named_state(dc.get_discrete_state_vector().get_value())
     pc = tb.plant.GetMyContextFromRoot(context)
     final = {p.spec.name: tb.plant.EvalBodyPoseInWorld(pc, p.body).translation().tolist()
              for p in tb.placed}
     return RunResult(signals=signals, events=events, collisions=collisions,
                      false_alarms=false_alarms, obstacle_names=names, wall_time_s=wall_s,
-                     extra={"final_obstacle_position_m": final, "touches": touches})
+                     extra={"final_obstacle_position_m": final, "touches": touches,
+                            "drives_final_state": drives_final})
 
 
 def adaptation_summary(tb: Testbed, res: RunResult) -> dict:

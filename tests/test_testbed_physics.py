@@ -237,3 +237,18 @@ cycles = 1
     assert np.max(np.abs(err)) < math.radians(0.5)
     # Gravity on the shoulder: about (8 x 0.25 + 4 x 0.7) 9.81 / 15 ~ 3 A at 0 deg.
     assert 1.0 < np.max(np.abs(res.signals["model_current"][:, 0])) < 6.0
+
+
+def test_current_saturation_with_anti_windup_bounds_the_integrator():
+    integral = {}
+    for aw in (True, False):
+        # Axis 2 limited to 6 A: it cannot hold the arm at the bottom of the move.
+        sc = _scenario(drives=dict(current_limit_a=[25.0, 6.0, 25.0, 15.0, 15.0, 15.0]),
+                       controller=dict(anti_windup=aw))
+        tb = build_testbed(sc)
+        res = run_testbed(tb)
+        cmd = res.signals["command_current"]
+        assert np.max(np.abs(cmd[:, 1])) == pytest.approx(6.0)
+        assert np.max(np.abs(res.signals["motor_current"][:, 1])) <= 6.0 + 1e-9
+        integral[aw] = abs(res.extra["drives_final_state"]["integral_rad_s"][1])
+    assert integral[False] > 5 * integral[True]
