@@ -8,6 +8,7 @@ wrote it.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -158,7 +159,7 @@ def payload_table(ev: dict) -> list[str]:
 def electrode_table(ev: dict) -> list[str]:
     """The stuck welding electrode."""
     e = ev["electrode"]
-    lines = ["| detector | detection after | spring force at detection (N) | axes |",
+    lines = ["| detector | detection after | spring force reached at detection (N) | axes |",
              "|---|---|---|---|"]
     for mode in ("basic", "adaptive", "observer"):
         c = _first(e.get(mode))
@@ -192,13 +193,14 @@ def sensitivity_rows(ev: dict) -> list[dict]:
         if t["table"] == 0:
             continue
         entries = [{"scale": 1.0, "basic": t["basic"], "adaptive": t["adaptive"],
-                    "events": t["events"]}] + list(t.get("sweep", []))
+                    "observer": t.get("observer"), "events": t["events"]}] + \
+            list(t.get("sweep", []))
         for x in sorted(entries, key=lambda e: -e["scale"]):
             row = {"name": t["name"], "label": t["label"], "scale": x["scale"]}
             ev0 = x["events"][0] if x["events"] else None
             row["peak_n"] = ev0["peak_contact_force"] if ev0 else None
-            for mode in ("basic", "adaptive"):
-                c = _first(x[mode])
+            for mode in ("basic", "adaptive", "observer"):
+                c = _first(x.get(mode))
                 row[mode] = c.get("force_at_detection_n") if c and c["detected"] else None
                 row[mode + "_detected"] = bool(c and c["detected"])
             rows.append(row)
@@ -208,19 +210,23 @@ def sensitivity_rows(ev: dict) -> list[dict]:
 def sensitivity_table(ev: dict) -> list[str]:
     """Smallest contact force detected, per material and location."""
     rows = sensitivity_rows(ev)
-    lines = ["| test | speed scale | peak contact force (N) | force at detection, basic (N) | "
-             "force at detection, adaptive (N) |", "|---|---|---|---|---|"]
+    lines = ["| test | speed scale | peak contact force (N) | force reached at detection: "
+             "basic (N) | adaptive (N) | observer (N) |", "|---|---|---|---|---|---|"]
+
+    def cell(r, m):
+        return _f(r[m]) if r[m + "_detected"] else "missed"
+
     for r in rows:
         lines.append(f"| {r['label']} | {r['scale']:g} | {_f(r['peak_n'])} | "
-                     f"{_f(r['basic']) if r['basic_detected'] else 'missed'} | "
-                     f"{_f(r['adaptive']) if r['adaptive_detected'] else 'missed'} |")
-    lines += ["", "| test | smallest force detected, basic (N) | smallest, adaptive (N) |",
-              "|---|---|---|"]
+                     f"{cell(r, 'basic')} | {cell(r, 'adaptive')} | {cell(r, 'observer')} |")
+    lines += ["", "| test | smallest force detected: basic (N) | adaptive (N) | observer (N) |",
+              "|---|---|---|---|"]
     for name in dict.fromkeys(r["label"] for r in rows):
         sel = [r for r in rows if r["label"] == name]
         lo = {m: min((r[m] for r in sel if r[m] is not None), default=None)
-              for m in ("basic", "adaptive")}
-        lines.append(f"| {name} | {_f(lo['basic'])} | {_f(lo['adaptive'])} |")
+              for m in ("basic", "adaptive", "observer")}
+        lines.append(f"| {name} | {_f(lo['basic'])} | {_f(lo['adaptive'])} | "
+                     f"{_f(lo['observer'])} |")
     return lines
 
 
@@ -311,6 +317,8 @@ def fig_materials(ev: dict, results: dict, path: Path) -> Path | None:
                      color=line[0].get_color())
         if f["force"]:
             axes[1].plot(tt, f["force"], lw=1.0, label=t["label"])
+    top = max(float(np.max(np.asarray(f["threshold"]))) for _, f in figs)
+    axes[0].set_ylim(0, 4 * top)
     axes[0].axvline(0, color="m", ls=":", lw=1)
     axes[1].axvline(0, color="m", ls=":", lw=1)
     axes[0].set_ylabel("|R| and S_coll (A)")
@@ -341,10 +349,13 @@ def fig_sensitivity(ev: dict, path: Path) -> Path | None:
                        "o-", label=f"{name} adaptive")
         ax.plot(s, [r["basic"] if r["basic"] is not None else np.nan for r in sel], "s--",
                 color=line[0].get_color(), alpha=0.6)
+        ax.plot(s, [r["observer"] if r["observer"] is not None else np.nan for r in sel], "^:",
+                color=line[0].get_color(), alpha=0.6)
     ax.set_xlabel("approach speed, fraction of the test's (1 = Section 6 test)")
-    ax.set_ylabel("contact force at detection (N)")
+    ax.set_ylabel("contact force reached at detection (N)")
     ax.set_yscale("log")
-    ax.set_title("Sensitivity: force the sensor needed (solid adaptive, dashed basic)")
+    ax.set_title("Sensitivity: force reached before detection "
+                 "(solid adaptive, dashed basic, dotted observer)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(True, which="both", lw=0.3)
     fig.savefig(path, dpi=90)
@@ -385,21 +396,29 @@ def fig_soak(ev: dict, results: dict, path: Path) -> Path | None:
     if not (a or b):
         return None
     plt = _plt()
+    period = ev.get("soak", {}).get("period_s") or 1.0
+    w = max(1, int(math.ceil(period)))
+
+    def per_cycle(r):
+        from scipy.ndimage import maximum_filter1d
+
+        return maximum_filter1d(r, size=w, mode="nearest")
+
     fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
     for x, label, colour in ((b, "basic: max |R| / S_coll", "tab:orange"),
                              (a, "adaptive: max |R| / S_coll", "tab:blue")):
         if x is None:
             continue
-        r = np.asarray(x["ratio_max_per_s"]).max(axis=1)
-        ax.plot(np.arange(len(r)) / 60.0, r, lw=0.6, color=colour, label=label)
+        r = per_cycle(np.asarray(x["ratio_max_per_s"]).max(axis=1))
+        ax.plot(np.arange(len(r)) / 60.0, r, lw=0.8, color=colour, label=label)
     if o is not None and ev.get("observer"):
         thr = np.asarray(ev["observer"]["threshold_nm"])
-        r = (np.asarray(o["res_max_per_s"]) / thr).max(axis=1)
-        ax.plot(np.arange(len(r)) / 60.0, r, lw=0.6, color="tab:gray",
+        r = per_cycle((np.asarray(o["res_max_per_s"]) / thr).max(axis=1))
+        ax.plot(np.arange(len(r)) / 60.0, r, lw=0.8, color="tab:gray",
                 label="observer: max |r| / threshold")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.set_xlabel("time (min)")
-    ax.set_ylabel("largest ratio per second, over the joints")
+    ax.set_ylabel("largest ratio over a cycle and the joints")
     ax.set_title("Soak: residue over threshold (a false alarm is a ratio above 1)")
     ax.legend(fontsize=8)
     ax.grid(True, lw=0.3)
@@ -549,16 +568,26 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
                f"friction and torque constants), gain K_O = 50 1/s; constant thresholds "
                f"{o['margin']:g} x the largest |r_i| of the soak: [{thr}] Nm.", ""]
         md += baseline_table(ev) + [""]
+        md += ["The observer reads the plant's exact joint velocities (the testbed models "
+               "no encoder quantisation or velocity estimation) and the same noisy, quantised "
+               "measured currents as the sensor; its thresholds come from the soak's "
+               "program (the default pick-and-place cycle), applied unchanged to every "
+               "other program.", ""]
     if any(t.get("sweep") for t in ev["tests"]):
         md += ["## Sensitivity: smallest contact force detected", "",
-               "Each Table 1 / Table 3 test again with its linear moves slower; the force is "
-               "the ground-truth contact force at the detection sample.", ""]
+               "Each Table 1 / Table 3 test again with its linear moves slower (approach "
+               "speed); the force is the largest ground-truth contact force from the onset "
+               "to the detection sample (what the contact had reached when it was noticed). "
+               "The smallest over the sweep is the smallest contact force detected.", ""]
         md += sensitivity_table(ev) + [""]
         fig("sensitivity", "sensitivity")
     if any(t.get("reaction_adaptive") for t in ev["tests"]):
         md += ["## Reaction: peak contact force, stop against no reaction", ""]
         md += reaction_table(ev) + [""]
         fig("reaction", "reaction")
+    md += ["## Regenerate", "", f"`{ev['command']}` (two worker processes; progress on "
+           "stderr). Each scenario is in the folder; the plan, the paper's numbers and the "
+           "electrode, payload and observer settings are in its `evaluation.toml`.", ""]
     problems = all_detected_no_false_alarm(ev)
     md += ["## Checks", ""]
     md += (["Every collision detected by both sensors; no false alarm of the adaptive sensor."]

@@ -298,10 +298,16 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         force = np.hstack([force, spring_force[k][:, None]])
         names = names + ["stuck_electrode"]
     run = tb.scenario.run
+    all_events = contact_events(time, force, names, run["contact_threshold_n"],
+                                run["contact_gap_s"])
+    # As testbed.collect: touches below min_collision_force_n are listed, not scored.
+    min_force = run.get("min_collision_force_n", 0.0)
     events = [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
                    peak_contact_force=ev.peak_contact_force)
-              for ev in contact_events(time, force, names, run["contact_threshold_n"],
-                                       run["contact_gap_s"])]
+              for ev in all_events if ev.peak_contact_force >= min_force]
+    meta["touches"] = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle,
+                            peak_contact_force=ev.peak_contact_force)
+                       for ev in all_events if ev.peak_contact_force < min_force]
     if payload is not None:
         events.append(dict(onset_time=payload.time_s, end_time=float(time[-1]),
                            obstacle=f"payload +{payload.added_kg:g} kg",

@@ -149,12 +149,23 @@ def score(rec, collision: np.ndarray) -> tuple[list, list]:
 
 
 def force_at(rec, coll: dict) -> float | None:
-    """Ground-truth force of a collision's source at its detection sample, N."""
+    """Largest ground-truth force of a collision's source from its onset to its detection, N.
+
+    The force the contact had reached when the detector noticed it: the
+    smallest such force over an approach-speed sweep is the sensitivity.
+    """
     if not coll["detected"] or coll["obstacle"] not in rec.force_names:
         return None
-    k = int(round(coll["detection_time"] / rec.dt))
-    k = min(max(k, 0), len(rec.time) - 1)
-    return float(rec.force[k, rec.force_names.index(coll["obstacle"])])
+    return force_until(rec.time, rec.force[:, rec.force_names.index(coll["obstacle"])],
+                       coll["onset_time"], coll["detection_time"])
+
+
+def force_until(time: np.ndarray, force: np.ndarray, onset_s: float, detection_s: float) -> float:
+    """max of ``force`` over [onset_s, detection_s] (samples of ``time``), N."""
+    dt = float(time[1] - time[0])
+    a = min(max(int(round((onset_s - time[0]) / dt)), 0), len(force) - 1)
+    b = min(max(int(round((detection_s - time[0]) / dt)), a), len(force) - 1)
+    return float(np.max(force[a:b + 1]))
 
 
 def observer_residual(sc, rec, gain: float) -> np.ndarray:
@@ -256,7 +267,7 @@ def task_reaction(path: str, sensor: str, adaptive: bool) -> dict:
             "false_alarms": fas, "peak_force_n": peak, "first_peak_force_n": first_peak}
 
 
-def task_sweep(path: str, sensor: str, scale: float) -> dict:
+def task_sweep(path: str, sensor: str, scale: float, gain: float) -> dict:
     """A collision test with its linear moves at ``scale`` times their speed."""
     from drake_plant.eval_runs import record, scaled_speed
     from drake_plant.scenario import load_scenario
@@ -272,6 +283,9 @@ def task_sweep(path: str, sensor: str, scale: float) -> dict:
         trace, set_time = replay(rec, mode == "adaptive", sensor)
         out[mode] = _sensor_summary(rec, trace, set_time, mode)
     out["events"] = rec.events
+    out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
+    out["time"] = rec.time
+    out["force"] = rec.force.max(axis=1) if rec.force.shape[1] else np.zeros(len(rec.time))
     log(f"  done {base.name} at {scale:g} x speed in {wall.perf_counter() - t0:.0f} s")
     return out
 
@@ -579,7 +593,7 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
                           task_reaction, p, sensor, adaptive)
         if sweep:
             for s in scales:
-                sched.add(f"sweep {t['file']} x{s:g}", task_sweep, p, sensor, s)
+                sched.add(f"sweep {t['file']} x{s:g}", task_sweep, p, sensor, s, gain)
 
     def on_done(key, sch):
         if key == "soak: record" and plan["soak"]:
@@ -608,10 +622,9 @@ def _observer_scoring(residual, time, events, thr, force=None, window_s=0.5):
     flags = np.abs(residual) > thr
     cols, fas = score_detections(time, flags, events, window_s=window_s)
     if force is not None:
-        dt = float(time[1] - time[0])
         for c in cols:
-            c["force_at_detection_n"] = (float(force[min(int(round(c["detection_time"] / dt)),
-                                                         len(force) - 1)])
+            c["force_at_detection_n"] = (force_until(time, force, c["onset_time"],
+                                                     c["detection_time"])
                                          if c["detected"] else None)
     return cols, fas
 
@@ -646,8 +659,16 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
             rr = results.get(f"reaction {t['file']} {'adaptive' if adaptive else 'basic'}")
             if rr is not None:
                 row["reaction_" + ("adaptive" if adaptive else "basic")] = rr
-        row["sweep"] = [results[k] for k in sorted(results)
-                        if k.startswith(f"sweep {t['file']} ")]
+        row["sweep"] = []
+        for k in sorted(k for k in results if k.startswith(f"sweep {t['file']} ")):
+            x = results[k]
+            sw = {key: x[key] for key in ("name", "scale", "speed_m_s", "basic", "adaptive",
+                                          "events")}
+            if thr is not None:
+                cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"],
+                                              thr, x["force"])
+                sw["observer"] = {"collisions": cols, "false_alarms": fas}
+            row["sweep"].append(sw)
         ev["tests"].append(row)
     if "soak: record" in results:
         sr = results["soak: record"]

@@ -1,0 +1,206 @@
+"""vcs evaluate: the plan, the scoring helpers, the added testbed elements, the reduced set."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_plant import evaluate as E
+from drake_plant.eval_report import table1, table4
+
+PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper"
+
+
+def _coll(detected=True, delay=0.01, axes=(1, 2), onset=1.0):
+    return {"onset_time": onset, "obstacle": "box", "detected": detected,
+            "detection_time": onset + delay if detected else None,
+            "detection_delay": delay if detected else None, "axes_detected": list(axes),
+            "peak_contact_force": 100.0}
+
+
+def _test_row(table=1, basic=None, adaptive=None, **kw):
+    row = {"table": table, "label": "t", "name": "t", "file": "t.toml", "events": [],
+           "duration_s": 10.0,
+           "basic": {"collisions": [basic or _coll(delay=0.02)], "false_alarms": []},
+           "adaptive": {"collisions": [adaptive or _coll(delay=0.005)], "false_alarms": []}}
+    row.update(kw)
+    return row
+
+
+def test_paper_plan_names_the_section_6_tests_and_the_extra_runs():
+    plan = E.load_plan(PAPER)
+    assert [t["file"] for t in plan["table1"]] == ["tb_eos.toml", "tb_nr.toml", "lr_eos.toml",
+                                                   "lr_nr.toml"]
+    assert [t["paper_dt_adapt_s"] for t in plan["table3"]] == [0.036, 0.022, 0.076]
+    assert plan["soak"]["file"] == "soak.toml"
+    assert plan["electrode"]["segment"] == "up from weld"
+    assert plan["extra"] == []
+
+
+def test_paper_soak_lasts_an_hour_with_friction_falling_30_percent():
+    from drake_plant.drives import DriveSettings
+    from drake_plant.scenario import load_scenario
+
+    sc = load_scenario(PAPER / "soak.toml")
+    assert sc.run["duration_s"] >= 3600.0
+    assert not sc.obstacles
+    d = sc.drives
+    s = DriveSettings(0, np.zeros(1), np.zeros(1), 0.05, d["warmup_factor_start"],
+                      d["warmup_tau_s"], d["drift_per_hour"], 1)
+    fall = 1.0 - s.warmup_factor(3600.0) / s.warmup_factor(0.0)
+    assert 0.28 < fall < 0.32
+    assert d["noise_rms_a"] > 0
+    assert sc.model_error["payload_declared_kg"] != 12.0
+
+
+def test_plan_errors_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="not a folder"):
+        E.load_plan(tmp_path / "nowhere")
+    with pytest.raises(ValueError, match="no scenario files"):
+        E.load_plan(tmp_path)
+    (tmp_path / "a.toml").write_text((PAPER / "tb_nr.toml").read_text())
+    (tmp_path / "evaluation.toml").write_text('[[table1]]\nfile = "a.toml"\nspeed = 1\n')
+    with pytest.raises(ValueError, match="speed: unknown key"):
+        E.load_plan(tmp_path)
+    (tmp_path / "evaluation.toml").write_text('[[table1]]\nfile = "b.toml"\n')
+    with pytest.raises(ValueError, match="'b.toml' not in"):
+        E.load_plan(tmp_path)
+    (tmp_path / "evaluation.toml").write_text('[tables]\n')
+    with pytest.raises(ValueError, match=r"\[tables\]: unknown section"):
+        E.load_plan(tmp_path)
+
+
+def test_folder_without_plan_makes_every_scenario_a_test(tmp_path):
+    (tmp_path / "a.toml").write_text((PAPER / "tb_nr.toml").read_text())
+    plan = E.load_plan(tmp_path)
+    assert plan["extra"] == [{"file": "a.toml", "label": "a"}]
+    assert plan["soak"] is None
+
+
+def test_cli_reports_a_bad_folder_with_status_2(tmp_path, capsys):
+    from vcs_fmu.cli import main
+
+    assert main(["evaluate", str(tmp_path / "missing")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+
+
+def test_reduction_is_percent_of_the_basic_time():
+    assert E.reduction_pct(0.106, 0.026) == pytest.approx(75.47, abs=0.01)
+    assert E.reduction_pct(None, 0.01) is None
+    assert E.reduction_pct(0.02, None) is None
+
+
+def test_table1_row_has_ours_and_the_papers_numbers():
+    ev = {"tests": [_test_row(paper_dt_adapt_s=0.026, paper_dt_basic_s=0.106,
+                              paper_reduction_pct=75.5)]}
+    row = table1(ev)[2]
+    assert row.split("|")[2:8] == [" 0.005 ", " 0.020 ", " 75.0 ", " 0.026 ", " 0.106 ",
+                                   " 75.5 "]
+
+
+def test_table4_marks_detecting_axes_ours_and_papers():
+    ev = {"tests": [_test_row(table=3, adaptive=_coll(axes=(2, 6)),
+                              paper_axes_adapt=[2, 3, 4, 5, 6])]}
+    lines = table4(ev)
+    assert lines[2].endswith("| – | ● | – | – | – | ● |")
+    assert lines[3].endswith("| – | ● | ● | ● | ● | ● |")
+
+
+def test_check_finds_misses_and_false_alarms():
+    ok = {"tests": [_test_row()], "soak": {"adaptive": {"false_alarms": []}}}
+    assert E.all_detected_no_false_alarm(ok) == []
+    missed = {"tests": [_test_row(basic=_coll(detected=False))]}
+    assert "basic missed" in E.all_detected_no_false_alarm(missed)[0]
+    soak_fa = {"tests": [], "soak": {"adaptive": {"false_alarms": [{"time": 5.0, "axes": [2]}]}}}
+    assert "soak: 1 false alarms" in E.all_detected_no_false_alarm(soak_fa)[0]
+
+
+def test_scheduler_runs_urgent_tasks_first():
+    sched = E.Scheduler(workers=1)
+    order = []
+
+    def task(name):
+        order.append(name)
+        return name
+
+    sched.add("a", task, "a")
+    sched.add("b", task, "b")
+
+    def on_done(key, s):
+        if key == "a":
+            s.add("urgent", task, "urgent", urgent=True)
+
+    results = sched.run(on_done)
+    assert order == ["a", "urgent", "b"]
+    assert results == {"a": "a", "b": "b", "urgent": "urgent"}
+
+
+@pytest.mark.slow
+def test_recording_in_chunks_equals_the_testbed_run():
+    from drake_plant.eval_runs import record
+    from drake_plant.scenario import load_scenario
+    from drake_plant.testbed import build_testbed, run_testbed
+
+    sc = load_scenario(PAPER / "tb_nr.toml")
+    sc.run["cycles"] = 3.6                    # the box is placed in cycle 4: no contact
+    rec = record(sc, chunk_s=0.7)
+    sc.reaction["mode"] = "none"
+    res = run_testbed(build_testbed(sc, None))
+    np.testing.assert_array_equal(rec.time, res.signals["time"])
+    np.testing.assert_array_equal(rec.measured_current, res.signals["measured_current"])
+    np.testing.assert_array_equal(rec.velocity, res.signals["velocity"])
+
+
+@pytest.mark.slow
+def test_stuck_electrode_pulls_from_the_attach_time_and_tears_at_the_break_force():
+    from drake_plant.eval_runs import StuckElectrode, record
+    from drake_plant.scenario import load_scenario
+
+    sc = load_scenario(PAPER / "electrode.toml")
+    sc.run["cycles"] = 1.0
+    t_attach = E.segment_time(sc, 1, "up from weld")
+    rec = record(sc, electrode=StuckElectrode(attach_time_s=t_attach, break_force_n=300.0))
+    f = rec.force[:, rec.force_names.index("stuck_electrode")]
+    assert f[rec.time < t_attach - 1e-9].max() == 0.0
+    assert 250.0 < f.max() <= 300.0
+    t_break = rec.meta["electrode_break_time_s"]
+    assert f[rec.time > t_break + 0.002].max() == 0.0
+    assert rec.events[0]["obstacle"] == "stuck_electrode"
+    assert rec.events[0]["onset_time"] >= t_attach
+
+
+@pytest.mark.slow
+def test_workpiece_left_in_the_gripper_raises_the_gravity_current():
+    from drake_plant.eval_runs import PayloadChange, record
+    from drake_plant.scenario import load_scenario
+
+    sc = load_scenario(PAPER / "payload_left.toml")
+    sc.run["cycles"] = 1.0
+    t = E.segment_time(sc, 1, "down to place dwell")
+    base = record(sc)
+    heavy = record(sc, payload=PayloadChange(time_s=t, added_kg=6.0))
+    k = int(t / base.dt) + 150                 # 0.15 s into the dwell
+    before = np.abs(base.measured_current[k, 1])
+    after = np.abs(heavy.measured_current[k, 1])
+    assert after > before + 1.0                # axis 2 carries the extra 6 kg
+    np.testing.assert_array_equal(heavy.model_current, base.model_current)
+    assert heavy.events[-1]["onset_time"] == t
+
+
+@pytest.mark.slow
+def test_reduced_evaluation_detects_every_collision_without_false_alarm(tmp_path):
+    ev = E.evaluate(PAPER, tmp_path, reduced=True)
+    assert E.all_detected_no_false_alarm(ev) == []
+    assert len(ev["tests"]) == 2 and ev["soak"]["adaptive"]["false_alarms"] == []
+    for t in ev["tests"]:
+        assert t["adaptive"]["collisions"][0]["detected"]
+        assert t["basic"]["collisions"][0]["detected"]
+    assert any(c["detected"] for c in ev["electrode"]["adaptive"]["collisions"])
+    report = (tmp_path / "report.md").read_text()
+    assert "## Table 1" in report and "## Table 3" in report
+    saved = json.loads((tmp_path / "evaluation.json").read_text())
+    assert saved["tests"][0]["name"] == ev["tests"][0]["name"]
+    assert (tmp_path / "runs" / ev["tests"][0]["name"] / "adaptive" / "result.json").is_file()
