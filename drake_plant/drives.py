@@ -149,7 +149,9 @@ class ArmDrivesAndController(LeafSystem):
         # Cache of the constant I_DM while holding (a pure function of s; not state).
         self._hold_cache = None
 
-        self._state_index = self.DeclareDiscreteState(_N_BLOCKS * n + 5)
+        # The default state is already the start of the program (at rest on the
+        # reference, motor current = I_DM(0)): a fresh context needs no set-up.
+        self._state_index = self.DeclareDiscreteState(self.initial_state(reference.q[0]))
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
         state_only = {self.xd_ticket()}
