@@ -6,9 +6,10 @@ control period dt:
 
 1. Program: the path coordinate s (samples into the cycle) advances by the
    path rate r (1 in normal running). A reaction to ``collision_any`` changes
-   r: "stop" ramps it to 0 in ``stop_time_s`` and holds the pose (a category 1
-   stop); "retract" ramps it to -0.5 and runs the path backwards for
-   ``retract_time_s``, then stops. The reference is the cycle table at s:
+   r: "stop" ramps it to 0 in ``stop_time_s`` (a category 1 stop), then holds
+   the position the arm actually reached (integrator cleared); "retract" ramps
+   it to -0.5, runs the path backwards for ``retract_time_s``, then stops and
+   holds the same way. The reference is the cycle table at s:
    q_d = Q(s), q'_d = Q'(s) r, q''_d = Q''(s) r^2 + Q'(s) r'.
 2. Feedforward: I_ff = I_DM, eq. (2), from the precomputed table of the
    internal model (it depends only on the reference), or computed on line from
@@ -82,7 +83,8 @@ class DriveSettings:
 # State layout: blocks of n, then scalars.
 _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF = range(6)
 _N_BLOCKS = 6
-_S, _RATE, _T_REACT, _ADAPT, _STEP = range(5)
+_S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD = range(6)
+_N_SCALARS = 6
 
 
 class ArmDrivesAndController(LeafSystem):
@@ -168,7 +170,7 @@ class ArmDrivesAndController(LeafSystem):
         self.DeclareVectorOutputPort("path_rate", 1, self._scalar_calc(_RATE),
                                      prerequisites_of_calc=state_only)
         # Everything worth logging in one port: one Python call per logged sample.
-        self.DeclareVectorOutputPort("log", _N_BLOCKS * n + 5, self._calc_log,
+        self.DeclareVectorOutputPort("log", _N_BLOCKS * n + _N_SCALARS, self._calc_log,
                                      prerequisites_of_calc=state_only)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
 
@@ -176,7 +178,7 @@ class ArmDrivesAndController(LeafSystem):
     def initial_state(self, q0: np.ndarray) -> np.ndarray:
         """Discrete state at t = 0: at rest on the reference, motor current = I_DM(0)."""
         n = self.n
-        x = np.zeros(_N_BLOCKS * n + 5)
+        x = np.zeros(_N_BLOCKS * n + _N_SCALARS)
         idm0 = self.i_dm_table[0]
         x[_I_MOTOR * n:(_I_MOTOR + 1) * n] = idm0
         x[_I_MEAS * n:(_I_MEAS + 1) * n] = idm0
@@ -269,6 +271,7 @@ class ArmDrivesAndController(LeafSystem):
         x = context.get_discrete_state_vector().get_value()
         sc = _N_BLOCKS * n
         s, t_react, step = x[sc + _S], x[sc + _T_REACT], int(x[sc + _STEP])
+        hold = x[sc + _HOLD]
         t = step * dt
         qv = self.arm_state_port.Eval(context)
         q, v = qv[:n], qv[n:]
@@ -284,16 +287,28 @@ class ArmDrivesAndController(LeafSystem):
             i_dm = self.i_dm_table[k]
         else:
             rate, rate_dot = self._rate(t - t_react)
-            q_ref = self._lookup(self.ref.q, s)
-            qd_tab = self._lookup(self.ref.qd, s)
-            qdd_tab = self._lookup(self.ref.qdd, s)
-            qd_ref = qd_tab * rate
             if rate == 0.0 and rate_dot == 0.0:
-                # Holding still: I_DM is constant, compute it once per hold.
-                if self._hold_cache is None or self._hold_cache[0] != s:
-                    self._hold_cache = (s, self.model.currents(q_ref, 0 * q_ref, 0 * q_ref))
+                # Stopped: hold the position the arm actually reached (reference :=
+                # measured position, integrator cleared), as a stop with brakes does,
+                # rather than keep pushing towards a reference inside the obstacle.
+                if hold == 0.0:
+                    q_ref = q.copy()
+                    x = x.copy()
+                    x[_INTEG * n:(_INTEG + 1) * n] = 0.0
+                    hold = 1.0
+                else:
+                    q_ref = x[_Q_REF * n:(_Q_REF + 1) * n]
+                qd_ref = np.zeros(n)
+                key = q_ref.tobytes()
+                if self._hold_cache is None or self._hold_cache[0] != key:
+                    # I_DM of a still arm is constant: computed once per hold.
+                    self._hold_cache = (key, self.model.currents(q_ref, qd_ref, qd_ref))
                 i_dm = self._hold_cache[1]
             else:
+                q_ref = self._lookup(self.ref.q, s)
+                qd_tab = self._lookup(self.ref.qd, s)
+                qdd_tab = self._lookup(self.ref.qdd, s)
+                qd_ref = qd_tab * rate
                 i_dm = self.model.currents(q_ref, qd_ref,
                                            qdd_tab * rate * rate + qd_tab * rate_dot)
 
@@ -309,7 +324,7 @@ class ArmDrivesAndController(LeafSystem):
 
         adapt = 1.0 if (self.adapt_request_s is not None and t >= self.adapt_request_s) else 0.0
         # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF; then the scalars
-        # _S, _RATE, _T_REACT, _ADAPT, _STEP.
+        # _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
         new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref,
-                              (s + rate, rate, t_react, adapt, step + 1.0)])
+                              (s + rate, rate, t_react, adapt, step + 1.0, hold)])
         discrete_state.get_mutable_vector().SetFromVector(new)
