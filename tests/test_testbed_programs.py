@@ -55,3 +55,24 @@ def test_ten_collision_free_cycles_raise_no_false_alarm(name):
     # and the residue was far from zero.
     assert np.mean(trace.joint_state != 1) > 0.2
     assert np.max(np.abs(trace.residue)) > 0.1
+
+
+@pytest.mark.slow
+def test_offline_sensor_equals_the_sensor_in_the_loop():
+    """The premise of the test above: same inputs, same outputs, sample for sample."""
+    from vcs_fmu import VirtualCollisionSensor
+    from vcs_fmu.drake import VirtualCollisionSensorSystem
+
+    sc = load_scenario(SCEN / "lr_nr.toml")
+    sc.obstacles = []
+    sc.run["cycles"] = 1.0
+    params = sensor_params(sc, 6, 0.001, 4.8)
+    tb = build_testbed(sc, VirtualCollisionSensorSystem(params))
+    res = run_testbed(tb)
+    sig = res.signals
+    trace = VirtualCollisionSensor(params).run(sig["measured_current"], sig["model_current"],
+                                               sig["adapt_request"] > 0.5)
+    # The loop's sensor output at sample k is its state after the update at k - 1.
+    np.testing.assert_array_equal(sig["residue"][1:], trace.residue[:-1])
+    np.testing.assert_array_equal(sig["threshold"][1:], trace.threshold[:-1])
+    np.testing.assert_array_equal(sig["joint_state"][1:], trace.joint_state[:-1])
