@@ -247,9 +247,15 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                         sensor_system.GetInputPort("adapt_request"))
         builder.Connect(sensor_system.GetOutputPort("collision_any"),
                         drives_sys.GetInputPort("collision_any"))
-        for name in SENSOR_SIGNALS:
-            if sensor_system.HasOutputPort(name):
-                loggers[name] = LogVectorOutput(sensor_system.GetOutputPort(name), builder, dt)
+        if sensor_system.HasOutputPort("signals"):
+            # one logger for every sensor output (the Python system packs them)
+            loggers["sensor_signals"] = LogVectorOutput(
+                sensor_system.GetOutputPort("signals"), builder, dt)
+        else:
+            for name in SENSOR_SIGNALS:
+                if sensor_system.HasOutputPort(name):
+                    loggers[name] = LogVectorOutput(sensor_system.GetOutputPort(name), builder,
+                                                    dt)
     visualizer = None
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
@@ -349,6 +355,13 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
             time = log.sample_times().copy()
         signals[name] = data[: len(time)]
     signals["time"] = time
+    if "sensor_signals" in signals:
+        from vcs_fmu.drake import unpack_signals
+
+        packed = unpack_signals(signals.pop("sensor_signals"), n)
+        signals.update({k: v for k, v in packed.items() if k in SENSOR_SIGNALS})
+        for key in ("collision_any", "adapt_state"):
+            signals[key] = signals[key][:, None]      # as logged from a size-1 port
     signals.update(tb.drives_system.split_log(signals.pop("drives_log")))
     state = signals.pop("arm_state")
     signals["position"] = state[:, :n]

@@ -15,7 +15,7 @@ from vcs_fmu.synthetic import cyclic_currents, inject_collision
 
 PORTS_IN = ["measured_current", "model_current", "adapt_request"]
 PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
-             "collision_any", "joint_state", "adapt_state", "input_fault"]
+             "collision_any", "joint_state", "adapt_state", "input_fault", "signals"]
 
 
 def _diagram(trace, params, request_time):
@@ -94,3 +94,23 @@ def test_drake_system_equals_the_reference_sensor(setup):
     np.testing.assert_array_equal(logged("collision") > 0.5, ref.collision[k])
     np.testing.assert_array_equal(logged("joint_state"), ref.joint_state[k])
     np.testing.assert_array_equal(logged("adapt_state")[:, 0], ref.adapt_state[k])
+
+
+def test_packed_signals_port_equals_the_individual_ports(setup):
+    from vcs_fmu.drake import SIGNAL_LAYOUT, unpack_signals
+
+    params, trace = setup
+    diagram, logs = _diagram(trace, params, 0.5)
+    sensor = next(s for s in diagram.GetSystems()
+                  if isinstance(s, VirtualCollisionSensorSystem))
+    sim = Simulator(diagram)
+    sim.AdvanceTo(6.6)            # past the injected collision at 6.4 s
+    context = sensor.GetMyContextFromRoot(sim.get_context())
+    packed = unpack_signals(sensor.GetOutputPort("signals").Eval(context)[None, :],
+                            params.n_joints)
+    for name in SIGNAL_LAYOUT:
+        np.testing.assert_array_equal(packed[name][0],
+                                      sensor.GetOutputPort(name).Eval(context), err_msg=name)
+    for name in ("collision_any", "adapt_state"):
+        assert packed[name][0] == sensor.GetOutputPort(name).Eval(context)[0]
+    assert packed["residue"][0].any()         # a real sample, not the defaults

@@ -23,6 +23,26 @@ _VECTOR_OUTPUTS = (
 )
 
 
+#: Order of the per-joint blocks in the ``signals`` output port.
+SIGNAL_LAYOUT = tuple(name for name, _ in _VECTOR_OUTPUTS)
+
+
+def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
+    """Split logged ``signals`` (T, 8 n + 2) into arrays by output name.
+
+    Per-joint signals come back as (T, n), ``collision_any`` and
+    ``adapt_state`` as (T,); flags stay 0.0 / 1.0 floats, as on the ports.
+    """
+    data = np.asarray(data)
+    n = n_joints
+    if data.ndim != 2 or data.shape[1] != 8 * n + 2:
+        raise ValueError(f"signals: expected shape (T, {8 * n + 2}), got {data.shape}")
+    out = {name: data[:, k * n:(k + 1) * n] for k, name in enumerate(SIGNAL_LAYOUT)}
+    out["collision_any"] = data[:, 8 * n]
+    out["adapt_state"] = data[:, 8 * n + 1]
+    return out
+
+
 class _SharedState:
     """Copy-on-write holder of a :class:`SensorState` in a Drake context.
 
@@ -75,6 +95,7 @@ class VirtualCollisionSensorSystem(LeafSystem):
         - joint_state
         - adapt_state
         - input_fault
+        - signals
 
     Every input and every per-joint output has size n (``params.n_joints``);
     ``adapt_request``, ``collision_any`` and ``adapt_state`` have size 1.
@@ -82,6 +103,10 @@ class VirtualCollisionSensorSystem(LeafSystem):
     rising edge starts Init, Learning, Set and Adapt (Section 4). Boolean
     outputs are 0.0 / 1.0; ``joint_state`` and ``adapt_state`` carry the
     integer codes of :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`.
+    ``signals`` packs every other output in one vector of size 8 n + 2 (the
+    per-joint outputs in the order of :data:`SIGNAL_LAYOUT`, then
+    ``collision_any`` and ``adapt_state``): one logger on it records a whole
+    run at a fraction of the cost of ten; :func:`unpack_signals` splits it.
 
     The whole sensor state lives in the context (one abstract state holding a
     :class:`vcs_fmu.sensor.SensorState`), updated by a periodic unrestricted
@@ -117,6 +142,8 @@ class VirtualCollisionSensorSystem(LeafSystem):
         self.DeclareVectorOutputPort("collision_any", 1, self._calc_collision_any,
                                      prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("adapt_state", 1, self._calc_adapt_state,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("signals", 8 * n + 2, self._calc_signals,
                                      prerequisites_of_calc=ticket)
 
     # -- ports by name, in Drake's style -----------------------------------------
@@ -168,6 +195,12 @@ class VirtualCollisionSensorSystem(LeafSystem):
 
     def _calc_collision_any(self, context, output: BasicVector) -> None:
         output.SetAtIndex(0, 1.0 if any(self._last(context)[5]) else 0.0)
+
+    def _calc_signals(self, context, output: BasicVector) -> None:
+        last = self._last(context)
+        flat = [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
+                1.0 if any(last[5]) else 0.0, float(self.get_sensor_state(context).adapt_state)]
+        output.SetFromVector(np.array(flat, dtype=float))
 
     def _calc_adapt_state(self, context, output: BasicVector) -> None:
         output.SetAtIndex(0, float(self.get_sensor_state(context).adapt_state))
