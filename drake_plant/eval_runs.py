@@ -267,6 +267,10 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
             log.Clear()
         if "drives_log" in got:
             got.update(tb.drives_system.split_log(got.pop("drives_log")))
+        if "sensor_signals" in got:                # the sensor's packed port
+            from vcs_fmu.drake import unpack_signals
+
+            got.update(unpack_signals(got.pop("sensor_signals"), n))
         for name in KEPT_SIGNALS:
             if name in got:
                 value = got[name]

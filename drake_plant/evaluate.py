@@ -612,8 +612,22 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
     ev["command"] = ("vcs evaluate " + str(folder) + f" --out {out}"
                      + (f" --sensor {sensor}" if sensor != "python" else ""))
     ev["reduced"] = reduced
+    ev["code_version"] = code_version()
     eval_report.write_report(ev, results, out)
     return ev
+
+
+def code_version() -> str:
+    """``git describe`` of the checkout the evaluation ran from ("+dirty" if changed)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty=+dirty"], cwd=root,
+                             capture_output=True, text=True, timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
 
 
 def _observer_scoring(residual, time, events, thr, force=None, window_s=0.5):

@@ -145,13 +145,28 @@ def test_recording_in_chunks_equals_the_testbed_run():
     from drake_plant.testbed import build_testbed, run_testbed
 
     sc = load_scenario(PAPER / "tb_nr.toml")
-    sc.run["cycles"] = 3.6                    # the box is placed in cycle 4: no contact
+    sc.run["cycles"] = 3.6                    # the box is hit in cycle 4
     rec = record(sc, chunk_s=0.7)
     sc.reaction["mode"] = "none"
     res = run_testbed(build_testbed(sc, None))
     np.testing.assert_array_equal(rec.time, res.signals["time"])
     np.testing.assert_array_equal(rec.measured_current, res.signals["measured_current"])
     np.testing.assert_array_equal(rec.velocity, res.signals["velocity"])
+
+
+@pytest.mark.slow
+def test_replay_flags_equal_the_in_loop_sensor_one_sample_earlier():
+    from drake_plant.eval_runs import record
+    from drake_plant.scenario import load_scenario
+
+    sc = load_scenario(PAPER / "tb_nr.toml")
+    sc.run["cycles"] = 3.6                    # learning, Set, then the box in cycle 4
+    offline = record(sc)
+    in_loop = record(sc, sensor="python", adaptive=True, reaction="none")
+    np.testing.assert_array_equal(in_loop.measured_current, offline.measured_current)
+    trace, _ = E.replay(offline, True, "python")
+    assert trace.collision.any()
+    np.testing.assert_array_equal(in_loop.collision[1:], trace.collision[:-1])
 
 
 @pytest.mark.slow
