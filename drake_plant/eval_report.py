@@ -317,7 +317,8 @@ def fig_materials(ev: dict, results: dict, path: Path) -> Path | None:
                      color=line[0].get_color())
         if f["force"]:
             axes[1].plot(tt, f["force"], lw=1.0, label=t["label"])
-    top = max(float(np.max(np.asarray(f["threshold"]))) for _, f in figs)
+    top = max(float(np.max(np.asarray(f["threshold"])[:, (f["first_axes"] or [6])[0] - 1]))
+              for _, f in figs)
     axes[0].set_ylim(0, 4 * top)
     axes[0].axvline(0, color="m", ls=":", lw=1)
     axes[1].axvline(0, color="m", ls=":", lw=1)
