@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint venv clean bench
+.PHONY: demo test test-fast lint venv clean bench report
 
 venv: $(STAMP)
 
@@ -32,6 +32,9 @@ bench: $(STAMP)
 	$(PY) benchmarks/sensor_speed.py
 	$(PY) benchmarks/fmu_speed.py
 	$(PY) benchmarks/sim_speed.py
+
+report: $(STAMP)
+	$(VENV)/bin/vcs evaluate scenarios/paper --out out/report
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
