@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
-from vcs_fmu.sensor import SensorSample, SensorTrace
+from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs
 
 #: Folder of the C sources.
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -320,19 +320,12 @@ class CSensor:
             False runs without storing any output (for benchmarks); returns None.
         """
         n = self.params.n_joints
-        meas = np.ascontiguousarray(measured_current, dtype=float)
-        model = np.ascontiguousarray(model_current, dtype=float)
-        for name, a in (("measured_current", meas), ("model_current", model)):
-            if a.ndim != 2 or a.shape[1] != n:
-                raise ValueError(f"{name}: expected shape (T, {n}), got {a.shape}")
-        if meas.shape != model.shape:
-            raise ValueError("model_current: shape differs from measured_current")
+        meas, model, req = check_run_inputs(n, measured_current, model_current, adapt_request)
+        meas = np.ascontiguousarray(meas)
+        model = np.ascontiguousarray(model)
         T = meas.shape[0]
-        req = None
-        if adapt_request is not None:
-            req = np.ascontiguousarray(np.asarray(adapt_request).reshape(-1), dtype=np.uint8)
-            if req.shape[0] != T:
-                raise ValueError(f"adapt_request: expected {T} samples, got {req.shape[0]}")
+        if req is not None:
+            req = np.ascontiguousarray(req, dtype=np.uint8)
         t0 = self.sample_count
         if not store:
             rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,

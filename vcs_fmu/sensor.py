@@ -461,22 +461,10 @@ class VirtualCollisionSensor:
         SensorTrace
         """
         n = self.params.n_joints
-        meas = np.asarray(measured_current, dtype=float)
-        model = np.asarray(model_current, dtype=float)
-        for name, arr in (("measured_current", meas), ("model_current", model)):
-            if arr.ndim != 2 or arr.shape[1] != n:
-                raise ValueError(f"{name}: expected shape (T, {n}), got {arr.shape}")
-        if meas.shape != model.shape:
-            raise ValueError(f"model_current: shape {model.shape} differs from "
-                             f"measured_current {meas.shape}")
+        meas, model, req_arr = check_run_inputs(n, measured_current, model_current,
+                                                adapt_request)
         T = meas.shape[0]
-        if adapt_request is None:
-            req = [False] * T
-        else:
-            req_arr = np.asarray(adapt_request).reshape(-1)
-            if req_arr.shape[0] != T:
-                raise ValueError(f"adapt_request: expected {T} samples, got {req_arr.shape[0]}")
-            req = [bool(v) for v in req_arr]
+        req = [False] * T if req_arr is None else [bool(v) for v in req_arr]
         t0 = self._state.k
         rows = []
         adapt = []
@@ -752,6 +740,28 @@ def _filter_step(sos, z, x: float) -> float:
         z[2 * s + 1] = b2 * x - a2 * y
         x = y
     return x
+
+
+def check_run_inputs(n: int, measured_current, model_current, adapt_request=None):
+    """Check the arrays of a whole run; return them as float (T, n), (T, n) and (T,) or None.
+
+    Raises ``ValueError`` naming the argument whose shape is wrong.
+    """
+    meas = np.asarray(measured_current, dtype=float)
+    model = np.asarray(model_current, dtype=float)
+    for name, arr in (("measured_current", meas), ("model_current", model)):
+        if arr.ndim != 2 or arr.shape[1] != n:
+            raise ValueError(f"{name}: expected shape (T, {n}), got {arr.shape}")
+    if meas.shape != model.shape:
+        raise ValueError(f"model_current: shape {model.shape} differs from "
+                         f"measured_current {meas.shape}")
+    req = None
+    if adapt_request is not None:
+        req = np.asarray(adapt_request).reshape(-1)
+        if req.shape[0] != meas.shape[0]:
+            raise ValueError(f"adapt_request: expected {meas.shape[0]} samples, "
+                             f"got {req.shape[0]}")
+    return meas, model, req
 
 
 def _as_vector(name: str, value, n: int) -> list[float]:
