@@ -40,9 +40,9 @@ def main() -> None:
     parser.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "default.toml"))
     parser.add_argument("--cycles", type=float, default=None,
                         help="cycles to run (default: the scenario's)")
-    parser.add_argument("--sensor", default="all", choices=["python", "fmu", "none", "all"])
+    parser.add_argument("--sensor", default="all", choices=["python", "c", "fmu", "none", "all"])
     args = parser.parse_args()
-    sensors = ["none", "python", "fmu"] if args.sensor == "all" else [args.sensor]
+    sensors = ["none", "python", "c", "fmu"] if args.sensor == "all" else [args.sensor]
     print(f"scenario {args.scenario}")
     for sensor in sensors:
         try:

@@ -41,11 +41,16 @@ from drake_plant.testbed import (
 
 
 def make_sensor_system(kind: str, params):
-    """The sensor as a Drake System: ``"python"`` (reference) or ``"fmu"``."""
+    """The sensor as a Drake System: ``"python"`` (the reference), ``"c"`` (the C core
+    through ctypes) or ``"fmu"`` (the FMU through fmpy)."""
     if kind == "python":
         from vcs_fmu.drake import VirtualCollisionSensorSystem
 
         return VirtualCollisionSensorSystem(params)
+    if kind == "c":
+        from vcs_fmu.drake import CoreCollisionSensorSystem
+
+        return CoreCollisionSensorSystem(params)
     if kind == "fmu":
         try:
             from fmu_build.drake_system import FmuSensorSystem  # written with the FMU
@@ -55,7 +60,7 @@ def make_sensor_system(kind: str, params):
         return FmuSensorSystem(params)
     if kind == "none":
         return None
-    raise ValueError(f"--sensor: unknown sensor {kind!r} (python, fmu)")
+    raise ValueError(f"--sensor: unknown sensor {kind!r} (python, c, fmu)")
 
 
 class Progress:

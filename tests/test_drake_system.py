@@ -10,7 +10,7 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
-from vcs_fmu.drake import VirtualCollisionSensorSystem
+from vcs_fmu.drake import CoreCollisionSensorSystem, VirtualCollisionSensorSystem
 from vcs_fmu.synthetic import cyclic_currents, inject_collision
 
 PORTS_IN = ["measured_current", "model_current", "adapt_request"]
@@ -18,10 +18,13 @@ PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_iden
              "collision_any", "joint_state", "adapt_state", "input_fault", "signals"]
 
 
-def _diagram(trace, params, request_time):
+SYSTEMS = [VirtualCollisionSensorSystem, CoreCollisionSensorSystem]
+
+
+def _diagram(trace, params, request_time, system=VirtualCollisionSensorSystem):
     """Sensor fed by zero-order-hold sources of a synthetic trace, outputs logged."""
     builder = DiagramBuilder()
-    sensor = builder.AddSystem(VirtualCollisionSensorSystem(params))
+    sensor = builder.AddSystem(system(params))
     t = trace.time
     for name, data in (("measured_current", trace.measured_current),
                        ("model_current", trace.model_current),
@@ -43,20 +46,22 @@ def setup():
     return params, trace
 
 
-def test_ports_are_named_as_in_the_design():
-    system = VirtualCollisionSensorSystem(SensorParams(n_joints=3))
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_ports_are_named_as_in_the_design(system_class):
+    system = system_class(SensorParams(n_joints=3))
     assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] \
         == PORTS_IN
     names = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
     assert sorted(names) == sorted(PORTS_OUT)
     assert system.GetOutputPort("collision").size() == 3
     assert system.GetOutputPort("collision_any").size() == 1
-    assert "pydrake_system" in VirtualCollisionSensorSystem.__doc__
+    assert "pydrake_system" in system_class.__doc__
 
 
-def test_simulating_twice_from_the_same_context_gives_identical_outputs(setup):
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_simulating_twice_from_the_same_context_gives_identical_outputs(setup, system_class):
     params, trace = setup
-    diagram, logs = _diagram(trace, params, 0.5)
+    diagram, logs = _diagram(trace, params, 0.5, system_class)
     sim = Simulator(diagram)
     context = sim.get_mutable_context()
     initial = context.Clone()
@@ -72,9 +77,10 @@ def test_simulating_twice_from_the_same_context_gives_identical_outputs(setup):
     assert first["collision"].any()     # the injected collision was seen
 
 
-def test_drake_system_equals_the_reference_sensor(setup):
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_drake_system_equals_the_reference_sensor(setup, system_class):
     params, trace = setup
-    diagram, logs = _diagram(trace, params, 0.5)
+    diagram, logs = _diagram(trace, params, 0.5, system_class)
     sim = Simulator(diagram)
     sim.AdvanceTo(7.0)
     context = sim.get_context()
@@ -96,13 +102,13 @@ def test_drake_system_equals_the_reference_sensor(setup):
     np.testing.assert_array_equal(logged("adapt_state")[:, 0], ref.adapt_state[k])
 
 
-def test_packed_signals_port_equals_the_individual_ports(setup):
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_packed_signals_port_equals_the_individual_ports(setup, system_class):
     from vcs_fmu.drake import SIGNAL_LAYOUT, unpack_signals
 
     params, trace = setup
-    diagram, logs = _diagram(trace, params, 0.5)
-    sensor = next(s for s in diagram.GetSystems()
-                  if isinstance(s, VirtualCollisionSensorSystem))
+    diagram, logs = _diagram(trace, params, 0.5, system_class)
+    sensor = next(s for s in diagram.GetSystems() if isinstance(s, system_class))
     sim = Simulator(diagram)
     sim.AdvanceTo(6.6)            # past the injected collision at 6.4 s
     context = sensor.GetMyContextFromRoot(sim.get_context())
@@ -114,3 +120,17 @@ def test_packed_signals_port_equals_the_individual_ports(setup):
     for name in ("collision_any", "adapt_state"):
         assert packed[name][0] == sensor.GetOutputPort(name).Eval(context)[0]
     assert packed["residue"][0].any()         # a real sample, not the defaults
+
+
+def test_c_core_system_restores_the_state_of_an_older_context(setup):
+    """Two contexts advanced in turn: the engine must reload each one's own state."""
+    params, trace = setup
+    diagram, logs = _diagram(trace, params, 0.5, CoreCollisionSensorSystem)
+    sim_a = Simulator(diagram)
+    sim_a.AdvanceTo(3.0)
+    sim_b = Simulator(diagram, sim_a.get_context().Clone())
+    sim_a.AdvanceTo(6.6)          # the engine now holds context a's state
+    sim_b.AdvanceTo(6.6)          # must first restore b's (at 3 s)
+    ctx_a, ctx_b = sim_a.get_context(), sim_b.get_context()
+    np.testing.assert_array_equal(logs["threshold"].FindLog(ctx_b).data()[:, -1],
+                                  logs["threshold"].FindLog(ctx_a).data()[:, -1])

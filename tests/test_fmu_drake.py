@@ -85,7 +85,7 @@ def test_sensor_fmu_system_has_the_ports_of_the_python_system(tmp_path_factory):
         return ins, outs
 
     assert ports(fmu_sys) == ports(py)
-    assert set(SENSOR_OUTPUTS) == set(ports(py)[1])
+    assert set(SENSOR_OUTPUTS) | {"signals"} == set(ports(py)[1])
 
 
 def test_context_holds_the_fmu_state_so_a_second_run_repeats_the_first(tmp_path_factory):

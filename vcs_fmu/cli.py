@@ -20,7 +20,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="simulate a scenario with the sensor in the loop")
     p.add_argument("scenario", help="scenario file (TOML)")
-    p.add_argument("--sensor", choices=["python", "fmu"], default="python")
+    p.add_argument("--sensor", choices=["python", "c", "fmu"], default="python",
+                   help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy)")
     p.add_argument("--out", default=None, help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
     p.add_argument("--quiet", action="store_true", help="no progress display")

@@ -8,6 +8,7 @@ the controller's internal dynamic model, read ``collision_any``.
 from __future__ import annotations
 
 import copy
+import ctypes
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -134,17 +135,8 @@ class VirtualCollisionSensorSystem(LeafSystem):
         self._request = self.DeclareVectorInputPort("adapt_request", 1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
-        ticket = {self.abstract_state_ticket(self._state_index)}
         self._defaults = self._default_outputs()
-        for name, index in _VECTOR_OUTPUTS:
-            self.DeclareVectorOutputPort(
-                name, n, self._make_output(index), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("collision_any", 1, self._calc_collision_any,
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("adapt_state", 1, self._calc_adapt_state,
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("signals", 8 * n + 2, self._calc_signals,
-                                     prerequisites_of_calc=ticket)
+        _declare_outputs(self, n, {self.abstract_state_ticket(self._state_index)})
 
     # -- ports by name, in Drake's style -----------------------------------------
     def get_measured_current_input_port(self):
@@ -188,19 +180,132 @@ class VirtualCollisionSensorSystem(LeafSystem):
         last = self.get_sensor_state(context).last
         return self._defaults if last is None else last
 
-    def _make_output(self, index: int):
-        def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(np.asarray(self._last(context)[index], dtype=float))
-        return calc
-
-    def _calc_collision_any(self, context, output: BasicVector) -> None:
-        output.SetAtIndex(0, 1.0 if any(self._last(context)[5]) else 0.0)
-
-    def _calc_signals(self, context, output: BasicVector) -> None:
+    def _packed(self, context) -> np.ndarray:
+        """Every output of the latest update, in the layout of ``signals``."""
         last = self._last(context)
         flat = [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
                 1.0 if any(last[5]) else 0.0, float(self.get_sensor_state(context).adapt_state)]
-        output.SetFromVector(np.array(flat, dtype=float))
+        return np.array(flat, dtype=float)
 
-    def _calc_adapt_state(self, context, output: BasicVector) -> None:
-        output.SetAtIndex(0, float(self.get_sensor_state(context).adapt_state))
+
+def _declare_outputs(system: LeafSystem, n: int, ticket: set) -> None:
+    """The output ports of both sensor systems, each a slice of ``system._packed``."""
+    slices = [(name, slice(k * n, (k + 1) * n)) for k, name in enumerate(SIGNAL_LAYOUT)]
+    slices += [("collision_any", slice(8 * n, 8 * n + 1)),
+               ("adapt_state", slice(8 * n + 1, 8 * n + 2)),
+               ("signals", slice(0, 8 * n + 2))]
+    for name, sl in slices:
+        def calc(context, output: BasicVector, sl=sl) -> None:
+            output.SetFromVector(system._packed(context)[sl])
+        system.DeclareVectorOutputPort(name, sl.stop - sl.start, calc,
+                                       prerequisites_of_calc=ticket)
+
+
+class _CoreState:
+    """Immutable abstract state of :class:`CoreCollisionSensorSystem`.
+
+    ``blob`` is the C core's serialised state, ``packed`` the outputs of the
+    latest sample. Never changed after creation, so a copy is the object
+    itself: Drake's two state copies per update cost nothing.
+    """
+
+    __slots__ = ("blob", "packed")
+
+    def __init__(self, blob: bytes, packed: np.ndarray) -> None:
+        self.blob = blob
+        self.packed = packed
+        packed.flags.writeable = False
+
+    def __deepcopy__(self, memo) -> _CoreState:
+        return self
+
+
+class CoreCollisionSensorSystem(LeafSystem):
+    """The sensor's C core (the code the FMU ships) as a Drake ``LeafSystem``.
+
+    .. pydrake_system::
+
+        name: CoreCollisionSensorSystem
+        input_ports:
+        - measured_current
+        - model_current
+        - adapt_request
+        output_ports:
+        - residue
+        - model_error
+        - coll_bias
+        - threshold
+        - threshold_ident
+        - collision
+        - collision_any
+        - joint_state
+        - adapt_state
+        - input_fault
+        - signals
+
+    Ports, timing and outputs are those of :class:`VirtualCollisionSensorSystem`
+    and the results are the same to the last bit (the back-to-back tests hold
+    the C core to the Python reference); it runs the C implementation through
+    ctypes, without FMI, for speed in long simulations. The C core's serialised
+    state lives in the context as an immutable abstract value: contexts can be
+    cloned and simulated twice with the same result. Needs a C compiler on
+    first use (the core is compiled into a cache folder).
+
+    Parameters
+    ----------
+    params : SensorParams, optional
+        Sensor parameters (default ``SensorParams()``).
+    """
+
+    def __init__(self, params: SensorParams | None = None) -> None:
+        super().__init__()
+        from vcs_fmu.ccore import CSensor, _TraceBuffers
+
+        self.params = params if params is not None else SensorParams()
+        n = self.params.n_joints
+        self._core = CSensor(self.params)
+        self._measured = self.DeclareVectorInputPort("measured_current", n)
+        self._model = self.DeclareVectorInputPort("model_current", n)
+        self._request = self.DeclareVectorInputPort("adapt_request", 1)
+        # one-sample output buffers of the batch entry point, written in place
+        self._out = {k: np.zeros(n) for k in
+                     ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")}
+        self._out.update(collision=np.zeros(n, np.uint8), joint_state=np.zeros(n, np.int8),
+                         input_fault=np.zeros(n, np.uint8), collision_any=np.zeros(1, np.uint8),
+                         adapt_state=np.zeros(1, np.int8))
+        o = self._out
+        self._buffers = _TraceBuffers(*(o[k].ctypes.data for k in (
+            "residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
+            "collision_any", "joint_state", "adapt_state", "input_fault")))
+        self._req = np.zeros(1, np.uint8)
+        p = self.params
+        initial = np.concatenate([np.zeros(2 * n), p.coll_bias0,
+                                  p.alpha * np.asarray(p.coll_bias0), np.zeros(4 * n + 2)])
+        self._initial = _CoreState(self._core.get_state(), initial)
+        self._live = self._initial
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=p.dt, offset_sec=0.0, update=self._update)
+        _declare_outputs(self, n, {self.abstract_state_ticket(self._state_index)})
+
+    def _update(self, context, state) -> None:
+        held = context.get_abstract_state(self._state_index).get_value()
+        if held is not self._live:          # another context, or a rolled-back one
+            self._core.set_state(held.blob)
+        measured = np.ascontiguousarray(self._measured.Eval(context), dtype=float)
+        model = np.ascontiguousarray(self._model.Eval(context), dtype=float)
+        self._req[0] = self._request.Eval(context)[0] > 0.5
+        lib = self._core._lib
+        if lib.vcs_sensor_run(self._core._h, 1, measured.ctypes.data, model.ctypes.data,
+                              self._req.ctypes.data, 0, ctypes.byref(self._buffers)) != 0:
+            raise RuntimeError("vcs_sensor_run failed")
+        o = self._out
+        packed = np.concatenate([o["residue"], o["model_error"], o["coll_bias"],
+                                 o["threshold"], o["threshold_ident"], o["collision"],
+                                 o["joint_state"], o["input_fault"], o["collision_any"],
+                                 o["adapt_state"]]).astype(float)
+        self._live = _CoreState(self._core.get_state(), packed)
+        state.get_mutable_abstract_state(self._state_index).set_value(self._live)
+
+    def _packed(self, context) -> np.ndarray:
+        return context.get_abstract_state(self._state_index).get_value().packed

@@ -348,10 +348,15 @@ class FmuSystem(LeafSystem):
         Communication step, in s (for the sensor FMU a whole multiple of dt).
     start_values : mapping, optional
         Parameters and other start values, by variable name.
+    packed_output : str, optional
+        If given, one more output port of this name carrying every output
+        variable concatenated in the order of ``outputs`` (one logger then
+        records them all).
     """
 
     def __init__(self, filename: str | Path, inputs: Sequence[str], outputs: Sequence[str],
-                 period: float, start_values: Mapping[str, Any] | None = None) -> None:
+                 period: float, start_values: Mapping[str, Any] | None = None,
+                 packed_output: str | None = None) -> None:
         super().__init__()
         if not period > 0:
             raise ValueError(f"period: must be positive, got {period!r}")
@@ -382,6 +387,9 @@ class FmuSystem(LeafSystem):
         ticket = {self.discrete_state_ticket(self._out_state)}
         for v, sl in zip(self._out, self._slices, strict=True):
             self.DeclareVectorOutputPort(v.name, v.size, self._make_calc(sl),
+                                         prerequisites_of_calc=ticket)
+        if packed_output is not None:
+            self.DeclareVectorOutputPort(packed_output, at, self._make_calc(slice(0, at)),
                                          prerequisites_of_calc=ticket)
 
     @property
@@ -420,8 +428,10 @@ class FmuSystem(LeafSystem):
 
 #: Inputs and outputs of the sensor, named as the ports of VirtualCollisionSensorSystem.
 SENSOR_INPUTS = ("measured_current", "model_current", "adapt_request")
+#: In the order of the Python system's packed ``signals`` port
+#: (:data:`vcs_fmu.drake.SIGNAL_LAYOUT`, then collision_any and adapt_state).
 SENSOR_OUTPUTS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-                  "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
+                  "collision", "joint_state", "input_fault", "collision_any", "adapt_state")
 
 
 def sensor_start_values(params: SensorParams) -> dict[str, Any]:
@@ -474,6 +484,6 @@ def make_sensor_fmu_system(params: SensorParams | None = None, fmu_path: str | P
     params = params if params is not None else SensorParams()
     path = fmu_path if fmu_path is not None else sensor_fmu_path(params.n_joints, fmi_version)
     system = FmuSystem(path, SENSOR_INPUTS, SENSOR_OUTPUTS, period=params.dt,
-                       start_values=sensor_start_values(params))
+                       start_values=sensor_start_values(params), packed_output="signals")
     system.set_name("VirtualCollisionSensorFmu")
     return system
