@@ -17,15 +17,10 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
 
-# (port name, index in SensorState.last, size is n joints?)
-_VECTOR_OUTPUTS = (
-    ("residue", 0), ("model_error", 1), ("coll_bias", 2), ("threshold", 3),
-    ("threshold_ident", 4), ("collision", 5), ("joint_state", 6), ("input_fault", 7),
-)
-
-
-#: Order of the per-joint blocks in the ``signals`` output port.
-SIGNAL_LAYOUT = tuple(name for name, _ in _VECTOR_OUTPUTS)
+#: Order of the per-joint blocks in the ``signals`` output port (that of
+#: ``SensorState.last``).
+SIGNAL_LAYOUT = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
+                 "collision", "joint_state", "input_fault")
 
 
 def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
@@ -44,6 +39,25 @@ def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
     return out
 
 
+def _initial_packed(params: SensorParams) -> np.ndarray:
+    """Outputs before the first update, in the layout of ``signals``: Coll_bias0,
+    its threshold alpha Coll_bias0, zeros elsewhere (as the FMU's start values)."""
+    n = params.n_joints
+    cb = np.asarray(params.coll_bias0, dtype=float)
+    packed = np.concatenate([np.zeros(2 * n), cb, params.alpha * cb, np.zeros(4 * n + 2)])
+    packed.flags.writeable = False
+    return packed
+
+
+def _pack(last, adapt_state: int) -> np.ndarray:
+    """``SensorState.last`` and the sensitivity state as one read-only vector."""
+    flat = [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
+            1.0 if any(last[5]) else 0.0, float(adapt_state)]
+    packed = np.array(flat, dtype=float)
+    packed.flags.writeable = False
+    return packed
+
+
 class _SharedState:
     """Copy-on-write holder of a :class:`SensorState` in a Drake context.
 
@@ -52,18 +66,20 @@ class _SharedState:
     copy of this holder shares the sensor state and marks both holders
     shared; the update copies the sensor state once before changing it. So
     each sample costs one real copy instead of two, and no context ever sees
-    another's changes.
+    another's changes. ``packed`` holds the outputs of the latest sample
+    (read only, replaced at each update, so it is shared as is).
     """
 
-    __slots__ = ("state", "shared")
+    __slots__ = ("state", "shared", "packed")
 
-    def __init__(self, state: SensorState) -> None:
+    def __init__(self, state: SensorState, packed: np.ndarray) -> None:
         self.state = state
         self.shared = False
+        self.packed = packed
 
     def __deepcopy__(self, memo) -> _SharedState:
         self.shared = True
-        twin = _SharedState(self.state)
+        twin = _SharedState(self.state, self.packed)
         twin.shared = True
         return twin
 
@@ -128,14 +144,13 @@ class VirtualCollisionSensorSystem(LeafSystem):
         n = self.params.n_joints
         # The algorithm; its own state is replaced by the context's at each update.
         self._engine = VirtualCollisionSensor(self.params)
-        initial = _SharedState(self._engine.get_state())
+        initial = _SharedState(self._engine.get_state(), _initial_packed(self.params))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self._measured = self.DeclareVectorInputPort("measured_current", n)
         self._model = self.DeclareVectorInputPort("model_current", n)
         self._request = self.DeclareVectorInputPort("adapt_request", 1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
-        self._defaults = self._default_outputs()
         _declare_outputs(self, n, {self.abstract_state_ticket(self._state_index)})
 
     # -- ports by name, in Drake's style -----------------------------------------
@@ -156,14 +171,6 @@ class VirtualCollisionSensorSystem(LeafSystem):
         """The sensor state held in ``context`` (read only)."""
         return context.get_abstract_state(self._state_index).get_value().state
 
-    def _default_outputs(self):
-        p = self.params
-        n = p.n_joints
-        zeros = [0.0] * n
-        cb = list(p.coll_bias0)
-        return (zeros, zeros, cb, [p.alpha * c for c in cb], zeros,
-                [False] * n, [0] * n, [False] * n)
-
     def _update(self, context, state) -> None:
         measured = self._measured.Eval(context)
         model = self._model.Eval(context)
@@ -174,18 +181,12 @@ class VirtualCollisionSensorSystem(LeafSystem):
             holder = copy.deepcopy(holder)      # never change the context's own
             state.get_mutable_abstract_state(self._state_index).set_value(holder)
         self._engine._state = holder.mutable()
-        self._engine._update(measured.tolist(), model.tolist(), request)
-
-    def _last(self, context):
-        last = self.get_sensor_state(context).last
-        return self._defaults if last is None else last
+        last = self._engine._update(measured.tolist(), model.tolist(), request)
+        holder.packed = _pack(last, holder.state.adapt_state)   # once per sample
 
     def _packed(self, context) -> np.ndarray:
         """Every output of the latest update, in the layout of ``signals``."""
-        last = self._last(context)
-        flat = [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
-                1.0 if any(last[5]) else 0.0, float(self.get_sensor_state(context).adapt_state)]
-        return np.array(flat, dtype=float)
+        return context.get_abstract_state(self._state_index).get_value().packed
 
 
 def _declare_outputs(system: LeafSystem, n: int, ticket: set) -> None:
@@ -279,9 +280,7 @@ class CoreCollisionSensorSystem(LeafSystem):
             "collision_any", "joint_state", "adapt_state", "input_fault")))
         self._req = np.zeros(1, np.uint8)
         p = self.params
-        initial = np.concatenate([np.zeros(2 * n), p.coll_bias0,
-                                  p.alpha * np.asarray(p.coll_bias0), np.zeros(4 * n + 2)])
-        self._initial = _CoreState(self._core.get_state(), initial)
+        self._initial = _CoreState(self._core.get_state(), _initial_packed(p))
         self._live = self._initial
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(

@@ -279,7 +279,7 @@ class _Joint:
         self.o_thri = 0.0
 
     def __deepcopy__(self, memo) -> _Joint:
-        # explicit, attribute by attribute: a Drake context copies the state twice
+        # explicit, attribute by attribute: a Drake context copies the state once
         # per sample, and this is several times faster than a generic loop
         new = object.__new__(_Joint)
         new.init = self.init
