@@ -80,8 +80,9 @@ def score_detections(time, collision, events, window_s: float = 0.5,
     windows = []
     for ev in events:
         onset = float(ev["onset_time"])
-        end = float(ev.get("end_time", onset) if ev.get("end_time") is not None else onset)
-        w_end = max(end, onset) + window_s
+        end = ev.get("end_time")
+        end = onset if end is None else max(float(end), onset)
+        w_end = end + window_s
         windows.append((onset, w_end))
         hit = None
         for idx, (a, _b) in enumerate(eps):
