@@ -153,25 +153,31 @@ class ArmDrivesAndController(LeafSystem):
 
         # The default state is already the start of the program (at rest on the
         # reference, motor current = I_DM(0)): a fresh context needs no set-up.
-        self._state_index = self.DeclareDiscreteState(self.initial_state(reference.q[0]))
+        # Group 0 is the whole state. The signals read at every step (by the sensor
+        # and the logger) are also state groups of their own, so that their output
+        # ports are Drake's own state ports: no Python call per evaluation.
+        x0 = self.initial_state(reference.q[0])
+        self._state_index = self.DeclareDiscreteState(x0)
+        self._meas_index = self.DeclareDiscreteState(x0[_I_MEAS * n:(_I_MEAS + 1) * n])
+        self._dm_index = self.DeclareDiscreteState(x0[_I_DM * n:(_I_DM + 1) * n])
+        self._adapt_index = self.DeclareDiscreteState(x0[_N_BLOCKS * n + _ADAPT:][:1])
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
-        state_only = {self.xd_ticket()}
+        state_only = {self.discrete_state_ticket(self._state_index)}
         self.DeclareVectorOutputPort(
             "joint_torque", n, self._calc_torque,
-            prerequisites_of_calc={self.xd_ticket(), self.arm_state_port.ticket()})
-        for name, block in (("measured_current", _I_MEAS), ("model_current", _I_DM),
-                            ("command_current", _I_CMD), ("motor_current", _I_MOTOR),
+            prerequisites_of_calc=state_only | {self.arm_state_port.ticket()})
+        self.DeclareStateOutputPort("measured_current", self._meas_index)
+        self.DeclareStateOutputPort("model_current", self._dm_index)
+        self.DeclareStateOutputPort("adapt_request", self._adapt_index)
+        for name, block in (("command_current", _I_CMD), ("motor_current", _I_MOTOR),
                             ("reference_position", _Q_REF)):
             self.DeclareVectorOutputPort(name, n, self._block_calc(block),
                                          prerequisites_of_calc=state_only)
-        self.DeclareVectorOutputPort("adapt_request", 1, self._scalar_calc(_ADAPT),
-                                     prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("path_rate", 1, self._scalar_calc(_RATE),
                                      prerequisites_of_calc=state_only)
-        # Everything worth logging in one port: one Python call per logged sample.
-        self.DeclareVectorOutputPort("log", _N_BLOCKS * n + _N_SCALARS, self._calc_log,
-                                     prerequisites_of_calc=state_only)
+        # Everything worth logging in one port.
+        self.DeclareStateOutputPort("log", self._state_index)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
 
     # -- state ----------------------------------------------------------------
@@ -189,11 +195,24 @@ class ArmDrivesAndController(LeafSystem):
         x[_N_BLOCKS * n + _T_REACT] = -1.0
         return x
 
+    def set_initial_state(self, context, q0: np.ndarray) -> None:
+        """Put ``context`` (this system's) at the start of the program at ``q0``."""
+        n = self.n
+        x = self.initial_state(q0)
+        context.SetDiscreteState(self._state_index, x)
+        context.SetDiscreteState(self._meas_index, x[_I_MEAS * n:(_I_MEAS + 1) * n])
+        context.SetDiscreteState(self._dm_index, x[_I_DM * n:(_I_DM + 1) * n])
+        context.SetDiscreteState(self._adapt_index, x[_N_BLOCKS * n + _ADAPT:][:1])
+
+    def state_vector(self, context) -> np.ndarray:
+        """The whole discrete state (group 0) of this system's ``context``."""
+        return context.get_discrete_state(self._state_index).get_value()
+
     def _block_calc(self, block):
         n = self.n
 
         def calc(context, output: BasicVector):
-            x = context.get_discrete_state_vector().get_value()
+            x = context.get_discrete_state(0).get_value()
             output.SetFromVector(x[block * n:(block + 1) * n])
         return calc
 
@@ -201,11 +220,8 @@ class ArmDrivesAndController(LeafSystem):
         off = _N_BLOCKS * self.n + index
 
         def calc(context, output: BasicVector):
-            output.SetAtIndex(0, context.get_discrete_state_vector().GetAtIndex(off))
+            output.SetAtIndex(0, context.get_discrete_state(0).GetAtIndex(off))
         return calc
-
-    def _calc_log(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state_vector().get_value())
 
     def split_log(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Named signals from samples of the ``log`` port (rows = samples)."""
@@ -230,7 +246,7 @@ class ArmDrivesAndController(LeafSystem):
 
     def _calc_torque(self, context, output: BasicVector):
         n = self.n
-        x = context.get_discrete_state_vector().get_value()
+        x = context.get_discrete_state(0).get_value()
         v = self.arm_state_port.Eval(context)[n:]
         t = x[_N_BLOCKS * n + _STEP] * self.dt
         w = self.settings.warmup_factor(t)
@@ -268,7 +284,7 @@ class ArmDrivesAndController(LeafSystem):
     def _update(self, context, discrete_state):
         n = self.n
         dt = self.dt
-        x = context.get_discrete_state_vector().get_value()
+        x = context.get_discrete_state(0).get_value()
         sc = _N_BLOCKS * n
         s, t_react, step = x[sc + _S], x[sc + _T_REACT], int(x[sc + _STEP])
         hold = x[sc + _HOLD]
@@ -327,4 +343,7 @@ class ArmDrivesAndController(LeafSystem):
         # _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
         new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref,
                               (s + rate, rate, t_react, adapt, step + 1.0, hold)])
-        discrete_state.get_mutable_vector().SetFromVector(new)
+        discrete_state.get_mutable_vector(0).SetFromVector(new)
+        discrete_state.get_mutable_vector(1).SetFromVector(meas)
+        discrete_state.get_mutable_vector(2).SetFromVector(i_dm)
+        discrete_state.get_mutable_vector(3).SetAtIndex(0, adapt)

@@ -25,7 +25,6 @@ module adds:
 from __future__ import annotations
 
 import copy
-import time as wall
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,7 +39,14 @@ from drake_plant import obstacles as obs
 from drake_plant.arm import tcp_frame_and_offset
 from drake_plant.ground_truth import contact_events
 from drake_plant.scenario import Scenario
-from drake_plant.testbed import Testbed, build_testbed, cycle_reference, load_arm, sensor_params
+from drake_plant.testbed import (
+    Testbed,
+    advance,
+    build_testbed,
+    cycle_reference,
+    load_arm,
+    sensor_params,
+)
 
 #: Signals kept from every run (after splitting the drives' log, as in testbed.collect).
 KEPT_SIGNALS = ("measured_current", "model_current", "adapt_request", "arm_state",
@@ -193,13 +199,10 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
     plant.SetVelocities(pc, tb.arm_instance, np.zeros(n))
     obs.park_all(plant, pc, tb.placed)
     dc = tb.drives_system.GetMyMutableContextFromRoot(context)
-    dc.SetDiscreteState(tb.drives_system.initial_state(tb.reference.q[0]))
+    tb.drives_system.set_initial_state(dc, tb.reference.q[0])
     n_steps = int(round(tb.duration_s / dt))
 
     actions: list[tuple[float, Callable[[], None]]] = []
-    for ob in tb.placed:
-        if ob.place_time_s > 0:
-            actions.append((ob.place_time_s, lambda ob=ob: obs.place(plant, pc, ob)))
     meta: dict[str, Any] = {}
     if payload is not None:
         body = _payload_body(tb)
@@ -250,8 +253,6 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
     simulator.Initialize()
     chunks: dict[str, list[np.ndarray]] = {}
     times: list[np.ndarray] = []
-    t0 = wall.perf_counter()
-    t = 0.0
     end = tb.duration_s
     last_logged = -1.0
     first_logger = next(iter(tb.loggers))
@@ -279,18 +280,12 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         if st.size:
             last_logged = max(last_logged, float(st[-1]))
 
-    while t < end - 1e-12:
-        t_next = min(end, t + chunk_s)
-        if actions and actions[0][0] <= t_next:
-            t_next = actions[0][0]
-        simulator.AdvanceTo(t_next)
-        t = t_next
-        while actions and actions[0][0] <= t + 1e-12:
-            actions.pop(0)[1]()
+    def after_chunk(t: float) -> None:
         drain()
         if progress is not None:
             progress(t, end)
-    wall_s = wall.perf_counter() - t0
+
+    wall_s, sleep_log = advance(tb, simulator, chunk_s, actions, after_chunk)
 
     time = np.concatenate(times)
     sig = {name: np.concatenate(parts) for name, parts in chunks.items()}
@@ -318,6 +313,7 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
                            peak_contact_force=None))
         events.sort(key=lambda e: e["onset_time"])
     meta["payload_declared_kg"] = tb.model.payload_declared_kg
+    meta["sleep_wake"] = sleep_log
     meta.setdefault("payload_true_kg", tb.model.payload_true_kg)
     return Recording(
         name=tb.scenario.name, time=time,

@@ -8,14 +8,20 @@ e.g. the paper's 15 kg cardboard box) is unlocked and rests on its support
 compliant hydroelastic (modulus, Hunt-Crossley dissipation and friction from
 the material table) unless declared ``contact = "point"``; the arm's geometry
 is rigid hydroelastic, so arm/obstacle pairs give hydroelastic contact and a
-box on its table (no hydroelastic properties on the table) falls back to
-point contact, which is cheaper.
+free body rests on its table (no hydroelastic properties on the table) on
+point contacts at small pads: spheres at the eight corners of a box, or on the
+two rims of a cylinder, standing :data:`PAD_RADIUS_M` proud of its faces. A
+single box/box point contact (what the fallback gives without pads) flips
+between two corners every step, so the box rocks for ever by about 0.002 deg
+and costs the contact solver 0.2-0.4 ms per step; on its pads it settles
+within a few ms. The pads touch only supports, the floor and other
+obstacles; the arm touches the obstacle's own (hydroelastic) geometry.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import (
@@ -43,6 +49,10 @@ OBSTACLE_RESOLUTION_HINT_M = 0.02
 #: (cheap). True gives the table rigid hydroelastic properties and a pressure patch
 #: under the box; measured 1.4-1.6 x the wall time of a run with the box placed.
 SUPPORT_RIGID_HYDROELASTIC = False
+#: Radius of the contact pads of a free body (how far they stand out of its faces).
+PAD_RADIUS_M = 0.002
+#: Pads on each rim of a free cylinder.
+CYLINDER_RIM_PADS = 8
 
 
 @dataclass
@@ -56,6 +66,7 @@ class PlacedObstacle:
     support_body: object | None = None
     X_support: RigidTransform | None = None
     place_time_s: float = 0.0
+    pad_ids: list = field(default_factory=list)
 
     @property
     def bodies(self) -> list:
@@ -86,6 +97,20 @@ def _inertia(spec: Obstacle, mass: float) -> SpatialInertia:
         return SpatialInertia.SolidCylinderWithMass(mass, spec.radius_m, spec.length_m,
                                                     [0, 0, 1])
     return SpatialInertia.SolidSphereWithMass(mass, spec.radius_m)
+
+
+def _pad_centres(spec: Obstacle) -> list[np.ndarray]:
+    """Pad centres of a free body in its frame: the corners of a box, points on the
+    rims of a cylinder; none for a sphere (one point contact is its true support)."""
+    if spec.shape == "box":
+        half = np.array(spec.size_m) / 2
+        return [half * np.array([sx, sy, sz]) for sx in (-1, 1) for sy in (-1, 1)
+                for sz in (-1, 1)]
+    if spec.shape == "cylinder":
+        angles = 2 * math.pi * np.arange(CYLINDER_RIM_PADS) / CYLINDER_RIM_PADS
+        return [np.array([spec.radius_m * math.cos(a), spec.radius_m * math.sin(a),
+                          sz * spec.length_m / 2]) for sz in (-1, 1) for a in angles]
+    return []
 
 
 def _props(material: Material, compliant: bool, arm_mu: tuple[float, float],
@@ -145,6 +170,14 @@ def add_obstacles(plant: MultibodyPlant, obstacles: list[Obstacle], cycle_period
                                         _props(mat, spec.contact == "hydroelastic", arm_mu))
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"{spec.name}_visual",
                                      np.array(mat.color))
+        pad_ids = []
+        if spec.is_free:
+            pad_props = _props(mat, False, arm_mu)
+            for k, p in enumerate(_pad_centres(spec)):
+                pad_ids.append(plant.RegisterCollisionGeometry(
+                    body, RigidTransform(p), Sphere(PAD_RADIUS_M), f"{spec.name}_pad{k}",
+                    pad_props))
+        lift = PAD_RADIUS_M if pad_ids else 0.0
         rpy = RollPitchYaw(*[math.radians(a) for a in spec.rpy_deg])
         X_place = RigidTransform(rpy, np.array(spec.position_m))
         support_body = X_support = None
@@ -165,14 +198,16 @@ def add_obstacles(plant: MultibodyPlant, obstacles: list[Obstacle], cycle_period
                 raise ValueError(f"{w} rpy_deg: a free obstacle on a support must stand upright")
             X_support = RigidTransform(np.array([spec.position_m[0], spec.position_m[1],
                                                  top - sz / 2]))
-            # Rest the free body 0.5 mm above the table; it settles in a few ms.
+            # Rest the free body (on its pads) 0.5 mm above the table; it settles in a
+            # few ms.
             if spec.is_free:
-                X_place = RigidTransform(rpy, np.array(spec.position_m) + [0, 0, 5e-4])
+                X_place = RigidTransform(rpy, np.array(spec.position_m) + [0, 0, lift + 5e-4])
         if spec.place_cycle is not None:
             t_place = (spec.place_cycle - 1) * cycle_period_s + spec.place_time_s
         else:
             t_place = spec.place_time_s
-        placed.append(PlacedObstacle(spec, mat, body, X_place, support_body, X_support, t_place))
+        placed.append(PlacedObstacle(spec, mat, body, X_place, support_body, X_support, t_place,
+                                     pad_ids))
     return placed
 
 
@@ -181,18 +216,32 @@ def park_pose(i: int, j: int = 0) -> RigidTransform:
     return RigidTransform(np.array([PARK_X_M + 5.0 * i, 5.0 * j, 10.0]))
 
 
+#: Name of the floor body (a locked free body, see :func:`add_floor`).
+FLOOR_BODY = "cell_floor"
+FLOOR_POSE = RigidTransform([0.0, 0.0, -0.5])
+
+
 def add_floor(plant: MultibodyPlant):
     """The floor at z = 0 (a 40 m x 40 m slab, point contact): where a box knocked off
     its table lands. Returns its geometry id; only free obstacles collide with it
-    (see :func:`floor_filter`)."""
+    (see :func:`floor_filter`).
+
+    The slab is a free body that :func:`park_all` locks at :data:`FLOOR_POSE`, not
+    geometry on the world body: with any joint locked (parked obstacles, resting
+    ones, see :mod:`drake_plant.resting`), Drake 1.51 crashes in
+    ``CalcGeometryContactData`` on a contact with world-body geometry
+    (RobotLocomotion/drake#24773)."""
     props = ProximityProperties()
     # Concrete floor: stiff, little rebound, friction about 0.6 against cardboard/wood.
     AddContactMaterial(1.0, 1.0e7, CoulombFriction(0.6, 0.5), props)
     plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
                                  Box(6.0, 6.0, 0.01), "floor_visual",
                                  np.array([0.75, 0.75, 0.72, 1.0]))
-    return plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.5]),
-                                           Box(40.0, 40.0, 1.0), "floor_collision", props)
+    body = plant.AddRigidBody(FLOOR_BODY, plant.AddModelInstance(FLOOR_BODY),
+                              SpatialInertia.SolidBoxWithMass(1e5, 40.0, 40.0, 1.0))
+    plant.SetDefaultFloatingBaseBodyPose(body, FLOOR_POSE)
+    return plant.RegisterCollisionGeometry(body, RigidTransform(), Box(40.0, 40.0, 1.0),
+                                           "floor_collision", props)
 
 
 def floor_filter(plant: MultibodyPlant, floor_id, arm_geometry_ids, placed) -> object:
@@ -210,7 +259,13 @@ def floor_filter(plant: MultibodyPlant, floor_id, arm_geometry_ids, placed) -> o
 
 
 def park_all(plant: MultibodyPlant, plant_context, placed: list[PlacedObstacle]) -> None:
-    """Park and lock every obstacle not placed at t = 0; place the others."""
+    """Park and lock every obstacle not placed at t = 0; place the others; lock the
+    floor (if any) in place."""
+    if plant.HasBodyNamed(FLOOR_BODY):
+        floor = plant.GetBodyByName(FLOOR_BODY)
+        plant.SetFreeBodyPose(plant_context, floor, FLOOR_POSE)
+        plant.SetFreeBodySpatialVelocity(plant_context, floor, _zero_velocity())
+        floor.Lock(plant_context)
     for i, ob in enumerate(placed):
         if ob.place_time_s <= 0:
             place(plant, plant_context, ob)

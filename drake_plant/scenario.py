@@ -106,6 +106,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
         "min_collision_force_n": ("float", 20.0),
         "time_step_s": ("float", 0.001),
         "contact_approximation": ("str", "lagged"),
+        "sleep_resting_obstacles": ("bool", True),
     },
 }
 

@@ -37,6 +37,7 @@ from drake_plant.control_design import design_all
 from drake_plant.drives import ArmDrivesAndController, DriveSettings
 from drake_plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.internal_model import InternalModel
+from drake_plant.resting import RestingObstacles
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from drake_plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 
@@ -212,6 +213,10 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     plant.Finalize()
     filters = scene_graph.collision_filter_manager()
     filters.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
+    pads = [g for p in placed for g in p.pad_ids]
+    if pads:    # the arm touches an obstacle's own geometry, never its support pads
+        filters.Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(arm_geoms),
+                                                                  GeometrySet(pads)))
     if floor is not None:
         filters.Apply(CollisionFilterDeclaration().ExcludeBetween(
             GeometrySet(floor), obs.floor_filter(plant, floor, arm_geoms, placed)))
@@ -317,30 +322,74 @@ def run_testbed(tb: Testbed, progress: Callable[[float, float], None] | None = N
     tb.plant.SetVelocities(pc, tb.arm_instance, np.zeros(tb.n_joints))
     obs.park_all(tb.plant, pc, tb.placed)
     dc = tb.drives_system.GetMyMutableContextFromRoot(context)
-    dc.SetDiscreteState(tb.drives_system.initial_state(tb.reference.q[0]))
+    tb.drives_system.set_initial_state(dc, tb.reference.q[0])
     if tb.meshcat is not None:
         tb.visualizer.StartRecording()
     simulator.Initialize()
-    pending = sorted((ob for ob in tb.placed if ob.place_time_s > 0),
-                     key=lambda ob: ob.place_time_s)
-    t0 = wall.perf_counter()
-    t = 0.0
-    end = tb.duration_s
-    while t < end - 1e-12:
-        t_next = min(end, t + chunk_s)
-        if pending and pending[0].place_time_s <= t_next:
-            t_next = pending[0].place_time_s
-        simulator.AdvanceTo(t_next)
-        t = t_next
-        while pending and pending[0].place_time_s <= t + 1e-12:
-            obs.place(tb.plant, pc, pending.pop(0))
-        if progress is not None:
-            progress(t, end)
-    wall_s = wall.perf_counter() - t0
+    report = None if progress is None else (lambda t: progress(t, tb.duration_s))
+    wall_s, sleep_log = advance(tb, simulator, chunk_s, after_chunk=report)
     if tb.meshcat is not None:
         tb.visualizer.StopRecording()
         tb.visualizer.PublishRecording()
-    return collect(tb, context, wall_s)
+    res = collect(tb, context, wall_s)
+    res.extra["sleep_wake"] = sleep_log
+    return res
+
+
+def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
+            actions: list[tuple[float, Callable[[], None]]] | None = None,
+            after_chunk: Callable[[float], None] | None = None) -> tuple[float, list[dict]]:
+    """Advance an initialised simulator of ``tb`` to the end of its run.
+
+    On whole steps (no drift of summed float times): places the obstacles at
+    their times, runs ``actions`` (``(time_s, fn)``, at the first step at or
+    after their time), puts resting free obstacles to sleep and wakes them
+    (:mod:`drake_plant.resting`, unless ``[run] sleep_resting_obstacles`` is
+    false) and calls ``after_chunk(t)`` every ``chunk_s`` of simulated time
+    and at the end. Returns the wall time of the loop (s) and the sleep/wake
+    changes (``time``, ``obstacle``, ``change``).
+    """
+    context = simulator.get_mutable_context()
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    dt = tb.dt
+    todo = [(ob.place_time_s, 0, i) for i, ob in enumerate(tb.placed) if ob.place_time_s > 0]
+    todo += [(t_s, 1, i) for i, (t_s, _fn) in enumerate(actions or [])]
+    todo.sort()
+    in_cell = {ob.spec.name for ob in tb.placed if ob.place_time_s <= 0}
+    resting = RestingObstacles(tb) if tb.scenario.run["sleep_resting_obstacles"] else None
+    if resting is not None and not resting.active:
+        resting = None
+    end_k = int(round(tb.duration_s / dt))
+    report_k = max(1, int(round(chunk_s / dt)))
+    check_k = max(1, int(round(resting.check_s / dt))) if resting is not None else end_k
+    t0 = wall.perf_counter()
+    k = 0
+    while k < end_k:
+        step_k = check_k if resting is not None and in_cell else report_k
+        k_next = min(end_k, k + step_k, (k // report_k + 1) * report_k)
+        if todo:
+            k_next = min(k_next, max(k + 1, math.ceil(todo[0][0] / dt - 1e-6)))
+        k = k_next
+        t = k * dt
+        simulator.AdvanceTo(t)
+        while todo and todo[0][0] <= t + 1e-9:
+            _t, kind, i = todo.pop(0)
+            if kind == 1:
+                actions[i][1]()
+                continue
+            ob = tb.placed[i]
+            obs.place(tb.plant, pc, ob)
+            in_cell.add(ob.spec.name)
+            if resting is not None:
+                resting.placed(ob.spec.name)
+        if resting is not None and in_cell:
+            resting.update(context, t, in_cell)
+        if after_chunk is not None and (k % report_k == 0 or k == end_k):
+            after_chunk(t)
+    wall_s = wall.perf_counter() - t0
+    log = [] if resting is None else [dict(time=t_, obstacle=name, change=what)
+                                      for t_, name, what in resting.log]
+    return wall_s, log
 
 
 def collect(tb: Testbed, context, wall_s: float) -> RunResult:
@@ -390,7 +439,7 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
               peak_contact_force=ev.peak_contact_force) for ev in events],
         window_s=run["detection_window_s"])
     dc = tb.drives_system.GetMyContextFromRoot(context)
-    drives_final = tb.drives_system.named_state(dc.get_discrete_state_vector().get_value())
+    drives_final = tb.drives_system.named_state(tb.drives_system.state_vector(dc))
     pc = tb.plant.GetMyContextFromRoot(context)
     final = {p.spec.name: tb.plant.EvalBodyPoseInWorld(pc, p.body).translation().tolist()
              for p in tb.placed}

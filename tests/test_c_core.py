@@ -147,3 +147,26 @@ def test_nan_input_sets_input_fault_and_collision_like_python():
     assert not c.input_fault[[50, 102], 0].any()
     np.testing.assert_array_equal(c.input_fault, py.input_fault)
     np.testing.assert_array_equal(c.threshold, py.threshold)
+
+
+def test_packed_outputs_are_the_last_sample_in_the_signals_layout():
+    tr = synthetic_trace(n_joints=3, duration_s=7.0, collision_time_s=5.0)
+    p = SensorParams(n_joints=3)
+    c = CSensor(p)
+    packed = np.zeros(8 * 3 + 2)
+    ref = VirtualCollisionSensor(p)
+    seen_collision = False
+    for k in range(tr.measured_current.shape[0]):
+        out = ref.step(tr.measured_current[k], tr.model_current[k])
+        c._lib.vcs_sensor_step(c._h, np.ascontiguousarray(tr.measured_current[k]).ctypes.data,
+                               np.ascontiguousarray(tr.model_current[k]).ctypes.data, 0)
+        assert c._lib.vcs_sensor_outputs_packed(c._h, packed.ctypes.data) == 0
+        if k % 97:
+            continue
+        expect = np.concatenate([out.residue, out.model_error, out.coll_bias, out.threshold,
+                                 out.threshold_ident, out.collision, out.joint_state,
+                                 out.input_fault, [out.collision_any, out.adapt_state]])
+        np.testing.assert_array_equal(packed, expect.astype(float))
+        seen_collision |= bool(out.collision_any)
+    assert seen_collision          # the flags are compared set, not only clear
+    assert c._lib.vcs_sensor_outputs_packed(None, packed.ctypes.data) == -1

@@ -75,7 +75,7 @@ def test_other_arm_detects_with_default_sensor_parameters():
 
 @pytest.mark.slow
 def test_reactions_limit_the_collision():
-    peak, impulse = {}, {}
+    peak, impulse, held = {}, {}, {}
     for mode in ("none", "stop", "retract"):
         sc = _short("tb_nr.toml")
         sc.reaction["mode"] = mode
@@ -83,14 +83,20 @@ def test_reactions_limit_the_collision():
         (col,) = result["collisions"]
         assert col["detected"]
         peak[mode] = col["peak_contact_force"]
-        impulse[mode] = float(np.sum(res.signals["contact_force"][:, 0]) * 1e-3)
+        force = res.signals["contact_force"][:, 0]
+        impulse[mode] = float(np.sum(force) * 1e-3)
+        # force 0.1 s after the detection, once a stop (50 ms ramp) has acted
+        held[mode] = force[np.searchsorted(res.signals["time"], col["detection_time"] + 0.1)]
         if mode == "stop":
             after = res.signals["time"] > col["detection_time"] + 0.2
             assert np.all(res.signals["path_rate"][after] == 0.0)
-    # The peak comes in the first tens of ms, before any reaction acts fully;
-    # reacting still lowers it, and retracting ends the contact.
-    assert peak["stop"] < 0.9 * peak["none"]
-    assert peak["retract"] < 0.9 * peak["none"]
+    # The box on its stiff table takes the impact peak within about 15 ms of the
+    # onset, before a reaction can act, so reacting lowers the peak little (a few
+    # per cent to 15 %); what it limits is the force that follows: a stop holds
+    # a fraction of it, and retracting ends the contact.
+    assert peak["stop"] < peak["none"] and peak["retract"] < peak["none"]
+    assert held["stop"] < 0.5 * held["none"]
+    assert held["retract"] < 0.1 * held["none"]
     assert impulse["retract"] < 0.2 * impulse["none"]
 
 

@@ -142,6 +142,7 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
         "vcs_sensor_run": (ctypes.c_int, [vp, i64, vp, vp, vp, ctypes.c_int,
                                           ctypes.POINTER(_TraceBuffers)]),
         "vcs_sensor_output": (ctypes.POINTER(_JointOutput), [vp, i32]),
+        "vcs_sensor_outputs_packed": (ctypes.c_int, [vp, vp]),
         "vcs_sensor_collision_any": (ctypes.c_int, [vp]),
         "vcs_sensor_adapt_state": (ctypes.c_int, [vp]),
         "vcs_sensor_sample_count": (i64, [vp]),

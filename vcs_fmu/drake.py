@@ -8,7 +8,6 @@ the controller's internal dynamic model, read ``collision_any``.
 from __future__ import annotations
 
 import copy
-import ctypes
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -49,13 +48,10 @@ def _initial_packed(params: SensorParams) -> np.ndarray:
     return packed
 
 
-def _pack(last, adapt_state: int) -> np.ndarray:
-    """``SensorState.last`` and the sensitivity state as one read-only vector."""
-    flat = [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
+def _pack(last, adapt_state: int) -> list[float]:
+    """``SensorState.last`` and the sensitivity state in the layout of ``signals``."""
+    return [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
             1.0 if any(last[5]) else 0.0, float(adapt_state)]
-    packed = np.array(flat, dtype=float)
-    packed.flags.writeable = False
-    return packed
 
 
 class _SharedState:
@@ -66,20 +62,18 @@ class _SharedState:
     copy of this holder shares the sensor state and marks both holders
     shared; the update copies the sensor state once before changing it. So
     each sample costs one real copy instead of two, and no context ever sees
-    another's changes. ``packed`` holds the outputs of the latest sample
-    (read only, replaced at each update, so it is shared as is).
+    another's changes.
     """
 
-    __slots__ = ("state", "shared", "packed")
+    __slots__ = ("state", "shared")
 
-    def __init__(self, state: SensorState, packed: np.ndarray) -> None:
+    def __init__(self, state: SensorState) -> None:
         self.state = state
         self.shared = False
-        self.packed = packed
 
     def __deepcopy__(self, memo) -> _SharedState:
         self.shared = True
-        twin = _SharedState(self.state, self.packed)
+        twin = _SharedState(self.state)
         twin.shared = True
         return twin
 
@@ -144,14 +138,14 @@ class VirtualCollisionSensorSystem(LeafSystem):
         n = self.params.n_joints
         # The algorithm; its own state is replaced by the context's at each update.
         self._engine = VirtualCollisionSensor(self.params)
-        initial = _SharedState(self._engine.get_state(), _initial_packed(self.params))
+        initial = _SharedState(self._engine.get_state())
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self._measured = self.DeclareVectorInputPort("measured_current", n)
         self._model = self.DeclareVectorInputPort("model_current", n)
         self._request = self.DeclareVectorInputPort("adapt_request", 1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
-        _declare_outputs(self, n, {self.abstract_state_ticket(self._state_index)})
+        _declare_outputs(self, self.params)
 
     # -- ports by name, in Drake's style -----------------------------------------
     def get_measured_current_input_port(self):
@@ -182,40 +176,50 @@ class VirtualCollisionSensorSystem(LeafSystem):
             state.get_mutable_abstract_state(self._state_index).set_value(holder)
         self._engine._state = holder.mutable()
         last = self._engine._update(measured.tolist(), model.tolist(), request)
-        holder.packed = _pack(last, holder.state.adapt_state)   # once per sample
-
-    def _packed(self, context) -> np.ndarray:
-        """Every output of the latest update, in the layout of ``signals``."""
-        return context.get_abstract_state(self._state_index).get_value().packed
+        _store_outputs(state, _pack(last, holder.state.adapt_state))
 
 
-def _declare_outputs(system: LeafSystem, n: int, ticket: set) -> None:
-    """The output ports of both sensor systems, each a slice of ``system._packed``."""
+def _declare_outputs(system: LeafSystem, params: SensorParams) -> None:
+    """The outputs of both sensor systems: two discrete state groups written by the
+    update, ``signals`` (every output, :data:`SIGNAL_LAYOUT`) and ``collision_any``,
+    both Drake state ports (evaluated at every step without a Python call); the
+    other ports are slices of ``signals``."""
+    n = params.n_joints
+    packed = _initial_packed(params)
+    signals = system.DeclareDiscreteState(packed)
+    any_index = system.DeclareDiscreteState(packed[8 * n:8 * n + 1])
+    ticket = {system.discrete_state_ticket(signals)}
     slices = [(name, slice(k * n, (k + 1) * n)) for k, name in enumerate(SIGNAL_LAYOUT)]
-    slices += [("collision_any", slice(8 * n, 8 * n + 1)),
-               ("adapt_state", slice(8 * n + 1, 8 * n + 2)),
-               ("signals", slice(0, 8 * n + 2))]
-    for name, sl in slices:
-        def calc(context, output: BasicVector, sl=sl) -> None:
-            output.SetFromVector(system._packed(context)[sl])
-        system.DeclareVectorOutputPort(name, sl.stop - sl.start, calc,
-                                       prerequisites_of_calc=ticket)
+    for name, sl in slices[:6]:
+        _slice_port(system, name, signals, sl, ticket)
+    system.DeclareStateOutputPort("collision_any", any_index)
+    for name, sl in slices[6:] + [("adapt_state", slice(8 * n + 1, 8 * n + 2))]:
+        _slice_port(system, name, signals, sl, ticket)
+    system.DeclareStateOutputPort("signals", signals)
+
+
+def _slice_port(system: LeafSystem, name: str, group, sl: slice, ticket: set) -> None:
+    def calc(context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(group).get_value()[sl])
+    system.DeclareVectorOutputPort(name, sl.stop - sl.start, calc, prerequisites_of_calc=ticket)
+
+
+def _store_outputs(state, packed) -> None:
+    """Write the outputs of one sample (``signals`` layout) into the output state."""
+    discrete = state.get_mutable_discrete_state()
+    discrete.get_mutable_vector(0).SetFromVector(packed)
+    discrete.get_mutable_vector(1).SetAtIndex(0, packed[-2])
 
 
 class _CoreState:
-    """Immutable abstract state of :class:`CoreCollisionSensorSystem`.
+    """Immutable abstract state of :class:`CoreCollisionSensorSystem`: ``blob`` is
+    the C core's serialised state. Never changed after creation, so a copy is the
+    object itself: Drake's two state copies per update cost nothing."""
 
-    ``blob`` is the C core's serialised state, ``packed`` the outputs of the
-    latest sample. Never changed after creation, so a copy is the object
-    itself: Drake's two state copies per update cost nothing.
-    """
+    __slots__ = ("blob",)
 
-    __slots__ = ("blob", "packed")
-
-    def __init__(self, blob: bytes, packed: np.ndarray) -> None:
+    def __init__(self, blob: bytes) -> None:
         self.blob = blob
-        self.packed = packed
-        packed.flags.writeable = False
 
     def __deepcopy__(self, memo) -> _CoreState:
         return self
@@ -260,7 +264,7 @@ class CoreCollisionSensorSystem(LeafSystem):
 
     def __init__(self, params: SensorParams | None = None) -> None:
         super().__init__()
-        from vcs_fmu.ccore import CSensor, _TraceBuffers
+        from vcs_fmu.ccore import CSensor
 
         self.params = params if params is not None else SensorParams()
         n = self.params.n_joints
@@ -268,43 +272,27 @@ class CoreCollisionSensorSystem(LeafSystem):
         self._measured = self.DeclareVectorInputPort("measured_current", n)
         self._model = self.DeclareVectorInputPort("model_current", n)
         self._request = self.DeclareVectorInputPort("adapt_request", 1)
-        # one-sample output buffers of the batch entry point, written in place
-        self._out = {k: np.zeros(n) for k in
-                     ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")}
-        self._out.update(collision=np.zeros(n, np.uint8), joint_state=np.zeros(n, np.int8),
-                         input_fault=np.zeros(n, np.uint8), collision_any=np.zeros(1, np.uint8),
-                         adapt_state=np.zeros(1, np.int8))
-        o = self._out
-        self._buffers = _TraceBuffers(*(o[k].ctypes.data for k in (
-            "residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
-            "collision_any", "joint_state", "adapt_state", "input_fault")))
-        self._req = np.zeros(1, np.uint8)
-        p = self.params
-        self._initial = _CoreState(self._core.get_state(), _initial_packed(p))
+        self._packed = np.zeros(8 * n + 2)          # written by the C core in place
+        self._initial = _CoreState(self._core.get_state())
         self._live = self._initial
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(
-            period_sec=p.dt, offset_sec=0.0, update=self._update)
-        _declare_outputs(self, n, {self.abstract_state_ticket(self._state_index)})
+            period_sec=self.params.dt, offset_sec=0.0, update=self._update)
+        _declare_outputs(self, self.params)
 
     def _update(self, context, state) -> None:
         held = context.get_abstract_state(self._state_index).get_value()
+        core = self._core
         if held is not self._live:          # another context, or a rolled-back one
-            self._core.set_state(held.blob)
+            core.set_state(held.blob)
         measured = np.ascontiguousarray(self._measured.Eval(context), dtype=float)
         model = np.ascontiguousarray(self._model.Eval(context), dtype=float)
-        self._req[0] = self._request.Eval(context)[0] > 0.5
-        lib = self._core._lib
-        if lib.vcs_sensor_run(self._core._h, 1, measured.ctypes.data, model.ctypes.data,
-                              self._req.ctypes.data, 0, ctypes.byref(self._buffers)) != 0:
-            raise RuntimeError("vcs_sensor_run failed")
-        o = self._out
-        packed = np.concatenate([o["residue"], o["model_error"], o["coll_bias"],
-                                 o["threshold"], o["threshold_ident"], o["collision"],
-                                 o["joint_state"], o["input_fault"], o["collision_any"],
-                                 o["adapt_state"]]).astype(float)
-        self._live = _CoreState(self._core.get_state(), packed)
+        request = int(self._request.Eval(context)[0] > 0.5)
+        lib = core._lib
+        if lib.vcs_sensor_step(core._h, measured.ctypes.data, model.ctypes.data, request) != 0:
+            raise RuntimeError("vcs_sensor_step failed")
+        lib.vcs_sensor_outputs_packed(core._h, self._packed.ctypes.data)
+        self._live = _CoreState(core.get_state())
         state.get_mutable_abstract_state(self._state_index).set_value(self._live)
+        _store_outputs(state, self._packed)
 
-    def _packed(self, context) -> np.ndarray:
-        return context.get_abstract_state(self._state_index).get_value().packed

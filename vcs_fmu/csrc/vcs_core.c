@@ -937,6 +937,26 @@ const VcsJointOutput *vcs_sensor_output(const VcsSensor *s, int32_t joint) {
     return &s->joints[joint].out;
 }
 
+int vcs_sensor_outputs_packed(const VcsSensor *s, double *out) {
+    size_t i, n;
+    if (s == NULL || out == NULL) return -1;
+    n = (size_t)s->n_joints;
+    for (i = 0; i < n; i++) {
+        const VcsJointOutput *jo = &s->joints[i].out;
+        out[i] = jo->residue;
+        out[n + i] = jo->model_error;
+        out[2 * n + i] = jo->coll_bias;
+        out[3 * n + i] = jo->threshold;
+        out[4 * n + i] = jo->threshold_ident;
+        out[5 * n + i] = jo->collision ? 1.0 : 0.0;
+        out[6 * n + i] = (double)jo->joint_state;
+        out[7 * n + i] = jo->input_fault ? 1.0 : 0.0;
+    }
+    out[8 * n] = s->collision_any ? 1.0 : 0.0;
+    out[8 * n + 1] = (double)s->adapt_state;
+    return 0;
+}
+
 int vcs_sensor_collision_any(const VcsSensor *s) { return s == NULL ? 0 : s->collision_any; }
 int vcs_sensor_input_fault_any(const VcsSensor *s) { return s == NULL ? 0 : s->input_fault_any; }
 int vcs_sensor_adapt_state(const VcsSensor *s) { return s == NULL ? 0 : s->adapt_state; }

@@ -234,6 +234,11 @@ int vcs_sensor_run(VcsSensor *sensor, int64_t T, const double *measured_current,
 
 /* Outputs of the last sample. */
 const VcsJointOutput *vcs_sensor_output(const VcsSensor *sensor, int32_t joint);
+/* Every output of the last sample as 8 n + 2 doubles: per joint (blocks of n)
+ * residue, model_error, coll_bias, threshold, threshold_ident, collision,
+ * joint_state, input_fault; then collision_any and adapt_state (flags 0 / 1).
+ * The layout of the Drake systems' `signals` port.  Returns 0 or -1. */
+int vcs_sensor_outputs_packed(const VcsSensor *sensor, double *out);
 int vcs_sensor_collision_any(const VcsSensor *sensor);
 int vcs_sensor_input_fault_any(const VcsSensor *sensor);
 int vcs_sensor_adapt_state(const VcsSensor *sensor);

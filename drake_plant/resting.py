@@ -1,0 +1,176 @@
+"""Resting free obstacles sleep (are locked) until the arm can reach them.
+
+A free body at rest on its support, touched by nothing that moves, keeps its
+pose exactly: locking its floating joint changes nothing in the physics. It
+does change the cost: a free body in contact puts a contact problem in front
+of Drake's solver (SAP) at every step, about 0.12 ms per 1 ms step on the
+default scenario, with the 15 kg box still on its table. Physics engines
+(Bullet, PhysX, ODE) put such bodies to sleep; :class:`RestingObstacles`
+does the same between ``Simulator.AdvanceTo`` calls:
+
+- **sleep**: a placed free obstacle whose speed stays below
+  ``SLEEP_SPEED_M_S`` (every point of it, including ``|w| x radius``) for
+  ``SLEEP_AFTER_S`` and that no arm geometry is near (below) is locked;
+- **wake**: it is unlocked as soon as an arm geometry comes within the wake
+  distance ``2 * v_arm * check_s + WAKE_GAP_M``, where ``v_arm`` bounds the
+  speed of every point of the arm's collision geometry (body origin speed plus
+  ``|w|`` times the geometry's radius about the body origin) at the check. The
+  arm cannot cover that distance before the next check unless it doubles its
+  speed within ``check_s`` (5 ms: 400 m/s^2 at 1 m/s), so it never meets a
+  locked obstacle.
+
+The scenario key ``[run] sleep_resting_obstacles = false`` turns it off (a
+test runs the default scenario both ways and compares the results).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Interval between sleep/wake checks, in s.
+CHECK_S = 0.005
+#: A body is at rest when no point of it moves faster than this, in m/s.
+SLEEP_SPEED_M_S = 1e-4
+#: ... for this long, in s.
+SLEEP_AFTER_S = 0.02
+#: Distance added to the wake distance (and the nearest arm geometry allowed for
+#: sleep), in m.
+WAKE_GAP_M = 0.01
+
+
+def shape_radius(shape) -> float:
+    """Radius of the smallest sphere about a shape's origin that holds it, in m."""
+    name = type(shape).__name__
+    if name == "Box":
+        return 0.5 * math.sqrt(shape.width() ** 2 + shape.depth() ** 2 + shape.height() ** 2)
+    if name == "Cylinder":
+        return math.hypot(shape.radius(), shape.length() / 2)
+    if name == "Sphere":
+        return shape.radius()
+    if name == "Capsule":
+        return shape.radius() + shape.length() / 2
+    if name == "Ellipsoid":
+        return max(shape.a(), shape.b(), shape.c())
+    raise ValueError(f"resting obstacles: no bounding radius for a {name} collision shape")
+
+
+@dataclass
+class _Body:
+    ob: object            # PlacedObstacle
+    radius: float         # of its geometry about the body origin, m
+    geometry: list        # its own geometry ids (not the support pads)
+    asleep: bool = False
+    rest_since: float | None = None
+
+
+class RestingObstacles:
+    """Sleep and wake of the free obstacles of a testbed (see the module docstring).
+
+    Parameters
+    ----------
+    tb : Testbed
+        A built testbed; its free obstacles are managed.
+    check_s : float
+        Interval at which :meth:`update` is called, in s.
+    """
+
+    def __init__(self, tb, check_s: float = CHECK_S):
+        self.plant = tb.plant
+        self.scene_graph = tb.scene_graph
+        self.check_s = check_s
+        inspector = tb.scene_graph.model_inspector()
+        self.arm = []                       # (body, its geometry radius about the origin)
+        self.arm_geometry = set(tb.arm_geometry_ids)
+        for b in self.plant.GetBodyIndices(tb.arm_instance):
+            body = self.plant.get_body(b)
+            gids = self.plant.GetCollisionGeometriesForBody(body)
+            if gids:
+                self.arm.append((body, max(_geometry_reach(inspector, g) for g in gids)))
+        self.bodies = []
+        for ob in tb.placed:
+            if not ob.spec.is_free:
+                continue
+            gids = self.plant.GetCollisionGeometriesForBody(ob.body)
+            # the arm touches (and is distance-checked against) the obstacle's own
+            # geometry; its support pads are filtered against the arm
+            own = [g for g in gids if g not in set(ob.pad_ids)]
+            self.bodies.append(_Body(ob, max(_geometry_reach(inspector, g) for g in gids), own))
+        #: obstacle name of each managed obstacle's own geometry
+        self.owner = {g: b.ob.spec.name for b in self.bodies for g in b.geometry}
+        #: (time s, obstacle name, "sleep" | "wake") of every change
+        self.log: list[tuple[float, str, str]] = []
+
+    @property
+    def active(self) -> bool:
+        """True if the testbed has free obstacles (else :meth:`update` does nothing)."""
+        return bool(self.bodies)
+
+    def update(self, root_context, t: float, placed_names: set[str]) -> None:
+        """Put resting obstacles to sleep and wake those the arm may reach by the next
+        check. ``placed_names``: obstacles in the cell (parked ones are left alone)."""
+        pc = self.plant.GetMyMutableContextFromRoot(root_context)
+        todo = [b for b in self.bodies if b.ob.spec.name in placed_names]
+        if not todo:
+            return
+        v_arm = self._arm_speed(pc)
+        wake_m = 2.0 * v_arm * self.check_s + WAKE_GAP_M
+        sg = self.scene_graph.GetMyContextFromRoot(root_context)
+        query = self.scene_graph.get_query_output_port().Eval(sg)
+        near_arm = self._near_arm(query, wake_m)
+        for b in todo:
+            near = b.ob.spec.name in near_arm
+            if b.asleep:
+                if near:
+                    b.ob.body.Unlock(pc)
+                    b.asleep = False
+                    b.rest_since = None
+                    self.log.append((t, b.ob.spec.name, "wake"))
+                continue
+            if near or self._body_speed(pc, b.ob.body, b.radius) > SLEEP_SPEED_M_S:
+                b.rest_since = None
+                continue
+            if b.rest_since is None:
+                b.rest_since = t
+            elif t - b.rest_since >= SLEEP_AFTER_S - 1e-9:
+                b.ob.body.Lock(pc)
+                b.asleep = True
+                self.log.append((t, b.ob.spec.name, "sleep"))
+
+    def placed(self, name: str) -> None:
+        """An obstacle was (re)placed: it starts awake."""
+        for b in self.bodies:
+            if b.ob.spec.name == name:
+                b.asleep = False
+                b.rest_since = None
+
+    def _arm_speed(self, pc) -> float:
+        v = 0.0
+        for body, radius in self.arm:
+            v = max(v, self._body_speed(pc, body, radius))
+        return v
+
+    def _body_speed(self, pc, body, radius: float) -> float:
+        V = self.plant.EvalBodySpatialVelocityInWorld(pc, body)
+        u, w = V.translational(), V.rotational()
+        return (math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+                + math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * radius)
+
+    def _near_arm(self, query, limit: float) -> set[str]:
+        """Names of the managed obstacles an arm geometry is closer to than ``limit``."""
+        near = set()
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(limit):
+            a, b = pair.id_A, pair.id_B
+            if b in self.arm_geometry:
+                a, b = b, a
+            if a in self.arm_geometry and b in self.owner:
+                near.add(self.owner[b])
+        return near
+
+
+def _geometry_reach(inspector, gid) -> float:
+    """Distance from the body origin that holds geometry ``gid``, in m."""
+    X_BG = inspector.GetPoseInFrame(gid)
+    return float(np.linalg.norm(X_BG.translation())) + shape_radius(inspector.GetShape(gid))

@@ -1,0 +1,123 @@
+"""Free obstacles at rest: stable support on pads, sleep and wake, the floor."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, HalfSpace, Sphere
+from pydrake.math import RollPitchYaw
+from pydrake.systems.analysis import Simulator
+
+from drake_plant import obstacles as obs
+from drake_plant.resting import RestingObstacles, shape_radius
+from drake_plant.scenario import load_scenario
+from drake_plant.simulate import simulate_scenario
+from drake_plant.testbed import build_testbed
+
+SCEN = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def _default_in_cycle_1(**run):
+    """The default scenario with its box placed in cycle 1: one cycle, the collision
+    about 3.7 s in."""
+    sc = load_scenario(SCEN / "default.toml")
+    sc.obstacles[0].place_cycle = 1
+    sc.run.update(dict(cycles=1.0), **run)
+    return sc
+
+
+def test_shape_radius_bounds_each_shape():
+    assert shape_radius(Box(0.2, 0.4, 0.4)) == pytest.approx(0.3)
+    assert shape_radius(Cylinder(0.3, 0.8)) == pytest.approx(0.5)
+    assert shape_radius(Sphere(0.1)) == pytest.approx(0.1)
+    assert shape_radius(Capsule(0.1, 0.4)) == pytest.approx(0.3)
+    assert shape_radius(Ellipsoid(0.1, 0.3, 0.2)) == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="HalfSpace"):
+        shape_radius(HalfSpace())
+
+
+def test_free_box_gets_eight_corner_pads_and_a_fixed_one_none():
+    sc = _default_in_cycle_1()
+    fixed = load_scenario(SCEN / "post_steel.toml").obstacles[0]
+    fixed.name, fixed.place_cycle = "post", None
+    sc.obstacles.append(fixed)
+    tb = build_testbed(sc)
+    box, post = tb.placed
+    assert len(box.pad_ids) == 8 and post.pad_ids == []
+    inspector = tb.scene_graph.model_inspector()
+    corners = sorted(tuple(np.round(inspector.GetPoseInFrame(g).translation(), 6))
+                     for g in box.pad_ids)
+    half = np.array(sc.obstacles[0].size_m) / 2
+    assert corners == sorted(tuple(np.round(half * [x, y, z], 6))
+                             for x in (-1, 1) for y in (-1, 1) for z in (-1, 1))
+
+
+def test_box_placed_on_its_table_comes_to_rest():
+    # A box in one box/box point contact with its table rocks from corner to
+    # corner for ever (the fallback's single contact point flips each step);
+    # on its pads it settles.
+    sc = _default_in_cycle_1()
+    sc.obstacles[0].place_time_s = 0.0
+    tb = build_testbed(sc)
+    sim = Simulator(tb.diagram)
+    context = sim.get_mutable_context()
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    tb.plant.SetPositions(pc, tb.arm_instance, tb.reference.q[0])
+    obs.park_all(tb.plant, pc, tb.placed)
+    sim.AdvanceTo(0.3)
+    box = tb.placed[0].body
+    V = tb.plant.EvalBodySpatialVelocityInWorld(pc, box)
+    assert np.linalg.norm(V.translational()) < 1e-5
+    assert np.linalg.norm(V.rotational()) < 1e-4
+    rpy = RollPitchYaw(tb.plant.EvalBodyPoseInWorld(pc, box).rotation()).vector()
+    assert np.max(np.abs(rpy)) < 1e-6
+    contacts = tb.plant.get_contact_results_output_port().Eval(pc)
+    assert contacts.num_point_pair_contacts() == 4      # the four bottom pads
+
+
+def test_parked_obstacles_are_never_managed():
+    tb = build_testbed(_default_in_cycle_1())
+    resting = RestingObstacles(tb)
+    context = tb.diagram.CreateDefaultContext()
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    obs.park_all(tb.plant, pc, tb.placed)
+    resting.update(context, 0.0, set())
+    resting.update(context, 1.0, set())
+    assert resting.log == [] and not resting.bodies[0].asleep
+
+
+@pytest.mark.slow
+def test_sleeping_box_wakes_before_the_arm_reaches_it_and_changes_nothing():
+    runs = {}
+    for sleep in (True, False):
+        result, res, _tb = simulate_scenario(_default_in_cycle_1(sleep_resting_obstacles=sleep),
+                                             sensor="c", out_dir=None, plots=False,
+                                             write_trace=False)
+        runs[sleep] = (result, res)
+    (col,) = runs[True][0]["collisions"]
+    (ref,) = runs[False][0]["collisions"]
+    changes = [(e["time"], e["change"]) for e in runs[True][1].extra["sleep_wake"]]
+    assert runs[False][1].extra["sleep_wake"] == []
+    # asleep on the table, woken before the first contact, asleep again at the end
+    assert [c for _, c in changes] == ["sleep", "wake", "sleep"]
+    assert changes[0][0] < changes[1][0] < col["onset_time"] < changes[2][0]
+    for key in ("onset_time", "detection_time", "axes_detected"):
+        assert col[key] == ref[key]
+    assert col["peak_contact_force"] == pytest.approx(ref["peak_contact_force"], rel=1e-6)
+    np.testing.assert_allclose(runs[True][1].signals["measured_current"],
+                               runs[False][1].signals["measured_current"], atol=1e-6)
+
+
+@pytest.mark.slow
+def test_box_knocked_off_its_table_lands_on_the_floor():
+    # No reaction: the arm pushes the box off the table; it falls to the floor,
+    # whose contact crashed Drake 1.51 with any body locked while the floor was
+    # world geometry (drake#24773).
+    result, res, tb = simulate_scenario(_default_in_cycle_1(), sensor="none", out_dir=None,
+                                        plots=False, write_trace=False)
+    final = res.extra["final_obstacle_position_m"]["cardboard_box"]
+    half = tb.scenario.obstacles[0].size_m[2] / 2
+    assert final[2] == pytest.approx(half + obs.PAD_RADIUS_M, abs=0.01)
+    assert "sleep" in [e["change"] for e in res.extra["sleep_wake"]]
