@@ -14,6 +14,7 @@ them. The sensor never sees any of this.
     name: ContactForceMonitor
     input_ports:
     - contact_results
+    - arm_contact_forces
     output_ports:
     - contact_force
 """
@@ -57,10 +58,17 @@ class ContactForceMonitor(LeafSystem):
                     self.geom_to_obstacle[g] = i
         self.port = self.DeclareAbstractInputPort("contact_results",
                                                   AbstractValue.Make(ContactResults()))
+        # The arm's generalized contact forces (plant port): all zero means no
+        # contact on the arm, and the contact results need not be searched.
+        self.arm_forces = self.DeclareVectorInputPort("arm_contact_forces",
+                                                      plant.num_velocities(arm_instance))
         self.DeclareVectorOutputPort("contact_force", max(self.m, 1), self._calc)
 
     def _calc(self, context, output: BasicVector):
         f = np.zeros(max(self.m, 1))
+        if self.arm_forces.HasValue(context) and not self.arm_forces.Eval(context).any():
+            output.SetFromVector(f)
+            return
         results: ContactResults = self.port.Eval(context)
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)

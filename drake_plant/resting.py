@@ -89,6 +89,8 @@ class RestingObstacles:
             gids = self.plant.GetCollisionGeometriesForBody(body)
             if gids:
                 self.arm.append((body, max(_geometry_reach(inspector, g) for g in gids)))
+        self.instance = tb.arm_instance
+        self.lever = _revolute_levers(self.plant, tb.arm_instance, self.arm)
         self.bodies = []
         for ob in tb.placed:
             if not ob.spec.is_free:
@@ -147,6 +149,10 @@ class RestingObstacles:
                 b.rest_since = None
 
     def _arm_speed(self, pc) -> float:
+        """An upper bound of the speed of every point of the arm's geometry, m/s."""
+        if self.lever is not None:
+            # revolute chain: |v_P| <= sum_j |q'_j| |P - O_j| <= sum_j |q'_j| lever_j
+            return float(np.abs(self.plant.GetVelocities(pc, self.instance)) @ self.lever)
         v = 0.0
         for body, radius in self.arm:
             v = max(v, self._body_speed(pc, body, radius))
@@ -168,6 +174,41 @@ class RestingObstacles:
             if a in self.arm_geometry and b in self.owner:
                 near.add(self.owner[b])
         return near
+
+
+def _revolute_levers(plant, instance, arm_bodies) -> np.ndarray | None:
+    """Per joint of a serial chain of revolute joints, a bound of the distance from
+    its origin to any point of the arm's geometry outboard of it, in any
+    configuration: the distances between the following joint origins (fixed in
+    their bodies) plus the largest geometry radius outboard. None for any other
+    arm (the speed is then bounded from the body velocities)."""
+    from pydrake.multibody.tree import RevoluteJoint
+
+    joints = [plant.get_joint(j) for j in plant.GetJointIndices(instance)
+              if plant.get_joint(j).num_velocities() > 0]
+    if len(joints) != plant.num_velocities(instance):
+        return None
+    if not all(isinstance(j, RevoluteJoint) for j in joints):
+        return None
+    # bodies moving with each joint's child (welded to it: a tool, a payload)
+    welded = [{int(b.index()) for b in plant.GetBodiesWeldedTo(j.child_body())} for j in joints]
+    for k in range(len(joints) - 1):
+        if int(joints[k + 1].parent_body().index()) not in welded[k]:
+            return None                     # not one serial chain
+    context = plant.CreateDefaultContext()
+    origin = [j.frame_on_child().CalcPoseInWorld(context).translation() for j in joints]
+    links = [float(np.linalg.norm(origin[k + 1] - origin[k])) for k in range(len(joints) - 1)]
+    # largest distance from a joint's origin to geometry moving with its child
+    outboard = []
+    for k, bodies in enumerate(welded):
+        far = 0.0
+        for body, radius in arm_bodies:
+            if int(body.index()) in bodies:
+                p = body.EvalPoseInWorld(context).translation()
+                far = max(far, float(np.linalg.norm(p - origin[k])) + radius)
+        outboard.append(far)
+    levers = [sum(links[k:]) + max(outboard[k:]) for k in range(len(joints))]
+    return np.array(levers)
 
 
 def _geometry_reach(inspector, gid) -> float:

@@ -236,6 +236,8 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     monitor.set_name("ground_truth")
     builder.Connect(plant.get_contact_results_output_port(), monitor.GetInputPort(
         "contact_results"))
+    builder.Connect(plant.get_generalized_contact_forces_output_port(instance),
+                    monitor.GetInputPort("arm_contact_forces"))
 
     loggers = {}
     loggers["drives_log"] = LogVectorOutput(drives_sys.GetOutputPort("log"), builder, dt)

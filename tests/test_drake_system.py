@@ -122,13 +122,21 @@ def test_packed_signals_port_equals_the_individual_ports(setup, system_class):
     assert packed["residue"][0].any()         # a real sample, not the defaults
 
 
-def test_c_core_system_restores_the_state_of_an_older_context(setup):
-    """Two contexts advanced in turn: the engine must reload each one's own state."""
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_a_cloned_context_keeps_its_own_sensor_state(setup, system_class):
+    """Two contexts advanced in turn: the C engine must reload each one's own
+    state; the Python system must not change a clone's state in place."""
     params, trace = setup
-    diagram, logs = _diagram(trace, params, 0.5, CoreCollisionSensorSystem)
+    diagram, logs = _diagram(trace, params, 0.5, system_class)
     sim_a = Simulator(diagram)
     sim_a.AdvanceTo(3.0)
     sim_b = Simulator(diagram, sim_a.get_context().Clone())
+    sensor = next(s for s in diagram.GetSystems() if isinstance(s, system_class))
+    if system_class is VirtualCollisionSensorSystem:
+        before = sensor.get_sensor_state(sensor.GetMyContextFromRoot(sim_b.get_context())).k
+        sim_a.AdvanceTo(3.5)
+        after = sensor.get_sensor_state(sensor.GetMyContextFromRoot(sim_b.get_context())).k
+        assert after == before
     sim_a.AdvanceTo(6.6)          # the engine now holds context a's state
     sim_b.AdvanceTo(6.6)          # must first restore b's (at 3 s)
     ctx_a, ctx_b = sim_a.get_context(), sim_b.get_context()

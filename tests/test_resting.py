@@ -121,3 +121,29 @@ def test_box_knocked_off_its_table_lands_on_the_floor():
     half = tb.scenario.obstacles[0].size_m[2] / 2
     assert final[2] == pytest.approx(half + obs.PAD_RADIUS_M, abs=0.01)
     assert "sleep" in [e["change"] for e in res.extra["sleep_wake"]]
+
+
+@pytest.mark.parametrize("name", ["default.toml", "test_arm.toml"])
+def test_arm_speed_bound_holds_for_every_point_of_the_arm(name):
+    tb = build_testbed(load_scenario(SCEN / name))
+    resting = RestingObstacles(tb)
+    assert resting.lever is not None          # both arms are revolute chains
+    context = tb.diagram.CreateDefaultContext()
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    inspector = tb.scene_graph.model_inspector()
+    rng = np.random.default_rng(1)
+    n = tb.n_joints
+    for _ in range(50):
+        tb.plant.SetPositions(pc, tb.arm_instance, rng.uniform(-2.5, 2.5, n))
+        tb.plant.SetVelocities(pc, tb.arm_instance, rng.uniform(-3.0, 3.0, n))
+        bound = resting._arm_speed(pc)
+        # true speed of the corners/ends of every collision geometry's bounding points
+        for body, _radius in resting.arm:
+            V = tb.plant.EvalBodySpatialVelocityInWorld(pc, body)
+            R = tb.plant.EvalBodyPoseInWorld(pc, body).rotation()
+            for g in tb.plant.GetCollisionGeometriesForBody(body):
+                p_B = inspector.GetPoseInFrame(g).translation()
+                r = shape_radius(inspector.GetShape(g))
+                for d in np.vstack([np.eye(3), -np.eye(3)]):
+                    v = V.Shift(R @ (p_B + r * d)).translational()
+                    assert np.linalg.norm(v) <= bound + 1e-9

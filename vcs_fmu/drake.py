@@ -59,29 +59,36 @@ class _SharedState:
 
     Drake copies abstract state (``copy.deepcopy``) into a scratch state
     before each unrestricted update and back into the context after it. A
-    copy of this holder shares the sensor state and marks both holders
-    shared; the update copies the sensor state once before changing it. So
-    each sample costs one real copy instead of two, and no context ever sees
-    another's changes.
+    copy of this holder shares the sensor state, and the holders of one
+    sensor state count themselves (``owners``). The update changes the state
+    in place when its only other holder is the context being updated (which
+    Drake overwrites with the result right after): the usual case, no copy.
+    With any other holder (a cloned context, a state kept for a roll-back)
+    it copies first, so no context ever sees another's changes.
     """
 
-    __slots__ = ("state", "shared")
+    __slots__ = ("state", "owners")
 
-    def __init__(self, state: SensorState) -> None:
+    def __init__(self, state: SensorState, owners: list[int] | None = None) -> None:
         self.state = state
-        self.shared = False
+        self.owners = owners if owners is not None else [0]
+        self.owners[0] += 1
 
     def __deepcopy__(self, memo) -> _SharedState:
-        self.shared = True
-        twin = _SharedState(self.state)
-        twin.shared = True
-        return twin
+        return _SharedState(self.state, self.owners)
 
-    def mutable(self) -> SensorState:
-        """The sensor state, private to this holder from now on."""
-        if self.shared:
+    def __del__(self) -> None:
+        self.owners[0] -= 1
+
+    def mutable(self, replaced: _SharedState | None = None) -> SensorState:
+        """The sensor state, private to this holder (and ``replaced``, the holder
+        this one's result will overwrite) from now on."""
+        shared_with_replaced = (replaced is not None and replaced.state is self.state
+                                and self.owners[0] == 2)
+        if self.owners[0] > 1 and not shared_with_replaced:
+            self.owners[0] -= 1
             self.state = self.state.__deepcopy__(None)
-            self.shared = False
+            self.owners = [1]
         return self.state
 
 
@@ -170,13 +177,15 @@ class VirtualCollisionSensorSystem(LeafSystem):
         model = self._model.Eval(context)
         request = self._request.Eval(context)[0] > 0.5
         # `state` holds a copy of the context's holder: unshare, then advance.
-        holder = state.get_mutable_abstract_state(self._state_index).get_mutable_value()
-        if holder is context.get_abstract_state(self._state_index).get_value():
+        value = state.get_mutable_abstract_state(self._state_index)
+        holder = value.get_mutable_value()
+        held = context.get_abstract_state(self._state_index).get_value()
+        if holder is held:
             holder = copy.deepcopy(holder)      # never change the context's own
-            state.get_mutable_abstract_state(self._state_index).set_value(holder)
-        self._engine._state = holder.mutable()
+            value.set_value(holder)
+        self._engine._state = holder.mutable(replaced=held)
         last = self._engine._update(measured.tolist(), model.tolist(), request)
-        _store_outputs(state, _pack(last, holder.state.adapt_state))
+        _store_outputs(state, np.array(_pack(last, holder.state.adapt_state)))
 
 
 def _declare_outputs(system: LeafSystem, params: SensorParams) -> None:
@@ -204,11 +213,11 @@ def _slice_port(system: LeafSystem, name: str, group, sl: slice, ticket: set) ->
     system.DeclareVectorOutputPort(name, sl.stop - sl.start, calc, prerequisites_of_calc=ticket)
 
 
-def _store_outputs(state, packed) -> None:
+def _store_outputs(state, packed: np.ndarray) -> None:
     """Write the outputs of one sample (``signals`` layout) into the output state."""
     discrete = state.get_mutable_discrete_state()
     discrete.get_mutable_vector(0).SetFromVector(packed)
-    discrete.get_mutable_vector(1).SetAtIndex(0, packed[-2])
+    discrete.get_mutable_vector(1).SetFromVector(packed[-2:-1])
 
 
 class _CoreState:

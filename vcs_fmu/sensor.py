@@ -111,6 +111,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from array import array
 from enum import IntEnum
 
 import numpy as np
@@ -262,8 +263,9 @@ class _Joint:
         self.ss_n = 0                        # N of eq. (7)
         self.m_ss = 0.0                      # m_err held between T_s samples (eq. 8)
         self.us_max = 0.0                    # err_us: running max of |R| (eq. 9)
-        self.buf_err = [0.0] * buffer_len    # err_us(tau) samples (eqs. 10, 11)
-        self.buf_dev = [0.0] * buffer_len    # (ERR_us(tau) - err_us(tau))^2 (eq. 10)
+        # ring buffers of doubles (an array copies several times faster than a list)
+        self.buf_err = array("d", bytes(8 * buffer_len))   # err_us(tau) (eqs. 10, 11)
+        self.buf_dev = array("d", bytes(8 * buffer_len))   # (ERR_us - err_us)^2 (eq. 10)
         self.buf_pos = 0
         self.buf_n = 0
         self.sum_err = 0.0
@@ -302,8 +304,8 @@ class _Joint:
         new.ss_n = self.ss_n
         new.m_ss = self.m_ss
         new.us_max = self.us_max
-        new.buf_err = self.buf_err[:]
-        new.buf_dev = self.buf_dev[:]
+        new.buf_err = self.buf_err.__copy__()
+        new.buf_dev = self.buf_dev.__copy__()
         new.buf_pos = self.buf_pos
         new.buf_n = self.buf_n
         new.sum_err = self.sum_err
