@@ -13,11 +13,13 @@ does the same between ``Simulator.AdvanceTo`` calls:
   ``SLEEP_AFTER_S`` and that no arm geometry is near (below) is locked;
 - **wake**: it is unlocked as soon as an arm geometry comes within the wake
   distance ``2 * v_arm * check_s + WAKE_GAP_M``, where ``v_arm`` bounds the
-  speed of every point of the arm's collision geometry (body origin speed plus
-  ``|w|`` times the geometry's radius about the body origin) at the check. The
-  arm cannot cover that distance before the next check unless it doubles its
-  speed within ``check_s`` (5 ms: 400 m/s^2 at 1 m/s), so it never meets a
-  locked obstacle.
+  speed of every point of the arm's collision geometry at the check: for a
+  chain of revolute joints ``sum_j |q'_j| * lever_j`` (``lever_j`` bounds the
+  distance from joint j to any geometry it moves, in any configuration),
+  otherwise the largest body-origin speed plus ``|w|`` times the geometry's
+  radius. The arm cannot cover that distance before the next check unless
+  it doubles its speed within ``check_s`` (5 ms: 200 m/s^2 at 1 m/s), so it
+  never meets a locked obstacle.
 
 The scenario key ``[run] sleep_resting_obstacles = false`` turns it off (a
 test runs the default scenario both ways and compares the results).

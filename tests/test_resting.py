@@ -100,6 +100,7 @@ def test_sleeping_box_wakes_before_the_arm_reaches_it_and_changes_nothing():
     (ref,) = runs[False][0]["collisions"]
     changes = [(e["time"], e["change"]) for e in runs[True][1].extra["sleep_wake"]]
     assert runs[False][1].extra["sleep_wake"] == []
+    assert runs[True][0]["testbed"]["obstacle_sleep_wake"] == runs[True][1].extra["sleep_wake"]
     # asleep on the table, woken before the first contact, asleep again at the end
     assert [c for _, c in changes] == ["sleep", "wake", "sleep"]
     assert changes[0][0] < changes[1][0] < col["onset_time"] < changes[2][0]
