@@ -13,7 +13,7 @@ point contacts at small pads: spheres at the eight corners of a box, or on the
 two rims of a cylinder, standing :data:`PAD_RADIUS_M` proud of its faces. A
 single box/box point contact (what the fallback gives without pads) flips
 between two corners every step, so the box rocks for ever by about 0.002 deg
-and costs the contact solver 0.2-0.4 ms per step; on its pads it settles
+and costs the contact solver 0.1-0.4 ms per step; on its pads it settles
 within a few ms. The pads touch only supports, the floor and other
 obstacles; the arm touches the obstacle's own (hydroelastic) geometry.
 """

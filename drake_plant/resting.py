@@ -10,7 +10,7 @@ does the same between ``Simulator.AdvanceTo`` calls:
 
 - **sleep**: a placed free obstacle whose speed stays below
   ``SLEEP_SPEED_M_S`` (every point of it, including ``|w| x radius``) for
-  ``SLEEP_AFTER_S`` and that no arm geometry is near (below) is locked;
+  ``SLEEP_AFTER_S`` and that nothing moving is near (below) is locked;
 - **wake**: it is unlocked as soon as an arm geometry comes within the wake
   distance ``2 * v_arm * check_s + WAKE_GAP_M``, where ``v_arm`` bounds the
   speed of every point of the arm's collision geometry at the check: for a
@@ -19,7 +19,9 @@ does the same between ``Simulator.AdvanceTo`` calls:
   otherwise the largest body-origin speed plus ``|w|`` times the geometry's
   radius. The arm cannot cover that distance before the next check unless
   it doubles its speed within ``check_s`` (5 ms: 200 m/s^2 at 1 m/s), so it
-  never meets a locked obstacle.
+  never meets a locked obstacle. A moving (awake) obstacle wakes the
+  sleeping ones the same way, with its own speed bound (a box pushed into
+  another).
 
 The scenario key ``[run] sleep_resting_obstacles = false`` turns it off (a
 test runs the default scenario both ways and compares the results).
@@ -63,7 +65,6 @@ def shape_radius(shape) -> float:
 class _Body:
     ob: object            # PlacedObstacle
     radius: float         # of its geometry about the body origin, m
-    geometry: list        # its own geometry ids (not the support pads)
     asleep: bool = False
     rest_since: float | None = None
 
@@ -98,12 +99,11 @@ class RestingObstacles:
             if not ob.spec.is_free:
                 continue
             gids = self.plant.GetCollisionGeometriesForBody(ob.body)
-            # the arm touches (and is distance-checked against) the obstacle's own
-            # geometry; its support pads are filtered against the arm
-            own = [g for g in gids if g not in set(ob.pad_ids)]
-            self.bodies.append(_Body(ob, max(_geometry_reach(inspector, g) for g in gids), own))
-        #: obstacle name of each managed obstacle's own geometry
-        self.owner = {g: b.ob.spec.name for b in self.bodies for g in b.geometry}
+            self.bodies.append(_Body(ob, max(_geometry_reach(inspector, g) for g in gids)))
+        #: obstacle name of every geometry of each managed obstacle (pads included:
+        #: they touch other obstacles, never the arm)
+        self.owner = {g: b.ob.spec.name for b in self.bodies
+                      for g in self.plant.GetCollisionGeometriesForBody(b.ob.body)}
         #: (time s, obstacle name, "sleep" | "wake") of every change
         self.log: list[tuple[float, str, str]] = []
 
@@ -121,19 +121,24 @@ class RestingObstacles:
             return
         v_arm = self._arm_speed(pc)
         wake_m = 2.0 * v_arm * self.check_s + WAKE_GAP_M
+        # awake obstacles that move wake the sleeping ones they may reach, as the arm does
+        speed = {b.ob.spec.name: self._body_speed(pc, b.ob.body, b.radius)
+                 for b in todo if not b.asleep}
+        reach = {name: 2.0 * v * self.check_s + WAKE_GAP_M for name, v in speed.items()
+                 if v > SLEEP_SPEED_M_S}
         sg = self.scene_graph.GetMyContextFromRoot(root_context)
         query = self.scene_graph.get_query_output_port().Eval(sg)
-        near_arm = self._near_arm(query, wake_m)
+        near = self._near(query, wake_m, reach)
         for b in todo:
-            near = b.ob.spec.name in near_arm
+            name = b.ob.spec.name
             if b.asleep:
-                if near:
+                if name in near:
                     b.ob.body.Unlock(pc)
                     b.asleep = False
                     b.rest_since = None
-                    self.log.append((t, b.ob.spec.name, "wake"))
+                    self.log.append((t, name, "wake"))
                 continue
-            if near or self._body_speed(pc, b.ob.body, b.radius) > SLEEP_SPEED_M_S:
+            if name in near or speed[name] > SLEEP_SPEED_M_S:
                 b.rest_since = None
                 continue
             if b.rest_since is None:
@@ -141,7 +146,7 @@ class RestingObstacles:
             elif t - b.rest_since >= SLEEP_AFTER_S - 1e-9:
                 b.ob.body.Lock(pc)
                 b.asleep = True
-                self.log.append((t, b.ob.spec.name, "sleep"))
+                self.log.append((t, name, "sleep"))
 
     def placed(self, name: str) -> None:
         """An obstacle was (re)placed: it starts awake."""
@@ -166,16 +171,26 @@ class RestingObstacles:
         return (math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
                 + math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * radius)
 
-    def _near_arm(self, query, limit: float) -> set[str]:
-        """Names of the managed obstacles an arm geometry is closer to than ``limit``."""
+    def _near(self, query, arm_m: float, reach: dict[str, float]) -> set[str]:
+        """Managed obstacles closer than ``arm_m`` to an arm geometry, or closer to a
+        moving obstacle ``name`` than ``reach[name]``."""
         near = set()
+        limit = max([arm_m, *reach.values()])
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(limit):
-            a, b = pair.id_A, pair.id_B
-            if b in self.arm_geometry:
-                a, b = b, a
-            if a in self.arm_geometry and b in self.owner:
-                near.add(self.owner[b])
+            a, b = self.owner.get(pair.id_A), self.owner.get(pair.id_B)
+            if pair.id_A in self.arm_geometry:
+                a = _ARM
+            if pair.id_B in self.arm_geometry:
+                b = _ARM
+            for x, y in ((a, b), (b, a)):
+                if x is None or x is _ARM or y is None or x == y:
+                    continue
+                if (y is _ARM and pair.distance < arm_m) or pair.distance < reach.get(y, -1.0):
+                    near.add(x)
         return near
+
+
+_ARM = object()         # marks arm geometry in _near
 
 
 def _revolute_levers(plant, instance, arm_bodies) -> np.ndarray | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from drake_plant import obstacles as obs
 from drake_plant.resting import RestingObstacles, shape_radius
 from drake_plant.scenario import load_scenario
 from drake_plant.simulate import simulate_scenario
-from drake_plant.testbed import build_testbed
+from drake_plant.testbed import build_testbed, run_testbed
 
 SCEN = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -148,3 +149,25 @@ def test_arm_speed_bound_holds_for_every_point_of_the_arm(name):
                 for d in np.vstack([np.eye(3), -np.eye(3)]):
                     v = V.Shift(R @ (p_B + r * d)).translational()
                     assert np.linalg.norm(v) <= bound + 1e-9
+
+
+def test_a_falling_box_wakes_the_sleeping_box_it_lands_on():
+    sc = _default_in_cycle_1(cycles=None, duration_s=1.5)
+    lower = sc.obstacles[0]
+    lower.place_time_s = 0.0
+    upper = copy.deepcopy(lower)
+    upper.name, upper.support, upper.mass_kg = "upper_box", None, 2.0
+    upper.size_m = [0.2, 0.2, 0.2]
+    upper.position_m = [lower.position_m[0], lower.position_m[1], lower.position_m[2] + 0.4]
+    upper.place_cycle, upper.place_time_s = None, 0.6
+    sc.obstacles.append(upper)
+    tb = build_testbed(sc)
+    res = run_testbed(tb)
+    log = [(e["time"], e["obstacle"], e["change"]) for e in res.extra["sleep_wake"]]
+    slept = [t for t, name, c in log if name == "cardboard_box" and c == "sleep"]
+    woke = [t for t, name, c in log if name == "cardboard_box" and c == "wake"]
+    assert slept and slept[0] < 0.6            # asleep before the upper box appears
+    assert woke and 0.6 < woke[0] < 0.75       # woken by the falling box (0.1 m: 0.14 s)
+    final = res.extra["final_obstacle_position_m"]
+    top = lower.position_m[2] + lower.size_m[2] / 2 + obs.PAD_RADIUS_M
+    assert final["upper_box"][2] == pytest.approx(top + 0.1 + obs.PAD_RADIUS_M, abs=0.01)

@@ -197,6 +197,8 @@ def _declare_outputs(system: LeafSystem, params: SensorParams) -> None:
     packed = _initial_packed(params)
     signals = system.DeclareDiscreteState(packed)
     any_index = system.DeclareDiscreteState(packed[8 * n:8 * n + 1])
+    if (int(signals), int(any_index)) != (0, 1):     # what _store_outputs writes
+        raise RuntimeError("sensor systems: the output state must be groups 0 and 1")
     ticket = {system.discrete_state_ticket(signals)}
     slices = [(name, slice(k * n, (k + 1) * n)) for k, name in enumerate(SIGNAL_LAYOUT)]
     for name, sl in slices[:6]:
