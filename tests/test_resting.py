@@ -171,3 +171,17 @@ def test_a_falling_box_wakes_the_sleeping_box_it_lands_on():
     final = res.extra["final_obstacle_position_m"]
     top = lower.position_m[2] + lower.size_m[2] / 2 + obs.PAD_RADIUS_M
     assert final["upper_box"][2] == pytest.approx(top + 0.1 + obs.PAD_RADIUS_M, abs=0.01)
+
+
+def test_no_collision_geometry_on_the_world_body():
+    # Drake 1.51 segfaults on a contact with world-body collision geometry while any
+    # body is locked (drake#24773); parked and sleeping obstacles are locked, so the
+    # floor is a locked free body and nothing else may collide as world geometry.
+    from pydrake.geometry import Role
+
+    tb = build_testbed(_default_in_cycle_1())
+    inspector = tb.scene_graph.model_inspector()
+    world_frame = tb.plant.GetBodyFrameIdOrThrow(tb.plant.world_body().index())
+    on_world = inspector.GetGeometries(world_frame, Role.kProximity)
+    assert on_world == []
+    assert tb.plant.GetBodyByName(obs.FLOOR_BODY).is_floating_base_body()
