@@ -156,11 +156,11 @@ class ArmDrivesAndController(LeafSystem):
         # Group 0 is the whole state. The signals read at every step (by the sensor
         # and the logger) are also state groups of their own, so that their output
         # ports are Drake's own state ports: no Python call per evaluation.
-        x0 = self.initial_state(reference.q[0])
-        self._state_index = self.DeclareDiscreteState(x0)
-        self._meas_index = self.DeclareDiscreteState(x0[_I_MEAS * n:(_I_MEAS + 1) * n])
-        self._dm_index = self.DeclareDiscreteState(x0[_I_DM * n:(_I_DM + 1) * n])
-        self._adapt_index = self.DeclareDiscreteState(x0[_N_BLOCKS * n + _ADAPT:][:1])
+        whole, meas, model, adapt = self._state_groups(self.initial_state(reference.q[0]))
+        self._state_index = self.DeclareDiscreteState(whole)
+        self._meas_index = self.DeclareDiscreteState(meas)
+        self._dm_index = self.DeclareDiscreteState(model)
+        self._adapt_index = self.DeclareDiscreteState(adapt)
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
         state_only = {self.discrete_state_ticket(self._state_index)}
@@ -195,14 +195,19 @@ class ArmDrivesAndController(LeafSystem):
         x[_N_BLOCKS * n + _T_REACT] = -1.0
         return x
 
+    def _state_groups(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The discrete state groups for the whole state ``x``: x itself, the measured
+        current, the model current and adapt_request."""
+        n = self.n
+        return (x, x[_I_MEAS * n:(_I_MEAS + 1) * n], x[_I_DM * n:(_I_DM + 1) * n],
+                x[_N_BLOCKS * n + _ADAPT:][:1])
+
     def set_initial_state(self, context, q0: np.ndarray) -> None:
         """Put ``context`` (this system's) at the start of the program at ``q0``."""
-        n = self.n
-        x = self.initial_state(q0)
-        context.SetDiscreteState(self._state_index, x)
-        context.SetDiscreteState(self._meas_index, x[_I_MEAS * n:(_I_MEAS + 1) * n])
-        context.SetDiscreteState(self._dm_index, x[_I_DM * n:(_I_DM + 1) * n])
-        context.SetDiscreteState(self._adapt_index, x[_N_BLOCKS * n + _ADAPT:][:1])
+        groups = self._state_groups(self.initial_state(q0))
+        for index, value in zip((self._state_index, self._meas_index, self._dm_index,
+                                 self._adapt_index), groups, strict=True):
+            context.SetDiscreteState(index, value)
 
     def state_vector(self, context) -> np.ndarray:
         """The whole discrete state (group 0) of this system's ``context``."""

@@ -211,7 +211,6 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         meta["payload_after_kg"] = m0 + payload.added_kg
         actions.append((payload.time_s,
                         lambda: body.SetMass(pc, m0 + payload.added_kg)))
-    actions.sort(key=lambda a: a[0])
 
     spring_force = np.zeros(n_steps + 2)
     if electrode is not None:
