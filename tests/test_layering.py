@@ -153,6 +153,8 @@ def test_cycle_finder_finds_circles(graph, circular):
 
 def test_lazy_imports_count(tmp_path):
     source = tmp_path / "m.py"
-    source.write_text("def f():\n    from fmu_build.build import build_fmu\n    import drake_plant\n")
+    source.write_text("def f():\n"
+                      "    from fmu_build.build import build_fmu\n"
+                      "    import drake_plant\n")
     assert {"fmu_build.build", "fmu_build.build.build_fmu", "drake_plant"} <= imported_names(
         source, "vcs_fmu.m")
