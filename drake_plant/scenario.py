@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-MODELS_DIR = Path(__file__).resolve().parent / "models"
-SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+#: The arm model files shipped with the plant (looked up last by ``[arm] file``).
+MODELS_DIR = Path(__file__).resolve().parent / "plant" / "models"
 
 # Key specs: name -> (kind, default). Kinds: "float", "int", "bool", "str",
 # "vec" (scalar or list of floats), "vec3" (exactly three floats), "list",
@@ -227,7 +227,7 @@ class Scenario:
 
 
 def resolve_arm_file(name: str, scenario_path: Path) -> Path:
-    """Find an arm file: as given, next to the scenario, or in drake_plant/models."""
+    """Find an arm file: as given, next to the scenario, or in drake_plant/plant/models."""
     candidates = [Path(name), scenario_path.parent / name, MODELS_DIR / name]
     for c in candidates:
         if c.is_file():

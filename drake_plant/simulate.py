@@ -5,7 +5,7 @@ validates the scenario, builds the testbed with the chosen sensor, runs it,
 scores the sensor against Drake's contact results and writes, into the
 output folder:
 
-- ``result.json`` (DESIGN.md: scenario, sensor, dt, duration, collisions,
+- ``result.json`` (scenario, sensor, dt, duration, collisions,
   false_alarms, adaptation; plus a ``testbed`` record: arm, controller design,
   reaction, simulation speed);
 - ``trace.csv``: time and, per joint, every current (measured, model,
@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from drake_plant.scenario import Scenario, load_scenario
+from drake_plant.sensors import make_sensor_system
 from drake_plant.testbed import (
     RunResult,
     Testbed,
@@ -38,29 +39,6 @@ from drake_plant.testbed import (
     run_testbed,
     sensor_params,
 )
-
-
-def make_sensor_system(kind: str, params):
-    """The sensor as a Drake System: ``"python"`` (the reference), ``"c"`` (the C core
-    through ctypes) or ``"fmu"`` (the FMU through fmpy)."""
-    if kind == "python":
-        from vcs_fmu.drake import VirtualCollisionSensorSystem
-
-        return VirtualCollisionSensorSystem(params)
-    if kind == "c":
-        from vcs_fmu.drake import CoreCollisionSensorSystem
-
-        return CoreCollisionSensorSystem(params)
-    if kind == "fmu":
-        try:
-            from fmu_build.drake_system import FmuSensorSystem  # written with the FMU
-        except ImportError:
-            raise ValueError("--sensor fmu: the FMU sensor system (fmu_build.drake_system."
-                             "FmuSensorSystem) is not available in this checkout") from None
-        return FmuSensorSystem(params)
-    if kind == "none":
-        return None
-    raise ValueError(f"--sensor: unknown sensor {kind!r} (python, c, fmu)")
 
 
 class Progress:
@@ -161,7 +139,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
 
 
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
-    """The ``result.json`` dict of a run (DESIGN.md, plus a ``testbed`` record)."""
+    """The ``result.json`` dict of a run (the common fields and a ``testbed`` record)."""
     sig = res.signals
     peak = {name: float(np.max(sig["contact_force"][:, i])) if len(sig["time"]) else 0.0
             for i, name in enumerate(res.obstacle_names)}

@@ -31,20 +31,18 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_plant import obstacles as obs
-from drake_plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
-from drake_plant.control_design import design_all
-from drake_plant.drives import ArmDrivesAndController, DriveSettings
-from drake_plant.ground_truth import ContactForceMonitor, contact_events
-from drake_plant.internal_model import InternalModel
-from drake_plant.resting import RestingObstacles
+from drake_plant.plant import obstacles as obs
+from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
+from drake_plant.plant.control_design import design_all
+from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
+from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
+from drake_plant.plant.internal_model import InternalModel
+from drake_plant.plant.resting import RestingObstacles
+from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
-from drake_plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 
 SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
                   "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
-DRIVE_SIGNALS = ("measured_current", "model_current", "command_current", "motor_current",
-                 "reference_position", "path_rate", "adapt_request")
 
 
 @dataclass
@@ -158,7 +156,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     scenario : Scenario
         From :func:`drake_plant.scenario.load_scenario`.
     sensor_system : System, optional
-        The virtual collision sensor (ports as in DESIGN.md); None: no sensor,
+        The virtual collision sensor (ports as in :mod:`vcs_fmu.drake`); None: no sensor,
         no reaction.
     meshcat : Meshcat, optional
         Adds a MeshcatVisualizer (30 Hz) for a replay page.
@@ -346,7 +344,7 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     On whole steps (no drift of summed float times): places the obstacles at
     their times, runs ``actions`` (``(time_s, fn)``, at the first step at or
     after their time), puts resting free obstacles to sleep and wakes them
-    (:mod:`drake_plant.resting`, unless ``[run] sleep_resting_obstacles`` is
+    (:mod:`drake_plant.plant.resting`, unless ``[run] sleep_resting_obstacles`` is
     false) and calls ``after_chunk(t)`` every ``chunk_s`` of simulated time
     and at the end. Returns the wall time of the loop (s) and the sleep/wake
     changes (``time``, ``obstacle``, ``change``).
@@ -466,8 +464,3 @@ def adaptation_summary(tb: Testbed, res: RunResult) -> dict:
             if after.size:
                 out["set_time"] = float(sig["time"][after[0]])
     return out
-
-
-def speed_ratio(res: RunResult, duration_s: float) -> float:
-    """Simulated seconds per wall-clock second."""
-    return duration_s / res.wall_time_s if res.wall_time_s > 0 else math.inf

@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_plant import evaluate as E
-from drake_plant.eval_report import table1, table4
+from drake_plant.evaluation import checks, scheduler, tasks
+from drake_plant.evaluation import evaluate as E
+from drake_plant.evaluation.plan import load_plan
+from drake_plant.evaluation.report import table1, table4
 
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper"
 
@@ -31,7 +33,7 @@ def _test_row(table=1, basic=None, adaptive=None, **kw):
 
 
 def test_paper_plan_names_the_section_6_tests_and_the_extra_runs():
-    plan = E.load_plan(PAPER)
+    plan = load_plan(PAPER)
     assert [t["file"] for t in plan["table1"]] == ["tb_eos.toml", "tb_nr.toml", "lr_eos.toml",
                                                    "lr_nr.toml"]
     assert [t["paper_dt_adapt_s"] for t in plan["table3"]] == [0.036, 0.022, 0.076]
@@ -41,7 +43,7 @@ def test_paper_plan_names_the_section_6_tests_and_the_extra_runs():
 
 
 def test_paper_soak_lasts_an_hour_with_friction_falling_30_percent():
-    from drake_plant.drives import DriveSettings
+    from drake_plant.plant.drives import DriveSettings
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "soak.toml")
@@ -58,24 +60,24 @@ def test_paper_soak_lasts_an_hour_with_friction_falling_30_percent():
 
 def test_plan_errors_name_the_problem(tmp_path):
     with pytest.raises(ValueError, match="not a folder"):
-        E.load_plan(tmp_path / "nowhere")
+        load_plan(tmp_path / "nowhere")
     with pytest.raises(ValueError, match="no scenario files"):
-        E.load_plan(tmp_path)
+        load_plan(tmp_path)
     (tmp_path / "a.toml").write_text((PAPER / "tb_nr.toml").read_text())
     (tmp_path / "evaluation.toml").write_text('[[table1]]\nfile = "a.toml"\nspeed = 1\n')
     with pytest.raises(ValueError, match="speed: unknown key"):
-        E.load_plan(tmp_path)
+        load_plan(tmp_path)
     (tmp_path / "evaluation.toml").write_text('[[table1]]\nfile = "b.toml"\n')
     with pytest.raises(ValueError, match="'b.toml' not in"):
-        E.load_plan(tmp_path)
+        load_plan(tmp_path)
     (tmp_path / "evaluation.toml").write_text('[tables]\n')
     with pytest.raises(ValueError, match=r"\[tables\]: unknown section"):
-        E.load_plan(tmp_path)
+        load_plan(tmp_path)
 
 
 def test_folder_without_plan_makes_every_scenario_a_test(tmp_path):
     (tmp_path / "a.toml").write_text((PAPER / "tb_nr.toml").read_text())
-    plan = E.load_plan(tmp_path)
+    plan = load_plan(tmp_path)
     assert plan["extra"] == [{"file": "a.toml", "label": "a"}]
     assert plan["soak"] is None
 
@@ -88,9 +90,9 @@ def test_cli_reports_a_bad_folder_with_status_2(tmp_path, capsys):
 
 
 def test_reduction_is_percent_of_the_basic_time():
-    assert E.reduction_pct(0.106, 0.026) == pytest.approx(75.47, abs=0.01)
-    assert E.reduction_pct(None, 0.01) is None
-    assert E.reduction_pct(0.02, None) is None
+    assert checks.reduction_pct(0.106, 0.026) == pytest.approx(75.47, abs=0.01)
+    assert checks.reduction_pct(None, 0.01) is None
+    assert checks.reduction_pct(0.02, None) is None
 
 
 def test_table1_row_has_ours_and_the_papers_numbers():
@@ -111,15 +113,15 @@ def test_table4_marks_detecting_axes_ours_and_papers():
 
 def test_check_finds_misses_and_false_alarms():
     ok = {"tests": [_test_row()], "soak": {"adaptive": {"false_alarms": []}}}
-    assert E.all_detected_no_false_alarm(ok) == []
+    assert checks.all_detected_no_false_alarm(ok) == []
     missed = {"tests": [_test_row(basic=_coll(detected=False))]}
-    assert "basic missed" in E.all_detected_no_false_alarm(missed)[0]
+    assert "basic missed" in checks.all_detected_no_false_alarm(missed)[0]
     soak_fa = {"tests": [], "soak": {"adaptive": {"false_alarms": [{"time": 5.0, "axes": [2]}]}}}
-    assert "soak: 1 false alarms" in E.all_detected_no_false_alarm(soak_fa)[0]
+    assert "soak: 1 false alarms" in checks.all_detected_no_false_alarm(soak_fa)[0]
 
 
 def test_scheduler_runs_urgent_tasks_first():
-    sched = E.Scheduler(workers=1)
+    sched = scheduler.Scheduler(workers=1)
     order = []
 
     def task(name):
@@ -140,7 +142,7 @@ def test_scheduler_runs_urgent_tasks_first():
 
 @pytest.mark.slow
 def test_recording_in_chunks_equals_the_testbed_run():
-    from drake_plant.eval_runs import record
+    from drake_plant.evaluation.runs import record
     from drake_plant.scenario import load_scenario
     from drake_plant.testbed import build_testbed, run_testbed
 
@@ -156,7 +158,7 @@ def test_recording_in_chunks_equals_the_testbed_run():
 
 @pytest.mark.slow
 def test_replay_flags_equal_the_in_loop_sensor_one_sample_earlier():
-    from drake_plant.eval_runs import record
+    from drake_plant.evaluation.runs import record
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "tb_nr.toml")
@@ -164,19 +166,19 @@ def test_replay_flags_equal_the_in_loop_sensor_one_sample_earlier():
     offline = record(sc)
     in_loop = record(sc, sensor="python", adaptive=True, reaction="none")
     np.testing.assert_array_equal(in_loop.measured_current, offline.measured_current)
-    trace, _ = E.replay(offline, True, "python")
+    trace, _ = tasks.replay(offline, True, "python")
     assert trace.collision.any()
     np.testing.assert_array_equal(in_loop.collision[1:], trace.collision[:-1])
 
 
 @pytest.mark.slow
 def test_stuck_electrode_pulls_from_the_attach_time_and_tears_at_the_break_force():
-    from drake_plant.eval_runs import StuckElectrode, record
+    from drake_plant.evaluation.runs import StuckElectrode, record
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "electrode.toml")
     sc.run["cycles"] = 1.0
-    t_attach = E.segment_time(sc, 1, "up from weld")
+    t_attach = tasks.segment_time(sc, 1, "up from weld")
     rec = record(sc, electrode=StuckElectrode(attach_time_s=t_attach, break_force_n=300.0))
     f = rec.force[:, rec.force_names.index("stuck_electrode")]
     assert f[rec.time < t_attach - 1e-9].max() == 0.0
@@ -189,12 +191,12 @@ def test_stuck_electrode_pulls_from_the_attach_time_and_tears_at_the_break_force
 
 @pytest.mark.slow
 def test_workpiece_left_in_the_gripper_raises_the_gravity_current():
-    from drake_plant.eval_runs import PayloadChange, record
+    from drake_plant.evaluation.runs import PayloadChange, record
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "payload_left.toml")
     sc.run["cycles"] = 1.0
-    t = E.segment_time(sc, 1, "down to place dwell")
+    t = tasks.segment_time(sc, 1, "down to place dwell")
     base = record(sc)
     heavy = record(sc, payload=PayloadChange(time_s=t, added_kg=6.0))
     k = int(t / base.dt) + 150                 # 0.15 s into the dwell
@@ -208,7 +210,7 @@ def test_workpiece_left_in_the_gripper_raises_the_gravity_current():
 @pytest.mark.slow
 def test_reduced_evaluation_detects_every_collision_without_false_alarm(tmp_path):
     ev = E.evaluate(PAPER, tmp_path, reduced=True)
-    assert E.all_detected_no_false_alarm(ev) == []
+    assert checks.all_detected_no_false_alarm(ev) == []
     assert len(ev["tests"]) == 2 and ev["soak"]["adaptive"]["false_alarms"] == []
     for t in ev["tests"]:
         assert t["adaptive"]["collisions"][0]["detected"]

@@ -9,7 +9,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from drake_plant.momentum_observer import MomentumObserver, detect, thresholds_from_soak
+from drake_plant.evaluation.momentum_observer import MomentumObserver, detect, thresholds_from_soak
 
 DT = 1e-3
 

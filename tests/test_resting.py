@@ -11,8 +11,8 @@ from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, HalfSpace, Spher
 from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from drake_plant import obstacles as obs
-from drake_plant.resting import RestingObstacles, shape_radius
+from drake_plant.plant import obstacles as obs
+from drake_plant.plant.resting import RestingObstacles, shape_radius
 from drake_plant.scenario import load_scenario
 from drake_plant.simulate import simulate_scenario
 from drake_plant.testbed import build_testbed, run_testbed

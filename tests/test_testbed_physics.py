@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_plant.control_design import design_joint
-from drake_plant.drives import DriveSettings
-from drake_plant.materials import geometry_friction, load_materials
+from drake_plant.plant.control_design import design_joint
+from drake_plant.plant.drives import DriveSettings
+from drake_plant.plant.materials import geometry_friction, load_materials
+from drake_plant.plant.trajectory import smooth_profile
 from drake_plant.scenario import load_scenario
 from drake_plant.testbed import build_testbed, run_testbed
-from drake_plant.trajectory import smooth_profile
 
 SCEN = Path(__file__).resolve().parent.parent / "scenarios"
 

@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return cli_build_fmu(args)
         if args.command == "evaluate":
-            from drake_plant.evaluate import cli_evaluate
+            from drake_plant.evaluation.evaluate import cli_evaluate
 
             return cli_evaluate(args)
     except (CliError, ValueError, FileNotFoundError) as exc:

@@ -32,7 +32,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from drake_plant.arm import DriveData
+from drake_plant.plant.arm import DriveData
 from drake_plant.scenario import Move, ScenarioError
 
 

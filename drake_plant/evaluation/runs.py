@@ -1,6 +1,6 @@
 """Recorded testbed runs for the evaluation, with the few things it adds from outside.
 
-The evaluation (:mod:`drake_plant.evaluate`) records each scenario once with
+The evaluation (:mod:`drake_plant.evaluation.evaluate`) records each scenario once with
 the reaction off and no sensor in the loop (a sensor without a reaction does
 not act on the plant), then replays the two currents through the basic
 sensor, the adaptive sensor and the momentum observer. Runs that need the
@@ -35,9 +35,9 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_plant import obstacles as obs
-from drake_plant.arm import tcp_frame_and_offset
-from drake_plant.ground_truth import contact_events
+from drake_plant.plant import obstacles as obs
+from drake_plant.plant.arm import tcp_frame_and_offset
+from drake_plant.plant.ground_truth import contact_events
 from drake_plant.scenario import Scenario
 from drake_plant.testbed import (
     Testbed,
@@ -327,7 +327,7 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
 
 def internal_model_of(sc: Scenario):
     """The controller's internal model of a scenario (for the observer), and dt."""
-    from drake_plant.internal_model import InternalModel
+    from drake_plant.plant.internal_model import InternalModel
 
     arm = load_arm(sc)
     return InternalModel(arm.plant, arm.instance, arm.drives, sc)

@@ -39,7 +39,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia
 
-from drake_plant.materials import Material, arm_friction, geometry_friction, get_material
+from drake_plant.plant.materials import Material, arm_friction, geometry_friction, get_material
 from drake_plant.scenario import Obstacle
 
 PARK_X_M = 60.0
@@ -228,7 +228,7 @@ def add_floor(plant: MultibodyPlant):
 
     The slab is a free body that :func:`park_all` locks at :data:`FLOOR_POSE`, not
     geometry on the world body: with any joint locked (parked obstacles, resting
-    ones, see :mod:`drake_plant.resting`), Drake 1.51 crashes in
+    ones, see :mod:`drake_plant.plant.resting`), Drake 1.51 crashes in
     ``CalcGeometryContactData`` on a contact with world-body geometry
     (RobotLocomotion/drake#24773)."""
     props = ProximityProperties()

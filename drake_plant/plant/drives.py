@@ -55,10 +55,10 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_plant.arm import DriveData
-from drake_plant.control_design import JointDesign
-from drake_plant.internal_model import InternalModel
-from drake_plant.trajectory import ReferenceTable
+from drake_plant.plant.arm import DriveData
+from drake_plant.plant.control_design import JointDesign
+from drake_plant.plant.internal_model import InternalModel
+from drake_plant.plant.trajectory import ReferenceTable
 
 
 @dataclass

@@ -1,17 +1,22 @@
 """The report of ``vcs evaluate``: tables shaped like the paper's, PNGs, evaluation.json.
 
 :func:`write_report` turns the assembled evaluation (see
-:func:`drake_plant.evaluate.assemble`) and the raw task results (for the
+:func:`drake_plant.evaluation.evaluate.assemble`) and the raw task results (for the
 figures) into ``report.md``; every number in it comes from the run that
 wrote it.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from drake_plant.evaluation.checks import all_detected_no_false_alarm, reduction_pct
+
+__all__ = ["summary_lines", "write_json", "write_report"]
 
 DOT, DASH = "●", "–"
 
@@ -52,8 +57,6 @@ def _fa(summary: dict | None) -> str:
 
 def table1(ev: dict) -> list[str]:
     """Table 1: detection times basic vs adaptive, ours and the paper's."""
-    from drake_plant.evaluate import reduction_pct
-
     lines = ["| Performed test | DT adapt (s) | DT basic (s) | Reduction % | "
              "paper DT adapt (s) | paper DT basic (s) | paper reduction % | "
              "observer DT (s) |",
@@ -459,8 +462,6 @@ def fig_electrode(ev: dict, results: dict, path: Path) -> Path | None:
 # -- the report ---------------------------------------------------------------------------
 def summary_lines(ev: dict) -> list[str]:
     """A short human summary for the terminal."""
-    from drake_plant.evaluate import all_detected_no_false_alarm
-
     lines = [f"vcs evaluate: {len(ev['tests'])} collision tests"]
     for t in ev["tests"]:
         lines.append(f"  {t['name']}: DT basic {_ms(_dt(t['basic']))}, adaptive "
@@ -477,8 +478,6 @@ def summary_lines(ev: dict) -> list[str]:
 
 def write_report(ev: dict, results: dict, out: Path) -> Path:
     """Write ``report.md``, the PNGs and ``evaluation.json`` into ``out``."""
-    from drake_plant.evaluate import all_detected_no_false_alarm, write_json
-
     out = Path(out)
     figs = {
         "detection_times": fig_detection_times(ev, out / "detection_times.png"),
@@ -601,3 +600,19 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
     path.write_text("\n".join(md))
     return path
 
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    raise TypeError(type(o))
+
+
+def write_json(path: Path, ev: dict) -> None:
+    """``evaluation.json``."""
+    path.write_text(json.dumps(ev, indent=1, default=_json_default) + "\n")

@@ -24,11 +24,8 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces, SpatialInertia
 
-from drake_plant.arm import DriveData
+from drake_plant.plant.arm import DriveData
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
-
-#: Velocity (rad/s) over which friction goes smoothly through zero: tanh(v / v_s).
-DEFAULT_SMOOTHING = 0.05
 
 
 class InternalModel:

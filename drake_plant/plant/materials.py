@@ -1,4 +1,4 @@
-"""The material table of the obstacles (``drake_plant/data/materials.toml``).
+"""The material table of the obstacles (``drake_plant/plant/data/materials.toml``).
 
 Each material carries Drake's hydroelastic modulus, the Hunt-Crossley
 dissipation, friction against the arm's steel and a point-contact stiffness,

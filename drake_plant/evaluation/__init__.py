@@ -1,0 +1,19 @@
+"""``vcs evaluate``: the paper's experiments on the testbed (Section 6, Tables 1-4).
+
+Modules, each importing only those listed before it (and the testbed below):
+
+- :mod:`~drake_plant.evaluation.plan`: the plan, ``evaluation.toml``;
+- :mod:`~drake_plant.evaluation.momentum_observer`: the baseline, a generalized
+  momentum observer;
+- :mod:`~drake_plant.evaluation.runs`: recording a scenario with disturbances
+  (a stuck electrode, a payload left in the gripper);
+- :mod:`~drake_plant.evaluation.tasks`: one worker task per run: record,
+  replay, score;
+- :mod:`~drake_plant.evaluation.scheduler`: the worker processes;
+- :mod:`~drake_plant.evaluation.checks`: numbers derived from the results and
+  the pass/fail checks;
+- :mod:`~drake_plant.evaluation.report`: ``report.md``, the figures and
+  ``evaluation.json``;
+- :mod:`~drake_plant.evaluation.evaluate`: :func:`evaluate` runs a plan and
+  assembles the results; ``vcs evaluate``.
+"""

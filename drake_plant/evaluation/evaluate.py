@@ -1,0 +1,278 @@
+"""``vcs evaluate``: the paper's experiments on the testbed, a soak and a baseline.
+
+:func:`evaluate` runs a folder of scenarios and writes a report
+(``report.md``, PNGs, ``evaluation.json`` and one ``result.json`` per run)
+with tables shaped like Tables 1 to 4 of Indri, Trapani, Lazzero, Sensors
+2017, 17, 1148 (Section 6), the paper's numbers beside ours.
+
+The folder's ``evaluation.toml`` (optional) is the plan: which scenarios are
+the paper's Table 1/2 tests (linear moves against the 15 kg cardboard box) and
+Table 3/4 tests (vertical move into stacks of three materials), with the
+paper's values; the false-alarm soak; the workpiece left in the gripper
+(Remark 1); the stuck welding electrode; the observer's settings and the
+approach-speed sweep. Without it every scenario in the folder is a collision
+test.
+
+How each number is obtained
+---------------------------
+- Every scenario is simulated once with the reaction off and no sensor in the
+  loop (a sensor without a reaction does not act on the plant); the two
+  recorded currents are replayed through the *basic* sensor (no adaptation
+  request: Coll_bias0 throughout, Remark 3) and the *adaptive* sensor (the
+  scenario's request: three learning cycles, then Set and Adapt), and the
+  recorded positions, velocities and currents through the momentum observer
+  (:mod:`drake_plant.evaluation.momentum_observer`) fed by the controller's own wrong
+  internal model. Scoring is :func:`vcs_fmu.results.score_detections`
+  against Drake's contact forces; detection time (DT) = detection delay after
+  the contact onset; a test's DT is its first contact's.
+- The observer's constant thresholds are ``margin`` times the largest |r_i|
+  of the soak (as low as the soak allows without a false alarm); its
+  false alarms on the soak are zero by construction, those on every other run
+  are counted.
+- Sensitivity: each table test again with its linear moves slower; the
+  contact force at the detection sample is what the sensor needed.
+- Reaction: each table test once more with the sensor in the loop and the
+  scenario's reaction (stop), adaptive and basic: peak contact force against
+  the recording without reaction.
+
+Two worker processes run the simulations and replays; progress lines go to
+stderr.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time as wall
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drake_plant.evaluation import report
+from drake_plant.evaluation.plan import load_plan
+from drake_plant.evaluation.scheduler import Scheduler, log
+from drake_plant.evaluation.tasks import (
+    force_until,
+    task_collision,
+    task_electrode,
+    task_payload,
+    task_reaction,
+    task_soak_observer,
+    task_soak_record,
+    task_soak_sensor,
+    task_sweep,
+)
+from vcs_fmu.results import score_detections
+
+__all__ = ["assemble", "cli_evaluate", "code_version", "evaluate"]
+
+
+# -- the whole evaluation -------------------------------------------------------------
+def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str = "python",
+             workers: int = 2, reduced: bool = False, soak_duration_s: float | None = None,
+             sweep: bool = True, reaction: bool = True) -> dict:
+    """Run the plan of a folder and write the report.
+
+    Parameters
+    ----------
+    folder : path
+        Scenario files and, optionally, ``evaluation.toml``.
+    out_dir : path
+        Where ``report.md``, the PNGs, ``evaluation.json`` and ``runs/`` go.
+    sensor : {"python", "fmu"}
+        Replays through the Python reference or the C core the FMU ships; the
+        in-loop runs use ``vcs simulate``'s sensor of that name.
+    workers : int
+        Worker processes (2 on this machine's two cores; 1 runs in-process).
+    reduced : bool
+        The reduced set of ``make test``: the first Table 1 test, the first
+        Table 3 test, the electrode and the largest payload error, a soak of
+        ``soak_duration_s`` (default 120 s), no sweep and no reaction runs.
+    soak_duration_s : float, optional
+        Shortens the soak (default: the scenario's hour).
+    sweep, reaction : bool
+        Run the approach-speed sweep / the in-loop reaction runs.
+
+    Returns
+    -------
+    dict
+        What ``evaluation.json`` holds.
+    """
+    if sensor not in ("python", "fmu"):
+        raise ValueError(f"--sensor: unknown sensor {sensor!r} (python, fmu)")
+    t_start = wall.perf_counter()
+    plan = load_plan(Path(folder))
+    folder = plan["folder"]
+    out = Path(out_dir)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    gain = float(plan["observer"].get("gain_1_s", 50.0))
+    margin = float(plan["observer"].get("margin", 1.1))
+    scales = [s for s in plan["evaluation"].get("speed_scales", [1.0, 0.5, 0.25]) if s != 1.0]
+    tests = ([dict(t, table=1) for t in plan["table1"]] + [dict(t, table=3) for t in plan["table3"]]
+             + [dict(t, table=0) for t in plan["extra"]])
+    payload = plan["payload_left"]
+    added = list(payload["added_kg"]) if payload else []
+    if reduced:
+        tests = ([dict(plan["table1"][0], table=1)] if plan["table1"] else []) + \
+                ([dict(plan["table3"][0], table=3)] if plan["table3"] else [])
+        if not tests:
+            tests = [dict(t, table=0) for t in plan["extra"][:2]]
+        added = added[-1:]
+        sweep = False
+        reaction = False
+        if soak_duration_s is None:
+            soak_duration_s = 120.0
+    if soak_duration_s is None and plan["soak"]:
+        soak_duration_s = plan["soak"].get("duration_s")
+
+    sched = Scheduler(workers)
+    npz = str((out / "runs" / "soak_record.npz").resolve())
+    if plan["soak"]:
+        soak_path = str(folder / plan["soak"]["file"])
+        sched.add("soak: record", task_soak_record, soak_path, npz, soak_duration_s)
+    for t in tests:
+        p = str(folder / t["file"])
+        sched.add(f"test {t['file']}", task_collision, p, sensor, gain, str(out))
+    if plan["electrode"]:
+        sched.add("electrode", task_electrode, str(folder / plan["electrode"]["file"]), sensor,
+                  gain, dict(plan["electrode"]))
+    for kg in added:
+        sched.add(f"payload +{kg:g} kg", task_payload, str(folder / payload["file"]), sensor,
+                  gain, int(payload.get("cycle", 4)), payload["segment"], float(kg))
+    for t in tests:
+        if t["table"] == 0:
+            continue
+        p = str(folder / t["file"])
+        if reaction:
+            for adaptive in (True, False):
+                sched.add(f"reaction {t['file']} {'adaptive' if adaptive else 'basic'}",
+                          task_reaction, p, sensor, adaptive)
+        if sweep:
+            for s in scales:
+                sched.add(f"sweep {t['file']} x{s:g}", task_sweep, p, sensor, s, gain)
+
+    def on_done(key, sch):
+        if key == "soak: record" and plan["soak"]:
+            sch.add("soak: observer", task_soak_observer, soak_path, npz, gain, urgent=True)
+            sch.add("soak: basic sensor", task_soak_sensor, soak_path, npz, sensor, False,
+                    urgent=True)
+            sch.add("soak: adaptive sensor", task_soak_sensor, soak_path, npz, sensor, True,
+                    urgent=True)
+
+    log(f"vcs evaluate: {folder} -> {out} ({sched.total} tasks, {workers} workers)")
+    results = sched.run(on_done)
+    Path(npz).unlink(missing_ok=True)
+
+    ev = assemble(plan, tests, results, margin, sensor)
+    ev["wall_time_s"] = wall.perf_counter() - t_start
+    ev["command"] = ("vcs evaluate " + str(folder) + f" --out {out}"
+                     + (f" --sensor {sensor}" if sensor != "python" else ""))
+    ev["reduced"] = reduced
+    ev["code_version"] = code_version()
+    report.write_report(ev, results, out)
+    return ev
+
+
+def code_version() -> str:
+    """``git describe`` of the checkout the evaluation ran from ("+dirty" if changed)."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty=+dirty"], cwd=root,
+                             capture_output=True, text=True, timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
+
+
+def _observer_scoring(residual, time, events, thr, force=None, window_s=0.5):
+    flags = np.abs(residual) > thr
+    cols, fas = score_detections(time, flags, events, window_s=window_s)
+    if force is not None:
+        for c in cols:
+            c["force_at_detection_n"] = (force_until(time, force, c["onset_time"],
+                                                     c["detection_time"])
+                                         if c["detected"] else None)
+    return cols, fas
+
+
+def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor: str) -> dict:
+    """The JSON-able evaluation: every table's rows from the task results."""
+    ev: dict[str, Any] = {"title": plan["evaluation"].get("title", "Evaluation"),
+                          "sensor": sensor, "tests": [], "observer": {}}
+    thr = None
+    if "soak: observer" in results:
+        so = results["soak: observer"]
+        thr = margin * np.asarray(so["max_abs_residual_nm"])
+        ev["observer"] = {"margin": margin, "threshold_nm": thr.tolist(),
+                          "soak_max_abs_residual_nm": so["max_abs_residual_nm"]}
+    for t in tests:
+        r = results.get(f"test {t['file']}")
+        if r is None:
+            continue
+        row = {k: v for k, v in t.items()}
+        row.update(name=r["name"], events=r["events"], basic=r["basic"], adaptive=r["adaptive"],
+                   peak_force_none_n=r["peak_force_none_n"], duration_s=r["duration_s"])
+        if thr is not None:
+            cols, fas = _observer_scoring(r["observer_residual"], r["time"], r["events"], thr,
+                                          r["force"])
+            row["observer"] = {"collisions": cols, "false_alarms": fas}
+        for adaptive in (True, False):
+            rr = results.get(f"reaction {t['file']} {'adaptive' if adaptive else 'basic'}")
+            if rr is not None:
+                row["reaction_" + ("adaptive" if adaptive else "basic")] = rr
+        row["sweep"] = []
+        for k in sorted(k for k in results if k.startswith(f"sweep {t['file']} ")):
+            x = results[k]
+            sw = {key: x[key] for key in ("name", "scale", "speed_m_s", "basic", "adaptive",
+                                          "events")}
+            if thr is not None:
+                cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"],
+                                              thr, x["force"])
+                sw["observer"] = {"collisions": cols, "false_alarms": fas}
+            row["sweep"].append(sw)
+        ev["tests"].append(row)
+    if "soak: record" in results:
+        sr = results["soak: record"]
+        ev["soak"] = {"duration_s": sr["duration_s"], "period_s": sr["period_s"],
+                      "cycles": sr["duration_s"] / sr["period_s"], "meta": sr["meta"],
+                      "record_wall_s": sr["wall_s"]}
+        for mode in ("basic", "adaptive"):
+            key = f"soak: {mode} sensor"
+            if key in results:
+                x = results[key]
+                ev["soak"][mode] = {"false_alarms": x["false_alarms"], "set_time": x["set_time"],
+                                    "coll_bias": x["coll_bias"]}
+        if "soak: observer" in results:
+            ev["soak"]["observer"] = {"false_alarms": [], "note": "thresholds set from this run"}
+    pay = []
+    for k in sorted((k for k in results if k.startswith("payload +")),
+                    key=lambda k: results[k]["added_kg"]):
+        x = results[k]
+        row = {"added_kg": x["added_kg"], "time_s": x["time_s"], "meta": x["meta"],
+               "basic": x["basic"], "adaptive": x["adaptive"]}
+        if thr is not None:
+            cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr)
+            row["observer"] = {"collisions": cols, "false_alarms": fas}
+        pay.append(row)
+    ev["payload_left"] = pay
+    if "electrode" in results:
+        x = results["electrode"]
+        row = {k: x[k] for k in ("attach_time_s", "spec", "events", "meta", "basic", "adaptive",
+                                 "stop_peak_force_n", "none_peak_force_n", "stop_collisions")}
+        if thr is not None:
+            cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr,
+                                          x["force"])
+            row["observer"] = {"collisions": cols, "false_alarms": fas}
+        ev["electrode"] = row
+    return ev
+
+
+def cli_evaluate(args) -> int:
+    """Entry of ``vcs evaluate FOLDER [--out DIR] [--sensor python|fmu]``."""
+    out = Path(args.out) if getattr(args, "out", None) else Path("out/report")
+    ev = evaluate(args.folder, out, sensor=getattr(args, "sensor", "python"))
+
+    for line in report.summary_lines(ev):
+        print(line)
+    print(f"  report: {out / 'report.md'} ({ev['wall_time_s'] / 60:.1f} min)")
+    return 0

@@ -1,0 +1,46 @@
+"""The sensor systems the testbed can put in the loop, chosen by name.
+
+``vcs simulate --sensor`` and the evaluation's in-loop runs pick one of:
+``"python"`` (the reference, :class:`vcs_fmu.drake.VirtualCollisionSensorSystem`),
+``"c"`` (the C core through ctypes, :class:`vcs_fmu.drake.CoreCollisionSensorSystem`),
+``"fmu"`` (the FMU through fmpy, :class:`fmu_build.drake_system.FmuSensorSystem`)
+or ``"none"``. Each is imported when asked for, so a run of one does not load
+the others' dependencies.
+"""
+
+from __future__ import annotations
+
+__all__ = ["SENSOR_KINDS", "make_sensor_system"]
+
+#: The names :func:`make_sensor_system` accepts besides ``"none"``.
+SENSOR_KINDS = ("python", "c", "fmu")
+
+
+def make_sensor_system(kind: str, params):
+    """The sensor of name ``kind`` as a Drake System (``None`` for ``"none"``).
+
+    Parameters
+    ----------
+    kind : {"python", "c", "fmu", "none"}
+    params : vcs_fmu.SensorParams
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    """
+    if kind == "python":
+        from vcs_fmu.drake import VirtualCollisionSensorSystem
+
+        return VirtualCollisionSensorSystem(params)
+    if kind == "c":
+        from vcs_fmu.drake import CoreCollisionSensorSystem
+
+        return CoreCollisionSensorSystem(params)
+    if kind == "fmu":
+        from fmu_build.drake_system import FmuSensorSystem
+
+        return FmuSensorSystem(params)
+    if kind == "none":
+        return None
+    raise ValueError(f"--sensor: unknown sensor {kind!r} ({', '.join(SENSOR_KINDS)})")
