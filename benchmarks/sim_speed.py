@@ -31,8 +31,8 @@ def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float
 
     sc = load_scenario(path)
     if cycles is not None:
-        sc.run["cycles"] = cycles
-        sc.run["duration_s"] = None
+        sc.run.cycles = cycles
+        sc.run.duration_s = None
     t0 = time.perf_counter()
     result, res, tb = simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
                                         write_trace=False)

@@ -105,7 +105,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     for section, values in (overrides or {}).items():
         getattr(sc, section).update(values)
-    dt = sc.run["time_step_s"]
+    dt = sc.run.time_step_s
     arm = load_arm(sc)
     ref = cycle_reference(sc, arm, dt)
     n = arm.plant.num_velocities()
@@ -161,7 +161,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
             "joints": tb.joint_names,
             "cycle_period_s": tb.reference.period_s,
             "cycles": tb.duration_s / tb.reference.period_s,
-            "reaction": tb.scenario.reaction["mode"],
+            "reaction": tb.scenario.reaction.mode,
             "first_collision_any_time": first_det,
             "peak_contact_force_by_obstacle": peak,
             "touches_below_min_collision_force": res.extra.get("touches", []),
@@ -208,7 +208,7 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
         cols.append(sig["contact_force"][:, i:i + 1])
     if res.obstacle_names:
         names.append("contact")
-        thr = tb.scenario.run["contact_threshold_n"]
+        thr = tb.scenario.run.contact_threshold_n
         cols.append((sig["contact_force"].max(axis=1, keepdims=True) > thr).astype(float))
     return names, np.hstack(cols)
 

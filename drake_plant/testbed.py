@@ -105,7 +105,7 @@ def load_arm(scenario: Scenario) -> ArmModel:
     drives = drive_data(plant, instance, scenario)
     frame, offset = tcp_frame_and_offset(plant, instance, scenario)
     n = plant.num_velocities()
-    task = scenario.arm["cartesian_task"] or ("pose" if n >= 6 else "position")
+    task = scenario.arm.cartesian_task or ("pose" if n >= 6 else "position")
     if task not in ("pose", "position"):
         raise ScenarioError(f"{scenario.path}: [arm] cartesian_task: must be 'pose' or "
                             f"'position', got {task!r}")
@@ -117,7 +117,7 @@ def cycle_reference(scenario: Scenario, arm: ArmModel, dt: float) -> ReferenceTa
     """The reference table of one cycle of the scenario's program."""
     n = arm.plant.num_velocities()
     home = np.radians(per_joint(f"{scenario.path}: [program] home_deg",
-                                scenario.program["home_deg"], n))
+                                scenario.program.home_deg, n))
     return build_reference(scenario.moves, home, arm.drives, arm.kinematics, dt,
                            str(scenario.path) + ":")
 
@@ -139,11 +139,11 @@ def sensor_params(scenario: Scenario, n_joints: int, dt: float, cycle_period_s: 
 def run_length(scenario: Scenario, period_s: float, dt: float) -> tuple[float, float | None]:
     """Duration of the run and the adapt-request time, in s."""
     run = scenario.run
-    duration = run["duration_s"] if run["duration_s"] is not None else run["cycles"] * period_s
+    duration = run.duration_s if run.duration_s is not None else run.cycles * period_s
     duration = round(duration / dt) * dt
-    req = run["adapt_request_s"]
-    if req is None and run["adapt_request_cycle"] is not None:
-        req = (run["adapt_request_cycle"] - 1) * period_s
+    req = run.adapt_request_s
+    if req is None and run.adapt_request_cycle is not None:
+        req = (run.adapt_request_cycle - 1) * period_s
     return duration, req
 
 
@@ -174,7 +174,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     FileNotFoundError
         A missing arm file.
     """
-    dt = scenario.run["time_step_s"]
+    dt = scenario.run.time_step_s
     arm = arm or load_arm(scenario)
     n = arm.plant.num_velocities()
     ref = cycle_reference(scenario, arm, dt)
@@ -186,12 +186,12 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     d = scenario.drives
     w = f"{scenario.path}: [drives]"
     settings = DriveSettings(
-        current_loop_bandwidth_hz=d["current_loop_bandwidth_hz"],
-        noise_rms_a=np.array(per_joint(f"{w} noise_rms_a", d["noise_rms_a"], n)),
-        quantization_a=np.array(per_joint(f"{w} quantization_a", d["quantization_a"], n)),
-        friction_smoothing_rad_s=d["friction_smoothing_rad_s"],
-        warmup_factor_start=d["warmup_factor_start"], warmup_tau_s=d["warmup_tau_s"],
-        drift_per_hour=d["drift_per_hour"], seed=d["seed"])
+        current_loop_bandwidth_hz=d.current_loop_bandwidth_hz,
+        noise_rms_a=np.array(per_joint(f"{w} noise_rms_a", d.noise_rms_a, n)),
+        quantization_a=np.array(per_joint(f"{w} quantization_a", d.quantization_a, n)),
+        friction_smoothing_rad_s=d.friction_smoothing_rad_s,
+        warmup_factor_start=d.warmup_factor_start, warmup_tau_s=d.warmup_tau_s,
+        drift_per_hour=d.drift_per_hour, seed=d.seed)
     ctx = arm.plant.CreateDefaultContext()
     arm.plant.SetPositions(ctx, ref.q[0])
     inertias = np.diag(arm.plant.CalcMassMatrix(ctx))
@@ -200,7 +200,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                          f"{scenario.path}: [controller]")
 
     builder = DiagramBuilder()
-    approx = scenario.run["contact_approximation"]
+    approx = scenario.run.contact_approximation
     config = MultibodyPlantConfig(time_step=dt, discrete_contact_approximation=approx,
                                   contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(config, builder)
@@ -225,7 +225,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
 
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
-        anti_windup=scenario.controller["anti_windup"]))
+        anti_windup=scenario.controller.anti_windup))
     drives_sys.set_name("drives_and_controller")
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),
@@ -356,7 +356,7 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     todo += [(t_s, 1, i) for i, (t_s, _fn) in enumerate(actions or [])]
     todo.sort()
     in_cell = {ob.spec.name for ob in tb.placed if ob.place_time_s <= 0}
-    resting = RestingObstacles(tb) if tb.scenario.run["sleep_resting_obstacles"] else None
+    resting = RestingObstacles(tb) if tb.scenario.run.sleep_resting_obstacles else None
     if resting is not None and not resting.active:
         resting = None
     end_k = int(round(tb.duration_s / dt))
@@ -422,14 +422,14 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
     force = signals["contact_force"][:, : len(names)] if names else np.zeros((len(time), 0))
     signals["contact_force"] = force
     run = tb.scenario.run
-    all_events = contact_events(time, force, names, run["contact_threshold_n"],
-                                run["contact_gap_s"])
+    all_events = contact_events(time, force, names, run.contact_threshold_n,
+                                run.contact_gap_s)
     # Touches whose force never reaches min_collision_force_n (a box settling
     # against the stopped arm) are recorded, not scored as collisions.
-    events = [ev for ev in all_events if ev.peak_contact_force >= run["min_collision_force_n"]]
+    events = [ev for ev in all_events if ev.peak_contact_force >= run.min_collision_force_n]
     touches = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle,
                     peak_contact_force=ev.peak_contact_force)
-               for ev in all_events if ev.peak_contact_force < run["min_collision_force_n"]]
+               for ev in all_events if ev.peak_contact_force < run.min_collision_force_n]
     collision = signals.get("collision", np.zeros((len(time), n)))
     from vcs_fmu.results import score_detections
 
@@ -437,7 +437,7 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
         time, collision > 0.5,
         [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
               peak_contact_force=ev.peak_contact_force) for ev in events],
-        window_s=run["detection_window_s"])
+        window_s=run.detection_window_s)
     dc = tb.drives_system.GetMyContextFromRoot(context)
     drives_final = tb.drives_system.named_state(tb.drives_system.state_vector(dc))
     pc = tb.plant.GetMyContextFromRoot(context)

@@ -47,15 +47,15 @@ def test_paper_soak_lasts_an_hour_with_friction_falling_30_percent():
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "soak.toml")
-    assert sc.run["duration_s"] >= 3600.0
+    assert sc.run.duration_s >= 3600.0
     assert not sc.obstacles
     d = sc.drives
-    s = DriveSettings(0, np.zeros(1), np.zeros(1), 0.05, d["warmup_factor_start"],
-                      d["warmup_tau_s"], d["drift_per_hour"], 1)
+    s = DriveSettings(0, np.zeros(1), np.zeros(1), 0.05, d.warmup_factor_start,
+                      d.warmup_tau_s, d.drift_per_hour, 1)
     fall = 1.0 - s.warmup_factor(3600.0) / s.warmup_factor(0.0)
     assert 0.28 < fall < 0.32
-    assert d["noise_rms_a"] > 0
-    assert sc.model_error["payload_declared_kg"] != 12.0
+    assert d.noise_rms_a > 0
+    assert sc.model_error.payload_declared_kg != 12.0
 
 
 def test_plan_errors_name_the_problem(tmp_path):
@@ -147,9 +147,9 @@ def test_recording_in_chunks_equals_the_testbed_run():
     from drake_plant.testbed import build_testbed, run_testbed
 
     sc = load_scenario(PAPER / "tb_nr.toml")
-    sc.run["cycles"] = 3.6                    # the box is hit in cycle 4
+    sc.run.cycles = 3.6                    # the box is hit in cycle 4
     rec = record(sc, chunk_s=0.7)
-    sc.reaction["mode"] = "none"
+    sc.reaction.mode = "none"
     res = run_testbed(build_testbed(sc, None))
     np.testing.assert_array_equal(rec.time, res.signals["time"])
     np.testing.assert_array_equal(rec.measured_current, res.signals["measured_current"])
@@ -162,7 +162,7 @@ def test_replay_flags_equal_the_in_loop_sensor_one_sample_earlier():
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "tb_nr.toml")
-    sc.run["cycles"] = 3.6                    # learning, Set, then the box in cycle 4
+    sc.run.cycles = 3.6                    # learning, Set, then the box in cycle 4
     offline = record(sc)
     in_loop = record(sc, sensor="python", adaptive=True, reaction="none")
     np.testing.assert_array_equal(in_loop.measured_current, offline.measured_current)
@@ -177,7 +177,7 @@ def test_stuck_electrode_pulls_from_the_attach_time_and_tears_at_the_break_force
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "electrode.toml")
-    sc.run["cycles"] = 1.0
+    sc.run.cycles = 1.0
     t_attach = tasks.segment_time(sc, 1, "up from weld")
     rec = record(sc, electrode=StuckElectrode(attach_time_s=t_attach, break_force_n=300.0))
     f = rec.force[:, rec.force_names.index("stuck_electrode")]
@@ -195,7 +195,7 @@ def test_workpiece_left_in_the_gripper_raises_the_gravity_current():
     from drake_plant.scenario import load_scenario
 
     sc = load_scenario(PAPER / "payload_left.toml")
-    sc.run["cycles"] = 1.0
+    sc.run.cycles = 1.0
     t = tasks.segment_time(sc, 1, "down to place dwell")
     base = record(sc)
     heavy = record(sc, payload=PayloadChange(time_s=t, added_kg=6.0))

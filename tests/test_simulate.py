@@ -78,7 +78,7 @@ def test_reactions_limit_the_collision():
     peak, impulse, held = {}, {}, {}
     for mode in ("none", "stop", "retract"):
         sc = _short("tb_nr.toml")
-        sc.reaction["mode"] = mode
+        sc.reaction.mode = mode
         result, res, _tb = simulate_scenario(sc, out_dir=None, plots=False, write_trace=False)
         (col,) = result["collisions"]
         assert col["detected"]

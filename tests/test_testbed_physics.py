@@ -22,7 +22,7 @@ def _scenario(name="tb_nr.toml", obstacles=False, cycles=1.0, **sections):
     sc = load_scenario(SCEN / name)
     if not obstacles:
         sc.obstacles = []
-    sc.run["cycles"] = cycles
+    sc.run.cycles = cycles
     for section, values in sections.items():
         getattr(sc, section).update(values)
     return sc

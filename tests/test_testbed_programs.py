@@ -33,8 +33,8 @@ def collision_free_alarms(name: str, cycles: float = 10.0):
 
     sc = load_scenario(SCEN / f"{name}.toml")
     sc.obstacles = []
-    sc.run["cycles"] = cycles
-    sc.run["duration_s"] = None
+    sc.run.cycles = cycles
+    sc.run.duration_s = None
     tb = build_testbed(sc)
     res = run_testbed(tb)
     params = sensor_params(sc, tb.n_joints, tb.dt, tb.reference.period_s)
@@ -65,7 +65,7 @@ def test_offline_sensor_equals_the_sensor_in_the_loop():
 
     sc = load_scenario(SCEN / "lr_nr.toml")
     sc.obstacles = []
-    sc.run["cycles"] = 1.0
+    sc.run.cycles = 1.0
     params = sensor_params(sc, 6, 0.001, 4.8)
     tb = build_testbed(sc, VirtualCollisionSensorSystem(params))
     res = run_testbed(tb)

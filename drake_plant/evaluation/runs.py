@@ -136,7 +136,7 @@ def scaled_speed(sc: Scenario, scale: float) -> Scenario:
 
 
 def _payload_body(tb: Testbed):
-    name = tb.scenario.arm["payload_link"] or "payload"
+    name = tb.scenario.arm.payload_link or "payload"
     if not tb.plant.HasBodyNamed(name, tb.arm_instance):
         raise ValueError(f"{tb.scenario.path}: payload change needs a payload link ({name!r})")
     return tb.plant.GetBodyByName(name, tb.arm_instance)
@@ -173,9 +173,9 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
     run = {"mode": reaction}
     sc = scenario_copy(sc, reaction=run)
     if sensor is not None and not adaptive:
-        sc.run["adapt_request_s"] = None
-        sc.run["adapt_request_cycle"] = None
-    dt = sc.run["time_step_s"]
+        sc.run.adapt_request_s = None
+        sc.run.adapt_request_cycle = None
+    dt = sc.run.time_step_s
     arm = load_arm(sc)
     ref = cycle_reference(sc, arm, dt)
     params = sensor_params(sc, arm.plant.num_velocities(), dt, ref.period_s)
@@ -296,10 +296,10 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         force = np.hstack([force, spring_force[k][:, None]])
         names = names + ["stuck_electrode"]
     run = tb.scenario.run
-    all_events = contact_events(time, force, names, run["contact_threshold_n"],
-                                run["contact_gap_s"])
+    all_events = contact_events(time, force, names, run.contact_threshold_n,
+                                run.contact_gap_s)
     # As testbed.collect: touches below min_collision_force_n are listed, not scored.
-    min_force = run.get("min_collision_force_n", 0.0)
+    min_force = run.min_collision_force_n
     events = [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
                    peak_contact_force=ev.peak_contact_force)
               for ev in all_events if ev.peak_contact_force >= min_force]
@@ -320,7 +320,7 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         adapt_request=sig["adapt_request"][:, 0] > 0.5,
         position=state_x[:, :n], velocity=state_x[:, n:2 * n], force=force, force_names=names,
         events=events, dt=dt, period_s=tb.reference.period_s, params=params,
-        window_s=run["detection_window_s"], wall_s=wall_s,
+        window_s=run.detection_window_s, wall_s=wall_s,
         collision=(sig["collision"][:, :n] > 0.5) if "collision" in sig else None,
         path_rate=sig["path_rate"][:, 0] if "path_rate" in sig else None, meta=meta)
 

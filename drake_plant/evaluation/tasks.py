@@ -166,7 +166,7 @@ def task_reaction(path: str, sensor: str, adaptive: bool) -> dict:
 
     t0 = wall.perf_counter()
     sc = load_scenario(path)
-    mode = sc.reaction["mode"] if sc.reaction["mode"] != "none" else "stop"
+    mode = sc.reaction.mode if sc.reaction.mode != "none" else "stop"
     rec = record(sc, sensor=sensor, adaptive=adaptive, reaction=mode)
     cols, fas = score(rec, rec.collision)
     peak = max((e["peak_contact_force"] or 0.0 for e in rec.events), default=0.0)
@@ -183,7 +183,7 @@ def task_sweep(path: str, sensor: str, scale: float, gain: float) -> dict:
     t0 = wall.perf_counter()
     base = load_scenario(path)
     sc = scaled_speed(base, scale)
-    sc.run["cycles"] = min(base.run["cycles"] or 5.0, 4.5)
+    sc.run.cycles = min(base.run.cycles or 5.0, 4.5)
     rec = record(sc)
     speeds = sorted({mv.speed_m_s for mv in sc.moves if mv.kind == "linear"})
     out = {"name": base.name, "scale": scale, "speed_m_s": speeds[-1] if speeds else None}
@@ -237,7 +237,7 @@ def task_electrode(path: str, sensor: str, gain: float, spec: dict) -> dict:
     out["time"] = rec.time
     out["force"] = rec.force[:, -1]
     stop = record(sc, sensor=sensor, adaptive=True,
-                  reaction=sc.reaction["mode"] if sc.reaction["mode"] != "none" else "stop",
+                  reaction=sc.reaction.mode if sc.reaction.mode != "none" else "stop",
                   electrode=el)
     out["stop_peak_force_n"] = float(stop.force[:, -1].max())
     out["none_peak_force_n"] = float(rec.force[:, -1].max())
@@ -252,8 +252,8 @@ def task_soak_record(path: str, npz: str, duration_s: float | None) -> dict:
 
     sc = load_scenario(path)
     if duration_s is not None:
-        sc.run["duration_s"] = float(duration_s)
-        sc.run["cycles"] = None
+        sc.run.duration_s = float(duration_s)
+        sc.run.cycles = None
     state = {"next": 0.0}
 
     def progress(t, end):
@@ -283,7 +283,7 @@ def task_soak_sensor(path: str, npz: str, sensor: str, adaptive: bool) -> dict:
     d = np.load(npz)
     meas, model, req, time = d["measured"], d["model"], d["request"], d["time"]
     period = float(d["period"])
-    dt = sc.run["time_step_s"]
+    dt = sc.run.time_step_s
     params = sensor_params(sc, meas.shape[1], dt, period)
     s = make_sensor(params, sensor)
     T = len(time)
@@ -324,7 +324,7 @@ def task_soak_observer(path: str, npz: str, gain: float) -> dict:
                     model_current=d["model"], adapt_request=d["request"],
                     position=d["position"], velocity=d["velocity"],
                     force=np.zeros((len(d["time"]), 0)), force_names=[], events=[],
-                    dt=sc.run["time_step_s"], period_s=0.0, params=None, window_s=0.5,
+                    dt=sc.run.time_step_s, period_s=0.0, params=None, window_s=0.5,
                     wall_s=0.0)
     r = np.abs(observer_residual(sc, rec, gain))
     log(f"  done soak through the momentum observer ({wall.perf_counter() - t0:.0f} s)")
@@ -337,7 +337,7 @@ def segment_time(sc, cycle: int, segment: str) -> float:
     """Start time (s) of the program segment named ``segment`` in cycle ``cycle``."""
 
     arm = load_arm(sc)
-    ref = cycle_reference(sc, arm, sc.run["time_step_s"])
+    ref = cycle_reference(sc, arm, sc.run.time_step_s)
     for seg in ref.segments:
         if seg.name == segment:
             return (cycle - 1) * ref.period_s + seg.start * ref.dt

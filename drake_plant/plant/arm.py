@@ -104,7 +104,7 @@ def add_arm(plant: MultibodyPlant, scenario: Scenario):
     instance = models[0]
     bodies = plant.GetBodyIndices(instance)
     base = plant.get_body(bodies[0])
-    X = RigidTransform(np.array(scenario.arm["base_xyz_m"]))
+    X = RigidTransform(np.array(scenario.arm.base_xyz_m))
     plant.WeldFrames(plant.world_frame(), base.body_frame(), X)
     return instance
 
@@ -133,8 +133,8 @@ def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData
     where = f"{scenario.path}: [drives]"
     values = {}
     for key in _DRIVE_ATTRS.values():
-        if d.get(key) is not None:
-            values[key] = np.array(per_joint(f"{where} {key}", d[key], n))
+        if getattr(d, key) is not None:
+            values[key] = np.array(per_joint(f"{where} {key}", getattr(d, key), n))
             continue
         col = []
         for j in joints:
@@ -171,7 +171,7 @@ def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData
 
 def tcp_frame_and_offset(plant: MultibodyPlant, instance, scenario: Scenario):
     """The tool frame (a body frame of the arm) and the TCP offset in it, in m."""
-    name = scenario.arm["tcp_link"]
+    name = scenario.arm.tcp_link
     if name is None:
         bodies = plant.GetBodyIndices(instance)
         body = plant.get_body(bodies[-1])
@@ -180,7 +180,7 @@ def tcp_frame_and_offset(plant: MultibodyPlant, instance, scenario: Scenario):
             raise ScenarioError(f"{scenario.path}: [arm] tcp_link: no link {name!r} in "
                                 f"{scenario.arm_path.name}")
         body = plant.GetBodyByName(name, instance)
-    return body.body_frame(), np.array(scenario.arm["tcp_offset_m"])
+    return body.body_frame(), np.array(scenario.arm.tcp_offset_m)
 
 
 def deg(values) -> np.ndarray:

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from drake_plant.scenario import per_joint
+
 
 @dataclass
 class JointDesign:
@@ -96,17 +98,15 @@ def design_joint(inertia, viscous, torque_constant, current_bw_hz, dt,
         bandwidth_hz=float(bw) / (2 * math.pi))
 
 
-def design_all(inertias, viscous, torque_constants, current_bw_hz, dt, controller: dict,
+def design_all(inertias, viscous, torque_constants, current_bw_hz, dt, controller,
                n: int, where: str) -> list[JointDesign]:
     """Gains for every joint from the ``[controller]`` section."""
-    from drake_plant.scenario import per_joint
-
     def opt(key):
-        v = controller.get(key)
+        v = getattr(controller, key)
         return [None] * n if v is None else per_joint(f"{where} {key}", v, n)
 
     kps, kis, kds = opt("kp_a_rad"), opt("ki_a_rad_s"), opt("kd_a_s_rad")
     return [design_joint(inertias[i], viscous[i], torque_constants[i], current_bw_hz, dt,
-                         controller["bandwidth_hz"], controller["damping"],
-                         controller["integral_ratio"], kps[i], kis[i], kds[i])
+                         controller.bandwidth_hz, controller.damping,
+                         controller.integral_ratio, kps[i], kis[i], kds[i])
             for i in range(n)]

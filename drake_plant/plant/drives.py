@@ -137,9 +137,9 @@ class ArmDrivesAndController(LeafSystem):
         self.k_i = drives.torque_constant_nm_a
         self.i_max = drives.current_limit_a
         self.lag = math.exp(-2 * math.pi * settings.current_loop_bandwidth_hz * self.dt)
-        self.reaction_mode = reaction["mode"]
-        self.stop_time = reaction["stop_time_s"]
-        self.retract_time = reaction["retract_time_s"]
+        self.reaction_mode = reaction.mode
+        self.stop_time = reaction.stop_time_s
+        self.retract_time = reaction.retract_time_s
         self.adapt_request_s = adapt_request_s
         rng = np.random.default_rng(settings.seed)
         self.noise = rng.standard_normal((n_steps + 2, n)) * settings.noise_rms_a

@@ -50,7 +50,7 @@ class InternalModel:
         me = scenario.model_error
         where = f"{scenario.path}: [model_error]"
         n = plant.num_velocities()
-        payload_name = scenario.arm["payload_link"]
+        payload_name = scenario.arm.payload_link
         if payload_name is None and plant.HasBodyNamed("payload", instance):
             payload_name = "payload"
         bodies = [plant.get_body(b) for b in plant.GetBodyIndices(instance)][1:]
@@ -62,9 +62,9 @@ class InternalModel:
             payload = plant.GetBodyByName(payload_name, instance)
             bodies = [b for b in bodies if b.index() != payload.index()]
         self.link_names = [b.name() for b in bodies]
-        mass_frac = _per_link(where, "mass_frac", me["mass_frac"], len(bodies),
+        mass_frac = _per_link(where, "mass_frac", me.mass_frac, len(bodies),
                               "mass_frac" in scenario.given.get("model_error", ()))
-        inertia_frac = _per_link(where, "inertia_frac", me["inertia_frac"], len(bodies),
+        inertia_frac = _per_link(where, "inertia_frac", me.inertia_frac, len(bodies),
                                  "inertia_frac" in scenario.given.get("model_error", ()))
         for b, fm, fi in zip(bodies, mass_frac, inertia_frac, strict=True):
             M = b.default_spatial_inertia()
@@ -75,23 +75,23 @@ class InternalModel:
                 self.context,
                 SpatialInertia.MakeFromCentralInertia(m * (1 + fm), p, I_cm * (1 + fi)))
         self.payload_true_kg = payload.default_mass() if payload is not None else 0.0
-        declared = me["payload_declared_kg"]
+        declared = me.payload_declared_kg
         if declared is None:
             declared = 0.95 * self.payload_true_kg
         if payload is not None:
             payload.SetMass(self.context, max(declared, 1e-9))
         self.payload_declared_kg = declared if payload is not None else 0.0
-        rotor = per_joint(f"{where} rotor_inertia_frac", me["rotor_inertia_frac"], n)
+        rotor = per_joint(f"{where} rotor_inertia_frac", me.rotor_inertia_frac, n)
         for a, f in zip(plant.GetJointActuatorIndices(instance), rotor, strict=True):
             act = plant.get_joint_actuator(a)
             act.SetRotorInertia(self.context, act.default_rotor_inertia() * (1 + f))
-        kf = np.array(per_joint(f"{where} torque_constant_frac", me["torque_constant_frac"], n))
+        kf = np.array(per_joint(f"{where} torque_constant_frac", me.torque_constant_frac, n))
         self.torque_constant_nm_a = drives.torque_constant_nm_a * (1 + kf)
         self.coulomb_nm = drives.coulomb_nm * (
-            1 + np.array(per_joint(f"{where} coulomb_frac", me["coulomb_frac"], n)))
+            1 + np.array(per_joint(f"{where} coulomb_frac", me.coulomb_frac, n)))
         self.viscous_nm_s = drives.viscous_nm_s * (
-            1 + np.array(per_joint(f"{where} viscous_frac", me["viscous_frac"], n)))
-        self.smoothing_rad_s = scenario.drives["friction_smoothing_rad_s"]
+            1 + np.array(per_joint(f"{where} viscous_frac", me.viscous_frac, n)))
+        self.smoothing_rad_s = scenario.drives.friction_smoothing_rad_s
 
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Model joint torques M^ q'' + n^ (gravity, Coriolis, friction), in Nm."""
