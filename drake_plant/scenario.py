@@ -27,9 +27,13 @@ default is the default of its field, written nowhere else::
 ``extends = "other.toml"`` (a path relative to the file) makes a scenario the
 other one with this file's keys on top (:func:`merge`): tables merge key by
 key, ``[[obstacles]]`` entries merge by their ``name`` (new names are
-appended), every other value, arrays included (``[[program.moves]]``), is
-replaced whole. Loading is two steps, so a caller can change the merged TOML
-before it is typed: :func:`load_raw` (the merged dict and where each key came
+appended, ``obstacles = []`` removes them all), setting ``[run] cycles``
+drops an inherited ``duration_s`` and the other way round (likewise
+``adapt_request_s`` and ``adapt_request_cycle``), every other value, arrays
+included (``[[program.moves]]``), is replaced whole.
+
+Loading is two steps, so a caller can change the merged TOML before it is
+typed: :func:`load_raw` (the merged dict and where each key came
 from) and :func:`scenario_from_raw` (typed and validated);
 :func:`load_scenario` does both.
 """
@@ -39,15 +43,17 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import os
 import tomllib
 from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "MODELS_DIR", "Arm", "Controller", "Drives", "ModelError", "Move", "Obstacle", "Program",
-    "RawScenario", "Reaction", "Run", "Scenario", "ScenarioError", "ScenarioInfo", "Support",
-    "load_raw", "load_scenario", "merge", "per_joint", "resolve_arm_file", "scenario_from_raw",
+    "ALTERNATIVES", "MERGED_BY_NAME", "MODELS_DIR", "SECTIONS", "Arm", "Controller", "Drives",
+    "ModelError", "Move", "Obstacle", "Program", "RawScenario", "Reaction", "Run", "Scenario",
+    "ScenarioError", "ScenarioInfo", "Support", "load_raw", "load_scenario", "merge",
+    "per_joint", "resolve_arm_file", "scenario_from_raw",
 ]
 
 #: The arm model files shipped with the plant (looked up last by ``[arm] file``).
@@ -55,6 +61,11 @@ MODELS_DIR = Path(__file__).resolve().parent / "plant" / "models"
 
 #: Arrays of tables merged entry by entry (matched by ``name``) under ``extends``.
 MERGED_BY_NAME = ("obstacles",)
+#: Keys that are alternatives, per table: under ``extends`` a file that sets one of a
+#: group drops the others set by the file it extends.
+ALTERNATIVES: dict[tuple, tuple[tuple[str, ...], ...]] = {
+    ("run",): (("cycles", "duration_s"), ("adapt_request_s", "adapt_request_cycle")),
+}
 
 
 class ScenarioError(ValueError):
@@ -337,27 +348,36 @@ def _origins(data: dict[str, Any], path: Path, address: tuple = ()) -> dict[tupl
     return out
 
 
-def merge(base: dict[str, Any], over: dict[str, Any], _top: bool = True) -> dict[str, Any]:
+def merge(base: dict[str, Any], over: dict[str, Any], _at: tuple = ()) -> dict[str, Any]:
     """``base`` with ``over`` on top (``extends``): a new dict, neither argument changed.
 
-    Tables merge key by key (recursively); the arrays of tables named in
-    :data:`MERGED_BY_NAME` (``[[obstacles]]``) merge entry by entry, matched
-    by ``name``, new names appended in their order; every other value, arrays
-    included, is replaced.
+    - Tables merge key by key, recursively.
+    - The arrays of tables in :data:`MERGED_BY_NAME` (``[[obstacles]]``)
+      merge entry by entry, matched by ``name``; new names are appended in
+      their order; an empty array (``obstacles = []``) removes them all.
+    - Keys that are alternatives (:data:`ALTERNATIVES`: ``[run] cycles`` or
+      ``duration_s``, ``adapt_request_s`` or ``adapt_request_cycle``): setting
+      one drops the others ``base`` set.
+    - Every other value, arrays included (``[[program.moves]]``), is replaced.
     """
     out = copy.deepcopy(base)
+    for group in ALTERNATIVES.get(_at, ()):
+        if any(key in over for key in group):
+            for key in group:
+                out.pop(key, None)
     for key, value in over.items():
         old = out.get(key)
         if isinstance(old, dict) and isinstance(value, dict):
-            out[key] = merge(old, value, _top=False)
-        elif _top and key in MERGED_BY_NAME and isinstance(old, list) and isinstance(value, list):
+            out[key] = merge(old, value, _at + (key,))
+        elif not _at and key in MERGED_BY_NAME and isinstance(old, list) \
+                and isinstance(value, list) and value:
             by_name = {_named(e): i for i, e in enumerate(old) if _named(e) is not None}
             for entry in value:
                 i = by_name.get(_named(entry))
                 if i is None:
                     out[key].append(copy.deepcopy(entry))
                 else:
-                    out[key][i] = merge(old[i], entry, _top=False)
+                    out[key][i] = merge(old[i], entry, (key, _named(entry)))
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -383,7 +403,7 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawScenario:
         return RawScenario(path, data, origin)
     if not isinstance(parent, str):
         raise ScenarioError(f"{path}: extends: must be a file name (a string), got {parent!r}")
-    target = path.parent / parent
+    target = Path(os.path.normpath(path.parent / parent))
     chain = _chain + (path.resolve(),)
     if target.resolve() in chain:
         names = " -> ".join(str(p) for p in chain + (target.resolve(),))

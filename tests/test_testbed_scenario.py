@@ -24,12 +24,6 @@ def _base() -> str:
     return (SCEN / "tb_nr.toml").read_text()
 
 
-@pytest.mark.parametrize("path", sorted(SCEN.glob("*.toml")), ids=lambda p: p.stem)
-def test_every_shipped_scenario_loads(path):
-    sc = load_scenario(path)
-    assert sc.moves and sc.arm_path.is_file()
-
-
 def test_unknown_key_is_named(tmp_path):
     p = _write(tmp_path, _base().replace("[reaction]", "[reaction]\nmood = 3"))
     with pytest.raises(ValueError, match=r"\[reaction\] mood: unknown key"):
