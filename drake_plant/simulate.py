@@ -40,6 +40,9 @@ from drake_plant.testbed import (
     sensor_params,
 )
 
+__all__ = ["Progress", "cli_simulate", "make_result", "simulate_scenario", "summary",
+           "trace_columns", "write_plots", "write_trace_csv"]
+
 
 class Progress:
     """A one-line progress display on stderr for runs longer than a few seconds."""

@@ -41,6 +41,10 @@ from drake_plant.plant.resting import RestingObstacles
 from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 
+__all__ = ["SENSOR_SIGNALS", "ArmModel", "RunResult", "Testbed", "adaptation_summary", "advance",
+           "build_testbed", "check_placements", "collect", "cycle_reference", "load_arm",
+           "run_length", "run_testbed", "sensor_params"]
+
 SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
                   "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
 

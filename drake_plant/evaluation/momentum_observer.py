@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.tree import MultibodyForces
 
+__all__ = ["MomentumObserver", "detect", "thresholds_from_soak"]
+
 
 class MomentumObserver:
     """Generalised-momentum residual of a model plant.

@@ -48,6 +48,9 @@ from drake_plant.testbed import (
     sensor_params,
 )
 
+__all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode", "internal_model_of",
+           "record", "scaled_speed", "scenario_copy"]
+
 #: Signals kept from every run (after splitting the drives' log, as in testbed.collect).
 KEPT_SIGNALS = ("measured_current", "model_current", "adapt_request", "arm_state",
                 "contact_force", "path_rate", "collision")

@@ -23,6 +23,9 @@ from pydrake.multibody.tree import JointIndex, RevoluteJoint
 
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 
+__all__ = ["DriveData", "add_arm", "arm_joints", "deg", "drive_data", "read_drive_elements",
+           "tcp_frame_and_offset"]
+
 _DRIVE_ATTRS = {
     "torque_constant": "torque_constant_nm_a",
     "current_limit": "current_limit_a",

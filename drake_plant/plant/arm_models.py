@@ -38,6 +38,8 @@ from pathlib import Path
 
 from drake_plant.scenario import MODELS_DIR
 
+__all__ = ["Joint", "Link", "Solid", "ns12_like", "test_arm_4dof", "write_urdf"]
+
 
 @dataclass
 class Solid:

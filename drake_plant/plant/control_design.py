@@ -34,6 +34,8 @@ import numpy as np
 
 from drake_plant.scenario import per_joint
 
+__all__ = ["JointDesign", "design_all", "design_joint", "joint_loop"]
+
 
 @dataclass
 class JointDesign:

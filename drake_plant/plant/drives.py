@@ -60,6 +60,8 @@ from drake_plant.plant.control_design import JointDesign
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ReferenceTable
 
+__all__ = ["ArmDrivesAndController", "DriveSettings"]
+
 
 @dataclass
 class DriveSettings:

@@ -28,6 +28,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+__all__ = ["ContactEvent", "ContactForceMonitor", "contact_events"]
+
 
 class ContactForceMonitor(LeafSystem):
     """Per-obstacle magnitude of the arm's contact force, in N.

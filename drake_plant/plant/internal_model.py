@@ -27,6 +27,8 @@ from pydrake.multibody.tree import MultibodyForces, SpatialInertia
 from drake_plant.plant.arm import DriveData
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 
+__all__ = ["InternalModel"]
+
 
 class InternalModel:
     """The wrong model of the arm and its current prediction, eq. (2).

@@ -11,6 +11,9 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+__all__ = ["ALIASES", "DATA_FILE", "Material", "arm_friction", "geometry_friction", "get_material",
+           "load_materials"]
+
 DATA_FILE = Path(__file__).resolve().parent / "data" / "materials.toml"
 
 #: Accepted spellings of the paper's three materials and the other two.

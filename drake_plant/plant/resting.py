@@ -34,6 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["CHECK_S", "SLEEP_AFTER_S", "SLEEP_SPEED_M_S", "WAKE_GAP_M", "RestingObstacles",
+           "shape_radius"]
+
 #: Interval between sleep/wake checks, in s.
 CHECK_S = 0.005
 #: A body is at rest when no point of it moves faster than this, in m/s.

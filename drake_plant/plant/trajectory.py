@@ -35,6 +35,8 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from drake_plant.plant.arm import DriveData
 from drake_plant.scenario import Move, ScenarioError
 
+__all__ = ["ArmKinematics", "ReferenceTable", "Segment", "build_reference", "smooth_profile"]
+
 
 @dataclass
 class Segment:
