@@ -38,7 +38,9 @@ from pydrake.systems.framework import EventStatus
 from drake_plant.plant import obstacles as obs
 from drake_plant.plant.arm import tcp_frame_and_offset
 from drake_plant.plant.ground_truth import contact_events
+from drake_plant.plant.internal_model import InternalModel
 from drake_plant.scenario import Scenario
+from drake_plant.sensors import make_sensor_system
 from drake_plant.testbed import (
     Testbed,
     advance,
@@ -184,8 +186,6 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
     params = sensor_params(sc, arm.plant.num_velocities(), dt, ref.period_s)
     system = None
     if sensor is not None:
-        from drake_plant.simulate import make_sensor_system
-
         system = make_sensor_system(sensor, params)
     tb = build_testbed(sc, system, arm=arm)
     return _simulate(tb, params, electrode, payload, progress, chunk_s)
@@ -330,7 +330,5 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
 
 def internal_model_of(sc: Scenario):
     """The controller's internal model of a scenario (for the observer), and dt."""
-    from drake_plant.plant.internal_model import InternalModel
-
     arm = load_arm(sc)
     return InternalModel(arm.plant, arm.instance, arm.drives, sc)

@@ -1,0 +1,31 @@
+"""The sensor system chooser of the testbed (drake_plant.sensors)."""
+
+from __future__ import annotations
+
+import pytest
+
+from drake_plant.sensors import make_sensor_system
+from vcs_fmu.params import SensorParams
+
+
+def _params() -> SensorParams:
+    return SensorParams(n_joints=2, dt=0.001)
+
+
+@pytest.mark.parametrize("kind, cls", [("python", "VirtualCollisionSensorSystem"),
+                                       ("c", "CoreCollisionSensorSystem")])
+def test_each_name_gives_its_sensor_system_with_the_testbed_ports(kind, cls):
+    system = make_sensor_system(kind, _params())
+    assert type(system).__name__ == cls
+    for port in ("measured_current", "model_current", "adapt_request"):
+        assert system.GetInputPort(port).size() in (1, 2)
+    assert system.GetOutputPort("collision_any").size() == 1
+
+
+def test_none_means_no_sensor():
+    assert make_sensor_system("none", _params()) is None
+
+
+def test_unknown_name_is_refused_naming_it_and_the_choices():
+    with pytest.raises(ValueError, match=r"unknown sensor 'matlab' \(python, c, fmu\)"):
+        make_sensor_system("matlab", _params())
