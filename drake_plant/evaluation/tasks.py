@@ -127,10 +127,25 @@ def _window(rec, trace, t_center: float, before_s: float = 0.3, after_s: float =
             "force": rec.force[sl].max(axis=1).tolist() if rec.force.shape[1] else []}
 
 
+def _replays(sc, rec, sensor: str, gain: float) -> dict:
+    """A recording through the basic and the adaptive sensor, and the observer's residual."""
+    out: dict[str, Any] = {}
+    for mode in ("basic", "adaptive"):
+        trace, set_time = replay(rec, mode == "adaptive", sensor)
+        out[mode] = _sensor_summary(rec, trace, set_time, mode)
+    out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
+    out["time"] = rec.time
+    return out
+
+
+def _loop_reaction(sc) -> str:
+    """The reaction of an in-loop run: the scenario's, "stop" if it has none."""
+    return sc.reaction.mode if sc.reaction.mode != "none" else "stop"
+
+
 # -- tasks (run in worker processes) ----------------------------------------------------
 def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
     """A collision test: record, replay basic and adaptive, observer residual."""
-
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     rec = record(sc)
@@ -163,10 +178,9 @@ def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
 
 def task_reaction(path: str, sensor: str, adaptive: bool) -> dict:
     """A collision test with the sensor in the loop and the scenario's reaction."""
-
     t0 = wall.perf_counter()
     sc = load_scenario(path)
-    mode = sc.reaction.mode if sc.reaction.mode != "none" else "stop"
+    mode = _loop_reaction(sc)
     rec = record(sc, sensor=sensor, adaptive=adaptive, reaction=mode)
     cols, fas = score(rec, rec.collision)
     peak = max((e["peak_contact_force"] or 0.0 for e in rec.events), default=0.0)
@@ -179,7 +193,6 @@ def task_reaction(path: str, sensor: str, adaptive: bool) -> dict:
 
 def task_sweep(path: str, sensor: str, scale: float, gain: float) -> dict:
     """A collision test with its linear moves at ``scale`` times their speed."""
-
     t0 = wall.perf_counter()
     base = load_scenario(path)
     sc = scaled_speed(base, scale)
@@ -187,12 +200,7 @@ def task_sweep(path: str, sensor: str, scale: float, gain: float) -> dict:
     rec = record(sc)
     speeds = sorted({mv.speed_m_s for mv in sc.moves if mv.kind == "linear"})
     out = {"name": base.name, "scale": scale, "speed_m_s": speeds[-1] if speeds else None}
-    for mode in ("basic", "adaptive"):
-        trace, set_time = replay(rec, mode == "adaptive", sensor)
-        out[mode] = _sensor_summary(rec, trace, set_time, mode)
-    out["events"] = rec.events
-    out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
-    out["time"] = rec.time
+    out.update(_replays(sc, rec, sensor, gain), events=rec.events)
     out["force"] = rec.force.max(axis=1) if rec.force.shape[1] else np.zeros(len(rec.time))
     log(f"  done {base.name} at {scale:g} x speed in {wall.perf_counter() - t0:.0f} s")
     return out
@@ -201,25 +209,19 @@ def task_sweep(path: str, sensor: str, scale: float, gain: float) -> dict:
 def task_payload(path: str, sensor: str, gain: float, cycle: int, segment: str,
                  added_kg: float) -> dict:
     """The workpiece left in the gripper (Remark 1): payload + added_kg mid-run."""
-
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     t_change = segment_time(sc, cycle, segment)
     rec = record(sc, payload=PayloadChange(time_s=t_change, added_kg=added_kg))
     out: dict[str, Any] = {"name": sc.name, "added_kg": added_kg, "time_s": t_change,
                            "meta": rec.meta, "events": rec.events}
-    for mode in ("basic", "adaptive"):
-        trace, set_time = replay(rec, mode == "adaptive", sensor)
-        out[mode] = _sensor_summary(rec, trace, set_time, mode)
-    out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
-    out["time"] = rec.time
+    out.update(_replays(sc, rec, sensor, gain))
     log(f"  done {sc.name} +{added_kg:g} kg in {wall.perf_counter() - t0:.0f} s")
     return out
 
 
 def task_electrode(path: str, sensor: str, gain: float, spec: dict) -> dict:
     """The stuck welding electrode: record, replay, observer; then in the loop with stop."""
-
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     t_attach = segment_time(sc, spec.get("cycle", 4), spec["segment"])
@@ -230,14 +232,10 @@ def task_electrode(path: str, sensor: str, gain: float, spec: dict) -> dict:
     rec = record(sc, electrode=el)
     out: dict[str, Any] = {"name": sc.name, "attach_time_s": t_attach, "spec": vars(el),
                            "events": rec.events, "meta": rec.meta}
-    for mode in ("basic", "adaptive"):
-        trace, set_time = replay(rec, mode == "adaptive", sensor)
-        out[mode] = _sensor_summary(rec, trace, set_time, mode)
-    out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
-    out["time"] = rec.time
+    out.update(_replays(sc, rec, sensor, gain))
     out["force"] = rec.force[:, -1]
     stop = record(sc, sensor=sensor, adaptive=True,
-                  reaction=sc.reaction.mode if sc.reaction.mode != "none" else "stop",
+                  reaction=_loop_reaction(sc),
                   electrode=el)
     out["stop_peak_force_n"] = float(stop.force[:, -1].max())
     out["none_peak_force_n"] = float(rec.force[:, -1].max())
@@ -249,7 +247,6 @@ def task_electrode(path: str, sensor: str, gain: float, spec: dict) -> dict:
 
 def task_soak_record(path: str, npz: str, duration_s: float | None) -> dict:
     """Simulate the soak (no sensor) and save the arrays the replays need."""
-
     sc = load_scenario(path)
     if duration_s is not None:
         sc.run.duration_s = float(duration_s)
@@ -316,7 +313,6 @@ def task_soak_sensor(path: str, npz: str, sensor: str, adaptive: bool) -> dict:
 
 def task_soak_observer(path: str, npz: str, gain: float) -> dict:
     """The observer's residual over the soak: its per-joint maximum sets the thresholds."""
-
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     d = np.load(npz)
