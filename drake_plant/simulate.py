@@ -5,7 +5,7 @@ validates the scenario, builds the testbed with the chosen sensor, runs it,
 scores the sensor against Drake's contact results and writes, into the
 output folder:
 
-- ``result.json`` (DESIGN.md: scenario, sensor, dt, duration, collisions,
+- ``result.json`` (scenario, sensor, dt, duration, collisions,
   false_alarms, adaptation; plus a ``testbed`` record: arm, controller design,
   reaction, simulation speed);
 - ``trace.csv``: time and, per joint, every current (measured, model,
@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from drake_plant.scenario import Scenario, load_scenario
+from drake_plant.sensors import make_sensor_system
 from drake_plant.testbed import (
     RunResult,
     Testbed,
@@ -39,28 +40,8 @@ from drake_plant.testbed import (
     sensor_params,
 )
 
-
-def make_sensor_system(kind: str, params):
-    """The sensor as a Drake System: ``"python"`` (the reference), ``"c"`` (the C core
-    through ctypes) or ``"fmu"`` (the FMU through fmpy)."""
-    if kind == "python":
-        from vcs_fmu.drake import VirtualCollisionSensorSystem
-
-        return VirtualCollisionSensorSystem(params)
-    if kind == "c":
-        from vcs_fmu.drake import CoreCollisionSensorSystem
-
-        return CoreCollisionSensorSystem(params)
-    if kind == "fmu":
-        try:
-            from fmu_build.drake_system import FmuSensorSystem  # written with the FMU
-        except ImportError:
-            raise ValueError("--sensor fmu: the FMU sensor system (fmu_build.drake_system."
-                             "FmuSensorSystem) is not available in this checkout") from None
-        return FmuSensorSystem(params)
-    if kind == "none":
-        return None
-    raise ValueError(f"--sensor: unknown sensor {kind!r} (python, c, fmu)")
+__all__ = ["Progress", "cli_simulate", "make_result", "simulate_scenario", "summary",
+           "trace_columns", "write_plots", "write_trace_csv"]
 
 
 class Progress:
@@ -127,7 +108,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     for section, values in (overrides or {}).items():
         getattr(sc, section).update(values)
-    dt = sc.run["time_step_s"]
+    dt = sc.run.time_step_s
     arm = load_arm(sc)
     ref = cycle_reference(sc, arm, dt)
     n = arm.plant.num_velocities()
@@ -161,7 +142,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
 
 
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
-    """The ``result.json`` dict of a run (DESIGN.md, plus a ``testbed`` record)."""
+    """The ``result.json`` dict of a run (the common fields and a ``testbed`` record)."""
     sig = res.signals
     peak = {name: float(np.max(sig["contact_force"][:, i])) if len(sig["time"]) else 0.0
             for i, name in enumerate(res.obstacle_names)}
@@ -183,7 +164,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
             "joints": tb.joint_names,
             "cycle_period_s": tb.reference.period_s,
             "cycles": tb.duration_s / tb.reference.period_s,
-            "reaction": tb.scenario.reaction["mode"],
+            "reaction": tb.scenario.reaction.mode,
             "first_collision_any_time": first_det,
             "peak_contact_force_by_obstacle": peak,
             "touches_below_min_collision_force": res.extra.get("touches", []),
@@ -230,7 +211,7 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
         cols.append(sig["contact_force"][:, i:i + 1])
     if res.obstacle_names:
         names.append("contact")
-        thr = tb.scenario.run["contact_threshold_n"]
+        thr = tb.scenario.run.contact_threshold_n
         cols.append((sig["contact_force"].max(axis=1, keepdims=True) > thr).astype(float))
     return names, np.hstack(cols)
 

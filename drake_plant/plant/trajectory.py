@@ -32,8 +32,10 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from drake_plant.arm import DriveData
+from drake_plant.plant.arm import DriveData
 from drake_plant.scenario import Move, ScenarioError
+
+__all__ = ["ArmKinematics", "ReferenceTable", "Segment", "build_reference", "smooth_profile"]
 
 
 @dataclass
