@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from fmu_build.build import build_fmu
+from fmu_build.variables import sensor_start_values
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor
-from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+from vcs_fmu.fmu_system import FmuCoSimulation
 from vcs_fmu.synthetic import cyclic_currents
 
 

@@ -40,9 +40,9 @@ from drake_plant.internal_model import InternalModel
 from drake_plant.resting import RestingObstacles
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from drake_plant.trajectory import ArmKinematics, ReferenceTable, build_reference
+from vcs_fmu.signals import OUTPUTS, names
 
-SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-                  "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
+SENSOR_SIGNALS = names(OUTPUTS)
 DRIVE_SIGNALS = ("measured_current", "model_current", "command_current", "motor_current",
                  "reference_position", "path_rate", "adapt_request")
 

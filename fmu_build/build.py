@@ -18,6 +18,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
 import platform
 import shutil
 import subprocess
@@ -28,17 +30,29 @@ from pathlib import Path
 
 from fmu_build import model_description as md
 from fmu_build.variables import build_variables, check_units_cover_params
+from vcs_fmu.ccore import C_FLAGS, cache_dir, find_c_compiler
 from vcs_fmu.params import SensorParams
+
+__all__ = [
+    "DEFAULT_BUFFER_CAPACITY",
+    "BuildError",
+    "build_fmu",
+    "cli_build_fmu",
+    "compile_binary",
+    "find_c_compiler",
+    "fmi_headers_dir",
+    "pack",
+    "platform_dir",
+    "sensor_fmu_path",
+    "stage_sources",
+    "validate",
+]
 
 HERE = Path(__file__).resolve().parent
 CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
 MODEL_SRC = HERE / "csrc"
 #: Capacity of the unsteady-state buffers of a built FMU (largest us_buffer_len).
 DEFAULT_BUFFER_CAPACITY = 20_000
-#: Compiler flags: C99, and the arithmetic of the Python reference (no FMA
-#: contraction, no fast-math).
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared",
-          "-fvisibility=hidden", "-Wall", "-Wextra")
 
 
 class BuildError(RuntimeError):
@@ -53,13 +67,6 @@ def fmi_headers_dir() -> Path:
     if not (path / "fmi2Functions.h").exists() or not (path / "fmi3Functions.h").exists():
         raise BuildError(f"the FMI headers are missing from fmpy ({path})")
     return path
-
-
-def find_c_compiler() -> str | None:
-    """``$CC`` or the first of cc, gcc, clang on PATH (None if there is none)."""
-    from vcs_fmu.ccore import find_c_compiler as find
-
-    return find()
 
 
 def platform_dir(fmi_version: str) -> str:
@@ -122,7 +129,7 @@ def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / (md.MODEL_IDENTIFIER + shared_library_suffix())
     src = stage / "sources"
-    cmd = [*cc.split(), *CFLAGS, *extra_flags, "-I", str(src), "-I", str(fmi_headers_dir()),
+    cmd = [*cc.split(), *C_FLAGS["fmu"], *extra_flags, "-I", str(src), "-I", str(fmi_headers_dir()),
            *[str(src / s) for s in md.C_SOURCES], "-o", str(lib), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -212,6 +219,29 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     return out
 
 
+def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
+    """The sensor FMU for n joints, built once into a cache folder (not the repository).
+
+    The folder is keyed by a hash of everything the FMU is made from: the C
+    sources, this package, and the parameters and signals of ``vcs_fmu``.
+    """
+    digest = hashlib.sha256()
+    files = (sorted(CORE_SRC.glob("*.[ch]")) + sorted(HERE.rglob("*.[chp]*"))
+             + [CORE_SRC.parent / "params.py", CORE_SRC.parent / "signals.py"])
+    for p in files:
+        if p.is_file() and p.suffix in (".c", ".h", ".py"):
+            digest.update(p.read_bytes())
+    folder = cache_dir() / "fmu" / digest.hexdigest()[:16]
+    path = folder / f"VirtualCollisionSensor_fmi{fmi_version}_{n_joints}j.fmu"
+    if not path.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=folder)) / path.name
+        build_fmu(tmp, n_joints=n_joints, fmi_version=fmi_version)
+        os.replace(tmp, path)
+        shutil.rmtree(tmp.parent, ignore_errors=True)
+    return path
+
+
 def cli_build_fmu(args) -> int:
     """``vcs build-fmu``: args.joints, args.fmi_version ("2" or "3"), args.out."""
     n = args.joints
@@ -219,8 +249,6 @@ def cli_build_fmu(args) -> int:
     out = Path(args.out) if args.out else Path("VirtualCollisionSensor.fmu")
     params = None
     if getattr(args, "params", None):
-        from vcs_fmu.params import SensorParams
-
         params = SensorParams.from_toml(args.params, n_joints=n)
     try:
         path = build_fmu(out, n_joints=n, fmi_version=version, params=params)

@@ -1,11 +1,13 @@
 """The sensor FMU in a Drake diagram: what ``vcs simulate --sensor fmu`` runs.
 
-:func:`FmuSensorSystem` builds (once, into a cache folder outside the
-repository) the sensor FMU for ``params.n_joints`` joints and wraps it into
-a :class:`vcs_fmu.fmu_system.FmuSystem` with the ports of
-:class:`vcs_fmu.drake.VirtualCollisionSensorSystem`, stepped every
-``params.dt``. The FMU version is FMI 2.0 unless ``VCS_FMI_VERSION=3`` is
-set in the environment or ``fmi_version`` is given.
+:class:`FmuSensorSystem` is a :class:`vcs_fmu.fmu_system.FmuSystem` on the
+sensor FMU for ``params.n_joints`` joints (built once into a cache folder
+outside the repository, :func:`fmu_build.build.sensor_fmu_path`, unless a
+path is given), with the ports of
+:class:`vcs_fmu.drake.VirtualCollisionSensorSystem` in the same order
+(:mod:`vcs_fmu.signals`), stepped every ``params.dt``. The FMU version is
+FMI 2.0 unless ``VCS_FMI_VERSION=3`` is set in the environment or
+``fmi_version`` is given.
 """
 
 from __future__ import annotations
@@ -13,24 +15,48 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from vcs_fmu.fmu_system import make_sensor_fmu_system
+from fmu_build.build import sensor_fmu_path
+from fmu_build.variables import sensor_start_values
+from vcs_fmu.fmu_system import FmuSystem
 from vcs_fmu.params import SensorParams
+from vcs_fmu.signals import INPUTS, PACKED_OUTPUTS, names
+
+__all__ = ["SENSOR_INPUTS", "SENSOR_OUTPUTS", "FmuSensorSystem"]
+
+#: Inputs of the sensor FMU made ports, named as those of the Python system.
+SENSOR_INPUTS = names(INPUTS)
+#: Outputs of the sensor FMU made ports, in the order of the Python system's
+#: ports and of its packed ``signals`` port.
+SENSOR_OUTPUTS = names(PACKED_OUTPUTS)
 
 
-def FmuSensorSystem(params: SensorParams | None = None, fmi_version: str | None = None,  # noqa: N802
-                    fmu_path: str | Path | None = None):
+class FmuSensorSystem(FmuSystem):
     """The sensor FMU as a Drake system (ports as the Python sensor system).
+
+    Input ports measured_current, model_current, adapt_request; output ports
+    those of :class:`vcs_fmu.drake.CollisionSensorSystem`, ``signals``
+    included; stepped every ``params.dt``.
 
     Parameters
     ----------
     params : SensorParams, optional
         Start values of the FMU's parameters (default ``SensorParams()``).
     fmi_version : {"2", "3"}, optional
-        Default ``$VCS_FMI_VERSION`` or "2".
+        FMI version of the FMU built when ``fmu_path`` is not given
+        (default ``$VCS_FMI_VERSION`` or "2").
     fmu_path : path, optional
-        Use this FMU instead of building one.
+        A sensor FMU built by ``vcs build-fmu`` for ``params.n_joints``
+        joints, used instead of building one.
     """
-    version = str(fmi_version or os.environ.get("VCS_FMI_VERSION", "2"))
-    if version not in ("2", "3"):
-        raise ValueError(f"fmi_version: must be 2 or 3, got {version!r}")
-    return make_sensor_fmu_system(params, fmu_path=fmu_path, fmi_version=version)
+
+    def __init__(self, params: SensorParams | None = None, fmi_version: str | None = None,
+                 fmu_path: str | Path | None = None) -> None:
+        version = str(fmi_version or os.environ.get("VCS_FMI_VERSION", "2"))
+        if version not in ("2", "3"):
+            raise ValueError(f"fmi_version: must be 2 or 3, got {version!r}")
+        params = params if params is not None else SensorParams()
+        path = fmu_path if fmu_path is not None else sensor_fmu_path(params.n_joints, version)
+        super().__init__(path, SENSOR_INPUTS, SENSOR_OUTPUTS, period=params.dt,
+                         start_values=sensor_start_values(params), packed_output="signals")
+        self.params = params
+        self.set_name("VirtualCollisionSensorFmu")

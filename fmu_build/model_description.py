@@ -6,11 +6,26 @@ so the XML and the binary agree on every value reference by construction.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 import xml.etree.ElementTree as ET
 
 from fmu_build.variables import ENUMERATIONS, UNIT_DEFINITIONS, Variable
+
+__all__ = [
+    "C_SOURCES",
+    "DESCRIPTION",
+    "GENERATION_TOOL",
+    "LOG_CATEGORIES",
+    "MODEL_IDENTIFIER",
+    "MODEL_NAME",
+    "build_description_fmi3",
+    "instantiation_token",
+    "model_description_fmi2",
+    "model_description_fmi3",
+    "variables_header",
+]
 
 MODEL_NAME = "VirtualCollisionSensor"
 MODEL_IDENTIFIER = "VirtualCollisionSensor"
@@ -29,8 +44,6 @@ LOG_CATEGORIES = (
 
 #: C sources of an FMU, in the order they are listed.
 C_SOURCES = ("vcs_core.c", "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c")
-#: Headers that travel with them.
-C_HEADERS = ("vcs_core.h", "vcs_model.h", "vcs_variables.h")
 
 
 def instantiation_token(fmi_version: str, variables: list[Variable], sources: bytes) -> str:
@@ -38,16 +51,10 @@ def instantiation_token(fmi_version: str, variables: list[Variable], sources: by
     h = hashlib.sha256()
     h.update(fmi_version.encode())
     for v in variables:
-        h.update(repr(dataclasses_astuple(v)).encode())
+        h.update(repr(dataclasses.astuple(v)).encode())
     h.update(sources)
     d = h.hexdigest()
     return "{" + f"{d[0:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}" + "}"
-
-
-def dataclasses_astuple(v: Variable) -> tuple:
-    import dataclasses
-
-    return dataclasses.astuple(v)
 
 
 def _fmt(value, typ: str) -> str:

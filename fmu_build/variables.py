@@ -1,4 +1,4 @@
-"""The FMU's variables, derived from :class:`vcs_fmu.SensorParams` and the signals.
+"""The FMU's variables, derived from :class:`vcs_fmu.SensorParams` and :mod:`vcs_fmu.signals`.
 
 One list of :class:`Variable` is the single source of truth: the model
 description (``modelDescription.xml``) and the C variable table
@@ -16,6 +16,19 @@ import dataclasses
 import re
 
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
+from vcs_fmu.signals import FMU_OUTPUTS, INPUTS
+
+__all__ = [
+    "ENUMERATIONS",
+    "FMI_TYPES",
+    "PARAM_UNITS",
+    "UNIT_DEFINITIONS",
+    "Variable",
+    "build_variables",
+    "check_units_cover_params",
+    "param_descriptions",
+    "sensor_start_values",
+]
 
 #: Unit of every parameter ("" for dimensionless or integer).
 PARAM_UNITS = {
@@ -68,34 +81,8 @@ ENUMERATIONS = {
     ),
 }
 
-# (name, FMI type, per joint, unit, declared type, description)
-_INPUTS = (
-    ("measured_current", "Real", True, "A", None,
-     "I_i: motor current measured by the drive's current sensor"),
-    ("model_current", "Real", True, "A", None,
-     "I_DM,i: current predicted by the controller's internal dynamic model (eq. 2)"),
-    ("adapt_request", "Boolean", False, "", None,
-     "AdaptReq: its rising edge starts Init, Learning, Set and Adapt (Section 4)"),
-)
-_OUTPUTS = (
-    ("residue", "Real", True, "A", None, "R_i = I_i - I_DM,i, both low-pass filtered (eq. 1)"),
-    ("model_error", "Real", True, "A", None, "m_err,i: model error estimate (eqs. 7-11)"),
-    ("coll_bias", "Real", True, "A", None,
-     "Coll_bias,i: sensitivity, current of the smallest collision to detect (eq. 14)"),
-    ("threshold", "Real", True, "A", None,
-     "S_coll,i = alpha (m_err,i + Coll_bias,i) (eqs. 4, 17)"),
-    ("threshold_ident", "Real", True, "A", None,
-     "S_Ident,i = m_err,i + Coll_Ident,i of the bias estimation block (eq. 12)"),
-    ("collision", "Boolean", True, "", None,
-     "Collision_i: |R_i| > S_coll,i outside the moving state (eq. 3), or an input fault"),
-    ("collision_any", "Boolean", False, "", None, "a collision on any joint"),
-    ("joint_state", "Enumeration", True, "", "JointState", "state of the motion FSM (Figure 6)"),
-    ("adapt_state", "Enumeration", False, "", "AdaptState",
-     "state of the sensitivity FSM (Figure 10)"),
-    ("input_fault", "Boolean", True, "", None,
-     "a NaN or infinite current on this joint in the last sample (collision asserted)"),
-    ("input_fault_any", "Boolean", False, "", None, "an input fault on any joint"),
-)
+#: FMI (2.0) type of a signal, by :attr:`vcs_fmu.signals.Signal.kind`.
+FMI_TYPES = {"float": "Real", "bool": "Boolean", "enum": "Enumeration"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,15 +195,17 @@ def build_variables(n_joints: int, fmi_version: str,
 
     add("time", "Real", False, "independent", "continuous", None, (), "s", None,
         "simulation time")
-    for base, typ, pj, unit, decl, desc in _INPUTS:
+    for sig in INPUTS:
+        typ = FMI_TYPES[sig.kind]
         zero = False if typ == "Boolean" else 0.0
         # Real inputs are continuous-time signals the FMU samples at the communication
         # points (fmpy 0.3.32 cannot feed array inputs declared discrete)
         variability = "continuous" if typ == "Real" else "discrete"
-        add(base, typ, pj, "input", variability, None, [zero] * (n if pj else 1), unit, decl,
-            desc)
-    for base, typ, pj, unit, decl, desc in _OUTPUTS:
-        add(base, typ, pj, "output", "discrete", "calculated", (), unit, decl, desc)
+        add(sig.name, typ, sig.per_joint, "input", variability, None,
+            [zero] * sig.size(n), sig.unit, sig.enum, sig.description)
+    for sig in FMU_OUTPUTS:
+        add(sig.name, FMI_TYPES[sig.kind], sig.per_joint, "output", "discrete", "calculated",
+            (), sig.unit, sig.enum, sig.description)
     descriptions = param_descriptions()
     for f in dataclasses.fields(SensorParams):
         name = f.name
@@ -239,3 +228,8 @@ def check_units_cover_params() -> None:
     if missing:
         raise KeyError(f"{missing[0]}: SensorParams field without a unit in "
                        "fmu_build.variables.PARAM_UNITS")
+
+
+def sensor_start_values(params: SensorParams) -> dict:
+    """Every SensorParams field as an FMU start value (per-joint fields as vectors)."""
+    return params.to_dict()

@@ -71,7 +71,8 @@ def test_c_core_equals_python(case):
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case):
-    from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+    from fmu_build.variables import sensor_start_values
+    from vcs_fmu.fmu_system import FmuCoSimulation
 
     tkw, pkw = CASES[case]
     trace = synthetic_trace(**tkw)
@@ -126,7 +127,8 @@ def drake_trace():
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, fmi_version):
-    from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+    from fmu_build.variables import sensor_start_values
+    from vcs_fmu.fmu_system import FmuCoSimulation
 
     trace, params = drake_trace
     ref = reference(trace, params)

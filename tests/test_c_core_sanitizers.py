@@ -15,11 +15,11 @@ from pathlib import Path
 import pytest
 
 from fmu_build.build import find_c_compiler, fmi_headers_dir, stage_sources
+from vcs_fmu.ccore import C_FLAGS
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "vcs_fmu" / "csrc"
-SAN = ["-std=c99", "-O1", "-g", "-fno-omit-frame-pointer", "-ffp-contract=off", "-Wall",
-       "-Wextra", "-Werror", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+SAN = C_FLAGS["sanitize"]
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 

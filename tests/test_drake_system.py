@@ -104,7 +104,8 @@ def test_drake_system_equals_the_reference_sensor(setup, system_class):
 
 @pytest.mark.parametrize("system_class", SYSTEMS)
 def test_packed_signals_port_equals_the_individual_ports(setup, system_class):
-    from vcs_fmu.drake import SIGNAL_LAYOUT, unpack_signals
+    from vcs_fmu.drake import unpack_signals
+    from vcs_fmu.signals import PER_JOINT_OUTPUTS, names
 
     params, trace = setup
     diagram, logs = _diagram(trace, params, 0.5, system_class)
@@ -114,7 +115,7 @@ def test_packed_signals_port_equals_the_individual_ports(setup, system_class):
     context = sensor.GetMyContextFromRoot(sim.get_context())
     packed = unpack_signals(sensor.GetOutputPort("signals").Eval(context)[None, :],
                             params.n_joints)
-    for name in SIGNAL_LAYOUT:
+    for name in names(PER_JOINT_OUTPUTS):
         np.testing.assert_array_equal(packed[name][0],
                                       sensor.GetOutputPort(name).Eval(context), err_msg=name)
     for name in ("collision_any", "adapt_state"):

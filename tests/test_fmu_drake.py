@@ -21,12 +21,9 @@ from pydrake.systems.primitives import (  # noqa: E402
 )
 from pydrake.trajectories import PiecewisePolynomial  # noqa: E402
 
+from fmu_build.drake_system import SENSOR_OUTPUTS, FmuSensorSystem  # noqa: E402
 from vcs_fmu.drake import VirtualCollisionSensorSystem  # noqa: E402
-from vcs_fmu.fmu_system import (  # noqa: E402
-    SENSOR_OUTPUTS,
-    FmuSystem,
-    make_sensor_fmu_system,
-)
+from vcs_fmu.fmu_system import FmuSystem  # noqa: E402
 
 LOGGED = ("residue", "threshold", "collision", "joint_state", "adapt_state", "collision_any")
 
@@ -65,7 +62,7 @@ def test_sensor_fmu_system_equals_the_python_drake_system(tmp_path_factory, fmi_
     trace = synthetic_trace(duration_s=3.0, collision_time_s=2.2, adapt_request_time_s=0.3)
     params = SensorParams(learning_time_s=1.0, tau_a_s=1.0)
     py = run_diagram(VirtualCollisionSensorSystem(params), trace, request_time=0.3)
-    fmu_sys = make_sensor_fmu_system(params, fmu_path=built_fmu(tmp_path_factory, fmi_version))
+    fmu_sys = FmuSensorSystem(params, fmu_path=built_fmu(tmp_path_factory, fmi_version))
     fm = run_diagram(fmu_sys, trace, request_time=0.3)
     for name in LOGGED:
         np.testing.assert_array_equal(fm[name], py[name], err_msg=name)
@@ -74,7 +71,7 @@ def test_sensor_fmu_system_equals_the_python_drake_system(tmp_path_factory, fmi_
 
 def test_sensor_fmu_system_has_the_ports_of_the_python_system(tmp_path_factory):
     params = SensorParams(n_joints=6)
-    fmu_sys = make_sensor_fmu_system(params, fmu_path=built_fmu(tmp_path_factory, "2"))
+    fmu_sys = FmuSensorSystem(params, fmu_path=built_fmu(tmp_path_factory, "2"))
     py = VirtualCollisionSensorSystem(params)
 
     def ports(s):
@@ -90,7 +87,7 @@ def test_sensor_fmu_system_has_the_ports_of_the_python_system(tmp_path_factory):
 
 def test_context_holds_the_fmu_state_so_a_second_run_repeats_the_first(tmp_path_factory):
     trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
-    sys_ = make_sensor_fmu_system(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "3"))
+    sys_ = FmuSensorSystem(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "3"))
     first, second = run_diagram(sys_, trace, twice=True)
     for name in LOGGED:
         np.testing.assert_array_equal(first[name], second[name], err_msg=name)

@@ -17,12 +17,12 @@ import pytest
 
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import (
-    FLOAT_SIGNALS,
     AdaptState,
     JointState,
     SensorState,
     VirtualCollisionSensor,
 )
+from vcs_fmu.signals import FLOAT_SIGNALS
 from vcs_fmu.synthetic import cyclic_currents, inject_collision
 
 PERIOD_S = 2.0

@@ -28,11 +28,36 @@ import numpy as np
 
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
 from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs
+from vcs_fmu.signals import OUTPUTS, PER_JOINT_OUTPUTS, TRACE_DTYPES
+
+__all__ = [
+    "CSRC",
+    "C_FLAGS",
+    "CSensor",
+    "cache_dir",
+    "compile_core",
+    "design_lowpass",
+    "find_c_compiler",
+    "load_core",
+    "param_names",
+]
 
 #: Folder of the C sources.
 CSRC = Path(__file__).resolve().parent / "csrc"
-#: Flags that keep the C arithmetic equal to Python's (no contraction into FMA).
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared")
+#: The C dialect and the arithmetic of the Python reference (no contraction into
+#: FMA, no fast-math): every compilation of the C sources starts with these.
+_ARITHMETIC_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
+_WARNING_FLAGS = ("-Wall", "-Wextra")
+#: The one place for the C compiler flags, by build: ``core`` the shared library
+#: of this binding, ``fmu`` the FMU's binary (:mod:`fmu_build.build`),
+#: ``sanitize`` the C test programs under AddressSanitizer and UBSan.
+C_FLAGS = {
+    "core": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared"),
+    "fmu": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+            *_WARNING_FLAGS),
+    "sanitize": (*_ARITHMETIC_FLAGS, "-O1", "-g", "-fno-omit-frame-pointer", *_WARNING_FLAGS,
+                 "-Werror", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"),
+}
 
 _MAX_SECTIONS = 4
 
@@ -49,7 +74,8 @@ def find_c_compiler() -> str | None:
     return None
 
 
-def _cache_dir() -> Path:
+def cache_dir() -> Path:
+    """Folder of compiled artefacts: ``$VCS_CCORE_CACHE``, else one in the temp dir."""
     base = os.environ.get("VCS_CCORE_CACHE")
     if base:
         return Path(base)
@@ -79,12 +105,12 @@ def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
     if cc is None:
         raise RuntimeError("no C compiler found: set $CC or install cc, gcc or clang")
     sources = [CSRC / "vcs_core.c"]
-    flags = list(CFLAGS) + list(extra_flags)
+    flags = list(C_FLAGS["core"]) + list(extra_flags)
     digest = hashlib.sha256()
     for src in sources + [CSRC / "vcs_core.h"]:
         digest.update(src.read_bytes())
     digest.update(" ".join([cc, *flags]).encode())
-    out_dir = Path(out_dir) if out_dir is not None else _cache_dir() / digest.hexdigest()[:16]
+    out_dir = Path(out_dir) if out_dir is not None else cache_dir() / digest.hexdigest()[:16]
     lib = out_dir / "libvcs_core.so"
     if lib.exists():
         return lib
@@ -103,24 +129,25 @@ class _ParamError(ctypes.Structure):
 
 
 class _JointOutput(ctypes.Structure):
-    _fields_ = [
-        ("residue", ctypes.c_double), ("model_error", ctypes.c_double),
-        ("coll_bias", ctypes.c_double), ("threshold", ctypes.c_double),
-        ("threshold_ident", ctypes.c_double), ("collision", ctypes.c_int32),
-        ("joint_state", ctypes.c_int32), ("input_fault", ctypes.c_int32),
-    ]
+    """``VcsJointOutput``: doubles for float outputs, int32 for flags and codes."""
+
+    _fields_ = [(s.name, ctypes.c_double if s.kind == "float" else ctypes.c_int32)
+                for s in PER_JOINT_OUTPUTS]
 
 
 class _TraceBuffers(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_void_p) for name in (
-        "residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-        "collision", "collision_any", "joint_state", "adapt_state", "input_fault")]
+    """``VcsTraceBuffers``: one pointer per output, in the order of a trace."""
+
+    _fields_ = [(s.name, ctypes.c_void_p) for s in OUTPUTS]
 
 
 class _ParamInfo(ctypes.Structure):
     _fields_ = [("name", ctypes.c_char_p), ("type", ctypes.c_int), ("per_joint", ctypes.c_int),
                 ("offset", ctypes.c_size_t)]
 
+
+#: Element types of the C trace buffers, by signal kind (flags are uint8 in C).
+_BUFFER_DTYPES = {"float": np.float64, "bool": np.uint8, "enum": np.int8}
 
 _LIBS: dict[str, ctypes.CDLL] = {}
 
@@ -295,18 +322,24 @@ class CSensor:
                                      int(bool(adapt_request))) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         outs = [self._lib.vcs_sensor_output(self._h, i).contents for i in range(n)]
-        col = np.array([o.collision for o in outs], dtype=bool)
-        return SensorSample(
-            residue=np.array([o.residue for o in outs]),
-            model_error=np.array([o.model_error for o in outs]),
-            coll_bias=np.array([o.coll_bias for o in outs]),
-            threshold=np.array([o.threshold for o in outs]),
-            threshold_ident=np.array([o.threshold_ident for o in outs]),
-            collision=col, collision_any=bool(col.any()),
-            joint_state=np.array([o.joint_state for o in outs], dtype=np.int8),
-            adapt_state=self.adapt_state,
-            input_fault=np.array([o.input_fault for o in outs], dtype=bool),
-        )
+        per_joint = {s.name: np.array([getattr(o, s.name) for o in outs],
+                                      dtype=TRACE_DTYPES[s.kind]) for s in PER_JOINT_OUTPUTS}
+        return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
+                            adapt_state=self.adapt_state)
+
+    def step_packed(self, measured_current: np.ndarray, model_current: np.ndarray,
+                    adapt_request: bool, out: np.ndarray) -> None:
+        """One sample, every output written into ``out`` in the layout of ``signals``.
+
+        For a host's inner loop (the Drake system): no checks; the currents are
+        C-contiguous float64 arrays of n values, ``out`` one of 8 n + 2
+        (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
+        """
+        lib = self._lib
+        if lib.vcs_sensor_step(self._h, measured_current.ctypes.data,
+                               model_current.ctypes.data, int(adapt_request)) != 0:
+            raise RuntimeError("vcs_sensor_step failed")
+        lib.vcs_sensor_outputs_packed(self._h, out.ctypes.data)
 
     def run(self, measured_current, model_current, adapt_request=None,
             store: bool = True) -> SensorTrace | None:
@@ -334,23 +367,14 @@ class CSensor:
             if rc != 0:
                 raise RuntimeError("vcs_sensor_run failed")
             return None
-        f = {k: np.empty((T, n)) for k in
-             ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")}
-        col = np.empty((T, n), dtype=np.uint8)
-        fault = np.empty((T, n), dtype=np.uint8)
-        js = np.empty((T, n), dtype=np.int8)
-        col_any = np.empty(T, dtype=np.uint8)
-        ad = np.empty(T, dtype=np.int8)
-        bufs = _TraceBuffers(
-            _ptr(f["residue"]), _ptr(f["model_error"]), _ptr(f["coll_bias"]),
-            _ptr(f["threshold"]), _ptr(f["threshold_ident"]), _ptr(col), _ptr(col_any),
-            _ptr(js), _ptr(ad), _ptr(fault))
+        arrays = {s.name: np.empty((T, n) if s.per_joint else T, dtype=_BUFFER_DTYPES[s.kind])
+                  for s in OUTPUTS}
+        bufs = _TraceBuffers(*(_ptr(arrays[s.name]) for s in OUTPUTS))
         rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
                                       _ptr(req), 0, ctypes.byref(bufs))
         if rc != 0:
             raise RuntimeError("vcs_sensor_run failed")
         return SensorTrace(
             time=(t0 + np.arange(T)) * self.params.dt,
-            collision=col.astype(bool), collision_any=col_any.astype(bool),
-            joint_state=js, adapt_state=ad, input_fault=fault.astype(bool), **f,
+            **{s.name: arrays[s.name].astype(TRACE_DTYPES[s.kind], copy=False) for s in OUTPUTS},
         )

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-
-class CliError(Exception):
-    """A user-facing error: printed as one line, exit status 2, no traceback."""
+__all__ = [
+    "main",
+]
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             from drake_plant.evaluate import cli_evaluate
 
             return cli_evaluate(args)
-    except (CliError, ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:
         print(f"vcs {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -3,11 +3,15 @@
 Drop :class:`VirtualCollisionSensorSystem` into a ``DiagramBuilder`` next to a
 ``MultibodyPlant``: connect the measured motor currents and the currents of
 the controller's internal dynamic model, read ``collision_any``.
+:class:`CoreCollisionSensorSystem` runs the C core behind the same ports; both
+are :class:`CollisionSensorSystem`, which declares the ports (from
+:mod:`vcs_fmu.signals`) and the sample clock.
 """
 
 from __future__ import annotations
 
 import copy
+import itertools
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -15,43 +19,41 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
+from vcs_fmu.signals import (
+    INPUTS,
+    PACKED_OUTPUTS,
+    PER_JOINT_OUTPUTS,
+    SCALAR_OUTPUTS,
+    names,
+    packed_size,
+    packed_slices,
+    unpack_signals,
+)
 
-#: Order of the per-joint blocks in the ``signals`` output port (that of
-#: ``SensorState.last``).
-SIGNAL_LAYOUT = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-                 "collision", "joint_state", "input_fault")
+__all__ = [
+    "CollisionSensorSystem",
+    "CoreCollisionSensorSystem",
+    "VirtualCollisionSensorSystem",
+    "unpack_signals",
+]
 
+#: Index of ``collision`` in ``SensorState.last`` (for ``collision_any``).
+_COLLISION = names(PER_JOINT_OUTPUTS).index("collision")
+if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state"):     # what _pack appends
+    raise ImportError("vcs_fmu.drake: _pack does not know the scalar outputs")
 
-def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
-    """Split logged ``signals`` (T, 8 n + 2) into arrays by output name.
-
-    Per-joint signals come back as (T, n), ``collision_any`` and
-    ``adapt_state`` as (T,); flags stay 0.0 / 1.0 floats, as on the ports.
-    """
-    data = np.asarray(data)
-    n = n_joints
-    if data.ndim != 2 or data.shape[1] != 8 * n + 2:
-        raise ValueError(f"signals: expected shape (T, {8 * n + 2}), got {data.shape}")
-    out = {name: data[:, k * n:(k + 1) * n] for k, name in enumerate(SIGNAL_LAYOUT)}
-    out["collision_any"] = data[:, 8 * n]
-    out["adapt_state"] = data[:, 8 * n + 1]
-    return out
 
 
 def _initial_packed(params: SensorParams) -> np.ndarray:
     """Outputs before the first update, in the layout of ``signals``: Coll_bias0,
     its threshold alpha Coll_bias0, zeros elsewhere (as the FMU's start values)."""
-    n = params.n_joints
+    where = packed_slices(params.n_joints)
     cb = np.asarray(params.coll_bias0, dtype=float)
-    packed = np.concatenate([np.zeros(2 * n), cb, params.alpha * cb, np.zeros(4 * n + 2)])
+    packed = np.zeros(packed_size(params.n_joints))
+    packed[where["coll_bias"]] = cb
+    packed[where["threshold"]] = params.alpha * cb
     packed.flags.writeable = False
     return packed
-
-
-def _pack(last, adapt_state: int) -> list[float]:
-    """``SensorState.last`` and the sensitivity state in the layout of ``signals``."""
-    return [*last[0], *last[1], *last[2], *last[3], *last[4], *last[5], *last[6], *last[7],
-            1.0 if any(last[5]) else 0.0, float(adapt_state)]
 
 
 class _SharedState:
@@ -92,12 +94,18 @@ class _SharedState:
         return self.state
 
 
-class VirtualCollisionSensorSystem(LeafSystem):
-    """The virtual collision sensor of Indri et al. (2017) as a Drake ``LeafSystem``.
+def _pack(last, adapt_state: int) -> list[float]:
+    """``SensorState.last`` and the sensitivity state in the layout of ``signals``."""
+    return [*itertools.chain.from_iterable(last),
+            1.0 if any(last[_COLLISION]) else 0.0, float(adapt_state)]
+
+
+class CollisionSensorSystem(LeafSystem):
+    """Ports, sample clock and output state shared by the two sensor systems.
 
     .. pydrake_system::
 
-        name: VirtualCollisionSensorSystem
+        name: CollisionSensorSystem
         input_ports:
         - measured_current
         - model_current
@@ -109,29 +117,32 @@ class VirtualCollisionSensorSystem(LeafSystem):
         - threshold
         - threshold_ident
         - collision
-        - collision_any
         - joint_state
-        - adapt_state
         - input_fault
+        - collision_any
+        - adapt_state
         - signals
 
     Every input and every per-joint output has size n (``params.n_joints``);
-    ``adapt_request``, ``collision_any`` and ``adapt_state`` have size 1.
-    Currents are in A. ``adapt_request`` counts as requested above 0.5; its
-    rising edge starts Init, Learning, Set and Adapt (Section 4). Boolean
-    outputs are 0.0 / 1.0; ``joint_state`` and ``adapt_state`` carry the
-    integer codes of :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`.
-    ``signals`` packs every other output in one vector of size 8 n + 2 (the
-    per-joint outputs in the order of :data:`SIGNAL_LAYOUT`, then
-    ``collision_any`` and ``adapt_state``): one logger on it records a whole
-    run at a fraction of the cost of ten; :func:`unpack_signals` splits it.
+    ``adapt_request``, ``collision_any`` and ``adapt_state`` have size 1
+    (:mod:`vcs_fmu.signals` defines them all). Currents are in A.
+    ``adapt_request`` counts as requested above 0.5; its rising edge starts
+    Init, Learning, Set and Adapt (Section 4). Boolean outputs are 0.0 / 1.0;
+    ``joint_state`` and ``adapt_state`` carry the integer codes of
+    :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
+    packs every other output in one vector of size 8 n + 2 (in the order of
+    the ports, :data:`vcs_fmu.signals.PACKED_OUTPUTS`): one logger on it
+    records a whole run at a fraction of the cost of ten;
+    :func:`unpack_signals` splits it.
 
-    The whole sensor state lives in the context (one abstract state holding a
-    :class:`vcs_fmu.sensor.SensorState`), updated by a periodic unrestricted
-    update every ``params.dt`` starting at t = 0: a context can be cloned,
-    reset and simulated twice with the same result. Outputs are those of the
-    latest update (a sample-and-hold, no direct feedthrough), so the system
-    can sit in a feedback loop with the controller it supervises.
+    A periodic unrestricted update every ``params.dt`` starting at t = 0
+    advances the sensor (:meth:`_advance`, given by the subclass) and writes
+    the outputs into two discrete state groups: ``signals`` and
+    ``collision_any``, both Drake state ports (evaluated at every step
+    without a Python call); the other ports are slices of ``signals``.
+    Outputs are those of the latest update (a sample-and-hold, no direct
+    feedthrough), so the system can sit in a feedback loop with the
+    controller it supervises.
 
     Parameters
     ----------
@@ -143,16 +154,53 @@ class VirtualCollisionSensorSystem(LeafSystem):
         super().__init__()
         self.params = params if params is not None else SensorParams()
         n = self.params.n_joints
-        # The algorithm; its own state is replaced by the context's at each update.
-        self._engine = VirtualCollisionSensor(self.params)
-        initial = _SharedState(self._engine.get_state())
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
-        self._measured = self.DeclareVectorInputPort("measured_current", n)
-        self._model = self.DeclareVectorInputPort("model_current", n)
-        self._request = self.DeclareVectorInputPort("adapt_request", 1)
+        self._inputs = {s.name: self.DeclareVectorInputPort(s.name, s.size(n)) for s in INPUTS}
+        self._measured = self._inputs["measured_current"]
+        self._model = self._inputs["model_current"]
+        self._request = self._inputs["adapt_request"]
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
-        _declare_outputs(self, self.params)
+        self._declare_outputs()
+
+    def _declare_outputs(self) -> None:
+        n = self.params.n_joints
+        packed = _initial_packed(self.params)
+        where = packed_slices(n)
+        self._any = where["collision_any"]
+        signals = self.DeclareDiscreteState(packed)
+        any_index = self.DeclareDiscreteState(packed[where["collision_any"]])
+        if (int(signals), int(any_index)) != (0, 1):     # what _store_outputs writes
+            raise RuntimeError("sensor systems: the output state must be groups 0 and 1")
+        ticket = {self.discrete_state_ticket(signals)}
+        self._outputs = {}
+        for s in PACKED_OUTPUTS:
+            if s.name == "collision_any":
+                port = self.DeclareStateOutputPort(s.name, any_index)
+            else:
+                port = self._slice_port(s.name, signals, where[s.name], ticket)
+            self._outputs[s.name] = port
+        self._outputs["signals"] = self.DeclareStateOutputPort("signals", signals)
+
+    def _slice_port(self, name: str, group, sl: slice, ticket: set):
+        def calc(context, output: BasicVector) -> None:
+            output.SetFromVector(context.get_discrete_state(group).get_value()[sl])
+        return self.DeclareVectorOutputPort(name, sl.stop - sl.start, calc,
+                                            prerequisites_of_calc=ticket)
+
+    def _update(self, context, state) -> None:
+        measured = self._measured.Eval(context)
+        model = self._model.Eval(context)
+        request = bool(self._request.Eval(context)[0] > 0.5)
+        packed = self._advance(context, state, measured, model, request)
+        discrete = state.get_mutable_discrete_state()
+        discrete.get_mutable_vector(0).SetFromVector(packed)
+        discrete.get_mutable_vector(1).SetFromVector(packed[self._any])
+
+    def _advance(self, context, state, measured: np.ndarray, model: np.ndarray,
+                 request: bool) -> np.ndarray:
+        """One sample: advance the sensor state held in ``context`` into ``state``
+        and return the outputs in the layout of ``signals``."""
+        raise NotImplementedError
 
     # -- ports by name, in Drake's style -----------------------------------------
     def get_measured_current_input_port(self):
@@ -164,18 +212,67 @@ class VirtualCollisionSensorSystem(LeafSystem):
     def get_adapt_request_input_port(self):
         return self._request
 
-    def get_collision_any_output_port(self):
-        return self.GetOutputPort("collision_any")
+    def get_residue_output_port(self):
+        return self._outputs["residue"]
 
-    # -- state ----------------------------------------------------------------
+    def get_model_error_output_port(self):
+        return self._outputs["model_error"]
+
+    def get_coll_bias_output_port(self):
+        return self._outputs["coll_bias"]
+
+    def get_threshold_output_port(self):
+        return self._outputs["threshold"]
+
+    def get_threshold_ident_output_port(self):
+        return self._outputs["threshold_ident"]
+
+    def get_collision_output_port(self):
+        return self._outputs["collision"]
+
+    def get_joint_state_output_port(self):
+        return self._outputs["joint_state"]
+
+    def get_input_fault_output_port(self):
+        return self._outputs["input_fault"]
+
+    def get_collision_any_output_port(self):
+        return self._outputs["collision_any"]
+
+    def get_adapt_state_output_port(self):
+        return self._outputs["adapt_state"]
+
+    def get_signals_output_port(self):
+        return self._outputs["signals"]
+
+
+class VirtualCollisionSensorSystem(CollisionSensorSystem):
+    """The virtual collision sensor of Indri et al. (2017) as a Drake ``LeafSystem``.
+
+    Ports, timing and outputs: :class:`CollisionSensorSystem`. This one runs
+    the Python reference (:class:`vcs_fmu.sensor.VirtualCollisionSensor`). The
+    whole sensor state lives in the context (one abstract state holding a
+    :class:`vcs_fmu.sensor.SensorState`): a context can be cloned, reset and
+    simulated twice with the same result.
+
+    Parameters
+    ----------
+    params : SensorParams, optional
+        Sensor parameters (default ``SensorParams()``).
+    """
+
+    def __init__(self, params: SensorParams | None = None) -> None:
+        super().__init__(params)
+        # The algorithm; it advances the context's state at each update.
+        self._engine = VirtualCollisionSensor(self.params)
+        initial = _SharedState(self._engine.get_state())
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+
     def get_sensor_state(self, context) -> SensorState:
         """The sensor state held in ``context`` (read only)."""
         return context.get_abstract_state(self._state_index).get_value().state
 
-    def _update(self, context, state) -> None:
-        measured = self._measured.Eval(context)
-        model = self._model.Eval(context)
-        request = self._request.Eval(context)[0] > 0.5
+    def _advance(self, context, state, measured, model, request) -> np.ndarray:
         # `state` holds a copy of the context's holder: unshare, then advance.
         value = state.get_mutable_abstract_state(self._state_index)
         holder = value.get_mutable_value()
@@ -183,43 +280,9 @@ class VirtualCollisionSensorSystem(LeafSystem):
         if holder is held:
             holder = copy.deepcopy(holder)      # never change the context's own
             value.set_value(holder)
-        self._engine._state = holder.mutable(replaced=held)
-        last = self._engine._update(measured.tolist(), model.tolist(), request)
-        _store_outputs(state, np.array(_pack(last, holder.state.adapt_state)))
-
-
-def _declare_outputs(system: LeafSystem, params: SensorParams) -> None:
-    """The outputs of both sensor systems: two discrete state groups written by the
-    update, ``signals`` (every output, :data:`SIGNAL_LAYOUT`) and ``collision_any``,
-    both Drake state ports (evaluated at every step without a Python call); the
-    other ports are slices of ``signals``."""
-    n = params.n_joints
-    packed = _initial_packed(params)
-    signals = system.DeclareDiscreteState(packed)
-    any_index = system.DeclareDiscreteState(packed[8 * n:8 * n + 1])
-    if (int(signals), int(any_index)) != (0, 1):     # what _store_outputs writes
-        raise RuntimeError("sensor systems: the output state must be groups 0 and 1")
-    ticket = {system.discrete_state_ticket(signals)}
-    slices = [(name, slice(k * n, (k + 1) * n)) for k, name in enumerate(SIGNAL_LAYOUT)]
-    for name, sl in slices[:6]:
-        _slice_port(system, name, signals, sl, ticket)
-    system.DeclareStateOutputPort("collision_any", any_index)
-    for name, sl in slices[6:] + [("adapt_state", slice(8 * n + 1, 8 * n + 2))]:
-        _slice_port(system, name, signals, sl, ticket)
-    system.DeclareStateOutputPort("signals", signals)
-
-
-def _slice_port(system: LeafSystem, name: str, group, sl: slice, ticket: set) -> None:
-    def calc(context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state(group).get_value()[sl])
-    system.DeclareVectorOutputPort(name, sl.stop - sl.start, calc, prerequisites_of_calc=ticket)
-
-
-def _store_outputs(state, packed: np.ndarray) -> None:
-    """Write the outputs of one sample (``signals`` layout) into the output state."""
-    discrete = state.get_mutable_discrete_state()
-    discrete.get_mutable_vector(0).SetFromVector(packed)
-    discrete.get_mutable_vector(1).SetFromVector(packed[-2:-1])
+        last = self._engine.advance(holder.mutable(replaced=held), measured.tolist(),
+                                    model.tolist(), request)
+        return np.array(_pack(last, holder.state.adapt_state))
 
 
 class _CoreState:
@@ -236,36 +299,17 @@ class _CoreState:
         return self
 
 
-class CoreCollisionSensorSystem(LeafSystem):
+class CoreCollisionSensorSystem(CollisionSensorSystem):
     """The sensor's C core (the code the FMU ships) as a Drake ``LeafSystem``.
 
-    .. pydrake_system::
-
-        name: CoreCollisionSensorSystem
-        input_ports:
-        - measured_current
-        - model_current
-        - adapt_request
-        output_ports:
-        - residue
-        - model_error
-        - coll_bias
-        - threshold
-        - threshold_ident
-        - collision
-        - collision_any
-        - joint_state
-        - adapt_state
-        - input_fault
-        - signals
-
-    Ports, timing and outputs are those of :class:`VirtualCollisionSensorSystem`
-    and the results are the same to the last bit (the back-to-back tests hold
-    the C core to the Python reference); it runs the C implementation through
-    ctypes, without FMI, for speed in long simulations. The C core's serialised
-    state lives in the context as an immutable abstract value: contexts can be
-    cloned and simulated twice with the same result. Needs a C compiler on
-    first use (the core is compiled into a cache folder).
+    Ports, timing and outputs: :class:`CollisionSensorSystem`, and the results
+    are those of :class:`VirtualCollisionSensorSystem` to the last bit (the
+    back-to-back tests hold the C core to the Python reference); it runs the C
+    implementation through ctypes, without FMI, for speed in long
+    simulations. The C core's serialised state lives in the context as an
+    immutable abstract value: contexts can be cloned and simulated twice with
+    the same result. Needs a C compiler on first use (the core is compiled
+    into a cache folder).
 
     Parameters
     ----------
@@ -274,36 +318,22 @@ class CoreCollisionSensorSystem(LeafSystem):
     """
 
     def __init__(self, params: SensorParams | None = None) -> None:
-        super().__init__()
         from vcs_fmu.ccore import CSensor
 
-        self.params = params if params is not None else SensorParams()
-        n = self.params.n_joints
+        super().__init__(params)
         self._core = CSensor(self.params)
-        self._measured = self.DeclareVectorInputPort("measured_current", n)
-        self._model = self.DeclareVectorInputPort("model_current", n)
-        self._request = self.DeclareVectorInputPort("adapt_request", 1)
-        self._packed = np.zeros(8 * n + 2)          # written by the C core in place
+        self._packed = np.zeros(packed_size(self.params.n_joints))  # written by the C core
         self._initial = _CoreState(self._core.get_state())
         self._live = self._initial
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(
-            period_sec=self.params.dt, offset_sec=0.0, update=self._update)
-        _declare_outputs(self, self.params)
 
-    def _update(self, context, state) -> None:
+    def _advance(self, context, state, measured, model, request) -> np.ndarray:
         held = context.get_abstract_state(self._state_index).get_value()
         core = self._core
         if held is not self._live:          # another context, or a rolled-back one
             core.set_state(held.blob)
-        measured = np.ascontiguousarray(self._measured.Eval(context), dtype=float)
-        model = np.ascontiguousarray(self._model.Eval(context), dtype=float)
-        request = int(self._request.Eval(context)[0] > 0.5)
-        lib = core._lib
-        if lib.vcs_sensor_step(core._h, measured.ctypes.data, model.ctypes.data, request) != 0:
-            raise RuntimeError("vcs_sensor_step failed")
-        lib.vcs_sensor_outputs_packed(core._h, self._packed.ctypes.data)
+        core.step_packed(np.ascontiguousarray(measured, dtype=float),
+                         np.ascontiguousarray(model, dtype=float), request, self._packed)
         self._live = _CoreState(core.get_state())
         state.get_mutable_abstract_state(self._state_index).set_value(self._live)
-        _store_outputs(state, self._packed)
-
+        return self._packed

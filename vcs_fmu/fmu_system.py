@@ -4,19 +4,15 @@
 variable name (FMI 2 scalars ``x[1]`` ... ``x[n]`` and FMI 3 arrays ``x``
 look the same). :class:`FmuSystem` wraps it into a Drake ``LeafSystem``
 with one vector input port per chosen input and one vector output port per
-chosen output, stepped every ``period``. :func:`make_sensor_fmu_system`
-builds (or takes) the sensor FMU and gives a system with the same ports as
-:class:`vcs_fmu.drake.VirtualCollisionSensorSystem`.
+chosen output, stepped every ``period``. Nothing here knows the sensor:
+:class:`fmu_build.drake_system.FmuSensorSystem` is the sensor FMU on top of it.
 """
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import logging
-import os
 import shutil
-import tempfile
 import weakref
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -26,7 +22,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from vcs_fmu.params import SensorParams
+__all__ = ["FmuCoSimulation", "FmuSystem"]
 
 _log = logging.getLogger("vcs_fmu.fmu")
 
@@ -424,66 +420,3 @@ class FmuSystem(LeafSystem):
         def calc(context, output) -> None:
             output.SetFromVector(context.get_discrete_state(self._out_state).value()[sl])
         return calc
-
-
-#: Inputs and outputs of the sensor, named as the ports of VirtualCollisionSensorSystem.
-SENSOR_INPUTS = ("measured_current", "model_current", "adapt_request")
-#: In the order of the Python system's packed ``signals`` port
-#: (:data:`vcs_fmu.drake.SIGNAL_LAYOUT`, then collision_any and adapt_state).
-SENSOR_OUTPUTS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-                  "collision", "joint_state", "input_fault", "collision_any", "adapt_state")
-
-
-def sensor_start_values(params: SensorParams) -> dict[str, Any]:
-    """Every SensorParams field as an FMU start value (per-joint fields as vectors)."""
-    return params.to_dict()
-
-
-def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
-    """The sensor FMU for n joints, built once into a cache folder (not the repository)."""
-    from fmu_build.build import build_fmu
-    from vcs_fmu.ccore import _cache_dir
-
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for p in sorted((here / "csrc").glob("*.[ch]")) + sorted(
-            (here.parent / "fmu_build").rglob("*.[chp]*")):
-        if p.is_file() and p.suffix in (".c", ".h", ".py"):
-            digest.update(p.read_bytes())
-    digest.update((here / "params.py").read_bytes())
-    folder = _cache_dir() / "fmu" / digest.hexdigest()[:16]
-    path = folder / f"VirtualCollisionSensor_fmi{fmi_version}_{n_joints}j.fmu"
-    if not path.exists():
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=folder)) / path.name
-        build_fmu(tmp, n_joints=n_joints, fmi_version=fmi_version)
-        os.replace(tmp, path)
-        shutil.rmtree(tmp.parent, ignore_errors=True)
-    return path
-
-
-def make_sensor_fmu_system(params: SensorParams | None = None, fmu_path: str | Path | None = None,
-                           fmi_version: str = "2"):
-    """The sensor FMU as a Drake system with the ports of ``VirtualCollisionSensorSystem``.
-
-    Parameters
-    ----------
-    params : SensorParams, optional
-        Set as start values of the FMU's parameters (default ``SensorParams()``).
-    fmu_path : path, optional
-        A sensor FMU built by ``vcs build-fmu`` for ``params.n_joints`` joints
-        (default: built once into a cache folder).
-    fmi_version : {"2", "3"}
-        FMI version of the FMU built when ``fmu_path`` is not given.
-
-    Returns
-    -------
-    FmuSystem stepped every ``params.dt``, input ports measured_current,
-    model_current, adapt_request, output ports as the Python sensor system.
-    """
-    params = params if params is not None else SensorParams()
-    path = fmu_path if fmu_path is not None else sensor_fmu_path(params.n_joints, fmi_version)
-    system = FmuSystem(path, SENSOR_INPUTS, SENSOR_OUTPUTS, period=params.dt,
-                       start_values=sensor_start_values(params), packed_output="signals")
-    system.set_name("VirtualCollisionSensorFmu")
-    return system

@@ -22,6 +22,11 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "PER_JOINT_FIELDS",
+    "SensorParams",
+]
+
 #: Fields that hold one value per joint.
 PER_JOINT_FIELDS = (
     "steady_rate_limit",

@@ -17,6 +17,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+__all__ = [
+    "STATE_COLOURS",
+    "plot_joint",
+    "plot_sensor_joints",
+]
+
 #: Background colour per joint state (steady white, as in the paper's Figure 2).
 STATE_COLOURS = {
     0: ("steady", "#ffffff"),

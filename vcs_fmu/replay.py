@@ -41,6 +41,17 @@ from vcs_fmu.results import (
 )
 from vcs_fmu.sensor import VirtualCollisionSensor
 
+__all__ = [
+    "CONVENTIONS",
+    "LABEL_COLUMNS",
+    "TIME_COLUMNS",
+    "RecordedTrace",
+    "cli_replay",
+    "read_trace",
+    "replay",
+    "write_trace_csv",
+]
+
 TIME_COLUMNS = ("time", "t", "timestamp")
 CONVENTIONS = (
     ("measured_current_{}", "model_current_{}", 1),

@@ -26,6 +26,14 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "episodes",
+    "events_from_labels",
+    "score_detections",
+    "summary_lines",
+    "write_result",
+]
+
 
 def episodes(collision_any: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) sample index of each run of true values."""

@@ -118,6 +118,18 @@ import numpy as np
 from scipy import signal
 
 from vcs_fmu.params import SensorParams
+from vcs_fmu.signals import PER_JOINT_OUTPUTS, TRACE_DTYPES
+
+__all__ = [
+    "AdaptState",
+    "JointState",
+    "SensorSample",
+    "SensorState",
+    "SensorTrace",
+    "VirtualCollisionSensor",
+    "check_run_inputs",
+    "design_lowpass",
+]
 
 
 class JointState(IntEnum):
@@ -137,14 +149,6 @@ class AdaptState(IntEnum):
     INIT = 1
     LEARNING = 2
     ADAPT = 3
-
-
-#: Names of the per-joint float outputs, in the order of the trace.
-FLOAT_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
-#: Every signal a sample or a trace carries, after ``time``.
-SIGNALS = FLOAT_SIGNALS + (
-    "collision", "collision_any", "joint_state", "adapt_state", "input_fault",
-)
 
 
 def design_lowpass(params: SensorParams) -> np.ndarray:
@@ -435,15 +439,9 @@ class VirtualCollisionSensor:
         n = self.params.n_joints
         meas = _as_vector("measured_current", measured_current, n)
         model = _as_vector("model_current", model_current, n)
-        row = self._update(meas, model, bool(adapt_request))
-        res, me, cb, thr, thri, col, js, fault = row
-        return SensorSample(
-            residue=np.array(res), model_error=np.array(me), coll_bias=np.array(cb),
-            threshold=np.array(thr), threshold_ident=np.array(thri),
-            collision=np.array(col, dtype=bool), collision_any=bool(any(col)),
-            joint_state=np.array(js, dtype=np.int8), adapt_state=self._state.adapt_state,
-            input_fault=np.array(fault, dtype=bool),
-        )
+        per_joint = _per_joint_arrays(self._update(meas, model, bool(adapt_request)))
+        return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
+                            adapt_state=self._state.adapt_state)
 
     def run(self, measured_current, model_current, adapt_request=None,
             progress=None) -> SensorTrace:
@@ -478,21 +476,29 @@ class VirtualCollisionSensor:
             adapt.append(self._state.adapt_state)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(8)]
-
-        def arr(i, dtype):
-            a = np.array(cols[i], dtype=dtype)
-            return a.reshape(T, n)
-
-        collision = arr(5, bool)
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in PER_JOINT_OUTPUTS]
+        per_joint = {name: a.reshape(T, n) for name, a in _per_joint_arrays(cols).items()}
         return SensorTrace(
-            time=(t0 + np.arange(T)) * self.params.dt,
-            residue=arr(0, float), model_error=arr(1, float), coll_bias=arr(2, float),
-            threshold=arr(3, float), threshold_ident=arr(4, float),
-            collision=collision, collision_any=collision.any(axis=1),
-            joint_state=arr(6, np.int8), adapt_state=np.array(adapt, dtype=np.int8),
-            input_fault=arr(7, bool),
+            time=(t0 + np.arange(T)) * self.params.dt, **per_joint,
+            collision_any=per_joint["collision"].any(axis=1),
+            adapt_state=np.array(adapt, dtype=TRACE_DTYPES["enum"]),
         )
+
+    def advance(self, state: SensorState, measured_current: list[float],
+                model_current: list[float], adapt_request: bool) -> tuple:
+        """Advance ``state`` by one sample, in place, and make it this sensor's state.
+
+        For a host that keeps the state itself (the Drake system keeps it in
+        its context): no copy and no input check. The currents are lists of
+        n floats in A.
+
+        Returns
+        -------
+        The per-joint outputs of the sample, one list each, in the order of
+        :data:`vcs_fmu.signals.PER_JOINT_OUTPUTS`.
+        """
+        self._state = state
+        return self._update(measured_current, model_current, adapt_request)
 
     # -- the algorithm -----------------------------------------------------------
     def _adapt_fsm(self, req: bool) -> None:
@@ -718,6 +724,12 @@ class VirtualCollisionSensor:
         S.k += 1
         S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
         return S.last
+
+
+def _per_joint_arrays(columns) -> dict[str, np.ndarray]:
+    """The per-joint outputs (lists in the order of ``PER_JOINT_OUTPUTS``) as arrays by name."""
+    return {s.name: np.array(c, dtype=TRACE_DTYPES[s.kind])
+            for s, c in zip(PER_JOINT_OUTPUTS, columns, strict=True)}
 
 
 def _filter_steady_start(sos, z, x0: float) -> None:

@@ -16,6 +16,12 @@ import dataclasses
 import numpy as np
 from scipy import signal
 
+__all__ = [
+    "SyntheticTrace",
+    "cyclic_currents",
+    "inject_collision",
+]
+
 
 @dataclasses.dataclass
 class SyntheticTrace:
