@@ -100,28 +100,24 @@ def _pack(last, adapt_state: int) -> list[float]:
             1.0 if any(last[_COLLISION]) else 0.0, float(adapt_state)]
 
 
+def _pydrake_system_block(name: str) -> str:
+    """The ``.. pydrake_system::`` block of a sensor system, from :mod:`vcs_fmu.signals`."""
+    lines = ["    .. pydrake_system::", "", f"        name: {name}", "        input_ports:"]
+    lines += [f"        - {s.name}" for s in INPUTS]
+    lines += ["        output_ports:"]
+    lines += [f"        - {port}" for port in (*names(PACKED_OUTPUTS), "signals")]
+    return "\n".join(lines)
+
+
+def _with_ports_block(cls: type) -> type:
+    """Put the ports block after the first paragraph of the class docstring."""
+    summary, _, rest = (cls.__doc__ or "").partition("\n\n")
+    cls.__doc__ = f"{summary}\n\n{_pydrake_system_block(cls.__name__)}\n\n{rest}"
+    return cls
+
+
 class CollisionSensorSystem(LeafSystem):
     """Ports, sample clock and output state shared by the two sensor systems.
-
-    .. pydrake_system::
-
-        name: CollisionSensorSystem
-        input_ports:
-        - measured_current
-        - model_current
-        - adapt_request
-        output_ports:
-        - residue
-        - model_error
-        - coll_bias
-        - threshold
-        - threshold_ident
-        - collision
-        - joint_state
-        - input_fault
-        - collision_any
-        - adapt_state
-        - signals
 
     Every input and every per-joint output has size n (``params.n_joints``);
     ``adapt_request``, ``collision_any`` and ``adapt_state`` have size 1
@@ -133,7 +129,9 @@ class CollisionSensorSystem(LeafSystem):
     packs every other output in one vector of size 8 n + 2 (in the order of
     the ports, :data:`vcs_fmu.signals.PACKED_OUTPUTS`): one logger on it
     records a whole run at a fraction of the cost of ten;
-    :func:`unpack_signals` splits it.
+    :func:`unpack_signals` splits it. The ``.. pydrake_system::`` block of
+    this class and of each subclass is written from the same tables
+    (``_with_ports_block``), so the documented ports are the declared ones.
 
     A periodic unrestricted update every ``params.dt`` starting at t = 0
     advances the sensor (:meth:`_advance`, given by the subclass) and writes
@@ -149,6 +147,11 @@ class CollisionSensorSystem(LeafSystem):
     params : SensorParams, optional
         Sensor parameters (default ``SensorParams()``).
     """
+
+    # Every class of the family gets the same ports block in its docstring.
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        _with_ports_block(cls)
 
     def __init__(self, params: SensorParams | None = None) -> None:
         super().__init__()
@@ -244,6 +247,9 @@ class CollisionSensorSystem(LeafSystem):
 
     def get_signals_output_port(self):
         return self._outputs["signals"]
+
+
+_with_ports_block(CollisionSensorSystem)
 
 
 class VirtualCollisionSensorSystem(CollisionSensorSystem):
