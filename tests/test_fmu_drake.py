@@ -85,6 +85,26 @@ def test_sensor_fmu_system_has_the_ports_of_the_python_system(tmp_path_factory):
     assert set(SENSOR_OUTPUTS) | {"signals"} == set(ports(py)[1])
 
 
+def test_sensor_fmu_system_is_an_fmu_system_with_the_python_systems_port_order(
+        tmp_path_factory):
+    params = SensorParams(n_joints=6)
+    fmu_sys = FmuSensorSystem(params, fmu_path=built_fmu(tmp_path_factory, "2"))
+    py = VirtualCollisionSensorSystem(params)
+    assert isinstance(fmu_sys, FmuSystem) and fmu_sys.params is params
+    assert fmu_sys.get_name() == "VirtualCollisionSensorFmu"
+
+    def ordered(s):
+        return ([s.get_input_port(i).get_name() for i in range(s.num_input_ports())],
+                [s.get_output_port(i).get_name() for i in range(s.num_output_ports())])
+
+    assert ordered(fmu_sys) == ordered(py)
+
+
+def test_sensor_fmu_system_refuses_an_unknown_fmi_version():
+    with pytest.raises(ValueError, match="fmi_version"):
+        FmuSensorSystem(SensorParams(), fmi_version="4")
+
+
 def test_context_holds_the_fmu_state_so_a_second_run_repeats_the_first(tmp_path_factory):
     trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
     sys_ = FmuSensorSystem(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "3"))
