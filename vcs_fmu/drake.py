@@ -43,7 +43,6 @@ if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state"):     # what _pack a
     raise ImportError("vcs_fmu.drake: _pack does not know the scalar outputs")
 
 
-
 def _initial_packed(params: SensorParams) -> np.ndarray:
     """Outputs before the first update, in the layout of ``signals``: Coll_bias0,
     its threshold alpha Coll_bias0, zeros elsewhere (as the FMU's start values)."""
@@ -129,7 +128,9 @@ class CollisionSensorSystem(LeafSystem):
     packs every other output in one vector of size 8 n + 2 (in the order of
     the ports, :data:`vcs_fmu.signals.PACKED_OUTPUTS`): one logger on it
     records a whole run at a fraction of the cost of ten;
-    :func:`unpack_signals` splits it. The ``.. pydrake_system::`` block of
+    :func:`unpack_signals` splits it. Every port has its accessor in Drake's
+    style (``get_measured_current_input_port``, ``get_residue_output_port``,
+    ..., ``get_signals_output_port``). The ``.. pydrake_system::`` block of
     this class and of each subclass is written from the same tables
     (``_with_ports_block``), so the documented ports are the declared ones.
 
@@ -157,10 +158,10 @@ class CollisionSensorSystem(LeafSystem):
         super().__init__()
         self.params = params if params is not None else SensorParams()
         n = self.params.n_joints
-        self._inputs = {s.name: self.DeclareVectorInputPort(s.name, s.size(n)) for s in INPUTS}
-        self._measured = self._inputs["measured_current"]
-        self._model = self._inputs["model_current"]
-        self._request = self._inputs["adapt_request"]
+        self._ports = {s.name: self.DeclareVectorInputPort(s.name, s.size(n)) for s in INPUTS}
+        self._measured = self._ports["measured_current"]
+        self._model = self._ports["model_current"]
+        self._request = self._ports["adapt_request"]
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
         self._declare_outputs()
@@ -171,18 +172,17 @@ class CollisionSensorSystem(LeafSystem):
         where = packed_slices(n)
         self._any = where["collision_any"]
         signals = self.DeclareDiscreteState(packed)
-        any_index = self.DeclareDiscreteState(packed[where["collision_any"]])
-        if (int(signals), int(any_index)) != (0, 1):     # what _store_outputs writes
+        any_index = self.DeclareDiscreteState(packed[self._any])
+        if (int(signals), int(any_index)) != (0, 1):     # what _update writes
             raise RuntimeError("sensor systems: the output state must be groups 0 and 1")
         ticket = {self.discrete_state_ticket(signals)}
-        self._outputs = {}
         for s in PACKED_OUTPUTS:
             if s.name == "collision_any":
                 port = self.DeclareStateOutputPort(s.name, any_index)
             else:
                 port = self._slice_port(s.name, signals, where[s.name], ticket)
-            self._outputs[s.name] = port
-        self._outputs["signals"] = self.DeclareStateOutputPort("signals", signals)
+            self._ports[s.name] = port
+        self._ports["signals"] = self.DeclareStateOutputPort("signals", signals)
 
     def _slice_port(self, name: str, group, sl: slice, ticket: set):
         def calc(context, output: BasicVector) -> None:
@@ -205,48 +205,23 @@ class CollisionSensorSystem(LeafSystem):
         and return the outputs in the layout of ``signals``."""
         raise NotImplementedError
 
-    # -- ports by name, in Drake's style -----------------------------------------
-    def get_measured_current_input_port(self):
-        return self._measured
 
-    def get_model_current_input_port(self):
-        return self._model
+def _port_accessor(name: str, direction: str):
+    """``get_<name>_<direction>_port``, Drake's accessor of a port by name."""
+    def get(self):
+        return self._ports[name]
+    get.__name__ = get.__qualname__ = f"get_{name}_{direction}_port"
+    get.__doc__ = f"The ``{name}`` {direction} port."
+    return get
 
-    def get_adapt_request_input_port(self):
-        return self._request
 
-    def get_residue_output_port(self):
-        return self._outputs["residue"]
-
-    def get_model_error_output_port(self):
-        return self._outputs["model_error"]
-
-    def get_coll_bias_output_port(self):
-        return self._outputs["coll_bias"]
-
-    def get_threshold_output_port(self):
-        return self._outputs["threshold"]
-
-    def get_threshold_ident_output_port(self):
-        return self._outputs["threshold_ident"]
-
-    def get_collision_output_port(self):
-        return self._outputs["collision"]
-
-    def get_joint_state_output_port(self):
-        return self._outputs["joint_state"]
-
-    def get_input_fault_output_port(self):
-        return self._outputs["input_fault"]
-
-    def get_collision_any_output_port(self):
-        return self._outputs["collision_any"]
-
-    def get_adapt_state_output_port(self):
-        return self._outputs["adapt_state"]
-
-    def get_signals_output_port(self):
-        return self._outputs["signals"]
+# Accessors for every port, named in Drake's style, from the same tables as the ports.
+for _name, _direction in ([(s.name, "input") for s in INPUTS]
+                          + [(s.name, "output") for s in PACKED_OUTPUTS]
+                          + [("signals", "output")]):
+    setattr(CollisionSensorSystem, f"get_{_name}_{_direction}_port",
+            _port_accessor(_name, _direction))
+del _name, _direction
 
 
 _with_ports_block(CollisionSensorSystem)
