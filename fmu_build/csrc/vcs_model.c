@@ -80,6 +80,7 @@ typedef struct {
     size_t offset; /* in VcsJointOutput */
 } OutputField;
 
+/* vcs_fmu.signals.PER_JOINT_OUTPUTS with their types (checked by tests/test_signals.py). */
 static const OutputField JOINT_OUTPUTS[] = {
     {"residue", VT_REAL, offsetof(VcsJointOutput, residue)},
     {"model_error", VT_REAL, offsetof(VcsJointOutput, model_error)},

@@ -92,7 +92,8 @@ typedef struct {
     const char *what;
 } VcsParamError;
 
-/* Outputs of the last sample of one joint. */
+/* Outputs of the last sample of one joint, in the order of
+ * vcs_fmu.signals.PER_JOINT_OUTPUTS (checked by tests/test_signals.py). */
 typedef struct {
     double residue;         /* R_i, eq. (1), A              */
     double model_error;     /* m_err,i, eqs. (8)/(9), A     */
@@ -161,7 +162,8 @@ typedef struct {
 
 /* Pointers to caller-owned arrays that vcs_sensor_run() fills, sample after
  * sample (row-major, T x n for per-joint signals, T for the others).  Any
- * pointer may be NULL: that signal is not stored. */
+ * pointer may be NULL: that signal is not stored.  In the order of
+ * vcs_fmu.signals.OUTPUTS (checked by tests/test_signals.py). */
 typedef struct {
     double *residue;
     double *model_error;
@@ -237,7 +239,8 @@ const VcsJointOutput *vcs_sensor_output(const VcsSensor *sensor, int32_t joint);
 /* Every output of the last sample as 8 n + 2 doubles: per joint (blocks of n)
  * residue, model_error, coll_bias, threshold, threshold_ident, collision,
  * joint_state, input_fault; then collision_any and adapt_state (flags 0 / 1).
- * The layout of the Drake systems' `signals` port.  Returns 0 or -1. */
+ * The layout of the Drake systems' `signals` port, vcs_fmu.signals.PACKED_OUTPUTS
+ * (checked by tests/test_signals.py).  Returns 0 or -1. */
 int vcs_sensor_outputs_packed(const VcsSensor *sensor, double *out);
 int vcs_sensor_collision_any(const VcsSensor *sensor);
 int vcs_sensor_input_fault_any(const VcsSensor *sensor);
