@@ -31,16 +31,20 @@ from pathlib import Path
 from fmu_build import model_description as md
 from fmu_build.variables import build_variables, check_units_cover_params
 from vcs_fmu.ccore import C_FLAGS, cache_dir, find_c_compiler
+from vcs_fmu.outputs import OutputError, check_output_file
 from vcs_fmu.params import SensorParams
 
 __all__ = [
     "DEFAULT_BUFFER_CAPACITY",
+    "DEFAULT_FMI_VERSION",
+    "DEFAULT_JOINTS",
     "BuildError",
     "build_fmu",
     "cli_build_fmu",
     "compile_binary",
     "find_c_compiler",
     "fmi_headers_dir",
+    "joints_and_params",
     "pack",
     "platform_dir",
     "sensor_fmu_path",
@@ -51,6 +55,12 @@ __all__ = [
 HERE = Path(__file__).resolve().parent
 CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
 MODEL_SRC = HERE / "csrc"
+#: Joints of ``vcs build-fmu`` when neither --joints nor --params says.
+DEFAULT_JOINTS = 6
+#: FMI version of ``vcs build-fmu`` without --fmi-version.
+DEFAULT_FMI_VERSION = "2"
+#: Force-included into every FMU source on Linux (see :func:`_portability_flags`).
+GLIBC_COMPAT_HEADER = "vcs_glibc_compat.h"
 #: Capacity of the unsteady-state buffers of a built FMU (largest us_buffer_len).
 DEFAULT_BUFFER_CAPACITY = 20_000
 
@@ -82,7 +92,8 @@ def shared_library_suffix() -> str:
 
 def stage_sources(stage: Path, n_joints: int, fmi_version: str,
                   params: SensorParams | None = None,
-                  buffer_capacity: int = DEFAULT_BUFFER_CAPACITY) -> tuple[str, float]:
+                  buffer_capacity: int = DEFAULT_BUFFER_CAPACITY,
+                  integer_enum_copies: bool = False) -> tuple[str, float]:
     """Write the unpacked FMU (XML and sources, no binary) into ``stage``.
 
     Returns the instantiation token and the default step size (dt).
@@ -92,14 +103,15 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     if params.us_buffer_len > buffer_capacity:
         raise ValueError(f"us_buffer_len: {params.us_buffer_len} exceeds the buffer capacity "
                          f"{buffer_capacity} of the FMU")
-    variables = build_variables(n_joints, fmi_version, params)
+    variables = build_variables(n_joints, fmi_version, params, integer_enum_copies)
     sources = stage / "sources"
     sources.mkdir(parents=True, exist_ok=True)
     blob = b""
     for name in ("vcs_core.c", "vcs_core.h"):
         shutil.copyfile(CORE_SRC / name, sources / name)
         blob += (CORE_SRC / name).read_bytes()
-    for name in ("vcs_model.c", "vcs_model.h", "fmi2_functions.c", "fmi3_functions.c"):
+    for name in ("vcs_model.c", "vcs_model.h", "fmi2_functions.c", "fmi3_functions.c",
+                 GLIBC_COMPAT_HEADER):
         shutil.copyfile(MODEL_SRC / name, sources / name)
         blob += (MODEL_SRC / name).read_bytes()
     blob += str(buffer_capacity).encode()
@@ -114,8 +126,22 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     (stage / "modelDescription.xml").write_bytes(xml)
     doc = stage / "documentation"
     doc.mkdir(exist_ok=True)
-    (doc / "index.html").write_text(_documentation(n_joints, fmi_version))
+    (doc / "index.html").write_text(_documentation(n_joints, fmi_version, integer_enum_copies))
     return token, params.dt
+
+
+def _portability_flags() -> tuple[str, ...]:
+    """Flags that let the binary load beyond the build machine (Linux only).
+
+    - ``-include vcs_glibc_compat.h``: libm symbols bound to versions no newer than
+      glibc 2.28 (manylinux_2_28), see that header;
+    - ``-Wl,-rpath,$ORIGIN``: the binary's folder is searched for libraries it
+      needs (FMI 3.0, section 2.5), stored as DT_RPATH (``--disable-new-dtags``), which
+      also covers the libraries those load.
+    """
+    if platform.system() != "Linux":
+        return ()
+    return ("-include", GLIBC_COMPAT_HEADER, "-Wl,-rpath,$ORIGIN", "-Wl,--disable-new-dtags")
 
 
 def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
@@ -129,8 +155,9 @@ def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / (md.MODEL_IDENTIFIER + shared_library_suffix())
     src = stage / "sources"
-    cmd = [*cc.split(), *C_FLAGS["fmu"], *extra_flags, "-I", str(src), "-I", str(fmi_headers_dir()),
-           *[str(src / s) for s in md.C_SOURCES], "-o", str(lib), "-lm"]
+    cmd = [*cc.split(), *C_FLAGS["fmu"], *_portability_flags(), *extra_flags, "-I", str(src),
+           "-I", str(fmi_headers_dir()), *[str(src / s) for s in md.C_SOURCES], "-o", str(lib),
+           "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise BuildError(f"compiling the FMU failed:\n{' '.join(cmd)}\n{proc.stderr}")
@@ -159,7 +186,7 @@ def validate(path: str | Path) -> list[str]:
 def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
               fmi_version: str = "2", params: SensorParams | None = None,
               buffer_capacity: int = DEFAULT_BUFFER_CAPACITY, cc: str | None = None,
-              check: bool = True) -> Path:
+              check: bool = True, integer_enum_copies: bool = False) -> Path:
     """Build the co-simulation FMU of the sensor.
 
     Parameters
@@ -178,6 +205,9 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         C compiler command (default ``$CC``, cc, gcc or clang).
     check : bool
         Run fmpy's validation and raise :class:`BuildError` on any problem.
+    integer_enum_copies : bool
+        Add an Integer output beside each enumeration output (``joint_state_code``,
+        ``adapt_state_code``) for importers that drop enumerations (libcosim, ecos).
 
     Returns
     -------
@@ -187,6 +217,9 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     ------
     ValueError
         Bad arguments, or no C compiler on the machine.
+    OutputError
+        ``out`` cannot be written (checked before building; a file is renamed into place
+        only when complete and valid, so a failure leaves nothing behind).
     BuildError
         Compilation or validation failed.
     """
@@ -205,18 +238,35 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     if (cc or find_c_compiler()) is None:
         raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
                          "(e.g. apt-get install gcc) or set CC")
+    check_output_file(out)
     with tempfile.TemporaryDirectory(prefix="vcs-fmu-") as tmp:
         stage = Path(tmp) / "fmu"
         stage.mkdir()
-        stage_sources(stage, n_joints, fmi_version, params, buffer_capacity)
+        stage_sources(stage, n_joints, fmi_version, params, buffer_capacity,
+                      integer_enum_copies)
         compile_binary(stage, fmi_version, cc)
-        pack(stage, out)
-    if check:
-        problems = validate(out)
-        if problems:
-            raise BuildError(f"{out}: fmpy validation found {len(problems)} problem(s):\n"
-                             + "\n".join(problems))
+        packed = pack(stage, Path(tmp) / out.name)
+        if check:
+            problems = validate(packed)
+            if problems:
+                raise BuildError(f"{out}: fmpy validation found {len(problems)} problem(s):\n"
+                                 + "\n".join(problems))
+        _move_into_place(packed, out)
     return out
+
+
+def _move_into_place(built: Path, out: Path) -> None:
+    """Rename the finished FMU to ``out`` (via a hidden sibling, so ``out`` is never partial)."""
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.partial")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(built, tmp)
+        os.replace(tmp, out)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{out}: cannot write it ({exc.strerror})") from None
+        raise
 
 
 def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
@@ -242,25 +292,47 @@ def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
     return path
 
 
+def joints_and_params(joints: int | None, params_file: str | None,
+                      ) -> tuple[int, SensorParams | None]:
+    """The joints of ``vcs build-fmu`` and its start values from ``--joints`` and ``--params``.
+
+    A parameter file that sets ``n_joints`` decides the joints when ``--joints`` is not
+    given; given both, they must agree (``ValueError`` naming the file and key otherwise).
+    Without either, :data:`DEFAULT_JOINTS`.
+    """
+    if not params_file:
+        return (DEFAULT_JOINTS if joints is None else joints), None
+    in_file = SensorParams.read_toml_dict(params_file).get("n_joints")
+    if joints is not None and in_file is not None and in_file != joints:
+        raise ValueError(f"{params_file}: n_joints = {in_file!r}, but --joints {joints}: "
+                         f"give one of them, or the same number")
+    n = joints if joints is not None else in_file if in_file is not None else DEFAULT_JOINTS
+    return n, SensorParams.from_toml(params_file, n_joints=n)
+
+
 def cli_build_fmu(args) -> int:
-    """``vcs build-fmu``: args.joints, args.fmi_version ("2" or "3"), args.out."""
-    n = args.joints
+    """``vcs build-fmu``: args.joints (None: from --params or 6), args.fmi_version ("2" or
+    "3"), args.out, args.params, args.integer_enum_copies."""
+    n, params = joints_and_params(args.joints, getattr(args, "params", None))
     version = str(args.fmi_version)
     out = Path(args.out) if args.out else Path("VirtualCollisionSensor.fmu")
-    params = None
-    if getattr(args, "params", None):
-        params = SensorParams.from_toml(args.params, n_joints=n)
+    copies = bool(getattr(args, "integer_enum_copies", False))
     try:
-        path = build_fmu(out, n_joints=n, fmi_version=version, params=params)
+        path = build_fmu(out, n_joints=n, fmi_version=version, params=params,
+                         integer_enum_copies=copies)
     except BuildError as exc:
         print(f"vcs build-fmu: error: {exc}", file=sys.stderr)
         return 1
-    print(f"{path}: FMI {version}.0 co-simulation FMU, {n} joints, "
+    extra = ", Integer copies of the enumeration outputs" if copies else ""
+    print(f"{path}: FMI {version}.0 co-simulation FMU, {n} joints{extra}, "
           f"binary for {platform_dir(version)}, sources included; fmpy validation: no problems")
     return 0
 
 
-def _documentation(n_joints: int, fmi_version: str) -> str:
+def _documentation(n_joints: int, fmi_version: str, integer_enum_copies: bool = False) -> str:
+    copies = ("<p>joint_state_code and adapt_state_code: Integer copies of the enumeration "
+              "outputs joint_state and adapt_state, for importers that drop enumerations.</p>"
+              if integer_enum_copies else "")
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>VirtualCollisionSensor</title></head>
 <body>
@@ -273,5 +345,7 @@ adapt_state, input_fault_any. Parameters: the fields of vcs_fmu.SensorParams.</p
 <p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
 dt; the inputs are held over the step and every internal sample is run. The outputs after a
 step are those of its last sample (sample-and-hold, no direct feedthrough).</p>
+<p>n_joints is a constant ({n_joints}): the FMU's arrays are sized for it when it is built.</p>
+{copies}
 </body></html>
 """

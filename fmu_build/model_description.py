@@ -145,9 +145,25 @@ def model_description_fmi2(variables: list[Variable], token: str, dt: float) -> 
         # sample-and-hold: no output depends directly on an input
         ET.SubElement(oe, "Unknown", index=str(index[v.vr]), dependencies="")
     ie = ET.SubElement(ms, "InitialUnknowns")
-    for v in outputs:
-        ET.SubElement(ie, "Unknown", index=str(index[v.vr]))
+    params = " ".join(str(index[v.vr]) for v in _initial_knowns(variables))
+    for v in _initial_unknowns(variables):
+        ET.SubElement(ie, "Unknown", index=str(index[v.vr]), dependencies=params)
     return _xml_to_string(root)
+
+
+def _initial_unknowns(variables: list[Variable]) -> list[Variable]:
+    """Outputs computed in initialization (the constant ``n_joints`` is known before)."""
+    return [v for v in variables if v.causality == "output" and v.initial == "calculated"]
+
+
+def _initial_knowns(variables: list[Variable]) -> list[Variable]:
+    """What an output's initial value depends on: the parameters, never an input.
+
+    In initialization mode the outputs are those of a reset sensor, which follow the
+    parameters (``threshold = alpha coll_bias0``, ``coll_bias = coll_bias0``); declared
+    for every output (a superset is allowed), since no output has direct feedthrough.
+    """
+    return [v for v in variables if v.causality == "parameter"]
 
 
 def model_description_fmi3(variables: list[Variable], token: str, dt: float) -> bytes:
@@ -190,8 +206,9 @@ def model_description_fmi3(variables: list[Variable], token: str, dt: float) -> 
     outputs = [v for v in variables if v.causality == "output"]
     for v in outputs:
         ET.SubElement(ms, "Output", valueReference=str(v.vr), dependencies="")
-    for v in outputs:
-        ET.SubElement(ms, "InitialUnknown", valueReference=str(v.vr))
+    params = " ".join(str(v.vr) for v in _initial_knowns(variables))
+    for v in _initial_unknowns(variables):
+        ET.SubElement(ms, "InitialUnknown", valueReference=str(v.vr), dependencies=params)
     return _xml_to_string(root)
 
 

@@ -20,6 +20,7 @@ from vcs_fmu.signals import FMU_OUTPUTS, INPUTS
 
 __all__ = [
     "ENUMERATIONS",
+    "ENUM_COPY_SUFFIX",
     "FMI_TYPES",
     "PARAM_UNITS",
     "UNIT_DEFINITIONS",
@@ -80,6 +81,9 @@ ENUMERATIONS = {
         ("adapt", 3, "Set and Adapt services applied"),
     ),
 }
+
+#: Name suffix of the Integer copy of an enumeration output (``joint_state_code``).
+ENUM_COPY_SUFFIX = "_code"
 
 #: FMI (2.0) type of a signal, by :attr:`vcs_fmu.signals.Signal.kind`.
 FMI_TYPES = {"float": "Real", "bool": "Boolean", "enum": "Enumeration"}
@@ -155,7 +159,8 @@ def _param_type(name: str) -> str:
 
 
 def build_variables(n_joints: int, fmi_version: str,
-                    defaults: SensorParams | None = None) -> list[Variable]:
+                    defaults: SensorParams | None = None,
+                    integer_enum_copies: bool = False) -> list[Variable]:
     """Every variable of an FMU for ``n_joints`` joints and FMI ``"2"`` or ``"3"``.
 
     Parameters
@@ -165,6 +170,16 @@ def build_variables(n_joints: int, fmi_version: str,
     fmi_version : {"2", "3"}
     defaults : SensorParams, optional
         Start values of the parameters (default ``SensorParams(n_joints)``).
+    integer_enum_copies : bool
+        Also declare an Integer (FMI 3: Int32) output ``<name>_code`` beside each
+        enumeration output (``joint_state_code``, ``adapt_state_code``) carrying the same
+        code, for importers that drop enumeration variables (libcosim, ecos).
+
+    Notes
+    -----
+    ``n_joints`` is not a parameter: the FMU's arrays are sized for it when it is built,
+    so it is a constant output (``causality="output" variability="constant"``) that
+    tools read and cannot set. Every other ``SensorParams`` field is a parameter.
     """
     if fmi_version not in ("2", "3"):
         raise ValueError(f"fmi_version: must be '2' or '3', got {fmi_version!r}")
@@ -206,6 +221,12 @@ def build_variables(n_joints: int, fmi_version: str,
     for sig in FMU_OUTPUTS:
         add(sig.name, FMI_TYPES[sig.kind], sig.per_joint, "output", "discrete", "calculated",
             (), sig.unit, sig.enum, sig.description)
+    if integer_enum_copies:
+        for sig in FMU_OUTPUTS:
+            if sig.kind == "enum":
+                add(f"{sig.name}{ENUM_COPY_SUFFIX}", "Integer", sig.per_joint, "output",
+                    "discrete", "calculated", (), "", None,
+                    f"{sig.description}: the integer code of {sig.name} ({sig.enum} items)")
     descriptions = param_descriptions()
     for f in dataclasses.fields(SensorParams):
         name = f.name
@@ -215,7 +236,10 @@ def build_variables(n_joints: int, fmi_version: str,
         starts = list(value) if pj else [value] * 1
         desc = descriptions.get(name, name)
         if name == "n_joints":
-            desc += f" This FMU is built for {n} joints (vcs build-fmu --joints)."
+            desc += (f" A constant: this FMU is built for {n} joints (vcs build-fmu "
+                     f"--joints).")
+            add(name, typ, False, "output", "constant", "exact", [n], "", None, desc)
+            continue
         add(name, typ, pj, "parameter", "fixed", "exact", starts, PARAM_UNITS[name], None,
             desc)
     return out
@@ -231,5 +255,10 @@ def check_units_cover_params() -> None:
 
 
 def sensor_start_values(params: SensorParams) -> dict:
-    """Every SensorParams field as an FMU start value (per-joint fields as vectors)."""
-    return params.to_dict()
+    """Every SensorParams field as an FMU start value (per-joint fields as vectors).
+
+    ``n_joints`` is left out: it is the FMU's constant, fixed when it is built.
+    """
+    values = params.to_dict()
+    del values["n_joints"]
+    return values

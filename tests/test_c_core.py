@@ -24,6 +24,39 @@ def test_lowpass_design_is_bit_identical_to_scipy(order):
             np.testing.assert_array_equal(design_lowpass(order, fc, dt), ref)
 
 
+def _core_with_hypot(tmp_path):
+    """The C core as it was before c_abs stopped calling hypot (GLIBC_2.35)."""
+    import subprocess
+
+    from vcs_fmu.ccore import C_FLAGS, CSRC
+
+    src = (CSRC / "vcs_core.c").read_text()
+    now = "return sqrt(a.re * a.re + a.im * a.im);"
+    assert src.count(now) == 1
+    (tmp_path / "vcs_core.c").write_text(src.replace(now, "return hypot(a.re, a.im);"))
+    lib = tmp_path / "libvcs_core_hypot.so"
+    subprocess.run([*find_c_compiler().split(), *C_FLAGS["core"], "-I", str(CSRC),
+                    str(tmp_path / "vcs_core.c"), "-o", str(lib), "-lm"], check=True)
+    return lib
+
+
+def test_lowpass_design_without_hypot_is_bit_identical_to_the_hypot_one(tmp_path):
+    # c_abs only ranks poles and zeros: sqrt(re^2 + im^2) must pick the same pairs as
+    # hypot on every order and cutoff, so the coefficients are equal to the last bit
+    import ctypes
+
+    with_hypot = ctypes.CDLL(str(_core_with_hypot(tmp_path)))
+    with_hypot.vcs_design_lowpass.argtypes = [ctypes.c_int32, ctypes.c_double,
+                                              ctypes.c_double, ctypes.c_void_p]
+    for order in range(1, 9):
+        for dt in (0.001, 0.00025):
+            fs = 1.0 / dt
+            for fc in np.geomspace(1e-3 * fs, 0.4999 * fs, 200):
+                ref = np.zeros((4, 5))
+                n = with_hypot.vcs_design_lowpass(order, fc, dt, ref.ctypes.data)
+                np.testing.assert_array_equal(design_lowpass(order, fc, dt), ref[:n])
+
+
 def test_parameter_table_lists_every_sensor_param_in_order():
     assert param_names() == [f.name for f in dataclasses.fields(SensorParams)]
 

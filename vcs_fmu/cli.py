@@ -2,36 +2,68 @@
 
 Each sub-command lives next to the code it drives and is imported only when
 used, so ``vcs replay`` does not pay for loading Drake.
+
+Errors a user can fix (a bad file, a bad key, an output that cannot be written)
+end a command with one line on stderr, ``vcs COMMAND: error: ...``, and exit
+status 2; an interrupt (Ctrl-C) with ``vcs COMMAND: interrupted`` and 130.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+from importlib import metadata
+
+from vcs_fmu.outputs import OutputError
 
 __all__ = [
     "main",
 ]
 
+#: Exit status of an interrupted command (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
+#: Exit status of a command refused for bad input or an unwritable output.
+EXIT_USAGE = 2
+
+
+def _version() -> str:
+    try:
+        return metadata.version("vcs-fmu")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
 
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vcs", description="Virtual collision sensor tools.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("simulate", help="simulate a scenario with the sensor in the loop")
     p.add_argument("scenario", help="scenario file (TOML)")
     p.add_argument("--sensor", choices=["python", "c", "fmu"], default="python",
-                   help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy)")
-    p.add_argument("--out", default=None, help="output folder (default out/<scenario name>)")
+                   help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy) "
+                        "(default: %(default)s)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
     p.add_argument("--quiet", action="store_true", help="no progress display")
 
     p = sub.add_parser("build-fmu", help="compile the sensor into an FMI co-simulation FMU")
-    p.add_argument("--joints", type=int, default=6)
-    p.add_argument("--fmi-version", choices=["2", "3"], default="2")
-    p.add_argument("--out", default=None, help="FMU file (default VirtualCollisionSensor.fmu)")
-    p.add_argument("--params", default=None,
+    p.add_argument("--joints", type=int, default=None, metavar="N",
+                   help="joints the FMU is built for (its n_joints, a constant of the FMU); "
+                        "default: n_joints of --params if it sets it, else 6")
+    p.add_argument("--fmi-version", choices=["2", "3"], default="2",
+                   help="FMI standard of the FMU: 2 (FMI 2.0) or 3 (FMI 3.0) "
+                        "(default: %(default)s)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="FMU file to write (default VirtualCollisionSensor.fmu)")
+    p.add_argument("--params", default=None, metavar="PARAMS.toml",
                    help="sensor parameters (TOML) used as the FMU's start values")
+    p.add_argument("--integer-enum-copies", action="store_true",
+                   help="also output joint_state_code and adapt_state_code, Integer copies of "
+                        "the enumeration outputs joint_state and adapt_state, for importers "
+                        "that drop enumerations (libcosim, ecos)")
 
     p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV)")
     p.add_argument("trace", help="CSV with a time column and per-joint currents")
@@ -47,39 +79,98 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true")
 
     p = sub.add_parser("evaluate", help="run a folder of scenarios and write a report")
-    p.add_argument("folder", help="folder of scenario files")
-    p.add_argument("--out", default=None)
-    p.add_argument("--sensor", choices=["python", "fmu"], default="python")
+    p.add_argument("folder", help="folder of scenario files (the paper's: scenarios/paper)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder: one result per run, report.md (default out/report)")
+    p.add_argument("--sensor", choices=["python", "fmu"], default="python",
+                   help="sensor in every run: python, the reference; fmu, the FMU (fmpy) "
+                        "(default: %(default)s)")
     return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the sub-command ``args.command``; returns its exit status."""
+    if args.command == "replay":
+        from vcs_fmu.replay import cli_replay
+
+        return cli_replay(args)
+    if args.command == "simulate":
+        from drake_plant.simulate import cli_simulate
+
+        return cli_simulate(args)
+    if args.command == "build-fmu":
+        from fmu_build.build import cli_build_fmu
+
+        return cli_build_fmu(args)
+    if args.command == "evaluate":
+        from drake_plant.evaluation.evaluate import cli_evaluate
+
+        return cli_evaluate(args)
+    raise AssertionError(f"unhandled command {args.command}")
+
+
+class _Interrupts:
+    """SIGINT as ``KeyboardInterrupt``, never lost in a finalizer.
+
+    Python ignores (prints and drops) an exception raised inside ``__del__``: an
+    interrupt arriving while ``vcs_fmu.drake._SharedState.__del__`` runs (Drake
+    copies and drops those holders every sample) was swallowed and the run went on
+    to exit 0. Here the handler does not raise inside a ``__del__`` frame; it
+    re-delivers the interrupt 10 ms later (SIGALRM), outside the finalizer. And an
+    interrupt that was seen makes the exit status 130, whatever happened after it.
+    """
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._old: dict[int, object] = {}
+
+    def _handler(self, signum, frame) -> None:
+        self.seen = True
+        if frame is not None and frame.f_code.co_name == "__del__" \
+                and hasattr(signal, "setitimer"):
+            signal.setitimer(signal.ITIMER_REAL, 0.01)
+            return
+        raise KeyboardInterrupt
+
+    def __enter__(self) -> _Interrupts:
+        try:
+            self._old[signal.SIGINT] = signal.signal(signal.SIGINT, self._handler)
+            if hasattr(signal, "SIGALRM"):
+                self._old[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._handler)
+        except ValueError:  # not the main thread (main() called from a worker): leave it
+            pass
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if hasattr(signal, "setitimer"):
+            try:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+            except ValueError:
+                pass
+        for signum, old in self._old.items():
+            signal.signal(signum, old)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``vcs`` console script."""
     args = _build_parser().parse_args(argv)
-    try:
-        if args.command == "replay":
-            from vcs_fmu.replay import cli_replay
-
-            return cli_replay(args)
-        if args.command == "simulate":
-            from drake_plant.simulate import cli_simulate
-
-            return cli_simulate(args)
-        if args.command == "build-fmu":
-            from fmu_build.build import cli_build_fmu
-
-            return cli_build_fmu(args)
-        if args.command == "evaluate":
-            from drake_plant.evaluation.evaluate import cli_evaluate
-
-            return cli_evaluate(args)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"vcs {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"vcs {args.command}: interrupted", file=sys.stderr)
-        return 130
-    raise AssertionError(f"unhandled command {args.command}")
+    name = f"vcs {args.command}"
+    with _Interrupts() as interrupts:
+        try:
+            status = _run(args)
+        except KeyboardInterrupt:
+            status = None
+        except (ValueError, OutputError) as exc:   # ScenarioError is a ValueError
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"{name}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            return EXIT_USAGE
+    if status is None or interrupts.seen:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return status
 
 
 if __name__ == "__main__":

@@ -233,17 +233,34 @@ class SensorParams:
 
     @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> SensorParams:
-        """Read a TOML file: keys at top level or in a ``[sensor]`` table."""
+        """Read a TOML file: keys at top level or in a ``[sensor]`` table.
+
+        Every error message starts with the file's name.
+        """
+        data = cls.read_toml_dict(path)
+        try:
+            return cls.from_dict(data, **overrides)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+    @staticmethod
+    def read_toml_dict(path: str | Path) -> dict[str, Any]:
+        """The parameter table of a TOML file (top level or ``[sensor]``), unvalidated."""
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{path}: is a directory, expected a parameter file (TOML)")
         try:
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise ValueError(f"{path}: parameter file not found") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read it ({getattr(exc, 'strerror', exc)})") \
+                from None
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
         if "sensor" in data and isinstance(data["sensor"], dict):
             data = data["sensor"]
-        return cls.from_dict(data, **overrides)
+        return data
 
     def to_toml(self, path: str | Path) -> None:
         """Write every field to a TOML file readable by :meth:`from_toml`."""

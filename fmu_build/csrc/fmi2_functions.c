@@ -292,6 +292,60 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
     return unsupported(c, "fmi2GetStringStatus");
 }
 
+/* Model Exchange: not provided (the model description declares CoSimulation only).  The
+ * functions exist so that importers which resolve every FMI 2 symbol when loading the
+ * binary (fmuloader and others) load it; each one returns fmi2Error. */
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    return unsupported(c, "fmi2EnterEventMode (Model Exchange)");
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
+    (void)eventInfo;
+    return unsupported(c, "fmi2NewDiscreteStates (Model Exchange)");
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    return unsupported(c, "fmi2EnterContinuousTimeMode (Model Exchange)");
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
+                                       fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode,
+                                       fmi2Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
+    return unsupported(c, "fmi2CompletedIntegratorStep (Model Exchange)");
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    (void)time;
+    return unsupported(c, "fmi2SetTime (Model Exchange)");
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    (void)x; (void)nx;
+    return unsupported(c, "fmi2SetContinuousStates (Model Exchange)");
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    (void)derivatives; (void)nx;
+    return unsupported(c, "fmi2GetDerivatives (Model Exchange)");
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    (void)eventIndicators; (void)ni;
+    return unsupported(c, "fmi2GetEventIndicators (Model Exchange)");
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    (void)x; (void)nx;
+    return unsupported(c, "fmi2GetContinuousStates (Model Exchange)");
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    (void)x_nominal; (void)nx;
+    return unsupported(c, "fmi2GetNominalsOfContinuousStates (Model Exchange)");
+}
+
 #else
 /* FMI 3 build: this file is empty (ISO C wants a declaration). */
 typedef int vcs_fmi2_functions_unused;

@@ -121,6 +121,17 @@ static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
             return 0;
         }
     }
+    /* vcs build-fmu --integer-enum-copies: Integer copies of the enumeration outputs */
+    if (strcmp(v->base, "joint_state_code") == 0) {
+        b->type = VT_INT; b->kind = VK_OUTPUT;
+        b->base = (char *)&s->joints[v->first].out.joint_state;
+        b->stride = sizeof(VcsJoint);
+        return 0;
+    }
+    if (strcmp(v->base, "adapt_state_code") == 0) {
+        b->type = VT_INT; b->kind = VK_OUTPUT; b->base = (char *)&s->adapt_state;
+        return 0;
+    }
     if (strcmp(v->base, "collision_any") == 0) {
         b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->collision_any;
         return 0;
@@ -138,7 +149,7 @@ static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
         const VcsParamInfo *info = vcs_param_info(idx);
         if (info == NULL) return -1;
         b->type = info->type == VCS_PARAM_REAL ? VT_REAL : VT_INT;
-        b->kind = VK_PARAM;
+        b->kind = strcmp(v->base, "n_joints") == 0 ? VK_CONSTANT : VK_PARAM;
         b->base = (char *)vcs_sensor_param_address(s, idx, v->first);
         b->stride = info->per_joint ? sizeof(VcsJointParams) : 0;
         if (b->base == NULL || (!info->per_joint && v->count != 1)) return -1;
@@ -403,11 +414,14 @@ static int check_refs(VcsModel *m, const char *fn, VcsValueKind kind, const uint
             return -1;
         }
         if (setting) {
-            if (b->kind == VK_OUTPUT || b->kind == VK_TIME) {
+            if (b->kind == VK_OUTPUT || b->kind == VK_TIME || b->kind == VK_CONSTANT) {
                 vcs_model_log(m, VCS_ERROR, "logStatusError",
-                              "%s: variable %s (value reference %u) is an %s and cannot be set",
+                              "%s: variable %s (value reference %u) is %s and cannot be set",
                               fn, VARIABLES[vr[i]].base, (unsigned)vr[i],
-                              b->kind == VK_OUTPUT ? "output" : "independent variable");
+                              b->kind == VK_OUTPUT ? "an output"
+                              : b->kind == VK_TIME ? "the independent variable"
+                              : "a constant (the FMU is built for its joints: vcs build-fmu"
+                                " --joints)");
                 return -1;
             }
             if (b->kind == VK_PARAM &&

@@ -60,7 +60,8 @@ typedef struct {
 
 /* Where a variable lives, resolved once at instantiation. */
 typedef enum { VT_REAL, VT_INT, VT_BOOL, VT_ENUM } VcsVarType;
-typedef enum { VK_TIME, VK_INPUT, VK_OUTPUT, VK_PARAM } VcsVarKind;
+/* VK_CONSTANT: n_joints, the structural constant the FMU is built for (read-only) */
+typedef enum { VK_TIME, VK_INPUT, VK_OUTPUT, VK_PARAM, VK_CONSTANT } VcsVarKind;
 
 typedef struct {
     VcsVarType type;

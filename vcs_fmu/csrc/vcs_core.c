@@ -234,7 +234,10 @@ static Cplx c_div(Cplx a, Cplx b) {
     return r;
 }
 
-static double c_abs(Cplx a) { return hypot(a.re, a.im); }
+/* sqrt(re^2 + im^2), not hypot: hypot is versioned GLIBC_2.35 and the FMU must load on
+ * glibc 2.28.  |z| only ranks poles and zeros here (idx_worst, nearest_zero, is_real), and
+ * on Butterworth designs the ranks equal numpy.abs's: test_c_core checks them bit for bit. */
+static double c_abs(Cplx a) { return sqrt(a.re * a.re + a.im * a.im); }
 
 /* index of the "worst" pole: closest to the unit circle (first on ties) */
 static int idx_worst(const Cplx *p, const int *use, int n) {
