@@ -31,6 +31,8 @@ def test_every_sensor_parameter_is_an_fmu_parameter_with_unit_description_and_st
     by_name = {v.name: v for v in md.modelVariables}
     defaults = SensorParams(n_joints=N)
     for f in dataclasses.fields(SensorParams):
+        if f.name == "n_joints":        # the FMU's constant (test_fmu_portability.py)
+            continue
         value = getattr(defaults, f.name)
         if f.name in PER_JOINT_FIELDS and fmi_version == "2":
             variables = [by_name[f"{f.name}[{j + 1}]"] for j in range(N)]

@@ -264,7 +264,6 @@ def test_nan_and_inf_inputs_assert_the_collision_with_a_warning(tmp_path_factory
     ("alpha", 0.9, "alpha"),
     ("filter_cutoff_hz", 700.0, "filter_cutoff_hz"),
     ("coll_bias0", [1, 1, 1, -1, 1, 1], "coll_bias0[4]"),
-    ("n_joints", 4, "n_joints"),
     ("us_buffer_len", 10**6, "us_buffer_len"),
 ])
 def test_invalid_parameters_fail_initialization_naming_the_parameter(

@@ -221,15 +221,20 @@ def test_toml_with_top_level_keys_and_overrides(tmp_path):
 def test_toml_unknown_key_raises_naming_it(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[sensor]\nn_joints = 2\ntau_a = 3.0\n")
-    with pytest.raises(ValueError, match=r"^tau_a: unknown"):
+    with pytest.raises(ValueError, match=r"^\S*bad\.toml: tau_a: unknown"):
         SensorParams.from_toml(path)
 
 
 def test_toml_invalid_value_raises_naming_the_field(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[sensor]\nn_joints = 2\ncoll_bias0 = [1.0, 1.0, 1.0]\n")
-    with pytest.raises(ValueError, match=r"^coll_bias0\b"):
+    with pytest.raises(ValueError, match=r"^\S*bad\.toml: coll_bias0\b"):
         SensorParams.from_toml(path)
+
+
+def test_toml_path_that_is_a_directory_says_so(tmp_path):
+    with pytest.raises(ValueError, match=r"is a directory, expected a parameter file"):
+        SensorParams.from_toml(tmp_path)
 
 
 def test_toml_missing_file_and_syntax_error_raise_value_error_naming_the_file(tmp_path):
