@@ -319,6 +319,8 @@ class RawScenario:
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, expected a scenario file (TOML)")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: scenario file not found")
     try:
@@ -408,6 +410,9 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawScenario:
     if target.resolve() in chain:
         names = " -> ".join(str(p) for p in chain + (target.resolve(),))
         raise ScenarioError(f"{path}: extends: a cycle of extends ({names})")
+    if target.is_dir():
+        raise ScenarioError(f"{path}: extends: {str(target)!r} is a directory, expected a "
+                            f"scenario file")
     if not target.is_file():
         raise FileNotFoundError(f"{path}: extends: scenario file {str(target)!r} not found")
     base = load_raw(target, chain)
@@ -417,7 +422,7 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawScenario:
 # -- typing and validating ------------------------------------------------------------------
 def _convert(where: str, key: str, kind: str, value: Any) -> Any:
     def bad(what: str) -> ScenarioError:
-        return ScenarioError(f"{where} {key}: {what}, got {value!r}")
+        return ScenarioError(f"{where} {key}: {what}, got {_shown(value)}")
 
     def num(v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -459,6 +464,15 @@ def _convert(where: str, key: str, kind: str, value: Any) -> Any:
             raise bad("must be a table")
         return value
     raise AssertionError(kind)
+
+
+def _shown(value: Any) -> str:
+    """``repr`` for a message, numpy scalars and arrays as plain numbers."""
+    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:
+        value = value.item()
+    elif hasattr(value, "tolist"):
+        value = value.tolist()
+    return repr(value)
 
 
 def _where(raw: RawScenario, address: tuple, label: str):
@@ -655,6 +669,9 @@ def _read_obstacles(raw: RawScenario) -> list[Obstacle]:
         _positive(w, ob, ("size_m",), upper=10.0)
         _positive(w, ob, ("radius_m", "length_m"), upper=10.0)
         _positive(w, ob, ("mass_kg",), upper=10000.0)
+        if ob.fixed and ob.mass_kg is not None:
+            raise ScenarioError(f"{w('mass_kg')} mass_kg: a fixed obstacle (fixed = true) has "
+                                f"no mass; remove mass_kg, or set fixed = false for a free body")
         if ob.fixed is None:
             ob.fixed = ob.mass_kg is None
         if not ob.fixed and ob.mass_kg is None:
@@ -665,8 +682,32 @@ def _read_obstacles(raw: RawScenario) -> list[Obstacle]:
             raise ScenarioError(f"{w('place_cycle')} place_cycle: cycles count from 1, "
                                 f"got {ob.place_cycle}")
         _positive(w, ob, ("place_time_s",), allow_zero=True)
+        _check_placed_before_the_end(raw, w, ob)
         obstacles.append(ob)
     return obstacles
+
+
+def _check_placed_before_the_end(raw: RawScenario, where, ob: Obstacle) -> None:
+    """Refuse an obstacle placed when the run is over (it would never appear).
+
+    Decided here when ``[run]`` counts cycles (place_cycle) or gives a duration
+    (place_time_s without place_cycle); the other combinations need the cycle period,
+    and :func:`drake_plant.testbed.check_placements` checks them.
+    """
+    run = raw.data.get("run", {})
+    cycles, duration = run.get("cycles"), run.get("duration_s")
+    if cycles is None and duration is None:
+        cycles = 5.0
+    if ob.place_cycle is not None and isinstance(cycles, (int, float)) \
+            and ob.place_cycle - 1 >= cycles:
+        raise ScenarioError(f"{where('place_cycle')} place_cycle: {ob.place_cycle} comes after "
+                            f"the end of the run ([run] cycles = {cycles:g}); the obstacle "
+                            f"would never be placed")
+    if ob.place_cycle is None and isinstance(duration, (int, float)) \
+            and ob.place_time_s >= duration:
+        raise ScenarioError(f"{where('place_time_s')} place_time_s: {ob.place_time_s:g} s is "
+                            f"not before the end of the run ([run] duration_s = "
+                            f"{duration:g}); the obstacle would never be placed")
 
 
 def load_scenario(path: str | Path) -> Scenario:

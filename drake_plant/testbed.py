@@ -288,12 +288,19 @@ def _arm_q_at(tb: Testbed, t: float) -> np.ndarray:
 
 
 def check_placements(tb: Testbed) -> None:
-    """Raise ``ValueError`` if an obstacle intersects the arm when it is placed."""
+    """Raise ``ValueError`` if an obstacle is placed after the end of the run or intersects
+    the arm when it is placed."""
     context = tb.diagram.CreateDefaultContext()
     pc = tb.plant.GetMyMutableContextFromRoot(context)
     sc = tb.scene_graph.GetMyContextFromRoot(context)
     obs.park_all(tb.plant, pc, tb.placed)
     for ob in tb.placed:
+        if ob.place_time_s >= tb.duration_s:
+            key = "place_cycle" if ob.spec.place_cycle is not None else "place_time_s"
+            raise ScenarioError(
+                f"{tb.scenario.path}: [[obstacles]] {ob.spec.name!r} {key}: placed at t = "
+                f"{ob.place_time_s:.3f} s, not before the end of the run "
+                f"({tb.duration_s:.3f} s); the obstacle would never be placed")
         tb.plant.SetPositions(pc, tb.arm_instance, _arm_q_at(tb, ob.place_time_s))
         obs.place(tb.plant, pc, ob)
         hits = obs.intersections(tb.plant, tb.scene_graph, pc, sc, tb.arm_geometry_ids,

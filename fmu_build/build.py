@@ -184,7 +184,7 @@ def validate(path: str | Path) -> list[str]:
 
 
 def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
-              fmi_version: str = "2", params: SensorParams | None = None,
+              fmi_version: str = DEFAULT_FMI_VERSION, params: SensorParams | None = None,
               buffer_capacity: int = DEFAULT_BUFFER_CAPACITY, cc: str | None = None,
               check: bool = True, integer_enum_copies: bool = False) -> Path:
     """Build the co-simulation FMU of the sensor.

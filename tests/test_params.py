@@ -255,6 +255,20 @@ def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
     assert params.coll_bias0 == (2.0, 2.0)
 
 
+@pytest.mark.parametrize(("fields", "shown"), [
+    ({"filter_order": np.float64(2.5)}, "filter_order: must be an integer, got 2.5"),
+    ({"alpha": np.float64(np.nan)}, "alpha: must be finite, got nan"),
+    ({"coll_bias0": np.array([1.0, np.nan])}, "coll_bias0[2]: must be finite, got nan"),
+    ({"alpha": np.array([1.198, 2.0])}, "alpha: must be a number, got [1.198, 2.0]"),
+    ({"n_joints": np.float64(1.198)}, "n_joints: must be a positive integer, got 1.198"),
+])
+def test_messages_show_numpy_values_as_plain_numbers(fields, shown):
+    with pytest.raises(ValueError) as err:
+        SensorParams(**{"n_joints": 2, **fields})
+    assert str(err.value) == shown
+    assert "np." not in str(err.value)
+
+
 def test_replace_with_another_joint_count_keeps_uniform_per_joint_values():
     params = SensorParams(coll_bias0=0.7).replace(n_joints=3)
     assert params.coll_bias0 == (0.7, 0.7, 0.7)

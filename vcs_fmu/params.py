@@ -142,7 +142,7 @@ class SensorParams:
     def __post_init__(self) -> None:
         n = self.n_joints
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise ValueError(f"n_joints: must be a positive integer, got {n!r}")
+            raise ValueError(f"n_joints: must be a positive integer, got {_shown(n)}")
         n = int(n)
         object.__setattr__(self, "n_joints", n)
         for name in PER_JOINT_FIELDS:
@@ -153,12 +153,12 @@ class SensorParams:
             value = getattr(self, f.name)
             if f.type == "int":
                 if isinstance(value, (bool, np.bool_)):
-                    raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+                    raise ValueError(f"{f.name}: must be an integer, got {_shown(value)}")
                 if not isinstance(value, numbers.Integral):
                     if isinstance(value, numbers.Real) and float(value).is_integer():
                         value = int(value)
                     else:
-                        raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+                        raise ValueError(f"{f.name}: must be an integer, got {_shown(value)}")
                 object.__setattr__(self, f.name, int(value))
             else:
                 value = _finite(f.name, value)
@@ -168,7 +168,7 @@ class SensorParams:
     def _validate(self) -> None:
         def need(cond: bool, name: str, what: str) -> None:
             if not cond:
-                raise ValueError(f"{name}: {what}, got {getattr(self, name)!r}")
+                raise ValueError(f"{name}: {what}, got {_shown(getattr(self, name))}")
 
         need(self.dt > 0, "dt", "must be positive (s)")
         nyquist = 0.5 / self.dt
@@ -282,15 +282,25 @@ class SensorParams:
         return dataclasses.replace(self, **changes)
 
 
+def _shown(value: Any) -> str:
+    """``repr`` for a message, numpy scalars and arrays as plain numbers (``1.198``, not
+    ``np.float64(1.198)``)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    elif isinstance(value, np.ndarray):
+        value = value.tolist()
+    return repr(value)
+
+
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
+        raise ValueError(f"{name}: must be a number, got {_shown(value)}")
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a number, got {value!r}") from None
+        raise ValueError(f"{name}: must be a number, got {_shown(value)}") from None
     if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
+        raise ValueError(f"{name}: must be finite, got {_shown(value)}")
     return v
 
 
@@ -298,7 +308,8 @@ def _per_joint(name: str, value: Any, n: int) -> tuple[float, ...]:
     if getattr(value, "ndim", None) == 0:      # a 0-d numpy array is a scalar
         value = value.item()
     if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name}: must be a number or a sequence of {n} numbers, got {value!r}")
+        raise ValueError(f"{name}: must be a number or a sequence of {n} numbers, "
+                         f"got {_shown(value)}")
     if isinstance(value, Sequence) or hasattr(value, "__len__"):
         values = list(value)
         if len(values) != n:
