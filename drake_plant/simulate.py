@@ -176,7 +176,9 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
                 {"joint": i + 1, "kp_a_rad": d.kp_a_rad, "ki_a_rad_s": d.ki_a_rad_s,
                  "kd_a_s_rad": d.kd_a_s_rad, "inertia_kg_m2": d.inertia_kg_m2,
                  "crossover_hz": d.crossover_hz, "phase_margin_deg": d.phase_margin_deg,
-                 "gain_margin_db": d.gain_margin_db, "closed_loop_bandwidth_hz": d.bandwidth_hz}
+                 "gain_margin_db": d.gain_margin_db,
+                 "gain_reduction_margin_db": d.gain_reduction_margin_db,
+                 "closed_loop_bandwidth_hz": d.bandwidth_hz}
                 for i, d in enumerate(tb.designs)],
             "max_abs_residue_a": (np.max(np.abs(sig["measured_current"] - sig["model_current"]),
                                          axis=0).tolist() if len(sig["time"]) else []),
@@ -301,6 +303,9 @@ def summary(result: dict) -> list[str]:
                  f"{span('crossover_hz', '.1f')} Hz, phase margin "
                  f"{span('phase_margin_deg', '.0f')} deg, closed-loop bandwidth "
                  f"{span('closed_loop_bandwidth_hz', '.0f')} Hz")
+    lines.append(f"  gain margin {span('gain_margin_db', '+.0f')} dB; conditionally stable "
+                 f"(integral action on a 1/s joint): lowering the gain by "
+                 f"{span('gain_reduction_margin_db', '.0f')} dB would also destabilise it")
     if tbr["sim_seconds_per_wall_second"]:
         lines.append(f"  {tbr['cycles']:.1f} cycles of {tbr['cycle_period_s']:.2f} s; "
                      f"{tbr['sim_seconds_per_wall_second']:.1f} simulated s per wall s")

@@ -13,7 +13,19 @@ The regulator I_r = Kp e + Ki int(e) + Kd e' (e = q_d - q, in A) is placed
 as a second-order loop of natural frequency w_n = 2 pi ``bandwidth_hz`` and
 damping ``damping``: Kp = J w_n^2 / K_I, Kd = 2 zeta J w_n / K_I, and
 Ki = ``integral_ratio`` w_n Kp. python-control then gives each joint's
-crossover, phase margin, gain margin and closed-loop -3 dB bandwidth.
+crossover, phase margin, gain margins and closed-loop -3 dB bandwidth.
+
+Two gain margins, because the loop is conditionally stable: L has a double
+integrator (the PID's integral and the joint's 1/s), so its phase starts near
+-270 deg, rises through -180 deg at a low phase crossover (about 2.7 Hz), peaks
+near the gain crossover and falls through -180 deg again at a high one (about
+130 Hz, from the current loop and the delay). Raising the gain by the
+``gain_margin_db`` (about +20 dB, at the high phase crossover: the classical
+gain margin, how far the gain may rise) makes the loop unstable; so does
+*lowering* it by the ``gain_reduction_margin_db`` (about -19 dB, at the low
+crossover). python-control's ``margin`` returns whichever of the two is nearer
+0 dB (``stability_margins``: min abs(log gm)), the reduction margin here: the
+-19 dB once reported without explanation.
 
 With the defaults (8 Hz, zeta 0.9, Ki = 0.2 w_n Kp, 300 Hz current loop,
 1 ms period) every joint of the NS12-class arm at its home pose gets a
@@ -34,7 +46,7 @@ import numpy as np
 
 from drake_plant.scenario import per_joint
 
-__all__ = ["JointDesign", "design_all", "design_joint", "joint_loop"]
+__all__ = ["JointDesign", "design_all", "design_joint", "gain_margins_db", "joint_loop"]
 
 
 @dataclass
@@ -47,8 +59,9 @@ class JointDesign:
     inertia_kg_m2: float
     crossover_hz: float
     phase_margin_deg: float
-    gain_margin_db: float
+    gain_margin_db: float               # upper: gain increase to instability (> 0 dB)
     bandwidth_hz: float
+    gain_reduction_margin_db: float = -math.inf   # lower: gain decrease to instability (< 0)
 
 
 def joint_loop(inertia, viscous, torque_constant, current_bw_hz, dt, kp, ki, kd):
@@ -89,15 +102,35 @@ def design_joint(inertia, viscous, torque_constant, current_bw_hz, dt,
     kd = 2 * damping * inertia * wn / torque_constant if kd is None else kd
     ki = integral_ratio * wn * kp if ki is None else ki
     L = joint_loop(inertia, viscous, torque_constant, current_bw_hz, dt, kp, ki, kd)
-    gm, pm, _wcg, wcp = control.margin(L)
+    _gm, pm, _wcg, wcp = control.margin(L)
+    upper_db, lower_db = gain_margins_db(L)
     T = control.feedback(L, 1)
     bw = control.bandwidth(T)
     return JointDesign(
         kp_a_rad=float(kp), ki_a_rad_s=float(ki), kd_a_s_rad=float(kd),
         inertia_kg_m2=float(inertia), crossover_hz=float(wcp) / (2 * math.pi),
-        phase_margin_deg=float(pm),
-        gain_margin_db=float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
-        bandwidth_hz=float(bw) / (2 * math.pi))
+        phase_margin_deg=float(pm), gain_margin_db=upper_db,
+        bandwidth_hz=float(bw) / (2 * math.pi), gain_reduction_margin_db=lower_db)
+
+
+def gain_margins_db(L) -> tuple[float, float]:
+    """The upper and lower gain margins of the loop ``L``, in dB.
+
+    Returns
+    -------
+    upper_db : float
+        The smallest gain increase, over the phase crossovers, that makes the closed
+        loop unstable: 20 log10(1 / abs(L(j w_pc))) > 0 (``inf`` if none).
+    lower_db : float
+        The smallest gain decrease that does, at a phase crossover where abs(L) > 1
+        (a conditionally stable loop), < 0 (``-inf`` if none).
+    """
+    gms = np.atleast_1d(control.stability_margins(L, returnall=True)[0]).astype(float)
+    gms = gms[np.isfinite(gms) & (gms > 0)]
+    above, below = gms[gms > 1.0], gms[gms < 1.0]
+    upper = float(20 * np.log10(above.min())) if above.size else math.inf
+    lower = float(20 * np.log10(below.max())) if below.size else -math.inf
+    return upper, lower
 
 
 def design_all(inertias, viscous, torque_constants, current_bw_hz, dt, controller,
