@@ -129,6 +129,33 @@ def test_fmi2_model_exchange_stub_on_a_live_instance_logs_and_returns_error(fmus
         assert "fmi2SetTime (Model Exchange): not supported" in fmu.messages[-1][2]
 
 
+def _declared_functions(header: str) -> set[str]:
+    from fmu_build.build import fmi_headers_dir
+
+    text = (fmi_headers_dir() / header).read_text()
+    return set(re.findall(r"typedef\s+\w+\s*\*?\s*(fmi[23]\w+)TYPE\s*\(", text))
+
+
+@linux_only
+@pytest.mark.parametrize(("fmi_version", "header"), [("2", "fmi2FunctionTypes.h"),
+                                                      ("3", "fmi3FunctionTypes.h")])
+def test_binary_exports_every_function_of_the_fmi_headers(fmus, tmp_path, fmi_version, header):
+    # importers that resolve every symbol when they load the binary (fmuloader) need all
+    declared = _declared_functions(header)
+    assert len(declared) > 40
+    exported = read_elf(binary_of(fmus[fmi_version], tmp_path, fmi_version)).exported()
+    assert declared - exported == set()
+
+
+def test_fmi3_model_exchange_instantiation_returns_null(fmus, tmp_path):
+    lib = ctypes.CDLL(str(binary_of(fmus["3"], tmp_path, "3")))
+    f = lib.fmi3InstantiateModelExchange
+    f.restype = ctypes.c_void_p
+    f.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_bool,
+                  ctypes.c_bool, ctypes.c_void_p, ctypes.c_void_p]
+    assert f(b"x", b"{}", None, False, False, None, None) is None
+
+
 # -- the model descriptions ----------------------------------------------------------------
 @pytest.mark.parametrize("fmi_version", VERSIONS)
 def test_fmpy_validation_is_clean_with_the_integer_copies(fmus, fmi_version):
