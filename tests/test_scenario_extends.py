@@ -49,9 +49,9 @@ def test_sections_are_typed_with_their_defaults_from_the_dataclass():
 
 
 def test_extends_inherits_everything_it_does_not_override(tmp_path):
-    p = _child(tmp_path, "[run]\ncycles = 2\n")
+    p = _child(tmp_path, "[run]\ncycles = 6\n")   # the box comes in cycle 4: at least 4
     child, base = load_scenario(p), load_scenario(SCEN / "tb_nr.toml")
-    assert child.run.cycles == 2.0
+    assert child.run.cycles == 6.0
     child.run.cycles = base.run.cycles
     assert _fields(child) == _fields(base)
 
@@ -142,7 +142,7 @@ def test_missing_or_malformed_extends_is_named(tmp_path):
 
 
 def test_raw_dict_can_be_changed_before_typing(tmp_path):
-    raw = load_raw(_child(tmp_path, "[run]\ncycles = 2\n"))
+    raw = load_raw(_child(tmp_path, "[run]\ncycles = 6\n"))
     raw.data["obstacles"][0]["position_m"][1] = 0.25
     sc = scenario_from_raw(raw)
     assert sc.obstacles[0].position_m == [0.92, 0.25, 0.5]
