@@ -303,9 +303,16 @@ def summary(result: dict) -> list[str]:
                  f"{span('crossover_hz', '.1f')} Hz, phase margin "
                  f"{span('phase_margin_deg', '.0f')} deg, closed-loop bandwidth "
                  f"{span('closed_loop_bandwidth_hz', '.0f')} Hz")
-    lines.append(f"  gain margin {span('gain_margin_db', '+.0f')} dB; conditionally stable "
-                 f"(integral action on a 1/s joint): lowering the gain by "
-                 f"{span('gain_reduction_margin_db', '.0f')} dB would also destabilise it")
+    def db_range(key):
+        vals = sorted({round(abs(c[key])) for c in ctl if math.isfinite(c[key])})
+        return None if not vals else f"{vals[0]}" if len(vals) == 1 else f"{vals[0]}-{vals[-1]}"
+
+    up, down = db_range("gain_margin_db"), db_range("gain_reduction_margin_db")
+    if up and down:
+        lines.append(f"  gain margin {up} dB; the loop is conditionally stable (integral "
+                     f"action on a 1/s joint): a gain {down} dB lower would destabilise it too")
+    elif up:
+        lines.append(f"  gain margin {up} dB")
     if tbr["sim_seconds_per_wall_second"]:
         lines.append(f"  {tbr['cycles']:.1f} cycles of {tbr['cycle_period_s']:.2f} s; "
                      f"{tbr['sim_seconds_per_wall_second']:.1f} simulated s per wall s")
