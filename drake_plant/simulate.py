@@ -119,7 +119,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    tb = build_testbed(sc, sensor_system, meshcat=meshcat, arm=arm)
+    tb = build_testbed(sc, sensor_system, meshcat=meshcat, arm=arm, reference=ref)
     progress = Progress(not quiet)
     res = run_testbed(tb, progress=progress)
     progress.done()

@@ -42,9 +42,9 @@ from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_re
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from vcs_fmu.signals import OUTPUTS, names
 
-__all__ = ["SENSOR_SIGNALS", "ArmModel", "RunResult", "Testbed", "adaptation_summary", "advance",
-           "build_testbed", "check_placements", "collect", "cycle_reference", "load_arm",
-           "run_length", "run_testbed", "sensor_params"]
+__all__ = ["SENSOR_SIGNALS", "ArmModel", "Cell", "RunResult", "Testbed", "adaptation_summary",
+           "add_cell", "advance", "build_testbed", "check_placements", "collect", "cycle_reference",
+           "load_arm", "run_length", "run_testbed", "sensor_params"]
 
 SENSOR_SIGNALS = names(OUTPUTS)
 
@@ -151,8 +151,53 @@ def run_length(scenario: Scenario, period_s: float, dt: float) -> tuple[float, f
     return duration, req
 
 
+@dataclass
+class Cell:
+    """The plant and scene graph of a testbed: arm, obstacles (parked), floor."""
+
+    plant: MultibodyPlant
+    scene_graph: Any
+    instance: Any
+    arm_geometry_ids: list
+    placed: list
+
+
+def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float) -> Cell:
+    """Add the scenario's discrete ``MultibodyPlant`` and ``SceneGraph`` to ``builder``:
+    the arm (rigid hydroelastic), the obstacles and their floor, the collision filters.
+
+    :func:`build_testbed` wires the drives, sensor and loggers around it; the speed
+    benchmark steps it alone (the floor of the testbed's cost)."""
+    approx = scenario.run.contact_approximation
+    config = MultibodyPlantConfig(time_step=scenario.run.time_step_s,
+                                  discrete_contact_approximation=approx,
+                                  contact_model="hydroelastic_with_fallback")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    instance = add_arm(plant, scenario)
+    arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
+    placed = obs.add_obstacles(plant, scenario.obstacles, cycle_period_s,
+                               str(scenario.path) + ":")
+    floor = obs.add_floor(plant) if placed else None
+    plant.Finalize()
+    filters = scene_graph.collision_filter_manager()
+    filters.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
+    pads = [g for p in placed for g in p.pad_ids]
+    if pads:    # the arm touches an obstacle's own geometry, never its support pads
+        filters.Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(arm_geoms),
+                                                                  GeometrySet(pads)))
+    if floor is not None:
+        filters.Apply(CollisionFilterDeclaration().ExcludeBetween(
+            GeometrySet(floor), obs.floor_filter(plant, floor, arm_geoms, placed)))
+    joints = arm_joints(plant, instance)
+    acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
+    if [a.joint().name() for a in acts] != [j.name() for j in joints]:
+        raise ScenarioError(f"{scenario.arm_path}: actuators must be declared in joint order")
+    return Cell(plant, scene_graph, instance, arm_geoms, placed)
+
+
 def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
-                  arm: ArmModel | None = None) -> Testbed:
+                  arm: ArmModel | None = None,
+                  reference: ReferenceTable | None = None) -> Testbed:
     """Build the diagram of a scenario.
 
     Parameters
@@ -166,6 +211,10 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         Adds a MeshcatVisualizer (30 Hz) for a replay page.
     arm : ArmModel, optional
         A pre-built arm (saves parsing twice).
+    reference : ReferenceTable, optional
+        The cycle reference of ``scenario`` on ``arm`` (:func:`cycle_reference`),
+        if the caller has it already (saves solving the program's inverse
+        kinematics twice). Only with ``arm``.
 
     Returns
     -------
@@ -179,9 +228,11 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         A missing arm file.
     """
     dt = scenario.run.time_step_s
+    if reference is not None and arm is None:
+        raise ValueError("build_testbed: a reference needs the arm it was computed on")
     arm = arm or load_arm(scenario)
     n = arm.plant.num_velocities()
-    ref = cycle_reference(scenario, arm, dt)
+    ref = reference if reference is not None else cycle_reference(scenario, arm, dt)
     model = InternalModel(arm.plant, arm.instance, arm.drives, scenario)
     i_dm = model.table(ref.q, ref.qd, ref.qdd)
     duration, adapt_s = run_length(scenario, ref.period_s, dt)
@@ -204,28 +255,9 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                          f"{scenario.path}: [controller]")
 
     builder = DiagramBuilder()
-    approx = scenario.run.contact_approximation
-    config = MultibodyPlantConfig(time_step=dt, discrete_contact_approximation=approx,
-                                  contact_model="hydroelastic_with_fallback")
-    plant, scene_graph = AddMultibodyPlant(config, builder)
-    instance = add_arm(plant, scenario)
-    arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
-    placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
-    floor = obs.add_floor(plant) if placed else None
-    plant.Finalize()
-    filters = scene_graph.collision_filter_manager()
-    filters.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
-    pads = [g for p in placed for g in p.pad_ids]
-    if pads:    # the arm touches an obstacle's own geometry, never its support pads
-        filters.Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(arm_geoms),
-                                                                  GeometrySet(pads)))
-    if floor is not None:
-        filters.Apply(CollisionFilterDeclaration().ExcludeBetween(
-            GeometrySet(floor), obs.floor_filter(plant, floor, arm_geoms, placed)))
-    joints = arm_joints(plant, instance)
-    acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
-    if [a.joint().name() for a in acts] != [j.name() for j in joints]:
-        raise ScenarioError(f"{scenario.arm_path}: actuators must be declared in joint order")
+    cell = add_cell(builder, scenario, ref.period_s)
+    plant, scene_graph, instance = cell.plant, cell.scene_graph, cell.instance
+    arm_geoms, placed = cell.arm_geometry_ids, cell.placed
 
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,

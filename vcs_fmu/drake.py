@@ -266,20 +266,6 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         return np.array(_pack(last, holder.state.adapt_state))
 
 
-class _CoreState:
-    """Immutable abstract state of :class:`CoreCollisionSensorSystem`: ``blob`` is
-    the C core's serialised state. Never changed after creation, so a copy is the
-    object itself: Drake's two state copies per update cost nothing."""
-
-    __slots__ = ("blob",)
-
-    def __init__(self, blob: bytes) -> None:
-        self.blob = blob
-
-    def __deepcopy__(self, memo) -> _CoreState:
-        return self
-
-
 class CoreCollisionSensorSystem(CollisionSensorSystem):
     """The sensor's C core (the code the FMU ships) as a Drake ``LeafSystem``.
 
@@ -287,10 +273,19 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     are those of :class:`VirtualCollisionSensorSystem` to the last bit (the
     back-to-back tests hold the C core to the Python reference); it runs the C
     implementation through ctypes, without FMI, for speed in long
-    simulations. The C core's serialised state lives in the context as an
-    immutable abstract value: contexts can be cloned and simulated twice with
-    the same result. Needs a C compiler on first use (the core is compiled
-    into a cache folder).
+    simulations. Needs a C compiler on first use (the core is compiled into a
+    cache folder).
+
+    The C core's serialised state lives in the context, in a third discrete
+    state group: element 0 a generation number, element 1 the size in bytes
+    of the state, the others the bytes of
+    :meth:`vcs_fmu.ccore.CSensor.get_state` (stored as float64 words, never
+    computed with, copied bit for bit; sized for the largest state). Each update writes the state it
+    leaves there under a new generation. The one C core of the system restores
+    a context's state only when the context holds another generation than the
+    one it last wrote (a cloned or rolled-back context, a new simulation):
+    contexts can be cloned, reset and simulated twice with the same result,
+    and the usual step pays no restore.
 
     Parameters
     ----------
@@ -302,19 +297,36 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         from vcs_fmu.ccore import CSensor
 
         super().__init__(params)
+        n = self.params.n_joints
         self._core = CSensor(self.params)
-        self._packed = np.zeros(packed_size(self.params.n_joints))  # written by the C core
-        self._initial = _CoreState(self._core.get_state())
-        self._live = self._initial
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        # Fixed buffers the C core reads and writes (addresses taken once).
+        self._meas_buf = np.zeros(n)
+        self._model_buf = np.zeros(n)
+        self._packed = np.zeros(packed_size(n))
+        words = -(-self._core.max_state_size // 8)
+        self._blob = np.zeros(2 + words)        # [generation, size in bytes, state...]
+        self._stepper = self._core.bound_stepper(self._meas_buf, self._model_buf,
+                                                 self._packed, self._blob[2:])
+        self._blob[1] = self._stepper.save()
+        self._generation = 0            # of the state the C core holds now
+        self._core_index = self.DeclareDiscreteState(self._blob.copy())
+        if int(self._core_index) != 2:
+            raise RuntimeError("CoreCollisionSensorSystem: core_state must be group 2")
+        self._any_index = self._any.start
 
-    def _advance(self, context, state, measured, model, request) -> np.ndarray:
-        held = context.get_abstract_state(self._state_index).get_value()
-        core = self._core
-        if held is not self._live:          # another context, or a rolled-back one
-            core.set_state(held.blob)
-        core.step_packed(np.ascontiguousarray(measured, dtype=float),
-                         np.ascontiguousarray(model, dtype=float), request, self._packed)
-        self._live = _CoreState(core.get_state())
-        state.get_mutable_abstract_state(self._state_index).set_value(self._live)
-        return self._packed
+    def _update(self, context, state) -> None:
+        self._meas_buf[:] = self._measured.Eval(context)
+        self._model_buf[:] = self._model.Eval(context)
+        request = self._request.Eval(context)[0] > 0.5
+        held = context.get_discrete_state(2)
+        if held.GetAtIndex(0) != self._generation:  # not the state the C core holds
+            self._blob[:] = held.get_value()
+            self._stepper.load(int(self._blob[1]))
+        self._stepper.step(request)
+        self._generation += 1
+        self._blob[0] = self._generation
+        self._blob[1] = self._stepper.save()
+        discrete = state.get_mutable_discrete_state()
+        discrete.get_mutable_vector(0).SetFromVector(self._packed)
+        discrete.get_mutable_vector(1).SetAtIndex(0, self._packed[self._any_index])
+        discrete.get_mutable_vector(2).SetFromVector(self._blob)
