@@ -171,6 +171,7 @@ class CollisionSensorSystem(LeafSystem):
         packed = _initial_packed(self.params)
         where = packed_slices(n)
         self._any = where["collision_any"]
+        self._any_index = self._any.start
         signals = self.DeclareDiscreteState(packed)
         any_index = self.DeclareDiscreteState(packed[self._any])
         if (int(signals), int(any_index)) != (0, 1):     # what _update writes
@@ -197,7 +198,7 @@ class CollisionSensorSystem(LeafSystem):
         packed = self._advance(context, state, measured, model, request)
         discrete = state.get_mutable_discrete_state()
         discrete.get_mutable_vector(0).SetFromVector(packed)
-        discrete.get_mutable_vector(1).SetFromVector(packed[self._any])
+        discrete.get_mutable_vector(1).SetAtIndex(0, packed[self._any_index])
 
     def _advance(self, context, state, measured: np.ndarray, model: np.ndarray,
                  request: bool) -> np.ndarray:
@@ -312,7 +313,6 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         self._core_index = self.DeclareDiscreteState(self._blob.copy())
         if int(self._core_index) != 2:
             raise RuntimeError("CoreCollisionSensorSystem: core_state must be group 2")
-        self._any_index = self._any.start
 
     def _update(self, context, state) -> None:
         self._meas_buf[:] = self._measured.Eval(context)

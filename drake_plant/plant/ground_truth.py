@@ -67,10 +67,12 @@ class ContactForceMonitor(LeafSystem):
         self.DeclareVectorOutputPort("contact_force", max(self.m, 1), self._calc)
 
     def _calc(self, context, output: BasicVector):
-        f = np.zeros(max(self.m, 1))
+        # Every step: the common case (nothing touches the arm) costs one port
+        # evaluation; the contact results are searched only when a contact exists.
         if self.arm_forces.HasValue(context) and not self.arm_forces.Eval(context).any():
-            output.SetFromVector(f)
+            output.SetZero()
             return
+        f = np.zeros(max(self.m, 1))
         results: ContactResults = self.port.Eval(context)
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)
