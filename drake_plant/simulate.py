@@ -3,7 +3,9 @@
 :func:`simulate_scenario` is the one call behind the command: it loads and
 validates the scenario, builds the testbed with the chosen sensor, runs it,
 scores the sensor against Drake's contact results and writes, into the
-output folder:
+output folder (whole or not at all: written into a temporary sibling and
+renamed into place at the end, :func:`vcs_fmu.outputs.atomic_output_dir`, so
+an interrupt leaves nothing or the earlier result):
 
 - ``result.json`` (scenario, sensor, dt, duration, collisions,
   false_alarms, adaptation; plus a ``testbed`` record: arm, controller design,
@@ -12,13 +14,16 @@ output folder:
   command, motor), position and reference, every sensor signal, and the
   contact force per obstacle (readable by ``vcs replay``);
 - ``joint<i>.png``: |R| against the applied threshold with the joint states
-  as background bands, detections marked; ``contact_force.png``: contact
-  force per obstacle with onsets and detections;
+  as background bands, events marked; ``contact_force.png``: contact force
+  per obstacle and the unfiltered residue; each the whole run (up to a little
+  after the last event) and a zoom on every collision
+  (:mod:`drake_plant.plots`);
 - with ``html=True``, ``replay.html``: a self-contained Meshcat replay page.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time as wall
@@ -39,9 +44,10 @@ from drake_plant.testbed import (
     run_testbed,
     sensor_params,
 )
+from vcs_fmu.outputs import OutputError, atomic_output_dir
 
 __all__ = ["Progress", "cli_simulate", "make_result", "simulate_scenario", "summary",
-           "trace_columns", "write_plots", "write_trace_csv"]
+           "trace_columns", "write_csv_block", "write_outputs", "write_plots", "write_trace_csv"]
 
 
 class Progress:
@@ -108,37 +114,52 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     for section, values in (overrides or {}).items():
         getattr(sc, section).update(values)
-    dt = sc.run.time_step_s
-    arm = load_arm(sc)
-    ref = cycle_reference(sc, arm, dt)
-    n = arm.plant.num_velocities()
-    params = sensor_params(sc, n, dt, ref.period_s)
-    sensor_system = make_sensor_system(sensor, params)
-    meshcat = None
-    if html:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
-    tb = build_testbed(sc, sensor_system, meshcat=meshcat, arm=arm, reference=ref)
-    progress = Progress(not quiet)
-    res = run_testbed(tb, progress=progress)
-    progress.done()
-    result = make_result(tb, res, sensor, params)
     if out_dir is None and (plots or write_trace or html):
         out_dir = Path("out") / sc.name
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        from vcs_fmu.results import write_result
+    # Checked and opened before the run (a bad folder fails in a second, not after it);
+    # filled after it and renamed into place only when complete.
+    folder = (atomic_output_dir(out_dir) if out_dir is not None
+              else contextlib.nullcontext(None))
+    with folder as tmp:
+        dt = sc.run.time_step_s
+        arm = load_arm(sc)
+        ref = cycle_reference(sc, arm, dt)
+        n = arm.plant.num_velocities()
+        params = sensor_params(sc, n, dt, ref.period_s)
+        sensor_system = make_sensor_system(sensor, params)
+        meshcat = None
+        if html:
+            from pydrake.geometry import Meshcat
 
-        write_result(out / "result.json", result)
-        if write_trace:
-            write_trace_csv(out / "trace.csv", tb, res)
-        if plots:
-            write_plots(out, tb, res, result)
-        if html and meshcat is not None:
-            (out / "replay.html").write_text(meshcat.StaticHtml())
+            meshcat = Meshcat()
+        tb = build_testbed(sc, sensor_system, meshcat=meshcat, arm=arm, reference=ref)
+        progress = Progress(not quiet)
+        res = run_testbed(tb, progress=progress)
+        progress.done()
+        result = make_result(tb, res, sensor, params)
+        if tmp is not None:
+            write_outputs(tmp, tb, res, result, write_trace=write_trace, plots=plots,
+                          html_page=meshcat.StaticHtml() if html else None)
     return result, res, tb
+
+
+def write_outputs(out: Path, tb: Testbed, res: RunResult, result: dict, write_trace: bool = True,
+                  plots: bool = True, html_page: str | None = None) -> list[Path]:
+    """Write ``result.json`` and, as asked, ``trace.csv``, the PNGs and ``replay.html``
+    into the folder ``out`` (which exists); return the paths written."""
+    from vcs_fmu.results import write_result
+
+    paths = [out / "result.json"]
+    write_result(paths[0], result)
+    if write_trace:
+        paths.append(out / "trace.csv")
+        write_trace_csv(paths[-1], tb, res)
+    if plots:
+        paths += write_plots(out, tb, res, result)
+    if html_page is not None:
+        paths.append(out / "replay.html")
+        paths[-1].write_text(html_page)
+    return paths
 
 
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
@@ -216,70 +237,39 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
     return names, np.hstack(cols)
 
 
-def write_trace_csv(path: Path, tb: Testbed, res: RunResult) -> None:
-    """Write every logged signal to a CSV file."""
+def write_trace_csv(path: Path, tb: Testbed, res: RunResult, rows_per_block: int = 4096) -> None:
+    """Write every logged signal to a CSV file (header line, then ``%.7g`` values).
+
+    The text of a block of rows is made by one ``%`` formatting of the whole block
+    (no Python loop per row or value); the file is the one ``numpy.savetxt(path,
+    data, fmt="%.7g", delimiter=",", header=..., comments="")`` writes, byte for byte.
+    """
     names, data = trace_columns(tb, res)
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.7g")
+    write_csv_block(path, names, data, rows_per_block)
+
+
+def write_csv_block(path: Path, names: list[str], data: np.ndarray,
+                    rows_per_block: int = 4096) -> None:
+    """``names`` as the header line, then the rows of ``data`` (T, m) as ``%.7g``."""
+    data = np.asarray(data, dtype=float)
+    row = ",".join(["%.7g"] * data.shape[1]) + "\n"
+    with open(path, "w", newline="") as f:
+        f.write(",".join(names) + "\n")
+        for a in range(0, data.shape[0], rows_per_block):
+            block = data[a:a + rows_per_block]
+            f.write((row * block.shape[0]) % tuple(block.ravel().tolist()))
 
 
 def write_plots(out: Path, tb: Testbed, res: RunResult, result: dict) -> list[Path]:
-    """Per-joint sensor plots and the contact-force plot."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Per-joint sensor plots and the contact-force plot (:mod:`drake_plant.plots`)."""
+    from drake_plant.plots import plot_contact_force, plot_joints
 
     sig = res.signals
-    markers = []
-    for c in result["collisions"]:
-        markers.append((c["onset_time"], f"contact {c['obstacle']}", "tab:red"))
-        if c["detected"]:
-            markers.append((c["detection_time"], "detected", "m"))
-    for fa in result["false_alarms"][:20]:
-        markers.append((fa["time"], "false alarm", "tab:orange"))
-    st = result["adaptation"].get("set_time")
-    if st is not None:
-        markers.append((st, "Set", "tab:green"))
     paths = []
     if "residue" in sig:
-        from vcs_fmu.plots import plot_sensor_joints
-
-        trace = {k: sig[k] for k in ("time", "residue", "threshold", "collision", "joint_state")}
-        if "threshold_ident" in sig:
-            trace["threshold_ident"] = sig["threshold_ident"]
-        paths += plot_sensor_joints(trace, out, prefix="joint", markers=markers,
-                                    title=tb.scenario.name)
-    fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, layout="constrained")
-    t = sig["time"]
-    ax = axes[0]
-    for i, name in enumerate(res.obstacle_names):
-        ax.plot(t, sig["contact_force"][:, i], lw=1.0, label=f"contact force {name}")
-    for tm, label, colour in markers:
-        ax.axvline(tm, color=colour, ls=":", lw=1.0)
-        ax.text(tm, 1.0, label, transform=ax.get_xaxis_transform(), fontsize=7, color=colour,
-                rotation=90, va="top")
-    ax.set_ylabel("force (N)")
-    ax.grid(True, lw=0.3)
-    if res.obstacle_names:
-        ax.legend(fontsize=8, loc="upper left")
-    ax.set_title(f"{tb.scenario.name}: ground truth (Drake contact results)")
-    ax = axes[1]
-    for i in range(tb.n_joints):
-        ax.plot(t, sig["measured_current"][:, i] - sig["model_current"][:, i], lw=0.6,
-                label=f"I - I_DM axis {i + 1}")
-    if "collision_any" in sig:
-        ax2 = ax.twinx()
-        ax2.fill_between(t, 0, sig["collision_any"], color="m", alpha=0.15, step="post")
-        ax2.set_ylim(0, 1.05)
-        ax2.set_yticks([])
-    ax.set_ylabel("unfiltered residue (A)")
-    ax.set_xlabel("time (s)")
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, ncol=3, loc="upper left")
-    p = out / "contact_force.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+        paths += plot_joints(out, sig, result, tb.scenario.name, tb.duration_s)
+    paths.append(plot_contact_force(out, sig, result, res.obstacle_names, tb.scenario.name,
+                                    tb.duration_s))
     return paths
 
 
@@ -287,7 +277,7 @@ def summary(result: dict) -> list[str]:
     """Human summary lines (the sensor's, then the testbed's)."""
     from vcs_fmu.results import summary_lines
 
-    lines = summary_lines(result)
+    lines = summary_lines(result, action="simulated")
     tbr = result["testbed"]
     peaks = ", ".join(f"{k} {v:.0f} N" for k, v in tbr["peak_contact_force_by_obstacle"].items())
     lines.append(f"  reaction: {tbr['reaction']}; peak contact force: {peaks or 'no obstacles'}")
@@ -311,9 +301,13 @@ def cli_simulate(args) -> int:
     """Entry of ``vcs simulate`` (see :mod:`vcs_fmu.cli`); returns the exit code."""
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("out") / sc.name
-    result, _res, _tb = simulate_scenario(sc, sensor=args.sensor, out_dir=out,
-                                          html=getattr(args, "html", False),
-                                          quiet=getattr(args, "quiet", False))
+    try:
+        result, _res, _tb = simulate_scenario(sc, sensor=args.sensor, out_dir=out,
+                                              html=getattr(args, "html", False),
+                                              quiet=getattr(args, "quiet", False))
+    except OutputError as exc:
+        print(f"vcs simulate: error: {exc}", file=sys.stderr)
+        return 2
     for line in summary(result):
         print(line)
     print(f"  outputs in {out}/ (result.json, trace.csv, *.png"

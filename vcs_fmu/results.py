@@ -149,10 +149,20 @@ def write_result(path: str | Path, result: dict[str, Any]) -> Path:
     return path
 
 
-def summary_lines(result: dict[str, Any]) -> list[str]:
-    """A short human summary of a ``result.json`` dict."""
-    lines = [f"{result.get('scenario')}: {result.get('duration', 0):.2f} s simulated/replayed "
-             f"with the {result.get('sensor')} sensor"]
+def summary_lines(result: dict[str, Any], action: str | None = None) -> list[str]:
+    """A short human summary of a ``result.json`` dict.
+
+    ``action`` says what happened in the first line: "simulated" (``vcs simulate``,
+    the sensor in the loop of the testbed) or "replayed" (recorded currents through
+    the sensor); by default "simulated" for a result with a ``testbed`` record,
+    else "replayed".
+    """
+    if action is None:
+        action = "simulated" if "testbed" in result else "replayed"
+    how = {"simulated": "simulated on the testbed with the {} sensor in the loop",
+           "replayed": "of recorded currents replayed through the {} sensor"}
+    what = how.get(action, action + " with the {} sensor").format(result.get("sensor"))
+    lines = [f"{result.get('scenario')}: {result.get('duration', 0):.2f} s {what}"]
     cols = result.get("collisions") or []
     for c in cols:
         if c["detected"]:
