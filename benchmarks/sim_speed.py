@@ -13,21 +13,27 @@ Every figure is printed with its goal (issue 13) and beside the floor:
 - **whole process**: ``vcs simulate SCENARIO --sensor S`` as a user runs it,
   start-up, trace.csv and plots included (wall time of the child process).
 
-The machine may be shared: each round measures every figure once, one after
-the other, and the rounds are repeated (``--repeat``); the summary gives the
-median, best and worst of each, and the median ratio of its wall time to the
-floor's within the same round (ratios hold up better than rates on a busy
-machine).
+Every figure is measured in a fresh Python process. The machine may be
+shared: each round measures every figure once, one after the other, and the
+rounds are repeated (``--repeat``); the summary gives the median, best and
+worst of each, the median ratio of its wall time to the floor's within the
+same round, and the simulated seconds per CPU second (set-up included), which
+a busy machine disturbs less than wall time. ``--before DIR`` measures every
+figure also with the code of another checkout, in the same rounds (before
+and after a change, in one run).
 
 Usage::
 
     .venv/bin/python benchmarks/sim_speed.py [SCENARIO.toml] [--cycles N]
         [--sensor python|c|fmu|none|all] [--process c,python|none] [--repeat N]
+        [--before DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
 import subprocess
 import sys
@@ -56,8 +62,9 @@ def _scenario(path: Path, cycles: float | None):
     return sc
 
 
-def measure_floor(path: Path, cycles: float | None) -> tuple[float, float]:
-    """(simulated s, wall s) of the plant and scene graph alone, fixed actuation."""
+def measure_floor(path: Path, cycles: float | None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s, wall s, CPU s) of the plant and scene graph alone, fixed
+    actuation (the loop only: the set-up is not the floor's)."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
@@ -87,26 +94,32 @@ def measure_floor(path: Path, cycles: float | None) -> tuple[float, float]:
     plant.SetVelocities(pc, cell.instance, np.zeros_like(v_arm))
     plant.get_actuation_input_port(cell.instance).FixValue(pc, -tau_g[sel])
     simulator.Initialize()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     simulator.AdvanceTo(duration)
-    return duration, time.perf_counter() - t0
+    wall_s = time.perf_counter() - t0
+    return duration, wall_s, wall_s, time.process_time() - c0
 
 
-def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float, float]:
-    """(simulated s, wall s of the simulation loop, wall s including set-up)."""
+def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s of the simulation loop, wall s including set-up, CPU s of this
+    process including set-up)."""
     from drake_plant.simulate import simulate_scenario
 
     sc = _scenario(path, cycles)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     _result, res, tb = simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
                                          write_trace=False)
-    total = time.perf_counter() - t0
-    return tb.duration_s, res.wall_time_s, total
+    return (tb.duration_s, res.wall_time_s, time.perf_counter() - t0,
+            time.process_time() - c0)
 
 
-def measure_process(path: Path, sensor: str, cycles: float | None) -> tuple[float, float]:
-    """(simulated s, wall s) of a whole ``vcs simulate`` child process with its outputs."""
+def measure_process(path: Path, sensor: str, cycles: float | None,
+                    tree: Path | None = None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s, wall s, CPU s) of a whole ``vcs simulate`` child process
+    (``python -m vcs_fmu.cli``, as the ``vcs`` script runs it) with its outputs; with
+    ``tree``, the code of that checkout."""
     import json
+    import resource
 
     sc_path = path
     with tempfile.TemporaryDirectory(prefix="vcs-bench-") as tmp:
@@ -114,13 +127,41 @@ def measure_process(path: Path, sensor: str, cycles: float | None) -> tuple[floa
             sc_path = Path(tmp) / path.name
             sc_path.write_text(f"extends = {str(path.resolve())!r}\n[run]\ncycles = {cycles}\n")
         out = Path(tmp) / "out"
-        vcs = Path(sys.executable).with_name("vcs")
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        subprocess.run([str(vcs), "simulate", str(sc_path), "--sensor", sensor, "--out", str(out),
-                        "--quiet"], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "simulate", str(sc_path),
+                        "--sensor", sensor, "--out", str(out), "--quiet"], check=True,
+                       stdout=subprocess.DEVNULL, env=_env(tree), cwd=tree or ROOT)
         wall_s = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         duration = json.loads((out / "result.json").read_text())["duration"]
-    return duration, wall_s
+    return duration, wall_s, wall_s, cpu_s
+
+
+def _env(tree: Path | None) -> dict:
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree), env.get("PYTHONPATH", "")])
+    return env
+
+
+def measure_in_child(fig: str, path: Path, cycles: float | None,
+                     tree: Path | None) -> tuple[float, float, float, float]:
+    """One figure measured in a fresh Python process, with the code of ``tree`` (default:
+    this checkout): (simulated s, loop wall s, wall s with set-up, CPU s)."""
+    if fig.startswith("process "):
+        return measure_process(path, fig.split()[1], cycles, tree)
+    call = ("measure_floor(path, cycles)" if fig == "floor"
+            else f"measure(path, {fig!r}, cycles)")
+    code = (f"import sys, json; sys.path.insert(1, {str(Path(__file__).parent)!r}); "
+            f"from pathlib import Path; import sim_speed as b; path = Path({str(path)!r}); "
+            f"cycles = {cycles!r}; print(json.dumps(b.{call}))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=_env(tree), cwd=tree or ROOT)
+    if proc.returncode != 0:
+        raise ValueError(proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed")
+    return tuple(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
 def main() -> None:
@@ -134,48 +175,60 @@ def main() -> None:
                         help="sensors of the whole-process figure, comma separated, or 'none' "
                              "(default c,python)")
     parser.add_argument("--repeat", type=int, default=3, help="rounds (default 3)")
+    parser.add_argument("--before", default=None, metavar="DIR",
+                        help="also measure every figure but the floor with the code of this "
+                             "checkout (e.g. a `git worktree` of main), in the same rounds")
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error("--repeat: at least 1")
     sensors = ["none", "python", "c", "fmu"] if args.sensor == "all" else [args.sensor]
     procs = [] if args.process == "none" else [s.strip() for s in args.process.split(",")]
-    path = Path(args.scenario)
-    figures = ["floor", *sensors, *(f"process {s}" for s in procs)]
-    print(f"scenario {args.scenario}")
-    rates: dict[str, list[float]] = {f: [] for f in figures}
-    ratio: dict[str, list[float]] = {f: [] for f in figures}
+    path = Path(args.scenario).resolve()
+    trees = {"after": None} if args.before is None else {
+        "before": Path(args.before).resolve(), "after": None}
+    figures = [("floor", "after")] + [(f, t) for f in [*sensors, *(f"process {s}" for s in procs)]
+                                      for t in trees]
+    print(f"scenario {args.scenario}; every figure in a fresh process; the floor: same plant "
+          f"and scene graph, fixed actuation, no Python system")
+    rates: dict = {f: [] for f in figures}
+    cpu_rates: dict = {f: [] for f in figures}
+    ratio: dict = {f: [] for f in figures}
     for r in range(args.repeat):
         floor_wall = None
-        for fig in list(figures):
-            extra = ""
+        for key in list(figures):
+            fig, which = key
             try:
-                if fig == "floor":
-                    sim, loop = measure_floor(path, args.cycles)
-                    floor_wall = loop / sim
-                elif fig.startswith("process "):
-                    sim, loop = measure_process(path, fig.split()[1], args.cycles)
-                else:
-                    sim, loop, total = measure(path, fig, args.cycles)
-                    extra = f"; set-up {total - loop:.1f} s"
+                sim, loop, total, cpu = measure_in_child(fig, path, args.cycles, trees[which])
             except (ValueError, subprocess.CalledProcessError) as exc:
-                print(f"  {fig:15s}: skipped ({exc})")
-                figures.remove(fig)
+                print(f"  {fig} ({which}): skipped ({exc})")
+                figures.remove(key)
                 continue
-            rates[fig].append(sim / loop)
+            if fig == "floor":
+                floor_wall = loop / sim
+            rates[key].append(sim / loop)
+            cpu_rates[key].append(sim / cpu)
             x = (loop / sim) / floor_wall if floor_wall else float("nan")
-            ratio[fig].append(x)
-            print(f"  round {r + 1} {fig:15s}: {sim:6.1f} simulated s in {loop:6.1f} wall s -> "
-                  f"{sim / loop:5.1f} simulated s per wall s ({1e6 * loop / (sim / 1e-3):4.0f} "
-                  f"us per 1 ms step, {x:4.2f} x floor{extra})", flush=True)
-    print(f"summary over {args.repeat} round(s), simulated s per wall s; x floor = wall time "
-          f"over the floor's in the same round (aim: testbed within {FLOOR_FACTOR_GOAL} x):")
-    for fig in figures:
+            ratio[key].append(x)
+            setup = "" if fig == "floor" or fig.startswith("process") else (
+                f"; set-up {total - loop:.1f} s")
+            label = f"{fig} ({which})" if args.before else fig
+            print(f"  round {r + 1} {label:24s}: {sim:5.1f} simulated s in {loop:5.1f} wall s "
+                  f"-> {sim / loop:5.1f} per wall s ({1e6 * loop / (sim / 1e-3):4.0f} us per "
+                  f"1 ms step, {x:4.2f} x floor{setup}); {sim / cpu:5.1f} per CPU s",
+                  flush=True)
+    print(f"summary over {args.repeat} round(s): simulated s per wall s (median, best, worst); "
+          f"x floor = wall time over the floor's in the same round (aim: the testbed within "
+          f"{FLOOR_FACTOR_GOAL} x); simulated s per CPU s (median; the loop and set-up of the "
+          f"process, robust to a shared machine):")
+    for key in figures:
+        fig, which = key
         goal = GOALS.get(fig)
-        met = "" if goal is None else (
-            f"goal >= {goal:g}: {'met' if statistics.median(rates[fig]) >= goal else 'NOT met'}")
-        print(f"  {fig:15s}: median {statistics.median(rates[fig]):5.1f}, best "
-              f"{max(rates[fig]):5.1f}, worst {min(rates[fig]):5.1f}; "
-              f"{statistics.median(ratio[fig]):4.2f} x floor  {met}")
+        med = statistics.median(rates[key])
+        met = "" if goal is None else f"  goal >= {goal:g}: {'met' if med >= goal else 'NOT met'}"
+        label = f"{fig} ({which})" if args.before else fig
+        print(f"  {label:24s}: {med:5.1f}, {max(rates[key]):5.1f}, {min(rates[key]):5.1f}; "
+              f"{statistics.median(ratio[key]):5.2f} x floor; "
+              f"{statistics.median(cpu_rates[key]):5.1f} per CPU s{met}")
 
 
 if __name__ == "__main__":
