@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import weakref
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -61,35 +62,42 @@ class _SharedState:
     Drake copies abstract state (``copy.deepcopy``) into a scratch state
     before each unrestricted update and back into the context after it. A
     copy of this holder shares the sensor state, and the holders of one
-    sensor state count themselves (``owners``). The update changes the state
+    sensor state are listed (``holders``, weak references: a holder Drake
+    dropped is gone from the count at once). The update changes the state
     in place when its only other holder is the context being updated (which
     Drake overwrites with the result right after): the usual case, no copy.
     With any other holder (a cloned context, a state kept for a roll-back)
     it copies first, so no context ever sees another's changes.
+
+    No code runs when a holder is freed (no ``__del__``): an interrupt
+    (Ctrl-C) arriving then would be raised inside it and swallowed by Python.
     """
 
-    __slots__ = ("state", "owners")
+    __slots__ = ("state", "holders", "__weakref__")
 
-    def __init__(self, state: SensorState, owners: list[int] | None = None) -> None:
+    def __init__(self, state: SensorState, holders: list | None = None) -> None:
         self.state = state
-        self.owners = owners if owners is not None else [0]
-        self.owners[0] += 1
+        self.holders = holders if holders is not None else []
+        self.holders.append(weakref.ref(self))
 
     def __deepcopy__(self, memo) -> _SharedState:
-        return _SharedState(self.state, self.owners)
+        return _SharedState(self.state, self.holders)
 
-    def __del__(self) -> None:
-        self.owners[0] -= 1
+    def _live_holders(self) -> int:
+        """Holders of this sensor state still alive (the list is pruned)."""
+        self.holders[:] = [r for r in self.holders if r() is not None]
+        return len(self.holders)
 
     def mutable(self, replaced: _SharedState | None = None) -> SensorState:
         """The sensor state, private to this holder (and ``replaced``, the holder
         this one's result will overwrite) from now on."""
+        owners = self._live_holders()
         shared_with_replaced = (replaced is not None and replaced.state is self.state
-                                and self.owners[0] == 2)
-        if self.owners[0] > 1 and not shared_with_replaced:
-            self.owners[0] -= 1
+                                and owners == 2)
+        if owners > 1 and not shared_with_replaced:
+            self.holders[:] = [r for r in self.holders if r() is not self]
             self.state = self.state.__deepcopy__(None)
-            self.owners = [1]
+            self.holders = [weakref.ref(self)]
         return self.state
 
 
