@@ -1,43 +1,167 @@
 """Simulation speed of the testbed: simulated seconds per wall-clock second.
 
-Runs the default scenario (or the one given) with each sensor in the loop and
-prints the ratio (goal: at least 5), and the testbed alone (no sensor) for
-comparison, so the cost of the sensor implementation is visible. The machine
-may be shared: each round runs every sensor once, one after the other, and the
-rounds are repeated (``--repeat``); the summary gives the median and the best
-round of each, and the ratio of each sensor's wall time to the testbed alone
-within the same round.
+Every figure is printed with its goal (issue 13) and beside the floor:
+
+- **floor**: the same ``MultibodyPlant`` and ``SceneGraph`` as the scenario's
+  testbed (:func:`drake_plant.testbed.add_cell`: arm, obstacles parked as at
+  the start, floor, filters), stepped with fixed actuation (the arm's gravity
+  torque at the start pose) and no Python system, in one ``AdvanceTo``. No
+  testbed can be faster than this; the aim is the full testbed within
+  1.5 x of it.
+- **testbed alone** (no sensor), **python / c / fmu sensor in the loop**:
+  ``simulate_scenario`` without outputs, the loop only (``RunResult.wall_time_s``).
+- **whole process**: ``vcs simulate SCENARIO --sensor S`` as a user runs it,
+  start-up, trace.csv and plots included (wall time of the child process).
+
+Every figure is measured in a fresh Python process. The machine may be
+shared: each round measures every figure once, one after the other, and the
+rounds are repeated (``--repeat``); the summary gives the median, best and
+worst of each, the median ratio of its wall time to the floor's within the
+same round, and the simulated seconds per CPU second (set-up included), which
+a busy machine disturbs less than wall time. ``--before DIR`` measures every
+figure also with the code of another checkout, in the same rounds (before
+and after a change, in one run).
 
 Usage::
 
     .venv/bin/python benchmarks/sim_speed.py [SCENARIO.toml] [--cycles N]
-        [--sensor python|c|fmu|none|all] [--repeat N]
+        [--sensor python|c|fmu|none|all] [--process c,python|none] [--repeat N]
+        [--before DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 
+#: Goals of issue 13, simulated s per wall s (None: no goal, shown for comparison).
+GOALS = {"floor": None, "none": None, "python": 5.0, "c": 10.0, "fmu": None,
+         "process c": 5.0, "process python": 5.0}
+#: The full testbed should be within this factor of the floor (wall time).
+FLOOR_FACTOR_GOAL = 1.5
 
-def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float, float]:
-    """(simulated s, wall s of the simulation loop, wall s including set-up)."""
+
+def _scenario(path: Path, cycles: float | None):
     from drake_plant.scenario import load_scenario
-    from drake_plant.simulate import simulate_scenario
 
     sc = load_scenario(path)
     if cycles is not None:
         sc.run.cycles = cycles
         sc.run.duration_s = None
-    t0 = time.perf_counter()
-    result, res, tb = simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
-                                        write_trace=False)
-    total = time.perf_counter() - t0
-    return tb.duration_s, res.wall_time_s, total
+    return sc
+
+
+def measure_floor(path: Path, cycles: float | None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s, wall s, CPU s) of the plant and scene graph alone, fixed
+    actuation (the loop only: the set-up is not the floor's)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_plant.plant import obstacles as obs
+    from drake_plant.testbed import add_cell, cycle_reference, load_arm, run_length
+
+    sc = _scenario(path, cycles)
+    dt = sc.run.time_step_s
+    arm = load_arm(sc)
+    ref = cycle_reference(sc, arm, dt)
+    duration, _ = run_length(sc, ref.period_s, dt)
+    builder = DiagramBuilder()
+    cell = add_cell(builder, sc, ref.period_s)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant = cell.plant
+    pc = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(pc, cell.instance, ref.q[0])
+    obs.park_all(plant, pc, cell.placed)
+    # hold the start pose: the gravity torque of the arm's joints, fixed
+    tau_g = plant.CalcGravityGeneralizedForces(pc)
+    v_arm = plant.GetVelocities(pc, cell.instance)       # shape only
+    sel = np.zeros(plant.num_velocities(), bool)
+    plant.SetVelocities(pc, cell.instance, np.ones_like(v_arm))
+    sel[:] = plant.GetVelocities(pc) > 0.5
+    plant.SetVelocities(pc, cell.instance, np.zeros_like(v_arm))
+    plant.get_actuation_input_port(cell.instance).FixValue(pc, -tau_g[sel])
+    simulator.Initialize()
+    t0, c0 = time.perf_counter(), time.process_time()
+    simulator.AdvanceTo(duration)
+    wall_s = time.perf_counter() - t0
+    return duration, wall_s, wall_s, time.process_time() - c0
+
+
+def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s of the simulation loop, wall s including set-up, CPU s of this
+    process including set-up)."""
+    from drake_plant.simulate import simulate_scenario
+
+    sc = _scenario(path, cycles)
+    t0, c0 = time.perf_counter(), time.process_time()
+    _result, res, tb = simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
+                                         write_trace=False)
+    return (tb.duration_s, res.wall_time_s, time.perf_counter() - t0,
+            time.process_time() - c0)
+
+
+def measure_process(path: Path, sensor: str, cycles: float | None,
+                    tree: Path | None = None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s, wall s, CPU s) of a whole ``vcs simulate`` child process
+    (``python -m vcs_fmu.cli``, as the ``vcs`` script runs it) with its outputs; with
+    ``tree``, the code of that checkout."""
+    import json
+    import resource
+
+    sc_path = path
+    with tempfile.TemporaryDirectory(prefix="vcs-bench-") as tmp:
+        if cycles is not None:      # a copy of the scenario with the run shortened
+            sc_path = Path(tmp) / path.name
+            sc_path.write_text(f"extends = {str(path.resolve())!r}\n[run]\ncycles = {cycles}\n")
+        out = Path(tmp) / "out"
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "simulate", str(sc_path),
+                        "--sensor", sensor, "--out", str(out), "--quiet"], check=True,
+                       stdout=subprocess.DEVNULL, env=_env(tree), cwd=tree or ROOT)
+        wall_s = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        duration = json.loads((out / "result.json").read_text())["duration"]
+    return duration, wall_s, wall_s, cpu_s
+
+
+def _env(tree: Path | None) -> dict:
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree), env.get("PYTHONPATH", "")])
+    return env
+
+
+def measure_in_child(fig: str, path: Path, cycles: float | None,
+                     tree: Path | None) -> tuple[float, float, float, float]:
+    """One figure measured in a fresh Python process, with the code of ``tree`` (default:
+    this checkout): (simulated s, loop wall s, wall s with set-up, CPU s)."""
+    if fig.startswith("process "):
+        return measure_process(path, fig.split()[1], cycles, tree)
+    call = ("measure_floor(path, cycles)" if fig == "floor"
+            else f"measure(path, {fig!r}, cycles)")
+    code = (f"import sys, json; sys.path.insert(1, {str(Path(__file__).parent)!r}); "
+            f"from pathlib import Path; import sim_speed as b; path = Path({str(path)!r}); "
+            f"cycles = {cycles!r}; print(json.dumps(b.{call}))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=_env(tree), cwd=tree or ROOT)
+    if proc.returncode != 0:
+        raise ValueError(proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed")
+    return tuple(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
 def main() -> None:
@@ -45,40 +169,66 @@ def main() -> None:
     parser.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "default.toml"))
     parser.add_argument("--cycles", type=float, default=None,
                         help="cycles to run (default: the scenario's)")
-    parser.add_argument("--sensor", default="all", choices=["python", "c", "fmu", "none", "all"])
+    parser.add_argument("--sensor", default="all", choices=["python", "c", "fmu", "none", "all"],
+                        help="sensors in the loop to measure (default all)")
+    parser.add_argument("--process", default="c,python",
+                        help="sensors of the whole-process figure, comma separated, or 'none' "
+                             "(default c,python)")
     parser.add_argument("--repeat", type=int, default=3, help="rounds (default 3)")
+    parser.add_argument("--before", default=None, metavar="DIR",
+                        help="also measure every figure but the floor with the code of this "
+                             "checkout (e.g. a `git worktree` of main), in the same rounds")
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error("--repeat: at least 1")
     sensors = ["none", "python", "c", "fmu"] if args.sensor == "all" else [args.sensor]
-    print(f"scenario {args.scenario}")
-    rates: dict[str, list[float]] = {s: [] for s in sensors}
-    walls: dict[str, list[float]] = {s: [] for s in sensors}
-    sim = 0.0
+    procs = [] if args.process == "none" else [s.strip() for s in args.process.split(",")]
+    path = Path(args.scenario).resolve()
+    trees = {"after": None} if args.before is None else {
+        "before": Path(args.before).resolve(), "after": None}
+    figures = [("floor", "after")] + [(f, t) for f in [*sensors, *(f"process {s}" for s in procs)]
+                                      for t in trees]
+    print(f"scenario {args.scenario}; every figure in a fresh process; the floor: same plant "
+          f"and scene graph, fixed actuation, no Python system")
+    rates: dict = {f: [] for f in figures}
+    cpu_rates: dict = {f: [] for f in figures}
+    ratio: dict = {f: [] for f in figures}
     for r in range(args.repeat):
-        for sensor in list(sensors):
+        floor_wall = None
+        for key in list(figures):
+            fig, which = key
             try:
-                sim, loop, total = measure(Path(args.scenario), sensor, args.cycles)
-            except ValueError as exc:
-                print(f"  sensor {sensor:6s}: skipped ({exc})")
-                sensors.remove(sensor)
+                sim, loop, total, cpu = measure_in_child(fig, path, args.cycles, trees[which])
+            except (ValueError, subprocess.CalledProcessError) as exc:
+                print(f"  {fig} ({which}): skipped ({exc})")
+                figures.remove(key)
                 continue
-            rates[sensor].append(sim / loop)
-            walls[sensor].append(loop)
-            label = "testbed only" if sensor == "none" else f"{sensor} sensor in the loop"
-            print(f"  round {r + 1} sensor {sensor:6s}: {sim:6.1f} simulated s in {loop:6.1f} "
-                  f"wall s -> {sim / loop:4.1f} simulated s per wall s ({label}; "
-                  f"{1e6 * loop / (sim / 1e-3):.0f} us per 1 ms step; set-up "
-                  f"{total - loop:.1f} s)", flush=True)
-    print(f"summary over {args.repeat} round(s), simulated s per wall s (goal: at least 5):")
-    for sensor in sensors:
-        line = (f"  {sensor:6s}: median {statistics.median(rates[sensor]):4.1f}, "
-                f"best {max(rates[sensor]):4.1f}, worst {min(rates[sensor]):4.1f}")
-        if sensor != "none" and "none" in sensors:
-            ratio = [w / b for w, b in zip(walls[sensor], walls["none"], strict=True)]
-            line += (f"; wall time / testbed alone in the same round: median "
-                     f"{statistics.median(ratio):.2f}")
-        print(line)
+            if fig == "floor":
+                floor_wall = loop / sim
+            rates[key].append(sim / loop)
+            cpu_rates[key].append(sim / cpu)
+            x = (loop / sim) / floor_wall if floor_wall else float("nan")
+            ratio[key].append(x)
+            setup = "" if fig == "floor" or fig.startswith("process") else (
+                f"; set-up {total - loop:.1f} s")
+            label = f"{fig} ({which})" if args.before else fig
+            print(f"  round {r + 1} {label:24s}: {sim:5.1f} simulated s in {loop:5.1f} wall s "
+                  f"-> {sim / loop:5.1f} per wall s ({1e6 * loop / (sim / 1e-3):4.0f} us per "
+                  f"1 ms step, {x:4.2f} x floor{setup}); {sim / cpu:5.1f} per CPU s",
+                  flush=True)
+    print(f"summary over {args.repeat} round(s): simulated s per wall s (median, best, worst); "
+          f"x floor = wall time over the floor's in the same round (aim: the testbed within "
+          f"{FLOOR_FACTOR_GOAL} x); simulated s per CPU s (median; the loop and set-up of the "
+          f"process, robust to a shared machine):")
+    for key in figures:
+        fig, which = key
+        goal = GOALS.get(fig)
+        med = statistics.median(rates[key])
+        met = "" if goal is None else f"  goal >= {goal:g}: {'met' if med >= goal else 'NOT met'}"
+        label = f"{fig} ({which})" if args.before else fig
+        print(f"  {label:24s}: {med:5.1f}, {max(rates[key]):5.1f}, {min(rates[key]):5.1f}; "
+              f"{statistics.median(ratio[key]):5.2f} x floor; "
+              f"{statistics.median(cpu_rates[key]):5.1f} per CPU s{met}")
 
 
 if __name__ == "__main__":
