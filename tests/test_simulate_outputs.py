@@ -124,6 +124,7 @@ def test_minmax_decimation_keeps_every_peak_and_bounds_the_points():
 def _tiny():
     sc = load_scenario(SCEN / "default.toml")
     sc.run.update(dict(cycles=0.03))
+    sc.obstacles = []  # the box comes in cycle 4: a run this short refuses it
     return sc
 
 
@@ -161,7 +162,8 @@ def test_the_command_reports_an_interrupt_and_leaves_nothing(tmp_path, monkeypat
 
     _interrupt_inside_plots(monkeypatch)
     path = tmp_path / "tiny.toml"
-    path.write_text(f"extends = {str(SCEN / 'default.toml')!r}\n[run]\ncycles = 0.03\n")
+    path.write_text(f"extends = {str(SCEN / 'default.toml')!r}\nobstacles = []\n"
+                    "[run]\ncycles = 0.03\n")
     code = main(["simulate", str(path), "--sensor", "c", "--out", str(tmp_path / "o"),
                  "--quiet"])
     assert code == 130 and "interrupted" in capsys.readouterr().err
