@@ -33,18 +33,38 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=None,
                    help="sensor parameters (TOML) used as the FMU's start values")
 
-    p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV)")
-    p.add_argument("trace", help="CSV with a time column and per-joint currents")
-    p.add_argument("--params", default=None, help="sensor parameters (TOML)")
-    p.add_argument("--out", default=None, help="output folder (default out/<trace name>)")
-    p.add_argument("--time-column", default=None)
+    p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV or Parquet)",
+                       description="Run the sensor on a recorded log, streaming: result.json, "
+                       "the trace and one plot per joint in the output folder.")
+    p.add_argument("trace", metavar="LOG",
+                   help="CSV (header row) or Parquet (.parquet) log with a time column and "
+                   "per-joint measured and model currents")
+    p.add_argument("--params", default=None,
+                   help="sensor parameters (TOML); default SensorParams() with the log's "
+                   "joint count and sampling period")
+    p.add_argument("--out", default=None,
+                   help="output folder, replaced whole when the replay ends "
+                   "(default out/<log name>)")
+    p.add_argument("--sensor", choices=["c", "python"], default="c",
+                   help="c: the C core (default, fast); python: the reference "
+                   "(the same result.json)")
+    p.add_argument("--trace", dest="trace_format", choices=["none", "csv", "parquet"],
+                   default=None,
+                   help="trace file of every input and output (default: parquet for logs "
+                   "over a million rows, csv otherwise)")
+    p.add_argument("--time-column", default=None,
+                   help="name of the time column in s (default: time, t or timestamp)")
     p.add_argument("--measured-prefix", default=None,
                    help="prefix of measured-current columns (joint number appended)")
     p.add_argument("--model-prefix", default=None,
                    help="prefix of model-current columns (joint number appended)")
-    p.add_argument("--label-column", default=None)
-    p.add_argument("--adapt-column", default=None)
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--label-column", default=None,
+                   help="ground-truth column, 1 while a real collision lasts; detections "
+                   "are scored against it (default: label or collision_label if present)")
+    p.add_argument("--adapt-column", default=None,
+                   help="adaptation request column, 0/1; its rising edge starts Init and "
+                   "Learning (default: adapt_request if present)")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots (faster)")
 
     p = sub.add_parser("evaluate", help="run a folder of scenarios and write a report")
     p.add_argument("folder", help="folder of scenario files")
@@ -56,6 +76,8 @@ def _build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``vcs`` console script."""
     args = _build_parser().parse_args(argv)
+    from vcs_fmu.outputs import OutputError
+
     try:
         if args.command == "replay":
             from vcs_fmu.replay import cli_replay
@@ -73,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             from drake_plant.evaluation.evaluate import cli_evaluate
 
             return cli_evaluate(args)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, OutputError) as exc:
         print(f"vcs {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

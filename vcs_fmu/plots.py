@@ -137,3 +137,85 @@ def _any_in_blocks(col: np.ndarray, step: int) -> np.ndarray:
     pad = np.zeros(k * step, dtype=bool)
     pad[:T] = col
     return pad.reshape(k, step).any(axis=1)
+
+
+def _envelope(time, lo, hi):
+    """A line through (t, lo), (t, hi) of each bucket: every peak of the bucket drawn."""
+    t = np.repeat(np.asarray(time), 2)
+    y = np.empty(t.size)
+    y[0::2] = lo
+    y[1::2] = hi
+    return t, y
+
+
+def plot_replay_joints(whole: dict, zooms: list[dict], out_dir: str | Path,
+                       prefix: str = "joint", markers=(), title: str = "") -> list[Path]:
+    """Write one PNG per joint of a streamed replay; return their paths.
+
+    Parameters
+    ----------
+    whole : dict
+        The whole run in buckets of consecutive samples: ``time`` (m,) the
+        first time of each bucket; ``residue_lo`` / ``residue_hi`` (m, n) the
+        least and largest |R| of the bucket, likewise ``threshold_*`` and
+        ``threshold_ident_*``; ``collision`` (m, n) any flag in the bucket;
+        ``joint_state`` (m, n) the largest state code in it. Drawn as
+        envelopes, so a one-sample peak stays visible however long the log.
+    zooms : list of dict
+        Windows at full resolution (``time``, ``residue`` (|R|), ``threshold``,
+        ``threshold_ident``, ``collision``, ``joint_state``), one panel each
+        under the whole run (four per row).
+    markers : sequence of (time_s, label, colour)
+        Vertical lines (collision onsets, the Set instant).
+    """
+    out_dir = Path(out_dir)
+    time = whole["time"]
+    if time.size == 0:
+        return []
+    n = whole["residue_lo"].shape[1]
+    ncol = min(4, max(1, len(zooms)))
+    zrows = -(-len(zooms) // ncol) if zooms else 0
+    legend_states = [Patch(color=c, label=name, ec="0.7") for name, c in STATE_COLOURS.values()]
+    paths = []
+    for i in range(n):
+        fig = plt.figure(figsize=(12, 3.6 + 2.6 * zrows), layout="constrained")
+        grid = fig.add_gridspec(1 + zrows, ncol, height_ratios=[1.4] + [1] * zrows)
+        ax = fig.add_subplot(grid[0, :])
+        dt = float(time[1] - time[0]) if time.size > 1 else 1.0
+        for a, b, s in _runs(whole["joint_state"][:, i]):
+            if s != 0:
+                ax.axvspan(time[a], time[b - 1] + dt, color=STATE_COLOURS[s][1], lw=0,
+                           zorder=0)
+        ax.plot(*_envelope(time, whole["residue_lo"][:, i], whole["residue_hi"][:, i]),
+                color="tab:red", lw=0.6, label="|R| (min/max per bucket)")
+        ax.plot(*_envelope(time, whole["threshold_lo"][:, i], whole["threshold_hi"][:, i]),
+                color="k", lw=0.8, label=r"$\alpha S$ (applied)")
+        ax.plot(*_envelope(time, whole["threshold_ident_lo"][:, i],
+                           whole["threshold_ident_hi"][:, i]),
+                color="tab:green", lw=0.6, ls="--", label=r"$S_{Ident}$ (identified)")
+        col = whole["collision"][:, i]
+        if col.any():
+            ax.plot(time[col], whole["residue_hi"][col, i], "x", color="m", ms=4,
+                    label="collision")
+        for t, _label, colour in markers:
+            ax.axvline(t, color=colour, lw=1.0, ls=":")
+        ax.set_ylabel("current (A)")
+        ax.set_xlabel("time (s)")
+        ax.grid(True, lw=0.3)
+        ax.set_title(f"{title} axis {i + 1}".strip())
+        handles, _ = ax.get_legend_handles_labels()
+        ax.legend(handles=handles + legend_states, fontsize=7, ncol=1, loc="upper left",
+                  bbox_to_anchor=(1.005, 1.0))
+        for z, zd in enumerate(zooms):
+            axz = fig.add_subplot(grid[1 + z // ncol, z % ncol])
+            t0, t1 = float(zd["time"][0]), float(zd["time"][-1])
+            plot_joint(axz, zd["time"], zd["residue"][:, i], zd["threshold"][:, i],
+                       zd["threshold_ident"][:, i], zd["collision"][:, i],
+                       zd["joint_state"][:, i], [m for m in markers if t0 <= m[0] <= t1])
+            axz.set_title(f"zoom {t0:.3f} to {t1:.3f} s", fontsize=8)
+            axz.tick_params(labelsize=7)
+        p = out_dir / f"{prefix}{i + 1}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        paths.append(p)
+    return paths

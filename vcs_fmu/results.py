@@ -15,6 +15,8 @@ Rules
   Tables 2 and 4.
 - An episode that starts outside every event window is a false alarm; its
   ``axes`` are the joints flagged on its first sample.
+- ``result.json`` gives times to the microsecond and forces to 0.1 N
+  (:func:`write_result`); the run's parameters are written exactly.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ __all__ = [
     "episodes",
     "events_from_labels",
     "score_detections",
+    "score_flagged",
     "summary_lines",
     "write_result",
 ]
@@ -81,8 +84,28 @@ def score_detections(time, collision, events, window_s: float = 0.5,
     collision = np.asarray(collision, dtype=bool)
     if collision.ndim == 1:
         collision = collision[:, None]
-    any_ = collision.any(axis=1)
-    eps = episodes(any_)
+    index = np.flatnonzero(collision.any(axis=1))
+    return score_flagged(index, time[index], collision[index], events, window_s, axes_window_s)
+
+
+def score_flagged(index, time, mask, events, window_s: float = 0.5,
+                  axes_window_s: float = 0.2):
+    """:func:`score_detections` from the flagged samples only.
+
+    The samples without any flag change nothing in the scoring, so a
+    streaming replay keeps only these: ``index`` (m,) their sample numbers
+    (increasing; consecutive numbers make one episode), ``time`` (m,) their
+    times in s, ``mask`` (m, n) their per-joint flags. Same results as
+    :func:`score_detections` on the whole arrays.
+    """
+    index = np.asarray(index, dtype=np.int64)
+    time = np.asarray(time, dtype=float)
+    mask = np.asarray(mask, dtype=bool)
+    if index.size:
+        brk = np.flatnonzero(np.diff(index) != 1)
+        starts = np.concatenate(([0], brk + 1)).tolist()
+    else:
+        starts = []
     used = set()
     collisions = []
     windows = []
@@ -93,7 +116,7 @@ def score_detections(time, collision, events, window_s: float = 0.5,
         w_end = end + window_s
         windows.append((onset, w_end))
         hit = None
-        for idx, (a, _b) in enumerate(eps):
+        for idx, a in enumerate(starts):
             if onset <= time[a] <= w_end:
                 hit = idx
                 break
@@ -108,36 +131,63 @@ def score_detections(time, collision, events, window_s: float = 0.5,
         }
         if hit is not None:
             used.add(hit)
-            a = eps[hit][0]
-            t_det = float(time[a])
+            t_det = float(time[starts[hit]])
             rec["detection_time"] = t_det
             rec["detection_delay"] = t_det - onset
             sl = (time >= onset) & (time <= min(t_det + axes_window_s, w_end))
-            rec["axes_detected"] = [int(j) + 1 for j in np.flatnonzero(collision[sl].any(axis=0))]
+            rec["axes_detected"] = [int(j) + 1 for j in np.flatnonzero(mask[sl].any(axis=0))]
         collisions.append(rec)
     false_alarms = []
-    for idx, (a, _b) in enumerate(eps):
+    for idx, a in enumerate(starts):
         if idx in used:
             continue
         t = float(time[a])
         if any(lo <= t <= hi for lo, hi in windows):
             continue   # a later episode of an already detected collision
-        false_alarms.append({"time": t, "axes": [int(j) + 1 for j in np.flatnonzero(collision[a])]})
+        false_alarms.append({"time": t, "axes": [int(j) + 1 for j in np.flatnonzero(mask[a])]})
     return collisions, false_alarms
 
 
-def _clean(obj):
-    """JSON-safe: numpy scalars to Python, NaN/Inf to None."""
+#: Sections of a result written exactly (the parameters of the run).
+_EXACT_KEYS = frozenset({"sensor_params", "params", "dt", "wall_s"})
+#: Rounding of result.json: times to the microsecond, forces to 0.1 N.
+TIME_DECIMALS = 6
+FORCE_DECIMALS = 1
+
+
+def _rounding(key: str, inherited: int | None) -> int | None:
+    """Decimals for the floats under ``key`` (None: exact)."""
+    if key in _EXACT_KEYS:
+        return None
+    if "force" in key:
+        return FORCE_DECIMALS
+    if key in ("time", "duration") or key.endswith(("_time", "_delay", "_time_s", "_delay_s",
+                                                     "duration_s")):
+        return TIME_DECIMALS
+    return inherited
+
+
+def _clean(obj, decimals: int | None = None):
+    """JSON-safe: numpy scalars to Python, NaN/Inf to None, times and forces rounded.
+
+    A float is rounded by the nearest enclosing key that names a time
+    (``time``, ``duration``, ``*_time``, ``*_delay``: to the microsecond)
+    or a force (``*force*``: to 0.1 N); the parameters of the run
+    (``sensor_params``, ``dt``) are written exactly.
+    """
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: _clean(v, _rounding(str(k), decimals)) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [_clean(v, decimals) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return _clean(obj.tolist(), decimals)
     if isinstance(obj, np.generic):
         obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            return None
+        if decimals is not None:
+            return round(obj, decimals)
     return obj
 
 
