@@ -54,7 +54,10 @@ def write_log(path: Path, minutes: float, n_joints: int = 6) -> int:
             cols = [t_abs] + [tr.measured_current[:, j] for j in range(n_joints)] \
                 + [tr.model_current[:, j] for j in range(n_joints)] \
                 + [(t_abs >= 1.0).astype(float), label]
-            table = pa.Table.from_arrays([pa.array(c) for c in cols], names=names)
+            # currents as float32 values: ~9 significant digits in the CSV, as a logger writes
+            table = pa.Table.from_arrays(
+                [pa.array(c if k == 0 else c.astype(np.float32)) for k, c in enumerate(cols)],
+                names=names)
             if writer is None:
                 writer = pacsv.CSVWriter(fh, table.schema,
                                          write_options=pacsv.WriteOptions(include_header=False))

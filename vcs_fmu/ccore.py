@@ -341,8 +341,14 @@ class CSensor:
             raise RuntimeError("vcs_sensor_step failed")
         lib.vcs_sensor_outputs_packed(self._h, out.ctypes.data)
 
+    @staticmethod
+    def trace_buffers(T: int, n: int) -> dict[str, np.ndarray]:
+        """Arrays for :meth:`run`'s ``out``: every output for T samples of n joints."""
+        return {s.name: np.empty((T, n) if s.per_joint else T, dtype=_BUFFER_DTYPES[s.kind])
+                for s in OUTPUTS}
+
     def run(self, measured_current, model_current, adapt_request=None,
-            store: bool = True) -> SensorTrace | None:
+            store: bool = True, out: dict[str, np.ndarray] | None = None) -> SensorTrace | None:
         """Whole arrays through the batch entry point ``vcs_sensor_run``.
 
         Parameters
@@ -352,6 +358,12 @@ class CSensor:
         adapt_request : array_like of bool, shape (T,), optional
         store : bool
             False runs without storing any output (for benchmarks); returns None.
+        out : dict, optional
+            Arrays from :meth:`trace_buffers` with room for at least T samples,
+            written instead of new ones (a host that runs block after block
+            saves the page faults of fresh memory). The returned trace then
+            holds views into them, overwritten by the next call with the same
+            ``out``.
         """
         n = self.params.n_joints
         meas, model, req = check_run_inputs(n, measured_current, model_current, adapt_request)
@@ -367,14 +379,24 @@ class CSensor:
             if rc != 0:
                 raise RuntimeError("vcs_sensor_run failed")
             return None
-        arrays = {s.name: np.empty((T, n) if s.per_joint else T, dtype=_BUFFER_DTYPES[s.kind])
-                  for s in OUTPUTS}
+        if out is None:
+            arrays = self.trace_buffers(T, n)
+        else:
+            arrays = {}
+            for s in OUTPUTS:
+                a = out[s.name]
+                if (a.dtype != _BUFFER_DTYPES[s.kind] or a.shape[0] < T
+                        or a.shape[1:] != ((n,) if s.per_joint else ())
+                        or not a.flags.c_contiguous):
+                    raise ValueError(f"out[{s.name!r}]: not a buffer of trace_buffers({T}, {n})")
+                arrays[s.name] = a[:T]
         bufs = _TraceBuffers(*(_ptr(arrays[s.name]) for s in OUTPUTS))
         rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
                                       _ptr(req), 0, ctypes.byref(bufs))
         if rc != 0:
             raise RuntimeError("vcs_sensor_run failed")
+        # flags are 0 / 1 bytes: viewed as bool without a copy
         return SensorTrace(
             time=(t0 + np.arange(T)) * self.params.dt,
-            **{s.name: arrays[s.name].astype(TRACE_DTYPES[s.kind], copy=False) for s in OUTPUTS},
+            **{s.name: arrays[s.name].view(TRACE_DTYPES[s.kind]) for s in OUTPUTS},
         )

@@ -488,7 +488,7 @@ class _PlotData:
         T = rows["time"].shape[0]
         m = T // self.bucket
         cut = m * self.bucket
-        self._tail = {k: v[cut:] for k, v in rows.items()}
+        self._tail = {k: v[cut:].copy() for k, v in rows.items()}   # rows may be views
         if m == 0:
             return
         b = self.bucket
@@ -518,10 +518,10 @@ class _PlotData:
         for z in self.zooms:
             a, b = max(z["next"], g0), min(z["k1"], g1)
             if a < b:
-                z["parts"].append({k: v[a - g0:b - g0] for k, v in data.items()})
+                z["parts"].append({k: v[a - g0:b - g0].copy() for k, v in data.items()})
                 z["next"] = b
         keep = min(self.before, g1 - g0)
-        self._hist = {k: v[g1 - g0 - keep:] for k, v in data.items()}
+        self._hist = {k: v[g1 - g0 - keep:].copy() for k, v in data.items()}
         self._hist_k0 = g1 - keep
 
     def finish(self):
@@ -741,6 +741,7 @@ def _replay_blocks(path, header, layout, rows_est, params, out_dir, plots, progr
     plot = None
     last_cb = None
     prev_any = prev_on = False
+    buffers = None
     try:
         for rows, block in blocks:
             time = block[:, 0]
@@ -763,7 +764,14 @@ def _replay_blocks(path, header, layout, rows_est, params, out_dir, plots, progr
             adapt = block[:, col] > 0.5 if layout.adapt else None
             col += 1 if layout.adapt else 0
             label = block[:, col] if layout.label else None
-            tr = sensor.run(meas, model, adapt)
+            if sensor_kind == "c":
+                # outputs into the same buffers block after block (no fresh pages);
+                # everything kept from a block below is a copy
+                if buffers is None or buffers["residue"].shape[0] < time.shape[0]:
+                    buffers = sensor.trace_buffers(max(time.shape[0], block_rows), n)
+                tr = sensor.run(meas, model, adapt, out=buffers)
+            else:
+                tr = sensor.run(meas, model, adapt)
             flags.add(k, time, tr.collision, adapt)
             if labels is not None:
                 labels.add(time, label)
@@ -780,7 +788,7 @@ def _replay_blocks(path, header, layout, rows_est, params, out_dir, plots, progr
                     prev_on = bool(on[-1])
                 plot.add(k, time, tr, centres)
                 prev_any = bool(any_[-1])
-            last_cb = tr.coll_bias[-1]
+            last_cb = tr.coll_bias[-1].copy()
             k += time.shape[0]
             if progress is not None:
                 progress(k, max(k, rows_est))

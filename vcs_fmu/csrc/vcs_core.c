@@ -673,6 +673,14 @@ static double filter_step(const double (*sos)[5], int ns, double *z, double x) {
     return x;
 }
 
+/* (m % ts_n) == 0 for m >= 0, ts_n >= 1; a 32-bit division when both fit
+ * (several times cheaper than a 64-bit one on common x86 cores). */
+static int steady_period_starts(int64_t m, int64_t ts_n) {
+    if ((uint64_t)m <= UINT32_MAX && (uint64_t)ts_n <= UINT32_MAX)
+        return (uint32_t)m % (uint32_t)ts_n == 0;
+    return m % ts_n == 0;
+}
+
 /* One sample for all joints (VirtualCollisionSensor._update). */
 static void update(VcsSensor *s, const double *meas, const double *model, int req) {
     const VcsParams *p = &s->params;
@@ -689,6 +697,11 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
     const double (*sos)[5] = (const double (*)[5])s->sos;
     const size_t cap = (size_t)s->buffer_capacity;
     double decay;
+    /* exp() of eq. (14) depends on the joint only through t_adapt: joints
+     * with the same count (all of them after the Set service) share one
+     * call per sample.  Same arguments, same result: no bit changes. */
+    int64_t decay_count = -1;
+    double decay_value = 1.0;
     int active, any_col = 0, any_fault = 0;
     int32_t i;
 
@@ -803,7 +816,7 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
             j->ss_sum += j->ss_max;
             j->ss_n += 1;
             err_ss = (j->ss_rt + j->ss_sum) / (double)(j->ss_n + 1); /* eq. (7) */
-            if ((j->ss_n - 1) % ts_n == 0) j->m_ss = err_ss;          /* eq. (8) */
+            if (steady_period_starts(j->ss_n - 1, ts_n)) j->m_ss = err_ss; /* eq. (8) */
             m_err = j->m_ss;
         } else {
             double err_us, big_err, d, d2, mean_dev, est_err;
@@ -837,7 +850,11 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
 
         /* 5. Sensitivity, eq. (14) (Remark 3: Coll_0 until adaptation). */
         if (active) {
-            decay = exp(-((double)j->adapt_count * dt) / p->tau_a_s);
+            if (j->adapt_count != decay_count) {
+                decay_count = j->adapt_count;
+                decay_value = exp(-((double)decay_count * dt) / p->tau_a_s);
+            }
+            decay = decay_value;
             cb = j->c_target + decay * (j->c0 - j->c_target);
         }
         else
@@ -918,11 +935,52 @@ static void store(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
     if (o->adapt_state) o->adapt_state[t] = (int8_t)s->adapt_state;
 }
 
+/* store() with every pointer given: no test per value. */
+static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
+    const size_t n = (size_t)s->n_joints;
+    const size_t row = (size_t)t * n;
+    const VcsJoint *joints = s->joints;
+    double *restrict res = o->residue + row, *restrict merr = o->model_error + row;
+    double *restrict cb = o->coll_bias + row, *restrict thr = o->threshold + row;
+    double *restrict thri = o->threshold_ident + row;
+    uint8_t *restrict col = o->collision + row, *restrict flt = o->input_fault + row;
+    int8_t *restrict st = o->joint_state + row;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        const VcsJointOutput *jo = &joints[i].out;
+        res[i] = jo->residue;
+        merr[i] = jo->model_error;
+        cb[i] = jo->coll_bias;
+        thr[i] = jo->threshold;
+        thri[i] = jo->threshold_ident;
+        col[i] = (uint8_t)jo->collision;
+        st[i] = (int8_t)jo->joint_state;
+        flt[i] = (uint8_t)jo->input_fault;
+    }
+    o->collision_any[t] = (uint8_t)s->collision_any;
+    o->adapt_state[t] = (int8_t)s->adapt_state;
+}
+
+static int stores_all(const VcsTraceBuffers *o) {
+    return o->residue && o->model_error && o->coll_bias && o->threshold &&
+           o->threshold_ident && o->collision && o->collision_any && o->joint_state &&
+           o->adapt_state && o->input_fault;
+}
+
 int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *model,
                    const uint8_t *req, int hold, const VcsTraceBuffers *out) {
     int64_t t;
     const size_t n = s == NULL ? 0 : (size_t)s->n_joints;
     if (s == NULL || meas == NULL || model == NULL || !s->configured || T < 0) return -1;
+    if (out != NULL && stores_all(out)) {
+        for (t = 0; t < T; t++) {
+            const size_t row = hold ? 0 : (size_t)t * n;
+            int r = req == NULL ? 0 : (req[hold ? 0 : t] != 0);
+            update(s, meas + row, model + row, r);
+            store_all(s, t, out);
+        }
+        return 0;
+    }
     for (t = 0; t < T; t++) {
         const size_t row = hold ? 0 : (size_t)t * n;
         int r = req == NULL ? 0 : (req[hold ? 0 : t] != 0);
