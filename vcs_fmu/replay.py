@@ -575,7 +575,9 @@ class _TraceWriter:
         if kind == "parquet":
             import pyarrow.parquet as pq
 
-            self._w = pq.ParquetWriter(path, self.schema, compression="zstd")
+            # no dictionary pages: 5 x faster to write noisy floats, and smaller with zstd
+            self._w = pq.ParquetWriter(path, self.schema, compression="zstd",
+                                       use_dictionary=False)
         else:
             import pyarrow.csv as pacsv
 
