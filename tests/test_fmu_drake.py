@@ -148,3 +148,34 @@ def test_vcs_simulate_with_the_fmu_gives_the_python_result(tmp_path):
         results[sensor] = result
     assert results["fmu"] == results["python"]
     assert results["python"]["collisions"][0]["detected"]
+
+
+def test_plain_simulation_never_serialises_and_a_clone_resumes_where_it_was(tmp_path_factory):
+    trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
+    sensor = FmuSensorSystem(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "2"))
+    b = DiagramBuilder()
+    b.AddSystem(sensor)
+    t = np.arange(trace.n_samples) * trace.dt
+    for name, data in (("measured_current", trace.measured_current),
+                       ("model_current", trace.model_current)):
+        src = b.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, data.T)))
+        b.Connect(src.get_output_port(), sensor.GetInputPort(name))
+    req = b.AddSystem(ConstantVectorSource([0.0]))
+    b.Connect(req.get_output_port(), sensor.GetInputPort("adapt_request"))
+    diagram = b.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(0.9)
+    assert sensor.snapshots_taken == 0          # 900 steps, no serialisation
+    clone = sim.get_context().Clone()
+    end = (trace.n_samples - 1) * trace.dt
+    sim.AdvanceTo(end)                          # the engine leaves the clone's state
+    assert sensor.snapshots_taken == 1          # ... so it was kept, once
+
+    def signals(ctx):
+        return sensor.GetOutputPort("signals").Eval(sensor.GetMyContextFromRoot(ctx)).copy()
+
+    first = signals(sim.get_context())
+    assert np.abs(first[:6]).max() > 0.1        # residues after the collision: not a start
+    sim2 = Simulator(diagram, clone)
+    sim2.AdvanceTo(end)
+    np.testing.assert_array_equal(signals(clone), first)

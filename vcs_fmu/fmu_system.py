@@ -296,18 +296,47 @@ class FmuCoSimulation:
 # ---------------------------------------------------------------------------------
 
 
-class _FmuStateValue:
-    """Abstract state of :class:`FmuSystem`: a serialised FMU state and its token."""
+class _FmuSnapshot:
+    """One FMU state of :class:`FmuSystem`: its time and, once taken, its serialisation.
 
-    __slots__ = ("token", "blob", "time")
+    Shared by every copy of the abstract-state value that holds this state
+    (:class:`_FmuStateValue`); ``values`` tracks those copies weakly, so the
+    system can tell whether anything besides the context it advances still
+    holds the state it is about to leave.
+    """
 
-    def __init__(self, token: int, blob: bytes, time: float) -> None:
-        self.token = token
+    __slots__ = ("blob", "time", "values", "__weakref__")
+
+    def __init__(self, blob: bytes | None, time: float) -> None:
         self.blob = blob
         self.time = time
+        self.values: weakref.WeakSet = weakref.WeakSet()
+
+
+class _FmuStateValue:
+    """Abstract state of :class:`FmuSystem`: a handle on an :class:`_FmuSnapshot`.
+
+    pydrake keeps a Python object in a ``Value[object]`` and copies it with
+    ``copy.deepcopy`` whenever Drake copies the value: when a context is
+    cloned, and also twice in every unrestricted update (the context's state
+    into the update's scratch state and back). A copy is therefore cheap: a
+    new handle on the same snapshot, registered in its ``values``. The FMU
+    state is serialised only when the engine is about to leave a state that
+    some other copy still holds (a cloned context), see
+    :meth:`FmuSystem._keep_live_state`.
+    """
+
+    __slots__ = ("snapshot", "__weakref__")
+
+    def __init__(self, snapshot: _FmuSnapshot) -> None:
+        self.snapshot = snapshot
+        snapshot.values.add(self)
 
     def __deepcopy__(self, memo) -> _FmuStateValue:
-        return _FmuStateValue(self.token, self.blob, self.time)   # bytes are immutable
+        return _FmuStateValue(self.snapshot)
+
+    def __copy__(self) -> _FmuStateValue:
+        return _FmuStateValue(self.snapshot)
 
 
 class FmuSystem(LeafSystem):
@@ -328,11 +357,15 @@ class FmuSystem(LeafSystem):
 
     A periodic unrestricted update at t = k ``period`` (k = 0, 1, ...)
     sets the inputs, calls ``doStep(t, period)`` and stores the outputs.
-    The FMU's state lives in the context (its serialised FMU state, as
+    The FMU's state lives in the context (a handle on the FMU state, as
     abstract state; the outputs, as discrete state): a context can be
     cloned, reset and simulated twice with the same result. The FMU
     instance is only the engine: when the state to advance is not the one
-    it holds, the FMU state is restored from the context first.
+    it holds, the FMU state is restored from the context first. The state
+    is serialised (``fmi2GetFMUstate`` and ``fmi2SerializeFMUstate``) only
+    when it is needed later: before the engine leaves a state that a copy
+    of the context (``Clone``, a stored ``State``) still holds. A plain
+    simulation never serialises after the start.
 
     Parameters
     ----------
@@ -370,13 +403,13 @@ class FmuSystem(LeafSystem):
         for s in sizes:
             self._slices.append(slice(at, at + s))
             at += s
-        self._tokens = itertools.count(1)
-        blob = self._fmu.get_state()
-        self._live_token = 0
         initial_out = self._read_outputs()
-        self._fmu_state = self.DeclareAbstractState(
-            AbstractValue.Make(_FmuStateValue(0, blob, 0.0)))
+        self._live = _FmuSnapshot(self._fmu.get_state(), 0.0)   # the engine's state
+        self._model_value = _FmuStateValue(self._live)   # kept: the default of new contexts
+        self._fmu_state = self.DeclareAbstractState(AbstractValue.Make(self._model_value))
         self._out_state = self.DeclareDiscreteState(BasicVector(initial_out))
+        #: Serialisations taken in updates (for tests and benchmarks).
+        self.snapshots_taken = 0
         self._in_ports = [self.DeclareVectorInputPort(v.name, v.size) for v in self._in]
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.period, offset_sec=0.0, update=self._update)
@@ -397,10 +430,33 @@ class FmuSystem(LeafSystem):
         parts = [np.asarray(self._fmu.get(v.name), dtype=float) for v in self._out]
         return np.concatenate(parts) if parts else np.zeros(0)
 
+    def _keep_live_state(self, exclude=()) -> None:
+        """Serialise the engine's state before leaving it, if anything else holds it.
+
+        ``exclude`` are the values that hold it only to be replaced by this
+        update (the context's and the update's scratch copy).
+        """
+        live = self._live
+        if live.blob is not None:
+            return
+        skip = {id(v) for v in exclude}
+        if any(id(v) not in skip for v in list(live.values)):
+            live.blob = self._fmu.get_state()
+            self.snapshots_taken += 1
+
     def _update(self, context, state) -> None:
         held = context.get_abstract_state(self._fmu_state).get_value()
-        if held.token != self._live_token:
-            self._fmu.set_state(held.blob, time=held.time)
+        snap = held.snapshot
+        if snap is not self._live:
+            self._keep_live_state()
+            if snap.blob is None:
+                raise RuntimeError("FmuSystem: the FMU state of this context was not kept "
+                                   "(it was advanced by the engine and no copy was left)")
+            self._fmu.set_state(snap.blob, time=snap.time)
+            self._live = snap
+        else:
+            scratch = state.get_abstract_state(self._fmu_state).get_value()
+            self._keep_live_state(exclude=(held, scratch))
         for v, port in zip(self._in, self._in_ports, strict=True):
             u = port.Eval(context)
             if v.type == "Boolean":
@@ -409,10 +465,9 @@ class FmuSystem(LeafSystem):
                 self._fmu.set(v.name, u)
         t = context.get_time()
         self._fmu.do_step(self.period, t=t)
-        token = next(self._tokens)
-        self._live_token = token
-        new = _FmuStateValue(token, self._fmu.get_state(), t + self.period)
-        state.get_mutable_abstract_state(self._fmu_state).set_value(new)
+        self._live = _FmuSnapshot(None, t + self.period)
+        state.get_mutable_abstract_state(self._fmu_state).set_value(
+            _FmuStateValue(self._live))
         state.get_mutable_discrete_state(self._out_state).SetFromVector(
             self._read_outputs())
 
