@@ -31,6 +31,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/sensor_speed.py
 	$(PY) benchmarks/fmu_speed.py
+	$(PY) benchmarks/replay_speed.py
 	$(PY) benchmarks/sim_speed.py
 
 report: $(STAMP)
