@@ -277,3 +277,19 @@ def test_every_replay_option_has_help():
     sub = next(a for a in parser._actions if a.dest == "command")
     for action in sub.choices["replay"]._actions:
         assert action.help, action.dest
+
+
+def test_label_events_found_block_by_block_equal_those_of_the_whole_label():
+    from vcs_fmu.replay import _LabelEvents
+    from vcs_fmu.results import events_from_labels
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        label = (rng.random(50) < 0.4).astype(float)
+        t = np.arange(50) * 0.1
+        cuts = [0, *sorted(rng.choice(np.arange(1, 50), size=4, replace=False)), 50]
+        found = _LabelEvents()
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            found.add(t[a:b], label[a:b])
+        assert found.events == [[e["onset_time"], e["end_time"]]
+                                for e in events_from_labels(t, label)]

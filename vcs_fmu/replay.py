@@ -337,21 +337,21 @@ class _Clock:
 
     def set_dt(self, time: np.ndarray, rows) -> None:
         steps = np.diff(time[:DT_ROWS])
-        self._check_increasing(time[:DT_ROWS], steps, rows, None)
+        self._check_increasing(time[:DT_ROWS], steps, rows)
         self.dt = float(np.median(steps))
 
     def _row(self, rows, k):
         return None if rows is None else int(rows[k])
 
-    def _check_increasing(self, time, steps, rows, prev):
+    def _check_increasing(self, time, steps, rows):
         bad = np.flatnonzero(steps <= 0)
         if bad.size:
             k = int(bad[0])
             if rows is None:
                 raise _FastReaderGaveUp
-            before = float(time[k]) if k >= 0 else prev
             raise ValueError(f"{self.path}: row {self._row(rows, k + 1)}: time "
-                             f"{float(time[k + 1])!r} does not increase (previous {before!r})")
+                             f"{float(time[k + 1])!r} does not increase "
+                             f"(previous {float(time[k])!r})")
 
     def check(self, time: np.ndarray, rows) -> None:
         """Check a block (with the last time of the previous one)."""
@@ -363,7 +363,7 @@ class _Clock:
         else:
             time_ext, rows_ext = time, rows
         steps = np.diff(time_ext)
-        self._check_increasing(time_ext, steps, rows_ext, self.last)
+        self._check_increasing(time_ext, steps, rows_ext)
         dt = self.dt
         off = np.flatnonzero(np.abs(steps - dt) > self.tolerance * dt)
         if off.size:
@@ -439,13 +439,16 @@ class _LabelEvents:
 
     def add(self, time, label) -> None:
         on = label > 0.5
+        if not on.size:
+            return
         prev = np.concatenate(([self._on], on[:-1]))
-        for a in np.flatnonzero(on & ~prev):
-            self.events.append([float(time[a]), float(time[a])])
-        if on.any():
-            last = int(np.flatnonzero(on)[-1])
-            if self.events:
-                self.events[-1][1] = float(time[last])
+        nxt = np.concatenate((on[1:], [False]))       # a run open at the end: ends here for now
+        starts = np.flatnonzero(on & ~prev).tolist()
+        ends = np.flatnonzero(on & ~nxt).tolist()
+        if self._on and on[0]:                        # the run of the previous block goes on
+            self.events[-1][1] = float(time[ends.pop(0)])
+        for a, e in zip(starts, ends, strict=True):
+            self.events.append([float(time[a]), float(time[e])])
         self._on = bool(on[-1])
 
 
