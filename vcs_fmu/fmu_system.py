@@ -43,6 +43,66 @@ class _Var:
         self.variability = variability
 
 
+_KIND = {"Real": "real", "Float64": "real", "Boolean": "bool", "Integer": "int",
+         "Int32": "int", "Enumeration": "enum"}
+
+
+class _Batch:
+    """Several variables read or written with one FMI call per type, arrays made once.
+
+    For a host's inner loop: :meth:`get_into` fills a float vector with the
+    variables in their order (Booleans as 0.0 / 1.0), :meth:`set_from` takes
+    one (Booleans true above 0.5), each with one ``fmi2GetReal`` /
+    ``fmi3GetFloat64`` ... per FMI type instead of one per variable.
+    """
+
+    def __init__(self, sim: FmuCoSimulation, variables: Sequence[_Var]) -> None:
+        import ctypes
+
+        self._groups = []
+        f = sim.fmu
+        fmi3 = sim.fmi3
+        at = 0
+        by_kind: dict[str, tuple[list[int], list[int], int]] = {}
+        for v in variables:
+            kind = _KIND.get(v.type)
+            if kind is None:
+                raise TypeError(f"{v.name}: type {v.type} not supported")
+            vrs, where, count = by_kind.setdefault(kind, ([], [], 0))
+            vrs.extend(v.vrs)
+            where.extend(range(at, at + v.size))
+            by_kind[kind] = (vrs, where, count + v.size)
+            at += v.size
+        self.size = at
+        ctype = {"real": ctypes.c_double,
+                 "bool": ctypes.c_bool if fmi3 else ctypes.c_int,
+                 "int": ctypes.c_int32 if fmi3 else ctypes.c_int,
+                 "enum": ctypes.c_int64 if fmi3 else ctypes.c_int}
+        names = {"real": "Float64" if fmi3 else "Real", "bool": "Boolean",
+                 "int": "Int32" if fmi3 else "Integer", "enum": "Int64" if fmi3 else "Integer"}
+        for kind, (vrs, where, count) in by_kind.items():
+            vr_arr = (ctypes.c_uint32 * len(vrs))(*vrs)
+            values = (ctype[kind] * count)()
+            view = np.ctypeslib.as_array(values)
+            prefix = "fmi3" if fmi3 else "fmi2"
+            getter = getattr(f, f"{prefix}Get{names[kind]}")
+            setter = getattr(f, f"{prefix}Set{names[kind]}")
+            args = (f.component, vr_arr, len(vrs), values) + ((count,) if fmi3 else ())
+            self._groups.append((kind, np.array(where), view, getter, setter, args))
+
+    def get_into(self, out: np.ndarray) -> np.ndarray:
+        for _kind, where, view, getter, _setter, args in self._groups:
+            getter(*args)
+            out[where] = view
+        return out
+
+    def set_from(self, u: np.ndarray) -> None:
+        for kind, where, view, _getter, setter, args in self._groups:
+            vals = u[where]
+            view[:] = vals > 0.5 if kind == "bool" else vals
+            setter(*args)
+
+
 class FmuCoSimulation:
     """One co-simulation instance of an FMI 2.0 or 3.0 FMU, through fmpy.
 
@@ -175,6 +235,10 @@ class FmuCoSimulation:
                        v.causality, v.variability)
         self._cache[name] = var
         return var
+
+    def batch(self, names: Sequence[str]) -> _Batch:
+        """Variables read and written together, one FMI call per type (see ``_Batch``)."""
+        return _Batch(self, [self.variable(n) for n in names])
 
     def get(self, name: str) -> np.ndarray:
         """Values of a variable, as a 1-D array (float, int or bool)."""
@@ -403,6 +467,10 @@ class FmuSystem(LeafSystem):
         for s in sizes:
             self._slices.append(slice(at, at + s))
             at += s
+        self._in_batch = self._fmu.batch([v.name for v in self._in])
+        self._out_batch = self._fmu.batch([v.name for v in self._out])
+        self._u = np.zeros(self._in_batch.size)
+        self._y = np.zeros(self._out_batch.size)
         initial_out = self._read_outputs()
         self._live = _FmuSnapshot(self._fmu.get_state(), 0.0)   # the engine's state
         self._model_value = _FmuStateValue(self._live)   # kept: the default of new contexts
@@ -427,8 +495,7 @@ class FmuSystem(LeafSystem):
         return self._fmu
 
     def _read_outputs(self) -> np.ndarray:
-        parts = [np.asarray(self._fmu.get(v.name), dtype=float) for v in self._out]
-        return np.concatenate(parts) if parts else np.zeros(0)
+        return self._out_batch.get_into(self._y)
 
     def _keep_live_state(self, exclude=()) -> None:
         """Serialise the engine's state before leaving it, if anything else holds it.
@@ -457,12 +524,11 @@ class FmuSystem(LeafSystem):
         else:
             scratch = state.get_abstract_state(self._fmu_state).get_value()
             self._keep_live_state(exclude=(held, scratch))
+        at = 0
         for v, port in zip(self._in, self._in_ports, strict=True):
-            u = port.Eval(context)
-            if v.type == "Boolean":
-                self._fmu.set(v.name, np.asarray(u) > 0.5)
-            else:
-                self._fmu.set(v.name, u)
+            self._u[at:at + v.size] = port.Eval(context)
+            at += v.size
+        self._in_batch.set_from(self._u)
         t = context.get_time()
         self._fmu.do_step(self.period, t=t)
         self._live = _FmuSnapshot(None, t + self.period)
