@@ -50,6 +50,22 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("folder", help="folder of scenario files")
     p.add_argument("--out", default=None)
     p.add_argument("--sensor", choices=["python", "fmu"], default="python")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", default=None,
+                   help="address of a running Dask scheduler (tcp://host:8786)")
+
+    p = sub.add_parser("campaign", help="run many variants of a scenario on Dask and score them")
+    p.add_argument("campaign", help="campaign file (TOML)")
+    p.add_argument("--out", default=None, help="output folder (default out/<campaign name>)")
+    p.add_argument("--scheduler", default=None,
+                   help="address of a running Dask scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--resume", action="store_true",
+                   help="run only the cases the output folder has no results for")
+    p.add_argument("--case", type=int, default=None,
+                   help="run case K alone, in this process (rerun a worst case)")
     return parser
 
 
@@ -73,6 +89,10 @@ def main(argv: list[str] | None = None) -> int:
             from drake_plant.evaluation.evaluate import cli_evaluate
 
             return cli_evaluate(args)
+        if args.command == "campaign":
+            from drake_plant.evaluation.campaign import cli_campaign
+
+            return cli_campaign(args)
     except (ValueError, FileNotFoundError) as exc:
         print(f"vcs {args.command}: error: {exc}", file=sys.stderr)
         return 2

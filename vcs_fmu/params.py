@@ -89,10 +89,11 @@ class SensorParams:
         Number of unsteady samples kept for eqs. (10) and (11) (default 200:
         0.2 s at 1 kHz, the same span as T_s).
     alpha : float
-        Factor of eq. (17), S_coll = alpha * S, must be above 1 (default 1.1:
+        Factor of eq. (17), S_coll = alpha * S, at least 1 (default 1.1:
         "slightly greater than one"; it is also the margin by which a slowly
         growing residue can exceed the learned sensitivity before the
-        adaptation of eq. (14) has followed it).
+        adaptation of eq. (14) has followed it). alpha = 1 is the basic
+        sensor of [15] (Remark 4), run without an adaptation request.
     coll_bias0 : float or sequence
         Coll_bias0, the sensitivity used until adaptation is requested
         (Remark 3), in A, must be positive (default 1.0 A: with the drives of
@@ -184,7 +185,7 @@ class SensorParams:
         need(self.ts_steady_s >= self.dt, "ts_steady_s", "must be at least dt")
         need(0.0 <= self.delta <= 1.0, "delta", "must be in [0, 1]")
         need(1 <= self.us_buffer_len <= 1_000_000, "us_buffer_len", "must be 1 to 1e6 samples")
-        need(self.alpha > 1.0, "alpha", "must be above 1 (eq. 17)")
+        need(self.alpha >= 1.0, "alpha", "must be at least 1 (eq. 17; 1: the basic sensor)")
         need(self.tau_a_s > 0, "tau_a_s", "must be positive (s)")
         need(self.learning_time_s >= 0, "learning_time_s", "must be >= 0 (s)")
         need(self.learning_cycles >= 0, "learning_cycles", "must be >= 0")

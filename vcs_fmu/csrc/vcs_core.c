@@ -175,7 +175,8 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
     if (p->us_buffer_len > capacity)
         return fail(e, "us_buffer_len", 0, "exceeds the buffer capacity this instance was"
                     " created with");
-    if (!(p->alpha > 1.0)) return fail(e, "alpha", 0, "must be above 1 (eq. 17)");
+    if (!(p->alpha >= 1.0))
+        return fail(e, "alpha", 0, "must be at least 1 (eq. 17; 1: the basic sensor)");
     if (!(p->tau_a_s > 0)) return fail(e, "tau_a_s", 0, "must be positive (s)");
     if (!(p->learning_time_s >= 0)) return fail(e, "learning_time_s", 0, "must be >= 0 (s)");
     if (!(p->learning_cycles >= 0)) return fail(e, "learning_cycles", 0, "must be >= 0");

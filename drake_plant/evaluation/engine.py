@@ -1,0 +1,194 @@
+"""The engine ``vcs campaign`` and ``vcs evaluate`` run their tasks on: Dask.
+
+:class:`Engine` hides the three ways a batch of tasks runs:
+
+- a :class:`dask.distributed.LocalCluster` (the default): one worker process
+  per core, each single-threaded (Drake and the sensor are single-threaded;
+  one process per core keeps them from sharing an interpreter lock);
+- any running Dask scheduler (``scheduler="tcp://host:8786"``): the workers
+  need only the project installed (``pip install vcs-fmu``); tasks are plain
+  functions of plain values, results come back to this process, which alone
+  writes files;
+- in-process, one task after the other (``serial=True``; also ``workers=1``
+  without a scheduler): for tests, ``--case K`` and debugging.
+
+Tasks are submitted with a key and a priority (higher first). :meth:`Engine.completed`
+yields ``(key, result)`` as tasks finish, in whatever order; more tasks may
+be submitted while iterating. A task whose worker died is run again on
+another worker by Dask itself (up to ``distributed.scheduler.allowed-failures``
+times); after that, or if the task raised, the yielded result is the
+exception (an instance of :class:`BaseException`), never a lost batch.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import os
+import sys
+import uuid
+from collections.abc import Callable, Iterator
+from typing import Any
+
+__all__ = ["Engine", "default_workers", "log"]
+
+
+def log(msg: str) -> None:
+    """One progress line on stderr."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+def default_workers() -> int:
+    """Worker processes of a local cluster: one per core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:                 # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class Engine:
+    """A batch of keyed tasks on Dask (or in this process).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes of the local cluster (default: one per core). 1
+        without ``scheduler`` runs in this process.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``); no local
+        cluster is started.
+    serial : bool
+        Run every task in this process, in priority order (no Dask).
+
+    Use as a context manager: the cluster starts on entry and stops on exit.
+    """
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None,
+                 serial: bool = False):
+        if workers is not None and workers < 1:
+            raise ValueError(f"--workers: must be at least 1, got {workers}")
+        self.workers = workers or default_workers()
+        self.scheduler = scheduler
+        self.serial = serial or (scheduler is None and self.workers == 1)
+        self.client = None
+        self.cluster = None
+        self._seq = itertools.count()
+        self._queue: list[tuple[int, int, str, Callable, tuple]] = []
+        self._futures: dict[Any, str] = {}
+        self._ac = None
+        # Dask keys are shared by every client of a scheduler: ours carry a token.
+        self._token = uuid.uuid4().hex[:8]
+
+    # -- lifetime ------------------------------------------------------------------
+    def __enter__(self) -> Engine:
+        if self.serial:
+            return self
+        from dask.distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            try:
+                self.client = Client(self.scheduler, timeout="20s")
+            except OSError as exc:
+                raise ValueError(f"--scheduler: cannot reach {self.scheduler}: {exc}") from None
+        else:
+            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                        processes=True, dashboard_address=":0",
+                                        silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Cancel what is left and stop the cluster (if this engine started it)."""
+        if self.client is not None:
+            try:
+                if self._futures:
+                    self.client.cancel(list(self._futures))
+            finally:
+                self.client.close()
+                self.client = None
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+        self._futures.clear()
+
+    # -- what the user sees ----------------------------------------------------------
+    @property
+    def dashboard_link(self) -> str | None:
+        """The Dask dashboard's address (None in-process or without bokeh)."""
+        if self.client is None:
+            return None
+        try:
+            return self.client.dashboard_link
+        except Exception:                  # no dashboard served (bokeh missing)
+            return None
+
+    def describe(self) -> str:
+        """Where the tasks run, in words."""
+        if self.serial:
+            return "in this process"
+        if self.scheduler is not None:
+            n = len(self.client.scheduler_info().get("workers", {}))
+            return f"on the scheduler {self.scheduler} ({n} workers now)"
+        return f"on a local cluster of {self.workers} single-threaded worker processes"
+
+    def running(self) -> int:
+        """Tasks being processed by a worker now."""
+        if self.client is None:
+            return 0
+        try:
+            return sum(len(v) for v in self.client.processing().values())
+        except Exception:
+            return 0
+
+    def pending(self) -> int:
+        """Tasks submitted and not yet yielded."""
+        return len(self._queue) + len(self._futures)
+
+    def worker_pids(self) -> dict[str, int]:
+        """Process id of each worker (address -> pid)."""
+        if self.client is None:
+            return {}
+        return self.client.run(os.getpid)
+
+    # -- tasks -----------------------------------------------------------------------
+    def submit(self, key: str, fn: Callable, *args: Any, priority: int = 0) -> None:
+        """Queue ``fn(*args)`` under ``key`` (unique in the batch); higher priority first."""
+        if self.serial:
+            heapq.heappush(self._queue, (-priority, next(self._seq), key, fn, args))
+            return
+        from dask.distributed import as_completed
+
+        # pure=False: a key is a name, not a cache; retries are Dask's own (lost workers).
+        fut = self.client.submit(fn, *args, key=f"{key}-{self._token}", pure=False,
+                                 priority=priority)
+        self._futures[fut] = key
+        if self._ac is None:
+            self._ac = as_completed([fut])
+        else:
+            self._ac.add(fut)
+
+    def completed(self) -> Iterator[tuple[str, Any]]:
+        """``(key, result)`` of each task as it finishes (result: the exception if it failed)."""
+        if self.serial:
+            while self._queue:
+                _, _, key, fn, args = heapq.heappop(self._queue)
+                try:
+                    result = fn(*args)
+                except Exception as exc:       # noqa: BLE001 (reported to the caller)
+                    result = exc
+                yield key, result
+            return
+        while self._futures:
+            fut = next(self._ac)
+            key = self._futures.pop(fut)
+            try:
+                result = fut.result()
+            except Exception as exc:           # raised in the task, or KilledWorker
+                result = exc
+            fut.release()
+            yield key, result
+        self._ac = None
