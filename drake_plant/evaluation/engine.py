@@ -140,7 +140,9 @@ class Engine:
         if self.client is None:
             return 0
         try:
-            return sum(len(v) for v in self.client.processing().values())
+            threads = self.client.nthreads()
+            return sum(min(len(v), threads.get(w, 1))
+                       for w, v in self.client.processing().items())
         except Exception:
             return 0
 
