@@ -10,7 +10,12 @@ the others' dependencies.
 
 from __future__ import annotations
 
-__all__ = ["SENSOR_KINDS", "make_sensor_system"]
+__all__ = ["BASIC_SENSOR", "SENSOR_KINDS", "make_sensor_system"]
+
+#: What makes the sensor the paper's *basic* one wherever "basic" is named (evaluation,
+#: campaigns): these ``SensorParams`` changes, and no adaptation request (Remark 4: the
+#: basic version of [15] is S = m_err + Coll_bias0, without alpha).
+BASIC_SENSOR = {"alpha": 1.0}
 
 #: The names :func:`make_sensor_system` accepts besides ``"none"``.
 SENSOR_KINDS = ("python", "c", "fmu")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_plant.evaluation import checks, scheduler, tasks
+from drake_plant.evaluation import checks, tasks
 from drake_plant.evaluation import evaluate as E
 from drake_plant.evaluation.plan import load_plan
 from drake_plant.evaluation.report import table1, table4
@@ -120,24 +120,32 @@ def test_check_finds_misses_and_false_alarms():
     assert "soak: 1 false alarms" in checks.all_detected_no_false_alarm(soak_fa)[0]
 
 
-def test_scheduler_runs_urgent_tasks_first():
-    sched = scheduler.Scheduler(workers=1)
+def test_tasks_run_in_order_and_follow_ups_jump_the_queue():
     order = []
 
-    def task(name):
-        order.append(name)
-        return name
+    def follow_ups(key):
+        return [("urgent", order.append, ("urgent",))] if key == "a" else []
 
-    sched.add("a", task, "a")
-    sched.add("b", task, "b")
-
-    def on_done(key, s):
-        if key == "a":
-            s.add("urgent", task, "urgent", urgent=True)
-
-    results = sched.run(on_done)
+    results = E.run_tasks([("a", order.append, ("a",)), ("b", order.append, ("b",))],
+                          follow_ups, workers=1)
     assert order == ["a", "urgent", "b"]
-    assert results == {"a": "a", "b": "b", "urgent": "urgent"}
+    assert set(results) == {"a", "b", "urgent"}
+
+
+def test_a_failing_task_stops_the_evaluation_with_its_error():
+    def boom():
+        raise RuntimeError("drake said no")
+
+    with pytest.raises(RuntimeError, match="drake said no"):
+        E.run_tasks([("a", boom, ())], workers=1)
+
+
+def test_replays_of_the_basic_sensor_run_with_alpha_1():
+    from vcs_fmu import SensorParams
+
+    p = SensorParams(n_joints=2, alpha=1.2)
+    assert tasks.replay_params(p, adaptive=False).alpha == 1.0
+    assert tasks.replay_params(p, adaptive=True).alpha == 1.2
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""``vcs evaluate``: the paper's experiments on the testbed (Section 6, Tables 1-4).
+"""``vcs evaluate`` (the paper's experiments, Section 6, Tables 1-4) and ``vcs campaign``.
 
 Modules, each importing only those listed before it (and the testbed below):
 
@@ -7,13 +7,18 @@ Modules, each importing only those listed before it (and the testbed below):
   momentum observer;
 - :mod:`~drake_plant.evaluation.runs`: recording a scenario with disturbances
   (a stuck electrode, a payload left in the gripper);
+- :mod:`~drake_plant.evaluation.engine`: the Dask engine the tasks (and the
+  campaigns' cases) run on;
 - :mod:`~drake_plant.evaluation.tasks`: one worker task per run: record,
   replay, score;
-- :mod:`~drake_plant.evaluation.scheduler`: the worker processes;
 - :mod:`~drake_plant.evaluation.checks`: numbers derived from the results and
   the pass/fail checks;
 - :mod:`~drake_plant.evaluation.report`: ``report.md``, the figures and
   ``evaluation.json``;
 - :mod:`~drake_plant.evaluation.evaluate`: :func:`evaluate` runs a plan and
-  assembles the results; ``vcs evaluate``.
+  assembles the results; ``vcs evaluate``;
+- :mod:`~drake_plant.evaluation.campaign_report`: the ``report.md`` of a
+  campaign, with the exact bounds (it takes the campaign as an argument);
+- :mod:`~drake_plant.evaluation.campaign`: ``vcs campaign``, many variants of
+  a scenario scored for several detectors.
 """

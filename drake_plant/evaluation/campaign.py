@@ -69,7 +69,6 @@ import hashlib
 import json
 import math
 import os
-import shlex
 import time as wall
 import tomllib
 import warnings
@@ -80,6 +79,7 @@ from typing import Any
 
 import numpy as np
 
+from drake_plant.evaluation.campaign_report import rerun_command
 from drake_plant.evaluation.engine import Engine, log
 from drake_plant.scenario import (
     SECTIONS,
@@ -93,6 +93,7 @@ from drake_plant.scenario import (
     resolve_arm_file,
     scenario_from_raw,
 )
+from drake_plant.sensors import BASIC_SENSOR
 
 __all__ = ["DETECTORS", "ROW_COLUMNS", "Campaign", "CampaignError", "Detector", "Factor",
            "cli_campaign", "load_campaign", "register_detector", "run_campaign", "run_case",
@@ -211,7 +212,7 @@ def _score_observer(sc: Scenario, rec, campaign: Campaign) -> dict:
 
 
 register_detector(sensor_detector(
-    "basic", adaptive=False, alpha=1.0,
+    "basic", adaptive=False, **BASIC_SENSOR,
     description="the paper's basic sensor: no adaptation request, Coll_bias0, alpha = 1"))
 register_detector(sensor_detector(
     "adaptive", adaptive=True,
@@ -831,12 +832,6 @@ def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def rerun_command(campaign: Campaign, k: int, out: Path) -> str:
-    """The command that runs case ``k`` alone."""
-    return (f"vcs campaign {shlex.quote(str(campaign.path))} --case {k} "
-            f"--out {shlex.quote(str(out))}")
 
 
 # -- the whole campaign ----------------------------------------------------------------------

@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 __all__ = ["clopper_pearson", "detection_stats", "false_alarm_stats", "poisson_upper",
-           "summarize", "summary_lines", "write_report"]
+           "rerun_command", "summarize", "summary_lines", "write_report"]
 
 CONFIDENCE = 0.95
 
@@ -163,9 +164,13 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _worst(campaign, rows: list[dict], out: Path, n: int = 8) -> list[dict]:
-    from drake_plant.evaluation.campaign import rerun_command
+def rerun_command(campaign, k: int, out: Path) -> str:
+    """The command that runs case ``k`` of ``campaign`` alone."""
+    return (f"vcs campaign {shlex.quote(str(campaign.path))} --case {k} "
+            f"--out {shlex.quote(str(out))}")
 
+
+def _worst(campaign, rows: list[dict], out: Path, n: int = 8) -> list[dict]:
     ok = [r for r in rows if r["status"] == "ok" and (r["n_collisions"] or 0) > 0]
     missed = sorted((r for r in ok if not r["detected"]), key=lambda r: r["case"])
     slow = sorted((r for r in ok if r["detected"]), key=lambda r: -(r["detection_delay"] or 0))

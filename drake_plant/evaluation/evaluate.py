@@ -35,7 +35,12 @@ How each number is obtained
   scenario's reaction (stop), adaptive and basic: peak contact force against
   the recording without reaction.
 
-Two worker processes run the simulations and replays; progress lines go to
+The simulations and replays are tasks on Dask
+(:class:`~drake_plant.evaluation.engine.Engine`, the engine of ``vcs
+campaign``): a local cluster of two single-threaded worker processes by
+default, or any scheduler (``--scheduler``; its workers then need the output
+folder on a shared file system, as the tasks write the per-run
+``result.json`` files and the soak's arrays there). Progress lines go to
 stderr.
 """
 
@@ -49,8 +54,8 @@ from typing import Any
 import numpy as np
 
 from drake_plant.evaluation import report
+from drake_plant.evaluation.engine import Engine, log
 from drake_plant.evaluation.plan import load_plan
-from drake_plant.evaluation.scheduler import Scheduler, log
 from drake_plant.evaluation.tasks import (
     force_until,
     task_collision,
@@ -64,13 +69,14 @@ from drake_plant.evaluation.tasks import (
 )
 from vcs_fmu.results import score_detections
 
-__all__ = ["assemble", "cli_evaluate", "code_version", "evaluate"]
+__all__ = ["assemble", "cli_evaluate", "code_version", "evaluate", "run_tasks"]
 
 
 # -- the whole evaluation -------------------------------------------------------------
 def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str = "python",
-             workers: int = 2, reduced: bool = False, soak_duration_s: float | None = None,
-             sweep: bool = True, reaction: bool = True) -> dict:
+             workers: int | None = 2, reduced: bool = False,
+             soak_duration_s: float | None = None, sweep: bool = True, reaction: bool = True,
+             scheduler: str | None = None) -> dict:
     """Run the plan of a folder and write the report.
 
     Parameters
@@ -82,8 +88,9 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
     sensor : {"python", "fmu"}
         Replays through the Python reference or the C core the FMU ships; the
         in-loop runs use ``vcs simulate``'s sensor of that name.
-    workers : int
-        Worker processes (2 on this machine's two cores; 1 runs in-process).
+    workers : int, optional
+        Worker processes of the local Dask cluster (default 2; None: one per
+        core; 1 runs in this process).
     reduced : bool
         The reduced set of ``make test``: the first Table 1 test, the first
         Table 3 test, the electrode and the largest payload error, a soak of
@@ -92,6 +99,8 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
         Shortens the soak (default: the scenario's hour).
     sweep, reaction : bool
         Run the approach-speed sweep / the in-loop reaction runs.
+    scheduler : str, optional
+        Address of a running Dask scheduler to run the tasks on instead.
 
     Returns
     -------
@@ -125,42 +134,44 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
     if soak_duration_s is None and plan["soak"]:
         soak_duration_s = plan["soak"].get("duration_s")
 
-    sched = Scheduler(workers)
+    tasks: list[tuple[str, Any, tuple]] = []
     npz = str((out / "runs" / "soak_record.npz").resolve())
     if plan["soak"]:
         soak_path = str(folder / plan["soak"]["file"])
-        sched.add("soak: record", task_soak_record, soak_path, npz, soak_duration_s)
+        tasks.append(("soak: record", task_soak_record, (soak_path, npz, soak_duration_s)))
     for t in tests:
         p = str(folder / t["file"])
-        sched.add(f"test {t['file']}", task_collision, p, sensor, gain, str(out))
+        tasks.append((f"test {t['file']}", task_collision, (p, sensor, gain, str(out))))
     if plan["electrode"]:
-        sched.add("electrode", task_electrode, str(folder / plan["electrode"]["file"]), sensor,
-                  gain, dict(plan["electrode"]))
+        tasks.append(("electrode", task_electrode, (str(folder / plan["electrode"]["file"]),
+                                                    sensor, gain, dict(plan["electrode"]))))
     for kg in added:
-        sched.add(f"payload +{kg:g} kg", task_payload, str(folder / payload["file"]), sensor,
-                  gain, int(payload.get("cycle", 4)), payload["segment"], float(kg))
+        tasks.append((f"payload +{kg:g} kg", task_payload,
+                      (str(folder / payload["file"]), sensor, gain,
+                       int(payload.get("cycle", 4)), payload["segment"], float(kg))))
     for t in tests:
         if t["table"] == 0:
             continue
         p = str(folder / t["file"])
         if reaction:
             for adaptive in (True, False):
-                sched.add(f"reaction {t['file']} {'adaptive' if adaptive else 'basic'}",
-                          task_reaction, p, sensor, adaptive)
+                tasks.append((f"reaction {t['file']} {'adaptive' if adaptive else 'basic'}",
+                              task_reaction, (p, sensor, adaptive)))
         if sweep:
             for s in scales:
-                sched.add(f"sweep {t['file']} x{s:g}", task_sweep, p, sensor, s, gain)
+                tasks.append((f"sweep {t['file']} x{s:g}", task_sweep, (p, sensor, s, gain)))
 
-    def on_done(key, sch):
+    def follow_ups(key: str) -> list[tuple[str, Any, tuple]]:
+        """Tasks that need a finished one: the soak's replays need its recording."""
         if key == "soak: record" and plan["soak"]:
-            sch.add("soak: observer", task_soak_observer, soak_path, npz, gain, urgent=True)
-            sch.add("soak: basic sensor", task_soak_sensor, soak_path, npz, sensor, False,
-                    urgent=True)
-            sch.add("soak: adaptive sensor", task_soak_sensor, soak_path, npz, sensor, True,
-                    urgent=True)
+            return [("soak: observer", task_soak_observer, (soak_path, npz, gain)),
+                    ("soak: basic sensor", task_soak_sensor, (soak_path, npz, sensor, False)),
+                    ("soak: adaptive sensor", task_soak_sensor,
+                     (soak_path, npz, sensor, True))]
+        return []
 
-    log(f"vcs evaluate: {folder} -> {out} ({sched.total} tasks, {workers} workers)")
-    results = sched.run(on_done)
+    results = run_tasks(tasks, follow_ups, workers=workers, scheduler=scheduler,
+                        title=f"vcs evaluate: {folder} -> {out}")
     Path(npz).unlink(missing_ok=True)
 
     ev = assemble(plan, tests, results, margin, sensor)
@@ -171,6 +182,36 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
     ev["code_version"] = code_version()
     report.write_report(ev, results, out)
     return ev
+
+
+def run_tasks(tasks: list[tuple[str, Any, tuple]], follow_ups=None, workers: int | None = 2,
+              scheduler: str | None = None, title: str = "tasks") -> dict[str, Any]:
+    """Run ``(key, fn, args)`` tasks on the engine, in their order; results by key.
+
+    ``follow_ups(key)`` (optional) returns tasks to add when ``key`` has
+    finished; they go before those still waiting. A task that raised (or
+    whose worker died too often) stops the batch with its exception.
+    """
+    t0 = wall.perf_counter()
+    total = len(tasks)
+    results: dict[str, Any] = {}
+    with Engine(workers=workers, scheduler=scheduler) as engine:
+        log(f"{title} ({total} tasks {engine.describe()})")
+        if engine.dashboard_link:
+            log(f"  Dask dashboard: {engine.dashboard_link}")
+        for i, (key, fn, args) in enumerate(tasks):
+            engine.submit(key, fn, *args, priority=-i)
+        for key, res in engine.completed():
+            if isinstance(res, BaseException):
+                log(f"[{wall.perf_counter() - t0:6.0f} s] {key} failed: {res!r}")
+                raise res
+            results[key] = res
+            log(f"[{wall.perf_counter() - t0:6.0f} s] {len(results)}/{total} tasks done ({key}), "
+                f"{engine.running()} running")
+            for k2, fn, args in (follow_ups(key) if follow_ups else []):
+                total += 1
+                engine.submit(k2, fn, *args, priority=1)
+    return results
 
 
 def code_version() -> str:
@@ -270,7 +311,9 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
 def cli_evaluate(args) -> int:
     """Entry of ``vcs evaluate FOLDER [--out DIR] [--sensor python|fmu]``."""
     out = Path(args.out) if getattr(args, "out", None) else Path("out/report")
-    ev = evaluate(args.folder, out, sensor=getattr(args, "sensor", "python"))
+    ev = evaluate(args.folder, out, sensor=getattr(args, "sensor", "python"),
+                  workers=getattr(args, "workers", None),
+                  scheduler=getattr(args, "scheduler", None))
 
     for line in report.summary_lines(ev):
         print(line)

@@ -495,8 +495,9 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
            + (" **Reduced set** (make test)." if ev.get("reduced") else ""), ""]
     md += ["Paper: Indri, Trapani, Lazzero, *Development of a Virtual Collision Sensor for "
            "Industrial Robots*, Sensors 2017, 17, 1148, Section 6. DT = detection time after "
-           "the contact onset (Drake contact force above 1 N). Basic = constant Coll_bias0 "
-           "(no adaptation request); adaptive = three learning cycles, then Set and Adapt. "
+           "the contact onset (Drake contact force above 1 N). Basic = the paper's basic "
+           "sensor: constant Coll_bias0 (no adaptation request) and alpha = 1 (Remark 4); "
+           "adaptive = three learning cycles, then Set and Adapt. "
            "Each scenario is simulated once without reaction and the recorded currents are "
            "replayed through both sensors and the momentum observer; the reaction runs have "
            "the sensor in the loop (there its flags are the replay's one sample later: the "

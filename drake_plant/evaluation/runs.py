@@ -40,7 +40,7 @@ from drake_plant.plant.arm import tcp_frame_and_offset
 from drake_plant.plant.ground_truth import contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.scenario import Scenario
-from drake_plant.sensors import make_sensor_system
+from drake_plant.sensors import BASIC_SENSOR, make_sensor_system
 from drake_plant.testbed import (
     Testbed,
     advance,
@@ -50,8 +50,8 @@ from drake_plant.testbed import (
     sensor_params,
 )
 
-__all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode", "internal_model_of",
-           "record", "scaled_speed", "scenario_copy"]
+__all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode",
+           "internal_model_of", "record", "scaled_speed", "scenario_copy"]
 
 #: Signals kept from every run (after splitting the drives' log, as in testbed.collect).
 KEPT_SIGNALS = ("measured_current", "model_current", "adapt_request", "arm_state",
@@ -161,7 +161,8 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
         A sensor in the loop (None: none, the run is for replays).
     adaptive : bool
         With a sensor in the loop: request adaptation as the scenario says
-        (True) or never (False, the basic sensor: Coll_bias0 throughout).
+        (True) or never (False, the basic sensor: Coll_bias0 throughout and
+        :data:`drake_plant.sensors.BASIC_SENSOR`, alpha = 1).
     reaction : {"none", "stop", "retract"}
         Replaces ``[reaction] mode``.
     electrode, payload : optional
@@ -184,6 +185,8 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
     arm = load_arm(sc)
     ref = cycle_reference(sc, arm, dt)
     params = sensor_params(sc, arm.plant.num_velocities(), dt, ref.period_s)
+    if sensor is not None and not adaptive:
+        params = params.replace(**BASIC_SENSOR)
     system = None
     if sensor is not None:
         system = make_sensor_system(sensor, params)

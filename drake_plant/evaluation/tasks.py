@@ -2,9 +2,10 @@
 
 Every scenario is simulated once with the reaction off and no sensor in the
 loop (:func:`drake_plant.evaluation.runs.record`); the two recorded currents
-are replayed through the basic sensor (no adaptation request) and the
-adaptive sensor, and the recorded positions, velocities and currents through
-the momentum observer fed by the controller's own wrong internal model.
+are replayed through the basic sensor (no adaptation request, alpha = 1:
+:data:`drake_plant.sensors.BASIC_SENSOR`) and the adaptive sensor,
+and the recorded positions, velocities and currents through the momentum
+observer fed by the controller's own wrong internal model.
 Scoring is :func:`vcs_fmu.results.score_detections` against Drake's contact
 forces. A task takes and returns plain values (paths, numbers, dicts of
 arrays), so it can run in a spawned process.
@@ -18,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from drake_plant.evaluation.engine import log
 from drake_plant.evaluation.momentum_observer import MomentumObserver
 from drake_plant.evaluation.runs import (
     PayloadChange,
@@ -27,12 +29,13 @@ from drake_plant.evaluation.runs import (
     record,
     scaled_speed,
 )
-from drake_plant.evaluation.scheduler import log
 from drake_plant.scenario import load_scenario
+from drake_plant.sensors import BASIC_SENSOR
 from drake_plant.testbed import cycle_reference, load_arm, sensor_params
 from vcs_fmu.results import score_detections, write_result
 
-__all__ = ["force_at", "force_until", "make_sensor", "observer_residual", "replay", "score",
+__all__ = ["force_at", "force_until", "make_sensor", "observer_residual", "replay",
+           "replay_params", "score",
            "segment_time", "task_collision", "task_electrode", "task_payload", "task_reaction",
            "task_soak_observer", "task_soak_record", "task_soak_sensor", "task_sweep"]
 
@@ -53,9 +56,14 @@ def make_sensor(params, kind: str):
     raise ValueError(f"--sensor: unknown sensor {kind!r} (python, fmu)")
 
 
+def replay_params(params, adaptive: bool):
+    """The parameters of a replay: the scenario's (adaptive) or the basic sensor's."""
+    return params if adaptive else params.replace(**BASIC_SENSOR)
+
+
 def replay(rec, adaptive: bool, kind: str):
-    """Replay a recording through the sensor; returns (trace, set_time_s)."""
-    sensor = make_sensor(rec.params, kind)
+    """Replay a recording through the adaptive or the basic sensor; returns (trace, set_time_s)."""
+    sensor = make_sensor(replay_params(rec.params, adaptive), kind)
     req = rec.adapt_request if adaptive else None
     trace = sensor.run(rec.measured_current, rec.model_current, req)
     return trace, sensor.set_time
@@ -104,7 +112,8 @@ def _sensor_summary(rec, trace, set_time, mode: str) -> dict:
     for c in cols:
         c["force_at_detection_n"] = force_at(rec, c)
     return {"mode": mode, "collisions": cols, "false_alarms": fas, "set_time": set_time,
-            "coll_bias": trace.coll_bias[-1].tolist() if len(trace.time) else None}
+            "coll_bias": trace.coll_bias[-1].tolist() if len(trace.time) else None,
+            "sensor_params": replay_params(rec.params, mode == "adaptive").to_dict()}
 
 
 def _result_json(out: Path, rec, summary: dict, sensor: str) -> None:
@@ -114,7 +123,8 @@ def _result_json(out: Path, rec, summary: dict, sensor: str) -> None:
         "false_alarms": summary["false_alarms"],
         "adaptation": {"requested": summary["mode"] == "adaptive",
                        "set_time": summary.get("set_time"),
-                       "coll_bias": summary.get("coll_bias")}})
+                       "coll_bias": summary.get("coll_bias")},
+        "sensor_params": summary.get("sensor_params")})
 
 
 def _window(rec, trace, t_center: float, before_s: float = 0.3, after_s: float = 0.15) -> dict:
@@ -281,7 +291,7 @@ def task_soak_sensor(path: str, npz: str, sensor: str, adaptive: bool) -> dict:
     meas, model, req, time = d["measured"], d["model"], d["request"], d["time"]
     period = float(d["period"])
     dt = sc.run.time_step_s
-    params = sensor_params(sc, meas.shape[1], dt, period)
+    params = replay_params(sensor_params(sc, meas.shape[1], dt, period), adaptive)
     s = make_sensor(params, sensor)
     T = len(time)
     coll = np.zeros((T, meas.shape[1]), bool)
@@ -306,7 +316,7 @@ def task_soak_sensor(path: str, npz: str, sensor: str, adaptive: bool) -> dict:
     log(f"  done soak through the {mode} sensor: {len(fas)} false alarms "
         f"({wall.perf_counter() - t0:.0f} s)")
     return {"mode": mode, "false_alarms": fas, "set_time": s.set_time,
-            "coll_bias": last.coll_bias[-1].tolist(),
+            "coll_bias": last.coll_bias[-1].tolist(), "sensor_params": params.to_dict(),
             "res_max_per_s": np.concatenate(res_max), "thr_min_per_s": np.concatenate(thr_min),
             "ratio_max_per_s": np.concatenate(ratio_max)}
 
