@@ -183,14 +183,18 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
         sc.run.adapt_request_cycle = None
     dt = sc.run.time_step_s
     arm = load_arm(sc)
+    n = arm.plant.num_velocities()
+    if sensor is None:
+        # No sensor in the loop: the testbed's own reference gives the cycle period
+        # (the reference is the costly part of building; made once, not twice).
+        tb = build_testbed(sc, None, arm=arm)
+        params = sensor_params(sc, n, dt, tb.reference.period_s)
+        return _simulate(tb, params, electrode, payload, progress, chunk_s)
     ref = cycle_reference(sc, arm, dt)
-    params = sensor_params(sc, arm.plant.num_velocities(), dt, ref.period_s)
-    if sensor is not None and not adaptive:
+    params = sensor_params(sc, n, dt, ref.period_s)
+    if not adaptive:
         params = params.replace(**BASIC_SENSOR)
-    system = None
-    if sensor is not None:
-        system = make_sensor_system(sensor, params)
-    tb = build_testbed(sc, system, arm=arm)
+    tb = build_testbed(sc, make_sensor_system(sensor, params), arm=arm)
     return _simulate(tb, params, electrode, payload, progress, chunk_s)
 
 
