@@ -252,6 +252,24 @@ def test_a_serial_campaign_writes_rows_results_and_a_report(serial_run):
     assert sc.obstacles[0].mass_kg == 15.0 and sc.drives.seed == 1
 
 
+def test_case_k_reruns_one_case_alone_with_the_same_rows(serial_run, tmp_path, capsys):
+    import shutil
+
+    from vcs_fmu.cli import main
+
+    out = tmp_path / "copy"
+    shutil.copytree(serial_run[0], out)
+    (out / "cases.parquet").unlink()
+    assert main(["campaign", str(TINY), "--case", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "case 1 basic: 1 collisions, detected True" in printed
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(out / "cases.parquet").to_pylist()
+    assert _rows_without_wall(rows) == _rows_without_wall(
+        [r for r in serial_run[1]["rows"] if r["case"] == 1])
+
+
 def test_two_worker_cluster_gives_the_serial_rows(serial_run, tmp_path):
     res = C.run_campaign(TINY, tmp_path, workers=2, quiet=True, report=False)
     assert _rows_without_wall(res["rows"]) == _rows_without_wall(serial_run[1]["rows"])

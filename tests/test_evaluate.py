@@ -228,4 +228,7 @@ def test_reduced_evaluation_detects_every_collision_without_false_alarm(tmp_path
     assert "## Table 1" in report and "## Table 3" in report
     saved = json.loads((tmp_path / "evaluation.json").read_text())
     assert saved["tests"][0]["name"] == ev["tests"][0]["name"]
-    assert (tmp_path / "runs" / ev["tests"][0]["name"] / "adaptive" / "result.json").is_file()
+    runs = tmp_path / "runs" / ev["tests"][0]["name"]
+    assert (runs / "adaptive" / "result.json").is_file()
+    basic = json.loads((runs / "basic" / "result.json").read_text())
+    assert basic["sensor_params"]["alpha"] == 1.0 and not basic["adaptation"]["requested"]

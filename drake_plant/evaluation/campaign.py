@@ -69,6 +69,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time as wall
 import tomllib
 import warnings
@@ -972,8 +973,14 @@ def cli_campaign(args) -> int:
         print(f"  {out / 'cases' / str(case) / 'result.json'}; as a scenario: "
               f"vcs simulate {out / 'cases' / str(case) / 'scenario.toml'}")
         return 0
-    res = run_campaign(campaign, out, workers=args.workers, scheduler=args.scheduler,
-                       resume=args.resume)
+    try:
+        res = run_campaign(campaign, out, workers=args.workers, scheduler=args.scheduler,
+                           resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"vcs campaign: interrupted; the finished cases are kept in {out / 'cases.parquet'}"
+              f" (vcs campaign {args.campaign} --out {out} --resume runs the rest)",
+              file=sys.stderr)
+        return 130
     from drake_plant.evaluation import campaign_report
 
     for line in campaign_report.summary_lines(res["report"]):
