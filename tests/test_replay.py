@@ -45,6 +45,8 @@ def test_replay_detects_labelled_collision_and_writes_outputs(labelled_csv, tmp_
     assert 0 < col["detection_delay"] < 0.05
     assert result["false_alarms"] == []
     assert result["adaptation"]["requested"] and result["adaptation"]["set_time"] > 6.0
+    assert result["sensor_params"]["learning_cycles"] == 3
+    assert result["sensor_params"]["cycle_period_s"] == 2.0 and "alpha" in result["sensor_params"]
     assert sorted(p.name for p in out.glob("joint*.png")) == [f"joint{i}.png" for i in range(1, 7)]
     header = (out / "trace.csv").read_text().splitlines()[0].split(",")
     for name in ("time", "residue_1", "threshold_6", "joint_state_3", "collision_any",

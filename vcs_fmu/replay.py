@@ -261,6 +261,7 @@ def replay(path, params: SensorParams | None = None, out_dir=None, plots: bool =
             "coll_bias": trace.coll_bias[-1].tolist(),
         },
         "columns": {"measured": rec.columns[0], "model": rec.columns[1]},
+        "sensor_params": params.to_dict(),
     }
     markers = []
     if rec.label is not None:

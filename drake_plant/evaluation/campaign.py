@@ -915,7 +915,7 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
     todo = [k for k in todo if k not in done]
     t0 = wall.perf_counter()
     failed = 0
-    with Engine(workers=workers, scheduler=scheduler, serial=serial) as engine:
+    with Engine(workers=workers, scheduler=scheduler, serial=serial or not todo) as engine:
         if not quiet:
             log(f"vcs campaign {campaign.name}: {campaign.n_cases} cases x "
                 f"{len(campaign.sensors)} sensors ({', '.join(campaign.sensors)}), "
