@@ -825,6 +825,7 @@ def _result(path, params, layout, clock, T, flags, labels, sensor, last_cb, sens
             "coll_bias": np.asarray(last_cb).tolist(),
         },
         "columns": {"measured": layout.measured, "model": layout.model},
+        "sensor_params": params.to_dict(),
     }
     markers = []
     if labels is not None:
