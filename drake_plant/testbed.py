@@ -34,7 +34,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from drake_plant.plant import obstacles as obs
 from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
 from drake_plant.plant.control_design import design_all
-from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
+from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings, make_joints_elastic
 from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.resting import RestingObstacles
@@ -195,7 +195,10 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         quantization_a=np.array(per_joint(f"{w} quantization_a", d.quantization_a, n)),
         friction_smoothing_rad_s=d.friction_smoothing_rad_s,
         warmup_factor_start=d.warmup_factor_start, warmup_tau_s=d.warmup_tau_s,
-        drift_per_hour=d.drift_per_hour, seed=d.seed)
+        drift_per_hour=d.drift_per_hour, seed=d.seed,
+        encoder_counts_per_rev=np.array(per_joint(f"{w} encoder_counts_per_rev",
+                                                  d.encoder_counts_per_rev, n)),
+        velocity_filter_hz=d.velocity_filter_hz)
     ctx = arm.plant.CreateDefaultContext()
     arm.plant.SetPositions(ctx, ref.q[0])
     inertias = np.diag(arm.plant.CalcMassMatrix(ctx))
@@ -209,6 +212,8 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                                   contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(config, builder)
     instance = add_arm(plant, scenario)
+    if arm.drives.elastic:
+        make_joints_elastic(plant, instance, arm.drives, arm.joint_names, approx)
     arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
     placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
     floor = obs.add_floor(plant) if placed else None
@@ -234,6 +239,9 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),
                     plant.get_actuation_input_port(instance))
+    if arm.drives.elastic:
+        builder.Connect(drives_sys.GetOutputPort("motor_state"),
+                        plant.get_desired_state_input_port(instance))
     monitor = builder.AddSystem(ContactForceMonitor(plant, instance, [p.bodies for p in placed]))
     monitor.set_name("ground_truth")
     builder.Connect(plant.get_contact_results_output_port(), monitor.GetInputPort(

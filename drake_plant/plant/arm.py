@@ -6,6 +6,19 @@ constant K_I of eq. (2), current limit, friction, acceleration limit) come
 from ``<vcs:drive joint="..." .../>`` elements in the same file, and
 ``[drives]`` of the scenario overrides or completes them; an arm file without
 them (any other robot) runs when the scenario gives them.
+
+Arm files as vendors write them (ROS-Industrial, manufacturers' description
+packages) run as they are: massless links on fixed joints (``base_link_inertia``,
+``flange``, ``tool0``), mesh geometry, and ``<transmission>`` blocks of either
+style. Drake ignores ``<mechanicalReduction>`` (it warns); we read it as the
+gear ratio when the file has no ``drake:gear_ratio``, and ``[drives]
+gear_ratio`` / ``rotor_inertia_kg_m2`` override both. Precedence, for every
+drive quantity: the scenario, then the file.
+
+Elastic joints: ``gear_stiffness_nm_rad`` and ``gear_damping_nm_s_rad`` (from
+``[drives]`` or ``<vcs:drive gear_stiffness_nm_rad=... gear_damping_nm_s_rad=...>``)
+couple the motor side to the link; absent or 0 on every joint is a rigid
+gearbox (see :mod:`drake_plant.plant.drives`).
 """
 
 from __future__ import annotations
@@ -33,6 +46,11 @@ _DRIVE_ATTRS = {
     "viscous_nm_s": "viscous_nm_s",
     "max_accel_deg_s2": "max_accel_deg_s2",
 }
+#: Optional drive attributes (absent everywhere: 0, a rigid gearbox).
+_OPTIONAL_ATTRS = {
+    "gear_stiffness_nm_rad": "gear_stiffness_nm_rad",
+    "gear_damping_nm_s_rad": "gear_damping_nm_s_rad",
+}
 
 
 @dataclass
@@ -53,7 +71,10 @@ class DriveData:
     lower_rad, upper_rad : ndarray
         Joint position limits, in rad.
     gear_ratio, rotor_inertia_kg_m2 : ndarray
-        From the model file, for the record (Drake adds N^2 J_r to M(q)).
+        From the scenario or the model file (Drake adds N^2 J_r to M(q) of a
+        rigid arm; an elastic one carries it on the motor side instead).
+    gear_stiffness_nm_rad, gear_damping_nm_s_rad : ndarray
+        Torsional stiffness and damping of the gearbox, link side (0: rigid).
     """
 
     torque_constant_nm_a: np.ndarray
@@ -66,6 +87,25 @@ class DriveData:
     upper_rad: np.ndarray
     gear_ratio: np.ndarray
     rotor_inertia_kg_m2: np.ndarray
+    gear_stiffness_nm_rad: np.ndarray = None
+    gear_damping_nm_s_rad: np.ndarray = None
+
+    def __post_init__(self):
+        n = len(self.torque_constant_nm_a)
+        if self.gear_stiffness_nm_rad is None:
+            self.gear_stiffness_nm_rad = np.zeros(n)
+        if self.gear_damping_nm_s_rad is None:
+            self.gear_damping_nm_s_rad = np.zeros(n)
+
+    @property
+    def elastic(self) -> bool:
+        """True if any joint has a gearbox stiffness (the others are then rigid-like stiff)."""
+        return bool(np.any(self.gear_stiffness_nm_rad > 0))
+
+    @property
+    def reflected_inertia_kg_m2(self) -> np.ndarray:
+        """Rotor inertia reflected to the joint, N^2 J_r, in kg m^2."""
+        return self.gear_ratio ** 2 * self.rotor_inertia_kg_m2
 
 
 def read_drive_elements(path: Path) -> dict[str, dict[str, float]]:
@@ -79,14 +119,88 @@ def read_drive_elements(path: Path) -> dict[str, dict[str, float]]:
         if isinstance(el.tag, str) and el.tag.endswith("}drive") and "joint" in el.attrib:
             vals = {}
             for k, v in el.attrib.items():
-                if k in _DRIVE_ATTRS:
+                if k in _DRIVE_ATTRS or k in _OPTIONAL_ATTRS:
                     try:
-                        vals[_DRIVE_ATTRS[k]] = float(v)
+                        vals[_DRIVE_ATTRS.get(k) or _OPTIONAL_ATTRS[k]] = float(v)
                     except ValueError:
                         raise ScenarioError(f"{path}: vcs:drive joint={el.attrib['joint']!r} "
                                             f"{k}: not a number: {v!r}") from None
             out[el.attrib["joint"]] = vals
     return out
+
+
+def read_mechanical_reductions(path: Path) -> dict[str, float]:
+    """Gear ratios from ``<mechanicalReduction>`` of a URDF's transmissions, by joint.
+
+    Both styles: ``<transmission><joint name=.../><actuator><mechanicalReduction>``
+    (ros_control) and ``<transmission type=...><joint/><actuator/><mechanicalReduction>``
+    (the older one, the element directly in the transmission).
+    """
+    out: dict[str, float] = {}
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:
+        return out
+    for tr in root.iter("transmission"):
+        joint = tr.find("joint")
+        if joint is None or "name" not in joint.attrib:
+            continue
+        el = tr.find("actuator/mechanicalReduction")
+        if el is None:
+            el = tr.find("mechanicalReduction")
+        if el is None or el.text is None:
+            continue
+        try:
+            out[joint.attrib["name"]] = float(el.text)
+        except ValueError:
+            raise ScenarioError(f"{path}: transmission of joint {joint.attrib['name']!r}: "
+                                f"mechanicalReduction is not a number: {el.text!r}") from None
+    return out
+
+
+def _joints_in_chain_order(plant: MultibodyPlant, instance) -> list:
+    """The one-dof joints of ``instance`` before Finalize, ordered from the base out
+    (by the depth of their child link; plant velocity order for a serial arm)."""
+    joints = [plant.get_joint(JointIndex(int(ji))) for ji in plant.GetJointIndices(instance)]
+    parent_of = {j.child_body().index(): j.parent_body().index() for j in joints}
+
+    def depth(body_index) -> int:
+        d = 0
+        while body_index in parent_of and d < 10_000:
+            body_index = parent_of[body_index]
+            d += 1
+        return d
+    one_dof = [j for j in joints if j.num_velocities() == 1]
+    return sorted(one_dof, key=lambda j: depth(j.child_body().index()))
+
+
+def _set_gear_data(plant: MultibodyPlant, instance, scenario: Scenario) -> None:
+    """Gear ratios and rotor inertias of the arm's actuators before Finalize:
+    ``[drives]`` first, then the file's ``drake:`` tags, then ``mechanicalReduction``."""
+    path = scenario.arm_path
+    joints = _joints_in_chain_order(plant, instance)
+    acts = {}
+    for a in plant.GetJointActuatorIndices():      # (no-argument overload before Finalize)
+        act = plant.get_joint_actuator(a)
+        if act.model_instance() == instance:
+            acts[act.joint().name()] = act
+    d = scenario.drives
+    where = f"{scenario.path}: [drives]"
+    n = len(joints)
+    ratios = None if d.gear_ratio is None else per_joint(f"{where} gear_ratio", d.gear_ratio, n)
+    rotors = None if d.rotor_inertia_kg_m2 is None else per_joint(
+        f"{where} rotor_inertia_kg_m2", d.rotor_inertia_kg_m2, n)
+    reductions = read_mechanical_reductions(path) if ratios is None else {}
+    for i, j in enumerate(joints):
+        act = acts.get(j.name())
+        if act is None:
+            continue
+        if ratios is not None:
+            act.set_default_gear_ratio(ratios[i])
+        elif act.default_gear_ratio() == 1.0 and j.name() in reductions:
+            act.set_default_gear_ratio(reductions[j.name()])
+        if rotors is not None:
+            act.set_default_rotor_inertia(rotors[i])
 
 
 def add_arm(plant: MultibodyPlant, scenario: Scenario):
@@ -109,6 +223,7 @@ def add_arm(plant: MultibodyPlant, scenario: Scenario):
     base = plant.get_body(bodies[0])
     X = RigidTransform(np.array(scenario.arm.base_xyz_m))
     plant.WeldFrames(plant.world_frame(), base.body_frame(), X)
+    _set_gear_data(plant, instance, scenario)
     return instance
 
 
@@ -148,6 +263,11 @@ def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData
                     f"joint {j.name()!r}; set it in the scenario (one value per joint)")
             col.append(v)
         values[key] = np.array(col)
+    for key in _OPTIONAL_ATTRS.values():
+        if getattr(d, key) is not None:
+            values[key] = np.array(per_joint(f"{where} {key}", getattr(d, key), n))
+        else:
+            values[key] = np.array([file_drives.get(j.name(), {}).get(key, 0.0) for j in joints])
     actuators = {plant.get_joint_actuator(a).joint().name(): plant.get_joint_actuator(a)
                  for a in plant.GetJointActuatorIndices(instance)}
     missing = [j.name() for j in joints if j.name() not in actuators]
@@ -169,6 +289,8 @@ def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData
         gear_ratio=np.array([actuators[j.name()].default_gear_ratio() for j in joints]),
         rotor_inertia_kg_m2=np.array([actuators[j.name()].default_rotor_inertia()
                                       for j in joints]),
+        gear_stiffness_nm_rad=values["gear_stiffness_nm_rad"],
+        gear_damping_nm_s_rad=values["gear_damping_nm_s_rad"],
     )
 
 

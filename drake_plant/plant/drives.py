@@ -14,7 +14,14 @@ control period dt:
 2. Feedforward: I_ff = I_DM, eq. (2), from the precomputed table of the
    internal model (it depends only on the reference), or computed on line from
    the time-scaled reference during a reaction.
-3. Regulator: I_r = Kp e + Ki int(e) + Kd e', e = q_d - q (encoder), then
+3. Encoders: the joint position the controller sees is the motor-side
+   encoder's, q_enc = round(theta N C / 2 pi) 2 pi / (N C) (``C =
+   encoder_counts_per_rev`` per motor revolution, N the gear ratio, theta the
+   motor position in joint units); its velocity is estimated as a drive does:
+   the backward difference of q_enc, through a first-order low-pass of
+   ``velocity_filter_hz``. Neither the controller nor the observer ever sees
+   the plant's exact state.
+   Regulator: I_r = Kp e + Ki int(e) + Kd e', e = q_d - q_enc, then
    I = I_ff + I_r saturated at the current limit, with back-calculation
    anti-windup of time constant T_t = sqrt(Kd / Ki) (Astrom and Hagglund,
    Advanced PID Control, 2006, sec. 3.5).
@@ -23,10 +30,34 @@ control period dt:
    a = exp(-2 pi f_c dt)).
 5. Current sensor: measured current = quantised(motor current + Gaussian
    noise of ``noise_rms_a``) with step ``quantization_a``.
-6. Joint torque into the plant: tau = K_I I_motor - w(t) (F_c tanh(q'/v_s) +
-   F_v q'), friction smooth through zero velocity, scaled by the warm-up
-   factor w(t) = 1 + (w_0 - 1) exp(-t / tau_w) + drift t (a cold gearbox has
-   more friction; it drifts as the robot warms up).
+6. Rigid joint (gear stiffness 0): the torque into the plant is
+   tau = K_I I_motor - w(t) (F_c tanh(q'/v_s) + F_v q'), friction smooth
+   through zero velocity, scaled by the warm-up factor
+   w(t) = 1 + (w_0 - 1) exp(-t / tau_w) + drift t (a cold gearbox has more
+   friction; it drifts as the robot warms up); theta = q.
+7. Elastic joint (gear stiffness k > 0, damping c): the motor side is a state
+   of this system, in joint units (theta = motor angle / N): inertia
+   J_m = N^2 J_r (the reflected rotor inertia, which then is *not* in the
+   plant's M(q)), driven by K_I I_motor, braked by the friction of item 6
+   taken at the motor speed omega (the friction of a geared joint is mostly
+   in the reducer and the motor bearings, on the input side of the
+   compliance), and tied to the link by the spring-damper
+   tau_s = k (theta - q) + c (omega - q'). One step, the link moving on at
+   its sampled speed (linearly implicit Euler; Coulomb friction linearised
+   at omega_k):
+
+       omega+ (J_m + dt (f' + F_v + c) + dt^2 k) = J_m omega
+           + dt (K_I I_motor - f(omega) + f' omega - k (theta - q - dt q') + c q'),
+       theta+ = theta + dt omega+.
+
+   The link side of the spring is Drake's: each actuator is PD-controlled
+   (gains p = k, d = c) towards the desired state of the ``motor_state``
+   port, (theta+ + dt omega+, omega+), the motor's position predicted at
+   the end of the plant's next step, and the discrete SAP solver integrates
+   it implicitly with the contacts. Both halves thus see the other at the
+   end of the step: with a stale partner position instead, the spring would
+   carry k dt v of spurious drag (25 Nm at 1 rad/s on a wrist). The internal model and the regulator
+   design stay rigid, as controllers' are.
 
 The sensor sees ``measured_current`` and ``model_current`` only.
 
@@ -45,6 +76,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
     - motor_current
     - reference_position
     - path_rate
+    - motor_state
 """
 
 from __future__ import annotations
@@ -60,7 +92,7 @@ from drake_plant.plant.control_design import JointDesign
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ReferenceTable
 
-__all__ = ["ArmDrivesAndController", "DriveSettings"]
+__all__ = ["ArmDrivesAndController", "DriveSettings", "make_joints_elastic"]
 
 
 @dataclass
@@ -75,6 +107,8 @@ class DriveSettings:
     warmup_tau_s: float
     drift_per_hour: float
     seed: int
+    encoder_counts_per_rev: np.ndarray | None = None
+    velocity_filter_hz: float = 0.0
 
     def warmup_factor(self, t_s: float) -> float:
         """Friction scale w(t) at time t (s), 1 when warm."""
@@ -82,9 +116,59 @@ class DriveSettings:
                 + self.drift_per_hour * t_s / 3600.0)
 
 
+def make_joints_elastic(plant, instance, drives: DriveData, joint_names: list[str],
+                        contact_approximation: str) -> None:
+    """Give the arm's actuators the gearbox spring-damper, before ``plant.Finalize()``.
+
+    Each actuator of an elastic joint becomes PD-controlled with gains
+    p = k, d = c (Drake's implicit PD actuators, integrated by the discrete
+    SAP solver with the contacts) and loses its rotor inertia (the motor
+    side is in :class:`ArmDrivesAndController`, so N^2 J_r must not also be
+    in M(q)); a rigid joint of the same arm keeps its rotor inertia and gets
+    zero gains (its torque arrives through the actuation input). Effort
+    limits are lifted: the drive's current limit bounds the motor torque, and
+    the spring's torque in an impact is physics, not a command.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        Not finalized; discrete, with a SAP-based contact approximation.
+    instance : ModelInstanceIndex
+    drives : DriveData
+        With ``gear_stiffness_nm_rad`` / ``gear_damping_nm_s_rad`` (joint order).
+    joint_names : list of str
+        The arm's joints in the order of ``drives``.
+    contact_approximation : str
+        ``[run] contact_approximation``; TAMSI has no PD actuators.
+    """
+    from pydrake.multibody.tree import PdControllerGains
+
+    from drake_plant.scenario import ScenarioError
+
+    if contact_approximation == "tamsi":
+        raise ScenarioError("[run] contact_approximation: elastic joints need a SAP-based "
+                            "approximation (lagged, similar or sap), not tamsi; or set "
+                            "[drives] gear_stiffness_nm_rad = 0 for a rigid gearbox")
+    index = {name: i for i, name in enumerate(joint_names)}
+    for a in plant.GetJointActuatorIndices():     # (no-argument overload before Finalize)
+        act = plant.get_joint_actuator(a)
+        if act.model_instance() != instance or act.joint().name() not in index:
+            continue
+        i = index[act.joint().name()]
+        k = float(drives.gear_stiffness_nm_rad[i])
+        if k > 0:
+            act.set_default_rotor_inertia(0.0)
+        act.set_controller_gains(PdControllerGains(p=k, d=float(drives.gear_damping_nm_s_rad[i])
+                                                   if k > 0 else 0.0))
+        act.set_effort_limit(float("inf"))
+
+
+#: Largest Kd K_I dt / J_m of an elastic joint's regulator (see ArmDrivesAndController).
+KD_MOTOR_LIMIT = 0.5
+
 # State layout: blocks of n, then scalars.
-_I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF = range(6)
-_N_BLOCKS = 6
+_I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF, _THETA, _OMEGA, _Q_ENC, _V_ENC = range(10)
+_N_BLOCKS = 10
 _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD = range(6)
 _N_SCALARS = 6
 
@@ -101,7 +185,7 @@ class ArmDrivesAndController(LeafSystem):
     model : InternalModel
         For I_DM during a reaction (time-scaled reference).
     drives : DriveData
-        True drive constants.
+        True drive constants (with gear stiffness > 0 on a joint: elastic).
     settings : DriveSettings
         Current loop, noise, friction smoothing, warm-up.
     gains : list of JointDesign
@@ -137,6 +221,28 @@ class ArmDrivesAndController(LeafSystem):
         self.aw_gain = np.where((self.ki > 0) & anti_windup, 1.0 / (self.ki * tt), 0.0)
         self.aw_gain = np.nan_to_num(self.aw_gain)
         self.k_i = drives.torque_constant_nm_a
+        self.k_gear = np.asarray(drives.gear_stiffness_nm_rad, float)
+        self.c_gear = np.asarray(drives.gear_damping_nm_s_rad, float)
+        self.elastic_mask = self.k_gear > 0
+        self.elastic = bool(np.any(self.elastic_mask))
+        self.j_motor = np.asarray(drives.reflected_inertia_kg_m2, float)
+        if self.elastic:
+            # The regulator's velocity gain acts on the motor inertia alone above the
+            # gearbox resonance; sampled at dt it is stable only for Kd K_I dt / J_m
+            # well below 1 (a drive runs its velocity loop faster for that reason).
+            # Elastic joints get Kd <= KD_MOTOR_LIMIT J_m / (K_I dt).
+            kd_max = KD_MOTOR_LIMIT * self.j_motor / (self.k_i * self.dt)
+            self.kd = np.where(self.elastic_mask, np.minimum(self.kd, kd_max), self.kd)
+        counts = (np.zeros(n) if settings.encoder_counts_per_rev is None
+                  else np.broadcast_to(np.asarray(settings.encoder_counts_per_rev, float), (n,)))
+        ratio = np.where(np.asarray(drives.gear_ratio, float) > 0, drives.gear_ratio, 1.0)
+        self.encoder_step_rad = np.where(counts > 0, 2 * np.pi / np.maximum(counts, 1) / ratio,
+                                         0.0)
+        self._enc_inv = np.where(counts > 0, 1.0 / np.where(counts > 0, self.encoder_step_rad,
+                                                            1.0), 0.0)
+        self._enc_on = counts > 0
+        f_v = settings.velocity_filter_hz
+        self.vel_lag = math.exp(-2 * math.pi * f_v * self.dt) if f_v > 0 else 0.0
         self.i_max = drives.current_limit_a
         self.lag = math.exp(-2 * math.pi * settings.current_loop_bandwidth_hz * self.dt)
         self.reaction_mode = reaction.mode
@@ -158,11 +264,12 @@ class ArmDrivesAndController(LeafSystem):
         # Group 0 is the whole state. The signals read at every step (by the sensor
         # and the logger) are also state groups of their own, so that their output
         # ports are Drake's own state ports: no Python call per evaluation.
-        whole, meas, model, adapt = self._state_groups(self.initial_state(reference.q[0]))
+        whole, meas, model, adapt, motor = self._state_groups(self.initial_state(reference.q[0]))
         self._state_index = self.DeclareDiscreteState(whole)
         self._meas_index = self.DeclareDiscreteState(meas)
         self._dm_index = self.DeclareDiscreteState(model)
         self._adapt_index = self.DeclareDiscreteState(adapt)
+        self._motor_index = self.DeclareDiscreteState(motor)
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
         state_only = {self.discrete_state_ticket(self._state_index)}
@@ -172,6 +279,8 @@ class ArmDrivesAndController(LeafSystem):
         self.DeclareStateOutputPort("measured_current", self._meas_index)
         self.DeclareStateOutputPort("model_current", self._dm_index)
         self.DeclareStateOutputPort("adapt_request", self._adapt_index)
+        # (theta, omega): the desired state of the plant's PD-controlled actuators.
+        self.DeclareStateOutputPort("motor_state", self._motor_index)
         for name, block in (("command_current", _I_CMD), ("motor_current", _I_MOTOR),
                             ("reference_position", _Q_REF)):
             self.DeclareVectorOutputPort(name, n, self._block_calc(block),
@@ -193,22 +302,32 @@ class ArmDrivesAndController(LeafSystem):
         x[_I_DM * n:(_I_DM + 1) * n] = idm0
         x[_I_CMD * n:(_I_CMD + 1) * n] = idm0
         x[_Q_REF * n:(_Q_REF + 1) * n] = q0
+        # Elastic joints start wound up by the torque that holds the arm: theta = q + tau/k.
+        wind = np.where(self.elastic_mask, self.k_i * idm0 / np.where(self.elastic_mask,
+                                                                      self.k_gear, 1.0), 0.0)
+        x[_THETA * n:(_THETA + 1) * n] = q0 + wind
+        x[_Q_ENC * n:(_Q_ENC + 1) * n] = self._encoder(q0 + wind)
         x[_N_BLOCKS * n + _RATE] = 1.0
         x[_N_BLOCKS * n + _T_REACT] = -1.0
         return x
 
     def _state_groups(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         """The discrete state groups for the whole state ``x``: x itself, the measured
-        current, the model current and adapt_request."""
+        current, the model current, adapt_request and the motor state (theta, omega)."""
         n = self.n
         return (x, x[_I_MEAS * n:(_I_MEAS + 1) * n], x[_I_DM * n:(_I_DM + 1) * n],
-                x[_N_BLOCKS * n + _ADAPT:][:1])
+                x[_N_BLOCKS * n + _ADAPT:][:1], x[_THETA * n:(_OMEGA + 1) * n])
+
+    def _encoder(self, theta: np.ndarray) -> np.ndarray:
+        """The encoders' reading of motor positions ``theta`` (joint units), in rad."""
+        return np.where(self._enc_on, np.round(theta * self._enc_inv) * self.encoder_step_rad,
+                        theta)
 
     def set_initial_state(self, context, q0: np.ndarray) -> None:
         """Put ``context`` (this system's) at the start of the program at ``q0``."""
         groups = self._state_groups(self.initial_state(q0))
         for index, value in zip((self._state_index, self._meas_index, self._dm_index,
-                                 self._adapt_index), groups, strict=True):
+                                 self._adapt_index, self._motor_index), groups, strict=True):
             context.SetDiscreteState(index, value)
 
     def state_vector(self, context) -> np.ndarray:
@@ -237,7 +356,9 @@ class ArmDrivesAndController(LeafSystem):
         out = {}
         for name, block in (("motor_current", _I_MOTOR), ("measured_current", _I_MEAS),
                             ("model_current", _I_DM), ("command_current", _I_CMD),
-                            ("reference_position", _Q_REF)):
+                            ("reference_position", _Q_REF), ("motor_position", _THETA),
+                            ("motor_velocity", _OMEGA), ("encoder_position", _Q_ENC),
+                            ("encoder_velocity", _V_ENC)):
             out[name] = data[:, block * n:(block + 1) * n]
         out["path_rate"] = data[:, sc + _RATE]
         out["adapt_request"] = data[:, sc + _ADAPT]
@@ -259,7 +380,10 @@ class ArmDrivesAndController(LeafSystem):
         w = self.settings.warmup_factor(t)
         fric = w * (self.drives.coulomb_nm * np.tanh(v / self.settings.friction_smoothing_rad_s)
                     + self.drives.viscous_nm_s * v)
-        output.SetFromVector(self.k_i * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] - fric)
+        tau = self.k_i * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] - fric
+        if self.elastic:    # an elastic joint's torque comes through its spring (PD actuator)
+            tau = np.where(self.elastic_mask, 0.0, tau)
+        output.SetFromVector(tau)
 
     # -- reaction -------------------------------------------------------------
     def _rate(self, tau: float) -> tuple[float, float]:
@@ -298,6 +422,15 @@ class ArmDrivesAndController(LeafSystem):
         t = step * dt
         qv = self.arm_state_port.Eval(context)
         q, v = qv[:n], qv[n:]
+        if self.elastic:
+            theta = np.where(self.elastic_mask, x[_THETA * n:(_THETA + 1) * n], q)
+            omega = np.where(self.elastic_mask, x[_OMEGA * n:(_OMEGA + 1) * n], v)
+        else:
+            theta, omega = q, v
+        # Encoders (motor side) and the drive's velocity estimate: all the controller sees.
+        q_enc = self._encoder(theta)
+        v_enc = (self.vel_lag * x[_V_ENC * n:(_V_ENC + 1) * n]
+                 + (1.0 - self.vel_lag) * (q_enc - x[_Q_ENC * n:(_Q_ENC + 1) * n]) / dt)
 
         if self.reaction_mode != "none" and t_react < 0 and self.collision_port.HasValue(context):
             if self.collision_port.Eval(context)[0] > 0.5:
@@ -315,7 +448,7 @@ class ArmDrivesAndController(LeafSystem):
                 # measured position, integrator cleared), as a stop with brakes does,
                 # rather than keep pushing towards a reference inside the obstacle.
                 if hold == 0.0:
-                    q_ref = q.copy()
+                    q_ref = q_enc.copy()
                     x = x.copy()
                     x[_INTEG * n:(_INTEG + 1) * n] = 0.0
                     hold = 1.0
@@ -336,21 +469,46 @@ class ArmDrivesAndController(LeafSystem):
                                            qdd_tab * rate * rate + qd_tab * rate_dot)
 
         integ = x[_INTEG * n:(_INTEG + 1) * n]
-        e = q_ref - q
-        i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v)
+        e = q_ref - q_enc
+        i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v_enc)
         i_sat = np.minimum(np.maximum(i_cmd, -self.i_max), self.i_max)
         integ = integ + dt * (e + self.aw_gain * (i_sat - i_cmd))
-        i_motor = self.lag * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] + (1.0 - self.lag) * i_sat
+        i_old = x[_I_MOTOR * n:(_I_MOTOR + 1) * n]
+        i_motor = self.lag * i_old + (1.0 - self.lag) * i_sat
+        if self.elastic:
+            theta_new, omega_new = self._motor_step(theta, omega, q, v, i_old, t)
+        else:
+            theta_new, omega_new = q, v
         meas = i_motor + self.noise[min(step + 1, len(self.noise) - 1)]
         if self._quantise:
             meas = np.round(meas * self._inv_quant) * self.quant
 
         adapt = 1.0 if (self.adapt_request_s is not None and t >= self.adapt_request_s) else 0.0
-        # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF; then the scalars
-        # _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
-        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref,
-                              (s + rate, rate, t_react, adapt, step + 1.0, hold)])
+        # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF, _THETA, _OMEGA,
+        # _Q_ENC, _V_ENC; then the scalars _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
+        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref, theta_new, omega_new,
+                              q_enc, v_enc, (s + rate, rate, t_react, adapt, step + 1.0, hold)])
         discrete_state.get_mutable_vector(0).SetFromVector(new)
         discrete_state.get_mutable_vector(1).SetFromVector(meas)
         discrete_state.get_mutable_vector(2).SetFromVector(i_dm)
         discrete_state.get_mutable_vector(3).SetAtIndex(0, adapt)
+        discrete_state.get_mutable_vector(4).SetFromVector(
+            np.concatenate([theta_new + dt * omega_new, omega_new]))
+
+    def _motor_step(self, theta, omega, q, v, i_motor, t):
+        """One step of the elastic joints' motor side (item 7 of the module docstring)."""
+        dt = self.dt
+        w = self.settings.warmup_factor(t)
+        fc = w * self.drives.coulomb_nm
+        fv = w * self.drives.viscous_nm_s
+        vs = self.settings.friction_smoothing_rad_s
+        th = np.tanh(omega / vs)
+        f0 = fc * th
+        f1 = fc * (1.0 - th * th) / vs
+        k, c, jm = self.k_gear, self.c_gear, self.j_motor
+        denom = jm + dt * (f1 + fv + c) + dt * dt * k
+        omega_new = (jm * omega + dt * (self.k_i * i_motor - f0 + f1 * omega
+                                        - k * (theta - q - dt * v) + c * v)) / denom
+        theta_new = theta + dt * omega_new
+        return (np.where(self.elastic_mask, theta_new, q),
+                np.where(self.elastic_mask, omega_new, v))

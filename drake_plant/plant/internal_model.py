@@ -55,7 +55,11 @@ class InternalModel:
         payload_name = scenario.arm.payload_link
         if payload_name is None and plant.HasBodyNamed("payload", instance):
             payload_name = "payload"
-        bodies = [plant.get_body(b) for b in plant.GetBodyIndices(instance)][1:]
+        # The moving links with mass: massless frames of vendor files (base_link_inertia,
+        # flange, tool0) have no mass or inertia to get wrong, and Drake refuses a
+        # spatial inertia of mass 0 built from a central inertia.
+        bodies = [b for b in (plant.get_body(i) for i in plant.GetBodyIndices(instance)[1:])
+                  if b.default_mass() > 0]
         payload = None
         if payload_name is not None:
             if not plant.HasBodyNamed(payload_name, instance):
@@ -63,6 +67,9 @@ class InternalModel:
                                     f"{payload_name!r} in {scenario.arm_path.name}")
             payload = plant.GetBodyByName(payload_name, instance)
             bodies = [b for b in bodies if b.index() != payload.index()]
+            if payload.default_mass() <= 0:
+                raise ScenarioError(f"{scenario.path}: [arm] payload_link: link "
+                                    f"{payload_name!r} has no mass")
         self.link_names = [b.name() for b in bodies]
         mass_frac = _per_link(where, "mass_frac", me.mass_frac, len(bodies),
                               "mass_frac" in scenario.given.get("model_error", ()))
