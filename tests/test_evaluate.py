@@ -153,7 +153,7 @@ def test_recording_in_chunks_equals_the_testbed_run():
     res = run_testbed(build_testbed(sc, None))
     np.testing.assert_array_equal(rec.time, res.signals["time"])
     np.testing.assert_array_equal(rec.measured_current, res.signals["measured_current"])
-    np.testing.assert_array_equal(rec.velocity, res.signals["velocity"])
+    np.testing.assert_array_equal(rec.velocity, res.signals["encoder_velocity"])
 
 
 @pytest.mark.slow

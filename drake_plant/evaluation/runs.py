@@ -55,7 +55,8 @@ __all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode", "inte
 
 #: Signals kept from every run (after splitting the drives' log, as in testbed.collect).
 KEPT_SIGNALS = ("measured_current", "model_current", "adapt_request", "arm_state",
-                "contact_force", "path_rate", "collision")
+                "contact_force", "path_rate", "collision", "encoder_position",
+                "encoder_velocity")
 
 
 @dataclass
@@ -291,7 +292,6 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
 
     time = np.concatenate(times)
     sig = {name: np.concatenate(parts) for name, parts in chunks.items()}
-    state_x = sig["arm_state"]
     names = [p.spec.name for p in tb.placed]
     force = sig["contact_force"][:, : len(names)] if names else np.zeros((len(time), 0))
     if electrode is not None:
@@ -321,7 +321,9 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         name=tb.scenario.name, time=time,
         measured_current=sig["measured_current"][:, :n], model_current=sig["model_current"][:, :n],
         adapt_request=sig["adapt_request"][:, 0] > 0.5,
-        position=state_x[:, :n], velocity=state_x[:, n:2 * n], force=force, force_names=names,
+        # What the controller and the observer see: the motor-side encoders, not the plant.
+        position=sig["encoder_position"][:, :n], velocity=sig["encoder_velocity"][:, :n],
+        force=force, force_names=names,
         events=events, dt=dt, period_s=tb.reference.period_s, params=params,
         window_s=run.detection_window_s, wall_s=wall_s,
         collision=(sig["collision"][:, :n] > 0.5) if "collision" in sig else None,

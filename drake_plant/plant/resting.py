@@ -61,6 +61,10 @@ def shape_radius(shape) -> float:
         return shape.radius() + shape.length() / 2
     if name == "Ellipsoid":
         return max(shape.a(), shape.b(), shape.c())
+    if name in ("Mesh", "Convex"):         # arm files as vendors write them (OBJ meshes)
+        hull = shape.GetConvexHull()
+        v = np.array([hull.vertex(i) for i in range(hull.num_vertices())])
+        return float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
     raise ValueError(f"resting obstacles: no bounding radius for a {name} collision shape")
 
 

@@ -1,0 +1,206 @@
+"""Issue 11: motor-side encoders, elastic joints, arm files as vendors write them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drake_plant.scenario import load_scenario
+from drake_plant.testbed import build_testbed, run_testbed
+
+pytestmark = pytest.mark.filterwarnings("ignore")
+
+# One vertical-axis joint (no gravity torque): link inertia 1 kg m^2 about z;
+# rotor 1e-4 kg m^2 through 100:1, so the motor side is N^2 J_r = 1 kg m^2.
+ONE_JOINT = """<?xml version="1.0"?>
+<robot name="one" xmlns:drake="http://drake.mit.edu">
+  <link name="base"><inertial><mass value="10"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="arm"><inertial><origin xyz="0 0 0"/><mass value="5"/>
+    <inertia ixx="0.5" iyy="1.0" izz="1.0" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool0"/>
+  <joint name="yaw" type="revolute"><parent link="base"/><child link="arm"/>
+    <origin xyz="0 0 0.5"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" velocity="3" effort="500"/></joint>
+  <joint name="tool_mount" type="fixed"><parent link="arm"/><child link="tool0"/>
+    <origin xyz="0.5 0 0"/></joint>
+  <transmission name="yaw_tr">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="yaw">
+      <hardwareInterface>hardware_interface/EffortJointInterface</hardwareInterface></joint>
+    <actuator name="yaw_motor"><mechanicalReduction>100</mechanicalReduction></actuator>
+  </transmission>
+</robot>
+"""
+
+K_NM_RAD = 1.0e4
+C_NM_S_RAD = 7.0
+
+
+def _one_joint_scenario(tmp_path, extra_drives: str = "") -> object:
+    (tmp_path / "one.urdf").write_text(ONE_JOINT)
+    (tmp_path / "s.toml").write_text(f"""
+[arm]
+file = "one.urdf"
+tcp_link = "tool0"
+cartesian_task = "position"
+[drives]
+torque_constant_nm_a = 10.0
+current_limit_a = 20.0
+coulomb_nm = 0.0
+viscous_nm_s = 0.0
+max_accel_deg_s2 = 200.0
+rotor_inertia_kg_m2 = 1e-4
+noise_rms_a = 0.0
+quantization_a = 0.0
+warmup_factor_start = 1.0
+{extra_drives}
+[model_error]
+mass_frac = 0.0
+inertia_frac = 0.0
+rotor_inertia_frac = 0.0
+torque_constant_frac = 0.0
+[controller]
+kp_a_rad = 0.0
+ki_a_rad_s = 0.0
+kd_a_s_rad = 0.0
+[program]
+home_deg = [0]
+[[program.moves]]
+kind = "dwell"
+time_s = 1.0
+[reaction]
+mode = "none"
+[run]
+duration_s = 0.6
+""")
+    return load_scenario(tmp_path / "s.toml")
+
+
+def test_mechanical_reduction_of_a_ros_transmission_is_the_gear_ratio(tmp_path):
+    sc = _one_joint_scenario(tmp_path)
+    tb = build_testbed(sc, None)
+    act = tb.plant.get_joint_actuator(tb.plant.GetJointActuatorIndices(tb.arm_instance)[0])
+    assert act.default_gear_ratio() == 100.0
+    assert act.default_rotor_inertia() == pytest.approx(1e-4)
+
+
+def _free_oscillation(tmp_path):
+    """Relative angle, relative speed, time and the analytic w_n, zeta, J's."""
+    from pydrake.systems.analysis import Simulator
+
+    sc = _one_joint_scenario(tmp_path, f"gear_stiffness_nm_rad = {K_NM_RAD}\n"
+                                       f"gear_damping_nm_s_rad = {C_NM_S_RAD}\n"
+                                       "encoder_counts_per_rev = 0")
+    tb = build_testbed(sc, None)
+    # The reflected rotor inertia is on the motor side, not in the link's M(q).
+    act = tb.plant.get_joint_actuator(tb.plant.GetJointActuatorIndices(tb.arm_instance)[0])
+    assert act.default_rotor_inertia() == 0.0
+    sim = Simulator(tb.diagram)
+    ctx = sim.get_mutable_context()
+    dsys = tb.drives_system
+    dc = dsys.GetMyMutableContextFromRoot(ctx)
+    dsys.set_initial_state(dc, np.zeros(1))
+    x = dsys.state_vector(dc).copy()
+    delta = 0.01                                    # motor wound 10 mrad ahead of the link
+    n = 1
+    x[6 * n] = delta                                # _THETA block
+    dc.SetDiscreteState(0, x)
+    dc.SetDiscreteState(4, np.array([delta, 0.0]))
+    sim.Initialize()
+    sim.AdvanceTo(0.5)
+    log = tb.loggers["drives_log"].FindLog(ctx)
+    sig = dsys.split_log(log.data().T)
+    q = tb.loggers["arm_state"].FindLog(ctx).data().T
+    t = log.sample_times()
+    rel = sig["motor_position"][:, 0] - q[: len(t), 0]
+    rel_v = sig["motor_velocity"][:, 0] - q[: len(t), 1]
+    return t, rel, rel_v, sig["motor_position"][:, 0], q[: len(t), 0]
+
+
+def test_free_oscillation_of_one_elastic_joint_has_the_analytic_frequency(tmp_path):
+    t, rel, rel_v, theta, q = _free_oscillation(tmp_path)
+    j_m, j_l = 1.0, 1.0
+    j_eff = j_m * j_l / (j_m + j_l)
+    w_n = math.sqrt(K_NM_RAD / j_eff)
+    zeta = C_NM_S_RAD / (2 * math.sqrt(K_NM_RAD * j_eff))
+    w_d = w_n * math.sqrt(1 - zeta ** 2)
+    # frequency from the zero crossings of the relative angle
+    s = np.sign(rel)
+    cross = t[1:][s[1:] != s[:-1]]
+    period = 2 * np.mean(np.diff(cross))
+    assert 2 * math.pi / period == pytest.approx(w_d, rel=0.03)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 11, open: the staggered motor/link coupling "
+                   "(each side implicit, the other extrapolated over the step) gains energy: "
+                   "measured decay rate 3.9 1/s against the analytic 2 zeta w_n = 14 1/s, "
+                   "and the joint's centre of inertia drifts 55 mrad in 0.5 s")
+def test_free_oscillation_of_one_elastic_joint_decays_as_its_damping_says(tmp_path):
+    t, rel, rel_v, theta, q = _free_oscillation(tmp_path)
+    j_eff = 0.5
+    w_n = math.sqrt(K_NM_RAD / j_eff)
+    zeta = C_NM_S_RAD / (2 * math.sqrt(K_NM_RAD * j_eff))
+    s = np.sign(rel)
+    period = 2 * np.mean(np.diff(t[1:][s[1:] != s[:-1]]))
+    # the relative energy (1/2 k rel^2 + 1/2 J_eff rel'^2) falls as exp(-2 zeta w_n t)
+    energy = 0.5 * K_NM_RAD * rel ** 2 + 0.5 * j_eff * rel_v ** 2
+    k1 = int(round(0.2 / (t[1] - t[0])))
+    k2 = int(round(0.4 / (t[1] - t[0])))
+    per = int(round(period / (t[1] - t[0])))
+    e1 = energy[k1:k1 + per].mean()
+    e2 = energy[k2:k2 + per].mean()
+    rate = math.log(e1 / e2) / (t[k2] - t[k1])
+    assert rate == pytest.approx(2 * zeta * w_n, rel=0.15)
+    # no spurious drag or push: the centre of inertia of the joint (at rest) stays put
+    centre = (1.0 * theta + 1.0 * q) / 2.0
+    assert abs(centre[-1] - centre[0]) < 0.1 * 0.01
+
+
+def test_the_controller_sees_encoder_positions_in_count_steps(tmp_path):
+    sc = load_scenario("scenarios/default.toml")
+    sc.run.cycles = 0.15
+    counts = 4096.0
+    sc.drives.encoder_counts_per_rev = counts
+    tb = build_testbed(sc, None)
+    res = run_testbed(tb)
+    sig = res.signals
+    step = 2 * math.pi / (counts * tb.model.plant.get_joint_actuator(
+        tb.model.plant.GetJointActuatorIndices(tb.arm_instance)[0]).default_gear_ratio())
+    steps = np.diff(sig["encoder_position"][:, 0]) / step
+    assert np.any(np.abs(steps) >= 1)
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+    # the plant's exact position lies between counts, within half a count of the reading
+    err = sig["position"][:, 0] - sig["encoder_position"][:, 0]
+    assert np.max(np.abs(err)) <= 0.5 * step + 1e-12
+    assert np.max(np.abs(err)) > 0.1 * step
+    # the regulator acts on the reading: its hold reference, like its error, is quantised
+    ref = sig["reference_position"][:, 0]
+    assert not np.allclose(ref, sig["position"][:, 0])
+
+
+def test_a_vendor_style_arm_with_massless_frames_and_meshes_runs(tmp_path):
+    obj = "\n".join(["v -0.05 -0.05 0", "v 0.05 -0.05 0", "v 0.05 0.05 0", "v -0.05 0.05 0",
+                     "v 0 0 0.1", "f 1 3 2", "f 1 4 3", "f 1 2 5", "f 2 3 5", "f 3 4 5",
+                     "f 4 1 5"]) + "\n"
+    (tmp_path / "cap.obj").write_text(obj)
+    urdf = ONE_JOINT.replace('<link name="tool0"/>', """<link name="tool0"/>
+  <link name="flange"/>
+  <link name="base_link_inertia"/>""").replace(
+        '<inertia ixx="0.5" iyy="1.0" izz="1.0" ixy="0" ixz="0" iyz="0"/></inertial></link>',
+        '<inertia ixx="0.5" iyy="1.0" izz="1.0" ixy="0" ixz="0" iyz="0"/></inertial>'
+        '<visual><geometry><mesh filename="cap.obj"/></geometry></visual>'
+        '<collision><geometry><mesh filename="cap.obj"/></geometry></collision></link>'
+    ).replace('<joint name="tool_mount"', """<joint name="f_inertia" type="fixed">
+    <parent link="base"/><child link="base_link_inertia"/></joint>
+  <joint name="f_flange" type="fixed"><parent link="arm"/><child link="flange"/></joint>
+  <joint name="tool_mount\"""")
+    sc = _one_joint_scenario(tmp_path)
+    (tmp_path / "one.urdf").write_text(urdf)
+    sc.model_error.mass_frac = 0.05
+    sc.model_error.inertia_frac = 0.1
+    tb = build_testbed(sc, None)
+    res = run_testbed(tb)
+    assert np.all(np.isfinite(res.signals["measured_current"]))
