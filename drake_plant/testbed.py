@@ -34,7 +34,8 @@ from pydrake.systems.primitives import LogVectorOutput
 from drake_plant.plant import obstacles as obs
 from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
 from drake_plant.plant.control_design import design_all
-from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings, make_joints_elastic
+from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
+from drake_plant.plant.elastic import add_rotors
 from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.resting import RestingObstacles
@@ -212,8 +213,8 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                                   contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(config, builder)
     instance = add_arm(plant, scenario)
-    if arm.drives.elastic:
-        make_joints_elastic(plant, instance, arm.drives, arm.joint_names, approx)
+    rotors = (add_rotors(plant, instance, arm.drives, arm.joint_names, approx)
+              if arm.drives.elastic else None)
     arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
     placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
     floor = obs.add_floor(plant) if placed else None
@@ -234,14 +235,18 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
 
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
-        anti_windup=scenario.controller.anti_windup))
+        anti_windup=scenario.controller.anti_windup,
+        rotor_joint_index=None if rotors is None else rotors.joint_index))
     drives_sys.set_name("drives_and_controller")
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),
                     plant.get_actuation_input_port(instance))
-    if arm.drives.elastic:
-        builder.Connect(drives_sys.GetOutputPort("motor_state"),
-                        plant.get_desired_state_input_port(instance))
+    if rotors is not None:      # elastic joints: the drives turn the rotors (plant.elastic)
+        builder.Connect(plant.get_state_output_port(rotors.instance),
+                        drives_sys.GetInputPort("motor_state"))
+        builder.Connect(drives_sys.GetOutputPort("motor_torque"),
+                        plant.get_actuation_input_port(rotors.instance))
+        rotors.set_default_angles(drives_sys.rotor_angles_at_start(ref.q[0]))
     monitor = builder.AddSystem(ContactForceMonitor(plant, instance, [p.bodies for p in placed]))
     monitor.set_name("ground_truth")
     builder.Connect(plant.get_contact_results_output_port(), monitor.GetInputPort(

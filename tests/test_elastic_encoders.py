@@ -101,14 +101,9 @@ def _free_oscillation(tmp_path):
     sim = Simulator(tb.diagram)
     ctx = sim.get_mutable_context()
     dsys = tb.drives_system
-    dc = dsys.GetMyMutableContextFromRoot(ctx)
-    dsys.set_initial_state(dc, np.zeros(1))
-    x = dsys.state_vector(dc).copy()
+    pc = tb.plant.GetMyMutableContextFromRoot(ctx)
     delta = 0.01                                    # motor wound 10 mrad ahead of the link
-    n = 1
-    x[6 * n] = delta                                # _THETA block
-    dc.SetDiscreteState(0, x)
-    dc.SetDiscreteState(4, np.array([delta, 0.0]))
+    tb.plant.SetPositions(pc, tb.plant.GetModelInstanceByName("rotors"), [delta])
     sim.Initialize()
     sim.AdvanceTo(0.5)
     log = tb.loggers["drives_log"].FindLog(ctx)
@@ -120,43 +115,41 @@ def _free_oscillation(tmp_path):
     return t, rel, rel_v, sig["motor_position"][:, 0], q[: len(t), 0]
 
 
-def test_free_oscillation_of_one_elastic_joint_has_the_analytic_frequency(tmp_path):
+def _backward_euler(w_n: float, zeta: float, dt: float) -> tuple[float, float]:
+    """Frequency (rad/s) and energy decay rate (1/s) of the oscillator
+    x'' + 2 zeta w_n x' + w_n^2 x = 0 stepped as Drake's SAP steps it
+    (v+ from the forces at x+ = x + dt v+): the analytic answer of the 1 ms step."""
+    d = 1 + 2 * zeta * w_n * dt + (w_n * dt) ** 2
+    a = np.array([[1 - (w_n * dt) ** 2 / d, dt / d], [-(w_n ** 2) * dt / d, 1 / d]])
+    lam = np.linalg.eigvals(a)[0]
+    return abs(np.angle(lam)) / dt, -2 * math.log(abs(lam)) / dt
+
+
+def test_free_oscillation_of_one_elastic_joint_has_the_analytic_frequency_and_decay(tmp_path):
     t, rel, rel_v, theta, q = _free_oscillation(tmp_path)
+    dt = float(t[1] - t[0])
     j_m, j_l = 1.0, 1.0
     j_eff = j_m * j_l / (j_m + j_l)
     w_n = math.sqrt(K_NM_RAD / j_eff)
     zeta = C_NM_S_RAD / (2 * math.sqrt(K_NM_RAD * j_eff))
-    w_d = w_n * math.sqrt(1 - zeta ** 2)
-    # frequency from the zero crossings of the relative angle
-    s = np.sign(rel)
-    cross = t[1:][s[1:] != s[:-1]]
-    period = 2 * np.mean(np.diff(cross))
-    assert 2 * math.pi / period == pytest.approx(w_d, rel=0.03)
-
-
-@pytest.mark.xfail(strict=True, reason="issue 11, open: the staggered motor/link coupling "
-                   "(each side implicit, the other extrapolated over the step) gains energy: "
-                   "measured decay rate 3.9 1/s against the analytic 2 zeta w_n = 14 1/s, "
-                   "and the joint's centre of inertia drifts 55 mrad in 0.5 s")
-def test_free_oscillation_of_one_elastic_joint_decays_as_its_damping_says(tmp_path):
-    t, rel, rel_v, theta, q = _free_oscillation(tmp_path)
-    j_eff = 0.5
-    w_n = math.sqrt(K_NM_RAD / j_eff)
-    zeta = C_NM_S_RAD / (2 * math.sqrt(K_NM_RAD * j_eff))
+    _, decay_step = _backward_euler(w_n, zeta, dt)
+    # frequency from the zero crossings of the relative angle: the continuous answer
+    # w_n sqrt(1 - zeta^2), to 2 % (measured: 142.5 rad/s against 141.2)
     s = np.sign(rel)
     period = 2 * np.mean(np.diff(t[1:][s[1:] != s[:-1]]))
-    # the relative energy (1/2 k rel^2 + 1/2 J_eff rel'^2) falls as exp(-2 zeta w_n t)
+    assert 2 * math.pi / period == pytest.approx(w_n * math.sqrt(1 - zeta ** 2), rel=0.02)
+    # decay: the relative energy 1/2 k rel^2 + 1/2 J_eff rel'^2, averaged over a period,
+    # falls as exp(-rate t): the damper's 2 zeta w_n plus the implicit step's own
+    # damping (the stepped answer, to 5 %); never slower than the damper alone
     energy = 0.5 * K_NM_RAD * rel ** 2 + 0.5 * j_eff * rel_v ** 2
-    k1 = int(round(0.2 / (t[1] - t[0])))
-    k2 = int(round(0.4 / (t[1] - t[0])))
-    per = int(round(period / (t[1] - t[0])))
-    e1 = energy[k1:k1 + per].mean()
-    e2 = energy[k2:k2 + per].mean()
-    rate = math.log(e1 / e2) / (t[k2] - t[k1])
-    assert rate == pytest.approx(2 * zeta * w_n, rel=0.15)
-    # no spurious drag or push: the centre of inertia of the joint (at rest) stays put
-    centre = (1.0 * theta + 1.0 * q) / 2.0
-    assert abs(centre[-1] - centre[0]) < 0.1 * 0.01
+    per = int(round(period / dt))
+    k1, k2 = int(round(0.1 / dt)), int(round(0.3 / dt))
+    rate = math.log(energy[k1:k1 + per].mean() / energy[k2:k2 + per].mean()) / (t[k2] - t[k1])
+    assert rate == pytest.approx(decay_step, rel=0.05)
+    assert rate > 2 * zeta * w_n
+    # the joint's centre of inertia (at rest) stays put: no spurious drag or push
+    centre = (j_m * theta + j_l * q) / (j_m + j_l)
+    assert abs(centre[-1] - j_m * 0.01 / (j_m + j_l)) < 1e-3 * 0.01
 
 
 def test_the_controller_sees_encoder_positions_in_count_steps(tmp_path):

@@ -35,29 +35,18 @@ control period dt:
    through zero velocity, scaled by the warm-up factor
    w(t) = 1 + (w_0 - 1) exp(-t / tau_w) + drift t (a cold gearbox has more
    friction; it drifts as the robot warms up); theta = q.
-7. Elastic joint (gear stiffness k > 0, damping c): the motor side is a state
-   of this system, in joint units (theta = motor angle / N): inertia
-   J_m = N^2 J_r (the reflected rotor inertia, which then is *not* in the
-   plant's M(q)), driven by K_I I_motor, braked by the friction of item 6
-   taken at the motor speed omega (the friction of a geared joint is mostly
-   in the reducer and the motor bearings, on the input side of the
-   compliance), and tied to the link by the spring-damper
-   tau_s = k (theta - q) + c (omega - q'). One step, the link moving on at
-   its sampled speed (linearly implicit Euler; Coulomb friction linearised
-   at omega_k):
-
-       omega+ (J_m + dt (f' + F_v + c) + dt^2 k) = J_m omega
-           + dt (K_I I_motor - f(omega) + f' omega - k (theta - q - dt q') + c q'),
-       theta+ = theta + dt omega+.
-
-   The link side of the spring is Drake's: each actuator is PD-controlled
-   (gains p = k, d = c) towards the desired state of the ``motor_state``
-   port, (theta+ + dt omega+, omega+), the motor's position predicted at
-   the end of the plant's next step, and the discrete SAP solver integrates
-   it implicitly with the contacts. Both halves thus see the other at the
-   end of the step: with a stale partner position instead, the spring would
-   carry k dt v of spurious drag (25 Nm at 1 rad/s on a wrist). The internal model and the regulator
-   design stay rigid, as controllers' are.
+7. Elastic joint (gear stiffness k > 0): the joint's motor side is a rotor
+   body of the plant (:mod:`drake_plant.plant.elastic`: reflected rotor
+   inertia N^2 J_r, tied to the link by the gearbox spring-damper, all
+   integrated implicitly by Drake's SAP solver). The torque of item 6 goes
+   to the rotor, with the friction taken at the rotor's speed (the
+   friction of a geared joint is mostly on the motor side of the
+   compliance); the encoder reads the rotor angle. The regulator's velocity
+   gain is capped at Kd <= ``KD_MOTOR_LIMIT`` J_m / (K_I dt): above the
+   gearbox resonance it acts on the rotor alone, and a 1 ms loop on that
+   small inertia with a larger gain oscillates at 160 Hz (measured on the
+   NS12-class arm: 30 A limit cycles); a drive runs its velocity loop
+   faster for that reason.
 
 The sensor sees ``measured_current`` and ``model_current`` only.
 
@@ -76,7 +65,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
     - motor_current
     - reference_position
     - path_rate
-    - motor_state
+    - motor_torque (elastic joints only)
 """
 
 from __future__ import annotations
@@ -92,7 +81,7 @@ from drake_plant.plant.control_design import JointDesign
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ReferenceTable
 
-__all__ = ["ArmDrivesAndController", "DriveSettings", "make_joints_elastic"]
+__all__ = ["KD_MOTOR_LIMIT", "ArmDrivesAndController", "DriveSettings"]
 
 
 @dataclass
@@ -114,53 +103,6 @@ class DriveSettings:
         """Friction scale w(t) at time t (s), 1 when warm."""
         return (1.0 + (self.warmup_factor_start - 1.0) * math.exp(-t_s / self.warmup_tau_s)
                 + self.drift_per_hour * t_s / 3600.0)
-
-
-def make_joints_elastic(plant, instance, drives: DriveData, joint_names: list[str],
-                        contact_approximation: str) -> None:
-    """Give the arm's actuators the gearbox spring-damper, before ``plant.Finalize()``.
-
-    Each actuator of an elastic joint becomes PD-controlled with gains
-    p = k, d = c (Drake's implicit PD actuators, integrated by the discrete
-    SAP solver with the contacts) and loses its rotor inertia (the motor
-    side is in :class:`ArmDrivesAndController`, so N^2 J_r must not also be
-    in M(q)); a rigid joint of the same arm keeps its rotor inertia and gets
-    zero gains (its torque arrives through the actuation input). Effort
-    limits are lifted: the drive's current limit bounds the motor torque, and
-    the spring's torque in an impact is physics, not a command.
-
-    Parameters
-    ----------
-    plant : MultibodyPlant
-        Not finalized; discrete, with a SAP-based contact approximation.
-    instance : ModelInstanceIndex
-    drives : DriveData
-        With ``gear_stiffness_nm_rad`` / ``gear_damping_nm_s_rad`` (joint order).
-    joint_names : list of str
-        The arm's joints in the order of ``drives``.
-    contact_approximation : str
-        ``[run] contact_approximation``; TAMSI has no PD actuators.
-    """
-    from pydrake.multibody.tree import PdControllerGains
-
-    from drake_plant.scenario import ScenarioError
-
-    if contact_approximation == "tamsi":
-        raise ScenarioError("[run] contact_approximation: elastic joints need a SAP-based "
-                            "approximation (lagged, similar or sap), not tamsi; or set "
-                            "[drives] gear_stiffness_nm_rad = 0 for a rigid gearbox")
-    index = {name: i for i, name in enumerate(joint_names)}
-    for a in plant.GetJointActuatorIndices():     # (no-argument overload before Finalize)
-        act = plant.get_joint_actuator(a)
-        if act.model_instance() != instance or act.joint().name() not in index:
-            continue
-        i = index[act.joint().name()]
-        k = float(drives.gear_stiffness_nm_rad[i])
-        if k > 0:
-            act.set_default_rotor_inertia(0.0)
-        act.set_controller_gains(PdControllerGains(p=k, d=float(drives.gear_damping_nm_s_rad[i])
-                                                   if k > 0 else 0.0))
-        act.set_effort_limit(float("inf"))
 
 
 #: Largest Kd K_I dt / J_m of an elastic joint's regulator (see ArmDrivesAndController).
@@ -186,6 +128,10 @@ class ArmDrivesAndController(LeafSystem):
         For I_DM during a reaction (time-scaled reference).
     drives : DriveData
         True drive constants (with gear stiffness > 0 on a joint: elastic).
+    rotor_joint_index : array of int, optional
+        The joints (arm order) that have a rotor (elastic joints), in the order
+        of the plant's ``rotors`` instance; their state comes in on
+        ``motor_state`` and their torque goes out on ``motor_torque``.
     settings : DriveSettings
         Current loop, noise, friction smoothing, warm-up.
     gains : list of JointDesign
@@ -203,7 +149,7 @@ class ArmDrivesAndController(LeafSystem):
     def __init__(self, reference: ReferenceTable, i_dm_table: np.ndarray, model: InternalModel,
                  drives: DriveData, settings: DriveSettings, gains: list[JointDesign],
                  reaction: dict, adapt_request_s: float | None, n_steps: int,
-                 anti_windup: bool = True):
+                 anti_windup: bool = True, rotor_joint_index=None):
         super().__init__()
         n = reference.q.shape[1]
         self.n = n
@@ -223,8 +169,11 @@ class ArmDrivesAndController(LeafSystem):
         self.k_i = drives.torque_constant_nm_a
         self.k_gear = np.asarray(drives.gear_stiffness_nm_rad, float)
         self.c_gear = np.asarray(drives.gear_damping_nm_s_rad, float)
-        self.elastic_mask = self.k_gear > 0
-        self.elastic = bool(np.any(self.elastic_mask))
+        self.rotor_index = (np.zeros(0, int) if rotor_joint_index is None
+                            else np.asarray(rotor_joint_index, int))
+        self.elastic_mask = np.zeros(n, bool)
+        self.elastic_mask[self.rotor_index] = True
+        self.elastic = bool(self.rotor_index.size)
         self.j_motor = np.asarray(drives.reflected_inertia_kg_m2, float)
         if self.elastic:
             # The regulator's velocity gain acts on the motor inertia alone above the
@@ -264,12 +213,11 @@ class ArmDrivesAndController(LeafSystem):
         # Group 0 is the whole state. The signals read at every step (by the sensor
         # and the logger) are also state groups of their own, so that their output
         # ports are Drake's own state ports: no Python call per evaluation.
-        whole, meas, model, adapt, motor = self._state_groups(self.initial_state(reference.q[0]))
+        whole, meas, model, adapt = self._state_groups(self.initial_state(reference.q[0]))
         self._state_index = self.DeclareDiscreteState(whole)
         self._meas_index = self.DeclareDiscreteState(meas)
         self._dm_index = self.DeclareDiscreteState(model)
         self._adapt_index = self.DeclareDiscreteState(adapt)
-        self._motor_index = self.DeclareDiscreteState(motor)
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
         state_only = {self.discrete_state_ticket(self._state_index)}
@@ -279,8 +227,12 @@ class ArmDrivesAndController(LeafSystem):
         self.DeclareStateOutputPort("measured_current", self._meas_index)
         self.DeclareStateOutputPort("model_current", self._dm_index)
         self.DeclareStateOutputPort("adapt_request", self._adapt_index)
-        # (theta, omega): the desired state of the plant's PD-controlled actuators.
-        self.DeclareStateOutputPort("motor_state", self._motor_index)
+        if self.elastic:
+            m = self.rotor_index.size
+            self.motor_state_port = self.DeclareVectorInputPort("motor_state", 2 * m)
+            self.DeclareVectorOutputPort(
+                "motor_torque", m, self._calc_motor_torque,
+                prerequisites_of_calc=state_only | {self.motor_state_port.ticket()})
         for name, block in (("command_current", _I_CMD), ("motor_current", _I_MOTOR),
                             ("reference_position", _Q_REF)):
             self.DeclareVectorOutputPort(name, n, self._block_calc(block),
@@ -313,10 +265,10 @@ class ArmDrivesAndController(LeafSystem):
 
     def _state_groups(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         """The discrete state groups for the whole state ``x``: x itself, the measured
-        current, the model current, adapt_request and the motor state (theta, omega)."""
+        current, the model current and adapt_request."""
         n = self.n
         return (x, x[_I_MEAS * n:(_I_MEAS + 1) * n], x[_I_DM * n:(_I_DM + 1) * n],
-                x[_N_BLOCKS * n + _ADAPT:][:1], x[_THETA * n:(_OMEGA + 1) * n])
+                x[_N_BLOCKS * n + _ADAPT:][:1])
 
     def _encoder(self, theta: np.ndarray) -> np.ndarray:
         """The encoders' reading of motor positions ``theta`` (joint units), in rad."""
@@ -327,7 +279,7 @@ class ArmDrivesAndController(LeafSystem):
         """Put ``context`` (this system's) at the start of the program at ``q0``."""
         groups = self._state_groups(self.initial_state(q0))
         for index, value in zip((self._state_index, self._meas_index, self._dm_index,
-                                 self._adapt_index, self._motor_index), groups, strict=True):
+                                 self._adapt_index), groups, strict=True):
             context.SetDiscreteState(index, value)
 
     def state_vector(self, context) -> np.ndarray:
@@ -381,9 +333,25 @@ class ArmDrivesAndController(LeafSystem):
         fric = w * (self.drives.coulomb_nm * np.tanh(v / self.settings.friction_smoothing_rad_s)
                     + self.drives.viscous_nm_s * v)
         tau = self.k_i * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] - fric
-        if self.elastic:    # an elastic joint's torque comes through its spring (PD actuator)
+        if self.elastic:    # an elastic joint's torque goes to its rotor (motor_torque)
             tau = np.where(self.elastic_mask, 0.0, tau)
         output.SetFromVector(tau)
+
+    def _calc_motor_torque(self, context, output: BasicVector):
+        n, m = self.n, self.rotor_index.size
+        x = context.get_discrete_state(0).get_value()
+        omega = self.motor_state_port.Eval(context)[m:]
+        j = self.rotor_index
+        w = self.settings.warmup_factor(x[_N_BLOCKS * n + _STEP] * self.dt)
+        fric = w * (self.drives.coulomb_nm[j]
+                    * np.tanh(omega / self.settings.friction_smoothing_rad_s)
+                    + self.drives.viscous_nm_s[j] * omega)
+        output.SetFromVector(self.k_i[j] * x[_I_MOTOR * n:(_I_MOTOR + 1) * n][j] - fric)
+
+    def rotor_angles_at_start(self, q0: np.ndarray) -> np.ndarray:
+        """Rotor angles of the start (at rest, wound up by the holding torque), rad."""
+        j = self.rotor_index
+        return q0[j] + self.k_i[j] * self.i_dm_table[0][j] / self.k_gear[j]
 
     # -- reaction -------------------------------------------------------------
     def _rate(self, tau: float) -> tuple[float, float]:
@@ -423,8 +391,11 @@ class ArmDrivesAndController(LeafSystem):
         qv = self.arm_state_port.Eval(context)
         q, v = qv[:n], qv[n:]
         if self.elastic:
-            theta = np.where(self.elastic_mask, x[_THETA * n:(_THETA + 1) * n], q)
-            omega = np.where(self.elastic_mask, x[_OMEGA * n:(_OMEGA + 1) * n], v)
+            m = self.rotor_index.size
+            rot = self.motor_state_port.Eval(context)
+            theta, omega = q.copy(), v.copy()
+            theta[self.rotor_index] = rot[:m]
+            omega[self.rotor_index] = rot[m:]
         else:
             theta, omega = q, v
         # Encoders (motor side) and the drive's velocity estimate: all the controller sees.
@@ -473,12 +444,7 @@ class ArmDrivesAndController(LeafSystem):
         i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v_enc)
         i_sat = np.minimum(np.maximum(i_cmd, -self.i_max), self.i_max)
         integ = integ + dt * (e + self.aw_gain * (i_sat - i_cmd))
-        i_old = x[_I_MOTOR * n:(_I_MOTOR + 1) * n]
-        i_motor = self.lag * i_old + (1.0 - self.lag) * i_sat
-        if self.elastic:
-            theta_new, omega_new = self._motor_step(theta, omega, q, v, i_old, t)
-        else:
-            theta_new, omega_new = q, v
+        i_motor = self.lag * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] + (1.0 - self.lag) * i_sat
         meas = i_motor + self.noise[min(step + 1, len(self.noise) - 1)]
         if self._quantise:
             meas = np.round(meas * self._inv_quant) * self.quant
@@ -486,29 +452,9 @@ class ArmDrivesAndController(LeafSystem):
         adapt = 1.0 if (self.adapt_request_s is not None and t >= self.adapt_request_s) else 0.0
         # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF, _THETA, _OMEGA,
         # _Q_ENC, _V_ENC; then the scalars _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
-        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref, theta_new, omega_new,
+        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref, theta, omega,
                               q_enc, v_enc, (s + rate, rate, t_react, adapt, step + 1.0, hold)])
         discrete_state.get_mutable_vector(0).SetFromVector(new)
         discrete_state.get_mutable_vector(1).SetFromVector(meas)
         discrete_state.get_mutable_vector(2).SetFromVector(i_dm)
         discrete_state.get_mutable_vector(3).SetAtIndex(0, adapt)
-        discrete_state.get_mutable_vector(4).SetFromVector(
-            np.concatenate([theta_new + dt * omega_new, omega_new]))
-
-    def _motor_step(self, theta, omega, q, v, i_motor, t):
-        """One step of the elastic joints' motor side (item 7 of the module docstring)."""
-        dt = self.dt
-        w = self.settings.warmup_factor(t)
-        fc = w * self.drives.coulomb_nm
-        fv = w * self.drives.viscous_nm_s
-        vs = self.settings.friction_smoothing_rad_s
-        th = np.tanh(omega / vs)
-        f0 = fc * th
-        f1 = fc * (1.0 - th * th) / vs
-        k, c, jm = self.k_gear, self.c_gear, self.j_motor
-        denom = jm + dt * (f1 + fv + c) + dt * dt * k
-        omega_new = (jm * omega + dt * (self.k_i * i_motor - f0 + f1 * omega
-                                        - k * (theta - q - dt * v) + c * v)) / denom
-        theta_new = theta + dt * omega_new
-        return (np.where(self.elastic_mask, theta_new, q),
-                np.where(self.elastic_mask, omega_new, v))
