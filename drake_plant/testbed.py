@@ -219,6 +219,8 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
     floor = obs.add_floor(plant) if placed else None
     plant.Finalize()
+    if rotors is not None:
+        rotors.finalize()
     filters = scene_graph.collision_filter_manager()
     filters.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
     pads = [g for p in placed for g in p.pad_ids]
@@ -236,7 +238,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
         anti_windup=scenario.controller.anti_windup,
-        rotor_joint_index=None if rotors is None else rotors.joint_index))
+        rotors=rotors))
     drives_sys.set_name("drives_and_controller")
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),

@@ -128,10 +128,10 @@ class ArmDrivesAndController(LeafSystem):
         For I_DM during a reaction (time-scaled reference).
     drives : DriveData
         True drive constants (with gear stiffness > 0 on a joint: elastic).
-    rotor_joint_index : array of int, optional
-        The joints (arm order) that have a rotor (elastic joints), in the order
-        of the plant's ``rotors`` instance; their state comes in on
-        ``motor_state`` and their torque goes out on ``motor_torque``.
+    rotors : Rotors, optional
+        The plant's rotors (:mod:`drake_plant.plant.elastic`) of the elastic
+        joints: their state comes in on ``motor_state``, their torque goes out
+        on ``motor_torque``.
     settings : DriveSettings
         Current loop, noise, friction smoothing, warm-up.
     gains : list of JointDesign
@@ -149,7 +149,7 @@ class ArmDrivesAndController(LeafSystem):
     def __init__(self, reference: ReferenceTable, i_dm_table: np.ndarray, model: InternalModel,
                  drives: DriveData, settings: DriveSettings, gains: list[JointDesign],
                  reaction: dict, adapt_request_s: float | None, n_steps: int,
-                 anti_windup: bool = True, rotor_joint_index=None):
+                 anti_windup: bool = True, rotors=None):
         super().__init__()
         n = reference.q.shape[1]
         self.n = n
@@ -169,8 +169,9 @@ class ArmDrivesAndController(LeafSystem):
         self.k_i = drives.torque_constant_nm_a
         self.k_gear = np.asarray(drives.gear_stiffness_nm_rad, float)
         self.c_gear = np.asarray(drives.gear_damping_nm_s_rad, float)
-        self.rotor_index = (np.zeros(0, int) if rotor_joint_index is None
-                            else np.asarray(rotor_joint_index, int))
+        self.rotor_index = np.zeros(0, int) if rotors is None else rotors.joint_index
+        self.rotor_state_index = (np.zeros(0, int) if rotors is None
+                                  else rotors.state_joint_index)
         self.elastic_mask = np.zeros(n, bool)
         self.elastic_mask[self.rotor_index] = True
         self.elastic = bool(self.rotor_index.size)
@@ -340,8 +341,10 @@ class ArmDrivesAndController(LeafSystem):
     def _calc_motor_torque(self, context, output: BasicVector):
         n, m = self.n, self.rotor_index.size
         x = context.get_discrete_state(0).get_value()
-        omega = self.motor_state_port.Eval(context)[m:]
+        omega = np.zeros(n)
+        omega[self.rotor_state_index] = self.motor_state_port.Eval(context)[m:]
         j = self.rotor_index
+        omega = omega[j]
         w = self.settings.warmup_factor(x[_N_BLOCKS * n + _STEP] * self.dt)
         fric = w * (self.drives.coulomb_nm[j]
                     * np.tanh(omega / self.settings.friction_smoothing_rad_s)
@@ -349,7 +352,8 @@ class ArmDrivesAndController(LeafSystem):
         output.SetFromVector(self.k_i[j] * x[_I_MOTOR * n:(_I_MOTOR + 1) * n][j] - fric)
 
     def rotor_angles_at_start(self, q0: np.ndarray) -> np.ndarray:
-        """Rotor angles of the start (at rest, wound up by the holding torque), rad."""
+        """Rotor angles of the start (at rest, wound up by the holding torque), rad,
+        in the order of the rotors' actuators (``Rotors.joints``)."""
         j = self.rotor_index
         return q0[j] + self.k_i[j] * self.i_dm_table[0][j] / self.k_gear[j]
 
@@ -394,8 +398,8 @@ class ArmDrivesAndController(LeafSystem):
             m = self.rotor_index.size
             rot = self.motor_state_port.Eval(context)
             theta, omega = q.copy(), v.copy()
-            theta[self.rotor_index] = rot[:m]
-            omega[self.rotor_index] = rot[m:]
+            theta[self.rotor_state_index] = rot[:m]
+            omega[self.rotor_state_index] = rot[m:]
         else:
             theta, omega = q, v
         # Encoders (motor side) and the drive's velocity estimate: all the controller sees.

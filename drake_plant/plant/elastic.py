@@ -52,18 +52,27 @@ class Rotors:
     Attributes
     ----------
     instance : ModelInstanceIndex
-        The ``rotors`` model instance (positions theta, velocities theta', in
-        the order of ``joint_index``).
+        The ``rotors`` model instance.
     joint_index : ndarray of int
-        For each rotor, the index of its joint in the arm's joint order.
+        For each rotor actuator (the order of the instance's actuation input),
+        the index of its joint in the arm's joint order.
+    state_joint_index : ndarray of int
+        The same for the instance's state (theta, theta'), whose order is the
+        plant's tree order; set by :meth:`finalize`.
     joints : list of RevoluteJoint
-        The rotor joints.
+        The rotor joints, in actuator order.
     """
 
     def __init__(self, instance, joint_index, joints):
         self.instance = instance
         self.joint_index = np.asarray(joint_index, int)
+        self.state_joint_index = self.joint_index.copy()
         self.joints = joints
+
+    def finalize(self) -> None:
+        """After ``plant.Finalize()``: the state order of the rotors."""
+        order = np.argsort([j.velocity_start() for j in self.joints])
+        self.state_joint_index = self.joint_index[order]
 
     def set_default_angles(self, theta: np.ndarray) -> None:
         """Rotor angles of a new context (one per rotor, rad, joint units)."""
