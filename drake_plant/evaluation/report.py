@@ -339,6 +339,80 @@ def fig_materials(ev: dict, results: dict, path: Path) -> Path | None:
     return path
 
 
+#: Times after the contact onset at which the onset table gives the force, s.
+ONSET_TIMES_S = (0.001, 0.002, 0.005, 0.010, 0.020, 0.050)
+
+
+def _onset_curves(ev: dict, results: dict, span_s: float = 0.05) -> list[tuple[dict, np.ndarray,
+                                                                               np.ndarray]]:
+    """(test, time from onset in s, force in N) of the first contact of each table-3 test."""
+    out = []
+    for t in ev["tests"]:
+        if t["table"] != 3:
+            continue
+        r = results.get(f"test {t['file']}", {})
+        if "time" not in r or "force" not in r or not r.get("events"):
+            continue
+        time = np.asarray(r["time"], float)
+        force = np.asarray(r["force"], float)
+        t0 = float(r["events"][0]["onset_time"])
+        dt = float(time[1] - time[0])
+        k0 = int(round((t0 - time[0]) / dt))
+        k1 = min(len(time), k0 + int(round(span_s / dt)) + 1)
+        out.append((t, time[k0:k1] - t0, force[k0:k1]))
+    return out
+
+
+def contact_onset_table(ev: dict, results: dict) -> list[str]:
+    """Force of the first contact at fixed times after its onset, per material test."""
+    curves = _onset_curves(ev, results)
+    if not curves:
+        return []
+    head = " | ".join(f"F at {1000 * x:g} ms (N)" for x in ONSET_TIMES_S)
+    lines = [f"| Performed test | {head} | peak in 50 ms (N) |",
+             "|---|" + "---|" * (len(ONSET_TIMES_S) + 1)]
+    for t, tt, ff in curves:
+        cells = []
+        for x in ONSET_TIMES_S:
+            k = int(np.searchsorted(tt, x - 1e-9))
+            cells.append(_f(float(ff[k])) if k < len(ff) else "-")
+        lines.append(f"| {t['label']} | {' | '.join(cells)} | {_f(float(ff.max()))} |")
+    return lines
+
+
+def material_table() -> list[str]:
+    """The materials table (drake_plant/plant/data/materials.toml) with its sources."""
+    from drake_plant.plant.materials import load_materials
+
+    lines = ["| material | E_h (Pa) | Hunt-Crossley d (s/m) | point stiffness (N/m) | "
+             "source |", "|---|---|---|---|---|"]
+    for m in load_materials().values():
+        src = " ".join(m.source.split())
+        lines.append(f"| {m.name} | {m.hydroelastic_modulus_pa:.3g} | "
+                     f"{m.hunt_crossley_dissipation_s_m:g} | {m.point_stiffness_n_m:.3g} | "
+                     f"{src} |")
+    return lines
+
+
+def fig_contact_onset(ev: dict, results: dict, path: Path) -> Path | None:
+    """Contact force of the first 50 ms of the first contact, per material test."""
+    curves = _onset_curves(ev, results)
+    if not curves:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 3.8), layout="constrained")
+    for t, tt, ff in curves:
+        ax.plot(1000 * tt, ff, lw=1.2, marker=".", ms=3, label=t["label"])
+    ax.set_xlabel("time from contact onset (ms)")
+    ax.set_ylabel("contact force (N)")
+    ax.set_title("First 50 ms of the contact, per material (no reaction; 1 ms samples)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def fig_sensitivity(ev: dict, path: Path) -> Path | None:
     """Force at detection against approach-speed scale, per test."""
     rows = sensitivity_rows(ev)
@@ -482,6 +556,7 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
     figs = {
         "detection_times": fig_detection_times(ev, out / "detection_times.png"),
         "materials": fig_materials(ev, results, out / "materials.png"),
+        "contact_onset": fig_contact_onset(ev, results, out / "contact_onset.png"),
         "sensitivity": fig_sensitivity(ev, out / "sensitivity.png"),
         "reaction": fig_reaction(ev, out / "reaction.png"),
         "soak": fig_soak(ev, results, out / "soak.png"),
@@ -522,6 +597,14 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
         md += table4(ev) + [""]
     fig("detection_times", "detection times")
     fig("materials", "materials")
+    onset = contact_onset_table(ev, results)
+    if onset:
+        md += ["## Contact force of the first 50 ms, per material", "",
+               "The recorded runs (no reaction), from the onset (force above 1 N). The "
+               "materials table, with the source of every constant, follows.", ""]
+        md += onset + [""]
+        fig("contact_onset", "contact force of the first 50 ms")
+        md += material_table() + [""]
     md += ["## False alarms", ""]
     soak = ev.get("soak")
     if soak:

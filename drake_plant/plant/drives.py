@@ -259,6 +259,10 @@ class ArmDrivesAndController(LeafSystem):
         wind = np.where(self.elastic_mask, self.k_i * idm0 / np.where(self.elastic_mask,
                                                                       self.k_gear, 1.0), 0.0)
         x[_THETA * n:(_THETA + 1) * n] = q0 + wind
+        # The encoder reads the motor, wound up ahead of the reference: the integrator
+        # starts holding that error, so that the first command is I_DM(0) (equilibrium).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x[_INTEG * n:(_INTEG + 1) * n] = np.where(self.ki > 0, self.kp * wind / self.ki, 0.0)
         x[_Q_ENC * n:(_Q_ENC + 1) * n] = self._encoder(q0 + wind)
         x[_N_BLOCKS * n + _RATE] = 1.0
         x[_N_BLOCKS * n + _T_REACT] = -1.0

@@ -265,7 +265,7 @@
     <child link="payload"/>
     <origin xyz="0.1 0 0"/>
   </joint>
-  <!-- Drive data per joint (read by drake_plant.arm, ignored by Drake):
+  <!-- Drive data per joint (read by drake_plant.plant.arm, ignored by Drake):
        torque_constant: K_I of eq. (2), joint-side Nm per motor A (motor Kt x gear
          ratio x reducer efficiency); current_limit in A (peak);
        coulomb_nm, viscous_nm_s: joint friction at operating temperature;
