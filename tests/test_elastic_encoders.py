@@ -197,3 +197,51 @@ def test_a_vendor_style_arm_with_massless_frames_and_meshes_runs(tmp_path):
     tb = build_testbed(sc, None)
     res = run_testbed(tb)
     assert np.all(np.isfinite(res.signals["measured_current"]))
+
+
+def _impact(stiffness_scale: float) -> tuple[float, bool]:
+    """Impact peak (largest force of the first 30 ms of contact, N) of the vertical
+    stack test hit in its first cycle, and whether the basic sensor detected it."""
+    from drake_plant.simulate import simulate_scenario
+
+    sc = load_scenario("scenarios/elastic.toml")
+    stack = load_scenario("scenarios/mat_paper_cardboard.toml")
+    sc.program, sc.obstacles = stack.program, stack.obstacles
+    sc.arm = stack.arm
+    sc.obstacles[0].place_cycle = None
+    sc.obstacles[0].place_time_s = 0.0
+    sc.run.cycles = None
+    sc.run.duration_s = 2.0
+    sc.run.adapt_request_s = None
+    sc.sensor = {}
+    sc.reaction.mode = "none"
+    sc.drives.gear_stiffness_nm_rad = [stiffness_scale * k for k in sc.drives.gear_stiffness_nm_rad]
+    result, res, tb = simulate_scenario(sc, sensor="python", out_dir=None, plots=False,
+                                        write_trace=False)
+    t = res.signals["time"]
+    f = res.signals["contact_force"][:, 0]
+    onset = res.events[0].onset_time
+    window = (t >= onset) & (t <= onset + 0.03)
+    return float(f[window].max()), bool(result["collisions"][0]["detected"])
+
+
+@pytest.mark.slow
+def test_a_softer_gearbox_gives_a_lower_impact_peak_on_the_same_hit_both_detected():
+    stiff_peak, stiff_detected = _impact(1.0)
+    soft_peak, soft_detected = _impact(0.1)
+    assert stiff_detected and soft_detected
+    assert soft_peak < stiff_peak
+
+
+@pytest.mark.slow
+def test_the_vendor_style_arm_runs_the_default_program_detects_the_box_without_false_alarm():
+    from drake_plant.simulate import simulate_scenario
+
+    sc = load_scenario("scenarios/vendor_arm.toml")
+    assert sc.sensor.get("learning_cycles") == 3 and len(sc.sensor) == 1   # default parameters
+    result, res, tb = simulate_scenario(sc, sensor="python", out_dir=None, plots=False,
+                                        write_trace=False)
+    names = [tb.plant.get_body(b).name() for b in tb.plant.GetBodyIndices(tb.arm_instance)]
+    assert {"base_link_inertia", "flange", "tool0"} <= set(names)
+    assert [c["detected"] for c in result["collisions"]] == [True]
+    assert result["false_alarms"] == []

@@ -15,9 +15,14 @@ with n = C q' + g (so that C^T q' - g = M' q' - n) obeys r' = K_O (tau_ext - r):
 a first-order low-pass image of the external joint torque, needing no
 acceleration. Here it is fed by the *same imperfect internal model* the
 controller uses (its masses, inertias, friction and torque constants), with
-the joint positions and velocities from the encoders and the torque from the
-measured currents, tau = K_I^ I; M' q' is the backward difference of M over
-one sample. A collision is |r_i| above a constant per-joint threshold.
+the joint positions and velocities the drives have, never the plant's exact
+state: the motor-side encoder reading (quantised to ``[drives]
+encoder_counts_per_rev``) and the drive's velocity estimate (its backward
+difference through a first-order filter), as recorded by
+:func:`drake_plant.evaluation.runs.record`; the torque from the measured
+currents, tau = K_I^ I; M' q' is the backward difference of M over one sample.
+With elastic joints the encoder reads the motor side, so the observer's rigid
+model sees the gearbox twist in its residual, as a robot's does. A collision is |r_i| above a constant per-joint threshold.
 
 This is post-processing on a recorded run (the observer is not in the loop):
 enough to compare detection times and false alarms with the virtual sensor.
