@@ -22,7 +22,8 @@ difference through a first-order filter), as recorded by
 :func:`drake_plant.evaluation.runs.record`; the torque from the measured
 currents, tau = K_I^ I; M' q' is the backward difference of M over one sample.
 With elastic joints the encoder reads the motor side, so the observer's rigid
-model sees the gearbox twist in its residual, as a robot's does. A collision is |r_i| above a constant per-joint threshold.
+model sees the gearbox twist in its residual, as a robot's does. A collision is
+|r_i| above a constant per-joint threshold.
 
 This is post-processing on a recorded run (the observer is not in the loop):
 enough to compare detection times and false alarms with the virtual sensor.
