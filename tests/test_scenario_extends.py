@@ -198,4 +198,10 @@ def test_paper_scenario_equals_its_former_full_copy(path, tmp_path):
     if old is None:
         pytest.skip(f"no git history with {OLD_PLAN} here")
     (tmp_path / path.name).write_text(old)
-    assert _fields(load_scenario(path)) == _fields(load_scenario(tmp_path / path.name))
+    former = _fields(load_scenario(tmp_path / path.name))
+    # Deliberate changes since: issue 11 gave the 15 kg carton a material of its own
+    # (a crushable shell, drake_plant/plant/data/materials.toml).
+    for ob in former["obstacles"]:
+        if ob["name"] == "cardboard_box" and ob["material"] == "paper_cardboard":
+            ob["material"] = "corrugated_box"
+    assert _fields(load_scenario(path)) == former

@@ -153,7 +153,10 @@ def test_contact_loads_the_joints_through_the_physics():
     inspector = tb.scene_graph.model_inspector()
     gid = tb.plant.GetCollisionGeometriesForBody(tb.placed[0].body)[0]
     props = inspector.GetProximityProperties(gid)
-    assert props.GetProperty("hydroelastic", "hydroelastic_modulus") == pytest.approx(2.0e6)
+    from drake_plant.plant.materials import get_material
+
+    modulus = get_material(sc.obstacles[0].material).hydroelastic_modulus_pa
+    assert props.GetProperty("hydroelastic", "hydroelastic_modulus") == pytest.approx(modulus)
 
 
 def test_free_box_is_pushed_along_its_table():

@@ -63,7 +63,7 @@ def test_fraction_given_as_percent_is_rejected(tmp_path):
 def test_unknown_material_is_named(tmp_path):
     from drake_plant.testbed import build_testbed
 
-    p = _write(tmp_path, _base().replace('material = "paper_cardboard"', 'material = "cheese"'))
+    p = _write(tmp_path, _base().replace('material = "corrugated_box"', 'material = "cheese"'))
     with pytest.raises(ValueError, match=r"'cardboard_box' material: unknown material 'cheese'"):
         build_testbed(load_scenario(p))
 
