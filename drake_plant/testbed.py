@@ -213,8 +213,8 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                                   contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(config, builder)
     instance = add_arm(plant, scenario)
-    rotors = (add_rotors(plant, instance, arm.drives, arm.joint_names, approx)
-              if arm.drives.elastic else None)
+    rotors = (add_rotors(plant, instance, arm.drives, arm.joint_names, approx,
+                         f"{scenario.path}:") if arm.drives.elastic else None)
     arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
     placed = obs.add_obstacles(plant, scenario.obstacles, ref.period_s, str(scenario.path) + ":")
     floor = obs.add_floor(plant) if placed else None

@@ -115,6 +115,27 @@ def _free_oscillation(tmp_path):
     return t, rel, rel_v, sig["motor_position"][:, 0], q[: len(t), 0]
 
 
+def test_elastic_joints_on_tamsi_are_a_one_line_error(tmp_path):
+    from drake_plant.scenario import ScenarioError
+
+    sc = _one_joint_scenario(tmp_path, f"gear_stiffness_nm_rad = {K_NM_RAD}")
+    sc.run.contact_approximation = "tamsi"
+    with pytest.raises(ScenarioError, match=r"s\.toml: \[run\] contact_approximation") as err:
+        build_testbed(sc, None)
+    assert "\n" not in str(err.value)
+
+
+def test_a_bad_mechanical_reduction_is_a_one_line_error(tmp_path):
+    from drake_plant.scenario import ScenarioError
+
+    sc = _one_joint_scenario(tmp_path)
+    (tmp_path / "one.urdf").write_text(ONE_JOINT.replace(
+        "<mechanicalReduction>100<", "<mechanicalReduction>hundred<"))
+    with pytest.raises(ScenarioError, match="mechanicalReduction is not a number") as err:
+        build_testbed(sc, None)
+    assert "\n" not in str(err.value)
+
+
 def _backward_euler(w_n: float, zeta: float, dt: float) -> tuple[float, float]:
     """Frequency (rad/s) and energy decay rate (1/s) of the oscillator
     x'' + 2 zeta w_n x' + w_n^2 x = 0 stepped as Drake's SAP steps it

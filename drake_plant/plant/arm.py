@@ -99,7 +99,7 @@ class DriveData:
 
     @property
     def elastic(self) -> bool:
-        """True if any joint has a gearbox stiffness (the others are then rigid-like stiff)."""
+        """True if any joint has a gearbox stiffness > 0 (joints with 0 stay rigid)."""
         return bool(np.any(self.gear_stiffness_nm_rad > 0))
 
     @property

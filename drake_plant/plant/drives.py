@@ -56,6 +56,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
     input_ports:
     - arm_state
     - collision_any
+    - motor_state (elastic joints only: the rotors' theta, theta')
     output_ports:
     - joint_torque
     - measured_current

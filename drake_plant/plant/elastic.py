@@ -88,7 +88,7 @@ def _perpendicular(axis: np.ndarray) -> np.ndarray:
 
 
 def add_rotors(plant, instance, drives: DriveData, joint_names: list[str],
-               contact_approximation: str) -> Rotors:
+               contact_approximation: str, where: str = "") -> Rotors:
     """Add the rotor and gearbox spring of every elastic joint, before ``Finalize()``.
 
     Parameters
@@ -104,9 +104,12 @@ def add_rotors(plant, instance, drives: DriveData, joint_names: list[str],
         The arm's one-dof joints in plant velocity order.
     contact_approximation : str
         ``[run] contact_approximation``: TAMSI has no compliant constraints.
+    where : str
+        Prefix of error messages (the scenario file).
     """
     if contact_approximation == "tamsi":
-        raise ScenarioError("[run] contact_approximation: elastic joints need a SAP-based "
+        raise ScenarioError(f"{where} [run] contact_approximation: elastic joints need a "
+                            "SAP-based "
                             "approximation (lagged, similar or sap), not tamsi; or set "
                             "[drives] gear_stiffness_nm_rad = 0 for a rigid gearbox")
     rotors = plant.AddModelInstance("rotors")
@@ -123,7 +126,7 @@ def add_rotors(plant, instance, drives: DriveData, joint_names: list[str],
             continue
         jm = float(drives.reflected_inertia_kg_m2[i])
         if jm <= 0:
-            raise ScenarioError(f"[drives] rotor_inertia_kg_m2: joint {name!r} is elastic "
+            raise ScenarioError(f"{where} [drives] rotor_inertia_kg_m2: joint {name!r} is elastic "
                                 f"(gear_stiffness_nm_rad > 0) and needs a rotor inertia > 0")
         joint = plant.GetJointByName(name, instance)
         axis = np.asarray(joint.revolute_axis(), float)
