@@ -14,7 +14,14 @@ control period dt:
 2. Feedforward: I_ff = I_DM, eq. (2), from the precomputed table of the
    internal model (it depends only on the reference), or computed on line from
    the time-scaled reference during a reaction.
-3. Regulator: I_r = Kp e + Ki int(e) + Kd e', e = q_d - q (encoder), then
+3. Encoders: the joint position the controller sees is the motor-side
+   encoder's, q_enc = round(theta N C / 2 pi) 2 pi / (N C) (``C =
+   encoder_counts_per_rev`` per motor revolution, N the gear ratio, theta the
+   motor position in joint units); its velocity is estimated as a drive does:
+   the backward difference of q_enc, through a first-order low-pass of
+   ``velocity_filter_hz``. Neither the controller nor the observer ever sees
+   the plant's exact state.
+   Regulator: I_r = Kp e + Ki int(e) + Kd e', e = q_d - q_enc, then
    I = I_ff + I_r saturated at the current limit, with back-calculation
    anti-windup of time constant T_t = sqrt(Kd / Ki) (Astrom and Hagglund,
    Advanced PID Control, 2006, sec. 3.5).
@@ -23,10 +30,23 @@ control period dt:
    a = exp(-2 pi f_c dt)).
 5. Current sensor: measured current = quantised(motor current + Gaussian
    noise of ``noise_rms_a``) with step ``quantization_a``.
-6. Joint torque into the plant: tau = K_I I_motor - w(t) (F_c tanh(q'/v_s) +
-   F_v q'), friction smooth through zero velocity, scaled by the warm-up
-   factor w(t) = 1 + (w_0 - 1) exp(-t / tau_w) + drift t (a cold gearbox has
-   more friction; it drifts as the robot warms up).
+6. Rigid joint (gear stiffness 0): the torque into the plant is
+   tau = K_I I_motor - w(t) (F_c tanh(q'/v_s) + F_v q'), friction smooth
+   through zero velocity, scaled by the warm-up factor
+   w(t) = 1 + (w_0 - 1) exp(-t / tau_w) + drift t (a cold gearbox has more
+   friction; it drifts as the robot warms up); theta = q.
+7. Elastic joint (gear stiffness k > 0): the joint's motor side is a rotor
+   body of the plant (:mod:`drake_plant.plant.elastic`: reflected rotor
+   inertia N^2 J_r, tied to the link by the gearbox spring-damper, all
+   integrated implicitly by Drake's SAP solver). The torque of item 6 goes
+   to the rotor, with the friction taken at the rotor's speed (the
+   friction of a geared joint is mostly on the motor side of the
+   compliance); the encoder reads the rotor angle. The regulator's velocity
+   gain is capped at Kd <= ``KD_MOTOR_LIMIT`` J_m / (K_I dt): above the
+   gearbox resonance it acts on the rotor alone, and a 1 ms loop on that
+   small inertia with a larger gain oscillates at 160 Hz (measured on the
+   NS12-class arm: 30 A limit cycles); a drive runs its velocity loop
+   faster for that reason.
 
 The sensor sees ``measured_current`` and ``model_current`` only.
 
@@ -36,6 +56,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
     input_ports:
     - arm_state
     - collision_any
+    - motor_state (elastic joints only: the rotors' theta, theta')
     output_ports:
     - joint_torque
     - measured_current
@@ -45,6 +66,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
     - motor_current
     - reference_position
     - path_rate
+    - motor_torque (elastic joints only)
 """
 
 from __future__ import annotations
@@ -60,7 +82,7 @@ from drake_plant.plant.control_design import JointDesign
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ReferenceTable
 
-__all__ = ["ArmDrivesAndController", "DriveSettings"]
+__all__ = ["KD_MOTOR_LIMIT", "ArmDrivesAndController", "DriveSettings"]
 
 
 @dataclass
@@ -75,6 +97,8 @@ class DriveSettings:
     warmup_tau_s: float
     drift_per_hour: float
     seed: int
+    encoder_counts_per_rev: np.ndarray | None = None
+    velocity_filter_hz: float = 0.0
 
     def warmup_factor(self, t_s: float) -> float:
         """Friction scale w(t) at time t (s), 1 when warm."""
@@ -82,9 +106,12 @@ class DriveSettings:
                 + self.drift_per_hour * t_s / 3600.0)
 
 
+#: Largest Kd K_I dt / J_m of an elastic joint's regulator (see ArmDrivesAndController).
+KD_MOTOR_LIMIT = 0.5
+
 # State layout: blocks of n, then scalars.
-_I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF = range(6)
-_N_BLOCKS = 6
+_I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF, _THETA, _OMEGA, _Q_ENC, _V_ENC = range(10)
+_N_BLOCKS = 10
 _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD = range(6)
 _N_SCALARS = 6
 
@@ -101,7 +128,11 @@ class ArmDrivesAndController(LeafSystem):
     model : InternalModel
         For I_DM during a reaction (time-scaled reference).
     drives : DriveData
-        True drive constants.
+        True drive constants (with gear stiffness > 0 on a joint: elastic).
+    rotors : Rotors, optional
+        The plant's rotors (:mod:`drake_plant.plant.elastic`) of the elastic
+        joints: their state comes in on ``motor_state``, their torque goes out
+        on ``motor_torque``.
     settings : DriveSettings
         Current loop, noise, friction smoothing, warm-up.
     gains : list of JointDesign
@@ -119,7 +150,7 @@ class ArmDrivesAndController(LeafSystem):
     def __init__(self, reference: ReferenceTable, i_dm_table: np.ndarray, model: InternalModel,
                  drives: DriveData, settings: DriveSettings, gains: list[JointDesign],
                  reaction: dict, adapt_request_s: float | None, n_steps: int,
-                 anti_windup: bool = True):
+                 anti_windup: bool = True, rotors=None):
         super().__init__()
         n = reference.q.shape[1]
         self.n = n
@@ -137,6 +168,32 @@ class ArmDrivesAndController(LeafSystem):
         self.aw_gain = np.where((self.ki > 0) & anti_windup, 1.0 / (self.ki * tt), 0.0)
         self.aw_gain = np.nan_to_num(self.aw_gain)
         self.k_i = drives.torque_constant_nm_a
+        self.k_gear = np.asarray(drives.gear_stiffness_nm_rad, float)
+        self.c_gear = np.asarray(drives.gear_damping_nm_s_rad, float)
+        self.rotor_index = np.zeros(0, int) if rotors is None else rotors.joint_index
+        self.rotor_state_index = (np.zeros(0, int) if rotors is None
+                                  else rotors.state_joint_index)
+        self.elastic_mask = np.zeros(n, bool)
+        self.elastic_mask[self.rotor_index] = True
+        self.elastic = bool(self.rotor_index.size)
+        self.j_motor = np.asarray(drives.reflected_inertia_kg_m2, float)
+        if self.elastic:
+            # The regulator's velocity gain acts on the motor inertia alone above the
+            # gearbox resonance; sampled at dt it is stable only for Kd K_I dt / J_m
+            # well below 1 (a drive runs its velocity loop faster for that reason).
+            # Elastic joints get Kd <= KD_MOTOR_LIMIT J_m / (K_I dt).
+            kd_max = KD_MOTOR_LIMIT * self.j_motor / (self.k_i * self.dt)
+            self.kd = np.where(self.elastic_mask, np.minimum(self.kd, kd_max), self.kd)
+        counts = (np.zeros(n) if settings.encoder_counts_per_rev is None
+                  else np.broadcast_to(np.asarray(settings.encoder_counts_per_rev, float), (n,)))
+        ratio = np.where(np.asarray(drives.gear_ratio, float) > 0, drives.gear_ratio, 1.0)
+        self.encoder_step_rad = np.where(counts > 0, 2 * np.pi / np.maximum(counts, 1) / ratio,
+                                         0.0)
+        self._enc_inv = np.where(counts > 0, 1.0 / np.where(counts > 0, self.encoder_step_rad,
+                                                            1.0), 0.0)
+        self._enc_on = counts > 0
+        f_v = settings.velocity_filter_hz
+        self.vel_lag = math.exp(-2 * math.pi * f_v * self.dt) if f_v > 0 else 0.0
         self.i_max = drives.current_limit_a
         self.lag = math.exp(-2 * math.pi * settings.current_loop_bandwidth_hz * self.dt)
         self.reaction_mode = reaction.mode
@@ -172,6 +229,12 @@ class ArmDrivesAndController(LeafSystem):
         self.DeclareStateOutputPort("measured_current", self._meas_index)
         self.DeclareStateOutputPort("model_current", self._dm_index)
         self.DeclareStateOutputPort("adapt_request", self._adapt_index)
+        if self.elastic:
+            m = self.rotor_index.size
+            self.motor_state_port = self.DeclareVectorInputPort("motor_state", 2 * m)
+            self.DeclareVectorOutputPort(
+                "motor_torque", m, self._calc_motor_torque,
+                prerequisites_of_calc=state_only | {self.motor_state_port.ticket()})
         for name, block in (("command_current", _I_CMD), ("motor_current", _I_MOTOR),
                             ("reference_position", _Q_REF)):
             self.DeclareVectorOutputPort(name, n, self._block_calc(block),
@@ -193,6 +256,15 @@ class ArmDrivesAndController(LeafSystem):
         x[_I_DM * n:(_I_DM + 1) * n] = idm0
         x[_I_CMD * n:(_I_CMD + 1) * n] = idm0
         x[_Q_REF * n:(_Q_REF + 1) * n] = q0
+        # Elastic joints start wound up by the torque that holds the arm: theta = q + tau/k.
+        wind = np.where(self.elastic_mask, self.k_i * idm0 / np.where(self.elastic_mask,
+                                                                      self.k_gear, 1.0), 0.0)
+        x[_THETA * n:(_THETA + 1) * n] = q0 + wind
+        # The encoder reads the motor, wound up ahead of the reference: the integrator
+        # starts holding that error, so that the first command is I_DM(0) (equilibrium).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x[_INTEG * n:(_INTEG + 1) * n] = np.where(self.ki > 0, self.kp * wind / self.ki, 0.0)
+        x[_Q_ENC * n:(_Q_ENC + 1) * n] = self._encoder(q0 + wind)
         x[_N_BLOCKS * n + _RATE] = 1.0
         x[_N_BLOCKS * n + _T_REACT] = -1.0
         return x
@@ -203,6 +275,11 @@ class ArmDrivesAndController(LeafSystem):
         n = self.n
         return (x, x[_I_MEAS * n:(_I_MEAS + 1) * n], x[_I_DM * n:(_I_DM + 1) * n],
                 x[_N_BLOCKS * n + _ADAPT:][:1])
+
+    def _encoder(self, theta: np.ndarray) -> np.ndarray:
+        """The encoders' reading of motor positions ``theta`` (joint units), in rad."""
+        return np.where(self._enc_on, np.round(theta * self._enc_inv) * self.encoder_step_rad,
+                        theta)
 
     def set_initial_state(self, context, q0: np.ndarray) -> None:
         """Put ``context`` (this system's) at the start of the program at ``q0``."""
@@ -237,7 +314,9 @@ class ArmDrivesAndController(LeafSystem):
         out = {}
         for name, block in (("motor_current", _I_MOTOR), ("measured_current", _I_MEAS),
                             ("model_current", _I_DM), ("command_current", _I_CMD),
-                            ("reference_position", _Q_REF)):
+                            ("reference_position", _Q_REF), ("motor_position", _THETA),
+                            ("motor_velocity", _OMEGA), ("encoder_position", _Q_ENC),
+                            ("encoder_velocity", _V_ENC)):
             out[name] = data[:, block * n:(block + 1) * n]
         out["path_rate"] = data[:, sc + _RATE]
         out["adapt_request"] = data[:, sc + _ADAPT]
@@ -259,7 +338,29 @@ class ArmDrivesAndController(LeafSystem):
         w = self.settings.warmup_factor(t)
         fric = w * (self.drives.coulomb_nm * np.tanh(v / self.settings.friction_smoothing_rad_s)
                     + self.drives.viscous_nm_s * v)
-        output.SetFromVector(self.k_i * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] - fric)
+        tau = self.k_i * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] - fric
+        if self.elastic:    # an elastic joint's torque goes to its rotor (motor_torque)
+            tau = np.where(self.elastic_mask, 0.0, tau)
+        output.SetFromVector(tau)
+
+    def _calc_motor_torque(self, context, output: BasicVector):
+        n, m = self.n, self.rotor_index.size
+        x = context.get_discrete_state(0).get_value()
+        omega = np.zeros(n)
+        omega[self.rotor_state_index] = self.motor_state_port.Eval(context)[m:]
+        j = self.rotor_index
+        omega = omega[j]
+        w = self.settings.warmup_factor(x[_N_BLOCKS * n + _STEP] * self.dt)
+        fric = w * (self.drives.coulomb_nm[j]
+                    * np.tanh(omega / self.settings.friction_smoothing_rad_s)
+                    + self.drives.viscous_nm_s[j] * omega)
+        output.SetFromVector(self.k_i[j] * x[_I_MOTOR * n:(_I_MOTOR + 1) * n][j] - fric)
+
+    def rotor_angles_at_start(self, q0: np.ndarray) -> np.ndarray:
+        """Rotor angles of the start (at rest, wound up by the holding torque), rad,
+        in the order of the rotors' actuators (``Rotors.joints``)."""
+        j = self.rotor_index
+        return q0[j] + self.k_i[j] * self.i_dm_table[0][j] / self.k_gear[j]
 
     # -- reaction -------------------------------------------------------------
     def _rate(self, tau: float) -> tuple[float, float]:
@@ -298,6 +399,18 @@ class ArmDrivesAndController(LeafSystem):
         t = step * dt
         qv = self.arm_state_port.Eval(context)
         q, v = qv[:n], qv[n:]
+        if self.elastic:
+            m = self.rotor_index.size
+            rot = self.motor_state_port.Eval(context)
+            theta, omega = q.copy(), v.copy()
+            theta[self.rotor_state_index] = rot[:m]
+            omega[self.rotor_state_index] = rot[m:]
+        else:
+            theta, omega = q, v
+        # Encoders (motor side) and the drive's velocity estimate: all the controller sees.
+        q_enc = self._encoder(theta)
+        v_enc = (self.vel_lag * x[_V_ENC * n:(_V_ENC + 1) * n]
+                 + (1.0 - self.vel_lag) * (q_enc - x[_Q_ENC * n:(_Q_ENC + 1) * n]) / dt)
 
         if self.reaction_mode != "none" and t_react < 0 and self.collision_port.HasValue(context):
             if self.collision_port.Eval(context)[0] > 0.5:
@@ -315,7 +428,7 @@ class ArmDrivesAndController(LeafSystem):
                 # measured position, integrator cleared), as a stop with brakes does,
                 # rather than keep pushing towards a reference inside the obstacle.
                 if hold == 0.0:
-                    q_ref = q.copy()
+                    q_ref = q_enc.copy()
                     x = x.copy()
                     x[_INTEG * n:(_INTEG + 1) * n] = 0.0
                     hold = 1.0
@@ -336,8 +449,8 @@ class ArmDrivesAndController(LeafSystem):
                                            qdd_tab * rate * rate + qd_tab * rate_dot)
 
         integ = x[_INTEG * n:(_INTEG + 1) * n]
-        e = q_ref - q
-        i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v)
+        e = q_ref - q_enc
+        i_cmd = i_dm + self.kp * e + self.ki * integ + self.kd * (qd_ref - v_enc)
         i_sat = np.minimum(np.maximum(i_cmd, -self.i_max), self.i_max)
         integ = integ + dt * (e + self.aw_gain * (i_sat - i_cmd))
         i_motor = self.lag * x[_I_MOTOR * n:(_I_MOTOR + 1) * n] + (1.0 - self.lag) * i_sat
@@ -346,10 +459,10 @@ class ArmDrivesAndController(LeafSystem):
             meas = np.round(meas * self._inv_quant) * self.quant
 
         adapt = 1.0 if (self.adapt_request_s is not None and t >= self.adapt_request_s) else 0.0
-        # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF; then the scalars
-        # _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
-        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref,
-                              (s + rate, rate, t_react, adapt, step + 1.0, hold)])
+        # Block order: _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF, _THETA, _OMEGA,
+        # _Q_ENC, _V_ENC; then the scalars _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD.
+        new = np.concatenate([i_motor, integ, meas, i_dm, i_sat, q_ref, theta, omega,
+                              q_enc, v_enc, (s + rate, rate, t_react, adapt, step + 1.0, hold)])
         discrete_state.get_mutable_vector(0).SetFromVector(new)
         discrete_state.get_mutable_vector(1).SetFromVector(meas)
         discrete_state.get_mutable_vector(2).SetFromVector(i_dm)
