@@ -176,6 +176,7 @@ def test_free_oscillation_of_one_elastic_joint_has_the_analytic_frequency_and_de
 def test_the_controller_sees_encoder_positions_in_count_steps(tmp_path):
     sc = load_scenario("scenarios/default.toml")
     sc.run.cycles = 0.15
+    sc.obstacles = []   # the box comes in cycle 4
     counts = 4096.0
     sc.drives.encoder_counts_per_rev = counts
     tb = build_testbed(sc, None)
