@@ -29,6 +29,7 @@ PER_JOINT_FIELDS = (
     "noise_floor",
     "coll_bias0",
     "coll_bias_min",
+    "envelope_match_tol",
 )
 
 
@@ -111,6 +112,54 @@ class SensorParams:
     cycle_period_s : float
         Period of the cyclic program, in s; required when `learning_cycles`
         is positive (default 0: unknown).
+    cycle_envelope : bool
+        Beyond the paper: the cycle envelope, a second collision test that
+        runs in every state, moving included (default False: the sensor is
+        the paper's). It learns, during the learning phase that follows an
+        adaptation request, the band of the residue at each point of the
+        program (located by the model current, not by a period), and flags
+        `envelope_collision` when the residue leaves it; `collision` is the OR
+        of both tests. See "Beyond the paper: cycle envelope" in
+        `vcs_fmu.sensor`.
+    envelope_bin_s : float
+        Width of one envelope bin along a move, in s (default 0.01: ten
+        samples at 1 kHz, shorter than the fastest residue change the 10-20
+        Hz filter passes, about 20 ms; each test also uses the neighbouring
+        bins, so one bin of timing jitter costs no false alarm). At least dt.
+    envelope_bins : int
+        Bins the envelope can record during learning, all learned cycles
+        together (default 8192: 82 s of motion with 10 ms bins, 3 cycles of
+        27 s of motion; dwells and waits use no bins beyond
+        `envelope_quiet_s`). The C core allocates them at instantiation: 24
+        bytes per bin and joint plus 8 bytes per bin (1.2 MB for 6 joints).
+        A longer learning makes the envelope stand down. 1 to 1e6.
+    envelope_quiet_s : float
+        Time the model current must stay steady on every joint (as row 1 of
+        the motion FSM) before the next motion counts as the start of a new
+        segment of the program, in s (default 0.05: longer than the settling
+        of the filtered I_DM after a stop, about 3 filter time constants at
+        15 Hz, so the constant-speed part of a move does not split it, and
+        shorter than the dwells of a pick-and-place program). At least dt.
+    envelope_match_tol : float or sequence
+        How far the filtered I_DM may be from the learned one at the same
+        point of the program, in A (default 0.05: I_DM comes from the
+        reference trajectory and repeats to rounding from cycle to cycle, so
+        any real change of the program moves it far more; 5 % of the default
+        `coll_bias0`). Further away, the envelope stands down. Positive.
+    envelope_margin : float
+        Margin beyond the learned band, as a fraction of `coll_bias0` of the
+        joint (default 0.3: 0.3 A with the default 1 A; about 30 standard
+        deviations of the filtered residue noise of 50 mA rms sensor noise,
+        and scaled with the sensitivity the user sets for the robot).
+        Positive.
+    envelope_tau_s : float
+        Time constant of the slow adaptation of the band (like eq. 14), in s
+        of time spent at the same point of the program (default 1.0: a bin of
+        10 ms visited once per cycle closes 1 % of the gap per cycle, so the
+        band follows friction warm-up over minutes while a collision seen for
+        a few cycles below the margin moves it by a few per cent). Samples
+        flagged as a collision (either test, any joint) never move it. At
+        least dt.
     """
 
     n_joints: int = 6
@@ -133,6 +182,13 @@ class SensorParams:
     learning_time_s: float = 10.0
     learning_cycles: int = 0
     cycle_period_s: float = 0.0
+    cycle_envelope: bool = False
+    envelope_bin_s: float = 0.01
+    envelope_bins: int = 8192
+    envelope_quiet_s: float = 0.05
+    envelope_match_tol: Any = 0.05
+    envelope_margin: float = 0.3
+    envelope_tau_s: float = 1.0
 
     def __post_init__(self) -> None:
         n = self.n_joints
@@ -146,7 +202,11 @@ class SensorParams:
             if f.name in PER_JOINT_FIELDS or f.name == "n_joints":
                 continue
             value = getattr(self, f.name)
-            if f.type == "int":
+            if f.type == "bool":
+                if not isinstance(value, (bool, np.bool_)):
+                    raise ValueError(f"{f.name}: must be true or false, got {value!r}")
+                object.__setattr__(self, f.name, bool(value))
+            elif f.type == "int":
                 if isinstance(value, (bool, np.bool_)):
                     raise ValueError(f"{f.name}: must be an integer, got {value!r}")
                 if not isinstance(value, numbers.Integral):
@@ -187,6 +247,19 @@ class SensorParams:
         if self.learning_cycles > 0:
             need(self.cycle_period_s > 0, "cycle_period_s",
                  "must be positive when learning_cycles is set")
+        # the cycle envelope (checked also when off: a file that switches it on stays valid)
+        need(self.envelope_bin_s >= self.dt, "envelope_bin_s",
+             "must be at least dt (a bin holds one sample or more)")
+        need(1 <= self.envelope_bins <= 1_000_000, "envelope_bins",
+             "must be 1 to 1e6 bins (memory: 24 bytes per bin and joint)")
+        need(self.envelope_quiet_s >= self.dt, "envelope_quiet_s",
+             "must be at least dt (a move starts after one steady sample or more)")
+        need(all(v > 0 for v in self.envelope_match_tol), "envelope_match_tol",
+             "must be positive on every joint (I_DM repeats only to rounding)")
+        need(self.envelope_margin > 0, "envelope_margin",
+             "must be positive (the learned band alone flags every new noise peak)")
+        need(self.envelope_tau_s >= self.dt, "envelope_tau_s",
+             "must be at least dt (a step dt / tau above 1 overshoots)")
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -200,6 +273,16 @@ class SensorParams:
     def learning_samples(self) -> int:
         """Learning time in samples (rounded to the nearest sample)."""
         return int(round(self.learning_duration_s / self.dt))
+
+    @property
+    def envelope_bin_samples(self) -> int:
+        """`envelope_bin_s` in samples (rounded), at least 1."""
+        return max(1, int(round(self.envelope_bin_s / self.dt)))
+
+    @property
+    def envelope_quiet_samples(self) -> int:
+        """`envelope_quiet_s` in samples (rounded), at least 1."""
+        return max(1, int(round(self.envelope_quiet_s / self.dt)))
 
     @property
     def ts_steady_samples(self) -> int:

@@ -117,6 +117,7 @@ from enum import IntEnum
 import numpy as np
 from scipy import signal
 
+from vcs_fmu.envelope import STANDBY, EnvelopeState, envelope_step
 from vcs_fmu.params import SensorParams
 
 
@@ -144,6 +145,7 @@ FLOAT_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_
 #: Every signal a sample or a trace carries, after ``time``.
 SIGNALS = FLOAT_SIGNALS + (
     "collision", "collision_any", "joint_state", "adapt_state", "input_fault",
+    "envelope_collision", "envelope_standby",
 )
 
 
@@ -182,6 +184,11 @@ class SensorSample:
     joint_state : :class:`JointState` per joint (int).
     adapt_state : :class:`AdaptState` (int).
     input_fault : NaN or Inf seen on joint i in this sample.
+    envelope_collision : the cycle envelope's test fired on joint i (always
+        false with ``cycle_envelope`` off); ``collision`` includes it.
+    envelope_standby : the cycle envelope stands down: the program no longer
+        matches the learned one (or did not repeat during learning), until
+        the next adaptation request.
     """
 
     residue: np.ndarray
@@ -194,6 +201,8 @@ class SensorSample:
     joint_state: np.ndarray
     adapt_state: int
     input_fault: np.ndarray
+    envelope_collision: np.ndarray
+    envelope_standby: bool
 
 
 @dataclasses.dataclass
@@ -202,7 +211,9 @@ class SensorTrace:
 
     Float signals have shape (T, n) in A; ``collision`` and ``input_fault``
     are bool (T, n); ``joint_state`` int (T, n); ``collision_any`` bool (T,);
-    ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt.
+    ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt;
+    ``envelope_collision`` bool (T, n) and ``envelope_standby`` bool (T,) (the
+    cycle envelope, see :class:`SensorSample`).
     """
 
     time: np.ndarray
@@ -216,6 +227,8 @@ class SensorTrace:
     joint_state: np.ndarray
     adapt_state: np.ndarray
     input_fault: np.ndarray
+    envelope_collision: np.ndarray
+    envelope_standby: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """Every signal by name (``time`` first)."""
@@ -331,7 +344,7 @@ class SensorState:
     """
 
     __slots__ = ("joints", "adapt_state", "req_prev", "learn_count", "adapt_active",
-                 "k", "set_time", "last")
+                 "k", "set_time", "last", "envelope")
 
     def __init__(self, params: SensorParams, n_sections: int) -> None:
         self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
@@ -343,12 +356,16 @@ class SensorState:
         self.k = 0                    # samples processed
         self.set_time = None          # time the Set service applied, s
         self.last = None              # outputs of the last sample (tuple of lists)
+        # the cycle envelope beyond the paper (vcs_fmu.envelope)
+        self.envelope = EnvelopeState(params.n_joints, params.envelope_bins,
+                                      params.cycle_envelope)
 
     def __deepcopy__(self, memo) -> SensorState:
         new = object.__new__(SensorState)
         new.joints = [j.__deepcopy__(memo) for j in self.joints]
-        for name in SensorState.__slots__[1:]:
+        for name in SensorState.__slots__[1:-1]:
             setattr(new, name, getattr(self, name))
+        new.envelope = self.envelope.__deepcopy__(memo)
         return new
 
 
@@ -436,13 +453,15 @@ class VirtualCollisionSensor:
         meas = _as_vector("measured_current", measured_current, n)
         model = _as_vector("model_current", model_current, n)
         row = self._update(meas, model, bool(adapt_request))
-        res, me, cb, thr, thri, col, js, fault = row
+        res, me, cb, thr, thri, col, js, fault, ecol = row
         return SensorSample(
             residue=np.array(res), model_error=np.array(me), coll_bias=np.array(cb),
             threshold=np.array(thr), threshold_ident=np.array(thri),
             collision=np.array(col, dtype=bool), collision_any=bool(any(col)),
             joint_state=np.array(js, dtype=np.int8), adapt_state=self._state.adapt_state,
             input_fault=np.array(fault, dtype=bool),
+            envelope_collision=np.array(ecol, dtype=bool),
+            envelope_standby=self._state.envelope.mode == STANDBY,
         )
 
     def run(self, measured_current, model_current, adapt_request=None,
@@ -470,15 +489,18 @@ class VirtualCollisionSensor:
         t0 = self._state.k
         rows = []
         adapt = []
+        standby = []
+        env = self._state.envelope
         meas_l = meas.tolist()
         model_l = model.tolist()
         update = self._update
         for k in range(T):
             rows.append(update(meas_l[k], model_l[k], req[k]))
             adapt.append(self._state.adapt_state)
+            standby.append(env.mode == STANDBY)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(8)]
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(9)]
 
         def arr(i, dtype):
             a = np.array(cols[i], dtype=dtype)
@@ -492,6 +514,7 @@ class VirtualCollisionSensor:
             collision=collision, collision_any=collision.any(axis=1),
             joint_state=arr(6, np.int8), adapt_state=np.array(adapt, dtype=np.int8),
             input_fault=arr(7, bool),
+            envelope_collision=arr(8, bool), envelope_standby=np.array(standby, dtype=bool),
         )
 
     # -- the algorithm -----------------------------------------------------------
@@ -715,8 +738,10 @@ class VirtualCollisionSensor:
             o_thri[i] = thri
             o_col[i] = col
             o_js[i] = state
+        # Beyond the paper: the cycle envelope (vcs_fmu.envelope), OR-ed into o_col.
+        o_env = envelope_step(S.envelope, p, S.joints, S.adapt_state, o_res, o_col, o_fault)
         S.k += 1
-        S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
+        S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault, o_env)
         return S.last
 
 

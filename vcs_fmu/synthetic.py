@@ -28,6 +28,7 @@ class SyntheticTrace:
     cycle_period_s : period of the cyclic program, s.
     collision_onset_s : onset of the injected collision, s (None without one).
     collision_joints : 0-based joints the collision acts on.
+    moves : (start_s, end_s) of every move (:func:`program_currents` only).
     """
 
     time: np.ndarray
@@ -36,6 +37,7 @@ class SyntheticTrace:
     cycle_period_s: float
     collision_onset_s: float | None = None
     collision_joints: tuple[int, ...] = ()
+    moves: tuple[tuple[float, float], ...] = ()
 
 
 def _move_profile(n: int, dt: float, q0: float, q1: float):
@@ -119,3 +121,139 @@ def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
         meas[:, j] += bump
     return dataclasses.replace(trace, measured_current=meas, collision_onset_s=onset_s,
                                collision_joints=tuple(joints))
+
+
+def _move_shape(n: int, dt: float):
+    """Normalised position, velocity, acceleration of one move of n samples.
+
+    A raised-cosine acceleration ramp, a constant-velocity cruise and a ramp
+    down (25 %, 50 %, 25 % of the move), from 0 to 1.
+    """
+    ramp = max(1, n // 4)
+    v = np.ones(n)
+    up = 0.5 * (1 - np.cos(np.pi * np.arange(ramp) / ramp))
+    v[:ramp] = up
+    v[n - ramp:] = up[::-1]
+    v /= v.sum() * dt
+    s = np.concatenate(([0.0], np.cumsum(v[:-1]) * dt))
+    a = np.gradient(v, dt)
+    return s, v, a
+
+
+def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
+                     moves: int = 4, move_s: tuple[float, float] = (0.5, 1.2),
+                     dwell_s: float = 0.3, wait_s: tuple[float, float] = (0.0, 0.0),
+                     noise_rms_a: float = 0.03, lag_s: float = 0.003,
+                     gain_error: float = 0.05, friction_drift: float = 0.0,
+                     drift_tau_s: float = 1200.0, seed: int = 0,
+                     program_seed: int | None = None,
+                     changed_program_seed: int | None = None,
+                     change_after_cycles: int | None = None) -> SyntheticTrace:
+    """A cyclic multi-joint program: moves, dwells, and random waits between cycles.
+
+    Each cycle runs ``moves`` joint moves through a closed tour of poses; in
+    each move every joint moves with probability 0.7 (the others hold), with
+    a smooth velocity profile (ramp, cruise, ramp), followed by a dwell of
+    ``dwell_s``. After the last dwell the robot waits a random time (uniform
+    in ``wait_s``: it waits for parts), so the cycle length varies. I_DM is
+    the one-link model of each joint (inertia, viscous and Coulomb friction,
+    gravity) on the reference; the measured current is the true current
+    (gain error on inertia and gravity, friction drifting by
+    ``friction_drift`` (relative) with time constant ``drift_tau_s``, as a
+    warm-up) through a lagging current loop, plus sensor noise.
+
+    Parameters
+    ----------
+    n_joints, cycles, dt
+        Size of the trace.
+    moves : int
+        Moves per cycle.
+    move_s : (float, float)
+        Range of the move durations, s (drawn once per move of the program).
+    dwell_s : float
+        Dwell after each move, s.
+    wait_s : (float, float)
+        Range of the random wait after each cycle, s.
+    noise_rms_a : float
+        Current-sensor noise, A rms.
+    lag_s : float
+        Time constant of the current loop, s.
+    gain_error : float
+        Relative error of the model's inertia and gravity.
+    friction_drift : float
+        Relative change of the true friction, reached exponentially.
+    drift_tau_s : float
+        Time constant of the friction drift, s.
+    seed : int
+        Seed of the noise and the waits.
+    program_seed : int, optional
+        Seed of the program and the joints (default ``seed``).
+    changed_program_seed, change_after_cycles : optional
+        After ``change_after_cycles`` cycles, run the program of
+        ``changed_program_seed`` instead (same joints): a changed program.
+
+    Returns
+    -------
+    SyntheticTrace
+        ``cycle_period_s`` is the cycle without its wait; ``moves`` lists
+        every move's (start, end) time.
+    """
+    rng = np.random.default_rng(seed)
+    prog_rng = np.random.default_rng(seed if program_seed is None else program_seed)
+    joint = dict(
+        inertia=prog_rng.uniform(0.2, 1.0, n_joints),     # A per rad/s^2
+        viscous=prog_rng.uniform(0.5, 2.0, n_joints),     # A per rad/s
+        coulomb=prog_rng.uniform(0.1, 0.5, n_joints),     # A
+        gravity=prog_rng.uniform(0.0, 6.0, n_joints),     # A
+    )
+
+    def make_program(r):
+        poses = r.uniform(-1.0, 1.0, (moves, n_joints))
+        for k in range(1, moves):
+            hold = r.uniform(size=n_joints) > 0.7
+            poses[k, hold] = poses[k - 1, hold]
+        durations = [int(round(r.uniform(*move_s) / dt)) for _ in range(moves)]
+        return poses, durations
+
+    programs = [make_program(prog_rng)]
+    if changed_program_seed is not None:
+        programs.append(make_program(np.random.default_rng(changed_program_seed)))
+    n_dwell = int(round(dwell_s / dt))
+    q_parts, v_parts, a_parts, spans = [], [], [], []
+    t = 0
+    for c in range(cycles):
+        poses, durations = programs[1 if (change_after_cycles is not None
+                                          and c >= change_after_cycles) else 0]
+        for k in range(moves):
+            q0, q1 = poses[k], poses[(k + 1) % moves]
+            sh, vh, ah = _move_shape(durations[k], dt)
+            q_parts.append(q0 + np.outer(sh, q1 - q0))
+            v_parts.append(np.outer(vh, q1 - q0))
+            a_parts.append(np.outer(ah, q1 - q0))
+            spans.append((t * dt, (t + durations[k]) * dt))
+            t += durations[k]
+            n_rest = n_dwell
+            if k == moves - 1:
+                n_rest += int(round(rng.uniform(*wait_s) / dt))
+            q_parts.append(np.tile(q1, (n_rest, 1)))
+            v_parts.append(np.zeros((n_rest, n_joints)))
+            a_parts.append(np.zeros((n_rest, n_joints)))
+            t += n_rest
+    q = np.concatenate(q_parts)
+    qd = np.concatenate(v_parts)
+    qdd = np.concatenate(a_parts)
+    T = q.shape[0]
+    time = np.arange(T) * dt
+    friction = np.tanh(qd / 0.01)
+    model = (joint["inertia"] * qdd + joint["viscous"] * qd + joint["coulomb"] * friction
+             + joint["gravity"] * np.cos(q))
+    drift = 1.0 + friction_drift * (1.0 - np.exp(-time / drift_tau_s))[:, None]
+    true = ((1 + gain_error) * joint["inertia"] * qdd
+            + drift * (joint["viscous"] * qd + joint["coulomb"] * friction)
+            + (1 + gain_error) * joint["gravity"] * np.cos(q) + 0.05)
+    a = np.exp(-dt / lag_s)
+    lagged = signal.lfilter([1 - a], [1, -a], true, axis=0, zi=np.outer([a], true[0]))[0]
+    measured = lagged + noise_rms_a * rng.standard_normal((T, n_joints))
+    poses, durations = programs[0]
+    period = (sum(durations) + moves * n_dwell) * dt
+    return SyntheticTrace(time, measured, model, period, moves=tuple(spans))
