@@ -11,8 +11,11 @@ One run on one trace: 6 joints, a synthetic cyclic trace at 1 kHz (default
 3. the Python reference ``VirtualCollisionSensor.run``.
 
 Goals (issue 4): batch at least 1,000,000 steps/s and at least 50 x the
-Python reference. Usage: ``.venv/bin/python benchmarks/fmu_speed.py
-[--seconds 60] [--fmu-seconds 10] [--repeat 3]``.
+Python reference. Issue 14: the C batch with the cycle envelope on
+(``cycle_envelope=True``, armed after learning: the script checks it) also
+at least 1,000,000 steps/s; both C figures come from the same run.
+Usage: ``.venv/bin/python benchmarks/fmu_speed.py [--seconds 60]
+[--fmu-seconds 10] [--repeat 3]``.
 """
 
 from __future__ import annotations
@@ -84,10 +87,20 @@ def main() -> None:
     def c_batch():
         CSensor(params).run(meas, model, request)
 
+    env_params = params.replace(cycle_envelope=True)
+    env_modes = []
+
+    def c_batch_envelope():
+        sensor = CSensor(env_params)
+        sensor.run(meas, model, request)
+        env_modes.append(sensor.envelope_mode)
+
     CSensor(params)       # compile the core before timing
     t_c = best_of(args.repeat, c_batch)
+    t_ce = best_of(args.repeat, c_batch_envelope)
     t_py = best_of(args.repeat, lambda: VirtualCollisionSensor(params).run(meas, model, request))
-    rates = {"C batch (vcs_sensor_run)": T / t_c}
+    rates = {"C batch (vcs_sensor_run)": T / t_c,
+             "C batch, cycle envelope on": T / t_ce}
     with tempfile.TemporaryDirectory() as tmp:
         for v in ("2", "3"):
             path = build_fmu(Path(tmp) / f"s{v}.fmu", n_joints=6, fmi_version=v)
@@ -102,9 +115,12 @@ def main() -> None:
         print(f"  {name:45s} {rate:14,.0f} steps/s  {rate / py:8.1f} x Python  "
               f"{rate * params.dt:10.1f} x real time")
     batch = rates["C batch (vcs_sensor_run)"]
+    env = rates["C batch, cycle envelope on"]
+    armed = all(m == 3 for m in env_modes)     # vcs_fmu.envelope.ARMED
     print(f"goals: batch >= 1,000,000 steps/s: {'met' if batch >= 1e6 else 'NOT met'}; "
           f"batch >= 50 x Python: {'met' if batch >= 50 * py else 'NOT met'} "
-          f"({batch / py:.0f} x)")
+          f"({batch / py:.0f} x); with the envelope (armed at the end: {armed}) "
+          f">= 1,000,000 steps/s: {'met' if env >= 1e6 else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -108,13 +108,15 @@ class _JointOutput(ctypes.Structure):
         ("coll_bias", ctypes.c_double), ("threshold", ctypes.c_double),
         ("threshold_ident", ctypes.c_double), ("collision", ctypes.c_int32),
         ("joint_state", ctypes.c_int32), ("input_fault", ctypes.c_int32),
+        ("envelope_collision", ctypes.c_int32),
     ]
 
 
 class _TraceBuffers(ctypes.Structure):
     _fields_ = [(name, ctypes.c_void_p) for name in (
         "residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-        "collision", "collision_any", "joint_state", "adapt_state", "input_fault")]
+        "collision", "collision_any", "joint_state", "adapt_state", "input_fault",
+        "envelope_collision", "envelope_standby")]
 
 
 class _ParamInfo(ctypes.Structure):
@@ -134,6 +136,9 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
     vp, i32, i64, d = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.c_double
     sig = {
         "vcs_sensor_new": (vp, [i32, i32, vp, vp, vp]),
+        "vcs_sensor_new_ex": (vp, [i32, i32, i32, vp, vp, vp]),
+        "vcs_sensor_envelope_mode": (ctypes.c_int, [vp]),
+        "vcs_sensor_envelope_standby": (ctypes.c_int, [vp]),
         "vcs_sensor_free": (None, [vp]),
         "vcs_sensor_param_address": (vp, [vp, ctypes.c_int, i32]),
         "vcs_sensor_configure": (ctypes.c_int, [vp, ctypes.POINTER(_ParamError)]),
@@ -193,6 +198,9 @@ class CSensor:
         Copied into the C instance's parameters (default ``SensorParams()``).
     buffer_capacity : int, optional
         Capacity of the unsteady-state buffers (default ``params.us_buffer_len``).
+    envelope_capacity : int, optional
+        Bins of the cycle envelope the instance can hold (default
+        ``params.envelope_bins`` with ``cycle_envelope`` on, else 0).
     lib : path, optional
         Shared library to use (default: compiled on first use).
 
@@ -203,13 +211,15 @@ class CSensor:
     """
 
     def __init__(self, params: SensorParams | None = None, buffer_capacity: int | None = None,
-                 lib: str | Path | None = None) -> None:
+                 lib: str | Path | None = None, envelope_capacity: int | None = None) -> None:
         self.params = params if params is not None else SensorParams()
         self._lib = load_core(lib)
         n = self.params.n_joints
         cap = (buffer_capacity if buffer_capacity is not None
                else max(1, self.params.us_buffer_len))
-        self._h = self._lib.vcs_sensor_new(n, cap, None, None, None)
+        if envelope_capacity is None:
+            envelope_capacity = self.params.envelope_bins if self.params.cycle_envelope else 0
+        self._h = self._lib.vcs_sensor_new_ex(n, cap, envelope_capacity, None, None, None)
         if not self._h:
             raise MemoryError("vcs_sensor_new failed")
         for name, value in self.params.to_dict().items():
@@ -278,6 +288,11 @@ class CSensor:
         return None if k < 0 else k * self.params.dt
 
     @property
+    def envelope_mode(self) -> int:
+        """Mode of the cycle envelope (``vcs_fmu.envelope.OFF`` ... ``STANDBY``)."""
+        return self._lib.vcs_sensor_envelope_mode(self._h)
+
+    @property
     def sample_count(self) -> int:
         """Samples processed since the last reset."""
         return self._lib.vcs_sensor_sample_count(self._h)
@@ -306,6 +321,8 @@ class CSensor:
             joint_state=np.array([o.joint_state for o in outs], dtype=np.int8),
             adapt_state=self.adapt_state,
             input_fault=np.array([o.input_fault for o in outs], dtype=bool),
+            envelope_collision=np.array([o.envelope_collision for o in outs], dtype=bool),
+            envelope_standby=bool(self._lib.vcs_sensor_envelope_standby(self._h)),
         )
 
     def run(self, measured_current, model_current, adapt_request=None,
@@ -341,10 +358,12 @@ class CSensor:
         js = np.empty((T, n), dtype=np.int8)
         col_any = np.empty(T, dtype=np.uint8)
         ad = np.empty(T, dtype=np.int8)
+        ecol = np.empty((T, n), dtype=np.uint8)
+        standby = np.empty(T, dtype=np.uint8)
         bufs = _TraceBuffers(
             _ptr(f["residue"]), _ptr(f["model_error"]), _ptr(f["coll_bias"]),
             _ptr(f["threshold"]), _ptr(f["threshold_ident"]), _ptr(col), _ptr(col_any),
-            _ptr(js), _ptr(ad), _ptr(fault))
+            _ptr(js), _ptr(ad), _ptr(fault), _ptr(ecol), _ptr(standby))
         rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
                                       _ptr(req), 0, ctypes.byref(bufs))
         if rc != 0:
@@ -352,5 +371,6 @@ class CSensor:
         return SensorTrace(
             time=(t0 + np.arange(T)) * self.params.dt,
             collision=col.astype(bool), collision_any=col_any.astype(bool),
-            joint_state=js, adapt_state=ad, input_fault=fault.astype(bool), **f,
+            joint_state=js, adapt_state=ad, input_fault=fault.astype(bool),
+            envelope_collision=ecol.astype(bool), envelope_standby=standby.astype(bool), **f,
         )

@@ -41,6 +41,13 @@ static const VcsParamInfo PARAM_TABLE[] = {
     P_SCALAR(learning_time_s, VCS_PARAM_REAL),
     P_SCALAR(learning_cycles, VCS_PARAM_INT),
     P_SCALAR(cycle_period_s, VCS_PARAM_REAL),
+    P_SCALAR(cycle_envelope, VCS_PARAM_BOOL),
+    P_SCALAR(envelope_bin_s, VCS_PARAM_REAL),
+    P_SCALAR(envelope_bins, VCS_PARAM_INT),
+    P_SCALAR(envelope_quiet_s, VCS_PARAM_REAL),
+    P_JOINT(envelope_match_tol),
+    P_SCALAR(envelope_margin, VCS_PARAM_REAL),
+    P_SCALAR(envelope_tau_s, VCS_PARAM_REAL),
 };
 
 #define N_PARAMS ((int)(sizeof(PARAM_TABLE) / sizeof(PARAM_TABLE[0])))
@@ -89,6 +96,12 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
         p->learning_time_s = 10.0;
         p->learning_cycles = 0;
         p->cycle_period_s = 0.0;
+        p->cycle_envelope = 0;
+        p->envelope_bin_s = 0.01;
+        p->envelope_bins = 8192;
+        p->envelope_quiet_s = 0.05;
+        p->envelope_margin = 0.3;
+        p->envelope_tau_s = 1.0;
     }
     if (jp != NULL) {
         for (i = 0; i < n_joints; i++) {
@@ -97,6 +110,7 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
             jp[i].noise_floor = 0.5;
             jp[i].coll_bias0 = 1.0;
             jp[i].coll_bias_min = 0.05;
+            jp[i].envelope_match_tol = 0.05;
         }
     }
 }
@@ -182,12 +196,37 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
     if (!(p->cycle_period_s >= 0)) return fail(e, "cycle_period_s", 0, "must be >= 0 (s)");
     if (p->learning_cycles > 0 && !(p->cycle_period_s > 0))
         return fail(e, "cycle_period_s", 0, "must be positive when learning_cycles is set");
+    /* the cycle envelope (checked also when off, as SensorParams) */
+    if (!(p->cycle_envelope == 0 || p->cycle_envelope == 1))
+        return fail(e, "cycle_envelope", 0, "must be true or false");
+    if (!(p->envelope_bin_s >= p->dt))
+        return fail(e, "envelope_bin_s", 0, "must be at least dt (a bin holds one sample or more)");
+    if (!(1 <= p->envelope_bins && p->envelope_bins <= 1000000))
+        return fail(e, "envelope_bins", 0,
+                    "must be 1 to 1e6 bins (memory: 24 bytes per bin and joint)");
+    if (!(p->envelope_quiet_s >= p->dt))
+        return fail(e, "envelope_quiet_s", 0,
+                    "must be at least dt (a move starts after one steady sample or more)");
+    for (j = 0; j < n; j++)
+        if (!(jp[j].envelope_match_tol > 0))
+            return fail(e, "envelope_match_tol", j + 1,
+                        "must be positive on every joint (I_DM repeats only to rounding)");
+    if (!(p->envelope_margin > 0))
+        return fail(e, "envelope_margin", 0,
+                    "must be positive (the learned band alone flags every new noise peak)");
+    if (!(p->envelope_tau_s >= p->dt))
+        return fail(e, "envelope_tau_s", 0, "must be at least dt (a step dt / tau above 1"
+                    " overshoots)");
     /* limits of the C implementation (Python integers are unbounded) */
     if (!(learning_duration_s(p) / p->dt < VCS_MAX_SAMPLES))
         return fail(e, p->learning_cycles > 0 ? "cycle_period_s" : "learning_time_s", 0,
                     "gives more than 4e18 learning samples");
     if (!(p->ts_steady_s / p->dt < VCS_MAX_SAMPLES))
         return fail(e, "ts_steady_s", 0, "gives more than 4e18 samples");
+    if (!(p->envelope_bin_s / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "envelope_bin_s", 0, "gives more than 4e18 samples");
+    if (!(p->envelope_quiet_s / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "envelope_quiet_s", 0, "gives more than 4e18 samples");
     return 0;
 }
 
@@ -464,26 +503,40 @@ static void default_free(void *env, void *ptr) {
 
 static size_t align8(size_t n) { return (n + 7u) & ~(size_t)7u; }
 
-size_t vcs_sensor_memory_size(int32_t n_joints, int32_t capacity) {
-    size_t n, c;
-    if (n_joints < 1 || capacity < 1) return 0;
+size_t vcs_sensor_memory_size_ex(int32_t n_joints, int32_t capacity, int32_t env_capacity) {
+    size_t n, c, ec;
+    if (n_joints < 1 || capacity < 1 || env_capacity < 0) return 0;
     n = (size_t)n_joints;
     c = (size_t)capacity;
+    ec = (size_t)env_capacity;
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
-           align8(n * sizeof(VcsJoint)) + 2 * n * c * sizeof(double);
+           align8(n * sizeof(VcsJoint)) + 2 * n * c * sizeof(double) +
+           /* the cycle envelope: yp, dp; ref, lo, hi; seg_first, seg_nb */
+           2 * n * sizeof(double) + 3 * ec * n * sizeof(double) +
+           align8(2 * ec * sizeof(int32_t));
+}
+
+size_t vcs_sensor_memory_size(int32_t n_joints, int32_t capacity) {
+    return vcs_sensor_memory_size_ex(n_joints, capacity, 0);
 }
 
 VcsSensor *vcs_sensor_new(int32_t n_joints, int32_t capacity, VcsAllocFn alloc,
                           VcsFreeFn free_fn, void *mem_env) {
+    return vcs_sensor_new_ex(n_joints, capacity, 0, alloc, free_fn, mem_env);
+}
+
+VcsSensor *vcs_sensor_new_ex(int32_t n_joints, int32_t capacity, int32_t env_capacity,
+                             VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env) {
     size_t size;
     char *mem;
     VcsSensor *s;
     if (n_joints < 1 || n_joints > 100000 || capacity < 1 || capacity > 1000000) return NULL;
+    if (env_capacity < 0 || env_capacity > 1000000) return NULL;
     if (alloc == NULL || free_fn == NULL) {
         alloc = default_alloc;
         free_fn = default_free;
     }
-    size = vcs_sensor_memory_size(n_joints, capacity);
+    size = vcs_sensor_memory_size_ex(n_joints, capacity, env_capacity);
     mem = (char *)alloc(mem_env, 1, size);
     if (mem == NULL) return NULL;
     memset(mem, 0, size);
@@ -495,6 +548,14 @@ VcsSensor *vcs_sensor_new(int32_t n_joints, int32_t capacity, VcsAllocFn alloc,
     mem += align8((size_t)n_joints * sizeof(VcsJoint));
     s->buf_err = (double *)mem;
     s->buf_dev = s->buf_err + (size_t)n_joints * (size_t)capacity;
+    s->env_yp = s->buf_dev + (size_t)n_joints * (size_t)capacity;
+    s->env_dp = s->env_yp + n_joints;
+    s->env_ref = s->env_dp + n_joints;
+    s->env_lo = s->env_ref + (size_t)env_capacity * (size_t)n_joints;
+    s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
+    s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
+    s->env_seg_nb = s->env_seg_first + env_capacity;
+    s->envelope_capacity = env_capacity;
     s->alloc = alloc;
     s->free = free_fn;
     s->mem_env = mem_env;
@@ -534,6 +595,9 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
     if (s->params.n_joints != s->n_joints)
         return fail(e, "n_joints", 0, "differs from the number of joints of this instance");
     if (vcs_params_check(&s->params, s->jparams, s->buffer_capacity, e) != 0) return -1;
+    if (s->params.cycle_envelope && s->params.envelope_bins > s->envelope_capacity)
+        return fail(e, "envelope_bins", 0, "exceeds the envelope capacity this instance was"
+                    " created with");
     memset(sos, 0, sizeof(sos));
     ns = vcs_design_lowpass(s->params.filter_order, s->params.filter_cutoff_hz, s->params.dt,
                             sos);
@@ -544,8 +608,12 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         /* SensorParams.ts_steady_samples and .learning_samples */
         double ts = nearbyint(s->params.ts_steady_s / s->params.dt);
         double ls = nearbyint(learning_duration_s(&s->params) / s->params.dt);
+        double eb = nearbyint(s->params.envelope_bin_s / s->params.dt);
+        double eq = nearbyint(s->params.envelope_quiet_s / s->params.dt);
         s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
         s->learning_samples = (int64_t)ls;
+        s->envelope_bin_samples = eb < 1.0 ? 1 : (int64_t)eb;
+        s->envelope_quiet_samples = eq < 1.0 ? 1 : (int64_t)eq;
     }
     s->configured = 1;
     vcs_sensor_reset(s);
@@ -578,6 +646,14 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->set_sample = -1;
     s->collision_any = 0;
     s->input_fault_any = 0;
+    /* the cycle envelope (EnvelopeState.__init__) */
+    memset(&s->env, 0, sizeof s->env);
+    s->env.mode = s->params.cycle_envelope ? VCS_ENV_WAITING : VCS_ENV_OFF;
+    s->envelope_standby = 0;
+    for (i = 0; i < s->n_joints; i++) {
+        s->env_yp[i] = 0.0;
+        s->env_dp[i] = 0.0;
+    }
 }
 
 /* ------------------------------------------------------------------------ */
@@ -671,6 +747,310 @@ static double filter_step(const double (*sos)[5], int ns, double *z, double x) {
         x = y;
     }
     return x;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Beyond the paper: the cycle envelope (steps a to f of vcs_fmu/envelope.py) */
+/* ------------------------------------------------------------------------ */
+
+/* I_DM,f of every joint within tol of the reference of bin b. */
+static int env_matches(const VcsSensor *s, int32_t b) {
+    const size_t n = (size_t)s->n_joints;
+    const double *ref = s->env_ref + (size_t)b * n;
+    size_t i;
+    for (i = 0; i < n; i++)
+        if (fabs(s->joints[i].ym - ref[i]) > s->jparams[i].envelope_match_tol) return 0;
+    return 1;
+}
+
+/* Occurrences a and b of the recording are the same segment of the program. */
+static int env_same_occurrence(const VcsSensor *s, int32_t a, int32_t b, int complete) {
+    const size_t n = (size_t)s->n_joints;
+    int32_t fa = s->env_seg_first[a], fb = s->env_seg_first[b];
+    int32_t na = s->env_seg_nb[a], nb = s->env_seg_nb[b], k, m;
+    size_t i;
+    if (complete && abs(na - nb) > 1) return 0;
+    m = na < nb ? na : nb;
+    for (k = 0; k < m; k++) {
+        const double *ra = s->env_ref + (size_t)(fa + k) * n;
+        const double *rb = s->env_ref + (size_t)(fb + k) * n;
+        for (i = 0; i < n; i++)
+            if (fabs(ra[i] - rb[i]) > s->jparams[i].envelope_match_tol) return 0;
+    }
+    return 1;
+}
+
+/* Step f: find the period of the recording and unite its occurrences. */
+static void env_fold(VcsSensor *s) {
+    VcsEnvelope *E = &s->env;
+    const size_t n = (size_t)s->n_joints;
+    int32_t K = E->n_occ, M, period = 0, k, m;
+    if (E->overflow || K < 3) {
+        E->mode = VCS_ENV_STANDBY;
+        return;
+    }
+    for (M = 1; M <= (K - 1) / 2; M++) {
+        int ok = 1;
+        for (k = 0; k < K - M; k++) {
+            if (!env_same_occurrence(s, k, k + M, k + M < K - 1)) {
+                ok = 0;
+                break;
+            }
+        }
+        if (ok) {
+            period = M;
+            break;
+        }
+    }
+    if (period == 0) {
+        E->mode = VCS_ENV_STANDBY;
+        return;
+    }
+    for (m = 0; m < period; m++) {
+        int32_t fm = s->env_seg_first[m], last = s->env_seg_nb[m] - 1;
+        for (k = m + period; k < K; k += period) {
+            int32_t fk = s->env_seg_first[k], b;
+            for (b = 0; b < s->env_seg_nb[k]; b++) {
+                size_t dst = (size_t)(fm + (b < last ? b : last)) * n;
+                size_t src = (size_t)(fk + b) * n;
+                size_t i;
+                for (i = 0; i < n; i++) {
+                    if (s->env_hi[src + i] > s->env_hi[dst + i]) s->env_hi[dst + i] = s->env_hi[src + i];
+                    if (s->env_lo[src + i] < s->env_lo[dst + i]) s->env_lo[dst + i] = s->env_lo[src + i];
+                }
+            }
+        }
+    }
+    E->n_seg = period;
+    E->used = s->env_seg_first[period - 1] + s->env_seg_nb[period - 1];
+    E->cur = (K - 1) % period;
+    E->mode = VCS_ENV_ARMED;
+}
+
+/* Learning: a new bin for the occurrence being recorded (or overflow).
+ * A joint whose sample is a collision or an input fault starts it empty. */
+static void env_open_bin(VcsSensor *s) {
+    VcsEnvelope *E = &s->env;
+    const size_t n = (size_t)s->n_joints;
+    size_t base, i;
+    if (E->used >= s->params.envelope_bins) {
+        E->overflow = 1;
+        return;
+    }
+    base = (size_t)E->used * n;
+    for (i = 0; i < n; i++) {
+        const VcsJoint *j = &s->joints[i];
+        s->env_ref[base + i] = j->ym;
+        if (j->out.collision || j->out.input_fault) {
+            s->env_hi[base + i] = -INFINITY;
+            s->env_lo[base + i] = INFINITY;
+        } else {
+            s->env_hi[base + i] = j->out.residue;
+            s->env_lo[base + i] = j->out.residue;
+        }
+    }
+    E->used += 1;
+    s->env_seg_nb[E->n_occ - 1] += 1;
+}
+
+/* One sample of the cycle envelope, after the per-joint steps: sets
+ * out.envelope_collision, OR-s it into out.collision and returns 1 if it
+ * flagged a joint.  Reads I_DM,f (ym), R, the collision flags and input
+ * faults of this sample and the state of the sensitivity FSM. */
+static int envelope_step(VcsSensor *s) {
+    VcsEnvelope *E = &s->env;
+    const VcsParams *p = &s->params;
+    const int32_t n = s->n_joints;
+    const int32_t adapt_state = s->adapt_state;
+    const double inv_dt = 1.0 / p->dt;
+    const int64_t q = s->envelope_quiet_samples;
+    int32_t i, nb, b, b0, b1, bb, first;
+    int active = 0, move_start, new_bin = 0, froze = 0, any_col = 0, any_env = 0;
+
+    for (i = 0; i < n; i++) s->joints[i].out.envelope_collision = 0;
+    if (E->mode == VCS_ENV_OFF) return 0;
+
+    /* a. Mode, from the sensitivity FSM. */
+    if (adapt_state == VCS_INIT) {
+        E->mode = VCS_ENV_LEARNING;
+        E->n_occ = 0;
+        E->used = 0;
+        E->overflow = 0;
+        E->n_seg = 0;
+    } else if (E->mode == VCS_ENV_LEARNING && adapt_state != VCS_LEARNING) {
+        env_fold(s);
+        if (s->log != NULL) {
+            char buf[160];
+            if (E->mode == VCS_ENV_ARMED)
+                snprintf(buf, sizeof buf, "sample %lld: cycle envelope armed: %d segments per"
+                         " cycle, %d bins", (long long)s->k, (int)E->n_seg, (int)E->used);
+            else
+                snprintf(buf, sizeof buf, "sample %lld: cycle envelope stands down: the"
+                         " learned currents do not repeat (or exceed envelope_bins)",
+                         (long long)s->k);
+            log_msg(s, VCS_LOG_EVENT, buf);
+        }
+    }
+
+    /* b. Program clock, from I_DM,f. */
+    if (!E->started) {
+        for (i = 0; i < n; i++) {
+            s->env_yp[i] = s->joints[i].ym;
+            s->env_dp[i] = 0.0;
+        }
+        E->started = 1;
+    }
+    for (i = 0; i < n; i++) {
+        double y = s->joints[i].ym;
+        double d = (y - s->env_yp[i]) * inv_dt;
+        double dd = (d - s->env_dp[i]) * inv_dt;
+        s->env_yp[i] = y;
+        s->env_dp[i] = d;
+        if (fabs(d) > s->jparams[i].steady_rate_limit ||
+            fabs(dd) > s->jparams[i].steady_accel_limit)
+            active = 1;
+    }
+    move_start = active && E->quiet >= q;
+    E->quiet = active ? 0 : E->quiet + 1;
+    if (move_start) {
+        E->t_bin = 0;
+        E->t_pos = 0;
+        E->frozen = 0;
+        E->in_seg = 1;
+        new_bin = 1;
+    } else if (E->in_seg) {
+        E->t_pos += 1;
+        if (E->t_pos == s->envelope_bin_samples) {
+            E->t_pos = 0;
+            if (!E->frozen) {
+                if (E->quiet >= q) {
+                    E->frozen = 1;
+                    froze = 1;
+                } else {
+                    E->t_bin += 1;
+                    new_bin = 1;
+                }
+            }
+        }
+    }
+
+    /* c. Learning: record the segments. */
+    if (E->mode == VCS_ENV_LEARNING) {
+        if (adapt_state != VCS_LEARNING || E->overflow) goto done;
+        if (move_start) {
+            if (E->n_occ < p->envelope_bins && E->used < p->envelope_bins) {
+                s->env_seg_first[E->n_occ] = E->used;
+                s->env_seg_nb[E->n_occ] = 0;
+                E->n_occ += 1;
+                env_open_bin(s);
+            } else {
+                E->overflow = 1;
+            }
+        } else if (E->n_occ > 0) {
+            if (new_bin) {
+                env_open_bin(s);
+            } else {
+                size_t base = (size_t)(E->used - 1) * (size_t)n;
+                for (i = 0; i < n; i++) {
+                    const VcsJointOutput *o = &s->joints[i].out;
+                    double r = o->residue;
+                    if (!(o->collision || o->input_fault)) {
+                        if (r > s->env_hi[base + i]) s->env_hi[base + i] = r;
+                        if (r < s->env_lo[base + i]) s->env_lo[base + i] = r;
+                    }
+                }
+            }
+        }
+        goto done;
+    }
+    if (E->mode != VCS_ENV_ARMED) goto done;
+
+    /* d. Tracking: the live segment must follow the learned program. */
+    if (move_start) {
+        int32_t nxt = E->cur + 1;
+        if (nxt == E->n_seg) nxt = 0;
+        if (env_matches(s, s->env_seg_first[nxt])) {
+            E->cur = nxt;
+        } else {
+            E->mode = VCS_ENV_STANDBY;
+            goto done;
+        }
+    }
+    nb = s->env_seg_nb[E->cur];
+    if (new_bin && !move_start) {
+        if (E->t_bin < nb) {
+            if (!env_matches(s, s->env_seg_first[E->cur] + E->t_bin)) {
+                E->mode = VCS_ENV_STANDBY;
+                goto done;
+            }
+        } else if (E->t_bin > nb) {
+            E->mode = VCS_ENV_STANDBY;
+            goto done;
+        }
+    }
+    if (froze && E->t_bin < nb - 2) {
+        E->mode = VCS_ENV_STANDBY;
+        goto done;
+    }
+
+    /* e. Test, then adaptation from unflagged samples. */
+    b = E->t_bin < nb ? E->t_bin : nb - 1;
+    first = s->env_seg_first[E->cur];
+    b0 = b > 0 ? b - 1 : 0;
+    b1 = b + 1 < nb ? b + 1 : nb - 1;
+    for (i = 0; i < n; i++) {
+        VcsJointOutput *o = &s->joints[i].out;
+        double h = -INFINITY, lw = INFINITY;
+        if (o->input_fault) {
+            any_col = any_col || o->collision;
+            continue;
+        }
+        for (bb = b0; bb <= b1; bb++) {
+            size_t k = (size_t)(first + bb) * (size_t)n + (size_t)i;
+            if (s->env_hi[k] > h) h = s->env_hi[k];
+            if (s->env_lo[k] < lw) lw = s->env_lo[k];
+        }
+        if (lw <= h) {
+            double m = p->envelope_margin * s->jparams[i].coll_bias0;
+            double r = o->residue;
+            if (r > h + m || r < lw - m) {
+                if (!o->collision && s->log != NULL) {
+                    char buf[160];
+                    snprintf(buf, sizeof buf, "sample %lld: joint %d: envelope collision,"
+                             " R = %.6g A outside [%.6g, %.6g] A", (long long)s->k,
+                             (int)i + 1, r, lw - m, h + m);
+                    log_msg(s, VCS_LOG_EVENT, buf);
+                }
+                o->envelope_collision = 1;
+                o->collision = 1;
+                any_env = 1;
+            }
+        }
+        any_col = any_col || o->collision;
+    }
+    if (!any_col) {
+        const double a = p->dt / p->envelope_tau_s;
+        const size_t base = (size_t)(first + b) * (size_t)n;
+        for (i = 0; i < n; i++) {
+            size_t k = base + (size_t)i;
+            if (s->env_lo[k] <= s->env_hi[k]) {
+                double r = s->joints[i].out.residue;
+                if (r > s->env_hi[k])
+                    s->env_hi[k] += a * (r - s->env_hi[k]);
+                else if (r < s->env_lo[k])
+                    s->env_lo[k] += a * (r - s->env_lo[k]);
+            }
+        }
+    }
+done:
+    if (E->mode == VCS_ENV_STANDBY && !s->envelope_standby && s->log != NULL) {
+        char buf[160];
+        snprintf(buf, sizeof buf, "sample %lld: cycle envelope stands down until the next"
+                 " adaptation request", (long long)s->k);
+        log_msg(s, VCS_LOG_EVENT, buf);
+    }
+    s->envelope_standby = E->mode == VCS_ENV_STANDBY;
+    return any_env;
 }
 
 /* One sample for all joints (VirtualCollisionSensor._update). */
@@ -888,6 +1268,8 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         j->out.input_fault = 0;
         any_col |= col;
     }
+    /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
+    any_col |= envelope_step(s);
     s->k += 1;
     s->collision_any = any_col;
     s->input_fault_any = any_fault;
@@ -913,9 +1295,12 @@ static void store(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
         if (o->collision) o->collision[row + i] = (uint8_t)jo->collision;
         if (o->joint_state) o->joint_state[row + i] = (int8_t)jo->joint_state;
         if (o->input_fault) o->input_fault[row + i] = (uint8_t)jo->input_fault;
+        if (o->envelope_collision)
+            o->envelope_collision[row + i] = (uint8_t)jo->envelope_collision;
     }
     if (o->collision_any) o->collision_any[t] = (uint8_t)s->collision_any;
     if (o->adapt_state) o->adapt_state[t] = (int8_t)s->adapt_state;
+    if (o->envelope_standby) o->envelope_standby[t] = (uint8_t)s->envelope_standby;
 }
 
 int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *model,
@@ -963,6 +1348,11 @@ int vcs_sensor_adapt_state(const VcsSensor *s) { return s == NULL ? 0 : s->adapt
 int64_t vcs_sensor_sample_count(const VcsSensor *s) { return s == NULL ? 0 : s->k; }
 int64_t vcs_sensor_set_sample(const VcsSensor *s) { return s == NULL ? -1 : s->set_sample; }
 
+int vcs_sensor_envelope_mode(const VcsSensor *s) { return s == NULL ? 0 : s->env.mode; }
+int vcs_sensor_envelope_standby(const VcsSensor *s) {
+    return s == NULL ? 0 : s->envelope_standby;
+}
+
 double vcs_sensor_coll_ident(const VcsSensor *s, int32_t joint) {
     if (s == NULL || joint < 0 || joint >= s->n_joints) return 0.0;
     return s->joints[joint].c_ident;
@@ -973,9 +1363,11 @@ double vcs_sensor_coll_ident(const VcsSensor *s, int32_t joint) {
 /* ------------------------------------------------------------------------ */
 /*
  * Layout: header, VcsParams, n VcsJointParams, the scalar state, n VcsJoint,
- * then per joint buf_n values of buf_err and of buf_dev.  A raw copy of the
- * structs: a state restores into the same build on the same platform (what
- * FMI asks of a serialised FMU state).
+ * then per joint buf_n values of buf_err and of buf_dev; then the cycle
+ * envelope: EnvScalars, yp and dp (n each), ref, lo and hi of the bins in use
+ * (used x n each) and seg_first, seg_nb of its segments (env_seg_count).  A
+ * raw copy of the structs: a state restores into the same build on the same
+ * platform (what FMI asks of a serialised FMU state).
  */
 
 typedef struct {
@@ -998,9 +1390,28 @@ typedef struct {
     int32_t collision_any, input_fault_any;
 } StateScalars;
 
+typedef struct {
+    int64_t envelope_bin_samples, envelope_quiet_samples;
+    int32_t envelope_standby, pad;
+    VcsEnvelope env;
+} EnvScalars;
+
 static uint64_t struct_sizes(void) {
     return ((uint64_t)sizeof(VcsParams) << 48) ^ ((uint64_t)sizeof(VcsJointParams) << 32) ^
-           ((uint64_t)sizeof(VcsJoint) << 16) ^ (uint64_t)sizeof(StateScalars);
+           ((uint64_t)sizeof(VcsJoint) << 16) ^ (uint64_t)sizeof(StateScalars) ^
+           ((uint64_t)sizeof(EnvScalars) << 8);
+}
+
+/* Segment entries in use: the learned cycle once folded, else the recording. */
+static int32_t env_seg_count(const VcsEnvelope *E) {
+    return E->n_seg > 0 ? E->n_seg : E->n_occ;
+}
+
+/* Bytes of the envelope part of a serialised state. */
+static size_t env_state_size(int32_t n, const VcsEnvelope *E) {
+    return sizeof(EnvScalars) + 2 * (size_t)n * sizeof(double) +
+           3 * (size_t)E->used * (size_t)n * sizeof(double) +
+           2 * (size_t)env_seg_count(E) * sizeof(int32_t);
 }
 
 size_t vcs_sensor_state_size(const VcsSensor *s) {
@@ -1011,7 +1422,7 @@ size_t vcs_sensor_state_size(const VcsSensor *s) {
            (size_t)s->n_joints * (sizeof(VcsJointParams) + sizeof(VcsJoint)) +
            sizeof(StateScalars);
     for (i = 0; i < s->n_joints; i++) size += 2 * (size_t)s->joints[i].buf_n * sizeof(double);
-    return size;
+    return size + env_state_size(s->n_joints, &s->env);
 }
 
 size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
@@ -1060,6 +1471,33 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         memcpy(w, s->buf_dev + off, m);
         w += m;
     }
+    {
+        /* the cycle envelope */
+        EnvScalars es;
+        size_t m = (size_t)s->env.used * n * sizeof(double);
+        size_t g = (size_t)env_seg_count(&s->env) * sizeof(int32_t);
+        memset(&es, 0, sizeof es);
+        es.envelope_bin_samples = s->envelope_bin_samples;
+        es.envelope_quiet_samples = s->envelope_quiet_samples;
+        es.envelope_standby = s->envelope_standby;
+        es.env = s->env;
+        memcpy(w, &es, sizeof es);
+        w += sizeof es;
+        memcpy(w, s->env_yp, n * sizeof(double));
+        w += n * sizeof(double);
+        memcpy(w, s->env_dp, n * sizeof(double));
+        w += n * sizeof(double);
+        memcpy(w, s->env_ref, m);
+        w += m;
+        memcpy(w, s->env_lo, m);
+        w += m;
+        memcpy(w, s->env_hi, m);
+        w += m;
+        memcpy(w, s->env_seg_first, g);
+        w += g;
+        memcpy(w, s->env_seg_nb, g);
+        w += g;
+    }
     return need;
 }
 
@@ -1067,8 +1505,9 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     const char *r = (const char *)buf;
     StateHeader h;
     StateScalars sc;
+    EnvScalars env_sc;
     VcsParams params;
-    size_t n, need, off;
+    size_t n, need, off, env_off = 0;
     int32_t i;
     if (s == NULL || buf == NULL || size < sizeof h) return -1;
     memcpy(&h, r, sizeof h);
@@ -1098,7 +1537,35 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
                 return -1;
             total += 2 * (size_t)jt.buf_n * sizeof(double);
         }
-        if (total != size) return -1;
+        /* the cycle envelope: check its scalars and segment table */
+        if (size < total + sizeof(EnvScalars)) return -1;
+        memcpy(&env_sc, r + total, sizeof env_sc);
+        {
+            const VcsEnvelope *E = &env_sc.env;
+            int32_t cap = s->envelope_capacity, g = env_seg_count(E), k;
+            const char *first, *nb;
+            if (E->mode < VCS_ENV_OFF || E->mode > VCS_ENV_STANDBY || E->used < 0 ||
+                E->used > cap || E->n_occ < 0 || E->n_occ > cap || E->n_seg < 0 ||
+                E->n_seg > E->n_occ || E->cur < 0 || (E->n_seg > 0 && E->cur >= E->n_seg) ||
+                E->t_bin < 0 || E->t_pos < 0 || E->quiet < 0 ||
+                env_sc.envelope_bin_samples < 1 || env_sc.envelope_quiet_samples < 1 ||
+                (E->mode != VCS_ENV_OFF && params.envelope_bins > cap) ||
+                (E->mode == VCS_ENV_ARMED && E->n_seg < 1))
+                return -1;
+            env_off = total;
+            total += env_state_size(s->n_joints, E);
+            if (total != size) return -1;
+            first = r + total - 2 * (size_t)g * sizeof(int32_t);
+            nb = first + (size_t)g * sizeof(int32_t);
+            for (k = 0; k < g; k++) {
+                int32_t f, c;
+                memcpy(&f, first + (size_t)k * sizeof f, sizeof f);
+                memcpy(&c, nb + (size_t)k * sizeof c, sizeof c);
+                if (f < 0 || c < 0 || f > E->used - c ||
+                    (E->mode == VCS_ENV_ARMED && c < 1))
+                    return -1;
+            }
+        }
     }
     /* all good: copy */
     s->params = params;
@@ -1125,6 +1592,29 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         off += m;
         memcpy(s->buf_dev + b, r + off, m);
         off += m;
+    }
+    {
+        /* the cycle envelope */
+        const char *e = r + env_off + sizeof env_sc;
+        size_t m = (size_t)env_sc.env.used * n * sizeof(double);
+        size_t g = (size_t)env_seg_count(&env_sc.env) * sizeof(int32_t);
+        s->envelope_bin_samples = env_sc.envelope_bin_samples;
+        s->envelope_quiet_samples = env_sc.envelope_quiet_samples;
+        s->envelope_standby = env_sc.envelope_standby;
+        s->env = env_sc.env;
+        memcpy(s->env_yp, e, n * sizeof(double));
+        e += n * sizeof(double);
+        memcpy(s->env_dp, e, n * sizeof(double));
+        e += n * sizeof(double);
+        memcpy(s->env_ref, e, m);
+        e += m;
+        memcpy(s->env_lo, e, m);
+        e += m;
+        memcpy(s->env_hi, e, m);
+        e += m;
+        memcpy(s->env_seg_first, e, g);
+        e += g;
+        memcpy(s->env_seg_nb, e, g);
     }
     return 0;
 }

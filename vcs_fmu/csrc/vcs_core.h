@@ -9,7 +9,8 @@
  * the two equal.
  *
  * C99, no FMI types, no globals.  All memory of an instance comes from one
- * allocator call in vcs_sensor_new(); stepping never allocates.  The whole
+ * allocator call in vcs_sensor_new() / vcs_sensor_new_ex(); stepping never
+ * allocates.  The whole
  * state of an instance lives in its VcsSensor, so several instances run side
  * by side.
  */
@@ -23,7 +24,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 1
+#define VCS_CORE_VERSION 2
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -63,6 +64,7 @@ typedef struct {
     double noise_floor;        /* A/s   */
     double coll_bias0;         /* A     */
     double coll_bias_min;      /* A     */
+    double envelope_match_tol; /* A     */
 } VcsJointParams;
 
 /* Scalar parameters: the other fields of SensorParams, same names. */
@@ -82,6 +84,13 @@ typedef struct {
     double learning_time_s;    /* s  */
     int32_t learning_cycles;
     double cycle_period_s;     /* s  */
+    /* the cycle envelope, beyond the paper (vcs_fmu/envelope.py) */
+    int32_t cycle_envelope;    /* 0 / 1 */
+    double envelope_bin_s;     /* s  */
+    int32_t envelope_bins;
+    double envelope_quiet_s;   /* s  */
+    double envelope_margin;    /* fraction of coll_bias0 */
+    double envelope_tau_s;     /* s  */
 } VcsParams;
 
 /* A rejected parameter: field name as in SensorParams, joint (1-based, 0 for
@@ -102,6 +111,7 @@ typedef struct {
     int32_t collision;      /* eq. (3) or an input fault    */
     int32_t joint_state;    /* VcsJointState                */
     int32_t input_fault;    /* NaN or Inf in this sample    */
+    int32_t envelope_collision; /* the cycle envelope's test fired */
 } VcsJointOutput;
 
 /* State of one joint: the fields of _Joint in sensor.py, same names. */
@@ -123,6 +133,35 @@ typedef struct {
     double o_res, o_cb, o_thr, o_thri;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
+
+/* Modes of the cycle envelope (OFF ... in vcs_fmu/envelope.py). */
+typedef enum {
+    VCS_ENV_OFF = 0,
+    VCS_ENV_WAITING = 1,
+    VCS_ENV_LEARNING = 2,
+    VCS_ENV_ARMED = 3,
+    VCS_ENV_STANDBY = 4
+} VcsEnvelopeMode;
+
+/* Scalar state of the cycle envelope (EnvelopeState in vcs_fmu/envelope.py,
+ * same names).  Its arrays live in the instance's single allocation:
+ * per joint yp, dp; per bin and joint ref, lo, hi (bin-major); per bin
+ * seg_first, seg_nb.  Memory: 24 bytes per bin of capacity and joint, plus
+ * 8 bytes per bin, plus 16 bytes per joint. */
+typedef struct {
+    int32_t mode;               /* VcsEnvelopeMode             */
+    int32_t started;
+    int64_t quiet;
+    int64_t t_pos;
+    int32_t t_bin;
+    int32_t frozen;
+    int32_t in_seg;
+    int32_t n_occ;
+    int32_t used;
+    int32_t overflow;
+    int32_t n_seg;
+    int32_t cur;
+} VcsEnvelope;
 
 /* One instance.  Treat as opaque outside vcs_core.c; the layout is public
  * only so that the struct can be inspected in a debugger. */
@@ -157,6 +196,15 @@ typedef struct {
     VcsJoint *joints;           /* n_joints entries             */
     double *buf_err;            /* n_joints x buffer_capacity   */
     double *buf_dev;            /* n_joints x buffer_capacity   */
+    /* the cycle envelope, beyond the paper */
+    int32_t envelope_capacity;  /* largest envelope_bins        */
+    int64_t envelope_bin_samples;
+    int64_t envelope_quiet_samples;
+    int32_t envelope_standby;   /* output: mode is STANDBY      */
+    VcsEnvelope env;
+    double *env_yp, *env_dp;    /* n_joints each                */
+    double *env_ref, *env_lo, *env_hi; /* envelope_capacity x n_joints */
+    int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
 } VcsSensor;
 
 /* Pointers to caller-owned arrays that vcs_sensor_run() fills, sample after
@@ -173,6 +221,8 @@ typedef struct {
     int8_t *joint_state;
     int8_t *adapt_state;
     uint8_t *input_fault;
+    uint8_t *envelope_collision;
+    uint8_t *envelope_standby;
 } VcsTraceBuffers;
 
 /* -- parameters ---------------------------------------------------------- */
@@ -196,12 +246,20 @@ int vcs_design_lowpass(int32_t order, double cutoff_hz, double dt,
 
 /* Bytes one instance needs (the single allocation of vcs_sensor_new). */
 size_t vcs_sensor_memory_size(int32_t n_joints, int32_t buffer_capacity);
+/* The same with room for a cycle envelope of envelope_capacity bins. */
+size_t vcs_sensor_memory_size_ex(int32_t n_joints, int32_t buffer_capacity,
+                                 int32_t envelope_capacity);
 
 /* A new instance with the default parameters, not yet configured.  alloc and
  * free may be NULL (then calloc and free).  NULL if n_joints < 1,
  * buffer_capacity < 1 or the allocation fails. */
 VcsSensor *vcs_sensor_new(int32_t n_joints, int32_t buffer_capacity, VcsAllocFn alloc,
                           VcsFreeFn free_fn, void *mem_env);
+/* vcs_sensor_new with room for a cycle envelope of up to envelope_capacity
+ * bins (0: the envelope cannot be switched on; vcs_sensor_new gives 0). */
+VcsSensor *vcs_sensor_new_ex(int32_t n_joints, int32_t buffer_capacity,
+                             int32_t envelope_capacity, VcsAllocFn alloc, VcsFreeFn free_fn,
+                             void *mem_env);
 void vcs_sensor_free(VcsSensor *sensor);
 void vcs_sensor_set_logger(VcsSensor *sensor, VcsLogFn log, void *log_env);
 
@@ -247,6 +305,9 @@ int64_t vcs_sensor_sample_count(const VcsSensor *sensor);
 int64_t vcs_sensor_set_sample(const VcsSensor *sensor);
 /* Coll_Ident of one joint, eq. (13), in A. */
 double vcs_sensor_coll_ident(const VcsSensor *sensor, int32_t joint);
+/* Mode of the cycle envelope (VcsEnvelopeMode) and its standby flag. */
+int vcs_sensor_envelope_mode(const VcsSensor *sensor);
+int vcs_sensor_envelope_standby(const VcsSensor *sensor);
 
 /* -- state serialisation ------------------------------------------------------ */
 
@@ -262,7 +323,8 @@ int vcs_sensor_state_set(VcsSensor *sensor, const void *buf, size_t size);
 
 /* -- parameter table (names as SensorParams, for generic access) ------------ */
 
-typedef enum { VCS_PARAM_REAL = 0, VCS_PARAM_INT = 1 } VcsParamType;
+/* VCS_PARAM_BOOL is stored as int32_t 0 / 1. */
+typedef enum { VCS_PARAM_REAL = 0, VCS_PARAM_INT = 1, VCS_PARAM_BOOL = 2 } VcsParamType;
 
 typedef struct {
     const char *name;
