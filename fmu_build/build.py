@@ -35,6 +35,9 @@ CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
 MODEL_SRC = HERE / "csrc"
 #: Capacity of the unsteady-state buffers of a built FMU (largest us_buffer_len).
 DEFAULT_BUFFER_CAPACITY = 20_000
+#: Bins of the cycle envelope a built FMU can hold (largest envelope_bins):
+#: the default envelope_bins, 32 bytes per bin and joint plus 8 per bin.
+DEFAULT_ENVELOPE_CAPACITY = SensorParams().envelope_bins
 #: Compiler flags: C99, and the arithmetic of the Python reference (no FMA
 #: contraction, no fast-math).
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared",
@@ -75,7 +78,8 @@ def shared_library_suffix() -> str:
 
 def stage_sources(stage: Path, n_joints: int, fmi_version: str,
                   params: SensorParams | None = None,
-                  buffer_capacity: int = DEFAULT_BUFFER_CAPACITY) -> tuple[str, float]:
+                  buffer_capacity: int = DEFAULT_BUFFER_CAPACITY,
+                  envelope_capacity: int = DEFAULT_ENVELOPE_CAPACITY) -> tuple[str, float]:
     """Write the unpacked FMU (XML and sources, no binary) into ``stage``.
 
     Returns the instantiation token and the default step size (dt).
@@ -85,6 +89,9 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     if params.us_buffer_len > buffer_capacity:
         raise ValueError(f"us_buffer_len: {params.us_buffer_len} exceeds the buffer capacity "
                          f"{buffer_capacity} of the FMU")
+    if params.envelope_bins > envelope_capacity:
+        raise ValueError(f"envelope_bins: {params.envelope_bins} exceeds the envelope capacity "
+                         f"{envelope_capacity} of the FMU")
     variables = build_variables(n_joints, fmi_version, params)
     sources = stage / "sources"
     sources.mkdir(parents=True, exist_ok=True)
@@ -96,9 +103,11 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
         shutil.copyfile(MODEL_SRC / name, sources / name)
         blob += (MODEL_SRC / name).read_bytes()
     blob += str(buffer_capacity).encode()
+    blob += b"/" + str(envelope_capacity).encode()
     token = md.instantiation_token(fmi_version, variables, blob)
     (sources / "vcs_variables.h").write_text(
-        md.variables_header(variables, fmi_version, n_joints, token, buffer_capacity))
+        md.variables_header(variables, fmi_version, n_joints, token, buffer_capacity,
+                            envelope_capacity))
     if fmi_version == "2":
         xml = md.model_description_fmi2(variables, token, params.dt)
     else:
@@ -152,7 +161,8 @@ def validate(path: str | Path) -> list[str]:
 def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
               fmi_version: str = "2", params: SensorParams | None = None,
               buffer_capacity: int = DEFAULT_BUFFER_CAPACITY, cc: str | None = None,
-              check: bool = True) -> Path:
+              check: bool = True,
+              envelope_capacity: int = DEFAULT_ENVELOPE_CAPACITY) -> Path:
     """Build the co-simulation FMU of the sensor.
 
     Parameters
@@ -171,6 +181,10 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         C compiler command (default ``$CC``, cc, gcc or clang).
     check : bool
         Run fmpy's validation and raise :class:`BuildError` on any problem.
+    envelope_capacity : int
+        Largest ``envelope_bins`` the FMU accepts with ``cycle_envelope`` on
+        (allocated at instantiation: 32 bytes per bin and joint plus 8 bytes
+        per bin; 1.6 MB for 6 joints and the default 8192).
 
     Returns
     -------
@@ -192,6 +206,8 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         raise ValueError(f"params: built for {params.n_joints} joints, the FMU for {n_joints}")
     if not 1 <= buffer_capacity <= 1_000_000:
         raise ValueError("buffer_capacity: must be 1 to 1e6 samples")
+    if not 0 <= envelope_capacity <= 1_000_000:
+        raise ValueError("envelope_capacity: must be 0 to 1e6 bins")
     out = Path(out)
     if out.suffix.lower() != ".fmu":
         raise ValueError(f"out: an FMU file name ends in .fmu, got {str(out)!r}")
@@ -201,7 +217,7 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     with tempfile.TemporaryDirectory(prefix="vcs-fmu-") as tmp:
         stage = Path(tmp) / "fmu"
         stage.mkdir()
-        stage_sources(stage, n_joints, fmi_version, params, buffer_capacity)
+        stage_sources(stage, n_joints, fmi_version, params, buffer_capacity, envelope_capacity)
         compile_binary(stage, fmi_version, cc)
         pack(stage, out)
     if check:

@@ -199,7 +199,7 @@ def build_description_fmi3() -> bytes:
 
 
 def variables_header(variables: list[Variable], fmi_version: str, n_joints: int, token: str,
-                     buffer_capacity: int) -> str:
+                     buffer_capacity: int, envelope_capacity: int = 0) -> str:
     """``vcs_variables.h``: the build switch (FMI_VERSION) and the variable table."""
     starts: list[float] = []
     rows = []
@@ -223,6 +223,8 @@ def variables_header(variables: list[Variable], fmi_version: str, n_joints: int,
         f'#define VCS_INSTANTIATION_TOKEN "{token}"',
         "/* capacity of the unsteady-state buffers: the largest us_buffer_len */",
         f"#define VCS_US_BUFFER_CAPACITY {buffer_capacity}",
+        "/* bins of the cycle envelope: the largest envelope_bins */",
+        f"#define VCS_ENVELOPE_CAPACITY {envelope_capacity}",
         f"#define VCS_N_VARIABLES {len(variables)}",
         f"#define VCS_N_START {max(1, len(starts))}",
         "",

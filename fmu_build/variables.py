@@ -39,6 +39,13 @@ PARAM_UNITS = {
     "learning_time_s": "s",
     "learning_cycles": "",
     "cycle_period_s": "s",
+    "cycle_envelope": "",
+    "envelope_bin_s": "s",
+    "envelope_bins": "",
+    "envelope_quiet_s": "s",
+    "envelope_match_tol": "A",
+    "envelope_margin": "1",
+    "envelope_tau_s": "s",
 }
 
 #: Units known to the model description: name -> SI base-unit exponents.
@@ -95,6 +102,12 @@ _OUTPUTS = (
     ("input_fault", "Boolean", True, "", None,
      "a NaN or infinite current on this joint in the last sample (collision asserted)"),
     ("input_fault_any", "Boolean", False, "", None, "an input fault on any joint"),
+    ("envelope_collision", "Boolean", True, "", None,
+     "beyond the paper: the cycle envelope's test fired (R outside the band learned at this"
+     " point of the program); included in collision"),
+    ("envelope_standby", "Boolean", False, "", None,
+     "beyond the paper: the cycle envelope stands down (the program no longer matches the"
+     " learned one) until the next adaptation request"),
 )
 
 
@@ -163,7 +176,7 @@ def param_descriptions() -> dict[str, str]:
 def _param_type(name: str) -> str:
     for f in dataclasses.fields(SensorParams):
         if f.name == name:
-            return "Integer" if f.type == "int" else "Real"
+            return {"int": "Integer", "bool": "Boolean"}.get(f.type, "Real")
     raise KeyError(name)
 
 

@@ -92,6 +92,32 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
                  collision_sample=col_k)
 
 
+def program_trace(n_joints: int = 6, cycles: int = 7, adapt_request_time_s: float = 0.1,
+                  collision_after_s: float | None = None, nan_samples: tuple[int, ...] = (),
+                  **program) -> Trace:
+    """A cyclic program with dwells and random waits (``vcs_fmu.synthetic.program_currents``),
+    short moves by default; optionally a held collision (2.5 A reached in 80 ms on joints 1
+    and 2, 0-based) from the middle of the first move that starts after
+    ``collision_after_s``, and NaN samples on joint 0."""
+    from vcs_fmu.synthetic import inject_collision, program_currents
+
+    kw = dict(moves=3, move_s=(0.25, 0.4), dwell_s=0.12, wait_s=(0.0, 0.3), seed=2)
+    kw.update(program)
+    tr = program_currents(n_joints=n_joints, cycles=cycles, **kw)
+    col_k = None
+    if collision_after_s is not None:
+        start, end = next(m for m in tr.moves if m[0] > collision_after_s)
+        onset = 0.5 * (start + end)
+        tr = inject_collision(tr, onset, joints=(1, 2), rise_a_per_s=2.5 / 0.08, peak_a=2.5)
+        col_k = int(round(onset / 0.001))
+    meas = tr.measured_current.copy()
+    for k in nan_samples:
+        meas[k, 0] = np.nan
+    req = tr.time >= adapt_request_time_s
+    return Trace(dt=0.001, measured_current=meas, model_current=tr.model_current,
+                 adapt_request=req, collision_sample=col_k)
+
+
 _BUILT: dict[tuple[str, int], object] = {}
 
 
@@ -110,7 +136,8 @@ def built_fmu(tmp_path_factory, fmi_version: str, n_joints: int = 6):
 def run_fmu_per_sample(fmu, trace: Trace) -> dict[str, np.ndarray]:
     """Step an initialised FmuCoSimulation one sample at a time; outputs (T, n) per signal."""
     names = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-             "collision", "joint_state", "input_fault", "collision_any", "adapt_state")
+             "collision", "joint_state", "input_fault", "collision_any", "adapt_state",
+             "envelope_collision", "envelope_standby")
     out = {k: [] for k in names}
     for k in range(trace.n_samples):
         fmu.set("measured_current", trace.measured_current[k])
@@ -119,5 +146,5 @@ def run_fmu_per_sample(fmu, trace: Trace) -> dict[str, np.ndarray]:
         fmu.do_step(trace.dt)
         for name in names:
             out[name].append(fmu.get(name))
-    return {k: np.array(v) if k not in ("collision_any", "adapt_state")
+    return {k: np.array(v) if k not in ("collision_any", "adapt_state", "envelope_standby")
             else np.array(v)[:, 0] for k, v in out.items()}

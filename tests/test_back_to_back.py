@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fmu_traces import built_fmu, run_fmu_per_sample, synthetic_trace
+from fmu_traces import built_fmu, program_trace, run_fmu_per_sample, synthetic_trace
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
@@ -21,7 +21,8 @@ from vcs_fmu.ccore import CSensor, find_c_compiler
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 FLOATS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
-EXACT = ("collision", "joint_state", "input_fault", "collision_any", "adapt_state")
+EXACT = ("collision", "joint_state", "input_fault", "collision_any", "adapt_state",
+         "envelope_collision", "envelope_standby")
 TOL = 1e-9
 
 CASES = {
@@ -35,6 +36,24 @@ CASES = {
         dict(filter_order=5, filter_cutoff_hz=12.0, us_buffer_len=37, delta=0.2,
              ts_steady_s=0.05)),
 }
+# The cycle envelope (issue 14): learning, fold, tracking through random waits, a held
+# collision it flags in mid-move and input faults while armed; and a changed program
+# that makes it stand down. Short bins and a short adaptation time constant, so the
+# slow adaptation of the band changes values within the trace.
+ENVELOPE = dict(cycle_envelope=True, learning_time_s=4.5, envelope_bin_s=0.007,
+                envelope_tau_s=0.05)
+CASES.update({
+    "envelope_collision_and_faults": (
+        ("program", dict(collision_after_s=8.0, nan_samples=(5330, 5331))), ENVELOPE),
+    "envelope_program_change": (
+        ("program", dict(changed_program_seed=7, change_after_cycles=5)), ENVELOPE),
+})
+
+
+def make_trace(tkw):
+    if isinstance(tkw, tuple):
+        return program_trace(**tkw[1])
+    return synthetic_trace(**tkw)
 
 
 def assert_same(ref, other, label):
@@ -59,13 +78,15 @@ def reference(trace, params):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_c_core_equals_python(case):
     tkw, pkw = CASES[case]
-    trace = synthetic_trace(**tkw)
+    trace = make_trace(tkw)
     params = SensorParams(**pkw)
     ref = reference(trace, params)
     c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request)
     assert_same(ref, c.as_dict(), f"C {case}")
     if trace.collision_sample is not None:
         assert ref.first_detection()[0] is not None   # the trace exercises detection
+    if pkw.get("cycle_envelope"):                      # ... and the envelope
+        assert ref.envelope_collision.any() or ref.envelope_standby.any()
 
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
@@ -74,7 +95,7 @@ def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case)
     from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
 
     tkw, pkw = CASES[case]
-    trace = synthetic_trace(**tkw)
+    trace = make_trace(tkw)
     params = SensorParams(**pkw)
     ref = reference(trace, params)
     path = built_fmu(tmp_path_factory, fmi_version)

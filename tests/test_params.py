@@ -56,6 +56,16 @@ INVALID = [
     ("learning_cycles", -1),
     ("learning_cycles", 1.5),
     ("cycle_period_s", -2.0),
+    ("cycle_envelope", 1),
+    ("cycle_envelope", "yes"),
+    ("envelope_bin_s", 0.0005),           # below dt
+    ("envelope_bins", 0),
+    ("envelope_bins", 1_000_001),
+    ("envelope_quiet_s", 0.0),
+    ("envelope_match_tol", 0.0),
+    ("envelope_match_tol", [0.05, 0.05, 0.05, -0.05, 0.05, 0.05]),
+    ("envelope_margin", 0.0),
+    ("envelope_tau_s", 0.0005),           # below dt
 ]
 
 

@@ -2,10 +2,10 @@
 
 Reference implementation (the specification) of the optional test switched on
 by ``SensorParams(cycle_envelope=True)``; ``vcs_fmu/csrc/vcs_core.c``
-(``envelope_*`` functions) performs the same floating-point operations in the
-same order. The design and its reasons are in the section "Beyond the paper:
-cycle envelope" of the module docstring of :mod:`vcs_fmu.sensor`; this module
-is the step-by-step specification of one sample.
+(``envelope_step`` and the ``env_*`` functions) performs the same
+floating-point operations in the same order. The design and its reasons are in
+the section "Beyond the paper: cycle envelope" of the module docstring of
+:mod:`vcs_fmu.sensor`; this module is the step-by-step specification.
 
 It runs once per sample, after the paper's per-joint steps 1 to 9, and sees
 only what those steps already computed: the filtered model current I_DM,f of
@@ -22,42 +22,49 @@ a. Mode, from the sensitivity FSM: on the INIT sample (a rising edge of
 b. Program clock, from I_DM only: per joint, backward differences of I_DM,f
    (d, dd as step 1 of the paper); the program is *active* when any joint has
    |d| > steady_rate_limit or |dd| > steady_accel_limit (the paper's row 1,
-   negated). ``quiet`` counts the samples since the last active one. A *move
-   start* is an active sample after at least Q = envelope_quiet_samples quiet
-   ones: a segment of the program begins there. Within a segment, samples run
-   in bins of B = envelope_bin_samples; a new bin opens every B samples,
-   until a bin boundary finds quiet >= Q: the segment is then *frozen* on its
-   last bin, which covers the rest of the dwell however long the robot waits.
+   negated; a joint with an input fault keeps its last d and counts as active
+   if |d| exceeds the limit). ``quiet`` counts the samples since the last
+   active one. A *move start* is an active sample after a quiet one: a
+   segment of the program begins there (so a wait, whatever its length, zero
+   included, only delays the next segment). Within a segment, samples run in
+   bins of B = envelope_bin_samples; a new bin opens every B samples, until a
+   bin boundary finds quiet >= Q = envelope_quiet_samples: the segment is then
+   *frozen* on its last bin, which covers the rest of the dwell however long
+   the robot waits.
 c. Learning (mode LEARNING, FSM in LEARNING): every segment seen from the
-   first move start on is recorded as an *occurrence*: per bin, the I_DM,f of
-   every joint at the bin's first sample (its reference, the program's clock
-   face) and the band [lo, hi] of R over the bin's samples, per joint. A
-   sample flagged by the paper's test (or an input fault) is left out of its
-   joint's band. More bins than ``envelope_bins`` make the learning fail.
-d. Tracking (mode ARMED): the segments repeat in the learned order. At a move
-   start the next learned segment must start at the same I_DM,f (every joint
-   within envelope_match_tol), and at every new bin inside the learned
-   length the bin's reference must match; a live segment that opens two bins
-   beyond its learned length, or freezes more than one bin before it, is
-   another program too. Any mismatch: mode STANDBY (the output
-   ``envelope_standby``) until the next adaptation request.
+   first move start on is recorded as an *occurrence*: per bin and joint, the
+   range [rlo, rhi] of I_DM,f over the bin's samples (the program's clock
+   face) and the band [lo, hi] of R. A sample flagged by the paper's test or
+   an input fault is left out of its joint's band (a bin opened on one starts
+   empty), a faulty one also out of the range of I_DM,f. More bins than
+   ``envelope_bins`` make the learning fail.
+d. Tracking (mode ARMED): the segments repeat in the learned order (a move
+   start moves on to the next learned segment). At every sample, I_DM,f of
+   every joint (but faulty ones) must lie in the learned range of its bin
+   widened by envelope_match_tol (a changed program shows in I_DM before the
+   current loop makes it show in R); beyond its learned length a live segment
+   may only be quiet (its bin stays the last learned one); and a live segment
+   that freezes more than one bin before its learned length is another
+   program. Any mismatch: mode STANDBY (output ``envelope_standby``) before
+   the test, until the next adaptation request.
 e. Test and adaptation (mode ARMED): b = the segment's bin (at most the last
    learned one); the band of bins b-1, b, b+1 of the segment (one bin of
    timing tolerance) widened by margin_i = envelope_margin * coll_bias0_i;
-   ``envelope_collision[i]`` = R outside it (not on an input fault; a bin
-   with no unflagged learned sample does not test). ``collision[i]`` becomes
-   the OR with the paper's flag. Then, when no joint is flagged
-   (``collision_any`` false), each joint's bound that R exceeds moves towards
-   R by dt / envelope_tau_s of the gap (first-order, like eq. 14): the band
+   ``envelope_collision[i]`` = R outside it (not on an input fault; bins with
+   no unflagged learned sample do not test). ``collision[i]`` becomes the OR
+   with the paper's flag. Then, when no joint is flagged (``collision_any``
+   false), each joint's bound of bin b that R exceeds moves towards R by
+   dt / envelope_tau_s of the gap (first order, like eq. 14): the band
    follows drift, never a flagged sample.
-f. Fold (at the end of learning): occurrence K - 1 is the partial segment in
-   progress. The program's period M is the smallest number of segments with
-   occurrence k matching occurrence k + M (references of the common bins
-   within envelope_match_tol; complete occurrences also of the same length
-   within one bin) for every k; it must be seen at least twice complete
-   (K - 1 >= 2 M). Occurrences m + M, m + 2 M, ... are united into
-   occurrence m (bins beyond its length into its last bin), in place; the
-   live segment continues as (K - 1) mod M.
+f. Fold (at the end of learning): occurrence K - 1 is the segment in
+   progress (partial). The program's period M is the smallest number of
+   segments for which occurrence k matches occurrence k + M for every k
+   (ranges of I_DM,f of their common bins within envelope_match_tol, the
+   last bin of the partial occurrence left out); every segment must have
+   been seen twice, the second time possibly partial (K >= 2 M).
+   Occurrences m + M, m + 2 M, ... are united into occurrence m (bins beyond
+   its length into its last bin), in place; the live segment continues as
+   (K - 1) mod M.
 """
 
 from __future__ import annotations
@@ -75,15 +82,15 @@ class EnvelopeState:
     """State of the cycle envelope of one sensor (all joints).
 
     Per bin (``envelope_bins`` of them) and joint, flat ``[bin * n + joint]``:
-    ``ref`` (I_DM,f at the bin's first sample, A), ``lo`` and ``hi`` (band of
-    R, A). Per segment (at most one per bin): ``seg_first`` (its first bin),
-    ``seg_nb`` (its bins).
+    ``rlo``, ``rhi`` (range of I_DM,f, A), ``lo``, ``hi`` (band of R, A). Per
+    segment (at most one per bin): ``seg_first`` (its first bin), ``seg_nb``
+    (its bins).
     """
 
     __slots__ = (
         "mode", "n", "started", "yp", "dp", "quiet", "t_bin", "t_pos", "frozen", "in_seg",
         "n_occ", "used", "overflow", "n_seg", "cur",
-        "ref", "lo", "hi", "seg_first", "seg_nb",
+        "rlo", "rhi", "lo", "hi", "seg_first", "seg_nb",
     )
 
     def __init__(self, n_joints: int, capacity: int, enabled: bool) -> None:
@@ -103,7 +110,8 @@ class EnvelopeState:
         self.n_seg = 0                    # M, segments of the learned cycle
         self.cur = 0                      # learned segment of the live one
         size = capacity * n_joints if enabled else 0
-        self.ref = array("d", bytes(8 * size))
+        self.rlo = array("d", bytes(8 * size))
+        self.rhi = array("d", bytes(8 * size))
         self.lo = array("d", bytes(8 * size))
         self.hi = array("d", bytes(8 * size))
         cap = capacity if enabled else 0
@@ -122,29 +130,20 @@ class EnvelopeState:
         return new
 
 
-def _matches(E: EnvelopeState, ym, b: int, tol) -> bool:
-    """I_DM,f of every joint within tol of the reference of bin b."""
-    base = b * E.n
-    ref = E.ref
-    for i in range(E.n):
-        if abs(ym[i] - ref[base + i]) > tol[i]:
-            return False
-    return True
-
-
-def _same_occurrence(E: EnvelopeState, a: int, b: int, complete: bool, tol) -> bool:
-    """Occurrences a and b of the recording are the same segment of the program."""
+def _same_occurrence(E: EnvelopeState, a: int, b: int, partial_b: bool, tol) -> bool:
+    """Occurrences a and b (b after a; ``partial_b``: still being recorded) of the
+    recording are the same segment of the program."""
     fa, fb = E.seg_first[a], E.seg_first[b]
     na, nb = E.seg_nb[a], E.seg_nb[b]
-    if complete and abs(na - nb) > 1:
-        return False
+    if partial_b:
+        nb -= 1                     # its last bin is not complete
     n = E.n
-    ref = E.ref
+    rlo, rhi = E.rlo, E.rhi
     for k in range(na if na < nb else nb):
         pa = (fa + k) * n
         pb = (fb + k) * n
         for i in range(n):
-            if abs(ref[pa + i] - ref[pb + i]) > tol[i]:
+            if abs(rlo[pa + i] - rlo[pb + i]) > tol[i] or abs(rhi[pa + i] - rhi[pb + i]) > tol[i]:
                 return False
     return True
 
@@ -152,14 +151,14 @@ def _same_occurrence(E: EnvelopeState, a: int, b: int, complete: bool, tol) -> b
 def _fold(E: EnvelopeState, tol) -> None:
     """Step f: find the period of the recording and unite its occurrences."""
     K = E.n_occ
-    if E.overflow or K < 3:
+    if E.overflow or K < 2:
         E.mode = STANDBY
         return
     period = 0
-    for M in range(1, (K - 1) // 2 + 1):
+    for M in range(1, K // 2 + 1):
         ok = True
         for k in range(K - M):
-            if not _same_occurrence(E, k, k + M, k + M < K - 1, tol):
+            if not _same_occurrence(E, k, k + M, k + M == K - 1, tol):
                 ok = False
                 break
         if ok:
@@ -169,7 +168,7 @@ def _fold(E: EnvelopeState, tol) -> None:
         E.mode = STANDBY
         return
     n = E.n
-    lo, hi = E.lo, E.hi
+    rlo, rhi, lo, hi = E.rlo, E.rhi, E.lo, E.hi
     for m in range(period):
         fm = E.seg_first[m]
         last = E.seg_nb[m] - 1
@@ -183,13 +182,17 @@ def _fold(E: EnvelopeState, tol) -> None:
                         hi[dst + i] = hi[src + i]
                     if lo[src + i] < lo[dst + i]:
                         lo[dst + i] = lo[src + i]
+                    if rhi[src + i] > rhi[dst + i]:
+                        rhi[dst + i] = rhi[src + i]
+                    if rlo[src + i] < rlo[dst + i]:
+                        rlo[dst + i] = rlo[src + i]
     E.n_seg = period
     E.used = E.seg_first[period - 1] + E.seg_nb[period - 1]
     E.cur = (K - 1) % period
     E.mode = ARMED
 
 
-def _open_bin(E: EnvelopeState, ym, res, flagged) -> None:
+def _open_bin(E: EnvelopeState, ym, res, col, fault) -> None:
     """Learning: a new bin for the occurrence being recorded (or overflow)."""
     if E.used >= len(E.seg_first):
         E.overflow = True
@@ -197,8 +200,9 @@ def _open_bin(E: EnvelopeState, ym, res, flagged) -> None:
     n = E.n
     base = E.used * n
     for i in range(n):
-        E.ref[base + i] = ym[i]
-        if flagged[i]:
+        E.rlo[base + i] = ym[i]
+        E.rhi[base + i] = ym[i]
+        if col[i] or fault[i]:
             E.hi[base + i] = -math.inf
             E.lo[base + i] = math.inf
         else:
@@ -206,6 +210,35 @@ def _open_bin(E: EnvelopeState, ym, res, flagged) -> None:
             E.lo[base + i] = res[i]
     E.used += 1
     E.seg_nb[E.n_occ - 1] += 1
+
+
+def _record(E: EnvelopeState, ym, res, col, fault) -> None:
+    """Learning: one more sample into the bin being recorded."""
+    base = (E.used - 1) * E.n
+    for i in range(E.n):
+        if fault[i]:
+            continue
+        k = base + i
+        if ym[i] < E.rlo[k]:
+            E.rlo[k] = ym[i]
+        if ym[i] > E.rhi[k]:
+            E.rhi[k] = ym[i]
+        if not col[i]:
+            if res[i] > E.hi[k]:
+                E.hi[k] = res[i]
+            if res[i] < E.lo[k]:
+                E.lo[k] = res[i]
+
+
+def _on_program(E: EnvelopeState, ym, k: int, tol, fault) -> bool:
+    """I_DM,f of every joint (but faulty ones) in the learned range of bin k, within tol."""
+    base = k * E.n
+    for i in range(E.n):
+        if fault[i]:
+            continue
+        if ym[i] < E.rlo[base + i] - tol[i] or ym[i] > E.rhi[base + i] + tol[i]:
+            return False
+    return True
 
 
 def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault):
@@ -231,6 +264,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         return ecol
     inv_dt = 1.0 / p.dt
     ym = [j.ym for j in joints]
+    tol = p.envelope_match_tol
 
     # a. Mode, from the sensitivity FSM.
     if adapt_state == _INIT:
@@ -240,7 +274,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.overflow = False
         E.n_seg = 0
     elif E.mode == LEARNING and adapt_state != _LEARNING:
-        _fold(E, p.envelope_match_tol)
+        _fold(E, tol)
 
     # b. Program clock, from I_DM,f.
     if not E.started:
@@ -250,14 +284,18 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.started = True
     active = False
     for i in range(n):
+        if fault[i]:
+            # I_DM,f is held: keep the derivatives, judge by the last one
+            if abs(E.dp[i]) > p.steady_rate_limit[i]:
+                active = True
+            continue
         d = (ym[i] - E.yp[i]) * inv_dt
         dd = (d - E.dp[i]) * inv_dt
         E.yp[i] = ym[i]
         E.dp[i] = d
         if abs(d) > p.steady_rate_limit[i] or abs(dd) > p.steady_accel_limit[i]:
             active = True
-    q = p.envelope_quiet_samples
-    move_start = active and E.quiet >= q
+    move_start = active and E.quiet >= 1
     E.quiet = 0 if active else E.quiet + 1
     new_bin = False
     froze = False
@@ -272,68 +310,46 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         if E.t_pos == p.envelope_bin_samples:
             E.t_pos = 0
             if not E.frozen:
-                if E.quiet >= q:
+                if E.quiet >= p.envelope_quiet_samples:
                     E.frozen = True
                     froze = True
                 else:
                     E.t_bin += 1
                     new_bin = True
 
-    tol = p.envelope_match_tol
     # c. Learning: record the segments.
     if E.mode == LEARNING:
         if adapt_state != _LEARNING or E.overflow:
             return ecol
-        flagged = [col[i] or fault[i] for i in range(n)]
         if move_start:
-            if E.n_occ < len(E.seg_first) and E.used < len(E.seg_first):
+            if E.n_occ < len(E.seg_first):
                 E.seg_first[E.n_occ] = E.used
                 E.seg_nb[E.n_occ] = 0
                 E.n_occ += 1
-                _open_bin(E, ym, res, flagged)
+                _open_bin(E, ym, res, col, fault)
             else:
                 E.overflow = True
         elif E.n_occ > 0:
             if new_bin:
-                _open_bin(E, ym, res, flagged)
+                _open_bin(E, ym, res, col, fault)
             else:
-                base = (E.used - 1) * n
-                for i in range(n):
-                    if not flagged[i]:
-                        if res[i] > E.hi[base + i]:
-                            E.hi[base + i] = res[i]
-                        if res[i] < E.lo[base + i]:
-                            E.lo[base + i] = res[i]
+                _record(E, ym, res, col, fault)
         return ecol
     if E.mode != ARMED:
         return ecol
 
     # d. Tracking: the live segment must follow the learned program.
     if move_start:
-        nxt = E.cur + 1
-        if nxt == E.n_seg:
-            nxt = 0
-        if _matches(E, ym, E.seg_first[nxt], tol):
-            E.cur = nxt
-        else:
-            E.mode = STANDBY
-            return ecol
+        E.cur = E.cur + 1 if E.cur + 1 < E.n_seg else 0
     nb = E.seg_nb[E.cur]
-    if new_bin and not move_start:
-        if E.t_bin < nb:
-            if not _matches(E, ym, E.seg_first[E.cur] + E.t_bin, tol):
-                E.mode = STANDBY
-                return ecol
-        elif E.t_bin > nb:
-            E.mode = STANDBY
-            return ecol
-    if froze and E.t_bin < nb - 2:
+    first = E.seg_first[E.cur]
+    b = E.t_bin if E.t_bin < nb else nb - 1
+    if (not move_start and active and E.t_bin >= nb) or (froze and E.t_bin < nb - 2) \
+            or not _on_program(E, ym, first + b, tol, fault):
         E.mode = STANDBY
         return ecol
 
     # e. Test, then adaptation from unflagged samples.
-    b = E.t_bin if E.t_bin < nb else nb - 1
-    first = E.seg_first[E.cur]
     b0 = b - 1 if b > 0 else 0
     b1 = b + 1 if b + 1 < nb else nb - 1
     lo, hi = E.lo, E.hi

@@ -130,16 +130,15 @@ class SensorParams:
         Bins the envelope can record during learning, all learned cycles
         together (default 8192: 82 s of motion with 10 ms bins, 3 cycles of
         27 s of motion; dwells and waits use no bins beyond
-        `envelope_quiet_s`). The C core allocates them at instantiation: 24
-        bytes per bin and joint plus 8 bytes per bin (1.2 MB for 6 joints).
+        `envelope_quiet_s`). The C core allocates them at instantiation: 32
+        bytes per bin and joint plus 8 bytes per bin (1.6 MB for 6 joints).
         A longer learning makes the envelope stand down. 1 to 1e6.
     envelope_quiet_s : float
         Time the model current must stay steady on every joint (as row 1 of
-        the motion FSM) before the next motion counts as the start of a new
-        segment of the program, in s (default 0.05: longer than the settling
-        of the filtered I_DM after a stop, about 3 filter time constants at
-        15 Hz, so the constant-speed part of a move does not split it, and
-        shorter than the dwells of a pick-and-place program). At least dt.
+        the motion FSM) before the envelope stops opening bins: the rest of
+        the dwell, however long the robot waits, shares the last bin, in s
+        (default 0.05: the residue has settled by then, the current loop lag
+        being a few ms, and a wait costs no memory). At least dt.
     envelope_match_tol : float or sequence
         How far the filtered I_DM may be from the learned one at the same
         point of the program, in A (default 0.05: I_DM comes from the
@@ -251,7 +250,7 @@ class SensorParams:
         need(self.envelope_bin_s >= self.dt, "envelope_bin_s",
              "must be at least dt (a bin holds one sample or more)")
         need(1 <= self.envelope_bins <= 1_000_000, "envelope_bins",
-             "must be 1 to 1e6 bins (memory: 24 bytes per bin and joint)")
+             "must be 1 to 1e6 bins (memory: 32 bytes per bin and joint)")
         need(self.envelope_quiet_s >= self.dt, "envelope_quiet_s",
              "must be at least dt (a move starts after one steady sample or more)")
         need(all(v > 0 for v in self.envelope_match_tol), "envelope_match_tol",

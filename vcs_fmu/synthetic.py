@@ -207,8 +207,10 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
         gravity=prog_rng.uniform(0.0, 6.0, n_joints),     # A
     )
 
-    def make_program(r):
+    def make_program(r, home=None):
         poses = r.uniform(-1.0, 1.0, (moves, n_joints))
+        if home is not None:
+            poses[0] = home         # a new program starts where the robot is
         for k in range(1, moves):
             hold = r.uniform(size=n_joints) > 0.7
             poses[k, hold] = poses[k - 1, hold]
@@ -217,7 +219,8 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
 
     programs = [make_program(prog_rng)]
     if changed_program_seed is not None:
-        programs.append(make_program(np.random.default_rng(changed_program_seed)))
+        programs.append(make_program(np.random.default_rng(changed_program_seed),
+                                     home=programs[0][0][0]))
     n_dwell = int(round(dwell_s / dt))
     q_parts, v_parts, a_parts, spans = [], [], [], []
     t = 0

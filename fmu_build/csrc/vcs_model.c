@@ -89,6 +89,7 @@ static const OutputField JOINT_OUTPUTS[] = {
     {"collision", VT_BOOL, offsetof(VcsJointOutput, collision)},
     {"joint_state", VT_ENUM, offsetof(VcsJointOutput, joint_state)},
     {"input_fault", VT_BOOL, offsetof(VcsJointOutput, input_fault)},
+    {"envelope_collision", VT_BOOL, offsetof(VcsJointOutput, envelope_collision)},
 };
 
 static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
@@ -128,6 +129,10 @@ static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
         b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->input_fault_any;
         return 0;
     }
+    if (strcmp(v->base, "envelope_standby") == 0) {
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->envelope_standby;
+        return 0;
+    }
     if (strcmp(v->base, "adapt_state") == 0) {
         b->type = VT_ENUM; b->kind = VK_OUTPUT; b->base = (char *)&s->adapt_state;
         return 0;
@@ -136,7 +141,8 @@ static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
         int idx = vcs_param_index(v->base);
         const VcsParamInfo *info = vcs_param_info(idx);
         if (info == NULL) return -1;
-        b->type = info->type == VCS_PARAM_REAL ? VT_REAL : VT_INT;
+        b->type = info->type == VCS_PARAM_REAL ? VT_REAL
+                  : info->type == VCS_PARAM_BOOL ? VT_BOOL : VT_INT;
         b->kind = VK_PARAM;
         b->base = (char *)vcs_sensor_param_address(s, idx, v->first);
         b->stride = info->per_joint ? sizeof(VcsJointParams) : 0;
@@ -199,7 +205,8 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
     m->mem_env = mem_env;
     m->log_events = logging_on ? 1 : 0;
     m->log_calls = 0;
-    m->core = vcs_sensor_new(VCS_N_JOINTS, VCS_US_BUFFER_CAPACITY, alloc, free_fn, mem_env);
+    m->core = vcs_sensor_new_ex(VCS_N_JOINTS, VCS_US_BUFFER_CAPACITY, VCS_ENVELOPE_CAPACITY,
+                                alloc, free_fn, mem_env);
     if (m->core == NULL) {
         vcs_model_log(m, VCS_ERROR, "logStatusError", "instantiate: out of memory");
         free_fn(mem_env, m);

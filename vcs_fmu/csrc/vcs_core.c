@@ -203,7 +203,7 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "envelope_bin_s", 0, "must be at least dt (a bin holds one sample or more)");
     if (!(1 <= p->envelope_bins && p->envelope_bins <= 1000000))
         return fail(e, "envelope_bins", 0,
-                    "must be 1 to 1e6 bins (memory: 24 bytes per bin and joint)");
+                    "must be 1 to 1e6 bins (memory: 32 bytes per bin and joint)");
     if (!(p->envelope_quiet_s >= p->dt))
         return fail(e, "envelope_quiet_s", 0,
                     "must be at least dt (a move starts after one steady sample or more)");
@@ -511,8 +511,8 @@ size_t vcs_sensor_memory_size_ex(int32_t n_joints, int32_t capacity, int32_t env
     ec = (size_t)env_capacity;
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
            align8(n * sizeof(VcsJoint)) + 2 * n * c * sizeof(double) +
-           /* the cycle envelope: yp, dp; ref, lo, hi; seg_first, seg_nb */
-           2 * n * sizeof(double) + 3 * ec * n * sizeof(double) +
+           /* the cycle envelope: yp, dp; rlo, rhi, lo, hi; seg_first, seg_nb */
+           2 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
            align8(2 * ec * sizeof(int32_t));
 }
 
@@ -550,8 +550,9 @@ VcsSensor *vcs_sensor_new_ex(int32_t n_joints, int32_t capacity, int32_t env_cap
     s->buf_dev = s->buf_err + (size_t)n_joints * (size_t)capacity;
     s->env_yp = s->buf_dev + (size_t)n_joints * (size_t)capacity;
     s->env_dp = s->env_yp + n_joints;
-    s->env_ref = s->env_dp + n_joints;
-    s->env_lo = s->env_ref + (size_t)env_capacity * (size_t)n_joints;
+    s->env_rlo = s->env_dp + n_joints;
+    s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
+    s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
     s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
     s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
     s->env_seg_nb = s->env_seg_first + env_capacity;
@@ -753,29 +754,23 @@ static double filter_step(const double (*sos)[5], int ns, double *z, double x) {
 /* Beyond the paper: the cycle envelope (steps a to f of vcs_fmu/envelope.py) */
 /* ------------------------------------------------------------------------ */
 
-/* I_DM,f of every joint within tol of the reference of bin b. */
-static int env_matches(const VcsSensor *s, int32_t b) {
-    const size_t n = (size_t)s->n_joints;
-    const double *ref = s->env_ref + (size_t)b * n;
-    size_t i;
-    for (i = 0; i < n; i++)
-        if (fabs(s->joints[i].ym - ref[i]) > s->jparams[i].envelope_match_tol) return 0;
-    return 1;
-}
-
-/* Occurrences a and b of the recording are the same segment of the program. */
-static int env_same_occurrence(const VcsSensor *s, int32_t a, int32_t b, int complete) {
+/* Occurrences a and b (b after a; partial_b: still being recorded) of the
+ * recording are the same segment of the program. */
+static int env_same_occurrence(const VcsSensor *s, int32_t a, int32_t b, int partial_b) {
     const size_t n = (size_t)s->n_joints;
     int32_t fa = s->env_seg_first[a], fb = s->env_seg_first[b];
     int32_t na = s->env_seg_nb[a], nb = s->env_seg_nb[b], k, m;
     size_t i;
-    if (complete && abs(na - nb) > 1) return 0;
+    if (partial_b) nb -= 1; /* its last bin is not complete */
     m = na < nb ? na : nb;
     for (k = 0; k < m; k++) {
-        const double *ra = s->env_ref + (size_t)(fa + k) * n;
-        const double *rb = s->env_ref + (size_t)(fb + k) * n;
-        for (i = 0; i < n; i++)
-            if (fabs(ra[i] - rb[i]) > s->jparams[i].envelope_match_tol) return 0;
+        size_t pa = (size_t)(fa + k) * n, pb = (size_t)(fb + k) * n;
+        for (i = 0; i < n; i++) {
+            double tol = s->jparams[i].envelope_match_tol;
+            if (fabs(s->env_rlo[pa + i] - s->env_rlo[pb + i]) > tol ||
+                fabs(s->env_rhi[pa + i] - s->env_rhi[pb + i]) > tol)
+                return 0;
+        }
     }
     return 1;
 }
@@ -784,15 +779,16 @@ static int env_same_occurrence(const VcsSensor *s, int32_t a, int32_t b, int com
 static void env_fold(VcsSensor *s) {
     VcsEnvelope *E = &s->env;
     const size_t n = (size_t)s->n_joints;
+    double *rlo = s->env_rlo, *rhi = s->env_rhi, *lo = s->env_lo, *hi = s->env_hi;
     int32_t K = E->n_occ, M, period = 0, k, m;
-    if (E->overflow || K < 3) {
+    if (E->overflow || K < 2) {
         E->mode = VCS_ENV_STANDBY;
         return;
     }
-    for (M = 1; M <= (K - 1) / 2; M++) {
+    for (M = 1; M <= K / 2; M++) {
         int ok = 1;
         for (k = 0; k < K - M; k++) {
-            if (!env_same_occurrence(s, k, k + M, k + M < K - 1)) {
+            if (!env_same_occurrence(s, k, k + M, k + M == K - 1)) {
                 ok = 0;
                 break;
             }
@@ -815,8 +811,10 @@ static void env_fold(VcsSensor *s) {
                 size_t src = (size_t)(fk + b) * n;
                 size_t i;
                 for (i = 0; i < n; i++) {
-                    if (s->env_hi[src + i] > s->env_hi[dst + i]) s->env_hi[dst + i] = s->env_hi[src + i];
-                    if (s->env_lo[src + i] < s->env_lo[dst + i]) s->env_lo[dst + i] = s->env_lo[src + i];
+                    if (hi[src + i] > hi[dst + i]) hi[dst + i] = hi[src + i];
+                    if (lo[src + i] < lo[dst + i]) lo[dst + i] = lo[src + i];
+                    if (rhi[src + i] > rhi[dst + i]) rhi[dst + i] = rhi[src + i];
+                    if (rlo[src + i] < rlo[dst + i]) rlo[dst + i] = rlo[src + i];
                 }
             }
         }
@@ -827,8 +825,8 @@ static void env_fold(VcsSensor *s) {
     E->mode = VCS_ENV_ARMED;
 }
 
-/* Learning: a new bin for the occurrence being recorded (or overflow).
- * A joint whose sample is a collision or an input fault starts it empty. */
+/* Learning: a new bin for the occurrence being recorded (or overflow).  A
+ * joint whose sample is a collision or an input fault starts its band empty. */
 static void env_open_bin(VcsSensor *s) {
     VcsEnvelope *E = &s->env;
     const size_t n = (size_t)s->n_joints;
@@ -840,7 +838,8 @@ static void env_open_bin(VcsSensor *s) {
     base = (size_t)E->used * n;
     for (i = 0; i < n; i++) {
         const VcsJoint *j = &s->joints[i];
-        s->env_ref[base + i] = j->ym;
+        s->env_rlo[base + i] = j->ym;
+        s->env_rhi[base + i] = j->ym;
         if (j->out.collision || j->out.input_fault) {
             s->env_hi[base + i] = -INFINITY;
             s->env_lo[base + i] = INFINITY;
@@ -853,6 +852,39 @@ static void env_open_bin(VcsSensor *s) {
     s->env_seg_nb[E->n_occ - 1] += 1;
 }
 
+/* Learning: one more sample into the bin being recorded. */
+static void env_record(VcsSensor *s) {
+    const size_t n = (size_t)s->n_joints;
+    const size_t base = (size_t)(s->env.used - 1) * n;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        const VcsJoint *j = &s->joints[i];
+        size_t k = base + i;
+        double y = j->ym, r = j->out.residue;
+        if (j->out.input_fault) continue;
+        if (y < s->env_rlo[k]) s->env_rlo[k] = y;
+        if (y > s->env_rhi[k]) s->env_rhi[k] = y;
+        if (!j->out.collision) {
+            if (r > s->env_hi[k]) s->env_hi[k] = r;
+            if (r < s->env_lo[k]) s->env_lo[k] = r;
+        }
+    }
+}
+
+/* I_DM,f of every joint (but faulty ones) in the learned range of bin k, within tol. */
+static int env_on_program(const VcsSensor *s, int32_t k) {
+    const size_t n = (size_t)s->n_joints;
+    const size_t base = (size_t)k * n;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        const VcsJoint *j = &s->joints[i];
+        double tol = s->jparams[i].envelope_match_tol;
+        if (j->out.input_fault) continue;
+        if (j->ym < s->env_rlo[base + i] - tol || j->ym > s->env_rhi[base + i] + tol) return 0;
+    }
+    return 1;
+}
+
 /* One sample of the cycle envelope, after the per-joint steps: sets
  * out.envelope_collision, OR-s it into out.collision and returns 1 if it
  * flagged a joint.  Reads I_DM,f (ym), R, the collision flags and input
@@ -863,7 +895,6 @@ static int envelope_step(VcsSensor *s) {
     const int32_t n = s->n_joints;
     const int32_t adapt_state = s->adapt_state;
     const double inv_dt = 1.0 / p->dt;
-    const int64_t q = s->envelope_quiet_samples;
     int32_t i, nb, b, b0, b1, bb, first;
     int active = 0, move_start, new_bin = 0, froze = 0, any_col = 0, any_env = 0;
 
@@ -885,8 +916,8 @@ static int envelope_step(VcsSensor *s) {
                 snprintf(buf, sizeof buf, "sample %lld: cycle envelope armed: %d segments per"
                          " cycle, %d bins", (long long)s->k, (int)E->n_seg, (int)E->used);
             else
-                snprintf(buf, sizeof buf, "sample %lld: cycle envelope stands down: the"
-                         " learned currents do not repeat (or exceed envelope_bins)",
+                snprintf(buf, sizeof buf, "sample %lld: cycle envelope not learned: the"
+                         " model currents did not repeat (or needed more than envelope_bins)",
                          (long long)s->k);
             log_msg(s, VCS_LOG_EVENT, buf);
         }
@@ -901,16 +932,21 @@ static int envelope_step(VcsSensor *s) {
         E->started = 1;
     }
     for (i = 0; i < n; i++) {
-        double y = s->joints[i].ym;
-        double d = (y - s->env_yp[i]) * inv_dt;
-        double dd = (d - s->env_dp[i]) * inv_dt;
+        double y = s->joints[i].ym, d, dd;
+        if (s->joints[i].out.input_fault) {
+            /* I_DM,f is held: keep the derivatives, judge by the last one */
+            if (fabs(s->env_dp[i]) > s->jparams[i].steady_rate_limit) active = 1;
+            continue;
+        }
+        d = (y - s->env_yp[i]) * inv_dt;
+        dd = (d - s->env_dp[i]) * inv_dt;
         s->env_yp[i] = y;
         s->env_dp[i] = d;
         if (fabs(d) > s->jparams[i].steady_rate_limit ||
             fabs(dd) > s->jparams[i].steady_accel_limit)
             active = 1;
     }
-    move_start = active && E->quiet >= q;
+    move_start = active && E->quiet >= 1;
     E->quiet = active ? 0 : E->quiet + 1;
     if (move_start) {
         E->t_bin = 0;
@@ -923,7 +959,7 @@ static int envelope_step(VcsSensor *s) {
         if (E->t_pos == s->envelope_bin_samples) {
             E->t_pos = 0;
             if (!E->frozen) {
-                if (E->quiet >= q) {
+                if (E->quiet >= s->envelope_quiet_samples) {
                     E->frozen = 1;
                     froze = 1;
                 } else {
@@ -938,7 +974,7 @@ static int envelope_step(VcsSensor *s) {
     if (E->mode == VCS_ENV_LEARNING) {
         if (adapt_state != VCS_LEARNING || E->overflow) goto done;
         if (move_start) {
-            if (E->n_occ < p->envelope_bins && E->used < p->envelope_bins) {
+            if (E->n_occ < p->envelope_bins) {
                 s->env_seg_first[E->n_occ] = E->used;
                 s->env_seg_nb[E->n_occ] = 0;
                 E->n_occ += 1;
@@ -947,55 +983,27 @@ static int envelope_step(VcsSensor *s) {
                 E->overflow = 1;
             }
         } else if (E->n_occ > 0) {
-            if (new_bin) {
+            if (new_bin)
                 env_open_bin(s);
-            } else {
-                size_t base = (size_t)(E->used - 1) * (size_t)n;
-                for (i = 0; i < n; i++) {
-                    const VcsJointOutput *o = &s->joints[i].out;
-                    double r = o->residue;
-                    if (!(o->collision || o->input_fault)) {
-                        if (r > s->env_hi[base + i]) s->env_hi[base + i] = r;
-                        if (r < s->env_lo[base + i]) s->env_lo[base + i] = r;
-                    }
-                }
-            }
+            else
+                env_record(s);
         }
         goto done;
     }
     if (E->mode != VCS_ENV_ARMED) goto done;
 
     /* d. Tracking: the live segment must follow the learned program. */
-    if (move_start) {
-        int32_t nxt = E->cur + 1;
-        if (nxt == E->n_seg) nxt = 0;
-        if (env_matches(s, s->env_seg_first[nxt])) {
-            E->cur = nxt;
-        } else {
-            E->mode = VCS_ENV_STANDBY;
-            goto done;
-        }
-    }
+    if (move_start) E->cur = E->cur + 1 < E->n_seg ? E->cur + 1 : 0;
     nb = s->env_seg_nb[E->cur];
-    if (new_bin && !move_start) {
-        if (E->t_bin < nb) {
-            if (!env_matches(s, s->env_seg_first[E->cur] + E->t_bin)) {
-                E->mode = VCS_ENV_STANDBY;
-                goto done;
-            }
-        } else if (E->t_bin > nb) {
-            E->mode = VCS_ENV_STANDBY;
-            goto done;
-        }
-    }
-    if (froze && E->t_bin < nb - 2) {
+    first = s->env_seg_first[E->cur];
+    b = E->t_bin < nb ? E->t_bin : nb - 1;
+    if ((!move_start && active && E->t_bin >= nb) || (froze && E->t_bin < nb - 2) ||
+        !env_on_program(s, first + b)) {
         E->mode = VCS_ENV_STANDBY;
         goto done;
     }
 
     /* e. Test, then adaptation from unflagged samples. */
-    b = E->t_bin < nb ? E->t_bin : nb - 1;
-    first = s->env_seg_first[E->cur];
     b0 = b > 0 ? b - 1 : 0;
     b1 = b + 1 < nb ? b + 1 : nb - 1;
     for (i = 0; i < n; i++) {
@@ -1364,7 +1372,7 @@ double vcs_sensor_coll_ident(const VcsSensor *s, int32_t joint) {
 /*
  * Layout: header, VcsParams, n VcsJointParams, the scalar state, n VcsJoint,
  * then per joint buf_n values of buf_err and of buf_dev; then the cycle
- * envelope: EnvScalars, yp and dp (n each), ref, lo and hi of the bins in use
+ * envelope: EnvScalars, yp and dp (n each), rlo, rhi, lo and hi of the bins in use
  * (used x n each) and seg_first, seg_nb of its segments (env_seg_count).  A
  * raw copy of the structs: a state restores into the same build on the same
  * platform (what FMI asks of a serialised FMU state).
@@ -1410,7 +1418,7 @@ static int32_t env_seg_count(const VcsEnvelope *E) {
 /* Bytes of the envelope part of a serialised state. */
 static size_t env_state_size(int32_t n, const VcsEnvelope *E) {
     return sizeof(EnvScalars) + 2 * (size_t)n * sizeof(double) +
-           3 * (size_t)E->used * (size_t)n * sizeof(double) +
+           4 * (size_t)E->used * (size_t)n * sizeof(double) +
            2 * (size_t)env_seg_count(E) * sizeof(int32_t);
 }
 
@@ -1487,7 +1495,9 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         w += n * sizeof(double);
         memcpy(w, s->env_dp, n * sizeof(double));
         w += n * sizeof(double);
-        memcpy(w, s->env_ref, m);
+        memcpy(w, s->env_rlo, m);
+        w += m;
+        memcpy(w, s->env_rhi, m);
         w += m;
         memcpy(w, s->env_lo, m);
         w += m;
@@ -1606,7 +1616,9 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         e += n * sizeof(double);
         memcpy(s->env_dp, e, n * sizeof(double));
         e += n * sizeof(double);
-        memcpy(s->env_ref, e, m);
+        memcpy(s->env_rlo, e, m);
+        e += m;
+        memcpy(s->env_rhi, e, m);
         e += m;
         memcpy(s->env_lo, e, m);
         e += m;

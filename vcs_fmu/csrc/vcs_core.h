@@ -145,8 +145,8 @@ typedef enum {
 
 /* Scalar state of the cycle envelope (EnvelopeState in vcs_fmu/envelope.py,
  * same names).  Its arrays live in the instance's single allocation:
- * per joint yp, dp; per bin and joint ref, lo, hi (bin-major); per bin
- * seg_first, seg_nb.  Memory: 24 bytes per bin of capacity and joint, plus
+ * per joint yp, dp; per bin and joint rlo, rhi, lo, hi (bin-major); per bin
+ * seg_first, seg_nb.  Memory: 32 bytes per bin of capacity and joint, plus
  * 8 bytes per bin, plus 16 bytes per joint. */
 typedef struct {
     int32_t mode;               /* VcsEnvelopeMode             */
@@ -203,7 +203,8 @@ typedef struct {
     int32_t envelope_standby;   /* output: mode is STANDBY      */
     VcsEnvelope env;
     double *env_yp, *env_dp;    /* n_joints each                */
-    double *env_ref, *env_lo, *env_hi; /* envelope_capacity x n_joints */
+    double *env_rlo, *env_rhi;  /* envelope_capacity x n_joints  */
+    double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
     int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
 } VcsSensor;
 
