@@ -37,7 +37,9 @@ def test_every_sensor_parameter_is_an_fmu_parameter_with_unit_description_and_st
             starts = [float(v.start) for v in variables]
         else:
             variables = [by_name[f.name]]
-            starts = [float(s) for s in str(variables[0].start).split()]
+            bools = {"true": 1.0, "false": 0.0}
+            starts = [bools[s] if s in bools else float(s)
+                      for s in str(variables[0].start).split()]
         expected = list(value) if isinstance(value, tuple) else [value]
         assert starts == expected, f.name
         for v in variables:

@@ -11,6 +11,7 @@ flat), because in the moving state the paper skips the test.
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 import pytest
@@ -313,7 +314,13 @@ def test_get_state_copies_every_field_of_every_joint():
             if isinstance(value, list):
                 assert getattr(copied, name) is not value, f"{name} is shared"
     for name in type(live).__slots__:
-        if name != "joints":
+        if name == "envelope":                               # the cycle envelope's state
+            for slot in type(live.envelope).__slots__:
+                value = getattr(live.envelope, slot)
+                assert getattr(snapshot.envelope, slot) == value, slot
+                if isinstance(value, (list, array)):
+                    assert getattr(snapshot.envelope, slot) is not value, f"{slot} is shared"
+        elif name != "joints":
             assert getattr(snapshot, name) == getattr(live, name), name
 
 

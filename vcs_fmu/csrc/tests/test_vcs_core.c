@@ -266,7 +266,7 @@ static void test_null_and_bad_arguments(void) {
     CHECK(vcs_sensor_param_address(s, 999, 0) == NULL);
     CHECK(vcs_sensor_param_address(s, vcs_param_index("coll_bias0"), 2) == NULL);
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
-    CHECK(vcs_param_count() == 20);
+    CHECK(vcs_param_count() == 27);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
@@ -284,6 +284,99 @@ static void test_null_and_bad_arguments(void) {
         }
     }
     vcs_sensor_free(s);
+}
+
+/* A cyclic program: per joint a smooth move out and back with dwells, then a
+ * wait of 0 to 0.1 s (pseudo-random) between cycles; measured = 1.05 model +
+ * offset + noise. */
+static int make_program(int T, int n, double *meas, double *model) {
+    unsigned long seed = 777u;
+    int k = 0, j, cycles = 0;
+    const int move = 300, dwell = 150;
+    while (k < T) {
+        int wait = (int)(50.0 * (lcg(&seed) + 1.0)), c;
+        int len = 2 * (move + dwell) + wait;
+        for (c = 0; c < len && k < T; c++, k++) {
+            double x;
+            if (c < move)
+                x = 0.5 * (1.0 - cos(3.141592653589793 * c / move));
+            else if (c < move + dwell)
+                x = 1.0;
+            else if (c < 2 * move + dwell)
+                x = 0.5 * (1.0 + cos(3.141592653589793 * (c - move - dwell) / move));
+            else
+                x = 0.0;
+            for (j = 0; j < n; j++) {
+                double m = 1.0 + j + (2.0 + j) * x;
+                model[k * n + j] = m;
+                meas[k * n + j] = 1.05 * m + 0.1 + 0.01 * lcg(&seed);
+            }
+        }
+        cycles++;
+    }
+    return cycles;
+}
+
+static void test_envelope_allocates_once_and_round_trips(void) {
+    enum { T = 9000, N = 3, H = 6000 };
+    static double meas[T * N], model[T * N], r1[T * N], r2[T * N];
+    static uint8_t req[T], env1[T * N], env2[T * N];
+    VcsTraceBuffers out;
+    Counter c = {0, 0};
+    VcsSensor *a = vcs_sensor_new_ex(N, 200, 512, count_alloc, count_free, &c);
+    VcsSensor *b = vcs_sensor_new_ex(N, 200, 512, NULL, NULL, NULL);
+    VcsSensor *small = vcs_sensor_new_ex(N, 200, 0, NULL, NULL, NULL);
+    VcsSensor *both[2];
+    VcsParamError e;
+    size_t size;
+    void *blob;
+    int k, i;
+    CHECK(a != NULL && b != NULL && small != NULL);
+    CHECK(c.allocs == 1);
+    CHECK(make_program(T, N, meas, model) > 5);
+    for (k = 0; k < T; k++) req[k] = k > 100;
+    both[0] = a;
+    both[1] = b;
+    for (i = 0; i < 2; i++) {
+        vcs_sensor_params(both[i])->cycle_envelope = 1;
+        vcs_sensor_params(both[i])->envelope_bins = 512;
+        vcs_sensor_params(both[i])->learning_time_s = 3.5;
+        CHECK(vcs_sensor_configure(both[i], &e) == 0);
+    }
+    /* more bins than the capacity: refused, naming envelope_bins */
+    vcs_sensor_params(small)->cycle_envelope = 1;
+    CHECK(vcs_sensor_configure(small, &e) == -1 && strcmp(e.field, "envelope_bins") == 0);
+    vcs_sensor_params(small)->cycle_envelope = 0;
+    CHECK(vcs_sensor_configure(small, &e) == 0);
+    memset(&out, 0, sizeof out);
+    out.residue = r1;
+    out.envelope_collision = env1;
+    CHECK(vcs_sensor_run(a, H, meas, model, req, 0, &out) == 0);
+    CHECK(vcs_sensor_envelope_mode(a) == VCS_ENV_ARMED);
+    CHECK(c.allocs == 1); /* learning and folding allocate nothing */
+    /* roll b onto a's state, then both continue identically */
+    size = vcs_sensor_state_size(a);
+    blob = malloc(size);
+    CHECK(blob != NULL && vcs_sensor_state_get(a, blob, size) == size);
+    CHECK(vcs_sensor_state_set(b, blob, size) == 0);
+    CHECK(vcs_sensor_state_set(small, blob, size) == -1); /* no room for the envelope */
+    CHECK(vcs_sensor_state_set(b, blob, size - 1) == -1);
+    out.residue = r1 + H * N;
+    out.envelope_collision = env1 + H * N;
+    CHECK(vcs_sensor_run(a, T - H, meas + H * N, model + H * N, req + H, 0, &out) == 0);
+    out.residue = r2 + H * N;
+    out.envelope_collision = env2 + H * N;
+    CHECK(vcs_sensor_run(b, T - H, meas + H * N, model + H * N, req + H, 0, &out) == 0);
+    CHECK(memcmp(r1 + H * N, r2 + H * N, sizeof(double) * (T - H) * N) == 0);
+    CHECK(memcmp(env1 + H * N, env2 + H * N, (size_t)(T - H) * N) == 0);
+    CHECK(vcs_sensor_envelope_mode(a) == VCS_ENV_ARMED && vcs_sensor_envelope_standby(a) == 0);
+    for (k = 0; k < T * N; k++) CHECK(env1[k] == 0); /* no alarm on the clean program */
+    CHECK(c.allocs == 1);
+    free(blob);
+    vcs_sensor_free(a);
+    vcs_sensor_free(b);
+    vcs_sensor_free(small);
+    CHECK(c.frees == 1);
 }
 
 static int events = 0, warnings = 0;
@@ -315,6 +408,7 @@ static void test_log_messages(void) {
 }
 
 int main(void) {
+    test_envelope_allocates_once_and_round_trips();
     test_memory_is_allocated_once();
     test_step_equals_batch();
     test_state_round_trip();
