@@ -53,9 +53,10 @@ e. Test and adaptation (mode ARMED): b = the segment's bin (at most the last
    ``envelope_collision[i]`` = R outside it (not on an input fault; bins with
    no unflagged learned sample do not test). ``collision[i]`` becomes the OR
    with the paper's flag. Then, when no joint is flagged (``collision_any``
-   false), each joint's bound of bin b that R exceeds moves towards R by
-   dt / envelope_tau_s of the gap (first order, like eq. 14): the band
-   follows drift, never a flagged sample.
+   false) and the segment is not frozen, each joint's bound of bin b that R
+   exceeds moves towards R by dt / envelope_tau_s of the gap (first order,
+   like eq. 14): the band follows drift, never a flagged sample, and a long
+   wait does not speed it up.
 f. Fold (at the end of learning): occurrence K - 1 is the segment in
    progress (partial). The program's period M is the smallest number of
    segments for which occurrence k matches occurrence k + M for every k
@@ -373,7 +374,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
                 ecol[i] = True
                 col[i] = True
         any_col = any_col or col[i]
-    if not any_col:
+    if not any_col and not E.frozen:
         a = p.dt / p.envelope_tau_s
         base = (first + b) * n
         for i in range(n):

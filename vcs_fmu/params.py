@@ -153,12 +153,12 @@ class SensorParams:
         Positive.
     envelope_tau_s : float
         Time constant of the slow adaptation of the band (like eq. 14), in s
-        of time spent at the same point of the program (default 1.0: a bin of
-        10 ms visited once per cycle closes 1 % of the gap per cycle, so the
-        band follows friction warm-up over minutes while a collision seen for
-        a few cycles below the margin moves it by a few per cent). Samples
-        flagged as a collision (either test, any joint) never move it. At
-        least dt.
+        of time spent at the same point of the program, waits excluded
+        (default 0.2: a bin of 10 ms visited once per cycle closes 5 % of the
+        gap per cycle, so the band follows a friction warm-up of 20 % over 20
+        minutes a few hundredths of an A behind, while a collision grows
+        through the margin in milliseconds). Samples flagged as a collision
+        (either test, any joint) never move it. At least dt.
     """
 
     n_joints: int = 6
@@ -187,7 +187,7 @@ class SensorParams:
     envelope_quiet_s: float = 0.05
     envelope_match_tol: Any = 0.05
     envelope_margin: float = 0.3
-    envelope_tau_s: float = 1.0
+    envelope_tau_s: float = 0.2
 
     def __post_init__(self) -> None:
         n = self.n_joints

@@ -104,6 +104,53 @@ and asserts ``collision[i]``: a sensor that cannot see must stop the robot.
 The joint's internal state is left as it was (the bad sample never enters the
 filters or the statistics) and its other outputs hold their last values; the
 joint resumes with the next finite sample.
+
+Beyond the paper: cycle envelope
+--------------------------------
+``SensorParams(cycle_envelope=True)`` adds a second test that runs in every
+state, the moving state included (off by default: the default sensor is the
+paper's). Its specification, step by step, is :mod:`vcs_fmu.envelope`; it
+runs after step 9 for all joints and changes nothing of steps 0 to 9 (their
+outputs are those of the paper's sensor), except that ``collision[i]``
+becomes the OR of both tests; ``envelope_collision[i]`` says the envelope's
+test fired, ``envelope_standby`` that it stands down.
+
+Why: a collision that starts during a move and then stops growing is never
+flagged by the paper's test (see above). Industrial programs repeat, though
+(the paper's closing words count on "the cyclical nature of the industrial
+applications"), and the sensor already learns for a few cycles after an
+adaptation request. The envelope learns, during that learning phase (the
+sensitivity FSM in LEARNING: its own notion of when learning ends is the
+FSM's), the band [lo, hi] of the residue R of every joint at every point of
+the program, and flags R outside the band widened by a margin
+(``envelope_margin`` times ``coll_bias0``).
+
+The point of the program, without a period and without positions: I_DM is
+computed from the reference trajectory, so it repeats exactly from cycle to
+cycle and is a clock of the program. A *segment* starts whenever I_DM starts
+to change after being steady on every joint (the paper's row 1 limits), and
+within it time runs in bins of ``envelope_bin_s`` from that start; once I_DM
+has been steady for ``envelope_quiet_s`` the segment stays on its last bin,
+so a wait for parts of any length (zero included) only delays the next
+segment. The learned cycle is the shortest sequence of segments that the
+recording repeats (the ranges of I_DM,f per bin agree within
+``envelope_match_tol``), each seen twice (learning should cover three
+cycles, as the paper's). Afterwards every sample must find I_DM,f within the
+learned range of its bin: a changed program (another move, a stop in the
+middle of one, a robot jogged by hand) shows in I_DM before the current loop
+shows it in R, and the envelope stands down (``envelope_standby``) before it
+can raise a false alarm, until the next adaptation request. The band adapts
+slowly (time constant ``envelope_tau_s`` of time spent at that point, like
+eq. 14) to drift such as friction warm-up, never from a sample flagged as a
+collision by either test on any joint. Memory: ``envelope_bins`` bins (all
+learned cycles together), 32 bytes per bin and joint, allocated once.
+
+What it does not do: it is blind until an adaptation request has been
+learned, and after it stands down; it needs the program to repeat (a robot
+whose path depends on sensed part positions changes I_DM from cycle to cycle
+and keeps it standing down); an input fault while I_DM moves fast may make
+it stand down; a sample the envelope flags but the paper's test does not can
+still teach the paper's bias estimation (step 8 is the paper's, unchanged).
 """
 
 from __future__ import annotations

@@ -148,7 +148,8 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
                      drift_tau_s: float = 1200.0, seed: int = 0,
                      program_seed: int | None = None,
                      changed_program_seed: int | None = None,
-                     change_after_cycles: int | None = None) -> SyntheticTrace:
+                     change_after_cycles: int | None = None,
+                     start_time_s: float = 0.0) -> SyntheticTrace:
     """A cyclic multi-joint program: moves, dwells, and random waits between cycles.
 
     Each cycle runs ``moves`` joint moves through a closed tour of poses; in
@@ -173,7 +174,11 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     dwell_s : float
         Dwell after each move, s.
     wait_s : (float, float)
-        Range of the random wait after each cycle, s.
+        Range of the random wait after each cycle, s (a draw below 0 is no
+        wait).
+    start_time_s : float
+        Time of the first sample, s (for a long run made in pieces: the
+        friction drift follows the absolute time).
     noise_rms_a : float
         Current-sensor noise, A rms.
     lag_s : float
@@ -233,11 +238,11 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
             q_parts.append(q0 + np.outer(sh, q1 - q0))
             v_parts.append(np.outer(vh, q1 - q0))
             a_parts.append(np.outer(ah, q1 - q0))
-            spans.append((t * dt, (t + durations[k]) * dt))
+            spans.append((start_time_s + t * dt, start_time_s + (t + durations[k]) * dt))
             t += durations[k]
             n_rest = n_dwell
             if k == moves - 1:
-                n_rest += int(round(rng.uniform(*wait_s) / dt))
+                n_rest += max(0, int(round(rng.uniform(*wait_s) / dt)))
             q_parts.append(np.tile(q1, (n_rest, 1)))
             v_parts.append(np.zeros((n_rest, n_joints)))
             a_parts.append(np.zeros((n_rest, n_joints)))
@@ -246,7 +251,7 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     qd = np.concatenate(v_parts)
     qdd = np.concatenate(a_parts)
     T = q.shape[0]
-    time = np.arange(T) * dt
+    time = start_time_s + np.arange(T) * dt
     friction = np.tanh(qd / 0.01)
     model = (joint["inertia"] * qdd + joint["viscous"] * qd + joint["coulomb"] * friction
              + joint["gravity"] * np.cos(q))

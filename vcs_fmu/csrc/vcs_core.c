@@ -101,7 +101,7 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
         p->envelope_bins = 8192;
         p->envelope_quiet_s = 0.05;
         p->envelope_margin = 0.3;
-        p->envelope_tau_s = 1.0;
+        p->envelope_tau_s = 0.2;
     }
     if (jp != NULL) {
         for (i = 0; i < n_joints; i++) {
@@ -1036,7 +1036,7 @@ static int envelope_step(VcsSensor *s) {
         }
         any_col = any_col || o->collision;
     }
-    if (!any_col) {
+    if (!any_col && !E->frozen) {
         const double a = p->dt / p->envelope_tau_s;
         const size_t base = (size_t)(first + b) * (size_t)n;
         for (i = 0; i < n; i++) {

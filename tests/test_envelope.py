@@ -1,0 +1,272 @@
+"""The cycle envelope (issue 14, beyond the paper): what it catches, and when it keeps quiet.
+
+The traces are a cyclic 6-joint program of our own (``vcs_fmu.synthetic.program_currents``):
+four joint moves per cycle with dwells, a random wait between cycles (the robot waits for
+parts), a model with a gain error on inertia and gravity, a lagging current loop and 30 mA
+rms sensor noise. The adaptation is requested at 0.5 s; learning lasts 15 s (three cycles
+and more). The scans over many runs use the C core, which the back-to-back tests hold equal
+to the Python reference (``tests/test_back_to_back.py`` has envelope cases); one
+point of each scan is checked on the Python reference too.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from vcs_fmu import SensorParams, VirtualCollisionSensor
+from vcs_fmu.ccore import CSensor, find_c_compiler
+from vcs_fmu.envelope import ARMED, OFF, STANDBY
+from vcs_fmu.synthetic import inject_collision, program_currents
+
+needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
+
+REQUEST_S = 0.5
+PARAMS = SensorParams(cycle_envelope=True, learning_time_s=15.0)
+PROGRAM = dict(n_joints=6, moves=4, move_s=(0.5, 1.2), dwell_s=0.3, noise_rms_a=0.03,
+               gain_error=0.05, seed=1)
+
+
+def run(sensor_cls, params, trace):
+    req = trace.time >= REQUEST_S
+    sensor = sensor_cls(params)
+    return sensor, sensor.run(trace.measured_current, trace.model_current, req)
+
+
+def held_collision(trace, onset_s, sign=1.0):
+    """2.5 A (2.5 Coll_bias0) reached in 80 ms on joints 2 and 3, then held."""
+    hit = inject_collision(trace, onset_s, joints=(1, 2), rise_a_per_s=2.5 / 0.08, peak_a=2.5)
+    hit.measured_current[:] = trace.measured_current + sign * (hit.measured_current
+                                                               - trace.measured_current)
+    return hit
+
+
+def first_alarm(trace, out, onset_s):
+    after = np.flatnonzero(out.collision_any & (trace.time >= onset_s))
+    before = np.flatnonzero(out.collision_any & (trace.time >= 1.0) & (trace.time < onset_s))
+    delay = None if after.size == 0 else float(trace.time[after[0]] - onset_s)
+    return delay, before.size
+
+
+@pytest.fixture(scope="module")
+def waits_trace():
+    return program_currents(cycles=8, wait_s=(0.0, 1.0), **PROGRAM)
+
+
+@needs_cc
+def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_missed_without(
+        waits_trace):
+    """Eight points of a cycle after learning, a collision that starts while the arm moves
+    and then holds (2.5 x Coll_bias0) on two joints, pushing with and against the current:
+    the envelope flags every one within 40 ms and raises nothing before; the paper's sensor
+    (the default) misses some of them entirely: it does not test in the moving state, and
+    the residue held since then enters m_err at the next steady entry (eq. 7)."""
+    tr = waits_trace
+    set_s = run(CSensor, PARAMS, tr)[0].set_time
+    moves = [m for m in tr.moves if m[0] > set_s + 1.0][:4]
+    onsets = [m[0] + f * (m[1] - m[0]) for m in moves for f in (0.1, 0.9)]
+    missed_by_paper = 0
+    for k, onset in enumerate(onsets):
+        hit = held_collision(tr, onset, sign=1.0 if k % 3 else -1.0)
+        delay, early = first_alarm(hit, run(CSensor, PARAMS, hit)[1], onset)
+        assert early == 0, onset
+        assert delay is not None and delay <= 0.040, (onset, delay)
+        delay_paper, _ = first_alarm(hit, run(CSensor, PARAMS.replace(cycle_envelope=False),
+                                               hit)[1], onset)
+        missed_by_paper += delay_paper is None
+    assert missed_by_paper >= 1
+    # the Python reference flags the first point as the C core does
+    hit = held_collision(tr, onsets[0], sign=-1.0)
+    out_c = run(CSensor, PARAMS, hit)[1]
+    out_py = run(VirtualCollisionSensor, PARAMS, hit)[1]
+    np.testing.assert_array_equal(out_py.envelope_collision, out_c.envelope_collision)
+    assert out_py.envelope_collision.any()
+
+
+@needs_cc
+def test_cycles_with_random_waits_zero_included_raise_no_alarm():
+    """30 cycles with waits of 0 to 2 s between them (a quarter of them no wait at all):
+    the envelope tracks the program through every one (armed to the end, never standing
+    down) and raises no alarm."""
+    tr = program_currents(cycles=30, wait_s=(-0.6, 2.0), **PROGRAM)
+    sensor, out = run(CSensor, PARAMS, tr)
+    armed = tr.time > sensor.set_time
+    assert sensor.envelope_mode == ARMED
+    assert not out.envelope_standby.any()
+    assert not out.envelope_collision.any()
+    assert not out.collision_any[armed].any()
+
+
+@needs_cc
+def test_a_changed_program_makes_the_envelope_stand_down_without_alarm_until_relearned():
+    """After 8 cycles the robot runs another program from the same home pose: the envelope
+    stands down within its first move (``envelope_standby``), flags nothing, and stays down
+    until the next adaptation request, after which it learns the new program and arms."""
+    tr = program_currents(cycles=20, wait_s=(0.0, 1.0), changed_program_seed=11,
+                          change_after_cycles=8, **PROGRAM)
+    change_s = tr.moves[8 * 4][0]
+    req = (tr.time >= REQUEST_S) & ~((tr.time > change_s + 5.0) & (tr.time < change_s + 5.1))
+    sensor = CSensor(PARAMS)
+    out = sensor.run(tr.measured_current, tr.model_current, req)
+    down = np.flatnonzero(out.envelope_standby)
+    assert down.size and change_s <= tr.time[down[0]] <= tr.moves[8 * 4][1]
+    assert out.envelope_standby[(tr.time >= tr.time[down[0]]) & (tr.time < change_s + 5.1)].all()
+    assert not out.envelope_collision.any()
+    assert sensor.envelope_mode == ARMED and not out.envelope_standby[-1]   # relearned
+
+
+def _hour(params, drift, seconds=3600.0, chunk_cycles=20):
+    """C core over an hour of the program in pieces (friction warm-up on absolute time)."""
+    sensor = CSensor(params)
+    t0, piece, stats = 0.0, 0, dict(envelope=0, standby=0, after_set=0)
+    while t0 < seconds:
+        tr = program_currents(cycles=chunk_cycles, wait_s=(0.0, 1.0), friction_drift=drift,
+                              drift_tau_s=1200.0, start_time_s=t0,
+                              **{**PROGRAM, "seed": 100 + piece, "program_seed": PROGRAM["seed"]})
+        out = sensor.run(tr.measured_current, tr.model_current, tr.time >= REQUEST_S)
+        stats["envelope"] += int(out.envelope_collision.any(axis=1).sum())
+        stats["standby"] += int(out.envelope_standby.sum())
+        if sensor.set_time is not None:
+            stats["after_set"] += int(out.collision_any[tr.time > sensor.set_time].sum())
+        t0 = tr.time[-1] + 0.001
+        piece += 1
+    return sensor, stats
+
+
+@needs_cc
+@pytest.mark.slow
+def test_an_hour_of_friction_warm_up_raises_no_alarm():
+    """An hour of the program while the friction falls by 20 % (warm-up, time constant 20
+    minutes; the model's gain error stays): the envelope stays armed and raises no alarm,
+    because its band follows the drift (like eq. 14). Without that adaptation (a time
+    constant of 10^9 s) the same hour alarms: the drift is larger than the margin."""
+    sensor, stats = _hour(PARAMS, drift=-0.2)
+    assert sensor.envelope_mode == ARMED
+    assert stats == dict(envelope=0, standby=0, after_set=0)
+    _, frozen = _hour(PARAMS.replace(envelope_tau_s=1e9), drift=-0.2)
+    assert frozen["envelope"] > 0
+
+
+@needs_cc
+def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
+    """A 3 A collision held on joint 2 for ten cycles after learning is flagged all along,
+    and the band is the same after it as before (to the few samples of its onset): the
+    adaptation never takes a flagged sample. The same ten cycles with a 0.2 A offset, inside
+    the margin and so not flagged, do move the band: the adaptation is live. (alpha = 100
+    keeps the paper's test out of it: only the envelope's own flags gate here.)"""
+    tr = program_currents(cycles=18, wait_s=(0.0, 1.0), **PROGRAM)
+    req = tr.time >= REQUEST_S
+    start = tr.moves[6 * 4][0] - 0.05               # a dwell, after the Set
+    end = tr.moves[16 * 4][0] - 0.05
+    k0, k1 = np.searchsorted(tr.time, [start, end])
+
+    def band_change(offset_a):
+        meas = tr.measured_current.copy()
+        meas[k0:k1, 1] += offset_a
+        sensor = VirtualCollisionSensor(PARAMS.replace(alpha=100.0))
+        first = sensor.run(meas[:k0], tr.model_current[:k0], req[:k0])
+        assert sensor._state.envelope.mode == ARMED and not first.collision_any.any()
+        before = copy.deepcopy(sensor._state.envelope)
+        out = sensor.run(meas[k0:k1], tr.model_current[k0:k1], req[k0:k1])
+        env = sensor._state.envelope
+        used = env.used * env.n
+        change = max(np.max(np.abs(np.subtract(env.hi[:used], before.hi[:used]))),
+                     np.max(np.abs(np.subtract(env.lo[:used], before.lo[:used]))))
+        return change, out
+
+    change, out = band_change(3.0)
+    assert out.envelope_collision[20:, 1].mean() > 0.99      # flagged all along ...
+    assert change < 0.01                                      # ... and never learned
+    change_small, out_small = band_change(0.2)
+    assert not out_small.collision_any.any()
+    assert change_small > 0.05
+
+
+def test_the_envelope_leaves_the_papers_signals_unchanged(waits_trace):
+    """Off by default; switched on, the paper's own outputs are those of the paper's sensor
+    (it is additive), and on a collision-free trace ``collision`` is the same too."""
+    assert SensorParams().cycle_envelope is False
+    assert VirtualCollisionSensor(SensorParams())._state.envelope.mode == OFF
+    tr = waits_trace
+    k = int(30.0 / 0.001)
+    short = type(tr)(tr.time[:k], tr.measured_current[:k], tr.model_current[:k],
+                     tr.cycle_period_s)
+    sensor, on = run(VirtualCollisionSensor, PARAMS, short)
+    _, off = run(VirtualCollisionSensor, PARAMS.replace(cycle_envelope=False), short)
+    assert sensor._state.envelope.mode == ARMED
+    for name in ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
+                 "joint_state", "adapt_state", "collision"):
+        np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
+    assert not off.envelope_collision.any() and not off.envelope_standby.any()
+
+
+def test_a_restored_state_continues_the_envelope_identically(waits_trace):
+    """get_state / set_state carry the learned envelope: a sensor restored mid-run (armed)
+    continues exactly as the one that ran through, and copies do not share its arrays."""
+    onset = next(m[0] for m in waits_trace.moves if m[0] > 25.0) + 0.1
+    tr = held_collision(waits_trace, onset)
+    k, end = int(22.0 / 0.001), int(30.0 / 0.001)
+    req = tr.time >= REQUEST_S
+    a = VirtualCollisionSensor(PARAMS)
+    a.run(tr.measured_current[:k], tr.model_current[:k], req[:k])
+    snapshot = a.get_state()
+    assert snapshot.envelope.mode == ARMED
+    b = VirtualCollisionSensor(PARAMS)
+    b.set_state(snapshot)
+    ra = a.run(tr.measured_current[k:end], tr.model_current[k:end], req[k:end])
+    assert ra.envelope_collision.any()
+    assert snapshot.envelope.hi is not b._state.envelope.hi
+    rb = b.run(tr.measured_current[k:end], tr.model_current[k:end], req[k:end])
+    for name, value in ra.as_dict().items():
+        np.testing.assert_array_equal(value, getattr(rb, name), err_msg=name)
+
+
+def test_a_program_that_does_not_repeat_during_learning_stands_down():
+    """Learning that sees no repetition (one cycle in 3 s) cannot place the program: the
+    envelope stands down at the Set and flags nothing."""
+    tr = program_currents(cycles=2, wait_s=(0.0, 0.0), **PROGRAM)
+    sensor, out = run(VirtualCollisionSensor, PARAMS.replace(learning_time_s=3.0), tr)
+    assert sensor._state.envelope.mode == STANDBY
+    assert out.envelope_standby[tr.time > 3.6].all() and not out.envelope_collision.any()
+
+
+@needs_cc
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_the_fmu_state_carries_the_learned_envelope(tmp_path_factory, fmi_version):
+    """FMU state get/set includes the envelope: an instance that never learned, given the
+    state of one that did, flags the same mid-move collision at the same samples
+    (``envelope_collision``) and reports ``envelope_standby`` as it does."""
+    from fmu_traces import built_fmu, program_trace
+
+    from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+
+    trace = program_trace(collision_after_s=8.0)
+    params = SensorParams(cycle_envelope=True, learning_time_s=4.5)
+    save_k, end_k = 7900, 8700
+    start = sensor_start_values(params)
+    path = built_fmu(tmp_path_factory, fmi_version)
+
+    def steps(fmu, k0, k1):
+        out = []
+        for k in range(k0, k1):
+            fmu.set("measured_current", trace.measured_current[k])
+            fmu.set("model_current", trace.model_current[k])
+            fmu.set("adapt_request", bool(trace.adapt_request[k]))
+            fmu.do_step(trace.dt)
+            out.append(np.concatenate([fmu.get("envelope_collision"), fmu.get("collision"),
+                                       fmu.get("envelope_standby")]))
+        return np.array(out)
+
+    with FmuCoSimulation(path, start_values=start) as fmu, \
+            FmuCoSimulation(path, "other", start_values=start) as other:
+        steps(fmu, 0, save_k)
+        saved = fmu.get_state()
+        a = steps(fmu, save_k, end_k)
+        other.set_state(saved, time=save_k * trace.dt)
+        b = steps(other, save_k, end_k)
+    n = params.n_joints
+    assert a[:, :n].any()                          # the envelope flags the collision ...
+    assert not a[:, 2 * n].any()                   # ... armed, not standing down
+    np.testing.assert_array_equal(a, b)
