@@ -48,9 +48,8 @@ d. Tracking (mode ARMED): the segments repeat in the learned order (a move
    program. Any mismatch: mode STANDBY (output ``envelope_standby``) before
    the test, until the next adaptation request.
 e. Test and adaptation (mode ARMED): b = the segment's bin (at most the last
-   learned one); the band of bins b-1, b, b+1 of the segment (one bin of
-   timing tolerance) widened by margin_i = envelope_margin * coll_bias0_i;
-   ``envelope_collision[i]`` = R outside it (not on an input fault; bins with
+   learned one); its band widened by margin_i = envelope_margin *
+   coll_bias0_i; ``envelope_collision[i]`` = R outside it (not on an input fault; bins with
    no unflagged learned sample do not test). ``collision[i]`` becomes the OR
    with the paper's flag. Then, when no joint is flagged (``collision_any``
    false) and the segment is not frozen, each joint's bound of bin b that R
@@ -64,7 +63,9 @@ f. Fold (at the end of learning): occurrence K - 1 is the segment in
    last bin of the partial occurrence left out); every segment must have
    been seen twice, the second time possibly partial (K >= 2 M).
    Occurrences m + M, m + 2 M, ... are united into occurrence m (bins beyond
-   its length into its last bin), in place; the live segment continues as
+   its length into its last bin), in place; then each bin's band becomes the
+   union of its own and its neighbours' in the segment (one bin of timing
+   tolerance, so the test reads one bin); the live segment continues as
    (K - 1) mod M.
 """
 
@@ -187,6 +188,27 @@ def _fold(E: EnvelopeState, tol) -> None:
                         rhi[dst + i] = rhi[src + i]
                     if rlo[src + i] < rlo[dst + i]:
                         rlo[dst + i] = rlo[src + i]
+    for m in range(period):
+        fm = E.seg_first[m]
+        nb = E.seg_nb[m]
+        for i in range(n):
+            prev_hi = hi[fm * n + i]
+            prev_lo = lo[fm * n + i]
+            for b in range(nb):
+                k = (fm + b) * n + i
+                cur_hi = hi[k]
+                cur_lo = lo[k]
+                h = cur_hi if cur_hi > prev_hi else prev_hi
+                lw = cur_lo if cur_lo < prev_lo else prev_lo
+                if b + 1 < nb:
+                    if hi[k + n] > h:
+                        h = hi[k + n]
+                    if lo[k + n] < lw:
+                        lw = lo[k + n]
+                hi[k] = h
+                lo[k] = lw
+                prev_hi = cur_hi
+                prev_lo = cur_lo
     E.n_seg = period
     E.used = E.seg_first[period - 1] + E.seg_nb[period - 1]
     E.cur = (K - 1) % period
@@ -351,22 +373,15 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         return ecol
 
     # e. Test, then adaptation from unflagged samples.
-    b0 = b - 1 if b > 0 else 0
-    b1 = b + 1 if b + 1 < nb else nb - 1
     lo, hi = E.lo, E.hi
+    base = (first + b) * n
     any_col = False
     for i in range(n):
         if fault[i]:
             any_col = any_col or col[i]
             continue
-        h = -math.inf
-        lw = math.inf
-        for bb in range(b0, b1 + 1):
-            k = (first + bb) * n + i
-            if hi[k] > h:
-                h = hi[k]
-            if lo[k] < lw:
-                lw = lo[k]
+        h = hi[base + i]
+        lw = lo[base + i]
         if lw <= h:
             m = p.envelope_margin * p.coll_bias0[i]
             r = res[i]
@@ -376,7 +391,6 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         any_col = any_col or col[i]
     if not any_col and not E.frozen:
         a = p.dt / p.envelope_tau_s
-        base = (first + b) * n
         for i in range(n):
             k = base + i
             if lo[k] <= hi[k]:

@@ -819,6 +819,28 @@ static void env_fold(VcsSensor *s) {
             }
         }
     }
+    /* each bin's band: the union with its neighbours in the segment */
+    for (m = 0; m < period; m++) {
+        int32_t fm = s->env_seg_first[m], nb = s->env_seg_nb[m], b;
+        size_t i;
+        for (i = 0; i < n; i++) {
+            double prev_hi = hi[(size_t)fm * n + i], prev_lo = lo[(size_t)fm * n + i];
+            for (b = 0; b < nb; b++) {
+                size_t k = (size_t)(fm + b) * n + i;
+                double cur_hi = hi[k], cur_lo = lo[k];
+                double h = cur_hi > prev_hi ? cur_hi : prev_hi;
+                double lw = cur_lo < prev_lo ? cur_lo : prev_lo;
+                if (b + 1 < nb) {
+                    if (hi[k + n] > h) h = hi[k + n];
+                    if (lo[k + n] < lw) lw = lo[k + n];
+                }
+                hi[k] = h;
+                lo[k] = lw;
+                prev_hi = cur_hi;
+                prev_lo = cur_lo;
+            }
+        }
+    }
     E->n_seg = period;
     E->used = s->env_seg_first[period - 1] + s->env_seg_nb[period - 1];
     E->cur = (K - 1) % period;
@@ -895,7 +917,8 @@ static int envelope_step(VcsSensor *s) {
     const int32_t n = s->n_joints;
     const int32_t adapt_state = s->adapt_state;
     const double inv_dt = 1.0 / p->dt;
-    int32_t i, nb, b, b0, b1, bb, first;
+    int32_t i, nb, b, first;
+    size_t base;
     int active = 0, move_start, new_bin = 0, froze = 0, any_col = 0, any_env = 0;
 
     for (i = 0; i < n; i++) s->joints[i].out.envelope_collision = 0;
@@ -1004,20 +1027,16 @@ static int envelope_step(VcsSensor *s) {
     }
 
     /* e. Test, then adaptation from unflagged samples. */
-    b0 = b > 0 ? b - 1 : 0;
-    b1 = b + 1 < nb ? b + 1 : nb - 1;
+    base = (size_t)(first + b) * (size_t)n;
     for (i = 0; i < n; i++) {
         VcsJointOutput *o = &s->joints[i].out;
-        double h = -INFINITY, lw = INFINITY;
+        double h, lw;
         if (o->input_fault) {
             any_col = any_col || o->collision;
             continue;
         }
-        for (bb = b0; bb <= b1; bb++) {
-            size_t k = (size_t)(first + bb) * (size_t)n + (size_t)i;
-            if (s->env_hi[k] > h) h = s->env_hi[k];
-            if (s->env_lo[k] < lw) lw = s->env_lo[k];
-        }
+        h = s->env_hi[base + (size_t)i];
+        lw = s->env_lo[base + (size_t)i];
         if (lw <= h) {
             double m = p->envelope_margin * s->jparams[i].coll_bias0;
             double r = o->residue;
@@ -1038,7 +1057,6 @@ static int envelope_step(VcsSensor *s) {
     }
     if (!any_col && !E->frozen) {
         const double a = p->dt / p->envelope_tau_s;
-        const size_t base = (size_t)(first + b) * (size_t)n;
         for (i = 0; i < n; i++) {
             size_t k = base + (size_t)i;
             if (s->env_lo[k] <= s->env_hi[k]) {
