@@ -1576,7 +1576,9 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
                 E->used > cap || E->n_occ < 0 || E->n_occ > cap || E->n_seg < 0 ||
                 E->n_seg > E->n_occ || E->cur < 0 || (E->n_seg > 0 && E->cur >= E->n_seg) ||
                 E->t_bin < 0 || E->t_pos < 0 || E->quiet < 0 ||
+                (E->n_occ > 0 && E->used < 1) ||
                 env_sc.envelope_bin_samples < 1 || env_sc.envelope_quiet_samples < 1 ||
+                E->t_pos >= env_sc.envelope_bin_samples ||
                 (E->mode != VCS_ENV_OFF && params.envelope_bins > cap) ||
                 (E->mode == VCS_ENV_ARMED && E->n_seg < 1))
                 return -1;
