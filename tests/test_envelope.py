@@ -228,7 +228,7 @@ def test_a_program_that_does_not_repeat_during_learning_stands_down():
     envelope stands down at the Set and flags nothing."""
     tr = program_currents(cycles=2, wait_s=(0.0, 0.0), **PROGRAM)
     sensor, out = run(VirtualCollisionSensor, PARAMS.replace(learning_time_s=3.0), tr)
-    assert sensor._state.envelope.mode == STANDBY
+    assert sensor.envelope_mode == STANDBY
     assert out.envelope_standby[tr.time > 3.6].all() and not out.envelope_collision.any()
 
 

@@ -479,6 +479,12 @@ class VirtualCollisionSensor:
         """Coll_Ident per joint (eq. 13), in A."""
         return np.array([j.c_ident for j in self._state.joints])
 
+    @property
+    def envelope_mode(self) -> int:
+        """Mode of the cycle envelope: ``vcs_fmu.envelope.OFF``, ``WAITING`` (no
+        adaptation request yet), ``LEARNING``, ``ARMED`` (testing) or ``STANDBY``."""
+        return self._state.envelope.mode
+
     # -- one sample ------------------------------------------------------------
     def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
         """Process one sample.
