@@ -31,20 +31,22 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_plant import obstacles as obs
-from drake_plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
-from drake_plant.control_design import design_all
-from drake_plant.drives import ArmDrivesAndController, DriveSettings
-from drake_plant.ground_truth import ContactForceMonitor, contact_events
-from drake_plant.internal_model import InternalModel
-from drake_plant.resting import RestingObstacles
+from drake_plant.plant import obstacles as obs
+from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
+from drake_plant.plant.control_design import design_all
+from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
+from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
+from drake_plant.plant.internal_model import InternalModel
+from drake_plant.plant.resting import RestingObstacles
+from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
-from drake_plant.trajectory import ArmKinematics, ReferenceTable, build_reference
+from vcs_fmu.signals import OUTPUTS, names
 
-SENSOR_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
-                  "collision", "collision_any", "joint_state", "adapt_state", "input_fault")
-DRIVE_SIGNALS = ("measured_current", "model_current", "command_current", "motor_current",
-                 "reference_position", "path_rate", "adapt_request")
+__all__ = ["SENSOR_SIGNALS", "ArmModel", "RunResult", "Testbed", "adaptation_summary", "advance",
+           "build_testbed", "check_placements", "collect", "cycle_reference", "load_arm",
+           "run_length", "run_testbed", "sensor_params"]
+
+SENSOR_SIGNALS = names(OUTPUTS)
 
 
 @dataclass
@@ -107,7 +109,7 @@ def load_arm(scenario: Scenario) -> ArmModel:
     drives = drive_data(plant, instance, scenario)
     frame, offset = tcp_frame_and_offset(plant, instance, scenario)
     n = plant.num_velocities()
-    task = scenario.arm["cartesian_task"] or ("pose" if n >= 6 else "position")
+    task = scenario.arm.cartesian_task or ("pose" if n >= 6 else "position")
     if task not in ("pose", "position"):
         raise ScenarioError(f"{scenario.path}: [arm] cartesian_task: must be 'pose' or "
                             f"'position', got {task!r}")
@@ -119,7 +121,7 @@ def cycle_reference(scenario: Scenario, arm: ArmModel, dt: float) -> ReferenceTa
     """The reference table of one cycle of the scenario's program."""
     n = arm.plant.num_velocities()
     home = np.radians(per_joint(f"{scenario.path}: [program] home_deg",
-                                scenario.program["home_deg"], n))
+                                scenario.program.home_deg, n))
     return build_reference(scenario.moves, home, arm.drives, arm.kinematics, dt,
                            str(scenario.path) + ":")
 
@@ -141,11 +143,11 @@ def sensor_params(scenario: Scenario, n_joints: int, dt: float, cycle_period_s: 
 def run_length(scenario: Scenario, period_s: float, dt: float) -> tuple[float, float | None]:
     """Duration of the run and the adapt-request time, in s."""
     run = scenario.run
-    duration = run["duration_s"] if run["duration_s"] is not None else run["cycles"] * period_s
+    duration = run.duration_s if run.duration_s is not None else run.cycles * period_s
     duration = round(duration / dt) * dt
-    req = run["adapt_request_s"]
-    if req is None and run["adapt_request_cycle"] is not None:
-        req = (run["adapt_request_cycle"] - 1) * period_s
+    req = run.adapt_request_s
+    if req is None and run.adapt_request_cycle is not None:
+        req = (run.adapt_request_cycle - 1) * period_s
     return duration, req
 
 
@@ -158,7 +160,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     scenario : Scenario
         From :func:`drake_plant.scenario.load_scenario`.
     sensor_system : System, optional
-        The virtual collision sensor (ports as in DESIGN.md); None: no sensor,
+        The virtual collision sensor (ports as in :mod:`vcs_fmu.drake`); None: no sensor,
         no reaction.
     meshcat : Meshcat, optional
         Adds a MeshcatVisualizer (30 Hz) for a replay page.
@@ -176,7 +178,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     FileNotFoundError
         A missing arm file.
     """
-    dt = scenario.run["time_step_s"]
+    dt = scenario.run.time_step_s
     arm = arm or load_arm(scenario)
     n = arm.plant.num_velocities()
     ref = cycle_reference(scenario, arm, dt)
@@ -188,12 +190,12 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     d = scenario.drives
     w = f"{scenario.path}: [drives]"
     settings = DriveSettings(
-        current_loop_bandwidth_hz=d["current_loop_bandwidth_hz"],
-        noise_rms_a=np.array(per_joint(f"{w} noise_rms_a", d["noise_rms_a"], n)),
-        quantization_a=np.array(per_joint(f"{w} quantization_a", d["quantization_a"], n)),
-        friction_smoothing_rad_s=d["friction_smoothing_rad_s"],
-        warmup_factor_start=d["warmup_factor_start"], warmup_tau_s=d["warmup_tau_s"],
-        drift_per_hour=d["drift_per_hour"], seed=d["seed"])
+        current_loop_bandwidth_hz=d.current_loop_bandwidth_hz,
+        noise_rms_a=np.array(per_joint(f"{w} noise_rms_a", d.noise_rms_a, n)),
+        quantization_a=np.array(per_joint(f"{w} quantization_a", d.quantization_a, n)),
+        friction_smoothing_rad_s=d.friction_smoothing_rad_s,
+        warmup_factor_start=d.warmup_factor_start, warmup_tau_s=d.warmup_tau_s,
+        drift_per_hour=d.drift_per_hour, seed=d.seed)
     ctx = arm.plant.CreateDefaultContext()
     arm.plant.SetPositions(ctx, ref.q[0])
     inertias = np.diag(arm.plant.CalcMassMatrix(ctx))
@@ -202,7 +204,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                          f"{scenario.path}: [controller]")
 
     builder = DiagramBuilder()
-    approx = scenario.run["contact_approximation"]
+    approx = scenario.run.contact_approximation
     config = MultibodyPlantConfig(time_step=dt, discrete_contact_approximation=approx,
                                   contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(config, builder)
@@ -227,7 +229,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
 
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
-        anti_windup=scenario.controller["anti_windup"]))
+        anti_windup=scenario.controller.anti_windup))
     drives_sys.set_name("drives_and_controller")
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),
@@ -346,7 +348,7 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     On whole steps (no drift of summed float times): places the obstacles at
     their times, runs ``actions`` (``(time_s, fn)``, at the first step at or
     after their time), puts resting free obstacles to sleep and wakes them
-    (:mod:`drake_plant.resting`, unless ``[run] sleep_resting_obstacles`` is
+    (:mod:`drake_plant.plant.resting`, unless ``[run] sleep_resting_obstacles`` is
     false) and calls ``after_chunk(t)`` every ``chunk_s`` of simulated time
     and at the end. Returns the wall time of the loop (s) and the sleep/wake
     changes (``time``, ``obstacle``, ``change``).
@@ -358,7 +360,7 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     todo += [(t_s, 1, i) for i, (t_s, _fn) in enumerate(actions or [])]
     todo.sort()
     in_cell = {ob.spec.name for ob in tb.placed if ob.place_time_s <= 0}
-    resting = RestingObstacles(tb) if tb.scenario.run["sleep_resting_obstacles"] else None
+    resting = RestingObstacles(tb) if tb.scenario.run.sleep_resting_obstacles else None
     if resting is not None and not resting.active:
         resting = None
     end_k = int(round(tb.duration_s / dt))
@@ -424,14 +426,14 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
     force = signals["contact_force"][:, : len(names)] if names else np.zeros((len(time), 0))
     signals["contact_force"] = force
     run = tb.scenario.run
-    all_events = contact_events(time, force, names, run["contact_threshold_n"],
-                                run["contact_gap_s"])
+    all_events = contact_events(time, force, names, run.contact_threshold_n,
+                                run.contact_gap_s)
     # Touches whose force never reaches min_collision_force_n (a box settling
     # against the stopped arm) are recorded, not scored as collisions.
-    events = [ev for ev in all_events if ev.peak_contact_force >= run["min_collision_force_n"]]
+    events = [ev for ev in all_events if ev.peak_contact_force >= run.min_collision_force_n]
     touches = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle,
                     peak_contact_force=ev.peak_contact_force)
-               for ev in all_events if ev.peak_contact_force < run["min_collision_force_n"]]
+               for ev in all_events if ev.peak_contact_force < run.min_collision_force_n]
     collision = signals.get("collision", np.zeros((len(time), n)))
     from vcs_fmu.results import score_detections
 
@@ -439,7 +441,7 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
         time, collision > 0.5,
         [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
               peak_contact_force=ev.peak_contact_force) for ev in events],
-        window_s=run["detection_window_s"])
+        window_s=run.detection_window_s)
     dc = tb.drives_system.GetMyContextFromRoot(context)
     drives_final = tb.drives_system.named_state(tb.drives_system.state_vector(dc))
     pc = tb.plant.GetMyContextFromRoot(context)
@@ -466,8 +468,3 @@ def adaptation_summary(tb: Testbed, res: RunResult) -> dict:
             if after.size:
                 out["set_time"] = float(sig["time"][after[0]])
     return out
-
-
-def speed_ratio(res: RunResult, duration_s: float) -> float:
-    """Simulated seconds per wall-clock second."""
-    return duration_s / res.wall_time_s if res.wall_time_s > 0 else math.inf

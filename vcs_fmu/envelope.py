@@ -74,6 +74,16 @@ from __future__ import annotations
 import math
 from array import array
 
+__all__ = [
+    "ARMED",
+    "LEARNING",
+    "OFF",
+    "STANDBY",
+    "WAITING",
+    "EnvelopeState",
+    "envelope_step",
+]
+
 #: Modes of the envelope (values shared with the C core).
 OFF, WAITING, LEARNING, ARMED, STANDBY = 0, 1, 2, 3, 4
 #: States of the sensitivity FSM the envelope follows (AdaptState values).

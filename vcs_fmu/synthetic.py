@@ -16,6 +16,13 @@ import dataclasses
 import numpy as np
 from scipy import signal
 
+__all__ = [
+    "SyntheticTrace",
+    "cyclic_currents",
+    "inject_collision",
+    "program_currents",
+]
+
 
 @dataclasses.dataclass
 class SyntheticTrace:

@@ -1362,9 +1362,11 @@ int vcs_sensor_outputs_packed(const VcsSensor *s, double *out) {
         out[5 * n + i] = jo->collision ? 1.0 : 0.0;
         out[6 * n + i] = (double)jo->joint_state;
         out[7 * n + i] = jo->input_fault ? 1.0 : 0.0;
+        out[8 * n + i] = jo->envelope_collision ? 1.0 : 0.0;
     }
-    out[8 * n] = s->collision_any ? 1.0 : 0.0;
-    out[8 * n + 1] = (double)s->adapt_state;
+    out[9 * n] = s->collision_any ? 1.0 : 0.0;
+    out[9 * n + 1] = (double)s->adapt_state;
+    out[9 * n + 2] = s->envelope_standby ? 1.0 : 0.0;
     return 0;
 }
 

@@ -1,6 +1,6 @@
 """Recorded testbed runs for the evaluation, with the few things it adds from outside.
 
-The evaluation (:mod:`drake_plant.evaluate`) records each scenario once with
+The evaluation (:mod:`drake_plant.evaluation.evaluate`) records each scenario once with
 the reaction off and no sensor in the loop (a sensor without a reaction does
 not act on the plant), then replays the two currents through the basic
 sensor, the adaptive sensor and the momentum observer. Runs that need the
@@ -35,10 +35,12 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_plant import obstacles as obs
-from drake_plant.arm import tcp_frame_and_offset
-from drake_plant.ground_truth import contact_events
+from drake_plant.plant import obstacles as obs
+from drake_plant.plant.arm import tcp_frame_and_offset
+from drake_plant.plant.ground_truth import contact_events
+from drake_plant.plant.internal_model import InternalModel
 from drake_plant.scenario import Scenario
+from drake_plant.sensors import make_sensor_system
 from drake_plant.testbed import (
     Testbed,
     advance,
@@ -47,6 +49,9 @@ from drake_plant.testbed import (
     load_arm,
     sensor_params,
 )
+
+__all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode", "internal_model_of",
+           "record", "scaled_speed", "scenario_copy"]
 
 #: Signals kept from every run (after splitting the drives' log, as in testbed.collect).
 KEPT_SIGNALS = ("measured_current", "model_current", "adapt_request", "arm_state",
@@ -136,7 +141,7 @@ def scaled_speed(sc: Scenario, scale: float) -> Scenario:
 
 
 def _payload_body(tb: Testbed):
-    name = tb.scenario.arm["payload_link"] or "payload"
+    name = tb.scenario.arm.payload_link or "payload"
     if not tb.plant.HasBodyNamed(name, tb.arm_instance):
         raise ValueError(f"{tb.scenario.path}: payload change needs a payload link ({name!r})")
     return tb.plant.GetBodyByName(name, tb.arm_instance)
@@ -173,16 +178,14 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
     run = {"mode": reaction}
     sc = scenario_copy(sc, reaction=run)
     if sensor is not None and not adaptive:
-        sc.run["adapt_request_s"] = None
-        sc.run["adapt_request_cycle"] = None
-    dt = sc.run["time_step_s"]
+        sc.run.adapt_request_s = None
+        sc.run.adapt_request_cycle = None
+    dt = sc.run.time_step_s
     arm = load_arm(sc)
     ref = cycle_reference(sc, arm, dt)
     params = sensor_params(sc, arm.plant.num_velocities(), dt, ref.period_s)
     system = None
     if sensor is not None:
-        from drake_plant.simulate import make_sensor_system
-
         system = make_sensor_system(sensor, params)
     tb = build_testbed(sc, system, arm=arm)
     return _simulate(tb, params, electrode, payload, progress, chunk_s)
@@ -296,10 +299,10 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         force = np.hstack([force, spring_force[k][:, None]])
         names = names + ["stuck_electrode"]
     run = tb.scenario.run
-    all_events = contact_events(time, force, names, run["contact_threshold_n"],
-                                run["contact_gap_s"])
+    all_events = contact_events(time, force, names, run.contact_threshold_n,
+                                run.contact_gap_s)
     # As testbed.collect: touches below min_collision_force_n are listed, not scored.
-    min_force = run.get("min_collision_force_n", 0.0)
+    min_force = run.min_collision_force_n
     events = [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
                    peak_contact_force=ev.peak_contact_force)
               for ev in all_events if ev.peak_contact_force >= min_force]
@@ -320,14 +323,12 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         adapt_request=sig["adapt_request"][:, 0] > 0.5,
         position=state_x[:, :n], velocity=state_x[:, n:2 * n], force=force, force_names=names,
         events=events, dt=dt, period_s=tb.reference.period_s, params=params,
-        window_s=run["detection_window_s"], wall_s=wall_s,
+        window_s=run.detection_window_s, wall_s=wall_s,
         collision=(sig["collision"][:, :n] > 0.5) if "collision" in sig else None,
         path_rate=sig["path_rate"][:, 0] if "path_rate" in sig else None, meta=meta)
 
 
 def internal_model_of(sc: Scenario):
     """The controller's internal model of a scenario (for the observer), and dt."""
-    from drake_plant.internal_model import InternalModel
-
     arm = load_arm(sc)
     return InternalModel(arm.plant, arm.instance, arm.drives, sc)

@@ -1,4 +1,4 @@
-"""The material table of the obstacles (``drake_plant/data/materials.toml``).
+"""The material table of the obstacles (``drake_plant/plant/data/materials.toml``).
 
 Each material carries Drake's hydroelastic modulus, the Hunt-Crossley
 dissipation, friction against the arm's steel and a point-contact stiffness,
@@ -10,6 +10,9 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+__all__ = ["ALIASES", "DATA_FILE", "Material", "arm_friction", "geometry_friction", "get_material",
+           "load_materials"]
 
 DATA_FILE = Path(__file__).resolve().parent / "data" / "materials.toml"
 
