@@ -15,7 +15,8 @@ from vcs_fmu.synthetic import cyclic_currents, inject_collision
 
 PORTS_IN = ["measured_current", "model_current", "adapt_request"]
 PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
-             "collision_any", "joint_state", "adapt_state", "input_fault", "signals"]
+             "collision_any", "joint_state", "adapt_state", "input_fault",
+             "envelope_collision", "envelope_standby", "signals"]
 
 
 SYSTEMS = [VirtualCollisionSensorSystem, CoreCollisionSensorSystem]

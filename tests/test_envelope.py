@@ -240,7 +240,8 @@ def test_the_fmu_state_carries_the_learned_envelope(tmp_path_factory, fmi_versio
     (``envelope_collision``) and reports ``envelope_standby`` as it does."""
     from fmu_traces import built_fmu, program_trace
 
-    from vcs_fmu.fmu_system import FmuCoSimulation, sensor_start_values
+    from fmu_build.variables import sensor_start_values
+    from vcs_fmu.fmu_system import FmuCoSimulation
 
     trace = program_trace(collision_after_s=8.0)
     params = SensorParams(cycle_envelope=True, learning_time_s=4.5)
