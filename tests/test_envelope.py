@@ -271,3 +271,55 @@ def test_the_fmu_state_carries_the_learned_envelope(tmp_path_factory, fmi_versio
     assert a[:, :n].any()                          # the envelope flags the collision ...
     assert not a[:, 2 * n].any()                   # ... armed, not standing down
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("system_name", ["VirtualCollisionSensorSystem",
+                                         "CoreCollisionSensorSystem"])
+def test_both_drake_systems_output_the_envelope_as_the_reference(system_name):
+    """The Drake port: ``envelope_collision`` and ``envelope_standby`` ports (and their
+    place in ``signals``) of both sensor systems follow the reference sample by sample,
+    on a program with a held collision in mid-move and then a change of program."""
+    pytest.importorskip("pydrake")
+    if system_name == "CoreCollisionSensorSystem" and find_c_compiler() is None:
+        pytest.skip("no C compiler")
+    from fmu_traces import program_trace
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    import vcs_fmu.drake as drake_systems
+    from vcs_fmu.signals import unpack_signals
+
+    trace = program_trace(cycles=8, collision_after_s=6.0, changed_program_seed=7,
+                          change_after_cycles=6)
+    params = SensorParams(cycle_envelope=True, learning_time_s=4.5)
+    T = trace.n_samples
+    t = np.arange(T) * trace.dt
+    builder = DiagramBuilder()
+    sensor = builder.AddSystem(getattr(drake_systems, system_name)(params))
+    for name, data in (("measured_current", trace.measured_current),
+                       ("model_current", trace.model_current),
+                       ("adapt_request", trace.adapt_request.astype(float)[:, None])):
+        tt = np.append(t, t[-1] + trace.dt)
+        dd = np.vstack([data, data[-1:]]).T
+        src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(tt, dd)))
+        builder.Connect(src.get_output_port(), sensor.GetInputPort(name))
+    logs = {name: LogVectorOutput(sensor.GetOutputPort(name), builder, trace.dt)
+            for name in ("envelope_collision", "envelope_standby", "signals")}
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(t[-1])
+    context = sim.get_context()
+    ref = VirtualCollisionSensor(params).run(trace.measured_current, trace.model_current,
+                                             trace.adapt_request)
+    times = logs["signals"].FindLog(context).sample_times()
+    k = np.round(times / trace.dt).astype(int)[1:] - 1       # the logger lags one update
+    ecol = logs["envelope_collision"].FindLog(context).data().T[1:] > 0.5
+    standby = logs["envelope_standby"].FindLog(context).data().T[1:, 0] > 0.5
+    packed = unpack_signals(logs["signals"].FindLog(context).data().T[1:], params.n_joints)
+    assert ref.envelope_collision.any() and ref.envelope_standby.any()
+    np.testing.assert_array_equal(ecol, ref.envelope_collision[k])
+    np.testing.assert_array_equal(standby, ref.envelope_standby[k])
+    np.testing.assert_array_equal(packed["envelope_collision"] > 0.5, ref.envelope_collision[k])
+    np.testing.assert_array_equal(packed["envelope_standby"] > 0.5, ref.envelope_standby[k])
