@@ -284,8 +284,10 @@ def _documentation(n_joints: int, fmi_version: str) -> str:
 <p>{md.DESCRIPTION}</p>
 <p>Inputs per joint: measured_current, model_current (A); adapt_request (its rising edge
 starts Init, Learning, Set and Adapt). Outputs: residue, model_error, coll_bias, threshold,
-threshold_ident (A), collision, joint_state, input_fault per joint; collision_any,
-adapt_state, input_fault_any. Parameters: the fields of vcs_fmu.SensorParams.</p>
+threshold_ident (A), collision, joint_state, input_fault, envelope_collision per joint;
+collision_any, adapt_state, envelope_standby, input_fault_any (envelope_*: the optional cycle
+envelope beyond the paper, parameter cycle_envelope). Parameters: the fields of
+vcs_fmu.SensorParams.</p>
 <p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
 dt; the inputs are held over the step and every internal sample is run. The outputs after a
 step are those of its last sample (sample-and-hold, no direct feedthrough).</p>
