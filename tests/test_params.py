@@ -231,15 +231,20 @@ def test_toml_with_top_level_keys_and_overrides(tmp_path):
 def test_toml_unknown_key_raises_naming_it(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[sensor]\nn_joints = 2\ntau_a = 3.0\n")
-    with pytest.raises(ValueError, match=r"^tau_a: unknown"):
+    with pytest.raises(ValueError, match=r"^\S*bad\.toml: tau_a: unknown"):
         SensorParams.from_toml(path)
 
 
 def test_toml_invalid_value_raises_naming_the_field(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[sensor]\nn_joints = 2\ncoll_bias0 = [1.0, 1.0, 1.0]\n")
-    with pytest.raises(ValueError, match=r"^coll_bias0\b"):
+    with pytest.raises(ValueError, match=r"^\S*bad\.toml: coll_bias0\b"):
         SensorParams.from_toml(path)
+
+
+def test_toml_path_that_is_a_directory_says_so(tmp_path):
+    with pytest.raises(ValueError, match=r"is a directory, expected a parameter file"):
+        SensorParams.from_toml(tmp_path)
 
 
 def test_toml_missing_file_and_syntax_error_raise_value_error_naming_the_file(tmp_path):
@@ -258,6 +263,20 @@ def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
     assert params.n_joints == 2 and type(params.n_joints) is int
     assert params.us_buffer_len == 5 and type(params.us_buffer_len) is int
     assert params.coll_bias0 == (2.0, 2.0)
+
+
+@pytest.mark.parametrize(("fields", "shown"), [
+    ({"filter_order": np.float64(2.5)}, "filter_order: must be an integer, got 2.5"),
+    ({"alpha": np.float64(np.nan)}, "alpha: must be finite, got nan"),
+    ({"coll_bias0": np.array([1.0, np.nan])}, "coll_bias0[2]: must be finite, got nan"),
+    ({"alpha": np.array([1.198, 2.0])}, "alpha: must be a number, got [1.198, 2.0]"),
+    ({"n_joints": np.float64(1.198)}, "n_joints: must be a positive integer, got 1.198"),
+])
+def test_messages_show_numpy_values_as_plain_numbers(fields, shown):
+    with pytest.raises(ValueError) as err:
+        SensorParams(**{"n_joints": 2, **fields})
+    assert str(err.value) == shown
+    assert "np." not in str(err.value)
 
 
 def test_replace_with_another_joint_count_keeps_uniform_per_joint_values():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import weakref
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -62,35 +63,42 @@ class _SharedState:
     Drake copies abstract state (``copy.deepcopy``) into a scratch state
     before each unrestricted update and back into the context after it. A
     copy of this holder shares the sensor state, and the holders of one
-    sensor state count themselves (``owners``). The update changes the state
+    sensor state are listed (``holders``, weak references: a holder Drake
+    dropped is gone from the count at once). The update changes the state
     in place when its only other holder is the context being updated (which
     Drake overwrites with the result right after): the usual case, no copy.
     With any other holder (a cloned context, a state kept for a roll-back)
     it copies first, so no context ever sees another's changes.
+
+    No code runs when a holder is freed (no ``__del__``): an interrupt
+    (Ctrl-C) arriving then would be raised inside it and swallowed by Python.
     """
 
-    __slots__ = ("state", "owners")
+    __slots__ = ("state", "holders", "__weakref__")
 
-    def __init__(self, state: SensorState, owners: list[int] | None = None) -> None:
+    def __init__(self, state: SensorState, holders: list | None = None) -> None:
         self.state = state
-        self.owners = owners if owners is not None else [0]
-        self.owners[0] += 1
+        self.holders = holders if holders is not None else []
+        self.holders.append(weakref.ref(self))
 
     def __deepcopy__(self, memo) -> _SharedState:
-        return _SharedState(self.state, self.owners)
+        return _SharedState(self.state, self.holders)
 
-    def __del__(self) -> None:
-        self.owners[0] -= 1
+    def _live_holders(self) -> int:
+        """Holders of this sensor state still alive (the list is pruned)."""
+        self.holders[:] = [r for r in self.holders if r() is not None]
+        return len(self.holders)
 
     def mutable(self, replaced: _SharedState | None = None) -> SensorState:
         """The sensor state, private to this holder (and ``replaced``, the holder
         this one's result will overwrite) from now on."""
+        owners = self._live_holders()
         shared_with_replaced = (replaced is not None and replaced.state is self.state
-                                and self.owners[0] == 2)
-        if self.owners[0] > 1 and not shared_with_replaced:
-            self.owners[0] -= 1
+                                and owners == 2)
+        if owners > 1 and not shared_with_replaced:
+            self.holders[:] = [r for r in self.holders if r() is not self]
             self.state = self.state.__deepcopy__(None)
-            self.owners = [1]
+            self.holders = [weakref.ref(self)]
         return self.state
 
 
@@ -174,6 +182,7 @@ class CollisionSensorSystem(LeafSystem):
         packed = _initial_packed(self.params)
         where = packed_slices(n)
         self._any = where["collision_any"]
+        self._any_index = self._any.start
         signals = self.DeclareDiscreteState(packed)
         any_index = self.DeclareDiscreteState(packed[self._any])
         if (int(signals), int(any_index)) != (0, 1):     # what _update writes
@@ -200,7 +209,7 @@ class CollisionSensorSystem(LeafSystem):
         packed = self._advance(context, state, measured, model, request)
         discrete = state.get_mutable_discrete_state()
         discrete.get_mutable_vector(0).SetFromVector(packed)
-        discrete.get_mutable_vector(1).SetFromVector(packed[self._any])
+        discrete.get_mutable_vector(1).SetAtIndex(0, packed[self._any_index])
 
     def _advance(self, context, state, measured: np.ndarray, model: np.ndarray,
                  request: bool) -> np.ndarray:
@@ -269,20 +278,6 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         return np.array(_pack(last, holder.state))
 
 
-class _CoreState:
-    """Immutable abstract state of :class:`CoreCollisionSensorSystem`: ``blob`` is
-    the C core's serialised state. Never changed after creation, so a copy is the
-    object itself: Drake's two state copies per update cost nothing."""
-
-    __slots__ = ("blob",)
-
-    def __init__(self, blob: bytes) -> None:
-        self.blob = blob
-
-    def __deepcopy__(self, memo) -> _CoreState:
-        return self
-
-
 class CoreCollisionSensorSystem(CollisionSensorSystem):
     """The sensor's C core (the code the FMU ships) as a Drake ``LeafSystem``.
 
@@ -290,10 +285,19 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     are those of :class:`VirtualCollisionSensorSystem` to the last bit (the
     back-to-back tests hold the C core to the Python reference); it runs the C
     implementation through ctypes, without FMI, for speed in long
-    simulations. The C core's serialised state lives in the context as an
-    immutable abstract value: contexts can be cloned and simulated twice with
-    the same result. Needs a C compiler on first use (the core is compiled
-    into a cache folder).
+    simulations. Needs a C compiler on first use (the core is compiled into a
+    cache folder).
+
+    The C core's serialised state lives in the context, in a third discrete
+    state group: element 0 a generation number, element 1 the size in bytes
+    of the state, the others the bytes of
+    :meth:`vcs_fmu.ccore.CSensor.get_state` (stored as float64 words, never
+    computed with, copied bit for bit; sized for the largest state). Each update writes the state it
+    leaves there under a new generation. The one C core of the system restores
+    a context's state only when the context holds another generation than the
+    one it last wrote (a cloned or rolled-back context, a new simulation):
+    contexts can be cloned, reset and simulated twice with the same result,
+    and the usual step pays no restore.
 
     Parameters
     ----------
@@ -305,19 +309,35 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         from vcs_fmu.ccore import CSensor
 
         super().__init__(params)
+        n = self.params.n_joints
         self._core = CSensor(self.params)
-        self._packed = np.zeros(packed_size(self.params.n_joints))  # written by the C core
-        self._initial = _CoreState(self._core.get_state())
-        self._live = self._initial
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        # Fixed buffers the C core reads and writes (addresses taken once).
+        self._meas_buf = np.zeros(n)
+        self._model_buf = np.zeros(n)
+        self._packed = np.zeros(packed_size(n))
+        words = -(-self._core.max_state_size // 8)
+        self._blob = np.zeros(2 + words)        # [generation, size in bytes, state...]
+        self._stepper = self._core.bound_stepper(self._meas_buf, self._model_buf,
+                                                 self._packed, self._blob[2:])
+        self._blob[1] = self._stepper.save()
+        self._generation = 0            # of the state the C core holds now
+        self._core_index = self.DeclareDiscreteState(self._blob.copy())
+        if int(self._core_index) != 2:
+            raise RuntimeError("CoreCollisionSensorSystem: core_state must be group 2")
 
-    def _advance(self, context, state, measured, model, request) -> np.ndarray:
-        held = context.get_abstract_state(self._state_index).get_value()
-        core = self._core
-        if held is not self._live:          # another context, or a rolled-back one
-            core.set_state(held.blob)
-        core.step_packed(np.ascontiguousarray(measured, dtype=float),
-                         np.ascontiguousarray(model, dtype=float), request, self._packed)
-        self._live = _CoreState(core.get_state())
-        state.get_mutable_abstract_state(self._state_index).set_value(self._live)
-        return self._packed
+    def _update(self, context, state) -> None:
+        self._meas_buf[:] = self._measured.Eval(context)
+        self._model_buf[:] = self._model.Eval(context)
+        request = self._request.Eval(context)[0] > 0.5
+        held = context.get_discrete_state(2)
+        if held.GetAtIndex(0) != self._generation:  # not the state the C core holds
+            self._blob[:] = held.get_value()
+            self._stepper.load(int(self._blob[1]))
+        self._stepper.step(request)
+        self._generation += 1
+        self._blob[0] = self._generation
+        self._blob[1] = self._stepper.save()
+        discrete = state.get_mutable_discrete_state()
+        discrete.get_mutable_vector(0).SetFromVector(self._packed)
+        discrete.get_mutable_vector(1).SetAtIndex(0, self._packed[self._any_index])
+        discrete.get_mutable_vector(2).SetFromVector(self._blob)

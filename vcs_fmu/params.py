@@ -197,7 +197,7 @@ class SensorParams:
     def __post_init__(self) -> None:
         n = self.n_joints
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise ValueError(f"n_joints: must be a positive integer, got {n!r}")
+            raise ValueError(f"n_joints: must be a positive integer, got {_shown(n)}")
         n = int(n)
         object.__setattr__(self, "n_joints", n)
         for name in PER_JOINT_FIELDS:
@@ -212,12 +212,12 @@ class SensorParams:
                 object.__setattr__(self, f.name, bool(value))
             elif f.type == "int":
                 if isinstance(value, (bool, np.bool_)):
-                    raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+                    raise ValueError(f"{f.name}: must be an integer, got {_shown(value)}")
                 if not isinstance(value, numbers.Integral):
                     if isinstance(value, numbers.Real) and float(value).is_integer():
                         value = int(value)
                     else:
-                        raise ValueError(f"{f.name}: must be an integer, got {value!r}")
+                        raise ValueError(f"{f.name}: must be an integer, got {_shown(value)}")
                 object.__setattr__(self, f.name, int(value))
             else:
                 value = _finite(f.name, value)
@@ -227,7 +227,7 @@ class SensorParams:
     def _validate(self) -> None:
         def need(cond: bool, name: str, what: str) -> None:
             if not cond:
-                raise ValueError(f"{name}: {what}, got {getattr(self, name)!r}")
+                raise ValueError(f"{name}: {what}, got {_shown(getattr(self, name))}")
 
         need(self.dt > 0, "dt", "must be positive (s)")
         nyquist = 0.5 / self.dt
@@ -315,17 +315,34 @@ class SensorParams:
 
     @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> SensorParams:
-        """Read a TOML file: keys at top level or in a ``[sensor]`` table."""
+        """Read a TOML file: keys at top level or in a ``[sensor]`` table.
+
+        Every error message starts with the file's name.
+        """
+        data = cls.read_toml_dict(path)
+        try:
+            return cls.from_dict(data, **overrides)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+    @staticmethod
+    def read_toml_dict(path: str | Path) -> dict[str, Any]:
+        """The parameter table of a TOML file (top level or ``[sensor]``), unvalidated."""
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{path}: is a directory, expected a parameter file (TOML)")
         try:
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise ValueError(f"{path}: parameter file not found") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read it ({getattr(exc, 'strerror', exc)})") \
+                from None
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
         if "sensor" in data and isinstance(data["sensor"], dict):
             data = data["sensor"]
-        return cls.from_dict(data, **overrides)
+        return data
 
     def to_toml(self, path: str | Path) -> None:
         """Write every field to a TOML file readable by :meth:`from_toml`."""
@@ -347,15 +364,25 @@ class SensorParams:
         return dataclasses.replace(self, **changes)
 
 
+def _shown(value: Any) -> str:
+    """``repr`` for a message, numpy scalars and arrays as plain numbers (``1.198``, not
+    ``np.float64(1.198)``)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    elif isinstance(value, np.ndarray):
+        value = value.tolist()
+    return repr(value)
+
+
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
+        raise ValueError(f"{name}: must be a number, got {_shown(value)}")
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a number, got {value!r}") from None
+        raise ValueError(f"{name}: must be a number, got {_shown(value)}") from None
     if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
+        raise ValueError(f"{name}: must be finite, got {_shown(value)}")
     return v
 
 
@@ -363,7 +390,8 @@ def _per_joint(name: str, value: Any, n: int) -> tuple[float, ...]:
     if getattr(value, "ndim", None) == 0:      # a 0-d numpy array is a scalar
         value = value.item()
     if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name}: must be a number or a sequence of {n} numbers, got {value!r}")
+        raise ValueError(f"{name}: must be a number or a sequence of {n} numbers, "
+                         f"got {_shown(value)}")
     if isinstance(value, Sequence) or hasattr(value, "__len__"):
         values = list(value)
         if len(values) != n:
