@@ -1358,6 +1358,7 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
     double *restrict cb = o->coll_bias + row, *restrict thr = o->threshold + row;
     double *restrict thri = o->threshold_ident + row;
     uint8_t *restrict col = o->collision + row, *restrict flt = o->input_fault + row;
+    uint8_t *restrict ecol = o->envelope_collision + row;
     int8_t *restrict st = o->joint_state + row;
     size_t i;
     for (i = 0; i < n; i++) {
@@ -1370,15 +1371,17 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
         col[i] = (uint8_t)jo->collision;
         st[i] = (int8_t)jo->joint_state;
         flt[i] = (uint8_t)jo->input_fault;
+        ecol[i] = (uint8_t)jo->envelope_collision;
     }
     o->collision_any[t] = (uint8_t)s->collision_any;
     o->adapt_state[t] = (int8_t)s->adapt_state;
+    o->envelope_standby[t] = (uint8_t)s->envelope_standby;
 }
 
 static int stores_all(const VcsTraceBuffers *o) {
     return o->residue && o->model_error && o->coll_bias && o->threshold &&
            o->threshold_ident && o->collision && o->collision_any && o->joint_state &&
-           o->adapt_state && o->input_fault;
+           o->adapt_state && o->input_fault && o->envelope_collision && o->envelope_standby;
 }
 
 int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *model,
