@@ -21,7 +21,9 @@ One run on one trace: 6 joints, a synthetic cyclic trace at 1 kHz (default
 Wall times are the best of ``--repeat`` runs; for the C core the thread CPU
 time is printed too (other processes on the machine inflate wall time, not
 CPU time). Goals (issue 13): batch >= 5,000,000 steps/s; FMU through fmpy
-<= 5 us per sample. Usage: ``.venv/bin/python benchmarks/fmu_speed.py
+<= 5 us per sample; issue 14: the batch with the cycle envelope on (armed after
+learning, checked) >= 1,000,000 steps/s, measured in the same run as without.
+Usage: ``.venv/bin/python benchmarks/fmu_speed.py
 [--seconds 60] [--fmu-seconds 10] [--repeat 3]``.
 """
 
@@ -211,8 +213,18 @@ def main() -> None:
     reused_sensor = CSensor(params)
     buffers = CSensor.trace_buffers(T, 6)
     reused = lambda: reused_sensor.run(meas, model, request, out=buffers)  # noqa: E731
+    # issue 14: the same with the cycle envelope on (armed after learning: checked below)
+    env_sensor = CSensor(params.replace(cycle_envelope=True))
+    env_buffers = CSensor.trace_buffers(T, 6)
+    env_modes = []
+
+    def reused_envelope():
+        env_sensor.run(meas, model, request, out=env_buffers)
+        env_modes.append(env_sensor.envelope_mode)
+
     c_rates = {}
-    for name, fn in (("new arrays", fresh), ("reused buffers (out=)", reused)):
+    for name, fn in (("new arrays", fresh), ("reused buffers (out=)", reused),
+                     ("reused buffers, cycle envelope on", reused_envelope)):
         c_rates[name] = (T / best_of(args.repeat, fn),
                          T / best_of(args.repeat, fn, time.thread_time))
     t_py = best_of(args.repeat, lambda: VirtualCollisionSensor(params).run(meas, model, request))
@@ -258,6 +270,11 @@ def main() -> None:
     print(f"  sensor FMU through fmpy, one sample per doStep <= 5 us: {fastest_wall:.2f} us wall "
           f"({'met' if fastest_wall <= 5 else 'NOT met'}), {fastest_cpu:.2f} us CPU "
           f"({'met' if fastest_cpu <= 5 else 'NOT met'}); fastest pattern")
+    env_wall, env_cpu = c_rates["reused buffers, cycle envelope on"]
+    armed = bool(env_modes) and all(m == 3 for m in env_modes)   # vcs_fmu.envelope.ARMED
+    print(f"  (issue 14) C core batch with the cycle envelope on (armed: {armed}) >= 1,000,000 "
+          f"steps/s: {env_wall:,.0f} wall ({'met' if env_wall >= 1e6 else 'NOT met'}), "
+          f"{env_cpu:,.0f} CPU ({'met' if env_cpu >= 1e6 else 'NOT met'})")
 
 
 if __name__ == "__main__":

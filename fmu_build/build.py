@@ -63,6 +63,9 @@ DEFAULT_FMI_VERSION = "2"
 GLIBC_COMPAT_HEADER = "vcs_glibc_compat.h"
 #: Capacity of the unsteady-state buffers of a built FMU (largest us_buffer_len).
 DEFAULT_BUFFER_CAPACITY = 20_000
+#: Bins of the cycle envelope a built FMU can hold (largest envelope_bins):
+#: the default envelope_bins, 32 bytes per bin and joint plus 8 per bin.
+DEFAULT_ENVELOPE_CAPACITY = SensorParams().envelope_bins
 
 
 class BuildError(RuntimeError):
@@ -93,7 +96,8 @@ def shared_library_suffix() -> str:
 def stage_sources(stage: Path, n_joints: int, fmi_version: str,
                   params: SensorParams | None = None,
                   buffer_capacity: int = DEFAULT_BUFFER_CAPACITY,
-                  integer_enum_copies: bool = False) -> tuple[str, float]:
+                  integer_enum_copies: bool = False,
+                  envelope_capacity: int = DEFAULT_ENVELOPE_CAPACITY) -> tuple[str, float]:
     """Write the unpacked FMU (XML and sources, no binary) into ``stage``.
 
     Returns the instantiation token and the default step size (dt).
@@ -103,6 +107,9 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     if params.us_buffer_len > buffer_capacity:
         raise ValueError(f"us_buffer_len: {params.us_buffer_len} exceeds the buffer capacity "
                          f"{buffer_capacity} of the FMU")
+    if params.envelope_bins > envelope_capacity:
+        raise ValueError(f"envelope_bins: {params.envelope_bins} exceeds the envelope capacity "
+                         f"{envelope_capacity} of the FMU")
     variables = build_variables(n_joints, fmi_version, params, integer_enum_copies)
     sources = stage / "sources"
     sources.mkdir(parents=True, exist_ok=True)
@@ -115,9 +122,11 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
         shutil.copyfile(MODEL_SRC / name, sources / name)
         blob += (MODEL_SRC / name).read_bytes()
     blob += str(buffer_capacity).encode()
+    blob += b"/" + str(envelope_capacity).encode()
     token = md.instantiation_token(fmi_version, variables, blob)
     (sources / "vcs_variables.h").write_text(
-        md.variables_header(variables, fmi_version, n_joints, token, buffer_capacity))
+        md.variables_header(variables, fmi_version, n_joints, token, buffer_capacity,
+                            envelope_capacity))
     if fmi_version == "2":
         xml = md.model_description_fmi2(variables, token, params.dt)
     else:
@@ -186,7 +195,8 @@ def validate(path: str | Path) -> list[str]:
 def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
               fmi_version: str = DEFAULT_FMI_VERSION, params: SensorParams | None = None,
               buffer_capacity: int = DEFAULT_BUFFER_CAPACITY, cc: str | None = None,
-              check: bool = True, integer_enum_copies: bool = False) -> Path:
+              check: bool = True, integer_enum_copies: bool = False,
+              envelope_capacity: int = DEFAULT_ENVELOPE_CAPACITY) -> Path:
     """Build the co-simulation FMU of the sensor.
 
     Parameters
@@ -208,6 +218,10 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     integer_enum_copies : bool
         Add an Integer output beside each enumeration output (``joint_state_code``,
         ``adapt_state_code``) for importers that drop enumerations (libcosim, ecos).
+    envelope_capacity : int
+        Largest ``envelope_bins`` the FMU accepts with ``cycle_envelope`` on
+        (allocated at instantiation: 32 bytes per bin and joint plus 8 bytes
+        per bin; 1.6 MB for 6 joints and the default 8192).
 
     Returns
     -------
@@ -232,6 +246,8 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         raise ValueError(f"params: built for {params.n_joints} joints, the FMU for {n_joints}")
     if not 1 <= buffer_capacity <= 1_000_000:
         raise ValueError("buffer_capacity: must be 1 to 1e6 samples")
+    if not 0 <= envelope_capacity <= 1_000_000:
+        raise ValueError("envelope_capacity: must be 0 to 1e6 bins")
     out = Path(out)
     if out.suffix.lower() != ".fmu":
         raise ValueError(f"out: an FMU file name ends in .fmu, got {str(out)!r}")
@@ -243,7 +259,7 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         stage = Path(tmp) / "fmu"
         stage.mkdir()
         stage_sources(stage, n_joints, fmi_version, params, buffer_capacity,
-                      integer_enum_copies)
+                      integer_enum_copies, envelope_capacity)
         compile_binary(stage, fmi_version, cc)
         packed = pack(stage, Path(tmp) / out.name)
         if check:
@@ -340,8 +356,10 @@ def _documentation(n_joints: int, fmi_version: str, integer_enum_copies: bool = 
 <p>{md.DESCRIPTION}</p>
 <p>Inputs per joint: measured_current, model_current (A); adapt_request (its rising edge
 starts Init, Learning, Set and Adapt). Outputs: residue, model_error, coll_bias, threshold,
-threshold_ident (A), collision, joint_state, input_fault per joint; collision_any,
-adapt_state, input_fault_any. Parameters: the fields of vcs_fmu.SensorParams.</p>
+threshold_ident (A), collision, joint_state, input_fault, envelope_collision per joint;
+collision_any, adapt_state, envelope_standby, input_fault_any (envelope_*: the optional cycle
+envelope beyond the paper, parameter cycle_envelope). Parameters: the fields of
+vcs_fmu.SensorParams.</p>
 <p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
 dt; the inputs are held over the step and every internal sample is run. The outputs after a
 step are those of its last sample (sample-and-hold, no direct feedthrough).</p>

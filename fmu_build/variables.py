@@ -53,6 +53,13 @@ PARAM_UNITS = {
     "learning_time_s": "s",
     "learning_cycles": "",
     "cycle_period_s": "s",
+    "cycle_envelope": "",
+    "envelope_bin_s": "s",
+    "envelope_bins": "",
+    "envelope_quiet_s": "s",
+    "envelope_match_tol": "A",
+    "envelope_margin": "1",
+    "envelope_tau_s": "s",
 }
 
 #: Units known to the model description: name -> SI base-unit exponents.
@@ -154,7 +161,7 @@ def param_descriptions() -> dict[str, str]:
 def _param_type(name: str) -> str:
     for f in dataclasses.fields(SensorParams):
         if f.name == name:
-            return "Integer" if f.type == "int" else "Real"
+            return {"int": "Integer", "bool": "Boolean"}.get(f.type, "Real")
     raise KeyError(name)
 
 

@@ -87,7 +87,9 @@ BAD = [
     ("coll_bias0", 0.0), ("coll_bias_min", -0.01), ("noise_tau_s", 0.0001), ("noise_k", 0.0),
     ("impulse_k", 2.0), ("ts_steady_s", 0.0001), ("delta", 1.01), ("us_buffer_len", 0),
     ("alpha", 0.99), ("tau_a_s", 0.0), ("learning_time_s", -1.0), ("learning_cycles", -1),
-    ("cycle_period_s", -1.0),
+    ("cycle_period_s", -1.0), ("cycle_envelope", 2), ("envelope_bin_s", 0.0001),
+    ("envelope_bins", 0), ("envelope_quiet_s", 0.0), ("envelope_match_tol", 0.0),
+    ("envelope_margin", -0.1), ("envelope_tau_s", 0.0),
 ]
 
 
@@ -186,7 +188,7 @@ def test_packed_outputs_are_the_last_sample_in_the_signals_layout():
     tr = synthetic_trace(n_joints=3, duration_s=7.0, collision_time_s=5.0)
     p = SensorParams(n_joints=3)
     c = CSensor(p)
-    packed = np.zeros(8 * 3 + 2)
+    packed = np.zeros(9 * 3 + 3)
     ref = VirtualCollisionSensor(p)
     seen_collision = False
     for k in range(tr.measured_current.shape[0]):
@@ -198,7 +200,8 @@ def test_packed_outputs_are_the_last_sample_in_the_signals_layout():
             continue
         expect = np.concatenate([out.residue, out.model_error, out.coll_bias, out.threshold,
                                  out.threshold_ident, out.collision, out.joint_state,
-                                 out.input_fault, [out.collision_any, out.adapt_state]])
+                                 out.input_fault, out.envelope_collision,
+                                 [out.collision_any, out.adapt_state, out.envelope_standby]])
         np.testing.assert_array_equal(packed, expect.astype(float))
         seen_collision |= bool(out.collision_any)
     assert seen_collision          # the flags are compared set, not only clear

@@ -59,7 +59,7 @@ def test_orders_follow_from_the_one_list_of_outputs():
     assert set(PACKED_OUTPUTS) == set(OUTPUTS)
     assert FMU_OUTPUTS[:len(OUTPUTS)] == OUTPUTS
     assert len(set(names(INPUTS + FMU_OUTPUTS))) == len(INPUTS + FMU_OUTPUTS)
-    assert packed_size(4) == 8 * 4 + 2
+    assert packed_size(4) == len(PER_JOINT_OUTPUTS) * 4 + len(SCALAR_OUTPUTS)
     where = packed_slices(4)
     assert [where[s.name].stop - where[s.name].start for s in PACKED_OUTPUTS] \
         == [s.size(4) for s in PACKED_OUTPUTS]
@@ -100,7 +100,9 @@ def test_c_packed_outputs_are_written_in_the_packed_layout():
     assert tuple(name for _, _, name in per_joint) == names(PER_JOINT_OUTPUTS)
     blocks = [int(k) if k else (1 if one else 0) for k, one, _ in per_joint]
     assert blocks == list(range(len(PER_JOINT_OUTPUTS)))
-    scalars = re.findall(r"out\[8 \* n(?: \+ (\d+))?\] = (?:\(double\))?s->(\w+)", body)
+    k = len(PER_JOINT_OUTPUTS)
+    scalars = re.findall(r"out\[" + str(k) + r" \* n(?: \+ (\d+))?\] = (?:\(double\))?s->(\w+)",
+                         body)
     assert tuple(name for _, name in scalars) == names(SCALAR_OUTPUTS)
     assert [int(k or 0) for k, _ in scalars] == list(range(len(SCALAR_OUTPUTS)))
 

@@ -162,6 +162,9 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
     vp, i32, i64, d = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.c_double
     sig = {
         "vcs_sensor_new": (vp, [i32, i32, vp, vp, vp]),
+        "vcs_sensor_new_ex": (vp, [i32, i32, i32, vp, vp, vp]),
+        "vcs_sensor_envelope_mode": (ctypes.c_int, [vp]),
+        "vcs_sensor_envelope_standby": (ctypes.c_int, [vp]),
         "vcs_sensor_free": (None, [vp]),
         "vcs_sensor_param_address": (vp, [vp, ctypes.c_int, i32]),
         "vcs_sensor_configure": (ctypes.c_int, [vp, ctypes.POINTER(_ParamError)]),
@@ -221,6 +224,9 @@ class CSensor:
         Copied into the C instance's parameters (default ``SensorParams()``).
     buffer_capacity : int, optional
         Capacity of the unsteady-state buffers (default ``params.us_buffer_len``).
+    envelope_capacity : int, optional
+        Bins of the cycle envelope the instance can hold (default
+        ``params.envelope_bins`` with ``cycle_envelope`` on, else 0).
     lib : path, optional
         Shared library to use (default: compiled on first use).
 
@@ -231,13 +237,15 @@ class CSensor:
     """
 
     def __init__(self, params: SensorParams | None = None, buffer_capacity: int | None = None,
-                 lib: str | Path | None = None) -> None:
+                 lib: str | Path | None = None, envelope_capacity: int | None = None) -> None:
         self.params = params if params is not None else SensorParams()
         self._lib = load_core(lib)
         n = self.params.n_joints
         cap = (buffer_capacity if buffer_capacity is not None
                else max(1, self.params.us_buffer_len))
-        self._h = self._lib.vcs_sensor_new(n, cap, None, None, None)
+        if envelope_capacity is None:
+            envelope_capacity = self.params.envelope_bins if self.params.cycle_envelope else 0
+        self._h = self._lib.vcs_sensor_new_ex(n, cap, envelope_capacity, None, None, None)
         if not self._h:
             raise MemoryError("vcs_sensor_new failed")
         for name, value in self.params.to_dict().items():
@@ -306,6 +314,11 @@ class CSensor:
         return None if k < 0 else k * self.params.dt
 
     @property
+    def envelope_mode(self) -> int:
+        """Mode of the cycle envelope (``vcs_fmu.envelope.OFF`` ... ``STANDBY``)."""
+        return self._lib.vcs_sensor_envelope_mode(self._h)
+
+    @property
     def sample_count(self) -> int:
         """Samples processed since the last reset."""
         return self._lib.vcs_sensor_sample_count(self._h)
@@ -326,14 +339,15 @@ class CSensor:
         per_joint = {s.name: np.array([getattr(o, s.name) for o in outs],
                                       dtype=TRACE_DTYPES[s.kind]) for s in PER_JOINT_OUTPUTS}
         return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
-                            adapt_state=self.adapt_state)
+                            adapt_state=self.adapt_state,
+                            envelope_standby=bool(self._lib.vcs_sensor_envelope_standby(self._h)))
 
     def step_packed(self, measured_current: np.ndarray, model_current: np.ndarray,
                     adapt_request: bool, out: np.ndarray) -> None:
         """One sample, every output written into ``out`` in the layout of ``signals``.
 
         For a host's inner loop (the Drake system): no checks; the currents are
-        C-contiguous float64 arrays of n values, ``out`` one of 8 n + 2
+        C-contiguous float64 arrays of n values, ``out`` one of 9 n + 3
         (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
         """
         lib = self._lib
@@ -354,7 +368,7 @@ class CSensor:
         ----------
         measured_current, model_current : ndarray of float64, shape (n,)
             Inputs of :meth:`BoundStepper.step`.
-        out : ndarray of float64, shape (8 n + 2,)
+        out : ndarray of float64, shape (9 n + 3,)
             Outputs in the layout of ``signals`` (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
         state : ndarray, C-contiguous, at least :attr:`max_state_size` bytes
             The serialised state (:meth:`get_state`) of :meth:`BoundStepper.save` and
@@ -365,9 +379,13 @@ class CSensor:
     @property
     def max_state_size(self) -> int:
         """The largest the serialised state (:meth:`get_state`) can be, in bytes: its size
-        grows as the model-error buffers fill, up to ``us_buffer_len`` samples each."""
+        grows as the model-error buffers fill, up to ``us_buffer_len`` samples each, and
+        with the cycle envelope on as its bins fill (up to ``envelope_bins``: 4 doubles
+        per bin and joint, 2 int32 per bin)."""
+        p = self.params
         now = int(self._lib.vcs_sensor_state_size(self._h))
-        return now + 2 * self.params.n_joints * self.params.us_buffer_len * 8
+        envelope = (4 * 8 * p.n_joints + 2 * 4) * p.envelope_bins if p.cycle_envelope else 0
+        return now + 2 * p.n_joints * p.us_buffer_len * 8 + envelope
 
     @staticmethod
     def trace_buffers(T: int, n: int) -> dict[str, np.ndarray]:

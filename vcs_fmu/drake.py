@@ -18,6 +18,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from vcs_fmu.envelope import STANDBY
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
 from vcs_fmu.signals import (
@@ -40,8 +41,8 @@ __all__ = [
 
 #: Index of ``collision`` in ``SensorState.last`` (for ``collision_any``).
 _COLLISION = names(PER_JOINT_OUTPUTS).index("collision")
-if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state"):     # what _pack appends
-    raise ImportError("vcs_fmu.drake: _pack does not know the scalar outputs")
+if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state", "envelope_standby"):
+    raise ImportError("vcs_fmu.drake: _pack does not know the scalar outputs")  # it appends them
 
 
 def _initial_packed(params: SensorParams) -> np.ndarray:
@@ -101,10 +102,12 @@ class _SharedState:
         return self.state
 
 
-def _pack(last, adapt_state: int) -> list[float]:
-    """``SensorState.last`` and the sensitivity state in the layout of ``signals``."""
+def _pack(last, state: SensorState) -> list[float]:
+    """``SensorState.last``, the sensitivity state and the cycle envelope's standby flag
+    in the layout of ``signals``."""
     return [*itertools.chain.from_iterable(last),
-            1.0 if any(last[_COLLISION]) else 0.0, float(adapt_state)]
+            1.0 if any(last[_COLLISION]) else 0.0, float(state.adapt_state),
+            1.0 if state.envelope.mode == STANDBY else 0.0]
 
 
 def _pydrake_system_block(name: str) -> str:
@@ -133,7 +136,7 @@ class CollisionSensorSystem(LeafSystem):
     Init, Learning, Set and Adapt (Section 4). Boolean outputs are 0.0 / 1.0;
     ``joint_state`` and ``adapt_state`` carry the integer codes of
     :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
-    packs every other output in one vector of size 8 n + 2 (in the order of
+    packs every other output in one vector of size 9 n + 3 (in the order of
     the ports, :data:`vcs_fmu.signals.PACKED_OUTPUTS`): one logger on it
     records a whole run at a fraction of the cost of ten;
     :func:`unpack_signals` splits it. Every port has its accessor in Drake's
@@ -272,7 +275,7 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
             value.set_value(holder)
         last = self._engine.advance(holder.mutable(replaced=held), measured.tolist(),
                                     model.tolist(), request)
-        return np.array(_pack(last, holder.state.adapt_state))
+        return np.array(_pack(last, holder.state))
 
 
 class CoreCollisionSensorSystem(CollisionSensorSystem):

@@ -104,6 +104,53 @@ and asserts ``collision[i]``: a sensor that cannot see must stop the robot.
 The joint's internal state is left as it was (the bad sample never enters the
 filters or the statistics) and its other outputs hold their last values; the
 joint resumes with the next finite sample.
+
+Beyond the paper: cycle envelope
+--------------------------------
+``SensorParams(cycle_envelope=True)`` adds a second test that runs in every
+state, the moving state included (off by default: the default sensor is the
+paper's). Its specification, step by step, is :mod:`vcs_fmu.envelope`; it
+runs after step 9 for all joints and changes nothing of steps 0 to 9 (their
+outputs are those of the paper's sensor), except that ``collision[i]``
+becomes the OR of both tests; ``envelope_collision[i]`` says the envelope's
+test fired, ``envelope_standby`` that it stands down.
+
+Why: a collision that starts during a move and then stops growing is never
+flagged by the paper's test (see above). Industrial programs repeat, though
+(the paper's closing words count on "the cyclical nature of the industrial
+applications"), and the sensor already learns for a few cycles after an
+adaptation request. The envelope learns, during that learning phase (the
+sensitivity FSM in LEARNING: its own notion of when learning ends is the
+FSM's), the band [lo, hi] of the residue R of every joint at every point of
+the program, and flags R outside the band widened by a margin
+(``envelope_margin`` times ``coll_bias0``).
+
+The point of the program, without a period and without positions: I_DM is
+computed from the reference trajectory, so it repeats exactly from cycle to
+cycle and is a clock of the program. A *segment* starts whenever I_DM starts
+to change after being steady on every joint (the paper's row 1 limits), and
+within it time runs in bins of ``envelope_bin_s`` from that start; once I_DM
+has been steady for ``envelope_quiet_s`` the segment stays on its last bin,
+so a wait for parts of any length (zero included) only delays the next
+segment. The learned cycle is the shortest sequence of segments that the
+recording repeats (the ranges of I_DM,f per bin agree within
+``envelope_match_tol``), each seen twice (learning should cover three
+cycles, as the paper's). Afterwards every sample must find I_DM,f within the
+learned range of its bin: a changed program (another move, a stop in the
+middle of one, a robot jogged by hand) shows in I_DM before the current loop
+shows it in R, and the envelope stands down (``envelope_standby``) before it
+can raise a false alarm, until the next adaptation request. The band adapts
+slowly (time constant ``envelope_tau_s`` of time spent at that point, like
+eq. 14) to drift such as friction warm-up, never from a sample flagged as a
+collision by either test on any joint. Memory: ``envelope_bins`` bins (all
+learned cycles together), 32 bytes per bin and joint, allocated once.
+
+What it does not do: it is blind until an adaptation request has been
+learned, and after it stands down; it needs the program to repeat (a robot
+whose path depends on sensed part positions changes I_DM from cycle to cycle
+and keeps it standing down); an input fault while I_DM moves fast may make
+it stand down; a sample the envelope flags but the paper's test does not can
+still teach the paper's bias estimation (step 8 is the paper's, unchanged).
 """
 
 from __future__ import annotations
@@ -117,6 +164,7 @@ from enum import IntEnum
 import numpy as np
 from scipy import signal
 
+from vcs_fmu.envelope import STANDBY, EnvelopeState, envelope_step
 from vcs_fmu.params import SensorParams
 from vcs_fmu.signals import PER_JOINT_OUTPUTS, TRACE_DTYPES
 
@@ -186,6 +234,11 @@ class SensorSample:
     joint_state : :class:`JointState` per joint (int).
     adapt_state : :class:`AdaptState` (int).
     input_fault : NaN or Inf seen on joint i in this sample.
+    envelope_collision : the cycle envelope's test fired on joint i (always
+        false with ``cycle_envelope`` off); ``collision`` includes it.
+    envelope_standby : the cycle envelope stands down: the program no longer
+        matches the learned one (or did not repeat during learning), until
+        the next adaptation request.
     """
 
     residue: np.ndarray
@@ -198,6 +251,8 @@ class SensorSample:
     joint_state: np.ndarray
     adapt_state: int
     input_fault: np.ndarray
+    envelope_collision: np.ndarray
+    envelope_standby: bool
 
 
 @dataclasses.dataclass
@@ -206,7 +261,9 @@ class SensorTrace:
 
     Float signals have shape (T, n) in A; ``collision`` and ``input_fault``
     are bool (T, n); ``joint_state`` int (T, n); ``collision_any`` bool (T,);
-    ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt.
+    ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt;
+    ``envelope_collision`` bool (T, n) and ``envelope_standby`` bool (T,) (the
+    cycle envelope, see :class:`SensorSample`).
     """
 
     time: np.ndarray
@@ -220,6 +277,8 @@ class SensorTrace:
     joint_state: np.ndarray
     adapt_state: np.ndarray
     input_fault: np.ndarray
+    envelope_collision: np.ndarray
+    envelope_standby: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """Every signal by name (``time`` first)."""
@@ -335,7 +394,7 @@ class SensorState:
     """
 
     __slots__ = ("joints", "adapt_state", "req_prev", "learn_count", "adapt_active",
-                 "k", "set_time", "last")
+                 "k", "set_time", "last", "envelope")
 
     def __init__(self, params: SensorParams, n_sections: int) -> None:
         self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
@@ -347,12 +406,16 @@ class SensorState:
         self.k = 0                    # samples processed
         self.set_time = None          # time the Set service applied, s
         self.last = None              # outputs of the last sample (tuple of lists)
+        # the cycle envelope beyond the paper (vcs_fmu.envelope)
+        self.envelope = EnvelopeState(params.n_joints, params.envelope_bins,
+                                      params.cycle_envelope)
 
     def __deepcopy__(self, memo) -> SensorState:
         new = object.__new__(SensorState)
         new.joints = [j.__deepcopy__(memo) for j in self.joints]
-        for name in SensorState.__slots__[1:]:
+        for name in SensorState.__slots__[1:-1]:
             setattr(new, name, getattr(self, name))
+        new.envelope = self.envelope.__deepcopy__(memo)
         return new
 
 
@@ -419,6 +482,12 @@ class VirtualCollisionSensor:
         """Coll_Ident per joint (eq. 13), in A."""
         return np.array([j.c_ident for j in self._state.joints])
 
+    @property
+    def envelope_mode(self) -> int:
+        """Mode of the cycle envelope: ``vcs_fmu.envelope.OFF``, ``WAITING`` (no
+        adaptation request yet), ``LEARNING``, ``ARMED`` (testing) or ``STANDBY``."""
+        return self._state.envelope.mode
+
     # -- one sample ------------------------------------------------------------
     def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
         """Process one sample.
@@ -441,7 +510,8 @@ class VirtualCollisionSensor:
         model = _as_vector("model_current", model_current, n)
         per_joint = _per_joint_arrays(self._update(meas, model, bool(adapt_request)))
         return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
-                            adapt_state=self._state.adapt_state)
+                            adapt_state=self._state.adapt_state,
+                            envelope_standby=self._state.envelope.mode == STANDBY)
 
     def run(self, measured_current, model_current, adapt_request=None,
             progress=None) -> SensorTrace:
@@ -468,12 +538,15 @@ class VirtualCollisionSensor:
         t0 = self._state.k
         rows = []
         adapt = []
+        standby = []
+        env = self._state.envelope
         meas_l = meas.tolist()
         model_l = model.tolist()
         update = self._update
         for k in range(T):
             rows.append(update(meas_l[k], model_l[k], req[k]))
             adapt.append(self._state.adapt_state)
+            standby.append(env.mode == STANDBY)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
         cols = list(zip(*rows, strict=True)) if rows else [[] for _ in PER_JOINT_OUTPUTS]
@@ -482,6 +555,7 @@ class VirtualCollisionSensor:
             time=(t0 + np.arange(T)) * self.params.dt, **per_joint,
             collision_any=per_joint["collision"].any(axis=1),
             adapt_state=np.array(adapt, dtype=TRACE_DTYPES["enum"]),
+            envelope_standby=np.array(standby, dtype=TRACE_DTYPES["bool"]),
         )
 
     def advance(self, state: SensorState, measured_current: list[float],
@@ -721,8 +795,10 @@ class VirtualCollisionSensor:
             o_thri[i] = thri
             o_col[i] = col
             o_js[i] = state
+        # Beyond the paper: the cycle envelope (vcs_fmu.envelope), OR-ed into o_col.
+        o_env = envelope_step(S.envelope, p, S.joints, S.adapt_state, o_res, o_col, o_fault)
         S.k += 1
-        S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
+        S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault, o_env)
         return S.last
 
 

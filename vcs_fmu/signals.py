@@ -15,7 +15,7 @@ Orders
     That of a sample and a trace (and of the C trace buffers).
 :data:`PACKED_OUTPUTS`
     The per-joint outputs (blocks of n, in the order of :data:`OUTPUTS`),
-    then the scalar ones: the layout of the ``signals`` port (8 n + 2
+    then the scalar ones: the layout of the ``signals`` port (9 n + 3
     values), of the C core's packed outputs, and the order of the Drake
     systems' output ports.
 """
@@ -99,6 +99,13 @@ OUTPUTS = (
            enum="AdaptState"),
     Signal("input_fault", True, "bool", "",
            "a NaN or infinite current on this joint in the last sample (collision asserted)"),
+    # beyond the paper: the cycle envelope (SensorParams.cycle_envelope, vcs_fmu.envelope)
+    Signal("envelope_collision", True, "bool", "",
+           "beyond the paper: the cycle envelope's test fired (R outside the band learned at"
+           " this point of the program, in any state); included in collision"),
+    Signal("envelope_standby", False, "bool", "",
+           "beyond the paper: the cycle envelope stands down (the model current no longer"
+           " matches the learned program) until the next adaptation request"),
 )
 
 #: The outputs of the FMU: those of the sensor, then one FMU-only flag.
@@ -135,15 +142,16 @@ def packed_slices(n_joints: int) -> dict[str, slice]:
 
 
 def packed_size(n_joints: int) -> int:
-    """Length of the packed ``signals`` vector (8 n + 2)."""
+    """Length of the packed ``signals`` vector (9 n + 3)."""
     return sum(s.size(n_joints) for s in PACKED_OUTPUTS)
 
 
 def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
-    """Split logged ``signals`` (T, 8 n + 2) into arrays by output name.
+    """Split logged ``signals`` (T, 9 n + 3) into arrays by output name.
 
-    Per-joint signals come back as (T, n), ``collision_any`` and
-    ``adapt_state`` as (T,); flags stay 0.0 / 1.0 floats, as on the ports.
+    Per-joint signals come back as (T, n), ``collision_any``, ``adapt_state``
+    and ``envelope_standby`` as (T,); flags stay 0.0 / 1.0 floats, as on the
+    ports.
     """
     data = np.asarray(data)
     size = packed_size(n_joints)
