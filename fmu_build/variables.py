@@ -29,6 +29,8 @@ PARAM_UNITS = {
     "noise_k": "1",
     "impulse_k": "1",
     "noise_floor": "A/s",
+    "steady_exit_ratio": "1",
+    "unsafe_min_dwell_s": "s",
     "ts_steady_s": "s",
     "delta": "1",
     "us_buffer_len": "",
@@ -39,6 +41,8 @@ PARAM_UNITS = {
     "learning_time_s": "s",
     "learning_cycles": "",
     "cycle_period_s": "s",
+    "learning_growth_tol": "1",
+    "learning_stable_s": "s",
 }
 
 #: Units known to the model description: name -> SI base-unit exponents.

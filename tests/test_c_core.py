@@ -53,7 +53,7 @@ BAD = [
     ("steady_rate_limit", 0.0), ("steady_accel_limit", -1.0), ("noise_floor", 0.0),
     ("coll_bias0", 0.0), ("coll_bias_min", -0.01), ("noise_tau_s", 0.0001), ("noise_k", 0.0),
     ("impulse_k", 2.0), ("ts_steady_s", 0.0001), ("delta", 1.01), ("us_buffer_len", 0),
-    ("alpha", 1.0), ("tau_a_s", 0.0), ("learning_time_s", -1.0), ("learning_cycles", -1),
+    ("alpha", 0.99), ("tau_a_s", 0.0), ("learning_time_s", -1.0), ("learning_cycles", -1),
     ("cycle_period_s", -1.0),
 ]
 

@@ -48,7 +48,7 @@ INVALID = [
     ("us_buffer_len", 0),
     ("us_buffer_len", 1_000_001),
     ("us_buffer_len", 10.5),
-    ("alpha", 1.0),
+    ("alpha", 0.99),
     ("alpha", 0.9),
     ("tau_a_s", 0.0),
     ("tau_a_s", -300.0),

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
-from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs
+from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs, set_record
 
 #: Folder of the C sources.
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -147,6 +147,8 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
         "vcs_sensor_adapt_state": (ctypes.c_int, [vp]),
         "vcs_sensor_sample_count": (i64, [vp]),
         "vcs_sensor_set_sample": (i64, [vp]),
+        "vcs_sensor_learning_end_sample": (i64, [vp]),
+        "vcs_sensor_growth_sample": (i64, [vp]),
         "vcs_sensor_coll_ident": (d, [vp, i32]),
         "vcs_sensor_state_size": (ctypes.c_size_t, [vp]),
         "vcs_sensor_state_get": (ctypes.c_size_t, [vp, vp, ctypes.c_size_t]),
@@ -276,6 +278,15 @@ class CSensor:
         """Time the Set service applied the learned sensitivity, in s (None before)."""
         k = self._lib.vcs_sensor_set_sample(self._h)
         return None if k < 0 else k * self.params.dt
+
+    @property
+    def set_record(self) -> dict:
+        """When the Set service applied and why, as
+        :attr:`VirtualCollisionSensor.set_record`."""
+        k = self._lib.vcs_sensor_set_sample(self._h)
+        e = self._lib.vcs_sensor_learning_end_sample(self._h)
+        return set_record(self.params, None if k < 0 else k, None if e < 0 else e,
+                          self._lib.vcs_sensor_growth_sample(self._h))
 
     @property
     def sample_count(self) -> int:

@@ -65,6 +65,10 @@ class SensorParams:
         e = dI/dt - dI_DM/dt that give the noise limits Th_max / Th_min
         (Section 3.2.1), in s (default 0.5: long enough to average many noise
         samples at 1 kHz, short enough to follow a change of the motion).
+        The statistics learn in the steady and moving states only, never on a
+        sample whose residue is over the collision threshold, and each sample
+        enters them clipped to the noise limits (a contact's derivative
+        cannot widen the limits by more than about 0.8 % per sample).
     noise_k : float
         Th_max / Th_min = mean(e) +/- noise_k * std(e) (default 3: 99.7 % of
         Gaussian noise inside the limits).
@@ -72,9 +76,27 @@ class SensorParams:
         The "much higher bound" of the impulse state, in the same standard
         deviations (default 12: four times the noise limits).
     noise_floor : float or sequence
-        Lower bound of std(e), in A/s (default 0.5: the derivative of 10 mA
-        rms sensor noise after the 15 Hz filter is of this order; the floor
-        keeps the limits from collapsing on noise-free data).
+        Lower bound of std(e), in A/s (default 0.05: a true floor, well under
+        the noise it guards: 20 mA rms of sensor noise gives about 0.33 A/s
+        of derivative noise after the 15 Hz filter, 5 mA about 0.08 A/s, so
+        the limits follow the learned noise; the floor only keeps them from
+        collapsing on noise-free data).
+    steady_exit_ratio : float
+        Hysteresis of the steady state, >= 1 (default 2): the steady state is
+        entered when |dI_DM/dt| <= `steady_rate_limit` and |d2I_DM/dt2| <=
+        `steady_accel_limit`, and left (for the moving state, Section 3.2)
+        only when one of them exceeds `steady_exit_ratio` times its limit. A
+        slow motion whose gravity current changes at about the limit would
+        otherwise flip the state, restart eq. (7) and reset err_us every
+        sample; 2 lets the derivative double before the state changes, far
+        below the tens of A/s of an acceleration ramp.
+    unsafe_min_dwell_s : float
+        Minimum time in the unsafe states (reversing, reversing_dm, impulse)
+        before the FSM may go back to the moving state, in s (default 0.02:
+        about the rise time of the 15 Hz filter, so one trend change of the
+        filtered currents is one unsafe episode; the dwell only prolongs
+        testing, it never delays it). 0 disables it. The steady state is
+        entered at once whenever I_DM is steady.
     ts_steady_s : float
         Sampling time T_s of the steady-state model error, eq. (8), in s
         (default 0.2, the paper's value).
@@ -84,10 +106,13 @@ class SensorParams:
         Number of unsteady samples kept for eqs. (10) and (11) (default 200:
         0.2 s at 1 kHz, the same span as T_s).
     alpha : float
-        Factor of eq. (17), S_coll = alpha * S, must be above 1 (default 1.1:
+        Factor of eq. (17), S_coll = alpha * S, at least 1 (default 1.1:
         "slightly greater than one"; it is also the margin by which a slowly
         growing residue can exceed the learned sensitivity before the
-        adaptation of eq. (14) has followed it).
+        adaptation of eq. (14) has followed it). alpha = 1 is the basic
+        sensor of [15] (Remark 4), run without an adaptation request: with an
+        adaptation, S_coll and S_Ident would coincide (Section 5), so a
+        request with alpha = 1 is refused by the sensor.
     coll_bias0 : float or sequence
         Coll_bias0, the sensitivity used until adaptation is requested
         (Remark 3), in A, must be positive (default 1.0 A: with the drives of
@@ -111,6 +136,19 @@ class SensorParams:
     cycle_period_s : float
         Period of the cyclic program, in s; required when `learning_cycles`
         is positive (default 0: unknown).
+    learning_growth_tol : float
+        Reliability of the learned estimate (Section 4: LEARNING lasts "until
+        the imposed learning time has passed and a reliable Coll_Ident vector
+        has been determined"), as a fraction (default 0.05): an update of
+        Coll_Ident by more than this fraction of its value at the joint's
+        previous such update (any update from 0) counts as growth; the Set
+        service waits, after the learning time, until no joint has grown for
+        `learning_stable_s`. Learning on a program whose extremes have not
+        all been seen keeps Coll_bias0, the safe side.
+    learning_stable_s : float
+        The window of that test, in s (default 0: one cycle,
+        `cycle_period_s`, when known, else `learning_time_s`: every point of
+        the cycle has been seen once more without teaching anything new).
     """
 
     n_joints: int = 6
@@ -122,7 +160,9 @@ class SensorParams:
     noise_tau_s: float = 0.5
     noise_k: float = 3.0
     impulse_k: float = 12.0
-    noise_floor: Any = 0.5
+    noise_floor: Any = 0.05
+    steady_exit_ratio: float = 2.0
+    unsafe_min_dwell_s: float = 0.02
     ts_steady_s: float = 0.2
     delta: float = 0.5
     us_buffer_len: int = 200
@@ -133,6 +173,8 @@ class SensorParams:
     learning_time_s: float = 10.0
     learning_cycles: int = 0
     cycle_period_s: float = 0.0
+    learning_growth_tol: float = 0.05
+    learning_stable_s: float = 0.0
 
     def __post_init__(self) -> None:
         n = self.n_joints
@@ -179,7 +221,7 @@ class SensorParams:
         need(self.ts_steady_s >= self.dt, "ts_steady_s", "must be at least dt")
         need(0.0 <= self.delta <= 1.0, "delta", "must be in [0, 1]")
         need(1 <= self.us_buffer_len <= 1_000_000, "us_buffer_len", "must be 1 to 1e6 samples")
-        need(self.alpha > 1.0, "alpha", "must be above 1 (eq. 17)")
+        need(self.alpha >= 1.0, "alpha", "must be at least 1 (eq. 17; 1: the basic sensor)")
         need(self.tau_a_s > 0, "tau_a_s", "must be positive (s)")
         need(self.learning_time_s >= 0, "learning_time_s", "must be >= 0 (s)")
         need(self.learning_cycles >= 0, "learning_cycles", "must be >= 0")
@@ -187,6 +229,10 @@ class SensorParams:
         if self.learning_cycles > 0:
             need(self.cycle_period_s > 0, "cycle_period_s",
                  "must be positive when learning_cycles is set")
+        need(self.steady_exit_ratio >= 1.0, "steady_exit_ratio", "must be at least 1")
+        need(self.unsafe_min_dwell_s >= 0, "unsafe_min_dwell_s", "must be >= 0 (s)")
+        need(self.learning_growth_tol >= 0, "learning_growth_tol", "must be >= 0")
+        need(self.learning_stable_s >= 0, "learning_stable_s", "must be >= 0 (s)")
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -200,6 +246,19 @@ class SensorParams:
     def learning_samples(self) -> int:
         """Learning time in samples (rounded to the nearest sample)."""
         return int(round(self.learning_duration_s / self.dt))
+
+    @property
+    def learning_stable_samples(self) -> int:
+        """Window of the reliability test of the Set service, in samples (>= 1)."""
+        w = self.learning_stable_s
+        if w <= 0:
+            w = self.cycle_period_s if self.cycle_period_s > 0 else self.learning_time_s
+        return max(1, int(round(w / self.dt)))
+
+    @property
+    def unsafe_min_dwell_samples(self) -> int:
+        """`unsafe_min_dwell_s` in samples (0: no dwell)."""
+        return int(round(self.unsafe_min_dwell_s / self.dt))
 
     @property
     def ts_steady_samples(self) -> int:

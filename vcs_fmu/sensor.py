@@ -239,6 +239,7 @@ class _Joint:
         "r_prev", "ss_rt", "ss_max", "ss_sum", "ss_n", "m_ss",
         "us_max", "buf_err", "buf_dev", "buf_pos", "buf_n", "sum_err", "sum_dev",
         "m_err", "c_ident", "c0", "c_target", "adapt_count",
+        "m_us", "unsafe_n", "g_ref",
         "o_res", "o_cb", "o_thr", "o_thri",
     )
 
@@ -275,6 +276,9 @@ class _Joint:
         self.c0 = coll_bias0                 # Coll_0 of eq. (14)
         self.c_target = coll_bias0           # max(Coll_Ident^(k), coll_bias_min)
         self.adapt_count = 0                 # t_adapt = adapt_count * dt (eq. 14)
+        self.m_us = 0.0                      # unsteady m_err of the samples before (eq. 9)
+        self.unsafe_n = 0                    # samples in the current unsafe episode
+        self.g_ref = 0.0                     # Coll_Ident at its last growth (Set reliability)
         self.o_res = 0.0
         self.o_cb = coll_bias0
         self.o_thr = 0.0
@@ -315,6 +319,9 @@ class _Joint:
         new.c0 = self.c0
         new.c_target = self.c_target
         new.adapt_count = self.adapt_count
+        new.m_us = self.m_us
+        new.unsafe_n = self.unsafe_n
+        new.g_ref = self.g_ref
         new.o_res = self.o_res
         new.o_cb = self.o_cb
         new.o_thr = self.o_thr
@@ -331,7 +338,7 @@ class SensorState:
     """
 
     __slots__ = ("joints", "adapt_state", "req_prev", "learn_count", "adapt_active",
-                 "k", "set_time", "last")
+                 "k", "set_time", "last", "growth_k", "learn_end_k", "set_k")
 
     def __init__(self, params: SensorParams, n_sections: int) -> None:
         self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
@@ -343,6 +350,9 @@ class SensorState:
         self.k = 0                    # samples processed
         self.set_time = None          # time the Set service applied, s
         self.last = None              # outputs of the last sample (tuple of lists)
+        self.growth_k = 0             # sample of the last growth of any Coll_Ident
+        self.learn_end_k = -1         # sample the learning time passed (-1: not yet)
+        self.set_k = -1               # sample of the Set service (-1: not yet)
 
     def __deepcopy__(self, memo) -> SensorState:
         new = object.__new__(SensorState)
@@ -404,6 +414,21 @@ class VirtualCollisionSensor:
     def set_time(self) -> float | None:
         """Time at which the Set service applied the learned sensitivity, s."""
         return self._state.set_time
+
+    @property
+    def set_record(self) -> dict:
+        """When the Set service applied and why (Section 4: "the imposed learning
+        time has passed and a reliable Coll_Ident vector has been determined").
+
+        Returns a dict with ``set_time`` (s, None before Set),
+        ``learning_end_time`` (s, when the learning time had passed, None
+        before) and ``last_growth_time`` (s, last growth of any joint's
+        Coll_Ident by more than ``learning_growth_tol`` since Init); times
+        from the first sample, as ``set_time``.
+        """
+        S = self._state
+        return set_record(self.params, None if S.set_k < 0 else S.set_k,
+                          None if S.learn_end_k < 0 else S.learn_end_k, S.growth_k)
 
     @property
     def adapt_state(self) -> AdaptState:
@@ -506,10 +531,19 @@ class VirtualCollisionSensor:
             # Init service: Coll_Ident = 0, t_adapt = 0 and locked.
             st = AdaptState.INIT
             S.adapt_active = False
+            if p.alpha <= 1.0:
+                # alpha = 1 is the basic sensor: S_coll would equal S_Ident
+                # after Set (Section 5), so the request is ignored
+                return
             for j in S.joints:
                 j.adapt_count = 0
                 j.c_ident = 0.0
+                j.g_ref = 0.0
                 j.c0 = j.o_cb            # continue from the applied sensitivity
+            S.growth_k = S.k
+            S.learn_end_k = -1
+            S.set_k = -1
+            S.set_time = None
             S.adapt_state = int(st)
             return
         if st == AdaptState.INIT:
@@ -519,17 +553,48 @@ class VirtualCollisionSensor:
             st = AdaptState.IDLE
         if st == AdaptState.LEARNING:
             if S.learn_count >= p.learning_samples:
-                # LearningEnd: Set service (eq. 15), then Adapt service.
-                for i, j in enumerate(S.joints):
-                    j.c_target = max(j.c_ident, p.coll_bias_min[i])
-                    j.c0 = j.c_target
-                    j.adapt_count = 0
-                S.adapt_active = True
-                S.set_time = S.k * p.dt
-                st = AdaptState.ADAPT
+                if S.learn_end_k < 0:
+                    S.learn_end_k = S.k
+                if S.k - S.growth_k >= p.learning_stable_samples:
+                    # LearningEnd on a reliable estimate: no joint's Coll_Ident
+                    # grew for learning_stable_s. Set service (eq. 15), then Adapt.
+                    for i, j in enumerate(S.joints):
+                        j.c_target = max(j.c_ident, p.coll_bias_min[i])
+                        j.c0 = j.c_target
+                        j.adapt_count = 0
+                    S.adapt_active = True
+                    S.set_time = S.k * p.dt
+                    S.set_k = S.k
+                    st = AdaptState.ADAPT
             else:
                 S.learn_count += 1
         S.adapt_state = int(st)
+
+    @staticmethod
+    def _push_unsteady(j: _Joint, r_abs: float, buf_len: int) -> float:
+        """Eqs. (9)-(11): one unsteady sample into err_us and the ring buffers;
+        returns est_err (eq. 10)."""
+        if r_abs > j.us_max:
+            j.us_max = r_abs
+        err_us = j.us_max
+        pos = j.buf_pos
+        if j.buf_n == buf_len:
+            j.sum_err -= j.buf_err[pos]
+            j.sum_dev -= j.buf_dev[pos]
+        else:
+            j.buf_n += 1
+        j.buf_err[pos] = err_us
+        j.sum_err += err_us
+        big_err = j.sum_err / j.buf_n                        # eq. (11)
+        d = big_err - err_us
+        d2 = d * d
+        j.buf_dev[pos] = d2
+        j.sum_dev += d2
+        j.buf_pos = pos + 1 if pos + 1 < buf_len else 0
+        mean_dev = j.sum_dev / j.buf_n
+        if mean_dev < 0.0:
+            mean_dev = 0.0       # running-sum round-off
+        return big_err + 3.0 * math.sqrt(mean_dev)           # eq. (10)
 
     def _update(self, meas, model, req: bool):
         """One sample for all joints; returns the per-joint output lists."""
@@ -548,6 +613,10 @@ class VirtualCollisionSensor:
         ts_n = p.ts_steady_samples
         active = S.adapt_active
         tau_a = p.tau_a_s
+        exit_ratio = p.steady_exit_ratio
+        dwell_n = p.unsafe_min_dwell_samples
+        growth_f = 1.0 + p.learning_growth_tol
+        push_us = self._push_unsteady
 
         n = p.n_joints
         o_res = [0.0] * n
@@ -595,7 +664,7 @@ class VirtualCollisionSensor:
             r = y_i - y_m
             r_abs = abs(r)
 
-            # 3. Motion FSM (rows of the table in the module docstring).
+            # 3. Motion FSM (the graph in the module docstring).
             sigma = math.sqrt(j.var)
             if sigma < p.noise_floor[i]:
                 sigma = p.noise_floor[i]
@@ -613,25 +682,35 @@ class VirtualCollisionSensor:
             prev_state = j.state
             if not j.init:
                 prev_state = -1          # first sample: enter whichever state
-            if abs(d_m) <= p.steady_rate_limit[i] and abs(dd_m) <= p.steady_accel_limit[i]:
-                state = 0                                    # row 1: steady
+            rate_m = abs(d_m)
+            acc_m = abs(dd_m)
+            if prev_state == 0:
+                # steady is left, for the moving state, only past the hysteresis
+                if rate_m > exit_ratio * p.steady_rate_limit[i] or \
+                        acc_m > exit_ratio * p.steady_accel_limit[i]:
+                    state = 1
+                else:
+                    state = 0
+            elif rate_m <= p.steady_rate_limit[i] and acc_m <= p.steady_accel_limit[i]:
+                state = 0                                    # steady (I_DM only)
             elif abs(dev) > impulse_k * sigma:
-                state = 4                                    # row 2: impulse
+                state = 4                                    # impulse
             elif abs(dev) <= band:
-                state = 1                                    # row 3: moving
+                state = 1                                    # moving (Figure 8a)
             elif s_i != 0 and s_i == s_m:
-                state = 1                                    # row 4: moving
+                state = 1                                    # moving (Figure 8b)
             elif j.last_changed_i:
-                state = 2                                    # row 5: reversing
+                state = 2                                    # reversing
             else:
-                state = 3                                    # row 6: reversing_dm
-            if state <= 1:
-                # statistics of e, learned in steady and moving only
-                j.mu += a_n * dev
-                j.var += a_n * (dev * dev - j.var)
+                state = 3                                    # reversing_dm
+            if state == 1 and prev_state >= 2 and j.unsafe_n < dwell_n:
+                state = prev_state       # minimum dwell in the unsafe states
+            if state >= 2:
+                j.unsafe_n = j.unsafe_n + 1 if prev_state >= 2 else 1
             j.state = state
 
             # 4. Model error estimate.
+            push = False
             if state == 0:
                 if prev_state != 0:
                     # entering the steady state at t_ss, eq. (7)
@@ -649,29 +728,14 @@ class VirtualCollisionSensor:
                 m_err = j.m_ss
             else:
                 if prev_state == 0 or prev_state == -1:
-                    j.us_max = r_abs     # entering an unsteady state
-                elif r_abs > j.us_max:
-                    j.us_max = r_abs
-                err_us = j.us_max
-                pos = j.buf_pos
-                if j.buf_n == buf_len:
-                    j.sum_err -= j.buf_err[pos]
-                    j.sum_dev -= j.buf_dev[pos]
+                    j.us_max = 0.0       # entering an unsteady state
+                if state == 1 or prev_state == 0 or prev_state == -1:
+                    # moving (no test): the estimator takes this sample now
+                    est_err = push_us(j, r_abs, buf_len)
+                    j.m_us = delta * est_err + (1.0 - delta) * j.us_max   # eq. (9)
                 else:
-                    j.buf_n += 1
-                j.buf_err[pos] = err_us
-                j.sum_err += err_us
-                big_err = j.sum_err / j.buf_n                        # eq. (11)
-                d = big_err - err_us
-                d2 = d * d
-                j.buf_dev[pos] = d2
-                j.sum_dev += d2
-                j.buf_pos = pos + 1 if pos + 1 < buf_len else 0
-                mean_dev = j.sum_dev / j.buf_n
-                if mean_dev < 0.0:
-                    mean_dev = 0.0       # running-sum round-off
-                est_err = big_err + 3.0 * math.sqrt(mean_dev)        # eq. (10)
-                m_err = delta * est_err + (1.0 - delta) * err_us     # eq. (9)
+                    push = True          # unsafe: test first, learn after
+                m_err = j.m_us
             j.m_err = m_err
 
             # 5. Sensitivity, eq. (14) (Remark 3: Coll_0 until adaptation).
@@ -689,9 +753,13 @@ class VirtualCollisionSensor:
             tested = state != 1
             col = tested and r_abs > thr
 
-            # 8. Bias estimation block (Figure 9), eq. (13), eq. (16).
-            if tested and not col and r_abs > thri:
+            # 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in
+            # parallel with the main test.
+            if tested and r_abs > thri:
                 j.c_ident = r_abs - m_err
+                if j.c_ident > j.g_ref * growth_f:
+                    j.g_ref = j.c_ident
+                    S.growth_k = S.k
                 if active:
                     j.c0 = cb
                     j.c_target = max(j.c_ident, p.coll_bias_min[i])
@@ -701,6 +769,19 @@ class VirtualCollisionSensor:
             # on the sample of the Set service or of a new estimate).
             if active:
                 j.adapt_count += 1
+
+            # 10. Learning after the test: the unsteady estimator takes an
+            # unsafe sample, and the noise statistics a steady or moving one,
+            # unless its residue is over the threshold.
+            over = r_abs > thr
+            if push and not over:
+                push_us(j, r_abs, buf_len)
+            if state <= 1 and not over:
+                dv = dev if dev <= band else band
+                if dv < -band:
+                    dv = -band
+                j.mu += a_n * dv
+                j.var += a_n * (dv * dv - j.var)
 
             j.r_prev = r_abs
             j.init = True
@@ -718,6 +799,38 @@ class VirtualCollisionSensor:
         S.k += 1
         S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
         return S.last
+
+
+def set_record(params: SensorParams, set_k: int | None, learn_end_k: int | None,
+               growth_k: int) -> dict:
+    """``adaptation`` entries of result.json that say when Set applied and why.
+
+    Parameters
+    ----------
+    params : SensorParams
+    set_k, learn_end_k : int or None
+        Samples of the Set service and of the end of the learning time.
+    growth_k : int
+        Sample of the last growth of any joint's Coll_Ident since Init.
+    """
+    dt = params.dt
+    window = params.learning_stable_samples * dt
+    out = {"set_time": None if set_k is None else set_k * dt,
+           "learning_end_time": None if learn_end_k is None else learn_end_k * dt,
+           "last_growth_time": growth_k * dt, "set_reason": None}
+    if set_k is not None:
+        waited = (set_k - (learn_end_k if learn_end_k is not None else set_k)) * dt
+        out["set_reason"] = (
+            f"learning time {params.learning_duration_s:g} s passed at "
+            f"{out['learning_end_time']:.3f} s; no Coll_Ident grew by more than "
+            f"{100 * params.learning_growth_tol:g} % for {window:g} s (last growth at "
+            f"{out['last_growth_time']:.3f} s)"
+            + (f": waited {waited:.3f} s for a reliable estimate" if waited > 0 else ""))
+    elif learn_end_k is not None:
+        out["set_reason"] = (f"learning time passed at {out['learning_end_time']:.3f} s; "
+                             f"waiting for no Coll_Ident growth over {window:g} s "
+                             f"(last growth at {out['last_growth_time']:.3f} s)")
+    return out
 
 
 def _filter_steady_start(sos, z, x0: float) -> None:

@@ -119,3 +119,142 @@ def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
         meas[:, j] += bump
     return dataclasses.replace(trace, measured_current=meas, collision_onset_s=onset_s,
                                collision_joints=tuple(joints))
+
+
+# -- an industrial work cell, for long soaks ----------------------------------------
+
+@dataclasses.dataclass
+class WorkCellTrace(SyntheticTrace):
+    """A :class:`SyntheticTrace` of :func:`work_cell_currents`, with its program.
+
+    Attributes
+    ----------
+    cycle_starts_s : (C,) start of each cycle (after its random wait), s.
+    move_starts_s : (C, M) start of move m of cycle c, s.
+    """
+
+    cycle_starts_s: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    move_starts_s: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+
+
+def _smooth_move(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised point-to-point move over n samples: s, ds/du, d2s/du2 for u in [0, 1).
+
+    A trapezoidal velocity with raised-cosine (jerk-limited) ramps of 30 % of
+    the move each: the profile of an industrial controller's joint move.
+    """
+    u = np.arange(n) / n
+    ramp = 0.3
+    v = np.ones(n)
+    up = u < ramp
+    dn = u > 1 - ramp
+    v[up] = 0.5 * (1 - np.cos(np.pi * u[up] / ramp))
+    v[dn] = 0.5 * (1 - np.cos(np.pi * (1 - u[dn]) / ramp))
+    v /= v.mean()                          # integral over u in [0, 1) is 1
+    s = np.concatenate(([0.0], np.cumsum(v[:-1]))) / n
+    a = np.gradient(v, 1.0 / n)
+    return s, v, a
+
+
+def work_cell_currents(duration_s: float = 3600.0, n_joints: int = 6, dt: float = 0.001,
+                       noise_rms_a: float = 0.05, quantum_a: float = 0.005,
+                       lag_s: float = 0.002, seed: int = 7) -> WorkCellTrace:
+    """An hour (by default) of a pick-and-place cell: cyclic, with random waits.
+
+    Each cycle waits a random time for its part (0.2 to 3 s, the conveyor),
+    then runs six joint moves (approach, down, up, transfer, down, up-and-back)
+    with dwells (0.15 to 0.4 s, gripper open/close) between them; the transfer
+    goes one way and the return the other, so every joint reverses. The model
+    current is a rigid one-link model per joint: inertia, viscous and Coulomb
+    friction, gravity. The measured current comes from a robot that differs
+    from the model: inertia +8 %, gravity +4 %, Coulomb friction +15 % and a
+    viscous friction that warms up (starts 30 % high, decays with a 15-minute
+    time constant), through a current loop with a first-order lag, with white
+    sensor noise and quantisation. Nothing here is tuned to the sensor: the
+    numbers are those of a 12 kg class arm's drives (currents of a few A).
+
+    Parameters
+    ----------
+    duration_s, n_joints, dt
+        Length and size of the trace.
+    noise_rms_a : float
+        Current-sensor noise, A rms (default 0.05).
+    quantum_a : float
+        Current-sensor resolution, A (default 0.005).
+    lag_s : float
+        Time constant of the current loop, s.
+    seed : int
+        Seed of the poses, the per-joint dynamics, the waits and the noise.
+
+    Returns
+    -------
+    WorkCellTrace
+    """
+    rng = np.random.default_rng(seed)
+    T = int(round(duration_s / dt))
+    n_moves = 6
+    # six poses per joint, rad, around a home pose; move m goes pose m -> pose m+1
+    home = rng.uniform(-0.5, 0.5, n_joints)
+    poses = home + rng.uniform(-0.9, 0.9, (n_moves, n_joints))
+    durations = rng.uniform(0.5, 1.4, n_moves)          # s per move
+    inertia = rng.uniform(0.3, 1.2, n_joints)           # A per rad/s^2
+    viscous = rng.uniform(0.8, 2.5, n_joints)           # A per rad/s
+    coulomb = rng.uniform(0.2, 0.6, n_joints)           # A
+    gravity = rng.uniform(0.0, 5.0, n_joints) * (np.arange(n_joints) % 3 != 0)
+    q = np.empty((T, n_joints))
+    qd = np.empty((T, n_joints))
+    qdd = np.empty((T, n_joints))
+    cycle_starts = []
+    move_starts = []
+    k = 0
+    pose = poses[-1].copy()
+
+    def hold(k0, n_s, p):
+        k1 = min(T, k0 + n_s)
+        q[k0:k1] = p
+        qd[k0:k1] = 0.0
+        qdd[k0:k1] = 0.0
+        return k1
+
+    while k < T:
+        k = hold(k, int(rng.uniform(0.2, 3.0) / dt), pose)
+        if k >= T:
+            break
+        cycle_starts.append(k * dt)
+        starts = []
+        for m in range(n_moves):
+            starts.append(k * dt)
+            target = poses[m]
+            n_s = int(round(durations[m] / dt))
+            s, v, a = _smooth_move(n_s)
+            d = target - pose
+            k1 = min(T, k + n_s)
+            m_n = k1 - k
+            tm = durations[m]
+            q[k:k1] = pose + s[:m_n, None] * d
+            qd[k:k1] = (v[:m_n, None] / tm) * d
+            qdd[k:k1] = (a[:m_n, None] / tm ** 2) * d
+            k = k1
+            pose = target.copy()
+            if k >= T:
+                break
+            k = hold(k, int(rng.uniform(0.15, 0.4) / dt), pose)
+            if k >= T:
+                break
+        move_starts.append(starts + [np.nan] * (n_moves - len(starts)))
+    t = np.arange(T) * dt
+    eps = 0.02                                           # rad/s, Coulomb smoothing
+    model = (inertia * qdd + viscous * qd + coulomb * np.tanh(qd / eps)
+             + gravity * np.cos(q))
+    warm = 1.0 + 0.3 * np.exp(-t / 900.0)[:, None]
+    true = (1.08 * inertia * qdd + warm * viscous * qd + 1.15 * coulomb * np.tanh(qd / eps)
+            + 1.04 * gravity * np.cos(q))
+    a_lag = np.exp(-dt / lag_s)
+    lagged = signal.lfilter([1 - a_lag], [1, -a_lag], true, axis=0,
+                            zi=np.outer([a_lag], true[0]))[0]
+    measured = lagged + noise_rms_a * rng.standard_normal((T, n_joints))
+    if quantum_a > 0:
+        measured = np.round(measured / quantum_a) * quantum_a
+    period = float(np.mean(np.diff(cycle_starts))) if len(cycle_starts) > 1 else duration_s
+    return WorkCellTrace(t, measured, model, period, cycle_starts_s=np.array(cycle_starts),
+                         move_starts_s=np.array(move_starts, dtype=float))

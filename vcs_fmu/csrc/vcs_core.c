@@ -31,6 +31,8 @@ static const VcsParamInfo PARAM_TABLE[] = {
     P_SCALAR(noise_k, VCS_PARAM_REAL),
     P_SCALAR(impulse_k, VCS_PARAM_REAL),
     P_JOINT(noise_floor),
+    P_SCALAR(steady_exit_ratio, VCS_PARAM_REAL),
+    P_SCALAR(unsafe_min_dwell_s, VCS_PARAM_REAL),
     P_SCALAR(ts_steady_s, VCS_PARAM_REAL),
     P_SCALAR(delta, VCS_PARAM_REAL),
     P_SCALAR(us_buffer_len, VCS_PARAM_INT),
@@ -41,6 +43,8 @@ static const VcsParamInfo PARAM_TABLE[] = {
     P_SCALAR(learning_time_s, VCS_PARAM_REAL),
     P_SCALAR(learning_cycles, VCS_PARAM_INT),
     P_SCALAR(cycle_period_s, VCS_PARAM_REAL),
+    P_SCALAR(learning_growth_tol, VCS_PARAM_REAL),
+    P_SCALAR(learning_stable_s, VCS_PARAM_REAL),
 };
 
 #define N_PARAMS ((int)(sizeof(PARAM_TABLE) / sizeof(PARAM_TABLE[0])))
@@ -81,6 +85,8 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
         p->noise_tau_s = 0.5;
         p->noise_k = 3.0;
         p->impulse_k = 12.0;
+        p->steady_exit_ratio = 2.0;
+        p->unsafe_min_dwell_s = 0.02;
         p->ts_steady_s = 0.2;
         p->delta = 0.5;
         p->us_buffer_len = 200;
@@ -89,12 +95,14 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
         p->learning_time_s = 10.0;
         p->learning_cycles = 0;
         p->cycle_period_s = 0.0;
+        p->learning_growth_tol = 0.05;
+        p->learning_stable_s = 0.0;
     }
     if (jp != NULL) {
         for (i = 0; i < n_joints; i++) {
             jp[i].steady_rate_limit = 1.0;
             jp[i].steady_accel_limit = 50.0;
-            jp[i].noise_floor = 0.5;
+            jp[i].noise_floor = 0.05;
             jp[i].coll_bias0 = 1.0;
             jp[i].coll_bias_min = 0.05;
         }
@@ -118,6 +126,12 @@ static int is_finite_real(double x) { return isfinite(x) ? 1 : 0; }
 static double learning_duration_s(const VcsParams *p) {
     if (p->learning_cycles > 0) return (double)p->learning_cycles * p->cycle_period_s;
     return p->learning_time_s;
+}
+
+/* Window of the Set service's reliability test (SensorParams.learning_stable_samples). */
+static double stable_window_s(const VcsParams *p) {
+    if (p->learning_stable_s > 0) return p->learning_stable_s;
+    return p->cycle_period_s > 0 ? p->cycle_period_s : p->learning_time_s;
 }
 
 #define VCS_MAX_SAMPLES 4.0e18 /* counts are int64 */
@@ -175,19 +189,31 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
     if (p->us_buffer_len > capacity)
         return fail(e, "us_buffer_len", 0, "exceeds the buffer capacity this instance was"
                     " created with");
-    if (!(p->alpha > 1.0)) return fail(e, "alpha", 0, "must be above 1 (eq. 17)");
+    if (!(p->alpha >= 1.0))
+        return fail(e, "alpha", 0, "must be at least 1 (eq. 17; 1: the basic sensor)");
     if (!(p->tau_a_s > 0)) return fail(e, "tau_a_s", 0, "must be positive (s)");
     if (!(p->learning_time_s >= 0)) return fail(e, "learning_time_s", 0, "must be >= 0 (s)");
     if (!(p->learning_cycles >= 0)) return fail(e, "learning_cycles", 0, "must be >= 0");
     if (!(p->cycle_period_s >= 0)) return fail(e, "cycle_period_s", 0, "must be >= 0 (s)");
     if (p->learning_cycles > 0 && !(p->cycle_period_s > 0))
         return fail(e, "cycle_period_s", 0, "must be positive when learning_cycles is set");
+    if (!(p->steady_exit_ratio >= 1.0))
+        return fail(e, "steady_exit_ratio", 0, "must be at least 1");
+    if (!(p->unsafe_min_dwell_s >= 0))
+        return fail(e, "unsafe_min_dwell_s", 0, "must be >= 0 (s)");
+    if (!(p->learning_growth_tol >= 0))
+        return fail(e, "learning_growth_tol", 0, "must be >= 0");
+    if (!(p->learning_stable_s >= 0)) return fail(e, "learning_stable_s", 0, "must be >= 0 (s)");
     /* limits of the C implementation (Python integers are unbounded) */
     if (!(learning_duration_s(p) / p->dt < VCS_MAX_SAMPLES))
         return fail(e, p->learning_cycles > 0 ? "cycle_period_s" : "learning_time_s", 0,
                     "gives more than 4e18 learning samples");
     if (!(p->ts_steady_s / p->dt < VCS_MAX_SAMPLES))
         return fail(e, "ts_steady_s", 0, "gives more than 4e18 samples");
+    if (!(p->unsafe_min_dwell_s / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "unsafe_min_dwell_s", 0, "gives more than 4e18 samples");
+    if (!(stable_window_s(p) / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "learning_stable_s", 0, "gives more than 4e18 samples");
     return 0;
 }
 
@@ -503,6 +529,7 @@ VcsSensor *vcs_sensor_new(int32_t n_joints, int32_t capacity, VcsAllocFn alloc,
     vcs_params_default(&s->params, s->jparams, n_joints);
     s->configured = 0;
     s->set_sample = -1;
+    s->learn_end_sample = -1;
     return s;
 }
 
@@ -544,8 +571,12 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         /* SensorParams.ts_steady_samples and .learning_samples */
         double ts = nearbyint(s->params.ts_steady_s / s->params.dt);
         double ls = nearbyint(learning_duration_s(&s->params) / s->params.dt);
+        double dw = nearbyint(s->params.unsafe_min_dwell_s / s->params.dt);
+        double sw = nearbyint(stable_window_s(&s->params) / s->params.dt);
         s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
         s->learning_samples = (int64_t)ls;
+        s->unsafe_dwell_samples = (int64_t)dw;
+        s->learning_stable_samples = sw < 1.0 ? 1 : (int64_t)sw;
     }
     s->configured = 1;
     vcs_sensor_reset(s);
@@ -576,6 +607,8 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->adapt_active = 0;
     s->k = 0;
     s->set_sample = -1;
+    s->learn_end_sample = -1;
+    s->growth_sample = 0;
     s->collision_any = 0;
     s->input_fault_any = 0;
 }
@@ -596,13 +629,28 @@ static void adapt_fsm(VcsSensor *s, int req) {
     int32_t st = s->adapt_state, prev = s->adapt_state, i;
     s->req_prev = req;
     if (edge) {
+        if (s->params.alpha <= 1.0) {
+            /* alpha = 1 is the basic sensor: S_coll would equal S_Ident after
+             * Set (Section 5), so the request is ignored */
+            if (s->log != NULL) {
+                char buf[128];
+                snprintf(buf, sizeof buf, "sample %lld: adaptation request ignored: alpha = 1"
+                         " is the basic sensor", (long long)s->k);
+                log_msg(s, VCS_LOG_WARNING, buf);
+            }
+            return;
+        }
         /* Init service: Coll_Ident = 0, t_adapt = 0 and locked. */
         s->adapt_active = 0;
         for (i = 0; i < s->n_joints; i++) {
             s->joints[i].adapt_count = 0;
             s->joints[i].c_ident = 0.0;
+            s->joints[i].g_ref = 0.0;
             s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
         }
+        s->growth_sample = s->k;
+        s->learn_end_sample = -1;
+        s->set_sample = -1;
         s->adapt_state = VCS_INIT;
         if (s->log != NULL) {
             char buf[128];
@@ -620,17 +668,21 @@ static void adapt_fsm(VcsSensor *s, int req) {
     }
     if (st == VCS_LEARNING) {
         if (s->learn_count >= s->learning_samples) {
-            /* LearningEnd: Set service (eq. 15), then Adapt service. */
-            for (i = 0; i < s->n_joints; i++) {
-                VcsJoint *j = &s->joints[i];
-                double mn = s->jparams[i].coll_bias_min;
-                j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
-                j->c0 = j->c_target;
-                j->adapt_count = 0;
+            if (s->learn_end_sample < 0) s->learn_end_sample = s->k;
+            if (s->k - s->growth_sample >= s->learning_stable_samples) {
+                /* LearningEnd on a reliable estimate: no joint's Coll_Ident grew
+                 * for learning_stable_s.  Set service (eq. 15), then Adapt. */
+                for (i = 0; i < s->n_joints; i++) {
+                    VcsJoint *j = &s->joints[i];
+                    double mn = s->jparams[i].coll_bias_min;
+                    j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
+                    j->c0 = j->c_target;
+                    j->adapt_count = 0;
+                }
+                s->adapt_active = 1;
+                s->set_sample = s->k;
+                st = VCS_ADAPT;
             }
-            s->adapt_active = 1;
-            s->set_sample = s->k;
-            st = VCS_ADAPT;
         } else {
             s->learn_count += 1;
         }
@@ -673,6 +725,34 @@ static double filter_step(const double (*sos)[5], int ns, double *z, double x) {
     return x;
 }
 
+/* Eqs. (9)-(11): one unsteady sample into err_us and the ring buffers;
+ * returns est_err (eq. 10).  VirtualCollisionSensor._push_unsteady. */
+static double push_unsteady(VcsJoint *j, double *buf_err, double *buf_dev, double r_abs,
+                            int32_t buf_len) {
+    double err_us, big_err, d, d2, mean_dev;
+    int32_t pos;
+    if (r_abs > j->us_max) j->us_max = r_abs;
+    err_us = j->us_max;
+    pos = j->buf_pos;
+    if (j->buf_n == buf_len) {
+        j->sum_err -= buf_err[pos];
+        j->sum_dev -= buf_dev[pos];
+    } else {
+        j->buf_n += 1;
+    }
+    buf_err[pos] = err_us;
+    j->sum_err += err_us;
+    big_err = j->sum_err / (double)j->buf_n;                  /* eq. (11) */
+    d = big_err - err_us;
+    d2 = d * d;
+    buf_dev[pos] = d2;
+    j->sum_dev += d2;
+    j->buf_pos = pos + 1 < buf_len ? pos + 1 : 0;
+    mean_dev = j->sum_dev / (double)j->buf_n;
+    if (mean_dev < 0.0) mean_dev = 0.0; /* running-sum round-off */
+    return big_err + 3.0 * sqrt(mean_dev);                    /* eq. (10) */
+}
+
 /* One sample for all joints (VirtualCollisionSensor._update). */
 static void update(VcsSensor *s, const double *meas, const double *model, int req) {
     const VcsParams *p = &s->params;
@@ -685,6 +765,9 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
     const double alpha = p->alpha;
     const int32_t buf_len = p->us_buffer_len;
     const int64_t ts_n = s->ts_steady_samples;
+    const int64_t dwell_n = s->unsafe_dwell_samples;
+    const double exit_ratio = p->steady_exit_ratio;
+    const double growth_f = 1.0 + p->learning_growth_tol;
     const int ns = s->n_sections;
     const double (*sos)[5] = (const double (*)[5])s->sos;
     const size_t cap = (size_t)s->buffer_capacity;
@@ -702,8 +785,8 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         double *buf_dev = s->buf_dev + (size_t)i * cap;
         double x_i = meas[i], x_m = model[i];
         double y_i, y_m, d_i, d_m, dd_m, r, r_abs, sigma, band, e, dev;
-        double m_err, cb, thr, thri;
-        int s_i, s_m, prev_state, state, tested, col;
+        double m_err, cb, thr, thri, rate_m, acc_m;
+        int s_i, s_m, prev_state, state, tested, col, push, over;
 
         if (!(isfinite(x_i) && isfinite(x_m))) {
             /* Input fault: hold the state, assert the collision. */
@@ -752,7 +835,7 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         r = y_i - y_m;
         r_abs = fabs(r);
 
-        /* 3. Motion FSM (Sections 3.2, 3.2.1; rows of the table in sensor.py). */
+        /* 3. Motion FSM (Sections 3.2, 3.2.1; the graph in sensor.py). */
         sigma = sqrt(j->var);
         if (sigma < jp->noise_floor) sigma = jp->noise_floor;
         band = noise_k * sigma;
@@ -770,26 +853,34 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         }
         prev_state = j->state;
         if (!j->init) prev_state = -1; /* first sample: enter whichever state */
-        if (fabs(d_m) <= jp->steady_rate_limit && fabs(dd_m) <= jp->steady_accel_limit)
-            state = VCS_STEADY;                          /* row 1 */
+        rate_m = fabs(d_m);
+        acc_m = fabs(dd_m);
+        if (prev_state == VCS_STEADY) {
+            /* steady is left, for the moving state, only past the hysteresis */
+            if (rate_m > exit_ratio * jp->steady_rate_limit ||
+                acc_m > exit_ratio * jp->steady_accel_limit)
+                state = VCS_MOVING;
+            else
+                state = VCS_STEADY;
+        } else if (rate_m <= jp->steady_rate_limit && acc_m <= jp->steady_accel_limit)
+            state = VCS_STEADY;                          /* steady (I_DM only) */
         else if (fabs(dev) > impulse_k * sigma)
-            state = VCS_IMPULSE;                         /* row 2 */
+            state = VCS_IMPULSE;                         /* impulse */
         else if (fabs(dev) <= band)
-            state = VCS_MOVING;                          /* row 3, Figure 8a */
+            state = VCS_MOVING;                          /* moving, Figure 8a */
         else if (s_i != 0 && s_i == s_m)
-            state = VCS_MOVING;                          /* row 4, Figure 8b */
+            state = VCS_MOVING;                          /* moving, Figure 8b */
         else if (j->last_changed_i)
-            state = VCS_REVERSING;                       /* row 5 */
+            state = VCS_REVERSING;                       /* reversing */
         else
-            state = VCS_REVERSING_DM;                    /* row 6 */
-        if (state <= VCS_MOVING) {
-            /* statistics of e, learned in steady and moving only */
-            j->mu += a_n * dev;
-            j->var += a_n * (dev * dev - j->var);
-        }
+            state = VCS_REVERSING_DM;                    /* reversing_dm */
+        if (state == VCS_MOVING && prev_state >= VCS_REVERSING && j->unsafe_n < dwell_n)
+            state = prev_state; /* minimum dwell in the unsafe states */
+        if (state >= VCS_REVERSING) j->unsafe_n = prev_state >= VCS_REVERSING ? j->unsafe_n + 1 : 1;
         j->state = state;
 
         /* 4. Model error estimate. */
+        push = 0;
         if (state == VCS_STEADY) {
             double err_ss;
             if (prev_state != VCS_STEADY) {
@@ -806,32 +897,16 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
             if ((j->ss_n - 1) % ts_n == 0) j->m_ss = err_ss;          /* eq. (8) */
             m_err = j->m_ss;
         } else {
-            double err_us, big_err, d, d2, mean_dev, est_err;
-            int32_t pos;
             if (prev_state == VCS_STEADY || prev_state == -1)
-                j->us_max = r_abs; /* entering an unsteady state */
-            else if (r_abs > j->us_max)
-                j->us_max = r_abs;
-            err_us = j->us_max;
-            pos = j->buf_pos;
-            if (j->buf_n == buf_len) {
-                j->sum_err -= buf_err[pos];
-                j->sum_dev -= buf_dev[pos];
+                j->us_max = 0.0; /* entering an unsteady state */
+            if (state == VCS_MOVING || prev_state == VCS_STEADY || prev_state == -1) {
+                /* moving (no test): the estimator takes this sample now */
+                double est_err = push_unsteady(j, buf_err, buf_dev, r_abs, buf_len);
+                j->m_us = delta * est_err + (1.0 - delta) * j->us_max; /* eq. (9) */
             } else {
-                j->buf_n += 1;
+                push = 1; /* unsafe: test first, learn after */
             }
-            buf_err[pos] = err_us;
-            j->sum_err += err_us;
-            big_err = j->sum_err / (double)j->buf_n;                  /* eq. (11) */
-            d = big_err - err_us;
-            d2 = d * d;
-            buf_dev[pos] = d2;
-            j->sum_dev += d2;
-            j->buf_pos = pos + 1 < buf_len ? pos + 1 : 0;
-            mean_dev = j->sum_dev / (double)j->buf_n;
-            if (mean_dev < 0.0) mean_dev = 0.0; /* running-sum round-off */
-            est_err = big_err + 3.0 * sqrt(mean_dev);                 /* eq. (10) */
-            m_err = delta * est_err + (1.0 - delta) * err_us;         /* eq. (9) */
+            m_err = j->m_us;
         }
         j->m_err = m_err;
 
@@ -851,9 +926,14 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         tested = state != VCS_MOVING;
         col = tested && r_abs > thr;
 
-        /* 8. Bias estimation block (Figure 9), eq. (13), eq. (16). */
-        if (tested && !col && r_abs > thri) {
+        /* 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in parallel
+         * with the main test. */
+        if (tested && r_abs > thri) {
             j->c_ident = r_abs - m_err;
+            if (j->c_ident > j->g_ref * growth_f) {
+                j->g_ref = j->c_ident;
+                s->growth_sample = s->k;
+            }
             if (active) {
                 double mn = jp->coll_bias_min;
                 j->c0 = cb;
@@ -865,6 +945,18 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         /* 9. With the adaptation active, this joint's t_adapt advances by dt
          * (it is 0 on the sample of the Set service or of a new estimate). */
         if (active) j->adapt_count += 1;
+
+        /* 10. Learning after the test: the unsteady estimator takes an unsafe
+         * sample, and the noise statistics a steady or moving one, unless its
+         * residue is over the threshold. */
+        over = r_abs > thr;
+        if (push && !over) (void)push_unsteady(j, buf_err, buf_dev, r_abs, buf_len);
+        if (state <= VCS_MOVING && !over) {
+            double dv = dev <= band ? dev : band;
+            if (dv < -band) dv = -band;
+            j->mu += a_n * dv;
+            j->var += a_n * (dv * dv - j->var);
+        }
 
         if (col && !j->out.collision && s->log != NULL) {
             char buf[160];
@@ -962,6 +1054,10 @@ int vcs_sensor_input_fault_any(const VcsSensor *s) { return s == NULL ? 0 : s->i
 int vcs_sensor_adapt_state(const VcsSensor *s) { return s == NULL ? 0 : s->adapt_state; }
 int64_t vcs_sensor_sample_count(const VcsSensor *s) { return s == NULL ? 0 : s->k; }
 int64_t vcs_sensor_set_sample(const VcsSensor *s) { return s == NULL ? -1 : s->set_sample; }
+int64_t vcs_sensor_learning_end_sample(const VcsSensor *s) {
+    return s == NULL ? -1 : s->learn_end_sample;
+}
+int64_t vcs_sensor_growth_sample(const VcsSensor *s) { return s == NULL ? 0 : s->growth_sample; }
 
 double vcs_sensor_coll_ident(const VcsSensor *s, int32_t joint) {
     if (s == NULL || joint < 0 || joint >= s->n_joints) return 0.0;
@@ -990,11 +1086,11 @@ typedef struct {
 typedef struct {
     int32_t n_sections;
     double sos[VCS_MAX_SECTIONS][5];
-    int64_t ts_steady_samples, learning_samples;
+    int64_t ts_steady_samples, learning_samples, unsafe_dwell_samples, learning_stable_samples;
     int32_t adapt_state, req_prev;
     int64_t learn_count;
     int32_t adapt_active;
-    int64_t k, set_sample;
+    int64_t k, set_sample, learn_end_sample, growth_sample;
     int32_t collision_any, input_fault_any;
 } StateScalars;
 
@@ -1033,6 +1129,10 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
     memcpy(sc.sos, s->sos, sizeof sc.sos);
     sc.ts_steady_samples = s->ts_steady_samples;
     sc.learning_samples = s->learning_samples;
+    sc.unsafe_dwell_samples = s->unsafe_dwell_samples;
+    sc.learning_stable_samples = s->learning_stable_samples;
+    sc.learn_end_sample = s->learn_end_sample;
+    sc.growth_sample = s->growth_sample;
     sc.adapt_state = s->adapt_state;
     sc.req_prev = s->req_prev;
     sc.learn_count = s->learn_count;
@@ -1085,7 +1185,9 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     memcpy(&sc, r + sizeof h + sizeof params + n * sizeof(VcsJointParams), sizeof sc);
     if (sc.n_sections < 0 || sc.n_sections > VCS_MAX_SECTIONS) return -1;
     if (sc.adapt_state < VCS_IDLE || sc.adapt_state > VCS_ADAPT) return -1;
-    if (h.configured && (sc.n_sections < 1 || sc.ts_steady_samples < 1)) return -1;
+    if (h.configured && (sc.n_sections < 1 || sc.ts_steady_samples < 1 ||
+                         sc.learning_stable_samples < 1 || sc.unsafe_dwell_samples < 0))
+        return -1;
     off = sizeof h + sizeof params + n * sizeof(VcsJointParams) + sizeof sc;
     {
         size_t total = need;
@@ -1108,6 +1210,10 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     memcpy(s->sos, sc.sos, sizeof s->sos);
     s->ts_steady_samples = sc.ts_steady_samples;
     s->learning_samples = sc.learning_samples;
+    s->unsafe_dwell_samples = sc.unsafe_dwell_samples;
+    s->learning_stable_samples = sc.learning_stable_samples;
+    s->learn_end_sample = sc.learn_end_sample;
+    s->growth_sample = sc.growth_sample;
     s->adapt_state = sc.adapt_state;
     s->req_prev = sc.req_prev;
     s->learn_count = sc.learn_count;

@@ -23,7 +23,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 1
+#define VCS_CORE_VERSION 2
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -74,6 +74,8 @@ typedef struct {
     double noise_tau_s;        /* s  */
     double noise_k;
     double impulse_k;
+    double steady_exit_ratio;
+    double unsafe_min_dwell_s; /* s  */
     double ts_steady_s;        /* s  */
     double delta;
     int32_t us_buffer_len;
@@ -82,6 +84,8 @@ typedef struct {
     double learning_time_s;    /* s  */
     int32_t learning_cycles;
     double cycle_period_s;     /* s  */
+    double learning_growth_tol;
+    double learning_stable_s;  /* s  */
 } VcsParams;
 
 /* A rejected parameter: field name as in SensorParams, joint (1-based, 0 for
@@ -120,6 +124,9 @@ typedef struct {
     double sum_err, sum_dev;
     double m_err, c_ident, c0, c_target;
     int64_t adapt_count;            /* t_adapt = adapt_count dt (eq. 14) */
+    double m_us;                    /* unsteady m_err of the samples before (eq. 9) */
+    int64_t unsafe_n;               /* samples in the current unsafe episode */
+    double g_ref;                   /* Coll_Ident at its last growth (Set reliability) */
     double o_res, o_cb, o_thr, o_thri;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
@@ -144,6 +151,8 @@ typedef struct {
     double sos[VCS_MAX_SECTIONS][5]; /* b0, b1, b2, a1, a2      */
     int64_t ts_steady_samples;
     int64_t learning_samples;
+    int64_t unsafe_dwell_samples;
+    int64_t learning_stable_samples;
     /* state of the sensitivity FSM and the clock */
     int32_t adapt_state;
     int32_t req_prev;
@@ -151,6 +160,8 @@ typedef struct {
     int32_t adapt_active;
     int64_t k;                  /* samples processed            */
     int64_t set_sample;         /* sample of the Set service, -1 */
+    int64_t learn_end_sample;   /* sample the learning time passed, -1 */
+    int64_t growth_sample;      /* last growth of any Coll_Ident since Init */
     int32_t collision_any;
     int32_t input_fault_any;
     /* per-joint state */
@@ -245,6 +256,12 @@ int vcs_sensor_adapt_state(const VcsSensor *sensor);
 int64_t vcs_sensor_sample_count(const VcsSensor *sensor);
 /* Sample at which the Set service applied the learned sensitivity, or -1. */
 int64_t vcs_sensor_set_sample(const VcsSensor *sensor);
+/* Sample at which the learning time had passed (Set then waits for a
+ * reliable estimate), or -1. */
+int64_t vcs_sensor_learning_end_sample(const VcsSensor *sensor);
+/* Sample of the last growth of any joint's Coll_Ident since Init (by more
+ * than learning_growth_tol; the reliability test of the Set service). */
+int64_t vcs_sensor_growth_sample(const VcsSensor *sensor);
 /* Coll_Ident of one joint, eq. (13), in A. */
 double vcs_sensor_coll_ident(const VcsSensor *sensor, int32_t joint);
 

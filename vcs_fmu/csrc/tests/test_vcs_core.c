@@ -100,6 +100,8 @@ static void test_step_equals_batch(void) {
     for (k = 0; k < T; k++) req[k] = k > 100;
     vcs_sensor_params(a)->learning_time_s = 1.0;
     vcs_sensor_params(b)->learning_time_s = 1.0;
+    vcs_sensor_params(a)->learning_stable_s = 0.05;
+    vcs_sensor_params(b)->learning_stable_s = 0.05;
     CHECK(vcs_sensor_configure(a, NULL) == 0);
     CHECK(vcs_sensor_configure(b, NULL) == 0);
     memset(&out, 0, sizeof out);
@@ -214,7 +216,7 @@ static void m_impulse(VcsSensor *s) { vcs_sensor_params(s)->impulse_k = 2.0; }
 static void m_delta(VcsSensor *s) { vcs_sensor_params(s)->delta = 1.5; }
 static void m_buf(VcsSensor *s) { vcs_sensor_params(s)->us_buffer_len = 0; }
 static void m_cap(VcsSensor *s) { vcs_sensor_params(s)->us_buffer_len = 201; }
-static void m_alpha(VcsSensor *s) { vcs_sensor_params(s)->alpha = 1.0; }
+static void m_alpha(VcsSensor *s) { vcs_sensor_params(s)->alpha = 0.99; }
 static void m_tau(VcsSensor *s) { vcs_sensor_params(s)->tau_a_s = 0.0; }
 static void m_cycles(VcsSensor *s) { vcs_sensor_params(s)->learning_cycles = 3; }
 static void m_n(VcsSensor *s) { vcs_sensor_params(s)->n_joints = 4; }
@@ -266,7 +268,7 @@ static void test_null_and_bad_arguments(void) {
     CHECK(vcs_sensor_param_address(s, 999, 0) == NULL);
     CHECK(vcs_sensor_param_address(s, vcs_param_index("coll_bias0"), 2) == NULL);
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
-    CHECK(vcs_param_count() == 20);
+    CHECK(vcs_param_count() == 24);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
