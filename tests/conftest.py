@@ -65,7 +65,8 @@ def piecewise_ramp(n_samples: int, dt: float, slopes, start_value: float = 0.0) 
 ROW_STATE = {1: 0, 2: 4, 3: 1, 4: 1, 5: 2, 6: 3}
 
 
-def reference_motion_rows(params: SensorParams, measured, model, joint: int = 0) -> np.ndarray:
+def reference_motion_rows(params: SensorParams, measured, model, joint: int = 0,
+                          steady_scale: float = 1.0) -> np.ndarray:
     """The row of the motion-FSM table that decides each sample, frozen statistics.
 
     For tests whose ``noise_tau_s`` is so long that mu stays 0 and sigma stays
@@ -78,8 +79,8 @@ def reference_motion_rows(params: SensorParams, measured, model, joint: int = 0)
     sigma = params.noise_floor[joint]
     band = params.noise_k * sigma
     impulse = params.impulse_k * sigma
-    rate_lim = params.steady_rate_limit[joint]
-    accel_lim = params.steady_accel_limit[joint]
+    rate_lim = steady_scale * params.steady_rate_limit[joint]
+    accel_lim = steady_scale * params.steady_accel_limit[joint]
     trend_i = trend_m = 0
     i_changed_last = False
     rows = np.empty(len(d_i), dtype=int)
@@ -104,3 +105,35 @@ def reference_motion_rows(params: SensorParams, measured, model, joint: int = 0)
         else:
             rows[k] = 6                         # reversing_dm
     return rows
+
+
+def reference_motion_states(params: SensorParams, measured, model, joint: int = 0) -> np.ndarray:
+    """The states of the motion-FSM graph, frozen statistics (as :func:`reference_motion_rows`).
+
+    The rows of the table decide the state, but: the steady state is left only
+    for moving (Section 3.2), and entered only when |dI_DM/dt| and |d2I_DM/dt2|
+    are within ``steady_entry_ratio`` times their limits (hysteresis); and an
+    unsafe state (reversing, reversing_dm, impulse) returns to moving only
+    after ``unsafe_min_dwell_s`` in the unsafe states.
+    """
+    ratio = params.steady_entry_ratio
+    rows = reference_motion_rows(params, measured, model, joint, steady_scale=ratio)
+    d_m, dd_m = backward_derivatives(lowpass(params, model), params.dt)
+    rate_lim = params.steady_rate_limit[joint]
+    accel_lim = params.steady_accel_limit[joint]
+    dwell = int(round(params.unsafe_min_dwell_s / params.dt))
+    states = np.empty(len(rows), dtype=int)
+    unsafe_n = 0
+    for k, row in enumerate(rows):
+        prev = states[k - 1] if k else -1
+        if prev == 0:
+            left = abs(d_m[k]) > rate_lim or abs(dd_m[k]) > accel_lim
+            state = 1 if left else 0
+        else:
+            state = ROW_STATE[row]
+            if state == 1 and prev >= 2 and unsafe_n < dwell:
+                state = prev
+        if state >= 2:
+            unsafe_n = unsafe_n + 1 if prev >= 2 else 1
+        states[k] = state
+    return states

@@ -11,6 +11,8 @@ pattern the sensor's state must be that of the table.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from conftest import (
@@ -20,10 +22,11 @@ from conftest import (
     lowpass,
     piecewise_ramp,
     reference_motion_rows,
+    reference_motion_states,
 )
 
 from vcs_fmu.params import SensorParams
-from vcs_fmu.sensor import JointState, VirtualCollisionSensor
+from vcs_fmu.sensor import STAT_START_SAMPLES, JointState, VirtualCollisionSensor
 
 N = 800
 DT = 0.001
@@ -91,8 +94,8 @@ PATTERNS = {
     "reversing_dm_from_moving": (6, MOVING, ramp([(90, 2.0)]), ramp([(100, 2.0), (300, -2.0)]), {}),
     "reversing_dm_from_reversing": (6, REVERSING, ramp([(110, 2.0)]),
                                     ramp([(100, 2.0), (300, -2.0)]), {}),
-    "reversing_dm_from_steady_before_any_trend": (6, STEADY, step_at(300, 0.45),
-                                                  step_at(300, -0.45), {}),
+    # (reversing_dm straight from steady before any trend is no edge any more: steady
+    # is left for moving, Section 3.2)
 }
 
 
@@ -100,12 +103,18 @@ def check_edge(name):
     row, previous, measured, model, overrides = PATTERNS[name]
     params = SensorParams(**FROZEN, **overrides)
     rows = reference_motion_rows(params, measured, model)
-    expected = np.array([ROW_STATE[r] for r in rows])
+    expected = reference_motion_states(params, measured, model)
     states = joint_states(params, measured, model)
     np.testing.assert_array_equal(states, expected)
-    edges = [k for k in range(1, N) if states[k - 1] == previous and rows[k] == row]
+    if previous == STEADY and row != 1:
+        # Section 3.2: the steady state is left for the moving state, and the row
+        # decides from there
+        exits = [k for k in range(1, N) if states[k - 1] == STEADY and states[k] != STEADY]
+        assert exits and all(states[k] == MOVING for k in exits)
+        previous = MOVING
+    edges = [k for k in range(1, N) if states[k - 1] == previous and rows[k] == row
+             and states[k] == ROW_STATE[row]]
     assert edges, f"pattern {name} never takes row {row} from {previous.name}"
-    assert states[edges[0]] == ROW_STATE[row]
 
 
 def names_of_row(row):
@@ -159,7 +168,8 @@ def test_steady_ignores_the_measured_current():
 
 
 def test_steady_rate_limit_is_per_joint():
-    params = SensorParams(n_joints=2, noise_tau_s=1e9, steady_rate_limit=[0.5, 2.0])
+    params = SensorParams(n_joints=2, noise_tau_s=1e9, steady_rate_limit=[0.5, 2.0],
+                          steady_entry_ratio=1.0)
     model = ramp([(50, 1.0)], n=600)                       # 1 A/s, gentle: d2/dt2 < 50 A/s^2
     trace = VirtualCollisionSensor(params).run(np.column_stack([model, model]),
                                                np.column_stack([model, model]))
@@ -174,19 +184,27 @@ def test_steady_accel_limit_leaves_steady_on_a_fast_small_oscillation():
     params = SensorParams(**FROZEN)
     t = np.arange(N) * DT
     slow = 0.004 * np.sin(2 * np.pi * 10.0 * t)            # d2/dt2 ~ 15 A/s^2 < 50
-    fast = 0.015 * np.sin(2 * np.pi * 10.0 * t)            # d2/dt2 ~ 55 A/s^2 > 50
+    # filtered: d2/dt2 ~ 85 A/s^2 > 50, then dying out from 0.4 s (below 25 A/s^2)
+    envelope = np.where(t < 0.4, 1.0, np.exp(-(t - 0.4) / 0.05))
+    fast = 0.0135 * envelope * np.sin(2 * np.pi * 15.0 * t)
     assert np.all(joint_states(params, slow, slow) == STEADY)
     d_m, dd_m = backward_derivatives(lowpass(params, fast), DT)
     states = joint_states(params, fast, fast)
-    left = states != STEADY
-    assert left.any()
-    assert np.all(np.abs(dd_m[left]) > 50.0) and np.all(np.abs(d_m) < 1.0)
+    assert (states != STEADY).any() and np.all(np.abs(d_m) < 1.0)
+    exits = np.flatnonzero((states[:-1] == STEADY) & (states[1:] != STEADY)) + 1
+    entries = np.flatnonzero((states[:-1] != STEADY) & (states[1:] == STEADY)) + 1
+    assert exits.size and entries.size
+    assert np.all(np.abs(dd_m[exits]) > 50.0)              # left past the limit
+    assert np.all(np.abs(dd_m[entries]) <= 0.5 * 50.0)     # entered within the hysteresis
 
 
 # -- the noise statistics ---------------------------------------------------------
 @pytest.mark.parametrize("reversal", [REVERSING, REVERSING_DM], ids=lambda s: s.name.lower())
 def test_noise_statistics_learn_on_steady_and_moving_only(reversal):
-    """mu and var of e follow the EWMA on steady/moving samples and hold otherwise."""
+    """mu and var of e follow the EWMA on steady/moving samples and hold otherwise.
+
+    Each sample enters clipped to the noise limits (+/- noise_k sigma, sigma
+    floored), and none whose residue is over the threshold."""
     tau = 0.05
     params = SensorParams(n_joints=1, dt=DT, noise_tau_s=tau, noise_floor=0.5)
     rng = np.random.default_rng(7)
@@ -205,21 +223,28 @@ def test_noise_statistics_learn_on_steady_and_moving_only(reversal):
     mu = var = 0.0                       # the EWMA written out here
     held = (0.0, 0.0)                    # the sensor's values after the previous sample
     seen = {int(s): 0 for s in JointState}
+    clipped = n_stat = 0
     for k in range(N):
-        state = int(sensor.step([measured[k]], [model[k]]).joint_state[0])
+        out = sensor.step([measured[k]], [model[k]])
+        state = int(out.joint_state[0])
         joint = sensor.get_state().joints[0]
         now = (joint.mu, joint.var)
         seen[state] += 1
-        if state in (STEADY, MOVING):
+        if state in (STEADY, MOVING) and abs(out.residue[0]) <= out.threshold[0]:
+            band = params.noise_k * max(math.sqrt(var), params.noise_floor[0])
             dev = e[k] - mu
-            mu, var = mu + a_n * dev, var + a_n * (dev * dev - var)
+            clipped += abs(dev) > band
+            dev = min(max(dev, -band), band)
+            n_stat += 1
+            w = max(a_n, 1.0 / n_stat) if n_stat <= STAT_START_SAMPLES else a_n
+            mu, var = mu + w * dev, var + w * (dev * dev - var)
             assert joint.mu == pytest.approx(mu, abs=1e-9)
             assert joint.var == pytest.approx(var, rel=1e-6, abs=1e-9)
         else:
             assert now == held, f"sample {k} ({JointState(state).name}) changed the statistics"
         held = now
     assert seen[reversal] > 50 and seen[IMPULSE] > 10 and seen[MOVING] > 100
-    assert var > 0.0
+    assert var > 0.0 and clipped > 0
 
 
 # -- collision test: skipped in moving, run in every other state -------------------
@@ -231,8 +256,11 @@ def residue_then_motion(variant, n=2400):
     below the 5 A residue: |R| > S_coll for a while in whatever state follows.
     """
     moving_first = [(100, 2.0), (1300, 0.0)]
-    offset = step_at(1500, 5.0, n)
-    if variant == "moving":
+    if variant == "moving_late":     # a residue rising with the motion (Figure 8b)
+        offset = piecewise_ramp(n, DT, [(2000, 5.0)])
+    else:
+        offset = step_at(1500, 5.0, n)
+    if variant in ("moving", "moving_late"):
         model = piecewise_ramp(n, DT, moving_first + [(2000, 2.0)])
         measured = model + offset
     elif variant == "impulse":
@@ -270,8 +298,7 @@ def test_collision_test_runs_in_every_state_but_moving(state):
     states = trace.joint_state[:, 0]
     r = np.abs(expected_residue(params, measured, model))
     above = r > trace.threshold[:, 0]
-    rows = reference_motion_rows(params, measured, model)
-    np.testing.assert_array_equal(states, [ROW_STATE[x] for x in rows])
+    np.testing.assert_array_equal(states, reference_motion_states(params, measured, model))
     here = states == state
     assert np.count_nonzero(here & above) >= 10
     np.testing.assert_array_equal(trace.collision[here, 0], above[here])
@@ -281,14 +308,15 @@ def test_collision_test_runs_in_every_state_but_moving(state):
 
 def test_moving_samples_do_not_teach_coll_ident():
     """The bias block runs where the collision test runs: not in moving."""
-    params, measured, model, trace = residue_then_motion("moving")
+    params, measured, model, trace = residue_then_motion("moving_late")
     states = trace.joint_state[:, 0]
     r = np.abs(trace.residue[:, 0])
-    teachable = (states == MOVING) & (r > trace.threshold_ident[:, 0])
-    assert np.count_nonzero(teachable[2000:]) >= 10        # |R| > S_Ident, eq. (13) would fire
-    assert np.all(states[2010:] == MOVING)
+    # the residue rises 5 A while moving, far over S_Ident before the rise: a tested
+    # state would learn it (eq. 13)
+    assert r[2050:].max() > trace.threshold_ident[2049, 0] + 1.5
+    assert np.all(states[2050:] == MOVING)
     before = VirtualCollisionSensor(params)
-    before.run(measured[:2000, None], model[:2000, None])
+    before.run(measured[:2050, None], model[:2050, None])
     whole = VirtualCollisionSensor(params)
     whole.run(measured[:, None], model[:, None])
     assert whole.coll_ident[0] == before.coll_ident[0]

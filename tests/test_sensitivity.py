@@ -29,7 +29,10 @@ M_ERR = 0.1          # the residue of the first sample, held as m_err (T_s = 100
 
 
 def params_for(n_joints=1, **changes):
-    base = dict(n_joints=n_joints, ts_steady_s=100.0, coll_bias0=1.0, learning_time_s=0.2)
+    # a reliability window of one sample: Set at the end of the learning time unless
+    # Coll_Ident grows on its very last sample (the wait is tested on its own below)
+    base = dict(n_joints=n_joints, ts_steady_s=100.0, coll_bias0=1.0, learning_time_s=0.2,
+                learning_stable_s=0.001)
     base.update(changes)
     return SensorParams(**base)
 

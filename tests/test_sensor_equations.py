@@ -158,7 +158,7 @@ def test_eq7_steady_model_error_on_five_samples_written_out():
 
 
 def test_eq7_uses_the_residue_of_the_last_sample_before_the_steady_entry():
-    params = SensorParams(**FAST, ts_steady_s=0.01)
+    params = SensorParams(**FAST, ts_steady_s=0.01, steady_entry_ratio=1.0)
     n = 40
     model = piecewise_ramp(n, params.dt, [(1, 50.0), (12, 0.0)], 2.0)
     crafted = 0.4 + 0.3 * np.sin(np.arange(n) * 0.9)
@@ -192,9 +192,14 @@ def test_eq8_model_error_takes_err_ss_every_ts_and_holds_it_in_between():
 
 
 # -- unsteady states, eqs. (9) to (11) ----------------------------------------------
+# noise limits far above any derivative here: every unsteady sample is "moving", where
+# the estimator takes the sample before the (skipped) test; the unsafe states are below
+MOVING_ONLY = dict(noise_floor=1e4, steady_entry_ratio=1.0)
+
+
 def test_eq9_to_eq11_unsteady_model_error_written_out_with_a_ring_buffer_of_three():
     delta = 0.3
-    params = SensorParams(**FAST, us_buffer_len=3, delta=delta)
+    params = SensorParams(**FAST, **MOVING_ONLY, us_buffer_len=3, delta=delta)
     model = piecewise_ramp(7, params.dt, [(1, 50.0)], 2.0)    # unsteady from sample 1
     crafted = np.array([0.3, 0.3, 0.6, 0.2, 0.9, 0.4, 1.3])
     measured = model + crafted
@@ -237,7 +242,7 @@ def test_eq9_to_eq11_unsteady_model_error_written_out_with_a_ring_buffer_of_thre
 
 @pytest.mark.parametrize("delta", [0.0, 1.0])
 def test_eq9_delta_zero_gives_err_us_and_delta_one_gives_est_err(delta):
-    params = SensorParams(**FAST, us_buffer_len=4, delta=delta)
+    params = SensorParams(**FAST, **MOVING_ONLY, us_buffer_len=4, delta=delta)
     n = 15
     model = piecewise_ramp(n, params.dt, [(1, 50.0)], 0.0)
     measured = model + 0.3 + 0.2 * np.sin(np.arange(n))
@@ -254,7 +259,8 @@ def test_eq9_delta_zero_gives_err_us_and_delta_one_gives_est_err(delta):
 
 def test_eq7_to_eq11_over_alternating_steady_and_unsteady_intervals():
     """err_us restarts at each unsteady entry; the eq. (10)/(11) buffers persist."""
-    params = SensorParams(n_joints=1, dt=0.001, us_buffer_len=50, delta=0.5, ts_steady_s=0.02)
+    params = SensorParams(n_joints=1, dt=0.001, us_buffer_len=50, delta=0.5, ts_steady_s=0.02,
+                          **MOVING_ONLY)
     n = 1600
     model = piecewise_ramp(n, params.dt, [(100, 20.0), (300, 0.0), (700, -15.0), (900, 0.0),
                                           (1300, 30.0), (1400, 0.0)], 1.0)
@@ -355,13 +361,14 @@ def test_eq12_eq13_coll_ident_learns_the_peak_of_residue_minus_model_error():
     assert np.all(trace.coll_bias == 1.0)
 
 
-def test_eq13_a_sample_flagged_as_collision_does_not_teach_coll_ident():
+def test_eq13_runs_in_parallel_with_the_main_test_so_a_flagged_sample_teaches_too():
+    """Figures 9 and 12b: the bias estimation block and the collision check run in
+    parallel, and eq. (13) fires whenever |R| > S_Ident, flagged or not (a noise
+    peak over both thresholds must still teach the sensitivity)."""
     params, measured, model = collision_scenario(alpha=1.1, step_a=2.0)
     sensor, trace = run1(params, measured, model)
     r = np.abs(expected_residue(params, measured, model))
     m_err = r[0]
-    quiet = ~trace.collision[:, 0]
     assert trace.collision[:, 0].any()
-    # the largest residue the bias block may learn from is that of a non-collision sample
-    assert sensor.coll_ident[0] == pytest.approx(np.max(r[quiet]) - m_err, rel=1e-12)
-    assert sensor.coll_ident[0] < np.max(r) - m_err - 0.5
+    assert np.argmax(r) in np.flatnonzero(trace.collision[:, 0])   # the peak is flagged
+    assert sensor.coll_ident[0] == pytest.approx(np.max(r) - m_err, rel=1e-12)

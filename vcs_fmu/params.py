@@ -81,15 +81,16 @@ class SensorParams:
         of derivative noise after the 15 Hz filter, 5 mA about 0.08 A/s, so
         the limits follow the learned noise; the floor only keeps them from
         collapsing on noise-free data).
-    steady_exit_ratio : float
-        Hysteresis of the steady state, >= 1 (default 2): the steady state is
-        entered when |dI_DM/dt| <= `steady_rate_limit` and |d2I_DM/dt2| <=
-        `steady_accel_limit`, and left (for the moving state, Section 3.2)
-        only when one of them exceeds `steady_exit_ratio` times its limit. A
-        slow motion whose gravity current changes at about the limit would
-        otherwise flip the state, restart eq. (7) and reset err_us every
-        sample; 2 lets the derivative double before the state changes, far
-        below the tens of A/s of an acceleration ramp.
+    steady_entry_ratio : float
+        Hysteresis of the steady state, in (0, 1] (default 0.5): the steady
+        state is left (for the moving state, Section 3.2) when |dI_DM/dt| >
+        `steady_rate_limit` or |d2I_DM/dt2| > `steady_accel_limit`, and
+        entered only when both are within `steady_entry_ratio` times their
+        limits. A slow motion whose gravity current changes at about the limit
+        would otherwise flip the state, restart eq. (7) and reset err_us every
+        sample; 0.5 asks the derivative to halve before the steady state
+        starts again, so it starts once the deceleration has died out rather
+        than on its tail (1: no hysteresis).
     unsafe_min_dwell_s : float
         Minimum time in the unsafe states (reversing, reversing_dm, impulse)
         before the FSM may go back to the moving state, in s (default 0.02:
@@ -122,6 +123,16 @@ class SensorParams:
         Smallest sensitivity the Set service may apply, in A (default 0.05:
         a joint that never produced a virtual collision during learning would
         otherwise get Coll_bias = 0 and flag every noise peak).
+    noise_bias_k : float
+        Noise floor of the applied sensitivity, in standard deviations of the
+        residue's noise (default 8): the Set service and every new estimate
+        apply at least ``noise_bias_k * sigma_R`` besides `coll_bias_min`,
+        with sigma_R the residue noise the sensor measures on-line (the
+        steady-state spread of dR/dt, scaled by the low-pass filter's own
+        ratio of output to derivative noise). In the steady state m_err is
+        held for T_s from a value taken at the entry sample (eqs. 7, 8), so
+        Coll_bias must cover the noise moving the residue from one sample to
+        a later one: up to 4 sigma each way, 8 peak to peak. 0 disables it.
     tau_a_s : float
         Time constant tau_a of the adaptation law, eq. (14), in s (default
         300: a rise time of about 11 minutes, "some minutes or tens of
@@ -140,10 +151,11 @@ class SensorParams:
         Reliability of the learned estimate (Section 4: LEARNING lasts "until
         the imposed learning time has passed and a reliable Coll_Ident vector
         has been determined"), as a fraction (default 0.05): an update of
-        Coll_Ident by more than this fraction of its value at the joint's
-        previous such update (any update from 0) counts as growth; the Set
-        service waits, after the learning time, until no joint has grown for
-        `learning_stable_s`. Learning on a program whose extremes have not
+        Coll_Ident that raises the value Set would apply, max(Coll_Ident,
+        `coll_bias_min`), by more than this fraction of its value at the
+        joint's previous growth (at first `coll_bias_min`) counts as growth;
+        the Set service waits, after the learning time, until no joint has
+        grown for `learning_stable_s`. Learning on a program whose extremes have not
         all been seen keeps Coll_bias0, the safe side.
     learning_stable_s : float
         The window of that test, in s (default 0: one cycle,
@@ -161,7 +173,7 @@ class SensorParams:
     noise_k: float = 3.0
     impulse_k: float = 12.0
     noise_floor: Any = 0.05
-    steady_exit_ratio: float = 2.0
+    steady_entry_ratio: float = 0.5
     unsafe_min_dwell_s: float = 0.02
     ts_steady_s: float = 0.2
     delta: float = 0.5
@@ -169,6 +181,7 @@ class SensorParams:
     alpha: float = 1.1
     coll_bias0: Any = 1.0
     coll_bias_min: Any = 0.05
+    noise_bias_k: float = 8.0
     tau_a_s: float = 300.0
     learning_time_s: float = 10.0
     learning_cycles: int = 0
@@ -229,9 +242,10 @@ class SensorParams:
         if self.learning_cycles > 0:
             need(self.cycle_period_s > 0, "cycle_period_s",
                  "must be positive when learning_cycles is set")
-        need(self.steady_exit_ratio >= 1.0, "steady_exit_ratio", "must be at least 1")
+        need(0 < self.steady_entry_ratio <= 1.0, "steady_entry_ratio", "must be in (0, 1]")
         need(self.unsafe_min_dwell_s >= 0, "unsafe_min_dwell_s", "must be >= 0 (s)")
         need(self.learning_growth_tol >= 0, "learning_growth_tol", "must be >= 0")
+        need(self.noise_bias_k >= 0, "noise_bias_k", "must be >= 0")
         need(self.learning_stable_s >= 0, "learning_stable_s", "must be >= 0 (s)")
 
     # -- derived quantities -------------------------------------------------

@@ -139,6 +139,12 @@ class AdaptState(IntEnum):
     ADAPT = 3
 
 
+#: Samples over which the noise statistics start as a plain mean and variance
+#: (about +/- 20 % on a standard deviation) before the exponential weight of
+#: ``noise_tau_s`` takes over; from a zero variance the limits would sit at the
+#: floor, and flag impulses on noise, for hundreds of samples.
+STAT_START_SAMPLES = 50
+
 #: Names of the per-joint float outputs, in the order of the trace.
 FLOAT_SIGNALS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
 #: Every signal a sample or a trace carries, after ``time``.
@@ -239,11 +245,12 @@ class _Joint:
         "r_prev", "ss_rt", "ss_max", "ss_sum", "ss_n", "m_ss",
         "us_max", "buf_err", "buf_dev", "buf_pos", "buf_n", "sum_err", "sum_dev",
         "m_err", "c_ident", "c0", "c_target", "adapt_count",
-        "m_us", "unsafe_n", "g_ref",
+        "m_us", "unsafe_n", "g_ref", "n_stat", "var_ss", "n_ss",
         "o_res", "o_cb", "o_thr", "o_thri",
     )
 
-    def __init__(self, n_sections: int, buffer_len: int, coll_bias0: float) -> None:
+    def __init__(self, n_sections: int, buffer_len: int, coll_bias0: float,
+                 g_ref0: float) -> None:
         self.init = False
         self.zi = [0.0] * (2 * n_sections)   # filter state of I (2 per section)
         self.zm = [0.0] * (2 * n_sections)   # filter state of I_DM
@@ -278,7 +285,10 @@ class _Joint:
         self.adapt_count = 0                 # t_adapt = adapt_count * dt (eq. 14)
         self.m_us = 0.0                      # unsteady m_err of the samples before (eq. 9)
         self.unsafe_n = 0                    # samples in the current unsafe episode
-        self.g_ref = 0.0                     # Coll_Ident at its last growth (Set reliability)
+        self.g_ref = g_ref0                  # max(Coll_Ident, coll_bias_min) at its last growth
+        self.n_stat = 0                      # samples the noise statistics learned from
+        self.var_ss = 0.0                    # variance of e in the steady state only
+        self.n_ss = 0                        # samples var_ss learned from
         self.o_res = 0.0
         self.o_cb = coll_bias0
         self.o_thr = 0.0
@@ -322,6 +332,9 @@ class _Joint:
         new.m_us = self.m_us
         new.unsafe_n = self.unsafe_n
         new.g_ref = self.g_ref
+        new.n_stat = self.n_stat
+        new.var_ss = self.var_ss
+        new.n_ss = self.n_ss
         new.o_res = self.o_res
         new.o_cb = self.o_cb
         new.o_thr = self.o_thr
@@ -341,8 +354,8 @@ class SensorState:
                  "k", "set_time", "last", "growth_k", "learn_end_k", "set_k")
 
     def __init__(self, params: SensorParams, n_sections: int) -> None:
-        self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
-                       for i in range(params.n_joints)]
+        self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i],
+                              params.coll_bias_min[i]) for i in range(params.n_joints)]
         self.adapt_state = int(AdaptState.IDLE)
         self.req_prev = False
         self.learn_count = 0
@@ -393,6 +406,7 @@ class VirtualCollisionSensor:
         sos = design_lowpass(self.params)
         # (b0, b1, b2, a1, a2) per section, plain floats for the scalar loop
         self._sos = [tuple(float(v) for v in (s[0], s[1], s[2], s[4], s[5])) for s in sos]
+        self._noise_ratio = residue_noise_ratio(self._sos, self.params)
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -535,10 +549,10 @@ class VirtualCollisionSensor:
                 # alpha = 1 is the basic sensor: S_coll would equal S_Ident
                 # after Set (Section 5), so the request is ignored
                 return
-            for j in S.joints:
+            for i, j in enumerate(S.joints):
                 j.adapt_count = 0
                 j.c_ident = 0.0
-                j.g_ref = 0.0
+                j.g_ref = p.coll_bias_min[i]
                 j.c0 = j.o_cb            # continue from the applied sensitivity
             S.growth_k = S.k
             S.learn_end_k = -1
@@ -559,7 +573,7 @@ class VirtualCollisionSensor:
                     # LearningEnd on a reliable estimate: no joint's Coll_Ident
                     # grew for learning_stable_s. Set service (eq. 15), then Adapt.
                     for i, j in enumerate(S.joints):
-                        j.c_target = max(j.c_ident, p.coll_bias_min[i])
+                        j.c_target = max(j.c_ident, self._bias_floor(i, j))
                         j.c0 = j.c_target
                         j.adapt_count = 0
                     S.adapt_active = True
@@ -569,6 +583,13 @@ class VirtualCollisionSensor:
             else:
                 S.learn_count += 1
         S.adapt_state = int(st)
+
+    def _bias_floor(self, i: int, j: _Joint) -> float:
+        """Smallest Coll_bias the Set service or a new estimate applies on joint i:
+        max(coll_bias_min, noise_bias_k sigma_R)."""
+        f = self.params.noise_bias_k * (math.sqrt(j.var_ss) * self._noise_ratio)
+        mn = self.params.coll_bias_min[i]
+        return f if f > mn else mn
 
     @staticmethod
     def _push_unsteady(j: _Joint, r_abs: float, buf_len: int) -> float:
@@ -613,10 +634,11 @@ class VirtualCollisionSensor:
         ts_n = p.ts_steady_samples
         active = S.adapt_active
         tau_a = p.tau_a_s
-        exit_ratio = p.steady_exit_ratio
+        entry_ratio = p.steady_entry_ratio
         dwell_n = p.unsafe_min_dwell_samples
         growth_f = 1.0 + p.learning_growth_tol
         push_us = self._push_unsteady
+        learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
 
         n = p.n_joints
         o_res = [0.0] * n
@@ -685,14 +707,14 @@ class VirtualCollisionSensor:
             rate_m = abs(d_m)
             acc_m = abs(dd_m)
             if prev_state == 0:
-                # steady is left, for the moving state, only past the hysteresis
-                if rate_m > exit_ratio * p.steady_rate_limit[i] or \
-                        acc_m > exit_ratio * p.steady_accel_limit[i]:
+                # steady is left, for the moving state, past its limits
+                if rate_m > p.steady_rate_limit[i] or acc_m > p.steady_accel_limit[i]:
                     state = 1
                 else:
                     state = 0
-            elif rate_m <= p.steady_rate_limit[i] and acc_m <= p.steady_accel_limit[i]:
-                state = 0                                    # steady (I_DM only)
+            elif rate_m <= entry_ratio * p.steady_rate_limit[i] and \
+                    acc_m <= entry_ratio * p.steady_accel_limit[i]:
+                state = 0                  # steady (I_DM only), within the hysteresis
             elif abs(dev) > impulse_k * sigma:
                 state = 4                                    # impulse
             elif abs(dev) <= band:
@@ -757,12 +779,13 @@ class VirtualCollisionSensor:
             # parallel with the main test.
             if tested and r_abs > thri:
                 j.c_ident = r_abs - m_err
-                if j.c_ident > j.g_ref * growth_f:
+                if learning and j.c_ident > j.g_ref * growth_f:
+                    # the value Set would apply, max(Coll_Ident, coll_bias_min), grew
                     j.g_ref = j.c_ident
                     S.growth_k = S.k
                 if active:
                     j.c0 = cb
-                    j.c_target = max(j.c_ident, p.coll_bias_min[i])
+                    j.c_target = max(j.c_ident, self._bias_floor(i, j))
                     j.adapt_count = 0
 
             # 9. With the adaptation active, t_adapt advances by dt (it is 0
@@ -780,8 +803,23 @@ class VirtualCollisionSensor:
                 dv = dev if dev <= band else band
                 if dv < -band:
                     dv = -band
-                j.mu += a_n * dv
-                j.var += a_n * (dv * dv - j.var)
+                # start-up (Remark 2): plain mean and variance of the first
+                # STAT_START_SAMPLES samples, then the exponential weight
+                w = a_n
+                if j.n_stat < STAT_START_SAMPLES:
+                    j.n_stat += 1
+                    if 1.0 / j.n_stat > a_n:
+                        w = 1.0 / j.n_stat
+                j.mu += w * dv
+                j.var += w * (dv * dv - j.var)
+                if state == 0:
+                    # the residue's noise, for the noise floor of Coll_bias
+                    w = a_n
+                    if j.n_ss < STAT_START_SAMPLES:
+                        j.n_ss += 1
+                        if 1.0 / j.n_ss > a_n:
+                            w = 1.0 / j.n_ss
+                    j.var_ss += w * (dv * dv - j.var_ss)
 
             j.r_prev = r_abs
             j.init = True
@@ -799,6 +837,29 @@ class VirtualCollisionSensor:
         S.k += 1
         S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault)
         return S.last
+
+
+def residue_noise_ratio(sos, params: SensorParams) -> float:
+    """sigma_R / sigma_dR/dt of white noise through the low-pass, dimension s.
+
+    From the filter's impulse response h over 20 / (f_c dt) samples:
+    dt sqrt(sum h^2 / sum (h_k - h_(k-1))^2), the ratio of the residue's noise
+    to the noise of its backward-difference derivative (1 / (2 pi f_c) for a
+    second-order Butterworth well below Nyquist). ``sos`` rows are
+    (b0, b1, b2, a1, a2).
+    """
+    n = int(math.ceil(20.0 / (params.filter_cutoff_hz * params.dt)))
+    z = [0.0] * (2 * len(sos))
+    prev = 0.0
+    s0 = 0.0
+    s1 = 0.0
+    for k in range(n):
+        y = _filter_step(sos, z, 1.0 if k == 0 else 0.0)
+        s0 += y * y
+        d = y - prev
+        s1 += d * d
+        prev = y
+    return params.dt * math.sqrt(s0 / s1)
 
 
 def set_record(params: SensorParams, set_k: int | None, learn_end_k: int | None,

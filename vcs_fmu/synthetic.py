@@ -195,12 +195,12 @@ def work_cell_currents(duration_s: float = 3600.0, n_joints: int = 6, dt: float 
     n_moves = 6
     # six poses per joint, rad, around a home pose; move m goes pose m -> pose m+1
     home = rng.uniform(-0.5, 0.5, n_joints)
-    poses = home + rng.uniform(-0.9, 0.9, (n_moves, n_joints))
-    durations = rng.uniform(0.5, 1.4, n_moves)          # s per move
-    inertia = rng.uniform(0.3, 1.2, n_joints)           # A per rad/s^2
-    viscous = rng.uniform(0.8, 2.5, n_joints)           # A per rad/s
-    coulomb = rng.uniform(0.2, 0.6, n_joints)           # A
-    gravity = rng.uniform(0.0, 5.0, n_joints) * (np.arange(n_joints) % 3 != 0)
+    poses = home + rng.uniform(-0.5, 0.5, (n_moves, n_joints))
+    durations = rng.uniform(0.8, 1.6, n_moves)          # s per move
+    inertia = rng.uniform(0.15, 0.6, n_joints)          # A per rad/s^2
+    viscous = rng.uniform(0.5, 1.5, n_joints)           # A per rad/s
+    coulomb = rng.uniform(0.2, 0.5, n_joints)           # A
+    gravity = rng.uniform(0.0, 4.0, n_joints) * (np.arange(n_joints) % 3 != 0)
     q = np.empty((T, n_joints))
     qd = np.empty((T, n_joints))
     qdd = np.empty((T, n_joints))

@@ -31,7 +31,7 @@ static const VcsParamInfo PARAM_TABLE[] = {
     P_SCALAR(noise_k, VCS_PARAM_REAL),
     P_SCALAR(impulse_k, VCS_PARAM_REAL),
     P_JOINT(noise_floor),
-    P_SCALAR(steady_exit_ratio, VCS_PARAM_REAL),
+    P_SCALAR(steady_entry_ratio, VCS_PARAM_REAL),
     P_SCALAR(unsafe_min_dwell_s, VCS_PARAM_REAL),
     P_SCALAR(ts_steady_s, VCS_PARAM_REAL),
     P_SCALAR(delta, VCS_PARAM_REAL),
@@ -39,6 +39,7 @@ static const VcsParamInfo PARAM_TABLE[] = {
     P_SCALAR(alpha, VCS_PARAM_REAL),
     P_JOINT(coll_bias0),
     P_JOINT(coll_bias_min),
+    P_SCALAR(noise_bias_k, VCS_PARAM_REAL),
     P_SCALAR(tau_a_s, VCS_PARAM_REAL),
     P_SCALAR(learning_time_s, VCS_PARAM_REAL),
     P_SCALAR(learning_cycles, VCS_PARAM_INT),
@@ -85,12 +86,13 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
         p->noise_tau_s = 0.5;
         p->noise_k = 3.0;
         p->impulse_k = 12.0;
-        p->steady_exit_ratio = 2.0;
+        p->steady_entry_ratio = 0.5;
         p->unsafe_min_dwell_s = 0.02;
         p->ts_steady_s = 0.2;
         p->delta = 0.5;
         p->us_buffer_len = 200;
         p->alpha = 1.1;
+        p->noise_bias_k = 8.0;
         p->tau_a_s = 300.0;
         p->learning_time_s = 10.0;
         p->learning_cycles = 0;
@@ -197,12 +199,13 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
     if (!(p->cycle_period_s >= 0)) return fail(e, "cycle_period_s", 0, "must be >= 0 (s)");
     if (p->learning_cycles > 0 && !(p->cycle_period_s > 0))
         return fail(e, "cycle_period_s", 0, "must be positive when learning_cycles is set");
-    if (!(p->steady_exit_ratio >= 1.0))
-        return fail(e, "steady_exit_ratio", 0, "must be at least 1");
+    if (!(p->steady_entry_ratio > 0 && p->steady_entry_ratio <= 1.0))
+        return fail(e, "steady_entry_ratio", 0, "must be in (0, 1]");
     if (!(p->unsafe_min_dwell_s >= 0))
         return fail(e, "unsafe_min_dwell_s", 0, "must be >= 0 (s)");
     if (!(p->learning_growth_tol >= 0))
         return fail(e, "learning_growth_tol", 0, "must be >= 0");
+    if (!(p->noise_bias_k >= 0)) return fail(e, "noise_bias_k", 0, "must be >= 0");
     if (!(p->learning_stable_s >= 0)) return fail(e, "learning_stable_s", 0, "must be >= 0 (s)");
     /* limits of the C implementation (Python integers are unbounded) */
     if (!(learning_duration_s(p) / p->dt < VCS_MAX_SAMPLES))
@@ -551,6 +554,27 @@ VcsJointParams *vcs_sensor_joint_params(VcsSensor *s, int32_t joint) {
     return &s->jparams[joint];
 }
 
+static double filter_step(const double (*sos)[5], int ns, double *z, double x);
+
+/* sigma_R / sigma_dR/dt of white noise through the low-pass (residue_noise_ratio
+ * in sensor.py): dt sqrt(sum h^2 / sum (h_k - h_(k-1))^2) over 20 / (f_c dt)
+ * samples of the impulse response h. */
+static double residue_noise_ratio(const VcsSensor *s) {
+    double z[2 * VCS_MAX_SECTIONS];
+    double prev = 0.0, s0 = 0.0, s1 = 0.0;
+    int64_t n = (int64_t)ceil(20.0 / (s->params.filter_cutoff_hz * s->params.dt)), k;
+    memset(z, 0, sizeof z);
+    for (k = 0; k < n; k++) {
+        double y = filter_step((const double (*)[5])s->sos, s->n_sections, z, k == 0 ? 1.0 : 0.0);
+        double d;
+        s0 += y * y;
+        d = y - prev;
+        s1 += d * d;
+        prev = y;
+    }
+    return s->params.dt * sqrt(s0 / s1);
+}
+
 int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
     VcsParamError local;
     double sos[VCS_MAX_SECTIONS][5];
@@ -578,6 +602,7 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         s->unsafe_dwell_samples = (int64_t)dw;
         s->learning_stable_samples = sw < 1.0 ? 1 : (int64_t)sw;
     }
+    s->noise_ratio = residue_noise_ratio(s);
     s->configured = 1;
     vcs_sensor_reset(s);
     return 0;
@@ -594,6 +619,7 @@ void vcs_sensor_reset(VcsSensor *s) {
         j->state = VCS_STEADY;
         j->c0 = cb0;
         j->c_target = cb0;
+        j->g_ref = s->jparams[i].coll_bias_min;
         j->o_cb = cb0;
         /* outputs before the first sample: as the FMU start values */
         j->out.coll_bias = cb0;
@@ -623,6 +649,15 @@ static void log_msg(VcsSensor *s, VcsLogLevel level, const char *msg) {
 
 static const char *ADAPT_NAMES[] = {"idle", "init", "learning", "adapt"};
 
+/* Smallest Coll_bias the Set service or a new estimate applies on joint i:
+ * max(coll_bias_min, noise_bias_k sigma_R) (VirtualCollisionSensor._bias_floor). */
+static double bias_floor(const VcsSensor *s, int32_t i) {
+    const VcsJoint *j = &s->joints[i];
+    double f = s->params.noise_bias_k * (sqrt(j->var_ss) * s->noise_ratio);
+    double mn = s->jparams[i].coll_bias_min;
+    return f > mn ? f : mn;
+}
+
 /* Step 0: the sensitivity FSM of Figure 10 and its services. */
 static void adapt_fsm(VcsSensor *s, int req) {
     int edge = req && !s->req_prev;
@@ -645,7 +680,7 @@ static void adapt_fsm(VcsSensor *s, int req) {
         for (i = 0; i < s->n_joints; i++) {
             s->joints[i].adapt_count = 0;
             s->joints[i].c_ident = 0.0;
-            s->joints[i].g_ref = 0.0;
+            s->joints[i].g_ref = s->jparams[i].coll_bias_min;
             s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
         }
         s->growth_sample = s->k;
@@ -674,7 +709,7 @@ static void adapt_fsm(VcsSensor *s, int req) {
                  * for learning_stable_s.  Set service (eq. 15), then Adapt. */
                 for (i = 0; i < s->n_joints; i++) {
                     VcsJoint *j = &s->joints[i];
-                    double mn = s->jparams[i].coll_bias_min;
+                    double mn = bias_floor(s, i);
                     j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
                     j->c0 = j->c_target;
                     j->adapt_count = 0;
@@ -766,17 +801,18 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
     const int32_t buf_len = p->us_buffer_len;
     const int64_t ts_n = s->ts_steady_samples;
     const int64_t dwell_n = s->unsafe_dwell_samples;
-    const double exit_ratio = p->steady_exit_ratio;
+    const double entry_ratio = p->steady_entry_ratio;
     const double growth_f = 1.0 + p->learning_growth_tol;
     const int ns = s->n_sections;
     const double (*sos)[5] = (const double (*)[5])s->sos;
     const size_t cap = (size_t)s->buffer_capacity;
     double decay;
-    int active, any_col = 0, any_fault = 0;
+    int active, learning, any_col = 0, any_fault = 0;
     int32_t i;
 
     adapt_fsm(s, req);
     active = s->adapt_active;
+    learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
 
     for (i = 0; i < s->n_joints; i++) {
         VcsJoint *j = &s->joints[i];
@@ -856,14 +892,14 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         rate_m = fabs(d_m);
         acc_m = fabs(dd_m);
         if (prev_state == VCS_STEADY) {
-            /* steady is left, for the moving state, only past the hysteresis */
-            if (rate_m > exit_ratio * jp->steady_rate_limit ||
-                acc_m > exit_ratio * jp->steady_accel_limit)
+            /* steady is left, for the moving state, past its limits */
+            if (rate_m > jp->steady_rate_limit || acc_m > jp->steady_accel_limit)
                 state = VCS_MOVING;
             else
                 state = VCS_STEADY;
-        } else if (rate_m <= jp->steady_rate_limit && acc_m <= jp->steady_accel_limit)
-            state = VCS_STEADY;                          /* steady (I_DM only) */
+        } else if (rate_m <= entry_ratio * jp->steady_rate_limit &&
+                   acc_m <= entry_ratio * jp->steady_accel_limit)
+            state = VCS_STEADY;                 /* steady (I_DM only), within the hysteresis */
         else if (fabs(dev) > impulse_k * sigma)
             state = VCS_IMPULSE;                         /* impulse */
         else if (fabs(dev) <= band)
@@ -930,12 +966,13 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
          * with the main test. */
         if (tested && r_abs > thri) {
             j->c_ident = r_abs - m_err;
-            if (j->c_ident > j->g_ref * growth_f) {
+            if (learning && j->c_ident > j->g_ref * growth_f) {
+                /* the value Set would apply, max(Coll_Ident, coll_bias_min), grew */
                 j->g_ref = j->c_ident;
                 s->growth_sample = s->k;
             }
             if (active) {
-                double mn = jp->coll_bias_min;
+                double mn = bias_floor(s, i);
                 j->c0 = cb;
                 j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
                 j->adapt_count = 0;
@@ -952,10 +989,26 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         over = r_abs > thr;
         if (push && !over) (void)push_unsteady(j, buf_err, buf_dev, r_abs, buf_len);
         if (state <= VCS_MOVING && !over) {
-            double dv = dev <= band ? dev : band;
+            double dv = dev <= band ? dev : band, w;
             if (dv < -band) dv = -band;
-            j->mu += a_n * dv;
-            j->var += a_n * (dv * dv - j->var);
+            /* start-up (Remark 2): plain mean and variance of the first
+             * VCS_STAT_START_SAMPLES samples, then the exponential weight */
+            w = a_n;
+            if (j->n_stat < VCS_STAT_START_SAMPLES) {
+                j->n_stat += 1;
+                if (1.0 / (double)j->n_stat > a_n) w = 1.0 / (double)j->n_stat;
+            }
+            j->mu += w * dv;
+            j->var += w * (dv * dv - j->var);
+            if (state == VCS_STEADY) {
+                /* the residue's noise, for the noise floor of Coll_bias */
+                w = a_n;
+                if (j->n_ss < VCS_STAT_START_SAMPLES) {
+                    j->n_ss += 1;
+                    if (1.0 / (double)j->n_ss > a_n) w = 1.0 / (double)j->n_ss;
+                }
+                j->var_ss += w * (dv * dv - j->var_ss);
+            }
         }
 
         if (col && !j->out.collision && s->log != NULL) {
@@ -1087,6 +1140,7 @@ typedef struct {
     int32_t n_sections;
     double sos[VCS_MAX_SECTIONS][5];
     int64_t ts_steady_samples, learning_samples, unsafe_dwell_samples, learning_stable_samples;
+    double noise_ratio;
     int32_t adapt_state, req_prev;
     int64_t learn_count;
     int32_t adapt_active;
@@ -1130,6 +1184,7 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
     sc.ts_steady_samples = s->ts_steady_samples;
     sc.learning_samples = s->learning_samples;
     sc.unsafe_dwell_samples = s->unsafe_dwell_samples;
+    sc.noise_ratio = s->noise_ratio;
     sc.learning_stable_samples = s->learning_stable_samples;
     sc.learn_end_sample = s->learn_end_sample;
     sc.growth_sample = s->growth_sample;
@@ -1211,6 +1266,7 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     s->ts_steady_samples = sc.ts_steady_samples;
     s->learning_samples = sc.learning_samples;
     s->unsafe_dwell_samples = sc.unsafe_dwell_samples;
+    s->noise_ratio = sc.noise_ratio;
     s->learning_stable_samples = sc.learning_stable_samples;
     s->learn_end_sample = sc.learn_end_sample;
     s->growth_sample = sc.growth_sample;

@@ -27,6 +27,9 @@ extern "C" {
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
+/* Samples of plain mean and variance at the start of the noise statistics
+ * (sensor.py STAT_START_SAMPLES). */
+#define VCS_STAT_START_SAMPLES 50
 
 /* Motion FSM states (Section 3.2, Figure 6); values as JointState in Python. */
 typedef enum {
@@ -74,12 +77,13 @@ typedef struct {
     double noise_tau_s;        /* s  */
     double noise_k;
     double impulse_k;
-    double steady_exit_ratio;
+    double steady_entry_ratio;
     double unsafe_min_dwell_s; /* s  */
     double ts_steady_s;        /* s  */
     double delta;
     int32_t us_buffer_len;
     double alpha;
+    double noise_bias_k;
     double tau_a_s;            /* s  */
     double learning_time_s;    /* s  */
     int32_t learning_cycles;
@@ -126,7 +130,10 @@ typedef struct {
     int64_t adapt_count;            /* t_adapt = adapt_count dt (eq. 14) */
     double m_us;                    /* unsteady m_err of the samples before (eq. 9) */
     int64_t unsafe_n;               /* samples in the current unsafe episode */
-    double g_ref;                   /* Coll_Ident at its last growth (Set reliability) */
+    double g_ref;                   /* max(Coll_Ident, coll_bias_min) at its last growth */
+    int64_t n_stat;                 /* samples the noise statistics learned from */
+    double var_ss;                  /* variance of e in the steady state only */
+    int64_t n_ss;                   /* samples var_ss learned from */
     double o_res, o_cb, o_thr, o_thri;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
@@ -153,6 +160,7 @@ typedef struct {
     int64_t learning_samples;
     int64_t unsafe_dwell_samples;
     int64_t learning_stable_samples;
+    double noise_ratio;         /* sigma_R / sigma_dR/dt of the low-pass, s */
     /* state of the sensitivity FSM and the clock */
     int32_t adapt_state;
     int32_t req_prev;

@@ -268,7 +268,7 @@ static void test_null_and_bad_arguments(void) {
     CHECK(vcs_sensor_param_address(s, 999, 0) == NULL);
     CHECK(vcs_sensor_param_address(s, vcs_param_index("coll_bias0"), 2) == NULL);
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
-    CHECK(vcs_param_count() == 24);
+    CHECK(vcs_param_count() == 25);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
