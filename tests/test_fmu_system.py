@@ -113,16 +113,17 @@ def test_parameters_set_as_start_values_change_the_behaviour(tmp_path_factory, f
     path = built_fmu(tmp_path_factory, fmi_version)
     trace = synthetic_trace(duration_s=4.0, collision_time_s=3.1)
     base = simulate(path, trace, fmi_version)
-    # a much higher sensitivity current: the same collision goes unnoticed
+    # a much higher sensitivity current: the same collision goes unnoticed (its current
+    # grows at 60 A/s to the end of the trace: 54 A at 4 s)
     deaf = simulate(path, trace, fmi_version,
-                    fmpy_start_values(SensorParams(coll_bias0=40.0), fmi_version))
+                    fmpy_start_values(SensorParams(coll_bias0=100.0), fmi_version))
     assert first_detection_row(base) is not None and first_detection_row(deaf) is None
     # a smaller one: detected earlier
     keen = simulate(path, trace, fmi_version,
                     fmpy_start_values(SensorParams(coll_bias0=0.4), fmi_version))
     assert first_detection_row(keen) < first_detection_row(base)
     # per-joint: only joint 2 (1-based) made deaf; the collision acts on joints 2 and 3
-    p = SensorParams(coll_bias0=[1.0, 40.0, 1.0, 1.0, 1.0, 1.0])
+    p = SensorParams(coll_bias0=[1.0, 100.0, 1.0, 1.0, 1.0, 1.0])
     name = "collision[2]" if fmi_version == "2" else "collision"
     res = simulate(path, trace, fmi_version, fmpy_start_values(p, fmi_version),
                    outputs=("collision_any", name))
@@ -130,12 +131,13 @@ def test_parameters_set_as_start_values_change_the_behaviour(tmp_path_factory, f
     assert not col2.any()
     # learning: with a short learning time the Set service applies within the trace
     trace.adapt_request[200:] = True
-    learn = simulate(path, trace, fmi_version,
-                     fmpy_start_values(SensorParams(learning_time_s=1.0), fmi_version),
+    short = SensorParams(learning_time_s=1.0, learning_stable_s=0.001)
+    learn = simulate(path, trace, fmi_version, fmpy_start_values(short, fmi_version),
                      outputs=("collision_any", "adapt_state"))
     assert list(np.unique(learn["adapt_state"])) == [0, 1, 2, 3]
-    # init at sample 200, learning from 201, 1000 learning samples: adapt at 1201
-    ref = VirtualCollisionSensor(SensorParams(learning_time_s=1.0)).run(
+    # init at sample 200, learning from 201, 1000 learning samples: adapt at 1201 (a
+    # reliability window of one sample)
+    ref = VirtualCollisionSensor(short).run(
         trace.measured_current, trace.model_current, trace.adapt_request)
     assert np.flatnonzero(ref.adapt_state == 3)[0] == 1201
     np.testing.assert_array_equal(learn["adapt_state"][1:], ref.adapt_state)
