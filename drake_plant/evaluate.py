@@ -200,7 +200,9 @@ def _result_json(out: Path, rec, summary: dict, sensor: str) -> None:
         "false_alarms": summary["false_alarms"],
         "adaptation": {"requested": summary["mode"] == "adaptive",
                        "set_time": summary.get("set_time"),
-                       "coll_bias": summary.get("coll_bias")}})
+                       "coll_bias": summary.get("coll_bias")},
+        # the parameters the replay ran with (make_sensor(rec.params, ...))
+        "sensor_params": rec.params.to_dict()})
 
 
 def _window(rec, trace, t_center: float, before_s: float = 0.3, after_s: float = 0.15) -> dict:

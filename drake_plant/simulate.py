@@ -160,6 +160,16 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     return result, res, tb
 
 
+def _adaptation_with_reason(tb: Testbed, res: RunResult, params) -> dict:
+    """``adaptation`` of result.json, with when the Set service applied and why."""
+    from vcs_fmu.results import set_reason
+
+    ad = adaptation_summary(tb, res)
+    if params is not None and ad["requested"]:
+        ad.update(set_reason(params, ad["request_time"], ad["set_time"]))
+    return ad
+
+
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
     """The ``result.json`` dict of a run (DESIGN.md, plus a ``testbed`` record)."""
     sig = res.signals
@@ -177,7 +187,8 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "duration": tb.duration_s,
         "collisions": res.collisions,
         "false_alarms": res.false_alarms,
-        "adaptation": adaptation_summary(tb, res),
+        "adaptation": _adaptation_with_reason(tb, res, params),
+        "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),
             "joints": tb.joint_names,

@@ -45,6 +45,18 @@ def test_replay_detects_labelled_collision_and_writes_outputs(labelled_csv, tmp_
     assert 0 < col["detection_delay"] < 0.05
     assert result["false_alarms"] == []
     assert result["adaptation"]["requested"] and result["adaptation"]["set_time"] > 6.0
+    # every parameter the run used (a reader can tell basic from adaptive, alpha included)
+    from vcs_fmu.params import SensorParams
+
+    expected = SensorParams(learning_cycles=3, cycle_period_s=2.0).to_dict()
+    got = dict(result["sensor_params"])
+    assert got.pop("dt") == pytest.approx(expected.pop("dt"))    # the file's sampling period
+    assert got == expected
+    # when Set happened and why: after the learning time, on a reliable estimate
+    ad = result["adaptation"]
+    assert ad["learning_end_time"] <= ad["set_time"]
+    assert ad["last_growth_time"] <= ad["set_time"] - 2.0 + 1e-9     # one cycle stable
+    assert ad["set_reason"].startswith("learning time 6 s passed")
     assert sorted(p.name for p in out.glob("joint*.png")) == [f"joint{i}.png" for i in range(1, 7)]
     header = (out / "trace.csv").read_text().splitlines()[0].split(",")
     for name in ("time", "residue_1", "threshold_6", "joint_state_3", "collision_any",

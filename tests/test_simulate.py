@@ -49,8 +49,13 @@ def test_default_scenario_detects_its_collision_and_writes_every_output(tmp_path
     period = result["testbed"]["cycle_period_s"]
     assert col["onset_time"] > 3 * period
     ad = result["adaptation"]
-    assert ad["requested"] and ad["set_time"] == pytest.approx(3 * period, abs=0.01)
+    # Set at the end of the three cycles, or later when Coll_Ident was still growing
+    assert ad["requested"] and ad["set_time"] >= 3 * period - 0.01
     assert len(ad["coll_bias"]) == 6
+    assert "learning time" in ad["set_reason"] and ad["learning_end_time"] <= ad["set_time"]
+    # every parameter the run used, at the top level (DESIGN.md)
+    assert result["sensor_params"]["alpha"] == 1.1
+    assert result["sensor_params"]["learning_cycles"] == 3
     assert result["false_alarms"] == []
     with open(out / "trace.csv") as f:
         header = next(csv.reader(f))

@@ -216,6 +216,27 @@ def write_trace_csv(path: str | Path, time, signals: dict[str, np.ndarray]) -> P
     return path
 
 
+def adaptation_record(sensor: VirtualCollisionSensor, rec: RecordedTrace, t, trace) -> dict:
+    """``adaptation`` of result.json: requested, when Set applied and why, final coll_bias.
+
+    Times are those of the file (its first sample at ``t[0]``).
+    """
+    rec_set = sensor.set_record
+    shift = float(t[0])
+
+    def at(x):
+        return None if x is None else shift + x
+
+    requested = bool(rec.adapt_request is not None and rec.adapt_request.any())
+    out = {"requested": requested, "set_time": at(rec_set["set_time"]),
+           "learning_end_time": at(rec_set["learning_end_time"]),
+           "last_growth_time": at(rec_set["last_growth_time"]) if requested else None,
+           "set_reason": rec_set["set_reason"], "coll_bias": trace.coll_bias[-1].tolist()}
+    if out["set_reason"] and shift:
+        out["set_reason"] += f" (times from the first sample; the file starts at {shift:g} s)"
+    return out
+
+
 def replay(path, params: SensorParams | None = None, out_dir=None, plots: bool = True,
            progress=None, **read_options) -> dict:
     """Run the sensor on a recorded trace and write ``result.json``, the trace, the plots.
@@ -244,12 +265,9 @@ def replay(path, params: SensorParams | None = None, out_dir=None, plots: bool =
         "detections": [{"time": float(t[a]), "end_time": float(t[b]),
                         "axes": [int(j) + 1 for j in np.flatnonzero(trace.collision[a])]}
                        for a, b in episodes(trace.collision_any)],
-        "adaptation": {
-            "requested": bool(rec.adapt_request is not None and rec.adapt_request.any()),
-            "set_time": None if sensor.set_time is None else float(t[0] + sensor.set_time),
-            "coll_bias": trace.coll_bias[-1].tolist(),
-        },
+        "adaptation": adaptation_record(sensor, rec, t, trace),
         "columns": {"measured": rec.columns[0], "model": rec.columns[1]},
+        "sensor_params": params.to_dict(),
     }
     markers = []
     if rec.label is not None:

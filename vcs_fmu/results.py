@@ -118,6 +118,34 @@ def score_detections(time, collision, events, window_s: float = 0.5,
     return collisions, false_alarms
 
 
+def set_reason(params, request_time: float | None, set_time: float | None) -> dict[str, Any]:
+    """When the Set service applied and why, from the request and Set times.
+
+    For runs whose sensor state is not at hand (a Drake diagram logs only the
+    signals): the learning time ends ``params.learning_duration_s`` after the
+    Init sample (the sample after the request); any wait beyond it was the
+    reliability test (no Coll_Ident grew by more than
+    ``params.learning_growth_tol`` for ``params.learning_stable_s``).
+    Returns ``learning_end_time`` and ``set_reason`` (None without a request).
+    """
+    if request_time is None:
+        return {"learning_end_time": None, "set_reason": None}
+    dt = params.dt
+    end = request_time + dt + params.learning_samples * dt
+    window = params.learning_stable_samples * dt
+    tol = 100 * params.learning_growth_tol
+    if set_time is None:
+        reason = (f"not applied: learning time {params.learning_duration_s:g} s, then no "
+                  f"Coll_Ident growth over {tol:g} % for {window:g} s, not both reached")
+    else:
+        waited = set_time - end
+        reason = (f"learning time {params.learning_duration_s:g} s passed at {end:.3f} s; "
+                  f"Set when no Coll_Ident had grown by more than {tol:g} % for "
+                  f"{window:g} s" + (f": waited {waited:.3f} s for a reliable estimate"
+                                     if waited > 0.5 * dt else ": at once"))
+    return {"learning_end_time": end, "set_reason": reason}
+
+
 def _clean(obj):
     """JSON-safe: numpy scalars to Python, NaN/Inf to None."""
     if isinstance(obj, dict):
@@ -163,4 +191,6 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         st = ad.get("set_time")
         lines.append("  adaptation: " + (f"learned sensitivity applied at {st:.3f} s"
                                          if st is not None else "requested, not yet applied"))
+        if ad.get("set_reason"):
+            lines.append(f"    ({ad['set_reason']})")
     return lines
