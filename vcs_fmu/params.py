@@ -1,7 +1,8 @@
 """Parameters of the virtual collision sensor, in one validated dataclass.
 
 Every number the paper gives is used as published (T_s = 0.2 s, delta = 0.5,
-alpha slightly above 1, a 10-20 Hz low-pass filter, three learning cycles).
+alpha slightly above 1, a 10-20 Hz low-pass filter, three learning cycles;
+alpha = 1 is the basic sensor of Remark 4).
 Every number it does not give (derivative limits, noise statistics, buffer
 length, filter order) is a named field here, with its default and the reason
 for it in the docstring of :class:`SensorParams`.

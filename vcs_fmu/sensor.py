@@ -14,10 +14,16 @@ One sample, per joint i (the order of the steps is part of the specification)
 -------------------------------------------------------------------------------
 0. Sensitivity FSM (Section 4, Figure 10), once for all joints, at the start
    of the sample: IDLE -> INIT on a rising edge of ``adapt_request`` (from any
-   state); INIT -> LEARNING on the next sample; LEARNING -> ADAPT after
-   ``params.learning_samples`` LEARNING samples, applying the Set service
-   (eq. 15) and the Adapt service (t_adapt unlocked); ADAPT -> IDLE on the
-   next sample, with the adaptation law (14) left active.
+   state; ignored with alpha = 1, the basic sensor: S_coll would equal S_Ident
+   after Set, Section 5); INIT -> LEARNING on the next sample; LEARNING ->
+   ADAPT once ``params.learning_samples`` LEARNING samples have passed *and*
+   the estimate is reliable (Section 4: "until the imposed learning time has
+   passed and a reliable Coll_Ident vector has been determined"): no joint's
+   max(Coll_Ident, coll_bias_min) grew by more than ``learning_growth_tol``
+   over the last ``learning_stable_samples`` (one cycle by default). Leaving
+   LEARNING applies the Set service (eq. 15) and the Adapt service (t_adapt
+   unlocked); ADAPT -> IDLE on the next sample, with the adaptation law (14)
+   left active. :attr:`VirtualCollisionSensor.set_record` says when and why.
 1. Pre-processing (Sections 3.2, 5): both currents through the same
    Butterworth low-pass (``filter_order``, ``filter_cutoff_hz``, designed by
    :func:`scipy.signal.butter` for the sample rate 1/dt, run as second-order
@@ -26,30 +32,28 @@ One sample, per joint i (the order of the steps is part of the specification)
 2. Residue, eq. (1): R = I_f - I_DM,f (both filtered).
 3. Motion FSM (Sections 3.2, 3.2.1), from the derivative error
    e = dI/dt - dI_DM/dt, its on-line mean mu and standard deviation sigma
-   (exponentially weighted, time constant ``noise_tau_s``, sigma never below
+   (exponentially weighted, time constant ``noise_tau_s``, a plain mean and
+   variance over the first ``STAT_START_SAMPLES`` samples, sigma never below
    ``noise_floor``), the noise limits Th_max/min = mu +/- noise_k sigma and the
    impulse limits mu +/- impulse_k sigma. A derivative is "outside the limits"
    when its magnitude exceeds noise_k sigma; its sign is then its trend.
 
-   The new state depends on the conditions below, tested in this order; the
-   first that holds wins, whatever the previous state (so every state is
-   reachable from every state, and each row is one edge family):
+   The FSM is a graph (Figure 6), not a table read afresh each sample:
 
-   ===  =========================================================  ============
-   row  condition                                                  new state
-   ===  =========================================================  ============
-   1    |dI_DM/dt| <= steady_rate_limit and                        steady
-        |d2I_DM/dt2| <= steady_accel_limit (I_DM only, Sec. 3.2)
-   2    |e - mu| > impulse_k sigma                                 impulse
-   3    |e - mu| <= noise_k sigma  (Figure 8a)                     moving
-   4    both derivatives outside the limits, same sign (Fig. 8b)   moving
-   5    otherwise, the measured current changed trend last         reversing
-   6    otherwise, I_DM changed trend last (or neither yet)        reversing_dm
-   ===  =========================================================  ============
-
-   mu and sigma are updated (after the classification) only on samples
-   classified steady or moving: reversing, reversing_dm and impulse samples
-   are the anomalies the limits must not learn.
+   - from **steady**: stay while |dI_DM/dt| <= steady_rate_limit and
+     |d2I_DM/dt2| <= steady_accel_limit; otherwise go to **moving** ("the
+     steady state is abandoned, and the FSM switches to the moving state",
+     Section 3.2), never straight to an unsafe state;
+   - from any other state: **steady** when both I_DM derivatives are within
+     ``steady_entry_ratio`` times their limits (the hysteresis); else, in this
+     order, **impulse** when |e - mu| > impulse_k sigma; **moving** when
+     |e - mu| <= noise_k sigma (Figure 8a) or both derivatives are outside the
+     limits with the same sign (Figure 8b); otherwise **reversing** when the
+     measured current changed trend last, **reversing_dm** when I_DM did (or
+     neither yet);
+   - an unsafe state (reversing, reversing_dm, impulse) goes back to moving
+     only after ``unsafe_min_dwell_s`` in the unsafe states (the dwell only
+     prolongs testing).
 4. Model error estimate:
    steady state, eqs. (7) and (8): err_ss is the running maximum of |R| since
    the steady state was entered, ERR_ss = (|R(t_ss)| + sum err_ss) / (N + 1)
@@ -62,40 +66,93 @@ One sample, per joint i (the order of the steps is part of the specification)
    intervals; ERR_us is the mean of that buffer (eq. 11); the squared
    differences (ERR_us(tau) - err_us(tau))^2 go into a second ring buffer of
    the same length, and est_err = ERR_us + 3 sqrt(mean of it) (eq. 10);
-   m_err = delta est_err + (1 - delta) err_us (eq. 9).
+   m_err = delta est_err + (1 - delta) err_us (eq. 9). In the moving state
+   (and on the first unsteady sample) the estimator takes the sample before
+   the (skipped) test. In an unsafe state the test of this sample uses the
+   m_err of the samples before the unsafe episode (the last moving sample's),
+   and the estimator takes the sample after the test (step 10).
 5. Sensitivity, eq. (14): with the adaptation active,
    Coll_bias = C + exp(-t_adapt / tau_a) (Coll_0 - C), C = max(Coll_Ident,
-   coll_bias_min); before any adaptation (Remark 3) Coll_bias = Coll_0 =
-   Coll_bias0.
+   floor), floor = max(coll_bias_min, noise_bias_k sigma_R) with sigma_R the
+   residue's noise (the steady-state spread of e times the low-pass filter's
+   ratio of output to derivative noise, :func:`residue_noise_ratio`); before
+   any adaptation (Remark 3) Coll_bias = Coll_0 = Coll_bias0.
 6. Thresholds: S = m_err + Coll_bias (eq. 4), S_coll = alpha S (eq. 17),
    S_Ident = m_err + Coll_Ident (eq. 12).
 7. Collision test, eq. (3): Collision = |R| > S_coll, tested in every state
    but moving (false in moving).
-8. Bias estimation block (Figure 9, always active), in the states where the
-   test runs and when the main test did not flag a collision: if
-   |R| > S_Ident, Coll_Ident = |R| - m_err (eq. 13); with the adaptation
+8. Bias estimation block (Figure 9, always active), in parallel with the
+   main test (Figure 12b) in the states where the test runs: if |R| > S_Ident,
+   Coll_Ident = |R| - m_err (eq. 13), flagged or not; with the adaptation
    active this is a new estimate k: Coll_0 = Coll_bias, t_adapt = 0 (eq. 16),
    for this joint only (Figure 9 is per joint, and so is t_adapt).
-   (A sample the main test flags is a collision, not normal behaviour; it must
-   not teach the sensitivity. This gate is our choice; the paper is silent.)
 9. With the adaptation active, the joint's t_adapt advances by dt, so that
    t_adapt = 0 on the sample of the Set service or of a new estimate and
    Coll_bias(t) follows eq. (14) in closed form from that sample on.
+10. Learning after the test, never from a sample whose |R| > S_coll: an
+    unsafe sample enters eqs. (9)-(11); a steady or moving sample enters the
+    noise statistics of step 3 with its deviation e - mu clipped to the noise
+    limits (a contact cannot widen them by more than about 0.8 % a sample),
+    and a steady one also the residue-noise variance of step 5.
 
-What follows from the paper's design (kept as published)
---------------------------------------------------------
+Which reading of the paper, and why
+-----------------------------------
+- *Basic means basic.* Remark 4 compares the adaptive sensor with "the basic
+  version" of [15] and says alpha worsens the sensitivity by about
+  (alpha - 1): the basic sensor is S = m_err + Coll_bias0 with alpha = 1,
+  which SensorParams accepts (alpha >= 1).
+- *The unsafe states are tested.* Section 3.2 calls reversing and impulse
+  "surely unsafe states, in which the anomalous currents behavior may be due
+  to a collision". Reading eq. (9) with err_us including the sample under
+  test gives m_err >= (1 - delta) |R|: a collision was flagged there only
+  when |R| > alpha (delta est_err + Coll_bias) / (1 - alpha (1 - delta)),
+  2.44 (0.5 est_err + Coll_bias) with the defaults; alpha cost 22 % there
+  instead of Remark 4's 10 %; and with delta <= 1 - 1/alpha (0.09 for
+  alpha = 1.1, so Figure 5's delta = 0.05) never. Testing each sample before
+  the estimator takes it is not enough on its own: through the 15 Hz filter a
+  residue step rises by at most 4.3 % of its height per sample, so |R(t-dt)|
+  ~ |R(t)| and the bound stays about 2.3. The test in an unsafe state
+  therefore uses the model error of the samples before the unsafe episode
+  (as eq. (8) holds the steady one for T_s): S_coll = alpha (m_err(before) +
+  Coll_bias), (alpha - 1) = 10 % as Remark 4 says, finite for every delta in
+  [0, 1], so no combination of delta and alpha leaves a state untestable and
+  SensorParams has none to refuse.
+- *Steady is left for moving* (Section 3.2, quoted above) and the FSM does
+  not chatter: the entry hysteresis and the minimum unsafe dwell. On the
+  default scenario (``vcs simulate scenarios/default.toml``, 40.2 s) the
+  joint state changed 1.74 times per second per joint before (0.92 to 2.91 on
+  the six joints) and 1.55 after (0.95 to 2.46).
+- *On-line bounds that are on-line.* The derivative-noise floor is 0.05 A/s,
+  under the 0.33 A/s that 20 mA of sensor noise gives after the filter (it
+  was 0.5 A/s, above it); samples over the threshold, and the part of a
+  deviation beyond the limits, are kept out of the statistics.
+- *Learning ends on a reliable estimate* (Section 4, the LEARNING state), as
+  step 0 defines it.
+- *The two blocks run in parallel* (Figures 9 and 12b, eq. 13 "when the
+  collision condition |R| > S_Ident holds"): a noise peak over both
+  thresholds still teaches the sensitivity (this was gated on the main test,
+  our choice then).
+
+What remains (kept as published)
+--------------------------------
 - No test runs in the moving state, which includes both derivatives outside
-  the limits with the same sign (row 4): a collision that pushes the current
-  the way I_DM is already going is not tested until the state changes.
-- In the unsteady states err_us includes the current sample, so
-  m_err >= (1 - delta) |R| and a collision is flagged there only when
-  |R| > alpha (delta est_err + Coll_bias) / (1 - alpha (1 - delta)), about
-  2.4 (0.5 est_err + Coll_bias) with the defaults; the steady state, whose
-  m_err is held for T_s, is where small collisions are caught.
-- A residue absorbed while untested (moving) becomes part of |R(t_ss)| in
-  eq. (7) when the steady state is entered: a collision whose force then stops
-  growing is not flagged. A robot that keeps pushing against an obstacle
-  (its reference moving on) keeps raising the residue and is flagged.
+  the limits with the same sign: a collision that pushes the current the way
+  I_DM is already going is not tested until the state changes, and while
+  moving the estimator takes its residue: a residue that rises slowly while
+  moving still lifts err_us with it, so when an unsafe state follows, the
+  held m_err already contains (1 - delta) of the rise. A collision of 60 A/s
+  starting in an acceleration ramp of the synthetic program rises past 4 A
+  and is never flagged (``test_sensor_system.py``).
+- A residue absorbed while untested becomes part of |R(t_ss)| in eq. (7)
+  when the steady state is entered: a collision whose force then stops
+  growing is not flagged. A robot that keeps pushing against an obstacle (its
+  reference moving on) keeps raising the residue and is flagged.
+- Testing the unsafe states costs sensitivity elsewhere: the bias block now
+  learns the residue's swings there, so the learned Coll_bias is larger (at
+  the end of the default scenario 0.13 to 0.37 A on the six joints, was 0.06
+  to 0.35 A; the box is still detected, after 10 ms, was 9 ms).
+- Coll_Ident only grows (eq. 13); with the adaptation active Coll_bias
+  follows it up with tau_a and never comes down.
 
 Input faults
 ------------
