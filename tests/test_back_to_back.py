@@ -138,3 +138,24 @@ def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, 
     with FmuCoSimulation(path, start_values=sensor_start_values(params)) as fmu:
         out = run_fmu_per_sample(fmu, trace)
     assert_same(ref, out, f"FMI {fmi_version} drake")
+
+
+def test_c_core_equals_python_on_a_minute_of_the_work_cell_soak():
+    """The soak of ``test_soak.py`` runs on the C core; here the two agree on its first
+    minute: unsafe states, the Set wait, the noise floor of Coll_bias and a collision."""
+    from vcs_fmu.synthetic import inject_collision, work_cell_currents
+
+    trace = work_cell_currents(duration_s=60.0, seed=7)
+    hit = inject_collision(trace, float(trace.move_starts_s[4, 3]) + 0.4, joints=(1, 2),
+                           rise_a_per_s=30.0, peak_a=2.0)
+    params = SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=trace.cycle_period_s)
+    req = np.zeros(len(trace.time), dtype=bool)
+    req[5:] = True
+    ref_sensor = VirtualCollisionSensor(params)
+    ref = ref_sensor.run(hit.measured_current, hit.model_current, req)
+    c_sensor = CSensor(params)
+    c = c_sensor.run(hit.measured_current, hit.model_current, req)
+    assert_same(ref, c.as_dict(), "C work cell")
+    assert c_sensor.set_record == ref_sensor.set_record
+    assert ref.first_detection()[0] is not None and ref_sensor.set_time is not None
+    assert np.any(ref.joint_state >= 2)                  # the unsafe states were visited

@@ -54,7 +54,9 @@ BAD = [
     ("coll_bias0", 0.0), ("coll_bias_min", -0.01), ("noise_tau_s", 0.0001), ("noise_k", 0.0),
     ("impulse_k", 2.0), ("ts_steady_s", 0.0001), ("delta", 1.01), ("us_buffer_len", 0),
     ("alpha", 0.99), ("tau_a_s", 0.0), ("learning_time_s", -1.0), ("learning_cycles", -1),
-    ("cycle_period_s", -1.0),
+    ("cycle_period_s", -1.0), ("steady_entry_ratio", 0.0), ("steady_entry_ratio", 1.5),
+    ("unsafe_min_dwell_s", -0.001), ("learning_growth_tol", -0.1), ("learning_stable_s", -1.0),
+    ("noise_bias_k", -1.0),
 ]
 
 

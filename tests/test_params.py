@@ -56,6 +56,12 @@ INVALID = [
     ("learning_cycles", -1),
     ("learning_cycles", 1.5),
     ("cycle_period_s", -2.0),
+    ("steady_entry_ratio", 0.0),          # (0, 1]: hysteresis of the steady entry
+    ("steady_entry_ratio", 1.5),
+    ("unsafe_min_dwell_s", -0.001),
+    ("learning_growth_tol", -0.1),
+    ("learning_stable_s", -1.0),
+    ("noise_bias_k", -1.0),
 ]
 
 
