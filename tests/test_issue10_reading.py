@@ -40,6 +40,15 @@ def test_basic_sensor_has_alpha_one_and_threshold_m_err_plus_coll_bias0():
                                rtol=1e-12)
 
 
+def test_basic_params_carry_alpha_one_and_keep_every_other_field():
+    params = SensorParams(n_joints=3, coll_bias0=[1.0, 2.0, 3.0], learning_cycles=3,
+                          cycle_period_s=8.0)
+    basic = params.basic()
+    assert basic.alpha == 1.0 and params.alpha == 1.1
+    assert basic.replace(alpha=params.alpha) == params
+    assert basic.to_dict()["alpha"] == 1.0          # what a result.json records
+
+
 def test_an_adaptation_request_with_alpha_one_is_ignored():
     """Section 5: with alpha = 1, S_coll would equal S_Ident after Set."""
     params = SensorParams(n_joints=1, alpha=1.0, learning_time_s=0.01)

@@ -325,6 +325,14 @@ class SensorParams:
 
         Path(path).write_text(tomli_w.dumps({"sensor": self.to_dict()}))
 
+    def basic(self) -> SensorParams:
+        """These parameters as the basic sensor of [15] (Remark 4): alpha = 1.
+
+        Run it without an adaptation request (Remark 3: Coll_bias0 throughout),
+        so S = m_err + Coll_bias0 is the threshold of the collision test.
+        """
+        return self.replace(alpha=1.0)
+
     def replace(self, **changes: Any) -> SensorParams:
         """Copy with some fields changed (validated again).
 
