@@ -30,6 +30,11 @@ CASES = {
         dict(duration_s=6.0, adapt_request_time_s=0.4, collision_time_s=5.6, seed=1,
              nan_samples=(50, 51, 2500)),
         dict(learning_time_s=3.0, tau_a_s=1.5)),
+    # the parameters of issue 10 away from their defaults, set as FMU start values
+    "issue10_parameters": (
+        dict(duration_s=4.0, adapt_request_time_s=0.3, collision_time_s=3.5, seed=4),
+        dict(learning_time_s=1.0, learning_stable_s=0.3, learning_growth_tol=0.2,
+             steady_entry_ratio=0.8, unsafe_min_dwell_s=0.005, noise_bias_k=20.0)),
     "other_filter_and_buffer": (
         dict(duration_s=3.2, seed=3, noise_a=0.05, collision_time_s=2.85),
         dict(filter_order=5, filter_cutoff_hz=12.0, us_buffer_len=37, delta=0.2,
