@@ -216,3 +216,17 @@ def test_set_waits_until_coll_ident_stopped_growing_for_the_stable_window():
     assert k_set == k_growth + params.learning_stable_samples
     assert trace.adapt_state[k_set] == AdaptState.ADAPT
     assert "waited" in rec["set_reason"] and "reliable" in rec["set_reason"]
+
+
+def test_result_json_set_reason_tells_a_wait_from_a_set_at_the_end_of_learning():
+    from vcs_fmu.results import set_reason
+
+    params = SensorParams(learning_cycles=3, cycle_period_s=8.0)
+    end = 0.5 + 0.001 + 24.0                        # Init sample after the request, then 3 cycles
+    on_time = set_reason(params, 0.5, end + 0.002)  # a logged Set a sample or two late
+    assert on_time["learning_end_time"] == pytest.approx(end)
+    assert on_time["set_reason"].endswith("at once")
+    late = set_reason(params, 0.5, end + 3.0)
+    assert "waited 3.000 s for a reliable estimate" in late["set_reason"]
+    assert set_reason(params, None, None) == {"learning_end_time": None, "set_reason": None}
+    assert set_reason(params, 0.5, None)["set_reason"].startswith("not applied")

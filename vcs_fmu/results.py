@@ -135,6 +135,9 @@ def set_reason(params, request_time: float | None, set_time: float | None) -> di
     reliability test (no Coll_Ident grew by more than
     ``params.learning_growth_tol`` for ``params.learning_stable_s``).
     Returns ``learning_end_time`` and ``set_reason`` (None without a request).
+    A Set within 10 samples of the end of the learning time counts as at once:
+    signals logged in a Drake diagram lag the sensor's own clock by a sample or
+    two.
     """
     if request_time is None:
         return {"learning_end_time": None, "set_reason": None}
@@ -150,7 +153,7 @@ def set_reason(params, request_time: float | None, set_time: float | None) -> di
         reason = (f"learning time {params.learning_duration_s:g} s passed at {end:.3f} s; "
                   f"Set when no Coll_Ident had grown by more than {tol:g} % for "
                   f"{window:g} s" + (f": waited {waited:.3f} s for a reliable estimate"
-                                     if waited > 0.5 * dt else ": at once"))
+                                     if waited > 10 * dt else ": at once"))
     return {"learning_end_time": end, "set_reason": reason}
 
 
