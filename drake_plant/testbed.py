@@ -35,6 +35,7 @@ from drake_plant.plant import obstacles as obs
 from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
 from drake_plant.plant.control_design import design_all
 from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
+from drake_plant.plant.elastic import add_rotors
 from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.resting import RestingObstacles
@@ -160,11 +161,14 @@ class Cell:
     instance: Any
     arm_geometry_ids: list
     placed: list
+    rotors: Any = None      # plant.elastic rotors of elastic joints, None when rigid
 
 
-def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float) -> Cell:
+def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float,
+             arm: ArmModel | None = None) -> Cell:
     """Add the scenario's discrete ``MultibodyPlant`` and ``SceneGraph`` to ``builder``:
-    the arm (rigid hydroelastic), the obstacles and their floor, the collision filters.
+    the arm (rigid hydroelastic), the rotors of its elastic joints (when ``arm``'s drives
+    have any), the obstacles and their floor, the collision filters.
 
     :func:`build_testbed` wires the drives, sensor and loggers around it; the speed
     benchmark steps it alone (the floor of the testbed's cost)."""
@@ -174,11 +178,15 @@ def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float)
                                   contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(config, builder)
     instance = add_arm(plant, scenario)
+    rotors = (add_rotors(plant, instance, arm.drives, arm.joint_names, approx,
+                         f"{scenario.path}:") if arm is not None and arm.drives.elastic else None)
     arm_geoms = obs.make_arm_rigid_hydroelastic(plant, scene_graph, instance)
     placed = obs.add_obstacles(plant, scenario.obstacles, cycle_period_s,
                                str(scenario.path) + ":")
     floor = obs.add_floor(plant) if placed else None
     plant.Finalize()
+    if rotors is not None:
+        rotors.finalize()
     filters = scene_graph.collision_filter_manager()
     filters.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_geoms)))
     pads = [g for p in placed for g in p.pad_ids]
@@ -192,7 +200,7 @@ def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float)
     acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
     if [a.joint().name() for a in acts] != [j.name() for j in joints]:
         raise ScenarioError(f"{scenario.arm_path}: actuators must be declared in joint order")
-    return Cell(plant, scene_graph, instance, arm_geoms, placed)
+    return Cell(plant, scene_graph, instance, arm_geoms, placed, rotors)
 
 
 def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
@@ -246,7 +254,10 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         quantization_a=np.array(per_joint(f"{w} quantization_a", d.quantization_a, n)),
         friction_smoothing_rad_s=d.friction_smoothing_rad_s,
         warmup_factor_start=d.warmup_factor_start, warmup_tau_s=d.warmup_tau_s,
-        drift_per_hour=d.drift_per_hour, seed=d.seed)
+        drift_per_hour=d.drift_per_hour, seed=d.seed,
+        encoder_counts_per_rev=np.array(per_joint(f"{w} encoder_counts_per_rev",
+                                                  d.encoder_counts_per_rev, n)),
+        velocity_filter_hz=d.velocity_filter_hz)
     ctx = arm.plant.CreateDefaultContext()
     arm.plant.SetPositions(ctx, ref.q[0])
     inertias = np.diag(arm.plant.CalcMassMatrix(ctx))
@@ -255,17 +266,25 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                          f"{scenario.path}: [controller]")
 
     builder = DiagramBuilder()
-    cell = add_cell(builder, scenario, ref.period_s)
+    cell = add_cell(builder, scenario, ref.period_s, arm)
     plant, scene_graph, instance = cell.plant, cell.scene_graph, cell.instance
     arm_geoms, placed = cell.arm_geometry_ids, cell.placed
+    rotors = cell.rotors
 
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
-        anti_windup=scenario.controller.anti_windup))
+        anti_windup=scenario.controller.anti_windup,
+        rotors=rotors))
     drives_sys.set_name("drives_and_controller")
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),
                     plant.get_actuation_input_port(instance))
+    if rotors is not None:      # elastic joints: the drives turn the rotors (plant.elastic)
+        builder.Connect(plant.get_state_output_port(rotors.instance),
+                        drives_sys.GetInputPort("motor_state"))
+        builder.Connect(drives_sys.GetOutputPort("motor_torque"),
+                        plant.get_actuation_input_port(rotors.instance))
+        rotors.set_default_angles(drives_sys.rotor_angles_at_start(ref.q[0]))
     monitor = builder.AddSystem(ContactForceMonitor(plant, instance, [p.bodies for p in placed]))
     monitor.set_name("ground_truth")
     builder.Connect(plant.get_contact_results_output_port(), monitor.GetInputPort(

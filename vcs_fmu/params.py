@@ -119,7 +119,7 @@ class SensorParams:
         adaptation of eq. (14) has followed it). alpha = 1 is the basic
         sensor of [15] (Remark 4), run without an adaptation request: with an
         adaptation, S_coll and S_Ident would coincide (Section 5), so a
-        request with alpha = 1 is refused by the sensor.
+        request with alpha = 1 is ignored (the C core logs a warning).
     coll_bias0 : float or sequence
         Coll_bias0, the sensitivity used until adaptation is requested
         (Remark 3), in A, must be positive (default 1.0 A: with the drives of
