@@ -143,6 +143,16 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     return result, res, tb
 
 
+def _adaptation_with_reason(tb: Testbed, res: RunResult, params) -> dict:
+    """``adaptation`` of result.json, with when the Set service applied and why."""
+    from vcs_fmu.results import set_reason
+
+    ad = adaptation_summary(tb, res)
+    if params is not None and ad["requested"]:
+        ad.update(set_reason(params, ad["request_time"], ad["set_time"]))
+    return ad
+
+
 def write_outputs(out: Path, tb: Testbed, res: RunResult, result: dict, write_trace: bool = True,
                   plots: bool = True, html_page: str | None = None) -> list[Path]:
     """Write ``result.json`` and, as asked, ``trace.csv``, the PNGs and ``replay.html``
@@ -179,7 +189,8 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "duration": tb.duration_s,
         "collisions": res.collisions,
         "false_alarms": res.false_alarms,
-        "adaptation": adaptation_summary(tb, res),
+        "adaptation": _adaptation_with_reason(tb, res, params),
+        "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),
             "joints": tb.joint_names,

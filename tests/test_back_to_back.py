@@ -31,6 +31,11 @@ CASES = {
         dict(duration_s=6.0, adapt_request_time_s=0.4, collision_time_s=5.6, seed=1,
              nan_samples=(50, 51, 2500)),
         dict(learning_time_s=3.0, tau_a_s=1.5)),
+    # the parameters of issue 10 away from their defaults, set as FMU start values
+    "issue10_parameters": (
+        dict(duration_s=4.0, adapt_request_time_s=0.3, collision_time_s=3.5, seed=4),
+        dict(learning_time_s=1.0, learning_stable_s=0.3, learning_growth_tol=0.2,
+             steady_entry_ratio=0.8, unsafe_min_dwell_s=0.005, noise_bias_k=20.0)),
     "other_filter_and_buffer": (
         dict(duration_s=3.2, seed=3, noise_a=0.05, collision_time_s=2.85),
         dict(filter_order=5, filter_cutoff_hz=12.0, us_buffer_len=37, delta=0.2,
@@ -161,3 +166,24 @@ def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, 
     with FmuCoSimulation(path, start_values=sensor_start_values(params)) as fmu:
         out = run_fmu_per_sample(fmu, trace)
     assert_same(ref, out, f"FMI {fmi_version} drake")
+
+
+def test_c_core_equals_python_on_a_minute_of_the_work_cell_soak():
+    """The soak of ``test_soak.py`` runs on the C core; here the two agree on its first
+    minute: unsafe states, the Set wait, the noise floor of Coll_bias and a collision."""
+    from vcs_fmu.synthetic import inject_collision, work_cell_currents
+
+    trace = work_cell_currents(duration_s=60.0, seed=7)
+    hit = inject_collision(trace, float(trace.move_starts_s[4, 3]) + 0.4, joints=(1, 2),
+                           rise_a_per_s=30.0, peak_a=2.0)
+    params = SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=trace.cycle_period_s)
+    req = np.zeros(len(trace.time), dtype=bool)
+    req[5:] = True
+    ref_sensor = VirtualCollisionSensor(params)
+    ref = ref_sensor.run(hit.measured_current, hit.model_current, req)
+    c_sensor = CSensor(params)
+    c = c_sensor.run(hit.measured_current, hit.model_current, req)
+    assert_same(ref, c.as_dict(), "C work cell")
+    assert c_sensor.set_record == ref_sensor.set_record
+    assert ref.first_detection()[0] is not None and ref_sensor.set_time is not None
+    assert np.any(ref.joint_state >= 2)                  # the unsafe states were visited

@@ -1,7 +1,8 @@
 """Parameters of the virtual collision sensor, in one validated dataclass.
 
 Every number the paper gives is used as published (T_s = 0.2 s, delta = 0.5,
-alpha slightly above 1, a 10-20 Hz low-pass filter, three learning cycles).
+alpha slightly above 1, a 10-20 Hz low-pass filter, three learning cycles;
+alpha = 1 is the basic sensor of Remark 4).
 Every number it does not give (derivative limits, noise statistics, buffer
 length, filter order) is a named field here, with its default and the reason
 for it in the docstring of :class:`SensorParams`.
@@ -71,6 +72,10 @@ class SensorParams:
         e = dI/dt - dI_DM/dt that give the noise limits Th_max / Th_min
         (Section 3.2.1), in s (default 0.5: long enough to average many noise
         samples at 1 kHz, short enough to follow a change of the motion).
+        The statistics learn in the steady and moving states only, never on a
+        sample whose residue is over the collision threshold, and each sample
+        enters them clipped to the noise limits (a contact's derivative
+        cannot widen the limits by more than about 0.8 % per sample).
     noise_k : float
         Th_max / Th_min = mean(e) +/- noise_k * std(e) (default 3: 99.7 % of
         Gaussian noise inside the limits).
@@ -78,9 +83,28 @@ class SensorParams:
         The "much higher bound" of the impulse state, in the same standard
         deviations (default 12: four times the noise limits).
     noise_floor : float or sequence
-        Lower bound of std(e), in A/s (default 0.5: the derivative of 10 mA
-        rms sensor noise after the 15 Hz filter is of this order; the floor
-        keeps the limits from collapsing on noise-free data).
+        Lower bound of std(e), in A/s (default 0.05: a true floor, well under
+        the noise it guards: 20 mA rms of sensor noise gives about 0.33 A/s
+        of derivative noise after the 15 Hz filter, 5 mA about 0.08 A/s, so
+        the limits follow the learned noise; the floor only keeps them from
+        collapsing on noise-free data).
+    steady_entry_ratio : float
+        Hysteresis of the steady state, in (0, 1] (default 0.5): the steady
+        state is left (for the moving state, Section 3.2) when |dI_DM/dt| >
+        `steady_rate_limit` or |d2I_DM/dt2| > `steady_accel_limit`, and
+        entered only when both are within `steady_entry_ratio` times their
+        limits. A slow motion whose gravity current changes at about the limit
+        would otherwise flip the state, restart eq. (7) and reset err_us every
+        sample; 0.5 asks the derivative to halve before the steady state
+        starts again, so it starts once the deceleration has died out rather
+        than on its tail (1: no hysteresis).
+    unsafe_min_dwell_s : float
+        Minimum time in the unsafe states (reversing, reversing_dm, impulse)
+        before the FSM may go back to the moving state, in s (default 0.02:
+        about the rise time of the 15 Hz filter, so one trend change of the
+        filtered currents is one unsafe episode; the dwell only prolongs
+        testing, it never delays it). 0 disables it. The steady state is
+        entered at once whenever I_DM is steady.
     ts_steady_s : float
         Sampling time T_s of the steady-state model error, eq. (8), in s
         (default 0.2, the paper's value).
@@ -94,7 +118,9 @@ class SensorParams:
         "slightly greater than one"; it is also the margin by which a slowly
         growing residue can exceed the learned sensitivity before the
         adaptation of eq. (14) has followed it). alpha = 1 is the basic
-        sensor of [15] (Remark 4), run without an adaptation request.
+        sensor of [15] (Remark 4), run without an adaptation request: with an
+        adaptation, S_coll and S_Ident would coincide (Section 5), so a
+        request with alpha = 1 is ignored (the C core logs a warning).
     coll_bias0 : float or sequence
         Coll_bias0, the sensitivity used until adaptation is requested
         (Remark 3), in A, must be positive (default 1.0 A: with the drives of
@@ -104,6 +130,16 @@ class SensorParams:
         Smallest sensitivity the Set service may apply, in A (default 0.05:
         a joint that never produced a virtual collision during learning would
         otherwise get Coll_bias = 0 and flag every noise peak).
+    noise_bias_k : float
+        Noise floor of the applied sensitivity, in standard deviations of the
+        residue's noise (default 8): the Set service and every new estimate
+        apply at least ``noise_bias_k * sigma_R`` besides `coll_bias_min`,
+        with sigma_R the residue noise the sensor measures on-line (the
+        steady-state spread of dR/dt, scaled by the low-pass filter's own
+        ratio of output to derivative noise). In the steady state m_err is
+        held for T_s from a value taken at the entry sample (eqs. 7, 8), so
+        Coll_bias must cover the noise moving the residue from one sample to
+        a later one: up to 4 sigma each way, 8 peak to peak. 0 disables it.
     tau_a_s : float
         Time constant tau_a of the adaptation law, eq. (14), in s (default
         300: a rise time of about 11 minutes, "some minutes or tens of
@@ -118,6 +154,20 @@ class SensorParams:
     cycle_period_s : float
         Period of the cyclic program, in s; required when `learning_cycles`
         is positive (default 0: unknown).
+    learning_growth_tol : float
+        Reliability of the learned estimate (Section 4: LEARNING lasts "until
+        the imposed learning time has passed and a reliable Coll_Ident vector
+        has been determined"), as a fraction (default 0.05): an update of
+        Coll_Ident that raises the value Set would apply, max(Coll_Ident,
+        `coll_bias_min`), by more than this fraction of its value at the
+        joint's previous growth (at first `coll_bias_min`) counts as growth;
+        the Set service waits, after the learning time, until no joint has
+        grown for `learning_stable_s`. Learning on a program whose extremes have not
+        all been seen keeps Coll_bias0, the safe side.
+    learning_stable_s : float
+        The window of that test, in s (default 0: one cycle,
+        `cycle_period_s`, when known, else `learning_time_s`: every point of
+        the cycle has been seen once more without teaching anything new).
     cycle_envelope : bool
         Beyond the paper: the cycle envelope, a second collision test that
         runs in every state, moving included (default False: the sensor is
@@ -176,17 +226,22 @@ class SensorParams:
     noise_tau_s: float = 0.5
     noise_k: float = 3.0
     impulse_k: float = 12.0
-    noise_floor: Any = 0.5
+    noise_floor: Any = 0.05
+    steady_entry_ratio: float = 0.5
+    unsafe_min_dwell_s: float = 0.02
     ts_steady_s: float = 0.2
     delta: float = 0.5
     us_buffer_len: int = 200
     alpha: float = 1.1
     coll_bias0: Any = 1.0
     coll_bias_min: Any = 0.05
+    noise_bias_k: float = 8.0
     tau_a_s: float = 300.0
     learning_time_s: float = 10.0
     learning_cycles: int = 0
     cycle_period_s: float = 0.0
+    learning_growth_tol: float = 0.05
+    learning_stable_s: float = 0.0
     cycle_envelope: bool = False
     envelope_bin_s: float = 0.01
     envelope_bins: int = 8192
@@ -252,6 +307,11 @@ class SensorParams:
         if self.learning_cycles > 0:
             need(self.cycle_period_s > 0, "cycle_period_s",
                  "must be positive when learning_cycles is set")
+        need(0 < self.steady_entry_ratio <= 1.0, "steady_entry_ratio", "must be in (0, 1]")
+        need(self.unsafe_min_dwell_s >= 0, "unsafe_min_dwell_s", "must be >= 0 (s)")
+        need(self.learning_growth_tol >= 0, "learning_growth_tol", "must be >= 0")
+        need(self.noise_bias_k >= 0, "noise_bias_k", "must be >= 0")
+        need(self.learning_stable_s >= 0, "learning_stable_s", "must be >= 0 (s)")
         # the cycle envelope (checked also when off: a file that switches it on stays valid)
         need(self.envelope_bin_s >= self.dt, "envelope_bin_s",
              "must be at least dt (a bin holds one sample or more)")
@@ -278,6 +338,19 @@ class SensorParams:
     def learning_samples(self) -> int:
         """Learning time in samples (rounded to the nearest sample)."""
         return int(round(self.learning_duration_s / self.dt))
+
+    @property
+    def learning_stable_samples(self) -> int:
+        """Window of the reliability test of the Set service, in samples (>= 1)."""
+        w = self.learning_stable_s
+        if w <= 0:
+            w = self.cycle_period_s if self.cycle_period_s > 0 else self.learning_time_s
+        return max(1, int(round(w / self.dt)))
+
+    @property
+    def unsafe_min_dwell_samples(self) -> int:
+        """`unsafe_min_dwell_s` in samples (0: no dwell)."""
+        return int(round(self.unsafe_min_dwell_s / self.dt))
 
     @property
     def envelope_bin_samples(self) -> int:
@@ -350,6 +423,14 @@ class SensorParams:
         import tomli_w
 
         Path(path).write_text(tomli_w.dumps({"sensor": self.to_dict()}))
+
+    def basic(self) -> SensorParams:
+        """These parameters as the basic sensor of [15] (Remark 4): alpha = 1.
+
+        Run it without an adaptation request (Remark 3: Coll_bias0 throughout),
+        so S = m_err + Coll_bias0 is the threshold of the collision test.
+        """
+        return self.replace(alpha=1.0)
 
     def replace(self, **changes: Any) -> SensorParams:
         """Copy with some fields changed (validated again).

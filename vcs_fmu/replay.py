@@ -810,6 +810,11 @@ def _result(path, params, layout, clock, T, flags, labels, sensor, last_cb, sens
     eps = _episodes_sparse(index)
     t0 = clock.first
     set_time = sensor.set_time
+    rec_set = sensor.set_record          # when Set applied and why (Section 4)
+
+    def at(x):
+        return None if x is None else float(t0 + x)
+
     result = {
         "scenario": path.name,
         "sensor": sensor_kind,
@@ -822,6 +827,12 @@ def _result(path, params, layout, clock, T, flags, labels, sensor, last_cb, sens
         "adaptation": {
             "requested": flags.adapt_requested,
             "set_time": None if set_time is None else float(t0 + set_time),
+            "learning_end_time": at(rec_set["learning_end_time"]),
+            "last_growth_time": (at(rec_set["last_growth_time"]) if flags.adapt_requested
+                                 else None),
+            "set_reason": (None if rec_set["set_reason"] is None else rec_set["set_reason"]
+                           + (f" (times from the first sample; the log starts at {t0:g} s)"
+                              if t0 else "")),
             "coll_bias": np.asarray(last_cb).tolist(),
         },
         "columns": {"measured": layout.measured, "model": layout.model},

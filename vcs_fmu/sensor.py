@@ -14,10 +14,16 @@ One sample, per joint i (the order of the steps is part of the specification)
 -------------------------------------------------------------------------------
 0. Sensitivity FSM (Section 4, Figure 10), once for all joints, at the start
    of the sample: IDLE -> INIT on a rising edge of ``adapt_request`` (from any
-   state); INIT -> LEARNING on the next sample; LEARNING -> ADAPT after
-   ``params.learning_samples`` LEARNING samples, applying the Set service
-   (eq. 15) and the Adapt service (t_adapt unlocked); ADAPT -> IDLE on the
-   next sample, with the adaptation law (14) left active.
+   state; ignored with alpha = 1, the basic sensor: S_coll would equal S_Ident
+   after Set, Section 5); INIT -> LEARNING on the next sample; LEARNING ->
+   ADAPT once ``params.learning_samples`` LEARNING samples have passed *and*
+   the estimate is reliable (Section 4: "until the imposed learning time has
+   passed and a reliable Coll_Ident vector has been determined"): no joint's
+   max(Coll_Ident, coll_bias_min) grew by more than ``learning_growth_tol``
+   over the last ``learning_stable_samples`` (one cycle by default). Leaving
+   LEARNING applies the Set service (eq. 15) and the Adapt service (t_adapt
+   unlocked); ADAPT -> IDLE on the next sample, with the adaptation law (14)
+   left active. :attr:`VirtualCollisionSensor.set_record` says when and why.
 1. Pre-processing (Sections 3.2, 5): both currents through the same
    Butterworth low-pass (``filter_order``, ``filter_cutoff_hz``, designed by
    :func:`scipy.signal.butter` for the sample rate 1/dt, run as second-order
@@ -26,30 +32,28 @@ One sample, per joint i (the order of the steps is part of the specification)
 2. Residue, eq. (1): R = I_f - I_DM,f (both filtered).
 3. Motion FSM (Sections 3.2, 3.2.1), from the derivative error
    e = dI/dt - dI_DM/dt, its on-line mean mu and standard deviation sigma
-   (exponentially weighted, time constant ``noise_tau_s``, sigma never below
+   (exponentially weighted, time constant ``noise_tau_s``, a plain mean and
+   variance over the first ``STAT_START_SAMPLES`` samples, sigma never below
    ``noise_floor``), the noise limits Th_max/min = mu +/- noise_k sigma and the
    impulse limits mu +/- impulse_k sigma. A derivative is "outside the limits"
    when its magnitude exceeds noise_k sigma; its sign is then its trend.
 
-   The new state depends on the conditions below, tested in this order; the
-   first that holds wins, whatever the previous state (so every state is
-   reachable from every state, and each row is one edge family):
+   The FSM is a graph (Figure 6), not a table read afresh each sample:
 
-   ===  =========================================================  ============
-   row  condition                                                  new state
-   ===  =========================================================  ============
-   1    |dI_DM/dt| <= steady_rate_limit and                        steady
-        |d2I_DM/dt2| <= steady_accel_limit (I_DM only, Sec. 3.2)
-   2    |e - mu| > impulse_k sigma                                 impulse
-   3    |e - mu| <= noise_k sigma  (Figure 8a)                     moving
-   4    both derivatives outside the limits, same sign (Fig. 8b)   moving
-   5    otherwise, the measured current changed trend last         reversing
-   6    otherwise, I_DM changed trend last (or neither yet)        reversing_dm
-   ===  =========================================================  ============
-
-   mu and sigma are updated (after the classification) only on samples
-   classified steady or moving: reversing, reversing_dm and impulse samples
-   are the anomalies the limits must not learn.
+   - from **steady**: stay while |dI_DM/dt| <= steady_rate_limit and
+     |d2I_DM/dt2| <= steady_accel_limit; otherwise go to **moving** ("the
+     steady state is abandoned, and the FSM switches to the moving state",
+     Section 3.2), never straight to an unsafe state;
+   - from any other state: **steady** when both I_DM derivatives are within
+     ``steady_entry_ratio`` times their limits (the hysteresis); else, in this
+     order, **impulse** when |e - mu| > impulse_k sigma; **moving** when
+     |e - mu| <= noise_k sigma (Figure 8a) or both derivatives are outside the
+     limits with the same sign (Figure 8b); otherwise **reversing** when the
+     measured current changed trend last, **reversing_dm** when I_DM did (or
+     neither yet);
+   - an unsafe state (reversing, reversing_dm, impulse) goes back to moving
+     only after ``unsafe_min_dwell_s`` in the unsafe states (the dwell only
+     prolongs testing).
 4. Model error estimate:
    steady state, eqs. (7) and (8): err_ss is the running maximum of |R| since
    the steady state was entered, ERR_ss = (|R(t_ss)| + sum err_ss) / (N + 1)
@@ -62,40 +66,93 @@ One sample, per joint i (the order of the steps is part of the specification)
    intervals; ERR_us is the mean of that buffer (eq. 11); the squared
    differences (ERR_us(tau) - err_us(tau))^2 go into a second ring buffer of
    the same length, and est_err = ERR_us + 3 sqrt(mean of it) (eq. 10);
-   m_err = delta est_err + (1 - delta) err_us (eq. 9).
+   m_err = delta est_err + (1 - delta) err_us (eq. 9). In the moving state
+   (and on the first unsteady sample) the estimator takes the sample before
+   the (skipped) test. In an unsafe state the test of this sample uses the
+   m_err of the samples before the unsafe episode (the last moving sample's),
+   and the estimator takes the sample after the test (step 10).
 5. Sensitivity, eq. (14): with the adaptation active,
    Coll_bias = C + exp(-t_adapt / tau_a) (Coll_0 - C), C = max(Coll_Ident,
-   coll_bias_min); before any adaptation (Remark 3) Coll_bias = Coll_0 =
-   Coll_bias0.
+   floor), floor = max(coll_bias_min, noise_bias_k sigma_R) with sigma_R the
+   residue's noise (the steady-state spread of e times the low-pass filter's
+   ratio of output to derivative noise, :func:`residue_noise_ratio`); before
+   any adaptation (Remark 3) Coll_bias = Coll_0 = Coll_bias0.
 6. Thresholds: S = m_err + Coll_bias (eq. 4), S_coll = alpha S (eq. 17),
    S_Ident = m_err + Coll_Ident (eq. 12).
 7. Collision test, eq. (3): Collision = |R| > S_coll, tested in every state
    but moving (false in moving).
-8. Bias estimation block (Figure 9, always active), in the states where the
-   test runs and when the main test did not flag a collision: if
-   |R| > S_Ident, Coll_Ident = |R| - m_err (eq. 13); with the adaptation
+8. Bias estimation block (Figure 9, always active), in parallel with the
+   main test (Figure 12b) in the states where the test runs: if |R| > S_Ident,
+   Coll_Ident = |R| - m_err (eq. 13), flagged or not; with the adaptation
    active this is a new estimate k: Coll_0 = Coll_bias, t_adapt = 0 (eq. 16),
    for this joint only (Figure 9 is per joint, and so is t_adapt).
-   (A sample the main test flags is a collision, not normal behaviour; it must
-   not teach the sensitivity. This gate is our choice; the paper is silent.)
 9. With the adaptation active, the joint's t_adapt advances by dt, so that
    t_adapt = 0 on the sample of the Set service or of a new estimate and
    Coll_bias(t) follows eq. (14) in closed form from that sample on.
+10. Learning after the test, never from a sample whose |R| > S_coll: an
+    unsafe sample enters eqs. (9)-(11); a steady or moving sample enters the
+    noise statistics of step 3 with its deviation e - mu clipped to the noise
+    limits (a contact cannot widen them by more than about 0.8 % a sample),
+    and a steady one also the residue-noise variance of step 5.
 
-What follows from the paper's design (kept as published)
---------------------------------------------------------
+Which reading of the paper, and why
+-----------------------------------
+- *Basic means basic.* Remark 4 compares the adaptive sensor with "the basic
+  version" of [15] and says alpha worsens the sensitivity by about
+  (alpha - 1): the basic sensor is S = m_err + Coll_bias0 with alpha = 1,
+  which SensorParams accepts (alpha >= 1).
+- *The unsafe states are tested.* Section 3.2 calls reversing and impulse
+  "surely unsafe states, in which the anomalous currents behavior may be due
+  to a collision". Reading eq. (9) with err_us including the sample under
+  test gives m_err >= (1 - delta) |R|: a collision was flagged there only
+  when |R| > alpha (delta est_err + Coll_bias) / (1 - alpha (1 - delta)),
+  2.44 (0.5 est_err + Coll_bias) with the defaults; alpha cost 22 % there
+  instead of Remark 4's 10 %; and with delta <= 1 - 1/alpha (0.09 for
+  alpha = 1.1, so Figure 5's delta = 0.05) never. Testing each sample before
+  the estimator takes it is not enough on its own: through the 15 Hz filter a
+  residue step rises by at most 4.3 % of its height per sample, so |R(t-dt)|
+  ~ |R(t)| and the bound stays about 2.3. The test in an unsafe state
+  therefore uses the model error of the samples before the unsafe episode
+  (as eq. (8) holds the steady one for T_s): S_coll = alpha (m_err(before) +
+  Coll_bias), (alpha - 1) = 10 % as Remark 4 says, finite for every delta in
+  [0, 1], so no combination of delta and alpha leaves a state untestable and
+  SensorParams has none to refuse.
+- *Steady is left for moving* (Section 3.2, quoted above) and the FSM does
+  not chatter: the entry hysteresis and the minimum unsafe dwell. On the
+  default scenario (``vcs simulate scenarios/default.toml``, 40.2 s) the
+  joint state changed 1.74 times per second per joint before (0.92 to 2.91 on
+  the six joints) and 1.55 after (0.95 to 2.46).
+- *On-line bounds that are on-line.* The derivative-noise floor is 0.05 A/s,
+  under the 0.33 A/s that 20 mA of sensor noise gives after the filter (it
+  was 0.5 A/s, above it); samples over the threshold, and the part of a
+  deviation beyond the limits, are kept out of the statistics.
+- *Learning ends on a reliable estimate* (Section 4, the LEARNING state), as
+  step 0 defines it.
+- *The two blocks run in parallel* (Figures 9 and 12b, eq. 13 "when the
+  collision condition |R| > S_Ident holds"): a noise peak over both
+  thresholds still teaches the sensitivity (this was gated on the main test,
+  our choice then).
+
+What remains (kept as published)
+--------------------------------
 - No test runs in the moving state, which includes both derivatives outside
-  the limits with the same sign (row 4): a collision that pushes the current
-  the way I_DM is already going is not tested until the state changes.
-- In the unsteady states err_us includes the current sample, so
-  m_err >= (1 - delta) |R| and a collision is flagged there only when
-  |R| > alpha (delta est_err + Coll_bias) / (1 - alpha (1 - delta)), about
-  2.4 (0.5 est_err + Coll_bias) with the defaults; the steady state, whose
-  m_err is held for T_s, is where small collisions are caught.
-- A residue absorbed while untested (moving) becomes part of |R(t_ss)| in
-  eq. (7) when the steady state is entered: a collision whose force then stops
-  growing is not flagged. A robot that keeps pushing against an obstacle
-  (its reference moving on) keeps raising the residue and is flagged.
+  the limits with the same sign: a collision that pushes the current the way
+  I_DM is already going is not tested until the state changes, and while
+  moving the estimator takes its residue: a residue that rises slowly while
+  moving still lifts err_us with it, so when an unsafe state follows, the
+  held m_err already contains (1 - delta) of the rise. A collision of 60 A/s
+  starting in an acceleration ramp of the synthetic program rises past 4 A
+  and is never flagged (``test_sensor_system.py``).
+- A residue absorbed while untested becomes part of |R(t_ss)| in eq. (7)
+  when the steady state is entered: a collision whose force then stops
+  growing is not flagged. A robot that keeps pushing against an obstacle (its
+  reference moving on) keeps raising the residue and is flagged.
+- Testing the unsafe states costs sensitivity elsewhere: the bias block now
+  learns the residue's swings there, so the learned Coll_bias is larger (at
+  the end of the default scenario 0.13 to 0.37 A on the six joints, was 0.06
+  to 0.35 A; the box is still detected, after 10 ms, was 9 ms).
+- Coll_Ident only grows (eq. 13); with the adaptation active Coll_bias
+  follows it up with tau_a and never comes down.
 
 Input faults
 ------------
@@ -197,6 +254,13 @@ class AdaptState(IntEnum):
     INIT = 1
     LEARNING = 2
     ADAPT = 3
+
+
+#: Samples over which the noise statistics start as a plain mean and variance
+#: (about +/- 20 % on a standard deviation) before the exponential weight of
+#: ``noise_tau_s`` takes over; from a zero variance the limits would sit at the
+#: floor, and flag impulses on noise, for hundreds of samples.
+STAT_START_SAMPLES = 50
 
 
 def design_lowpass(params: SensorParams) -> np.ndarray:
@@ -302,10 +366,12 @@ class _Joint:
         "r_prev", "ss_rt", "ss_max", "ss_sum", "ss_n", "m_ss",
         "us_max", "buf_err", "buf_dev", "buf_pos", "buf_n", "sum_err", "sum_dev",
         "m_err", "c_ident", "c0", "c_target", "adapt_count",
+        "m_us", "unsafe_n", "g_ref", "n_stat", "var_ss", "n_ss",
         "o_res", "o_cb", "o_thr", "o_thri",
     )
 
-    def __init__(self, n_sections: int, buffer_len: int, coll_bias0: float) -> None:
+    def __init__(self, n_sections: int, buffer_len: int, coll_bias0: float,
+                 g_ref0: float) -> None:
         self.init = False
         self.zi = [0.0] * (2 * n_sections)   # filter state of I (2 per section)
         self.zm = [0.0] * (2 * n_sections)   # filter state of I_DM
@@ -338,6 +404,12 @@ class _Joint:
         self.c0 = coll_bias0                 # Coll_0 of eq. (14)
         self.c_target = coll_bias0           # max(Coll_Ident^(k), coll_bias_min)
         self.adapt_count = 0                 # t_adapt = adapt_count * dt (eq. 14)
+        self.m_us = 0.0                      # unsteady m_err of the samples before (eq. 9)
+        self.unsafe_n = 0                    # samples in the current unsafe episode
+        self.g_ref = g_ref0                  # max(Coll_Ident, coll_bias_min) at its last growth
+        self.n_stat = 0                      # samples the noise statistics learned from
+        self.var_ss = 0.0                    # variance of e in the steady state only
+        self.n_ss = 0                        # samples var_ss learned from
         self.o_res = 0.0
         self.o_cb = coll_bias0
         self.o_thr = 0.0
@@ -378,6 +450,12 @@ class _Joint:
         new.c0 = self.c0
         new.c_target = self.c_target
         new.adapt_count = self.adapt_count
+        new.m_us = self.m_us
+        new.unsafe_n = self.unsafe_n
+        new.g_ref = self.g_ref
+        new.n_stat = self.n_stat
+        new.var_ss = self.var_ss
+        new.n_ss = self.n_ss
         new.o_res = self.o_res
         new.o_cb = self.o_cb
         new.o_thr = self.o_thr
@@ -394,11 +472,11 @@ class SensorState:
     """
 
     __slots__ = ("joints", "adapt_state", "req_prev", "learn_count", "adapt_active",
-                 "k", "set_time", "last", "envelope")
+                 "k", "set_time", "last", "growth_k", "learn_end_k", "set_k", "envelope")
 
     def __init__(self, params: SensorParams, n_sections: int) -> None:
-        self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i])
-                       for i in range(params.n_joints)]
+        self.joints = [_Joint(n_sections, params.us_buffer_len, params.coll_bias0[i],
+                              params.coll_bias_min[i]) for i in range(params.n_joints)]
         self.adapt_state = int(AdaptState.IDLE)
         self.req_prev = False
         self.learn_count = 0
@@ -406,6 +484,9 @@ class SensorState:
         self.k = 0                    # samples processed
         self.set_time = None          # time the Set service applied, s
         self.last = None              # outputs of the last sample (tuple of lists)
+        self.growth_k = 0             # sample of the last growth of any Coll_Ident
+        self.learn_end_k = -1         # sample the learning time passed (-1: not yet)
+        self.set_k = -1               # sample of the Set service (-1: not yet)
         # the cycle envelope beyond the paper (vcs_fmu.envelope)
         self.envelope = EnvelopeState(params.n_joints, params.envelope_bins,
                                       params.cycle_envelope)
@@ -450,6 +531,7 @@ class VirtualCollisionSensor:
         sos = design_lowpass(self.params)
         # (b0, b1, b2, a1, a2) per section, plain floats for the scalar loop
         self._sos = [tuple(float(v) for v in (s[0], s[1], s[2], s[4], s[5])) for s in sos]
+        self._noise_ratio = residue_noise_ratio(self._sos, self.params)
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -471,6 +553,21 @@ class VirtualCollisionSensor:
     def set_time(self) -> float | None:
         """Time at which the Set service applied the learned sensitivity, s."""
         return self._state.set_time
+
+    @property
+    def set_record(self) -> dict:
+        """When the Set service applied and why (Section 4: "the imposed learning
+        time has passed and a reliable Coll_Ident vector has been determined").
+
+        Returns a dict with ``set_time`` (s, None before Set),
+        ``learning_end_time`` (s, when the learning time had passed, None
+        before) and ``last_growth_time`` (s, last growth of any joint's
+        Coll_Ident by more than ``learning_growth_tol`` since Init); times
+        from the first sample, as ``set_time``.
+        """
+        S = self._state
+        return set_record(self.params, None if S.set_k < 0 else S.set_k,
+                          None if S.learn_end_k < 0 else S.learn_end_k, S.growth_k)
 
     @property
     def adapt_state(self) -> AdaptState:
@@ -586,10 +683,19 @@ class VirtualCollisionSensor:
             # Init service: Coll_Ident = 0, t_adapt = 0 and locked.
             st = AdaptState.INIT
             S.adapt_active = False
-            for j in S.joints:
+            if p.alpha <= 1.0:
+                # alpha = 1 is the basic sensor: S_coll would equal S_Ident
+                # after Set (Section 5), so the request is ignored
+                return
+            for i, j in enumerate(S.joints):
                 j.adapt_count = 0
                 j.c_ident = 0.0
+                j.g_ref = p.coll_bias_min[i]
                 j.c0 = j.o_cb            # continue from the applied sensitivity
+            S.growth_k = S.k
+            S.learn_end_k = -1
+            S.set_k = -1
+            S.set_time = None
             S.adapt_state = int(st)
             return
         if st == AdaptState.INIT:
@@ -599,17 +705,55 @@ class VirtualCollisionSensor:
             st = AdaptState.IDLE
         if st == AdaptState.LEARNING:
             if S.learn_count >= p.learning_samples:
-                # LearningEnd: Set service (eq. 15), then Adapt service.
-                for i, j in enumerate(S.joints):
-                    j.c_target = max(j.c_ident, p.coll_bias_min[i])
-                    j.c0 = j.c_target
-                    j.adapt_count = 0
-                S.adapt_active = True
-                S.set_time = S.k * p.dt
-                st = AdaptState.ADAPT
+                if S.learn_end_k < 0:
+                    S.learn_end_k = S.k
+                if S.k - S.growth_k >= p.learning_stable_samples:
+                    # LearningEnd on a reliable estimate: no joint's Coll_Ident
+                    # grew for learning_stable_s. Set service (eq. 15), then Adapt.
+                    for i, j in enumerate(S.joints):
+                        j.c_target = max(j.c_ident, self._bias_floor(i, j))
+                        j.c0 = j.c_target
+                        j.adapt_count = 0
+                    S.adapt_active = True
+                    S.set_time = S.k * p.dt
+                    S.set_k = S.k
+                    st = AdaptState.ADAPT
             else:
                 S.learn_count += 1
         S.adapt_state = int(st)
+
+    def _bias_floor(self, i: int, j: _Joint) -> float:
+        """Smallest Coll_bias the Set service or a new estimate applies on joint i:
+        max(coll_bias_min, noise_bias_k sigma_R)."""
+        f = self.params.noise_bias_k * (math.sqrt(j.var_ss) * self._noise_ratio)
+        mn = self.params.coll_bias_min[i]
+        return f if f > mn else mn
+
+    @staticmethod
+    def _push_unsteady(j: _Joint, r_abs: float, buf_len: int) -> float:
+        """Eqs. (9)-(11): one unsteady sample into err_us and the ring buffers;
+        returns est_err (eq. 10)."""
+        if r_abs > j.us_max:
+            j.us_max = r_abs
+        err_us = j.us_max
+        pos = j.buf_pos
+        if j.buf_n == buf_len:
+            j.sum_err -= j.buf_err[pos]
+            j.sum_dev -= j.buf_dev[pos]
+        else:
+            j.buf_n += 1
+        j.buf_err[pos] = err_us
+        j.sum_err += err_us
+        big_err = j.sum_err / j.buf_n                        # eq. (11)
+        d = big_err - err_us
+        d2 = d * d
+        j.buf_dev[pos] = d2
+        j.sum_dev += d2
+        j.buf_pos = pos + 1 if pos + 1 < buf_len else 0
+        mean_dev = j.sum_dev / j.buf_n
+        if mean_dev < 0.0:
+            mean_dev = 0.0       # running-sum round-off
+        return big_err + 3.0 * math.sqrt(mean_dev)           # eq. (10)
 
     def _update(self, meas, model, req: bool):
         """One sample for all joints; returns the per-joint output lists."""
@@ -628,6 +772,11 @@ class VirtualCollisionSensor:
         ts_n = p.ts_steady_samples
         active = S.adapt_active
         tau_a = p.tau_a_s
+        entry_ratio = p.steady_entry_ratio
+        dwell_n = p.unsafe_min_dwell_samples
+        growth_f = 1.0 + p.learning_growth_tol
+        push_us = self._push_unsteady
+        learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
 
         n = p.n_joints
         o_res = [0.0] * n
@@ -675,7 +824,7 @@ class VirtualCollisionSensor:
             r = y_i - y_m
             r_abs = abs(r)
 
-            # 3. Motion FSM (rows of the table in the module docstring).
+            # 3. Motion FSM (the graph in the module docstring).
             sigma = math.sqrt(j.var)
             if sigma < p.noise_floor[i]:
                 sigma = p.noise_floor[i]
@@ -693,25 +842,35 @@ class VirtualCollisionSensor:
             prev_state = j.state
             if not j.init:
                 prev_state = -1          # first sample: enter whichever state
-            if abs(d_m) <= p.steady_rate_limit[i] and abs(dd_m) <= p.steady_accel_limit[i]:
-                state = 0                                    # row 1: steady
+            rate_m = abs(d_m)
+            acc_m = abs(dd_m)
+            if prev_state == 0:
+                # steady is left, for the moving state, past its limits
+                if rate_m > p.steady_rate_limit[i] or acc_m > p.steady_accel_limit[i]:
+                    state = 1
+                else:
+                    state = 0
+            elif rate_m <= entry_ratio * p.steady_rate_limit[i] and \
+                    acc_m <= entry_ratio * p.steady_accel_limit[i]:
+                state = 0                  # steady (I_DM only), within the hysteresis
             elif abs(dev) > impulse_k * sigma:
-                state = 4                                    # row 2: impulse
+                state = 4                                    # impulse
             elif abs(dev) <= band:
-                state = 1                                    # row 3: moving
+                state = 1                                    # moving (Figure 8a)
             elif s_i != 0 and s_i == s_m:
-                state = 1                                    # row 4: moving
+                state = 1                                    # moving (Figure 8b)
             elif j.last_changed_i:
-                state = 2                                    # row 5: reversing
+                state = 2                                    # reversing
             else:
-                state = 3                                    # row 6: reversing_dm
-            if state <= 1:
-                # statistics of e, learned in steady and moving only
-                j.mu += a_n * dev
-                j.var += a_n * (dev * dev - j.var)
+                state = 3                                    # reversing_dm
+            if state == 1 and prev_state >= 2 and j.unsafe_n < dwell_n:
+                state = prev_state       # minimum dwell in the unsafe states
+            if state >= 2:
+                j.unsafe_n = j.unsafe_n + 1 if prev_state >= 2 else 1
             j.state = state
 
             # 4. Model error estimate.
+            push = False
             if state == 0:
                 if prev_state != 0:
                     # entering the steady state at t_ss, eq. (7)
@@ -729,29 +888,14 @@ class VirtualCollisionSensor:
                 m_err = j.m_ss
             else:
                 if prev_state == 0 or prev_state == -1:
-                    j.us_max = r_abs     # entering an unsteady state
-                elif r_abs > j.us_max:
-                    j.us_max = r_abs
-                err_us = j.us_max
-                pos = j.buf_pos
-                if j.buf_n == buf_len:
-                    j.sum_err -= j.buf_err[pos]
-                    j.sum_dev -= j.buf_dev[pos]
+                    j.us_max = 0.0       # entering an unsteady state
+                if state == 1 or prev_state == 0 or prev_state == -1:
+                    # moving (no test): the estimator takes this sample now
+                    est_err = push_us(j, r_abs, buf_len)
+                    j.m_us = delta * est_err + (1.0 - delta) * j.us_max   # eq. (9)
                 else:
-                    j.buf_n += 1
-                j.buf_err[pos] = err_us
-                j.sum_err += err_us
-                big_err = j.sum_err / j.buf_n                        # eq. (11)
-                d = big_err - err_us
-                d2 = d * d
-                j.buf_dev[pos] = d2
-                j.sum_dev += d2
-                j.buf_pos = pos + 1 if pos + 1 < buf_len else 0
-                mean_dev = j.sum_dev / j.buf_n
-                if mean_dev < 0.0:
-                    mean_dev = 0.0       # running-sum round-off
-                est_err = big_err + 3.0 * math.sqrt(mean_dev)        # eq. (10)
-                m_err = delta * est_err + (1.0 - delta) * err_us     # eq. (9)
+                    push = True          # unsafe: test first, learn after
+                m_err = j.m_us
             j.m_err = m_err
 
             # 5. Sensitivity, eq. (14) (Remark 3: Coll_0 until adaptation).
@@ -769,18 +913,51 @@ class VirtualCollisionSensor:
             tested = state != 1
             col = tested and r_abs > thr
 
-            # 8. Bias estimation block (Figure 9), eq. (13), eq. (16).
-            if tested and not col and r_abs > thri:
+            # 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in
+            # parallel with the main test.
+            if tested and r_abs > thri:
                 j.c_ident = r_abs - m_err
+                if learning and j.c_ident > j.g_ref * growth_f:
+                    # the value Set would apply, max(Coll_Ident, coll_bias_min), grew
+                    j.g_ref = j.c_ident
+                    S.growth_k = S.k
                 if active:
                     j.c0 = cb
-                    j.c_target = max(j.c_ident, p.coll_bias_min[i])
+                    j.c_target = max(j.c_ident, self._bias_floor(i, j))
                     j.adapt_count = 0
 
             # 9. With the adaptation active, t_adapt advances by dt (it is 0
             # on the sample of the Set service or of a new estimate).
             if active:
                 j.adapt_count += 1
+
+            # 10. Learning after the test: the unsteady estimator takes an
+            # unsafe sample, and the noise statistics a steady or moving one,
+            # unless its residue is over the threshold.
+            over = r_abs > thr
+            if push and not over:
+                push_us(j, r_abs, buf_len)
+            if state <= 1 and not over:
+                dv = dev if dev <= band else band
+                if dv < -band:
+                    dv = -band
+                # start-up (Remark 2): plain mean and variance of the first
+                # STAT_START_SAMPLES samples, then the exponential weight
+                w = a_n
+                if j.n_stat < STAT_START_SAMPLES:
+                    j.n_stat += 1
+                    if 1.0 / j.n_stat > a_n:
+                        w = 1.0 / j.n_stat
+                j.mu += w * dv
+                j.var += w * (dv * dv - j.var)
+                if state == 0:
+                    # the residue's noise, for the noise floor of Coll_bias
+                    w = a_n
+                    if j.n_ss < STAT_START_SAMPLES:
+                        j.n_ss += 1
+                        if 1.0 / j.n_ss > a_n:
+                            w = 1.0 / j.n_ss
+                    j.var_ss += w * (dv * dv - j.var_ss)
 
             j.r_prev = r_abs
             j.init = True
@@ -800,6 +977,61 @@ class VirtualCollisionSensor:
         S.k += 1
         S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault, o_env)
         return S.last
+
+
+def residue_noise_ratio(sos, params: SensorParams) -> float:
+    """sigma_R / sigma_dR/dt of white noise through the low-pass, dimension s.
+
+    From the filter's impulse response h over 20 / (f_c dt) samples:
+    dt sqrt(sum h^2 / sum (h_k - h_(k-1))^2), the ratio of the residue's noise
+    to the noise of its backward-difference derivative (1 / (2 pi f_c) for a
+    second-order Butterworth well below Nyquist). ``sos`` rows are
+    (b0, b1, b2, a1, a2).
+    """
+    n = int(math.ceil(20.0 / (params.filter_cutoff_hz * params.dt)))
+    z = [0.0] * (2 * len(sos))
+    prev = 0.0
+    s0 = 0.0
+    s1 = 0.0
+    for k in range(n):
+        y = _filter_step(sos, z, 1.0 if k == 0 else 0.0)
+        s0 += y * y
+        d = y - prev
+        s1 += d * d
+        prev = y
+    return params.dt * math.sqrt(s0 / s1)
+
+
+def set_record(params: SensorParams, set_k: int | None, learn_end_k: int | None,
+               growth_k: int) -> dict:
+    """``adaptation`` entries of result.json that say when Set applied and why.
+
+    Parameters
+    ----------
+    params : SensorParams
+    set_k, learn_end_k : int or None
+        Samples of the Set service and of the end of the learning time.
+    growth_k : int
+        Sample of the last growth of any joint's Coll_Ident since Init.
+    """
+    dt = params.dt
+    window = params.learning_stable_samples * dt
+    out = {"set_time": None if set_k is None else set_k * dt,
+           "learning_end_time": None if learn_end_k is None else learn_end_k * dt,
+           "last_growth_time": growth_k * dt, "set_reason": None}
+    if set_k is not None:
+        waited = (set_k - (learn_end_k if learn_end_k is not None else set_k)) * dt
+        out["set_reason"] = (
+            f"learning time {params.learning_duration_s:g} s passed at "
+            f"{out['learning_end_time']:.3f} s; no Coll_Ident grew by more than "
+            f"{100 * params.learning_growth_tol:g} % for {window:g} s (last growth at "
+            f"{out['last_growth_time']:.3f} s)"
+            + (f": waited {waited:.3f} s for a reliable estimate" if waited > 0 else ""))
+    elif learn_end_k is not None:
+        out["set_reason"] = (f"learning time passed at {out['learning_end_time']:.3f} s; "
+                             f"waiting for no Coll_Ident growth over {window:g} s "
+                             f"(last growth at {out['last_growth_time']:.3f} s)")
+    return out
 
 
 def _per_joint_arrays(columns) -> dict[str, np.ndarray]:

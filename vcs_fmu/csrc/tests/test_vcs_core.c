@@ -100,6 +100,8 @@ static void test_step_equals_batch(void) {
     for (k = 0; k < T; k++) req[k] = k > 100;
     vcs_sensor_params(a)->learning_time_s = 1.0;
     vcs_sensor_params(b)->learning_time_s = 1.0;
+    vcs_sensor_params(a)->learning_stable_s = 0.05;
+    vcs_sensor_params(b)->learning_stable_s = 0.05;
     CHECK(vcs_sensor_configure(a, NULL) == 0);
     CHECK(vcs_sensor_configure(b, NULL) == 0);
     memset(&out, 0, sizeof out);
@@ -266,7 +268,7 @@ static void test_null_and_bad_arguments(void) {
     CHECK(vcs_sensor_param_address(s, 999, 0) == NULL);
     CHECK(vcs_sensor_param_address(s, vcs_param_index("coll_bias0"), 2) == NULL);
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
-    CHECK(vcs_param_count() == 27);
+    CHECK(vcs_param_count() == 32);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
