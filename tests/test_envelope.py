@@ -24,7 +24,8 @@ from vcs_fmu.synthetic import inject_collision, program_currents
 needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 REQUEST_S = 0.5
-PARAMS = SensorParams(cycle_envelope=True, learning_time_s=15.0)
+# Set on time alone (no reliability wait, issue 10): the learning phase these tests assume
+PARAMS = SensorParams(cycle_envelope=True, learning_time_s=15.0, learning_growth_tol=1e9)
 PROGRAM = dict(n_joints=6, moves=4, move_s=(0.5, 1.2), dwell_s=0.3, noise_rms_a=0.03,
                gain_error=0.05, seed=1)
 
@@ -56,18 +57,20 @@ def waits_trace():
 
 
 @needs_cc
-def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_missed_without(
+def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_sooner(
         waits_trace):
     """Eight points of a cycle after learning, a collision that starts while the arm moves
     and then holds (2.5 x Coll_bias0) on two joints, pushing with and against the current:
-    the envelope flags every one within 40 ms and raises nothing before; the paper's sensor
-    (the default) misses some of them entirely: it does not test in the moving state, and
-    the residue held since then enters m_err at the next steady entry (eq. 7)."""
+    the envelope flags every one within 40 ms, raises nothing before, and is never later
+    than the paper's sensor alone. Before issue 10 the paper's sensor missed half of these
+    entirely (no test in the moving state, and the unsteady m_err rose with the residue);
+    tested against the model error held from before the unsafe episode, it now catches
+    them, later: the envelope's gain is the time it does not wait for a non-moving state."""
     tr = waits_trace
     set_s = run(CSensor, PARAMS, tr)[0].set_time
     moves = [m for m in tr.moves if m[0] > set_s + 1.0][:4]
     onsets = [m[0] + f * (m[1] - m[0]) for m in moves for f in (0.1, 0.9)]
-    missed_by_paper = 0
+    gains = []
     for k, onset in enumerate(onsets):
         hit = held_collision(tr, onset, sign=1.0 if k % 3 else -1.0)
         delay, early = first_alarm(hit, run(CSensor, PARAMS, hit)[1], onset)
@@ -75,8 +78,10 @@ def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_miss
         assert delay is not None and delay <= 0.040, (onset, delay)
         delay_paper, _ = first_alarm(hit, run(CSensor, PARAMS.replace(cycle_envelope=False),
                                                hit)[1], onset)
-        missed_by_paper += delay_paper is None
-    assert missed_by_paper >= 1
+        paper = np.inf if delay_paper is None else delay_paper
+        assert delay <= paper, (onset, delay, delay_paper)
+        gains.append(paper - delay)
+    assert max(gains) >= 0.005     # sooner by 5 ms or more somewhere in the cycle
     # the Python reference flags the first point as the C core does
     hit = held_collision(tr, onsets[0], sign=-1.0)
     out_c = run(CSensor, PARAMS, hit)[1]
