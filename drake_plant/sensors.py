@@ -10,12 +10,24 @@ the others' dependencies.
 
 from __future__ import annotations
 
-__all__ = ["BASIC_SENSOR", "SENSOR_KINDS", "make_sensor_system"]
+__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "SENSOR_KINDS", "SENSOR_MODES", "make_sensor_system"]
 
 #: What makes the sensor the paper's *basic* one wherever "basic" is named (evaluation,
 #: campaigns): these ``SensorParams`` changes, and no adaptation request (Remark 4: the
 #: basic version of [15] is S = m_err + Coll_bias0, without alpha).
 BASIC_SENSOR = {"alpha": 1.0}
+
+#: What makes the sensor the *envelope* one (beyond the paper, issue 14): the adaptive
+#: sensor's parameters and adaptation request, plus the cycle envelope.
+ENVELOPE_SENSOR = {"cycle_envelope": True}
+
+#: The sensor detectors the evaluation replays on every recording, and the campaigns
+#: register by the same names: name -> (adaptation requested, ``SensorParams`` changes).
+SENSOR_MODES: dict[str, tuple[bool, dict]] = {
+    "basic": (False, BASIC_SENSOR),
+    "adaptive": (True, {}),
+    "envelope": (True, ENVELOPE_SENSOR),
+}
 
 #: The names :func:`make_sensor_system` accepts besides ``"none"``.
 SENSOR_KINDS = ("python", "c", "fmu")

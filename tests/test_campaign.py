@@ -252,6 +252,28 @@ def test_a_serial_campaign_writes_rows_results_and_a_report(serial_run):
     assert sc.obstacles[0].mass_kg == 15.0 and sc.drives.seed == 1
 
 
+def test_the_envelope_detector_gives_rows_and_results_on_the_tiny_campaign(tmp_path):
+    text = TINY.read_text().replace('sensors = ["basic", "adaptive"]',
+                                    'sensors = ["adaptive", "envelope"]')
+    text = text.replace("values = [1, 2]", "values = [1]").replace(
+        'scenario = "../quick_box.toml"', f'scenario = "{ROOT / "scenarios" / "quick_box.toml"}"')
+    path = tmp_path / "tiny_envelope.toml"
+    path.write_text(text)
+    res = C.run_campaign(path, tmp_path / "out", serial=True, quiet=True)
+    rows = res["rows"]
+    assert sorted((r["case"], r["sensor"]) for r in rows) == [
+        (0, "adaptive"), (0, "envelope"), (1, "adaptive"), (1, "envelope")]
+    assert all(r["status"] == "ok" for r in rows)
+    result = json.loads((tmp_path / "out" / "cases" / "1" / "result.json").read_text())
+    env = result["sensors"]["envelope"]
+    assert env["sensor_params"]["cycle_envelope"] and env["adaptation"]["requested"]
+    assert not result["sensors"]["adaptive"]["sensor_params"]["cycle_envelope"]
+    assert result["sensors"]["adaptive"]["envelope_standby"] is None
+    assert isinstance(env["envelope_standby"]["stood_down"], bool)
+    assert "envelope" in C.DETECTORS and "envelope" in C.load_campaign(
+        ROOT / "scenarios" / "campaigns" / "box_spread.toml").sensors
+
+
 def test_case_k_reruns_one_case_alone_with_the_same_rows(serial_run, tmp_path, capsys):
     import shutil
 

@@ -11,7 +11,7 @@ import pytest
 from drake_plant.evaluation import checks, tasks
 from drake_plant.evaluation import evaluate as E
 from drake_plant.evaluation.plan import load_plan
-from drake_plant.evaluation.report import table1, table4
+from drake_plant.evaluation.report import false_alarm_table, payload_table, table1, table4
 
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper"
 
@@ -144,8 +144,47 @@ def test_replays_of_the_basic_sensor_run_with_alpha_1():
     from vcs_fmu import SensorParams
 
     p = SensorParams(n_joints=2, alpha=1.2)
-    assert tasks.replay_params(p, adaptive=False).alpha == 1.0
-    assert tasks.replay_params(p, adaptive=True).alpha == 1.2
+    assert tasks.replay_params(p, "basic").alpha == 1.0
+    assert tasks.replay_params(p, "adaptive").alpha == 1.2
+    assert not tasks.replay_params(p, "adaptive").cycle_envelope
+
+
+def test_the_envelope_mode_is_the_adaptive_sensor_with_the_cycle_envelope():
+    from vcs_fmu import SensorParams
+
+    p = SensorParams(n_joints=2, alpha=1.2)
+    env = tasks.replay_params(p, "envelope")
+    assert env.cycle_envelope and env.alpha == 1.2
+    assert env.replace(cycle_envelope=False) == p
+    assert list(tasks.SENSOR_MODES) == ["basic", "adaptive", "envelope"]
+    assert tasks.SENSOR_MODES["envelope"][0] and not tasks.SENSOR_MODES["basic"][0]
+
+
+def test_envelope_standby_says_whether_and_when_it_stood_down():
+    from vcs_fmu import SensorParams
+
+    on = SensorParams(n_joints=2, cycle_envelope=True)
+    sb = np.zeros(100, bool)
+    assert tasks.envelope_standby(on, sb, 0.001) == {"stood_down": False, "first_time_s": None,
+                                                     "standby_s": 0.0}
+    sb[40:60] = True
+    got = tasks.envelope_standby(on, sb, 0.001, t0=1.0)
+    assert got["stood_down"] and got["first_time_s"] == pytest.approx(1.040)
+    assert got["standby_s"] == pytest.approx(0.020)
+    assert tasks.envelope_standby(SensorParams(n_joints=2), sb, 0.001) is None
+
+
+def test_tables_have_an_envelope_column_beside_basic_adaptive_observer():
+    row = _test_row(envelope={"collisions": [_coll(delay=0.003)],
+                              "false_alarms": [{"time": 2.0, "axes": [1]}]},
+                    observer={"collisions": [_coll(delay=0.004)], "false_alarms": []})
+    t1 = table1({"tests": [row]})
+    assert "envelope DT (s)" in t1[0] and t1[2].rstrip(" |").endswith("0.003")
+    fa = false_alarm_table({"tests": [row]})
+    assert fa[0] == "| Run | simulated (s) | basic | adaptive | envelope | observer |"
+    assert fa[2] == "| t | 10.0 | 0 | 0 | 1 | 0 |"
+    pay = payload_table({"payload_left": [{"added_kg": 3.0, "meta": {}, **row}]})
+    assert "envelope" in pay[0] and pay[2].count("flagged after 3 ms") == 1
 
 
 @pytest.mark.slow
@@ -174,7 +213,7 @@ def test_replay_flags_equal_the_in_loop_sensor_one_sample_earlier():
     offline = record(sc)
     in_loop = record(sc, sensor="python", adaptive=True, reaction="none")
     np.testing.assert_array_equal(in_loop.measured_current, offline.measured_current)
-    trace, _ = tasks.replay(offline, True, "python")
+    trace, _ = tasks.replay(offline, "adaptive", "python")
     assert trace.collision.any()
     np.testing.assert_array_equal(in_loop.collision[1:], trace.collision[:-1])
 
@@ -232,3 +271,14 @@ def test_reduced_evaluation_detects_every_collision_without_false_alarm(tmp_path
     assert (runs / "adaptive" / "result.json").is_file()
     basic = json.loads((runs / "basic" / "result.json").read_text())
     assert basic["sensor_params"]["alpha"] == 1.0 and not basic["adaptation"]["requested"]
+    assert basic["envelope_standby"] is None
+    # the envelope sensor: the adaptive one plus the cycle envelope, on every test
+    env = json.loads((runs / "envelope" / "result.json").read_text())
+    assert env["sensor_params"]["cycle_envelope"] and env["adaptation"]["requested"]
+    assert isinstance(env["envelope_standby"]["stood_down"], bool)
+    for x in [*ev["tests"], ev["electrode"], *ev["payload_left"], ev["soak"]]:
+        assert x["envelope"]["false_alarms"] == []
+    for t in ev["tests"]:
+        assert t["envelope"]["collisions"][0]["detected"]
+    assert "envelope_standby" in ev["soak"]["envelope"]
+    assert "| basic | adaptive | envelope | observer |" in report

@@ -50,7 +50,9 @@ returning the collisions and false alarms it found (:class:`Detector`);
 :func:`register_detector` adds one. The virtual-sensor variants are
 :func:`sensor_detector` calls: ``"basic"`` is the paper's basic sensor (no
 adaptation request, alpha = 1: Remark 4), ``"adaptive"`` the sensor with the
-scenario's request and parameters; a variant with other parameters (for
+scenario's request and parameters, ``"envelope"`` the adaptive one with
+``cycle_envelope=True`` (all three from :data:`drake_plant.sensors.SENSOR_MODES`,
+the modes ``vcs evaluate`` replays too); a variant with other parameters (for
 instance ``SensorParams(cycle_envelope=True)``) is one more line::
 
     register_detector(sensor_detector("envelope", adaptive=True, cycle_envelope=True))
@@ -94,7 +96,7 @@ from drake_plant.scenario import (
     resolve_arm_file,
     scenario_from_raw,
 )
-from drake_plant.sensors import BASIC_SENSOR
+from drake_plant.sensors import SENSOR_MODES
 
 __all__ = ["DETECTORS", "ROW_COLUMNS", "Campaign", "CampaignError", "Detector", "Factor",
            "cli_campaign", "load_campaign", "register_detector", "run_campaign", "run_case",
@@ -155,7 +157,7 @@ def sensor_detector(name: str, adaptive: bool, description: str = "",
     """
 
     def score(sc: Scenario, rec, campaign: Campaign) -> dict:
-        from drake_plant.evaluation.tasks import force_at, make_sensor
+        from drake_plant.evaluation.tasks import envelope_standby, force_at, make_sensor
         from vcs_fmu.results import score_detections
 
         params = rec.params.replace(**param_changes) if param_changes else rec.params
@@ -170,7 +172,10 @@ def sensor_detector(name: str, adaptive: bool, description: str = "",
                 "false_alarms": fas, "sensor_params": params.to_dict(),
                 "adaptation": {"requested": adaptive, "set_time": sensor.set_time,
                                "coll_bias": trace.coll_bias[-1].tolist()
-                               if len(trace.time) else None}}
+                               if len(trace.time) else None},
+                "envelope_standby": envelope_standby(params, trace.envelope_standby, rec.dt,
+                                                     float(rec.time[0]) if len(rec.time)
+                                                     else 0.0)}
 
     return Detector(name, description or f"virtual sensor, adaptive={adaptive}, "
                     f"changes {param_changes}", score)
@@ -212,12 +217,15 @@ def _score_observer(sc: Scenario, rec, campaign: Campaign) -> dict:
             "observer": {"gain_1_s": gain, "threshold_nm": thr.tolist(), "thresholds": how}}
 
 
-register_detector(sensor_detector(
-    "basic", adaptive=False, **BASIC_SENSOR,
-    description="the paper's basic sensor: no adaptation request, Coll_bias0, alpha = 1"))
-register_detector(sensor_detector(
-    "adaptive", adaptive=True,
-    description="the adaptive sensor: the scenario's request and parameters"))
+_SENSOR_DESCRIPTIONS = {
+    "basic": "the paper's basic sensor: no adaptation request, Coll_bias0, alpha = 1",
+    "adaptive": "the adaptive sensor: the scenario's request and parameters",
+    "envelope": "the adaptive sensor with the cycle envelope (cycle_envelope=True, issue 14)",
+}
+for _name, (_adaptive, _changes) in SENSOR_MODES.items():
+    register_detector(sensor_detector(_name, adaptive=_adaptive,
+                                      description=_SENSOR_DESCRIPTIONS.get(_name, ""),
+                                      **_changes))
 register_detector(Detector(
     "observer", "generalised-momentum observer, constant thresholds", _score_observer))
 

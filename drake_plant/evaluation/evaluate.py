@@ -19,7 +19,9 @@ How each number is obtained
   loop (a sensor without a reaction does not act on the plant); the two
   recorded currents are replayed through the *basic* sensor (no adaptation
   request: Coll_bias0 throughout, Remark 3) and the *adaptive* sensor (the
-  scenario's request: three learning cycles, then Set and Adapt), and the
+  scenario's request: three learning cycles, then Set and Adapt) and the
+  *envelope* sensor (beyond the paper, issue 14: the adaptive sensor with
+  ``cycle_envelope=True``; all three in ``drake_plant.sensors.SENSOR_MODES``), and the
   recorded positions, velocities and currents through the momentum observer
   (:mod:`drake_plant.evaluation.momentum_observer`) fed by the controller's own wrong
   internal model. Scoring is :func:`vcs_fmu.results.score_detections`
@@ -57,6 +59,7 @@ from drake_plant.evaluation import report
 from drake_plant.evaluation.engine import Engine, log
 from drake_plant.evaluation.plan import load_plan
 from drake_plant.evaluation.tasks import (
+    SENSOR_MODES,
     force_until,
     task_collision,
     task_electrode,
@@ -165,9 +168,8 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
         """Tasks that need a finished one: the soak's replays need its recording."""
         if key == "soak: record" and plan["soak"]:
             return [("soak: observer", task_soak_observer, (soak_path, npz, gain)),
-                    ("soak: basic sensor", task_soak_sensor, (soak_path, npz, sensor, False)),
-                    ("soak: adaptive sensor", task_soak_sensor,
-                     (soak_path, npz, sensor, True))]
+                    *((f"soak: {mode} sensor", task_soak_sensor,
+                       (soak_path, npz, sensor, mode)) for mode in SENSOR_MODES)]
         return []
 
     results = run_tasks(tasks, follow_ups, workers=workers, scheduler=scheduler,
@@ -251,7 +253,8 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
         if r is None:
             continue
         row = {k: v for k, v in t.items()}
-        row.update(name=r["name"], events=r["events"], basic=r["basic"], adaptive=r["adaptive"],
+        row.update({m: r[m] for m in SENSOR_MODES})
+        row.update(name=r["name"], events=r["events"],
                    peak_force_none_n=r["peak_force_none_n"], duration_s=r["duration_s"])
         if thr is not None:
             cols, fas = _observer_scoring(r["observer_residual"], r["time"], r["events"], thr,
@@ -264,7 +267,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
         row["sweep"] = []
         for k in sorted(k for k in results if k.startswith(f"sweep {t['file']} ")):
             x = results[k]
-            sw = {key: x[key] for key in ("name", "scale", "speed_m_s", "basic", "adaptive",
+            sw = {key: x[key] for key in ("name", "scale", "speed_m_s", *SENSOR_MODES,
                                           "events")}
             if thr is not None:
                 cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"],
@@ -277,12 +280,13 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
         ev["soak"] = {"duration_s": sr["duration_s"], "period_s": sr["period_s"],
                       "cycles": sr["duration_s"] / sr["period_s"], "meta": sr["meta"],
                       "record_wall_s": sr["wall_s"]}
-        for mode in ("basic", "adaptive"):
+        for mode in SENSOR_MODES:
             key = f"soak: {mode} sensor"
             if key in results:
                 x = results[key]
                 ev["soak"][mode] = {"false_alarms": x["false_alarms"], "set_time": x["set_time"],
-                                    "coll_bias": x["coll_bias"]}
+                                    "coll_bias": x["coll_bias"],
+                                    "envelope_standby": x.get("envelope_standby")}
         if "soak: observer" in results:
             ev["soak"]["observer"] = {"false_alarms": [], "note": "thresholds set from this run"}
     pay = []
@@ -290,7 +294,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
                     key=lambda k: results[k]["added_kg"]):
         x = results[k]
         row = {"added_kg": x["added_kg"], "time_s": x["time_s"], "meta": x["meta"],
-               "basic": x["basic"], "adaptive": x["adaptive"]}
+               **{m: x[m] for m in SENSOR_MODES}}
         if thr is not None:
             cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr)
             row["observer"] = {"collisions": cols, "false_alarms": fas}
@@ -298,7 +302,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
     ev["payload_left"] = pay
     if "electrode" in results:
         x = results["electrode"]
-        row = {k: x[k] for k in ("attach_time_s", "spec", "events", "meta", "basic", "adaptive",
+        row = {k: x[k] for k in ("attach_time_s", "spec", "events", "meta", *SENSOR_MODES,
                                  "stop_peak_force_n", "none_peak_force_n", "stop_collisions")}
         if thr is not None:
             cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr,

@@ -15,10 +15,14 @@ from pathlib import Path
 import numpy as np
 
 from drake_plant.evaluation.checks import all_detected_no_false_alarm, reduction_pct
+from drake_plant.sensors import SENSOR_MODES
 
 __all__ = ["summary_lines", "write_json", "write_report"]
 
 DOT, DASH = "●", "–"
+
+#: Every detector column, in order: the sensor modes, then the momentum observer.
+DETECTORS = (*SENSOR_MODES, "observer")
 
 
 def _ms(x: float | None) -> str:
@@ -59,8 +63,8 @@ def table1(ev: dict) -> list[str]:
     """Table 1: detection times basic vs adaptive, ours and the paper's."""
     lines = ["| Performed test | DT adapt (s) | DT basic (s) | Reduction % | "
              "paper DT adapt (s) | paper DT basic (s) | paper reduction % | "
-             "observer DT (s) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "observer DT (s) | envelope DT (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for t in ev["tests"]:
         if t["table"] != 1:
             continue
@@ -68,7 +72,8 @@ def table1(ev: dict) -> list[str]:
         red = reduction_pct(b, a)
         lines.append(f"| {t['label']} | {_s(a)} | {_s(b)} | {_f(red, 1)} | "
                      f"{_s(t.get('paper_dt_adapt_s'))} | {_s(t.get('paper_dt_basic_s'))} | "
-                     f"{_f(t.get('paper_reduction_pct'), 1)} | {_s(_dt(t.get('observer')))} |")
+                     f"{_f(t.get('paper_reduction_pct'), 1)} | {_s(_dt(t.get('observer')))} | "
+                     f"{_s(_dt(t.get('envelope')))} |")
     return lines
 
 
@@ -76,7 +81,8 @@ def table2(ev: dict) -> list[str]:
     """Table 2: axes that detect the collision, basic and adaptive (and the observer)."""
     lines = ["| | Performed test | Ax 1 | Ax 2 | Ax 3 | Ax 4 | Ax 5 | Ax 6 |",
              "|---|---|---|---|---|---|---|---|"]
-    for mode, title in (("basic", "Basic"), ("adaptive", "Adaptive"), ("observer", "Observer")):
+    for mode in DETECTORS:
+        title = mode.capitalize()
         for t in ev["tests"]:
             if t["table"] != 1 or t.get(mode) is None:
                 continue
@@ -89,13 +95,13 @@ def table2(ev: dict) -> list[str]:
 def table3(ev: dict) -> list[str]:
     """Table 3: detection times per material (adaptive), ours and the paper's."""
     lines = ["| Performed test | DT adapt (s) | paper DT adapt (s) | DT basic (s) | "
-             "observer DT (s) |", "|---|---|---|---|---|"]
+             "observer DT (s) | envelope DT (s) |", "|---|---|---|---|---|---|"]
     for t in ev["tests"]:
         if t["table"] != 3:
             continue
         lines.append(f"| {t['label']} | {_s(_dt(t['adaptive']))} | "
                      f"{_s(t.get('paper_dt_adapt_s'))} | {_s(_dt(t['basic']))} | "
-                     f"{_s(_dt(t.get('observer')))} |")
+                     f"{_s(_dt(t.get('observer')))} | {_s(_dt(t.get('envelope')))} |")
     return lines
 
 
@@ -103,38 +109,41 @@ def table4(ev: dict) -> list[str]:
     """Table 4: axes that detect, per material (adaptive), ours and the paper's."""
     lines = ["| | Performed test | Ax 1 | Ax 2 | Ax 3 | Ax 4 | Ax 5 | Ax 6 |",
              "|---|---|---|---|---|---|---|---|"]
-    for who in ("ours", "paper"):
+    for who in ("ours", "paper", "envelope"):
         for t in ev["tests"]:
-            if t["table"] != 3:
+            if t["table"] != 3 or (who == "envelope" and t.get("envelope") is None):
                 continue
-            if who == "ours":
-                c = _first(t["adaptive"])
-                axes = c["axes_detected"] if c else []
-            else:
+            if who == "paper":
                 axes = t.get("paper_axes_adapt") or []
-            lines.append(f"| Adaptive ({who}) | {t['label']} | {_axes_cells(axes)} |")
+            else:
+                c = _first(t["adaptive" if who == "ours" else "envelope"])
+                axes = c["axes_detected"] if c else []
+            title = "Envelope (ours)" if who == "envelope" else f"Adaptive ({who})"
+            lines.append(f"| {title} | {t['label']} | {_axes_cells(axes)} |")
     return lines
 
 
 def false_alarm_table(ev: dict) -> list[str]:
-    """False alarms of the three detectors on every run."""
-    lines = ["| Run | simulated (s) | basic | adaptive | observer |", "|---|---|---|---|---|"]
+    """False alarms of every detector on every run."""
+    lines = ["| Run | simulated (s) | " + " | ".join(DETECTORS) + " |",
+             "|---|---|" + "---|" * len(DETECTORS)]
+
+    def cells(x: dict) -> str:
+        return " | ".join(_fa(x.get(m)) for m in DETECTORS)
+
     soak = ev.get("soak")
     if soak:
+        obs = "0 (thresholds set here)" if "observer" in soak else "–"
         lines.append(f"| soak ({soak['cycles']:.0f} cycles, no contact) | "
-                     f"{soak['duration_s']:.0f} | {_fa(soak.get('basic'))} | "
-                     f"{_fa(soak.get('adaptive'))} | "
-                     f"{'0 (thresholds set here)' if 'observer' in soak else '–'} |")
+                     f"{soak['duration_s']:.0f} | "
+                     + " | ".join(obs if m == "observer" else _fa(soak.get(m))
+                                  for m in DETECTORS) + " |")
     for t in ev["tests"]:
-        lines.append(f"| {t['name']} | {t['duration_s']:.1f} | {_fa(t['basic'])} | "
-                     f"{_fa(t['adaptive'])} | {_fa(t.get('observer'))} |")
+        lines.append(f"| {t['name']} | {t['duration_s']:.1f} | {cells(t)} |")
     for p in ev.get("payload_left", []):
-        lines.append(f"| payload_left +{p['added_kg']:g} kg | – | {_fa(p['basic'])} | "
-                     f"{_fa(p['adaptive'])} | {_fa(p.get('observer'))} |")
+        lines.append(f"| payload_left +{p['added_kg']:g} kg | – | {cells(p)} |")
     if "electrode" in ev:
-        e = ev["electrode"]
-        lines.append(f"| electrode | – | {_fa(e['basic'])} | {_fa(e['adaptive'])} | "
-                     f"{_fa(e.get('observer'))} |")
+        lines.append(f"| electrode | – | {cells(ev['electrode'])} |")
     return lines
 
 
@@ -149,13 +158,13 @@ def _flag(summary: dict | None) -> str:
 
 def payload_table(ev: dict) -> list[str]:
     """Remark 1: a workpiece left in the gripper."""
-    lines = ["| workpiece left (kg) | true / declared payload (kg) | basic | adaptive | "
-             "observer |", "|---|---|---|---|---|"]
+    lines = ["| workpiece left (kg) | true / declared payload (kg) | "
+             + " | ".join(DETECTORS) + " |", "|---|---|" + "---|" * len(DETECTORS)]
     for p in ev.get("payload_left", []):
         m = p["meta"]
         lines.append(f"| {p['added_kg']:g} | {m.get('payload_after_kg', 0):.1f} / "
-                     f"{m.get('payload_declared_kg', 0):.1f} | {_flag(p['basic'])} | "
-                     f"{_flag(p['adaptive'])} | {_flag(p.get('observer'))} |")
+                     f"{m.get('payload_declared_kg', 0):.1f} | "
+                     + " | ".join(_flag(p.get(d)) for d in DETECTORS) + " |")
     return lines
 
 
@@ -164,7 +173,7 @@ def electrode_table(ev: dict) -> list[str]:
     e = ev["electrode"]
     lines = ["| detector | detection after | spring force reached at detection (N) | axes |",
              "|---|---|---|---|"]
-    for mode in ("basic", "adaptive", "observer"):
+    for mode in DETECTORS:
         c = _first(e.get(mode))
         if c is None:
             continue
@@ -176,8 +185,9 @@ def electrode_table(ev: dict) -> list[str]:
 def baseline_table(ev: dict) -> list[str]:
     """The momentum observer beside the sensor, per test."""
     lines = ["| test | adaptive DT | basic DT | observer DT | observer axes | "
-             "observer false alarms | sensor (adaptive) false alarms |",
-             "|---|---|---|---|---|---|---|"]
+             "observer false alarms | sensor (adaptive) false alarms | envelope DT | "
+             "envelope false alarms |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for t in ev["tests"]:
         if t.get("observer") is None:
             continue
@@ -185,7 +195,8 @@ def baseline_table(ev: dict) -> list[str]:
         lines.append(f"| {t['name']} | {_ms(_dt(t['adaptive']))} | {_ms(_dt(t['basic']))} | "
                      f"{_ms(_dt(t['observer']))} | {c['axes_detected'] if c else '–'} | "
                      f"{len(t['observer']['false_alarms'])} | "
-                     f"{len(t['adaptive']['false_alarms'])} |")
+                     f"{len(t['adaptive']['false_alarms'])} | "
+                     f"{_ms(_dt(t.get('envelope')))} | {_fa(t.get('envelope'))} |")
     return lines
 
 
@@ -195,14 +206,14 @@ def sensitivity_rows(ev: dict) -> list[dict]:
     for t in ev["tests"]:
         if t["table"] == 0:
             continue
-        entries = [{"scale": 1.0, "basic": t["basic"], "adaptive": t["adaptive"],
-                    "observer": t.get("observer"), "events": t["events"]}] + \
+        entries = [{"scale": 1.0, **{m: t.get(m) for m in DETECTORS},
+                    "events": t["events"]}] + \
             list(t.get("sweep", []))
         for x in sorted(entries, key=lambda e: -e["scale"]):
             row = {"name": t["name"], "label": t["label"], "scale": x["scale"]}
             ev0 = x["events"][0] if x["events"] else None
             row["peak_n"] = ev0["peak_contact_force"] if ev0 else None
-            for mode in ("basic", "adaptive", "observer"):
+            for mode in DETECTORS:
                 c = _first(x.get(mode))
                 row[mode] = c.get("force_at_detection_n") if c and c["detected"] else None
                 row[mode + "_detected"] = bool(c and c["detected"])
@@ -214,22 +225,23 @@ def sensitivity_table(ev: dict) -> list[str]:
     """Smallest contact force detected, per material and location."""
     rows = sensitivity_rows(ev)
     lines = ["| test | speed scale | peak contact force (N) | force reached at detection: "
-             "basic (N) | adaptive (N) | observer (N) |", "|---|---|---|---|---|---|"]
+             + " | ".join(f"{m} (N)" for m in DETECTORS) + " |",
+             "|---|---|---|" + "---|" * len(DETECTORS)]
 
     def cell(r, m):
         return _f(r[m]) if r[m + "_detected"] else "missed"
 
     for r in rows:
         lines.append(f"| {r['label']} | {r['scale']:g} | {_f(r['peak_n'])} | "
-                     f"{cell(r, 'basic')} | {cell(r, 'adaptive')} | {cell(r, 'observer')} |")
-    lines += ["", "| test | smallest force detected: basic (N) | adaptive (N) | observer (N) |",
-              "|---|---|---|---|"]
+                     + " | ".join(cell(r, m) for m in DETECTORS) + " |")
+    lines += ["", "| test | smallest force detected: "
+              + " | ".join(f"{m} (N)" for m in DETECTORS) + " |",
+              "|---|" + "---|" * len(DETECTORS)]
     for name in dict.fromkeys(r["label"] for r in rows):
         sel = [r for r in rows if r["label"] == name]
         lo = {m: min((r[m] for r in sel if r[m] is not None), default=None)
-              for m in ("basic", "adaptive", "observer")}
-        lines.append(f"| {name} | {_f(lo['basic'])} | {_f(lo['adaptive'])} | "
-                     f"{_f(lo['observer'])} |")
+              for m in DETECTORS}
+        lines.append(f"| {name} | " + " | ".join(_f(lo[m]) for m in DETECTORS) + " |")
     return lines
 
 
@@ -261,6 +273,25 @@ def reaction_table(ev: dict) -> list[str]:
                      f"{_f(e['stop_peak_force_n'])} | "
                      f"{_ms(c['detection_delay']) if c and c['detected'] else 'missed'} | – | – |")
     return lines
+
+
+def envelope_standby_lines(ev: dict) -> list[str]:
+    """Where the envelope sensor's cycle envelope stood down (program no longer matched)."""
+    runs = [("soak", ev.get("soak") or {})]
+    runs += [(t["name"], t) for t in ev["tests"]]
+    runs += [(f"payload_left +{p['added_kg']:g} kg", p) for p in ev.get("payload_left", [])]
+    if "electrode" in ev:
+        runs.append(("electrode", ev["electrode"]))
+    down = []
+    for name, x in runs:
+        sb = (x.get("envelope") or {}).get("envelope_standby")
+        if sb and sb["stood_down"]:
+            down.append(f"{name} at {sb['first_time_s']:.2f} s")
+    if not any((x.get("envelope") or {}).get("envelope_standby") for _, x in runs):
+        return []
+    return ["- envelope: the cycle envelope stood down (program changed: only the paper's "
+            "test left) in " + ", ".join(down) if down else
+            "- envelope: the cycle envelope never stood down"]
 
 
 # -- figures ------------------------------------------------------------------------
@@ -538,12 +569,12 @@ def summary_lines(ev: dict) -> list[str]:
     """A short human summary for the terminal."""
     lines = [f"vcs evaluate: {len(ev['tests'])} collision tests"]
     for t in ev["tests"]:
-        lines.append(f"  {t['name']}: DT basic {_ms(_dt(t['basic']))}, adaptive "
-                     f"{_ms(_dt(t['adaptive']))}, observer {_ms(_dt(t.get('observer')))}")
+        lines.append(f"  {t['name']}: DT " + ", ".join(f"{m} {_ms(_dt(t.get(m)))}"
+                                                      for m in DETECTORS))
     soak = ev.get("soak")
     if soak:
-        lines.append(f"  soak {soak['duration_s']:.0f} s: false alarms basic "
-                     f"{_fa(soak.get('basic'))}, adaptive {_fa(soak.get('adaptive'))}")
+        lines.append(f"  soak {soak['duration_s']:.0f} s: false alarms "
+                     + ", ".join(f"{m} {_fa(soak.get(m))}" for m in SENSOR_MODES))
     problems = all_detected_no_false_alarm(ev)
     lines.append("  every collision detected, no false alarm of the adaptive sensor" if not
                  problems else "  problems: " + "; ".join(problems))
@@ -572,7 +603,10 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
            "Industrial Robots*, Sensors 2017, 17, 1148, Section 6. DT = detection time after "
            "the contact onset (Drake contact force above 1 N). Basic = the paper's basic "
            "sensor: constant Coll_bias0 (no adaptation request) and alpha = 1 (Remark 4); "
-           "adaptive = three learning cycles, then Set and Adapt. "
+           "adaptive = three learning cycles, then Set and Adapt; "
+           "envelope = the adaptive sensor with the cycle envelope on "
+           "(`SensorParams(cycle_envelope=True)`, beyond the paper: issue 14; its flags are "
+           "the OR of the paper's test and the envelope's). "
            "Each scenario is simulated once without reaction and the recorded currents are "
            "replayed through both sensors and the momentum observer; the reaction runs have "
            "the sensor in the loop (there its flags are the replay's one sample later: the "
@@ -615,7 +649,7 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
                f"payload declared {m.get('payload_declared_kg', 0):.1f} kg for "
                f"{m.get('payload_true_kg', 0):.1f} kg carried "
                f"(scenario `{ev.get('soak_file', 'soak.toml')}`).", ""]
-        for mode in ("basic", "adaptive"):
+        for mode in SENSOR_MODES:
             x = soak.get(mode)
             if x and x["false_alarms"]:
                 fa = x["false_alarms"]
@@ -629,6 +663,7 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
             md.append(f"- adaptive: learned sensitivity applied at "
                       f"{soak['adaptive']['set_time']:.1f} s; Coll_bias at the end of the "
                       f"hour [{cb}] A (Coll_bias0 = 1 A)")
+        md += envelope_standby_lines(ev)
         md.append("")
     md += false_alarm_table(ev) + [""]
     fig("soak", "soak")

@@ -2,9 +2,10 @@
 
 Every scenario is simulated once with the reaction off and no sensor in the
 loop (:func:`drake_plant.evaluation.runs.record`); the two recorded currents
-are replayed through the basic sensor (no adaptation request, alpha = 1:
-:data:`drake_plant.sensors.BASIC_SENSOR`) and the adaptive sensor,
-and the recorded positions, velocities and currents through the momentum
+are replayed through each sensor mode of :data:`drake_plant.sensors.SENSOR_MODES`
+(the basic sensor: no adaptation request, alpha = 1; the adaptive sensor; the
+envelope sensor: the adaptive one with the cycle envelope on), and the
+recorded positions, velocities and currents through the momentum
 observer fed by the controller's own wrong internal model.
 Scoring is :func:`vcs_fmu.results.score_detections` against Drake's contact
 forces. A task takes and returns plain values (paths, numbers, dicts of
@@ -30,12 +31,12 @@ from drake_plant.evaluation.runs import (
     scaled_speed,
 )
 from drake_plant.scenario import load_scenario
-from drake_plant.sensors import BASIC_SENSOR
+from drake_plant.sensors import SENSOR_MODES
 from drake_plant.testbed import cycle_reference, load_arm, sensor_params
 from vcs_fmu.results import score_detections, write_result
 
-__all__ = ["force_at", "force_until", "make_sensor", "observer_residual", "replay",
-           "replay_params", "score",
+__all__ = ["SENSOR_MODES", "envelope_standby", "force_at", "force_until", "make_sensor",
+           "observer_residual", "replay", "replay_params", "score",
            "segment_time", "task_collision", "task_electrode", "task_payload", "task_reaction",
            "task_soak_observer", "task_soak_record", "task_soak_sensor", "task_sweep"]
 
@@ -56,17 +57,32 @@ def make_sensor(params, kind: str):
     raise ValueError(f"--sensor: unknown sensor {kind!r} (python, fmu)")
 
 
-def replay_params(params, adaptive: bool):
-    """The parameters of a replay: the scenario's (adaptive) or the basic sensor's."""
-    return params if adaptive else params.replace(**BASIC_SENSOR)
+def replay_params(params, mode: str):
+    """The parameters of a replay in sensor mode ``mode`` (a key of ``SENSOR_MODES``)."""
+    changes = SENSOR_MODES[mode][1]
+    return params.replace(**changes) if changes else params
 
 
-def replay(rec, adaptive: bool, kind: str):
-    """Replay a recording through the adaptive or the basic sensor; returns (trace, set_time_s)."""
-    sensor = make_sensor(replay_params(rec.params, adaptive), kind)
-    req = rec.adapt_request if adaptive else None
+def replay(rec, mode: str, kind: str):
+    """Replay a recording through the sensor of mode ``mode``; returns (trace, set_time_s)."""
+    sensor = make_sensor(replay_params(rec.params, mode), kind)
+    req = rec.adapt_request if SENSOR_MODES[mode][0] else None
     trace = sensor.run(rec.measured_current, rec.model_current, req)
     return trace, sensor.set_time
+
+
+def envelope_standby(params, standby: np.ndarray, dt: float, t0: float = 0.0) -> dict | None:
+    """Whether and when the cycle envelope stood down (None: the envelope is off).
+
+    ``standby`` is the trace's ``envelope_standby`` (T,); ``t0`` the time of its
+    first sample, s.
+    """
+    if not params.cycle_envelope:
+        return None
+    k = np.flatnonzero(np.asarray(standby, bool))
+    return {"stood_down": bool(len(k)),
+            "first_time_s": float(t0 + k[0] * dt) if len(k) else None,
+            "standby_s": float(len(k) * dt)}
 
 
 def score(rec, collision: np.ndarray) -> tuple[list, list]:
@@ -111,9 +127,12 @@ def _sensor_summary(rec, trace, set_time, mode: str) -> dict:
     cols, fas = score(rec, trace.collision)
     for c in cols:
         c["force_at_detection_n"] = force_at(rec, c)
+    params = replay_params(rec.params, mode)
     return {"mode": mode, "collisions": cols, "false_alarms": fas, "set_time": set_time,
             "coll_bias": trace.coll_bias[-1].tolist() if len(trace.time) else None,
-            "sensor_params": replay_params(rec.params, mode == "adaptive").to_dict()}
+            "envelope_standby": envelope_standby(params, trace.envelope_standby, rec.dt,
+                                                 float(rec.time[0]) if len(rec.time) else 0.0),
+            "sensor_params": params.to_dict()}
 
 
 def _result_json(out: Path, rec, summary: dict, sensor: str) -> None:
@@ -121,9 +140,10 @@ def _result_json(out: Path, rec, summary: dict, sensor: str) -> None:
         "scenario": rec.name, "sensor": f"{sensor} ({summary['mode']}, replayed)",
         "dt": rec.dt, "duration": rec.duration_s, "collisions": summary["collisions"],
         "false_alarms": summary["false_alarms"],
-        "adaptation": {"requested": summary["mode"] == "adaptive",
+        "adaptation": {"requested": SENSOR_MODES[summary["mode"]][0],
                        "set_time": summary.get("set_time"),
                        "coll_bias": summary.get("coll_bias")},
+        "envelope_standby": summary.get("envelope_standby"),
         "sensor_params": summary.get("sensor_params")})
 
 
@@ -138,10 +158,10 @@ def _window(rec, trace, t_center: float, before_s: float = 0.3, after_s: float =
 
 
 def _replays(sc, rec, sensor: str, gain: float) -> dict:
-    """A recording through the basic and the adaptive sensor, and the observer's residual."""
+    """A recording through every sensor mode, and the observer's residual."""
     out: dict[str, Any] = {}
-    for mode in ("basic", "adaptive"):
-        trace, set_time = replay(rec, mode == "adaptive", sensor)
+    for mode in SENSOR_MODES:
+        trace, set_time = replay(rec, mode, sensor)
         out[mode] = _sensor_summary(rec, trace, set_time, mode)
     out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
     out["time"] = rec.time
@@ -155,7 +175,7 @@ def _loop_reaction(sc) -> str:
 
 # -- tasks (run in worker processes) ----------------------------------------------------
 def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
-    """A collision test: record, replay basic and adaptive, observer residual."""
+    """A collision test: record, replay every sensor mode, observer residual."""
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     rec = record(sc)
@@ -163,8 +183,8 @@ def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
                            "duration_s": rec.duration_s, "period_s": rec.period_s,
                            "record_wall_s": rec.wall_s}
     figure = None
-    for mode in ("basic", "adaptive"):
-        trace, set_time = replay(rec, mode == "adaptive", sensor)
+    for mode in SENSOR_MODES:
+        trace, set_time = replay(rec, mode, sensor)
         summ = _sensor_summary(rec, trace, set_time, mode)
         res[mode] = summ
         _result_json(Path(out) / "runs" / sc.name / mode, rec, summ, sensor)
@@ -181,8 +201,8 @@ def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
     res["peak_force_none_n"] = max((e["peak_contact_force"] or 0.0 for e in rec.events),
                                    default=0.0)
     res["wall_s"] = wall.perf_counter() - t0
-    log(f"  done {sc.name}: recorded {rec.duration_s:.1f} s, replayed basic/adaptive/observer "
-        f"in {res['wall_s']:.0f} s")
+    log(f"  done {sc.name}: recorded {rec.duration_s:.1f} s, replayed "
+        f"{'/'.join(SENSOR_MODES)}/observer in {res['wall_s']:.0f} s")
     return res
 
 
@@ -283,40 +303,43 @@ def _per_bin(x: np.ndarray, k: int, how: str) -> np.ndarray:
     return v.max(axis=1) if how == "max" else v.min(axis=1)
 
 
-def task_soak_sensor(path: str, npz: str, sensor: str, adaptive: bool) -> dict:
-    """Replay the soak through the basic or the adaptive sensor, in chunks."""
+def task_soak_sensor(path: str, npz: str, sensor: str, mode: str) -> dict:
+    """Replay the soak through the sensor of mode ``mode`` (``SENSOR_MODES``), in chunks."""
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     d = np.load(npz)
     meas, model, req, time = d["measured"], d["model"], d["request"], d["time"]
     period = float(d["period"])
     dt = sc.run.time_step_s
-    params = replay_params(sensor_params(sc, meas.shape[1], dt, period), adaptive)
+    adaptive = SENSOR_MODES[mode][0]
+    params = replay_params(sensor_params(sc, meas.shape[1], dt, period), mode)
     s = make_sensor(params, sensor)
     T = len(time)
     coll = np.zeros((T, meas.shape[1]), bool)
     ratio_max = []
     thr_min = []
     res_max = []
+    standby = np.zeros(T, bool)
     for a in range(0, T, SOAK_CHUNK):
         b = min(T, a + SOAK_CHUNK)
         tr = s.run(meas[a:b], model[a:b], req[a:b] if adaptive else None)
         coll[a:b] = tr.collision
+        standby[a:b] = tr.envelope_standby
         k = 1000
         r = np.abs(tr.residue)
         res_max.append(_per_bin(r, k, "max"))
         thr_min.append(_per_bin(tr.threshold, k, "min"))
         ratio_max.append(_per_bin(r / tr.threshold, k, "max"))
         if a // SOAK_CHUNK % 6 == 0:
-            log(f"  soak {'adaptive' if adaptive else 'basic'} sensor: "
+            log(f"  soak {mode} sensor: "
                 f"{b * dt:6.0f} / {T * dt:.0f} s")
         last = tr
     _, fas = score_detections(time, coll, [], window_s=0.5)
-    mode = "adaptive" if adaptive else "basic"
     log(f"  done soak through the {mode} sensor: {len(fas)} false alarms "
         f"({wall.perf_counter() - t0:.0f} s)")
     return {"mode": mode, "false_alarms": fas, "set_time": s.set_time,
             "coll_bias": last.coll_bias[-1].tolist(), "sensor_params": params.to_dict(),
+            "envelope_standby": envelope_standby(params, standby, dt, float(time[0])),
             "res_max_per_s": np.concatenate(res_max), "thr_min_per_s": np.concatenate(thr_min),
             "ratio_max_per_s": np.concatenate(ratio_max)}
 
