@@ -608,8 +608,9 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
            "(`SensorParams(cycle_envelope=True)`, beyond the paper: issue 14; its flags are "
            "the OR of the paper's test and the envelope's). "
            "Each scenario is simulated once without reaction and the recorded currents are "
-           "replayed through both sensors and the momentum observer; the reaction runs have "
-           "the sensor in the loop (there its flags are the replay's one sample later: the "
+           "replayed through the three sensor modes and the momentum observer; the reaction "
+           "runs have the (adaptive or basic) sensor in the loop (there its flags are the "
+           "replay's one sample later: the "
            "sensor's discrete update reads the drive output of the previous step; a test "
            "asserts it).", ""]
 
