@@ -426,14 +426,18 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def _refuse_unknown_keys(where: str, table: dict, known) -> None:
+    """One-line error naming the first key of ``table`` not in ``known``."""
+    bad = sorted(set(table) - set(known))
+    if bad:
+        raise CampaignError(f"{where} {bad[0]}: unknown key (known: {', '.join(sorted(known))})")
+
+
 def _read_factor(path: Path, i: int, item: Any, method: str, base: RawScenario) -> Factor:
     where = f"{path}: [[factors]] #{i + 1}"
     if not isinstance(item, dict):
         raise CampaignError(f"{where}: must be a table")
-    bad = sorted(set(item) - _FACTOR_KEYS)
-    if bad:
-        raise CampaignError(f"{where} {bad[0]}: unknown key (known: "
-                            f"{', '.join(sorted(_FACTOR_KEYS))})")
+    _refuse_unknown_keys(where, item, _FACTOR_KEYS)
     if "key" not in item:
         raise CampaignError(f"{where} key: required key missing")
     address, index = _parse_key(where, item["key"], base)
@@ -521,10 +525,7 @@ def load_campaign(path: str | Path) -> Campaign:
     c = data.get("campaign")
     if not isinstance(c, dict):
         raise CampaignError(f"{path}: [campaign]: required section missing")
-    bad = sorted(set(c) - _CAMPAIGN_KEYS)
-    if bad:
-        raise CampaignError(f"{path}: [campaign] {bad[0]}: unknown key (known: "
-                            f"{', '.join(sorted(_CAMPAIGN_KEYS))})")
+    _refuse_unknown_keys(f"{path}: [campaign]", c, _CAMPAIGN_KEYS)
     w = f"{path}: [campaign]"
     if not isinstance(c.get("scenario"), str):
         raise CampaignError(f"{w} scenario: required, the base scenario file (relative to "
@@ -567,10 +568,7 @@ def load_campaign(path: str | Path) -> Campaign:
     observer = data.get("observer", {})
     if not isinstance(observer, dict):
         raise CampaignError(f"{path}: [observer]: must be a table")
-    bad = sorted(set(observer) - _OBSERVER_KEYS)
-    if bad:
-        raise CampaignError(f"{path}: [observer] {bad[0]}: unknown key (known: "
-                            f"{', '.join(sorted(_OBSERVER_KEYS))})")
+    _refuse_unknown_keys(f"{path}: [observer]", observer, _OBSERVER_KEYS)
     for key in ("gain_1_s", "margin"):
         if key in observer and not (_number(observer[key]) and observer[key] > 0):
             raise CampaignError(f"{path}: [observer] {key}: must be a positive number, "
