@@ -691,8 +691,10 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
                f"friction and torque constants), gain K_O = 50 1/s; constant thresholds "
                f"{o['margin']:g} x the largest |r_i| of the soak: [{thr}] Nm.", ""]
         md += baseline_table(ev) + [""]
-        md += ["The observer reads the plant's exact joint velocities (the testbed models "
-               "no encoder quantisation or velocity estimation) and the same noisy, quantised "
+        md += ["The observer reads what a drive has: the motor-side encoder position "
+               "(quantised, `[drives] encoder_counts_per_rev`) and the drive's velocity "
+               "estimate (backward difference through a first-order filter), never the "
+               "plant's state, and the same noisy, quantised "
                "measured currents as the sensor; its thresholds come from the soak's "
                "program (the default pick-and-place cycle), applied unchanged to every "
                "other program.", ""]
