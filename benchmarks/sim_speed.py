@@ -20,7 +20,9 @@ worst of each, the median ratio of its wall time to the floor's within the
 same round, and the simulated seconds per CPU second (set-up included), which
 a busy machine disturbs less than wall time. ``--before DIR`` measures every
 figure also with the code of another checkout, in the same rounds (before
-and after a change, in one run).
+and after a change, in one run). A scenario inside this checkout is read, for
+the other checkout, from the same path in it (its own version of the file:
+``scenarios/default.toml`` is each checkout's default scenario).
 
 Usage::
 
@@ -146,10 +148,23 @@ def _env(tree: Path | None) -> dict:
     return env
 
 
+def scenario_in(tree: Path | None, path: Path) -> Path:
+    """``path`` as ``tree`` has it: a file inside this checkout maps to the same relative
+    path in ``tree``; any other file is used as it is."""
+    if tree is None:
+        return path
+    try:
+        return tree / path.relative_to(ROOT)
+    except ValueError:
+        return path
+
+
 def measure_in_child(fig: str, path: Path, cycles: float | None,
                      tree: Path | None) -> tuple[float, float, float, float]:
     """One figure measured in a fresh Python process, with the code of ``tree`` (default:
-    this checkout): (simulated s, loop wall s, wall s with set-up, CPU s)."""
+    this checkout) and its copy of the scenario (:func:`scenario_in`): (simulated s, loop
+    wall s, wall s with set-up, CPU s)."""
+    path = scenario_in(tree, path)
     if fig.startswith("process "):
         return measure_process(path, fig.split()[1], cycles, tree)
     call = ("measure_floor(path, cycles)" if fig == "floor"
@@ -190,6 +205,9 @@ def main() -> None:
                                       for t in trees]
     print(f"scenario {args.scenario}; every figure in a fresh process; the floor: same plant "
           f"and scene graph, fixed actuation, no Python system")
+    for which, tree in trees.items():
+        if tree is not None:
+            print(f"  {which}: code and scenario of {tree} ({scenario_in(tree, path)})")
     rates: dict = {f: [] for f in figures}
     cpu_rates: dict = {f: [] for f in figures}
     ratio: dict = {f: [] for f in figures}
