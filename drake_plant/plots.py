@@ -251,10 +251,12 @@ def joint_figure(signals: dict, result: dict, title: str, duration_s: float, joi
 
 
 def plot_joints(out: Path, signals: dict, result: dict, title: str, duration_s: float,
-                max_points: int = 4000) -> list[Path]:
-    """``joint<i>.png`` per axis (:func:`joint_figure`) in ``out``; their paths."""
+                max_points: int = 4000, joints=None) -> list[Path]:
+    """``joint<i>.png`` per axis (:func:`joint_figure`) in ``out``, for the axes
+    ``joints`` (0-based; default all); their paths."""
     paths = []
-    for i in range(np.asarray(signals["residue"]).shape[1]):
+    n = np.asarray(signals["residue"]).shape[1]
+    for i in (range(n) if joints is None else joints):
         fig = joint_figure(signals, result, title, duration_s, i, max_points)
         p = Path(out) / f"joint{i + 1}.png"
         fig.savefig(p, dpi=100)

@@ -156,16 +156,37 @@ def _adaptation_with_reason(tb: Testbed, res: RunResult, params) -> dict:
 def write_outputs(out: Path, tb: Testbed, res: RunResult, result: dict, write_trace: bool = True,
                   plots: bool = True, html_page: str | None = None) -> list[Path]:
     """Write ``result.json`` and, as asked, ``trace.csv``, the PNGs and ``replay.html``
-    into the folder ``out`` (which exists); return the paths written."""
+    into the folder ``out`` (which exists); return the paths written.
+
+    With a spare core, a forked child writes ``trace.csv`` and the first joints'
+    plots while this process draws the others (:func:`vcs_fmu.outputs.alongside`;
+    the files are the same either way)."""
+    from vcs_fmu.outputs import alongside, spare_cores
     from vcs_fmu.results import write_result
 
     paths = [out / "result.json"]
     write_result(paths[0], result)
-    if write_trace:
-        paths.append(out / "trace.csv")
-        write_trace_csv(paths[-1], tb, res)
+    n_plots = tb.n_joints if plots and "residue" in res.signals else 0
+    side = spare_cores() > 0 and (write_trace or n_plots) and plots
+    # The child's share: the trace (about 2.5 figures' worth of time) and the first
+    # joints' figures, so that both halves take about as long.
+    k = (max(0, min(n_plots, round((n_plots + 1 - (2.5 if write_trace else 0)) / 2)))
+         if side else 0)
+    child_paths = ([out / "trace.csv"] if write_trace else []) + [
+        out / f"joint{i + 1}.png" for i in range(k)]
+
+    def child_work() -> None:
+        if write_trace:
+            write_trace_csv(out / "trace.csv", tb, res)
+        if k:
+            write_plots(out, tb, res, result, joints=range(k), contact=False)
+
+    with alongside(child_work, enabled=bool(side)):
+        if plots:
+            mine = write_plots(out, tb, res, result, joints=range(k, n_plots))
+    paths += child_paths
     if plots:
-        paths += write_plots(out, tb, res, result)
+        paths += mine
     if html_page is not None:
         paths.append(out / "replay.html")
         paths[-1].write_text(html_page)
@@ -273,16 +294,19 @@ def write_csv_block(path: Path, names: list[str], data: np.ndarray,
             f.write((row * block.shape[0]) % tuple(block.ravel().tolist()))
 
 
-def write_plots(out: Path, tb: Testbed, res: RunResult, result: dict) -> list[Path]:
-    """Per-joint sensor plots and the contact-force plot (:mod:`drake_plant.plots`)."""
+def write_plots(out: Path, tb: Testbed, res: RunResult, result: dict,
+                joints: range | None = None, contact: bool = True) -> list[Path]:
+    """Per-joint sensor plots (``joints``, 0-based; default all) and the contact-force
+    plot (``contact``) (:mod:`drake_plant.plots`); their paths."""
     from drake_plant.plots import plot_contact_force, plot_joints
 
     sig = res.signals
     paths = []
     if "residue" in sig:
-        paths += plot_joints(out, sig, result, tb.scenario.name, tb.duration_s)
-    paths.append(plot_contact_force(out, sig, result, res.obstacle_names, tb.scenario.name,
-                                    tb.duration_s))
+        paths += plot_joints(out, sig, result, tb.scenario.name, tb.duration_s, joints=joints)
+    if contact:
+        paths.append(plot_contact_force(out, sig, result, res.obstacle_names,
+                                        tb.scenario.name, tb.duration_s))
     return paths
 
 

@@ -3,11 +3,23 @@
 from __future__ import annotations
 
 import errno
+import os
 import tempfile
+import time
 
 import pytest
 
-from vcs_fmu.outputs import MARKER, OutputError, atomic_output_dir, check_output_file
+from vcs_fmu.outputs import (
+    MARKER,
+    OutputError,
+    alongside,
+    atomic_output_dir,
+    check_output_file,
+    spare_cores,
+)
+
+needs_two_cores = pytest.mark.skipif(spare_cores() == 0, reason="one core or no fork: "
+                                     "alongside runs the work in this process")
 
 
 def test_finished_output_replaces_an_earlier_result_whole(tmp_path):
@@ -75,3 +87,46 @@ def test_output_file_checks(tmp_path):
     with pytest.raises(OutputError, match="is a file"):
         check_output_file(tmp_path / "f" / "x.fmu")
     assert check_output_file(tmp_path / "new" / "x.fmu") == tmp_path / "new" / "x.fmu"
+
+
+@needs_two_cores
+def test_work_alongside_runs_in_another_process_and_is_done_at_the_end(tmp_path):
+    seen = tmp_path / "pid"
+    with alongside(lambda: seen.write_text(str(os.getpid()))):
+        (tmp_path / "mine").write_text("body")
+    assert seen.read_text() != str(os.getpid())       # a child wrote it, and it is there
+    assert (tmp_path / "mine").read_text() == "body"
+
+
+@needs_two_cores
+def test_an_error_of_the_work_alongside_is_raised_with_its_message(tmp_path):
+    def fail():
+        raise ValueError(f"{tmp_path}/trace.csv: disk full")
+
+    with pytest.raises(OutputError, match="ValueError: .*trace.csv: disk full"):
+        with alongside(fail):
+            pass
+
+
+@needs_two_cores
+def test_an_interrupt_of_the_body_stops_the_work_alongside(tmp_path):
+    late = tmp_path / "late"
+
+    def slow():
+        time.sleep(20)
+        late.write_text("too late")
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        with alongside(slow):
+            raise KeyboardInterrupt
+    assert time.perf_counter() - t0 < 10            # killed, not waited for
+    time.sleep(0.2)
+    assert not late.exists()
+
+
+def test_work_alongside_disabled_runs_here_after_the_body(tmp_path):
+    order = []
+    with alongside(lambda: order.append(("work", os.getpid())), enabled=False):
+        order.append(("body", os.getpid()))
+    assert order == [("body", os.getpid()), ("work", os.getpid())]

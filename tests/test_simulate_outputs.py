@@ -129,11 +129,30 @@ def _tiny():
 
 
 def _interrupt_inside_plots(monkeypatch):
-    def half_written(out, *args):
+    def half_written(out, *args, **kwargs):
         (out / "joint1.png").write_bytes(b"\x89PNG half")
         raise KeyboardInterrupt
 
     monkeypatch.setattr(sim, "write_plots", half_written)
+
+
+def test_outputs_written_on_two_cores_are_the_files_one_core_writes(tmp_path, monkeypatch):
+    sc = load_scenario(SCEN / "default.toml")
+    sc.run.update(dict(cycles=0.3))
+    sc.obstacles = []
+    _result, res, tb = simulate_scenario(sc, sensor="c", out_dir=None, plots=False,
+                                         write_trace=False)
+    result = {"collisions": [], "false_alarms": []}
+    written = {}
+    for jobs in ("1", "2"):
+        monkeypatch.setenv("VCS_OUTPUT_JOBS", jobs)
+        out = tmp_path / jobs
+        out.mkdir()
+        paths = sim.write_outputs(out, tb, res, result)
+        assert sorted(p.name for p in paths) == sorted(p.name for p in out.iterdir())
+        written[jobs] = {p.name: p.read_bytes() for p in paths if p.suffix != ".json"}
+    assert len(written["1"]) == tb.n_joints + 2         # trace, joint plots, contact force
+    assert written["1"] == written["2"]
 
 
 def test_an_interrupt_while_writing_leaves_no_folder(tmp_path, monkeypatch):

@@ -14,11 +14,14 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
-from collections.abc import Iterator
+import traceback
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["MARKER", "OutputError", "atomic_output_dir", "check_output_file"]
+__all__ = ["MARKER", "OutputError", "alongside", "atomic_output_dir", "check_output_file",
+           "spare_cores"]
 
 MARKER = ".vcs-output"
 _OURS = ("result.json", MARKER)
@@ -109,3 +112,60 @@ def check_output_file(path: str | Path) -> Path:
     if path.exists() and not os.access(path, os.W_OK):
         raise OutputError(f"{path}: cannot overwrite (permission denied)")
     return path
+
+
+def spare_cores() -> int:
+    """Cores this process may use beyond its own (0 on one core, or where ``fork`` is not
+    available); ``VCS_OUTPUT_JOBS=1`` turns side-by-side writing off."""
+    if not hasattr(os, "fork") or os.environ.get("VCS_OUTPUT_JOBS") == "1":
+        return 0
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:      # not on Linux
+        cores = os.cpu_count() or 1
+    return max(0, cores - 1)
+
+
+@contextlib.contextmanager
+def alongside(work: Callable[[], None], enabled: bool = True) -> Iterator[None]:
+    """Run ``work()`` in a forked child while the body of the ``with`` runs here.
+
+    For output writing on a second core: the child shares this process's memory
+    copy-on-write (nothing is pickled) and writes its own files. At the end of
+    the body the child is waited for; its error (any exception) is raised here
+    as :class:`OutputError` with its last line. If the body raises (an
+    interrupt, an error), the child is killed first. With ``enabled=False`` (or
+    no spare core) ``work()`` simply runs here after the body.
+    """
+    if not enabled or spare_cores() == 0:
+        yield
+        work()
+        return
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                    # the child: work, report, leave
+        os.close(read_fd)
+        code = 0
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            work()
+        except BaseException as exc:                # noqa: BLE001 - reported to the parent
+            code = 1
+            lines = traceback.format_exception_only(type(exc), exc)
+            os.write(write_fd, lines[-1].strip().encode()[:4000])
+        finally:
+            os._exit(code)
+    os.close(write_fd)
+    try:
+        yield
+    except BaseException:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        os.close(read_fd)
+        raise
+    with os.fdopen(read_fd, "rb") as pipe:
+        message = pipe.read().decode(errors="replace")
+    _, status = os.waitpid(pid, 0)
+    if status != 0:
+        raise OutputError(message or f"output writer ended with status {status}")
