@@ -67,8 +67,21 @@ def write_log(path: Path, minutes: float, n_joints: int = 6) -> int:
     return rows
 
 
-def run_replay(log: Path, out: Path, args) -> tuple[float, float, int]:
-    """Wall time (s), peak RSS (MB) and exit status of one ``vcs replay`` child."""
+def _rss_mb(pid: int) -> float | None:
+    """Resident memory of a running process (Linux /proc), MB; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def run_replay(log: Path, out: Path, args) -> tuple[float, float, int, list[float]]:
+    """Wall time (s), peak RSS (MB), exit status of one ``vcs replay`` child, and its
+    resident memory sampled every 0.1 s while it ran (MB)."""
     cmd = [sys.executable, "-m", "vcs_fmu.cli", "replay", str(log), "--out", str(out)]
     if args.sensor:
         cmd += ["--sensor", args.sensor]
@@ -82,13 +95,21 @@ def run_replay(log: Path, out: Path, args) -> tuple[float, float, int]:
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             cwd=args.python_path or None)
-    _, status, usage = os.wait4(proc.pid, 0)
+    samples = []
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            break
+        rss = _rss_mb(proc.pid)
+        if rss is not None:
+            samples.append(rss)
+        time.sleep(0.1)
     wall = time.perf_counter() - t0
     err = proc.stderr.read().decode() if proc.stderr else ""
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         print(f"    replay failed ({proc.returncode}): {err.strip()[-300:]}")
-    return wall, usage.ru_maxrss / 1024.0, proc.returncode
+    return wall, usage.ru_maxrss / 1024.0, proc.returncode, samples
 
 
 def main() -> None:
@@ -114,13 +135,20 @@ def main() -> None:
             size = log.stat().st_size / 1e6
             print(f"  {minutes:g} min: {rows:,} rows, {size:,.0f} MB CSV "
                   f"(written in {time.perf_counter() - t0:.1f} s)")
-            wall, peak, rc = run_replay(log, tmp / f"out_{minutes:g}", args)
+            wall, peak, rc, rss = run_replay(log, tmp / f"out_{minutes:g}", args)
             outs = sorted((tmp / f"out_{minutes:g}").glob("trace.*"))
             tsize = sum(p.stat().st_size for p in outs) / 1e6
             peaks[minutes] = peak
             print(f"    replay: {wall:7.1f} s wall, {peak:8,.0f} MB peak memory, "
                   f"{rows / wall:10,.0f} rows/s, trace {tsize:,.0f} MB"
                   + ("" if rc == 0 else "  (FAILED)"))
+            if len(rss) >= 8:
+                # memory along the run: flat in log length means no growth from the
+                # first to the last quarter (start-up and plotting aside)
+                q = len(rss) // 4
+                print("    resident memory by quarter of the run (largest in each, MB): "
+                      + ", ".join(f"{max(rss[i * q:(i + 1) * q if i < 3 else None]):,.0f}"
+                                  for i in range(4)))
             log.unlink()
         if 60.0 in peaks:
             print("  goal for 60 min: <= 60 s and <= 1,500 MB (see the 60 min row)")
