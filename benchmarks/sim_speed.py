@@ -102,17 +102,62 @@ def measure_floor(path: Path, cycles: float | None) -> tuple[float, float, float
     return duration, wall_s, wall_s, time.process_time() - c0
 
 
-def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, float, float, float]:
+class _ChunkClock:
+    """Stands in for ``drake_plant.simulate.Progress``: the wall time at every progress
+    call of the loop (each chunk of simulated time), to split the loop's cost by phase."""
+
+    marks: list[tuple[float, float]] = []
+
+    def __init__(self, enabled: bool = False, *args, **kwargs) -> None:
+        _ChunkClock.marks = [(0.0, time.perf_counter())]
+
+    def __call__(self, t_sim: float, duration: float) -> None:
+        _ChunkClock.marks.append((t_sim, time.perf_counter()))
+
+    def done(self) -> None:
+        pass
+
+
+def phases(marks: list[tuple[float, float]], t: np.ndarray, contact: np.ndarray | None,
+           dt: float) -> tuple[float, float, float]:
+    """(us per step of the chunks without contact, of the chunks with contact, share of
+    simulated time in contact) from the chunk clock and the logged contact force; NaN
+    where a phase is absent."""
+    free = [0.0, 0.0]
+    touch = [0.0, 0.0]
+    for (t0, w0), (t1, w1) in zip(marks[:-1], marks[1:], strict=True):
+        steps = (t1 - t0) / dt
+        if steps <= 0:
+            continue
+        sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+        hit = contact is not None and bool(np.any(contact[sel] > 1.0))
+        acc = touch if hit else free
+        acc[0] += w1 - w0
+        acc[1] += steps
+    total = free[1] + touch[1]
+    return (1e6 * free[0] / free[1] if free[1] else float("nan"),
+            1e6 * touch[0] / touch[1] if touch[1] else float("nan"),
+            touch[1] / total if total else float("nan"))
+
+
+def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, ...]:
     """(simulated s, wall s of the simulation loop, wall s including set-up, CPU s of this
-    process including set-up)."""
-    from drake_plant.simulate import simulate_scenario
+    process including set-up, us per step without contact, with contact, share of the
+    run in contact)."""
+    import drake_plant.simulate as simulate
 
     sc = _scenario(path, cycles)
+    simulate.Progress = _ChunkClock         # the loop reports each chunk to it
     t0, c0 = time.perf_counter(), time.process_time()
-    _result, res, tb = simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
-                                         write_trace=False)
-    return (tb.duration_s, res.wall_time_s, time.perf_counter() - t0,
-            time.process_time() - c0)
+    _result, res, tb = simulate.simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
+                                                  write_trace=False, quiet=False)
+    wall_total, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sig = res.signals
+    force = sig.get("contact_force")
+    contact = None if force is None or not np.size(force) else np.max(
+        np.asarray(force).reshape(len(sig["time"]), -1), axis=1)
+    return (tb.duration_s, res.wall_time_s, wall_total, cpu,
+            *phases(_ChunkClock.marks, np.asarray(sig["time"]), contact, tb.dt))
 
 
 def measure_process(path: Path, sensor: str, cycles: float | None,
@@ -199,6 +244,7 @@ def main() -> None:
     sensors = ["none", "python", "c", "fmu"] if args.sensor == "all" else [args.sensor]
     procs = [] if args.process == "none" else [s.strip() for s in args.process.split(",")]
     path = Path(args.scenario).resolve()
+    dt = _scenario(path, None).run.time_step_s
     trees = {"after": None} if args.before is None else {
         "before": Path(args.before).resolve(), "after": None}
     figures = [("floor", "after")] + [(f, t) for f in [*sensors, *(f"process {s}" for s in procs)]
@@ -211,12 +257,14 @@ def main() -> None:
     rates: dict = {f: [] for f in figures}
     cpu_rates: dict = {f: [] for f in figures}
     ratio: dict = {f: [] for f in figures}
+    phase_us: dict = {f: [] for f in figures}
     for r in range(args.repeat):
         floor_wall = None
         for key in list(figures):
             fig, which = key
             try:
-                sim, loop, total, cpu = measure_in_child(fig, path, args.cycles, trees[which])
+                sim, loop, total, cpu, *split = measure_in_child(fig, path, args.cycles,
+                                                                 trees[which])
             except (ValueError, subprocess.CalledProcessError) as exc:
                 print(f"  {fig} ({which}): skipped ({exc})")
                 figures.remove(key)
@@ -231,9 +279,17 @@ def main() -> None:
                 f"; set-up {total - loop:.1f} s")
             label = f"{fig} ({which})" if args.before else fig
             print(f"  round {r + 1} {label:24s}: {sim:5.1f} simulated s in {loop:5.1f} wall s "
-                  f"-> {sim / loop:5.1f} per wall s ({1e6 * loop / (sim / 1e-3):4.0f} us per "
-                  f"1 ms step, {x:4.2f} x floor{setup}); {sim / cpu:5.1f} per CPU s",
+                  f"-> {sim / loop:5.1f} per wall s ({1e6 * loop * dt / sim:4.0f} us per "
+                  f"{1e3 * dt:g} ms step, {x:4.2f} x floor{setup}); {sim / cpu:5.1f} per CPU s",
                   flush=True)
+            if split and floor_wall:
+                free_us, touch_us, share = split
+                phase_us[key].append((free_us, touch_us))
+                floor_us = 1e6 * floor_wall * dt
+                print(f"      the loop by phase: {free_us:4.0f} us per step without contact "
+                      f"({free_us / floor_us:4.2f} x floor), {touch_us:4.0f} us per "
+                      f"step in contact ({touch_us / floor_us:4.2f} x floor), "
+                      f"{100 * share:.0f} % of the run in contact", flush=True)
     print(f"summary over {args.repeat} round(s): simulated s per wall s (median, best, worst); "
           f"x floor = wall time over the floor's in the same round (aim: the testbed within "
           f"{FLOOR_FACTOR_GOAL} x); simulated s per CPU s (median; the loop and set-up of the "
@@ -247,6 +303,11 @@ def main() -> None:
         print(f"  {label:24s}: {med:5.1f}, {max(rates[key]):5.1f}, {min(rates[key]):5.1f}; "
               f"{statistics.median(ratio[key]):5.2f} x floor; "
               f"{statistics.median(cpu_rates[key]):5.1f} per CPU s{met}")
+        if phase_us[key]:
+            free = statistics.median(p[0] for p in phase_us[key])
+            touch = statistics.median(p[1] for p in phase_us[key])
+            print(f"  {'':24s}  by phase (median): {free:4.0f} us per step without contact, "
+                  f"{touch:4.0f} us per step in contact")
 
 
 if __name__ == "__main__":
