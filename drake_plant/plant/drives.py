@@ -72,6 +72,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,13 +146,22 @@ class ArmDrivesAndController(LeafSystem):
         Length of the run in steps (sizes the noise table).
     anti_windup : bool
         Back-calculation on (True) or off.
+    backend : {"auto", "c", "numpy"}
+        Who does the per-step arithmetic: ``"numpy"`` the reference code of
+        this class; ``"c"`` the same operations in C
+        (:mod:`drake_plant.plant.cdrives`, compiled on first use; equal to the
+        last bit); ``"auto"`` (default) C when a C compiler is found, else numpy
+        with a warning (slower, same results).
     """
 
     def __init__(self, reference: ReferenceTable, i_dm_table: np.ndarray, model: InternalModel,
                  drives: DriveData, settings: DriveSettings, gains: list[JointDesign],
                  reaction: dict, adapt_request_s: float | None, n_steps: int,
-                 anti_windup: bool = True, rotors=None):
+                 anti_windup: bool = True, rotors=None, backend: str = "auto"):
         super().__init__()
+        if backend not in ("auto", "c", "numpy"):
+            raise ValueError(f"ArmDrivesAndController backend: {backend!r}, expected "
+                             "'auto', 'c' or 'numpy'")
         n = reference.q.shape[1]
         self.n = n
         self.dt = reference.dt
@@ -223,8 +233,13 @@ class ArmDrivesAndController(LeafSystem):
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
         state_only = {self.discrete_state_ticket(self._state_index)}
+        self.backend = self._choose_backend(backend)
+        if self.backend == "c":
+            self._bind_kernel()
+        calc_torque, update = ((self._calc_torque_c, self._update_c) if self.backend == "c"
+                               else (self._calc_torque, self._update))
         self.DeclareVectorOutputPort(
-            "joint_torque", n, self._calc_torque,
+            "joint_torque", n, calc_torque,
             prerequisites_of_calc=state_only | {self.arm_state_port.ticket()})
         self.DeclareStateOutputPort("measured_current", self._meas_index)
         self.DeclareStateOutputPort("model_current", self._dm_index)
@@ -243,7 +258,7 @@ class ArmDrivesAndController(LeafSystem):
                                      prerequisites_of_calc=state_only)
         # Everything worth logging in one port.
         self.DeclareStateOutputPort("log", self._state_index)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, update)
 
     # -- state ----------------------------------------------------------------
     def initial_state(self, q0: np.ndarray) -> np.ndarray:
@@ -467,3 +482,127 @@ class ArmDrivesAndController(LeafSystem):
         discrete_state.get_mutable_vector(1).SetFromVector(meas)
         discrete_state.get_mutable_vector(2).SetFromVector(i_dm)
         discrete_state.get_mutable_vector(3).SetAtIndex(0, adapt)
+
+    # -- C backend ------------------------------------------------------------
+    # The same step as _update and _calc_torque, with the per-joint arithmetic in C
+    # (drake_plant.plant.cdrives): equal to the last bit (tests/test_drives_c.py).
+    # Python copies the inputs into fixed buffers, decides the reaction (rare, kept
+    # here: it calls the internal model) and writes the C code's result into the
+    # state.
+    @staticmethod
+    def _choose_backend(backend: str) -> str:
+        if backend != "auto":
+            return backend
+        from vcs_fmu.ccore import find_c_compiler
+
+        if find_c_compiler() is not None:
+            return "c"
+        warnings.warn("ArmDrivesAndController: no C compiler found ($CC, cc, gcc, clang): "
+                      "the drives run their numpy reference (same results, slower)",
+                      RuntimeWarning, stacklevel=3)
+        return "numpy"
+
+    def _bind_kernel(self) -> None:
+        from drake_plant.plant import cdrives
+
+        n = self.n
+        st = self.settings
+        d = self.drives
+        per_joint = dict(kp=self.kp, ki=self.ki, kd=self.kd, aw_gain=self.aw_gain,
+                         i_max=self.i_max, enc_on=self._enc_on, enc_inv=self._enc_inv,
+                         enc_step_rad=self.encoder_step_rad, quant=self.quant,
+                         inv_quant=self._inv_quant, k_i=self.k_i, coulomb_nm=d.coulomb_nm,
+                         viscous_nm_s=d.viscous_nm_s, elastic=self.elastic_mask)
+        k = cdrives.DrivesKernel(
+            n, self.dt, self.vel_lag, self.lag, self.adapt_request_s,
+            (st.warmup_factor_start, st.warmup_tau_s, st.drift_per_hour), per_joint,
+            self._quantise, self.ref.q, self.ref.qd, self.i_dm_table, self.noise,
+            _N_BLOCKS * n + _N_SCALARS)
+        if self.elastic:
+            # theta, omega: the arm state with the rotors' in the elastic joints
+            k.bind_motor_buffers(np.zeros(n), np.zeros(n))
+        self._kernel = k
+        self._k_mode = (cdrives.NORMAL, cdrives.ENCODERS, cdrives.REGULATE)
+        sc = _N_BLOCKS * n
+        self._sc = sc
+        # Views of the result, for the state groups of the signals.
+        self._out_meas = k.out[_I_MEAS * n:(_I_MEAS + 1) * n]
+        self._out_dm = k.out[_I_DM * n:(_I_DM + 1) * n]
+        self._reacts = self.reaction_mode != "none"
+
+    def _calc_torque_c(self, context, output: BasicVector):
+        k = self._kernel
+        np.copyto(k.x, context.get_discrete_state(0).get_value())
+        np.copyto(k.v, self.arm_state_port.Eval(context)[self.n:])
+        # tanh by numpy, as the reference (its SIMD tanh is not the C library's)
+        np.divide(k.v, self.settings.friction_smoothing_rad_s, out=k.tanh_v)
+        np.tanh(k.tanh_v, out=k.tanh_v)
+        k.torque()
+        output.SetFromVector(k.tau)
+
+    def _update_c(self, context, discrete_state):
+        k = self._kernel
+        x = k.x
+        np.copyto(x, context.get_discrete_state(0).get_value())
+        if self.elastic:
+            qv = self.arm_state_port.Eval(context)
+            n, m = self.n, self.rotor_index.size
+            rot = self.motor_state_port.Eval(context)
+            k.theta[:] = qv[:n]
+            k.omega[:] = qv[n:]
+            k.theta[self.rotor_state_index] = rot[:m]
+            k.omega[self.rotor_state_index] = rot[m:]
+        else:
+            np.copyto(k.qv, self.arm_state_port.Eval(context))
+        sc = self._sc
+        t_react = x[sc + _T_REACT]
+        if self._reacts and t_react < 0 and self.collision_port.HasValue(context):
+            if self.collision_port.Eval(context)[0] > 0.5:
+                t_react = int(x[sc + _STEP]) * self.dt
+        if t_react < 0:
+            k.update(self._k_mode[0])
+        else:
+            self._reaction_step_c(t_react)
+        out = k.out
+        discrete_state.get_mutable_vector(0).SetFromVector(out)
+        discrete_state.get_mutable_vector(1).SetFromVector(self._out_meas)
+        discrete_state.get_mutable_vector(2).SetFromVector(self._out_dm)
+        discrete_state.get_mutable_vector(3).SetAtIndex(0, out[sc + _ADAPT])
+
+    def _reaction_step_c(self, t_react: float) -> None:
+        """A step of a reaction (stop, retract, hold): the reference as in _update,
+        into the kernel's buffers; encoders and regulator in C."""
+        k = self._kernel
+        n = self.n
+        x = k.x
+        sc = self._sc
+        s, hold = x[sc + _S], x[sc + _HOLD]
+        t = int(x[sc + _STEP]) * self.dt
+        rate, rate_dot = self._rate(t - t_react)
+        k.update(self._k_mode[1])           # encoders: q_enc, v_enc into k.out
+        clear = 0.0
+        if rate == 0.0 and rate_dot == 0.0:
+            # Stopped: hold the position reached, integrator cleared (see _update).
+            if hold == 0.0:
+                k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]
+                clear = 1.0
+                hold = 1.0
+            else:
+                k.q_ref[:] = x[_Q_REF * n:(_Q_REF + 1) * n]
+            k.qd_ref[:] = 0.0
+            key = k.q_ref.tobytes()
+            if self._hold_cache is None or self._hold_cache[0] != key:
+                zeros = np.zeros(n)
+                self._hold_cache = (key, self.model.currents(k.q_ref.copy(), zeros, zeros))
+            k.i_dm[:] = self._hold_cache[1]
+        else:
+            q_ref = self._lookup(self.ref.q, s)
+            qd_tab = self._lookup(self.ref.qd, s)
+            qdd_tab = self._lookup(self.ref.qdd, s)
+            qd_ref = qd_tab * rate
+            k.i_dm[:] = self.model.currents(q_ref, qd_ref,
+                                            qdd_tab * rate * rate + qd_tab * rate_dot)
+            k.q_ref[:] = q_ref
+            k.qd_ref[:] = qd_ref
+        k.reaction[:] = (s + rate, rate, t_react, hold, clear)
+        k.update(self._k_mode[2])
