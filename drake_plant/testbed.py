@@ -205,7 +205,8 @@ def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float,
 
 def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                   arm: ArmModel | None = None,
-                  reference: ReferenceTable | None = None) -> Testbed:
+                  reference: ReferenceTable | None = None,
+                  drives_backend: str = "auto") -> Testbed:
     """Build the diagram of a scenario.
 
     Parameters
@@ -223,6 +224,9 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         The cycle reference of ``scenario`` on ``arm`` (:func:`cycle_reference`),
         if the caller has it already (saves solving the program's inverse
         kinematics twice). Only with ``arm``.
+    drives_backend : {"auto", "c", "numpy"}
+        Who computes the drives' step (:class:`ArmDrivesAndController` ``backend``):
+        the same results to the last bit, C faster.
 
     Returns
     -------
@@ -274,7 +278,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     drives_sys = builder.AddSystem(ArmDrivesAndController(
         ref, i_dm, model, arm.drives, settings, designs, scenario.reaction, adapt_s, n_steps,
         anti_windup=scenario.controller.anti_windup,
-        rotors=rotors))
+        rotors=rotors, backend=drives_backend))
     drives_sys.set_name("drives_and_controller")
     builder.Connect(plant.get_state_output_port(instance), drives_sys.GetInputPort("arm_state"))
     builder.Connect(drives_sys.GetOutputPort("joint_torque"),
