@@ -528,6 +528,7 @@ class ArmDrivesAndController(LeafSystem):
         # Views of the result, for the state groups of the signals.
         self._out_meas = k.out[_I_MEAS * n:(_I_MEAS + 1) * n]
         self._out_dm = k.out[_I_DM * n:(_I_DM + 1) * n]
+        self._out_adapt = k.out[sc + _ADAPT:sc + _ADAPT + 1]
         self._reacts = self.reaction_mode != "none"
 
     def _calc_torque_c(self, context, output: BasicVector):
@@ -563,11 +564,12 @@ class ArmDrivesAndController(LeafSystem):
             k.update(self._k_mode[0])
         else:
             self._reaction_step_c(t_react)
-        out = k.out
-        discrete_state.get_mutable_vector(0).SetFromVector(out)
-        discrete_state.get_mutable_vector(1).SetFromVector(self._out_meas)
-        discrete_state.get_mutable_vector(2).SetFromVector(self._out_dm)
-        discrete_state.get_mutable_vector(3).SetAtIndex(0, out[sc + _ADAPT])
+        # (DiscreteValues.set_value: one call per group, half the cost of
+        # get_mutable_vector(i).SetFromVector)
+        discrete_state.set_value(0, k.out)
+        discrete_state.set_value(1, self._out_meas)
+        discrete_state.set_value(2, self._out_dm)
+        discrete_state.set_value(3, self._out_adapt)
 
     def _reaction_step_c(self, t_react: float) -> None:
         """A step of a reaction (stop, retract, hold): the reference as in _update,
