@@ -208,8 +208,8 @@ class CollisionSensorSystem(LeafSystem):
         request = bool(self._request.Eval(context)[0] > 0.5)
         packed = self._advance(context, state, measured, model, request)
         discrete = state.get_mutable_discrete_state()
-        discrete.get_mutable_vector(0).SetFromVector(packed)
-        discrete.get_mutable_vector(1).SetAtIndex(0, packed[self._any_index])
+        discrete.set_value(0, packed)
+        discrete.set_value(1, packed[self._any])
 
     def _advance(self, context, state, measured: np.ndarray, model: np.ndarray,
                  request: bool) -> np.ndarray:
@@ -315,6 +315,7 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         self._meas_buf = np.zeros(n)
         self._model_buf = np.zeros(n)
         self._packed = np.zeros(packed_size(n))
+        self._packed_any = self._packed[self._any]      # a view: collision_any
         words = -(-self._core.max_state_size // 8)
         self._blob = np.zeros(2 + words)        # [generation, size in bytes, state...]
         self._stepper = self._core.bound_stepper(self._meas_buf, self._model_buf,
@@ -326,8 +327,8 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
             raise RuntimeError("CoreCollisionSensorSystem: core_state must be group 2")
 
     def _update(self, context, state) -> None:
-        self._meas_buf[:] = self._measured.Eval(context)
-        self._model_buf[:] = self._model.Eval(context)
+        np.copyto(self._meas_buf, self._measured.Eval(context))
+        np.copyto(self._model_buf, self._model.Eval(context))
         request = self._request.Eval(context)[0] > 0.5
         held = context.get_discrete_state(2)
         if held.GetAtIndex(0) != self._generation:  # not the state the C core holds
@@ -337,7 +338,9 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         self._generation += 1
         self._blob[0] = self._generation
         self._blob[1] = self._stepper.save()
+        # DiscreteValues.set_value: one call per group (half the cost of
+        # get_mutable_vector(i).SetFromVector)
         discrete = state.get_mutable_discrete_state()
-        discrete.get_mutable_vector(0).SetFromVector(self._packed)
-        discrete.get_mutable_vector(1).SetAtIndex(0, self._packed[self._any_index])
-        discrete.get_mutable_vector(2).SetFromVector(self._blob)
+        discrete.set_value(0, self._packed)
+        discrete.set_value(1, self._packed_any)
+        discrete.set_value(2, self._blob)

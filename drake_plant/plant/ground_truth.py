@@ -21,6 +21,7 @@ them. The sensor never sees any of this.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,15 @@ class ContactForceMonitor(LeafSystem):
         # contact on the arm, and the contact results need not be searched.
         self.arm_forces = self.DeclareVectorInputPort("arm_contact_forces",
                                                       plant.num_velocities(arm_instance))
+        # Every (arm, obstacle) pair in both orders -> the obstacle: one lookup per contact.
+        self._body_pair = {}
+        self._geom_pair = {}
+        for a in self.arm_bodies:
+            for b, i in self.body_to_obstacle.items():
+                self._body_pair[(a, b)] = self._body_pair[(b, a)] = i
+        for g in self.arm_geoms:
+            for h, i in self.geom_to_obstacle.items():
+                self._geom_pair[(g, h)] = self._geom_pair[(h, g)] = i
         self.DeclareVectorOutputPort("contact_force", max(self.m, 1), self._calc)
 
     def _calc(self, context, output: BasicVector):
@@ -73,26 +83,25 @@ class ContactForceMonitor(LeafSystem):
                 self.arm_forces.Eval(context)):      # (ndarray.any costs 4 x more)
             output.SetZero()
             return
-        f = np.zeros(max(self.m, 1))
+        # The sums in the order of the contact results; |F| = sqrt(F . F), which is
+        # what np.linalg.norm computes for a vector (same bits), without its overhead.
+        f = [0.0] * max(self.m, 1)
         results: ContactResults = self.port.Eval(context)
+        body_pair = self._body_pair
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            if a in self.arm_bodies and b in self.body_to_obstacle:
-                f[self.body_to_obstacle[b]] += np.linalg.norm(info.contact_force())
-            elif b in self.arm_bodies and a in self.body_to_obstacle:
-                f[self.body_to_obstacle[a]] += np.linalg.norm(info.contact_force())
+            i = body_pair.get((int(info.bodyA_index()), int(info.bodyB_index())))
+            if i is not None:
+                force = info.contact_force()
+                f[i] += math.sqrt(force.dot(force))
+        geom_pair = self._geom_pair
         for k in range(results.num_hydroelastic_contacts()):
             info = results.hydroelastic_contact_info(k)
             surf = info.contact_surface()
-            gm, gn = surf.id_M(), surf.id_N()
-            if gm in self.arm_geoms and gn in self.geom_to_obstacle:
-                i = self.geom_to_obstacle[gn]
-            elif gn in self.arm_geoms and gm in self.geom_to_obstacle:
-                i = self.geom_to_obstacle[gm]
-            else:
-                continue
-            f[i] += np.linalg.norm(info.F_Ac_W().translational())
+            i = geom_pair.get((surf.id_M(), surf.id_N()))
+            if i is not None:
+                force = info.F_Ac_W().translational()
+                f[i] += math.sqrt(force.dot(force))
         output.SetFromVector(f)
 
 
