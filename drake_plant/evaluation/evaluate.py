@@ -254,7 +254,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
             continue
         row = {k: v for k, v in t.items()}
         row.update({m: r[m] for m in SENSOR_MODES})
-        row.update(name=r["name"], events=r["events"],
+        row.update(name=r["name"], description=r.get("description", ""), events=r["events"],
                    peak_force_none_n=r["peak_force_none_n"], duration_s=r["duration_s"])
         if thr is not None:
             cols, fas = _observer_scoring(r["observer_residual"], r["time"], r["events"], thr,

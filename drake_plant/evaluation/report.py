@@ -275,6 +275,23 @@ def reaction_table(ev: dict) -> list[str]:
     return lines
 
 
+def extra_test_lines(ev: dict) -> list[str]:
+    """What each extra collision test is (a scenario file the plan does not name), from
+    its scenario's ``[scenario] description``, with what every detector did on it."""
+    extra = [t for t in ev["tests"] if t.get("table") == 0]
+    if not extra:
+        return []
+    lines = ["Extra collision tests (scenario files of the folder that the plan does not "
+             "name), as their scenario files describe them; DT per detector (basic, "
+             "adaptive, envelope, observer):", ""]
+    for t in extra:
+        dts = ", ".join(f"{m} {_ms(_dt(t.get(m)))}" for m in ("basic", "adaptive", "envelope",
+                                                            "observer") if t.get(m) is not None)
+        desc = t.get("description") or "(no description)"
+        lines.append(f"- `{t.get('file', t['name'])}`: {desc}. {dts}.")
+    return lines + [""]
+
+
 def envelope_standby_lines(ev: dict) -> list[str]:
     """Where the envelope sensor's cycle envelope stood down (program no longer matched)."""
     runs = [("soak", ev.get("soak") or {})]
@@ -691,6 +708,7 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
                f"friction and torque constants), gain K_O = 50 1/s; constant thresholds "
                f"{o['margin']:g} x the largest |r_i| of the soak: [{thr}] Nm.", ""]
         md += baseline_table(ev) + [""]
+        md += extra_test_lines(ev)
         md += ["The observer reads what a drive has: the motor-side encoder position "
                "(quantised, `[drives] encoder_counts_per_rev`) and the drive's velocity "
                "estimate (backward difference through a first-order filter), never the "

@@ -179,7 +179,8 @@ def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
     t0 = wall.perf_counter()
     sc = load_scenario(path)
     rec = record(sc)
-    res: dict[str, Any] = {"name": sc.name, "file": Path(path).name, "events": rec.events,
+    res: dict[str, Any] = {"name": sc.name, "file": Path(path).name,
+                           "description": sc.description, "events": rec.events,
                            "duration_s": rec.duration_s, "period_s": rec.period_s,
                            "record_wall_s": rec.wall_s}
     figure = None
