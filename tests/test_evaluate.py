@@ -39,7 +39,8 @@ def test_paper_plan_names_the_section_6_tests_and_the_extra_runs():
     assert [t["paper_dt_adapt_s"] for t in plan["table3"]] == [0.036, 0.022, 0.076]
     assert plan["soak"]["file"] == "soak.toml"
     assert plan["electrode"]["segment"] == "up from weld"
-    assert plan["extra"] == []
+    # issue 14: the mid-move push, an extra test (every column, no paper number)
+    assert plan["extra"] == [{"file": "pushed_foam.toml", "label": "pushed_foam"}]
 
 
 def test_paper_soak_lasts_an_hour_with_friction_falling_30_percent():
