@@ -328,3 +328,57 @@ def test_both_drake_systems_output_the_envelope_as_the_reference(system_name):
     np.testing.assert_array_equal(standby, ref.envelope_standby[k])
     np.testing.assert_array_equal(packed["envelope_collision"] > 0.5, ref.envelope_collision[k])
     np.testing.assert_array_equal(packed["envelope_standby"] > 0.5, ref.envelope_standby[k])
+
+
+def _learning_state(j):
+    """What a joint has learned: the bias block (Coll_Ident, eq. 13; its adaptation, eq. 16),
+    the unsteady estimator (eqs. 9-11) and the noise statistics (step 10)."""
+    return (j.c_ident, j.c0, j.c_target, j.us_max, j.buf_n, j.buf_pos, j.sum_err, j.sum_dev,
+            j.m_us, j.mu, j.var, j.var_ss, list(j.buf_err), list(j.buf_dev))
+
+
+def test_a_sample_only_the_envelope_flags_teaches_none_of_the_papers_learning(waits_trace):
+    """A held collision mid-move (2.5 A on joints 2 and 3), the Python reference sample by
+    sample: on every sample the envelope flags on a joint, that joint's bias block
+    (Coll_Ident, eq. 13 and 16), unsteady estimator (eqs. 9-11, which the moving state
+    feeds before any test) and noise statistics are as they were before the sample. The
+    same samples without the envelope do teach them (the known limit this removes), and
+    the C core follows the reference on every output."""
+    tr = waits_trace
+    set_s = run(CSensor, PARAMS, tr)[0].set_time
+    move = next(m for m in tr.moves if m[0] > set_s + 1.0)
+    onset = move[0] + 0.1 * (move[1] - move[0])
+    hit = held_collision(tr, onset)
+    req = hit.time >= REQUEST_S
+    k0 = int(np.searchsorted(hit.time, onset)) - 5
+    k1 = k0 + 600
+
+    def stepped(params):
+        sensor = VirtualCollisionSensor(params)
+        sensor.run(hit.measured_current[:k0], hit.model_current[:k0], req[:k0])
+        kept = changed = 0
+        for k in range(k0, k1):
+            before = [_learning_state(j) for j in sensor._state.joints]
+            out = sensor.step(hit.measured_current[k], hit.model_current[k], bool(req[k]))
+            after = [_learning_state(j) for j in sensor._state.joints]
+            for i in (1, 2):
+                if params.cycle_envelope and out.envelope_collision[i]:
+                    # err_us restarts at 0 when an unsteady interval begins (eq. 9):
+                    # that is no learning
+                    assert after[i][3] in (before[i][3], 0.0), (k, i)
+                    assert after[i][:3] + after[i][4:] == before[i][:3] + before[i][4:], (k, i)
+                    kept += 1
+                elif not params.cycle_envelope and after[i] != before[i]:
+                    changed += 1
+        return kept, changed
+
+    kept, _ = stepped(PARAMS)
+    assert kept >= 200                      # flagged (and kept out) through the push
+    _, changed = stepped(PARAMS.replace(cycle_envelope=False))
+    assert changed >= 200                   # the paper's sensor learns from them
+    out_py = run(VirtualCollisionSensor, PARAMS, hit)[1]
+    out_c = run(CSensor, PARAMS, hit)[1]
+    for name, value in out_py.as_dict().items():
+        np.testing.assert_allclose(np.asarray(getattr(out_c, name), dtype=float),
+                                   np.asarray(value, dtype=float), rtol=0, atol=1e-9,
+                                   err_msg=name)

@@ -7,8 +7,9 @@ floating-point operations in the same order. The design and its reasons are in
 the section "Beyond the paper: cycle envelope" of the module docstring of
 :mod:`vcs_fmu.sensor`; this module is the step-by-step specification.
 
-It runs once per sample, after the paper's per-joint steps 1 to 9, and sees
-only what those steps already computed: the filtered model current I_DM,f of
+It runs once per sample, after the paper's per-joint steps 1 to 7 and before
+its steps 8 to 10 (which leave out of a joint's learning a sample flagged here
+on it), and sees only what steps 1 to 7 computed: the filtered model current I_DM,f of
 every joint (``_Joint.ym``), the residue R (eq. 1), the paper's collision
 flags and input faults, and the state of the sensitivity FSM (Figure 10).
 

@@ -80,7 +80,9 @@ One sample, per joint i (the order of the steps is part of the specification)
 6. Thresholds: S = m_err + Coll_bias (eq. 4), S_coll = alpha S (eq. 17),
    S_Ident = m_err + Coll_Ident (eq. 12).
 7. Collision test, eq. (3): Collision = |R| > S_coll, tested in every state
-   but moving (false in moving).
+   but moving (false in moving). Steps 1 to 7 run for every joint, then the
+   cycle envelope's test if it is on (see "Beyond the paper" below), then
+   steps 8 to 10 for every joint.
 8. Bias estimation block (Figure 9, always active), in parallel with the
    main test (Figure 12b) in the states where the test runs: if |R| > S_Ident,
    Coll_Ident = |R| - m_err (eq. 13), flagged or not; with the adaptation
@@ -167,10 +169,17 @@ Beyond the paper: cycle envelope
 ``SensorParams(cycle_envelope=True)`` adds a second test that runs in every
 state, the moving state included (off by default: the default sensor is the
 paper's). Its specification, step by step, is :mod:`vcs_fmu.envelope`; it
-runs after step 9 for all joints and changes nothing of steps 0 to 9 (their
-outputs are those of the paper's sensor), except that ``collision[i]``
-becomes the OR of both tests; ``envelope_collision[i]`` says the envelope's
-test fired, ``envelope_standby`` that it stands down.
+runs after step 7 of every joint and before steps 8 to 10 of any. It changes
+nothing of the paper's outputs (they are those of the paper's sensor), except
+that ``collision[i]`` becomes the OR of both tests (``envelope_collision[i]``
+says the envelope's test fired, ``envelope_standby`` that it stands down), and
+a sample the envelope flags on joint i stays out of that joint's learning:
+out of the bias block (step 8, eqs. 13 and 16), out of step 10, and out of
+the unsteady estimator (eqs. 9-11) that the moving state feeds in step 4
+before any test (step 10 takes it back out: the estimator's running max,
+ring-buffer entries, sums and held m_err as they were before it). A sample
+the paper's test flags keeps the paper's treatment (the bias block takes it,
+Figures 9 and 12b; step 10 does not).
 
 Why: a collision that starts during a move and then stops growing is never
 flagged by the paper's test (see above). Industrial programs repeat, though
@@ -206,8 +215,8 @@ What it does not do: it is blind until an adaptation request has been
 learned, and after it stands down; it needs the program to repeat (a robot
 whose path depends on sensed part positions changes I_DM from cycle to cycle
 and keeps it standing down); an input fault while I_DM moves fast may make
-it stand down; a sample the envelope flags but the paper's test does not can
-still teach the paper's bias estimation (step 8 is the paper's, unchanged).
+it stand down; a steady sample it flags still enters eq. (7) (as a steady
+sample the paper's test flags does: eq. 7 takes the sample before its test).
 """
 
 from __future__ import annotations
@@ -221,7 +230,7 @@ from enum import IntEnum
 import numpy as np
 from scipy import signal
 
-from vcs_fmu.envelope import STANDBY, EnvelopeState, envelope_step
+from vcs_fmu.envelope import OFF, STANDBY, EnvelopeState, envelope_step
 from vcs_fmu.params import SensorParams
 from vcs_fmu.signals import PER_JOINT_OUTPUTS, TRACE_DTYPES
 
@@ -787,6 +796,9 @@ class VirtualCollisionSensor:
         o_col = [False] * n
         o_js = [0] * n
         o_fault = [False] * n
+        later = [None] * n       # what steps 8 to 10 take from steps 1 to 7, per joint
+        env_on = S.envelope.mode != OFF
+        taken = [None] * n       # the unsteady estimator before a moving sample entered it
         for i in range(n):
             j = S.joints[i]
             x_i = meas[i]
@@ -890,7 +902,13 @@ class VirtualCollisionSensor:
                 if prev_state == 0 or prev_state == -1:
                     j.us_max = 0.0       # entering an unsteady state
                 if state == 1 or prev_state == 0 or prev_state == -1:
-                    # moving (no test): the estimator takes this sample now
+                    # moving (no test): the estimator takes this sample now (with
+                    # the envelope on, what it overwrites is kept, so that step 10
+                    # can take the sample back out if the envelope flags it)
+                    if env_on:
+                        pos = j.buf_pos
+                        taken[i] = (j.us_max, pos, j.buf_n, j.sum_err, j.sum_dev,
+                                    j.buf_err[pos], j.buf_dev[pos], j.m_us)
                     est_err = push_us(j, r_abs, buf_len)
                     j.m_us = delta * est_err + (1.0 - delta) * j.us_max   # eq. (9)
                 else:
@@ -913,9 +931,33 @@ class VirtualCollisionSensor:
             tested = state != 1
             col = tested and r_abs > thr
 
+            j.r_prev = r_abs
+            j.init = True
+            j.o_res = r
+            j.o_cb = cb
+            j.o_thr = thr
+            j.o_thri = thri
+            o_res[i] = r
+            o_me[i] = m_err
+            o_cb[i] = cb
+            o_thr[i] = thr
+            o_thri[i] = thri
+            o_col[i] = col
+            o_js[i] = state
+            later[i] = (r_abs, m_err, cb, thr, thri, tested, push, state, dev, band)
+        # Beyond the paper: the cycle envelope (vcs_fmu.envelope), OR-ed into o_col.
+        o_env = envelope_step(S.envelope, p, S.joints, S.adapt_state, o_res, o_col, o_fault)
+        # Steps 8 to 10 of every joint come after both tests: a sample the envelope
+        # flagged on joint i stays out of joint i's learning (the bias block, eq. 13,
+        # and step 10) as a sample over the paper's threshold stays out of step 10.
+        for i in range(n):
+            if o_fault[i]:
+                continue
+            j = S.joints[i]
+            r_abs, m_err, cb, thr, thri, tested, push, state, dev, band = later[i]
             # 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in
             # parallel with the main test.
-            if tested and r_abs > thri:
+            if tested and r_abs > thri and not o_env[i]:
                 j.c_ident = r_abs - m_err
                 if learning and j.c_ident > j.g_ref * growth_f:
                     # the value Set would apply, max(Coll_Ident, coll_bias_min), grew
@@ -934,7 +976,12 @@ class VirtualCollisionSensor:
             # 10. Learning after the test: the unsteady estimator takes an
             # unsafe sample, and the noise statistics a steady or moving one,
             # unless its residue is over the threshold.
-            over = r_abs > thr
+            over = r_abs > thr or o_env[i]
+            if o_env[i] and taken[i] is not None:
+                # the envelope flagged a sample the estimator took in step 4: out again
+                (j.us_max, pos, j.buf_n, j.sum_err, j.sum_dev, j.buf_err[pos],
+                 j.buf_dev[pos], j.m_us) = taken[i]
+                j.buf_pos = pos
             if push and not over:
                 push_us(j, r_abs, buf_len)
             if state <= 1 and not over:
@@ -959,21 +1006,6 @@ class VirtualCollisionSensor:
                             w = 1.0 / j.n_ss
                     j.var_ss += w * (dv * dv - j.var_ss)
 
-            j.r_prev = r_abs
-            j.init = True
-            j.o_res = r
-            j.o_cb = cb
-            j.o_thr = thr
-            j.o_thri = thri
-            o_res[i] = r
-            o_me[i] = m_err
-            o_cb[i] = cb
-            o_thr[i] = thr
-            o_thri[i] = thri
-            o_col[i] = col
-            o_js[i] = state
-        # Beyond the paper: the cycle envelope (vcs_fmu.envelope), OR-ed into o_col.
-        o_env = envelope_step(S.envelope, p, S.joints, S.adapt_state, o_res, o_col, o_fault)
         S.k += 1
         S.last = (o_res, o_me, o_cb, o_thr, o_thri, o_col, o_js, o_fault, o_env)
         return S.last

@@ -542,7 +542,8 @@ size_t vcs_sensor_memory_size_ex(int32_t n_joints, int32_t capacity, int32_t env
     c = (size_t)capacity;
     ec = (size_t)env_capacity;
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
-           align8(n * sizeof(VcsJoint)) + 2 * n * c * sizeof(double) +
+           align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
+           2 * n * c * sizeof(double) +
            /* the cycle envelope: yp, dp; rlo, rhi, lo, hi; seg_first, seg_nb */
            2 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
            align8(2 * ec * sizeof(int32_t));
@@ -578,6 +579,8 @@ VcsSensor *vcs_sensor_new_ex(int32_t n_joints, int32_t capacity, int32_t env_cap
     mem += align8((size_t)n_joints * sizeof(VcsJointParams));
     s->joints = (VcsJoint *)mem;
     mem += align8((size_t)n_joints * sizeof(VcsJoint));
+    s->scratch = (VcsJointScratch *)mem;
+    mem += align8((size_t)n_joints * sizeof(VcsJointScratch));
     s->buf_err = (double *)mem;
     s->buf_dev = s->buf_err + (size_t)n_joints * (size_t)capacity;
     s->env_yp = s->buf_dev + (size_t)n_joints * (size_t)capacity;
@@ -1025,7 +1028,8 @@ static int env_on_program(const VcsSensor *s, int32_t k) {
     return 1;
 }
 
-/* One sample of the cycle envelope, after the per-joint steps: sets
+/* One sample of the cycle envelope, after steps 1 to 7 of every joint and
+ * before their steps 8 to 10 (vcs_fmu/envelope.py, envelope_step): sets
  * out.envelope_collision, OR-s it into out.collision and returns 1 if it
  * flagged a joint.  Reads I_DM,f (ym), R, the collision flags and input
  * faults of this sample and the state of the sensitivity FSM. */
@@ -1229,10 +1233,11 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
      * call per sample.  Same arguments, same result: no bit changes. */
     int64_t decay_count = -1;
     double decay_value = 1.0;
-    int active, learning, any_col = 0, any_fault = 0;
+    int active, learning, env_on, any_col = 0, any_fault = 0;
     int32_t i;
 
     adapt_fsm(s, req);
+    env_on = s->env.mode != VCS_ENV_OFF;
     active = s->adapt_active;
     learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
 
@@ -1244,8 +1249,10 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         double x_i = meas[i], x_m = model[i];
         double y_i, y_m, d_i, d_m, dd_m, r, r_abs, sigma, band, e, dev;
         double m_err, cb, thr, thri, rate_m, acc_m;
-        int s_i, s_m, prev_state, state, tested, col, push, over;
+        int s_i, s_m, prev_state, state, tested, col, push;
+        VcsJointScratch *sc = &s->scratch[i];
 
+        sc->taken = 0;
         if (!(isfinite(x_i) && isfinite(x_m))) {
             /* Input fault: hold the state, assert the collision. */
             if (!j->out.input_fault && s->log != NULL) {
@@ -1358,8 +1365,23 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
             if (prev_state == VCS_STEADY || prev_state == -1)
                 j->us_max = 0.0; /* entering an unsteady state */
             if (state == VCS_MOVING || prev_state == VCS_STEADY || prev_state == -1) {
-                /* moving (no test): the estimator takes this sample now */
-                double est_err = push_unsteady(j, buf_err, buf_dev, r_abs, buf_len);
+                /* moving (no test): the estimator takes this sample now (with the
+                 * envelope on, what it overwrites is kept, so that step 10 can take
+                 * the sample back out if the envelope flags it) */
+                double est_err;
+                if (env_on) {
+                    int32_t pos = j->buf_pos;
+                    sc->taken = 1;
+                    sc->t_us_max = j->us_max;
+                    sc->t_buf_pos = pos;
+                    sc->t_buf_n = j->buf_n;
+                    sc->t_sum_err = j->sum_err;
+                    sc->t_sum_dev = j->sum_dev;
+                    sc->t_buf_err = buf_err[pos];
+                    sc->t_buf_dev = buf_dev[pos];
+                    sc->t_m_us = j->m_us;
+                }
+                est_err = push_unsteady(j, buf_err, buf_dev, r_abs, buf_len);
                 j->m_us = delta * est_err + (1.0 - delta) * j->us_max; /* eq. (9) */
             } else {
                 push = 1; /* unsafe: test first, learn after */
@@ -1388,9 +1410,59 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         tested = state != VCS_MOVING;
         col = tested && r_abs > thr;
 
+        if (col && !j->out.collision && s->log != NULL) {
+            char buf[160];
+            snprintf(buf, sizeof buf, "sample %lld: joint %d: collision, |R| = %.6g A > S_coll"
+                     " = %.6g A", (long long)s->k, (int)i + 1, r_abs, thr);
+            log_msg(s, VCS_LOG_EVENT, buf);
+        }
+        j->r_prev = r_abs;
+        j->init = 1;
+        j->o_res = r;
+        j->o_cb = cb;
+        j->o_thr = thr;
+        j->o_thri = thri;
+        j->out.residue = r;
+        j->out.model_error = m_err;
+        j->out.coll_bias = cb;
+        j->out.threshold = thr;
+        j->out.threshold_ident = thri;
+        j->out.collision = col;
+        j->out.joint_state = state;
+        j->out.input_fault = 0;
+        any_col |= col;
+        sc->r_abs = r_abs;
+        sc->m_err = m_err;
+        sc->cb = cb;
+        sc->thr = thr;
+        sc->thri = thri;
+        sc->dev = dev;
+        sc->band = band;
+        sc->tested = tested;
+        sc->push = push;
+        sc->state = state;
+    }
+    /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
+    any_col |= envelope_step(s);
+
+    /* Steps 8 to 10 of every joint come after both tests: a sample the envelope
+     * flagged on joint i stays out of joint i's learning (the bias block, eq. 13,
+     * and step 10) as a sample over the paper's threshold stays out of step 10. */
+    for (i = 0; i < s->n_joints; i++) {
+        VcsJoint *j = &s->joints[i];
+        VcsJointScratch *sc = &s->scratch[i];
+        double *buf_err = s->buf_err + (size_t)i * cap;
+        double *buf_dev = s->buf_dev + (size_t)i * cap;
+        const int env = j->out.envelope_collision;
+        const double r_abs = sc->r_abs, m_err = sc->m_err, cb = sc->cb, thr = sc->thr;
+        const double thri = sc->thri, dev = sc->dev, band = sc->band;
+        const int tested = sc->tested, push = sc->push, state = sc->state;
+        int over;
+        if (j->out.input_fault) continue;
+
         /* 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in parallel
          * with the main test. */
-        if (tested && r_abs > thri) {
+        if (tested && r_abs > thri && !env) {
             j->c_ident = r_abs - m_err;
             if (learning && j->c_ident > j->g_ref * growth_f) {
                 /* the value Set would apply, max(Coll_Ident, coll_bias_min), grew */
@@ -1412,7 +1484,19 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
         /* 10. Learning after the test: the unsteady estimator takes an unsafe
          * sample, and the noise statistics a steady or moving one, unless its
          * residue is over the threshold. */
-        over = r_abs > thr;
+        over = r_abs > thr || env;
+        if (env && sc->taken) {
+            /* the envelope flagged a sample the estimator took in step 4: out again */
+            int32_t pos = sc->t_buf_pos;
+            j->us_max = sc->t_us_max;
+            j->buf_pos = pos;
+            j->buf_n = sc->t_buf_n;
+            j->sum_err = sc->t_sum_err;
+            j->sum_dev = sc->t_sum_dev;
+            buf_err[pos] = sc->t_buf_err;
+            buf_dev[pos] = sc->t_buf_dev;
+            j->m_us = sc->t_m_us;
+        }
         if (push && !over) (void)push_unsteady(j, buf_err, buf_dev, r_abs, buf_len);
         if (state <= VCS_MOVING && !over) {
             double dv = dev <= band ? dev : band, w;
@@ -1436,31 +1520,7 @@ static void update(VcsSensor *s, const double *meas, const double *model, int re
                 j->var_ss += w * (dv * dv - j->var_ss);
             }
         }
-
-        if (col && !j->out.collision && s->log != NULL) {
-            char buf[160];
-            snprintf(buf, sizeof buf, "sample %lld: joint %d: collision, |R| = %.6g A > S_coll"
-                     " = %.6g A", (long long)s->k, (int)i + 1, r_abs, thr);
-            log_msg(s, VCS_LOG_EVENT, buf);
-        }
-        j->r_prev = r_abs;
-        j->init = 1;
-        j->o_res = r;
-        j->o_cb = cb;
-        j->o_thr = thr;
-        j->o_thri = thri;
-        j->out.residue = r;
-        j->out.model_error = m_err;
-        j->out.coll_bias = cb;
-        j->out.threshold = thr;
-        j->out.threshold_ident = thri;
-        j->out.collision = col;
-        j->out.joint_state = state;
-        j->out.input_fault = 0;
-        any_col |= col;
     }
-    /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
-    any_col |= envelope_step(s);
     s->k += 1;
     s->collision_any = any_col;
     s->input_fault_any = any_fault;

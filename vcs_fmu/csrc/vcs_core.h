@@ -149,6 +149,17 @@ typedef struct {
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
 
+/* What steps 8 to 10 of a sample take from its steps 1 to 7, per joint (the
+ * list `later` of VirtualCollisionSensor._update): scratch of one sample, not
+ * state.  t_*: the unsteady estimator as it was before a moving sample entered
+ * it in step 4 (`taken`), restored if the envelope flags that sample. */
+typedef struct {
+    double r_abs, m_err, cb, thr, thri, dev, band;
+    int32_t tested, push, state, taken;
+    double t_us_max, t_sum_err, t_sum_dev, t_buf_err, t_buf_dev, t_m_us;
+    int32_t t_buf_pos, t_buf_n;
+} VcsJointScratch;
+
 /* Modes of the cycle envelope (OFF ... in vcs_fmu/envelope.py). */
 typedef enum {
     VCS_ENV_OFF = 0,
@@ -226,6 +237,7 @@ typedef struct {
     double *env_rlo, *env_rhi;  /* envelope_capacity x n_joints  */
     double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
     int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
+    VcsJointScratch *scratch;   /* n_joints entries: one sample's, not state */
 } VcsSensor;
 
 /* Pointers to caller-owned arrays that vcs_sensor_run() fills, sample after
