@@ -3,10 +3,14 @@
 The traces are a cyclic 6-joint program of our own (``vcs_fmu.synthetic.program_currents``):
 four joint moves per cycle with dwells, a random wait between cycles (the robot waits for
 parts), a model with a gain error on inertia and gravity, a lagging current loop and 30 mA
-rms sensor noise. The adaptation is requested at 0.5 s; learning lasts 15 s (three cycles
-and more). The scans over many runs use the C core, which the back-to-back tests hold equal
-to the Python reference (``tests/test_back_to_back.py`` has envelope cases); one
-point of each scan is checked on the Python reference too.
+rms sensor noise. The adaptation is requested at 0.5 s; the learning time is 15 s (three
+cycles and more), and every other learning parameter is the default: the Set service then
+waits for a reliable estimate (issue 10: no Coll_Ident growth over a window that is, with
+no ``cycle_period_s`` given, the learning time again), which comes about 37 s into these
+traces; the envelope learns over the whole of it. The scans over many runs use the C
+core, which the back-to-back tests hold equal to the Python reference
+(``tests/test_back_to_back.py`` has envelope cases); one point of each scan is checked on
+the Python reference too.
 """
 
 from __future__ import annotations
@@ -24,8 +28,8 @@ from vcs_fmu.synthetic import inject_collision, program_currents
 needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 REQUEST_S = 0.5
-# Set on time alone (no reliability wait, issue 10): the learning phase these tests assume
-PARAMS = SensorParams(cycle_envelope=True, learning_time_s=15.0, learning_growth_tol=1e9)
+# The default learning parameters (the Set service waits for a reliable estimate, issue 10)
+PARAMS = SensorParams(cycle_envelope=True, learning_time_s=15.0)
 PROGRAM = dict(n_joints=6, moves=4, move_s=(0.5, 1.2), dwell_s=0.3, noise_rms_a=0.03,
                gain_error=0.05, seed=1)
 
@@ -53,7 +57,7 @@ def first_alarm(trace, out, onset_s):
 
 @pytest.fixture(scope="module")
 def waits_trace():
-    return program_currents(cycles=8, wait_s=(0.0, 1.0), **PROGRAM)
+    return program_currents(cycles=11, wait_s=(0.0, 1.0), **PROGRAM)
 
 
 @needs_cc
@@ -161,10 +165,10 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
     adaptation never takes a flagged sample. The same ten cycles with a 0.2 A offset, inside
     the margin and so not flagged, do move the band: the adaptation is live. (alpha = 100
     keeps the paper's test out of it: only the envelope's own flags gate here.)"""
-    tr = program_currents(cycles=18, wait_s=(0.0, 1.0), **PROGRAM)
+    tr = program_currents(cycles=20, wait_s=(0.0, 1.0), **PROGRAM)
     req = tr.time >= REQUEST_S
-    start = tr.moves[6 * 4][0] - 0.05               # a dwell, after the Set
-    end = tr.moves[16 * 4][0] - 0.05
+    start = tr.moves[9 * 4][0] - 0.05               # a dwell, after the Set
+    end = tr.moves[19 * 4][0] - 0.05
     k0, k1 = np.searchsorted(tr.time, [start, end])
 
     def band_change(offset_a):
@@ -195,7 +199,7 @@ def test_the_envelope_leaves_the_papers_signals_unchanged(waits_trace):
     assert SensorParams().cycle_envelope is False
     assert VirtualCollisionSensor(SensorParams())._state.envelope.mode == OFF
     tr = waits_trace
-    k = int(30.0 / 0.001)
+    k = int(45.0 / 0.001)
     short = type(tr)(tr.time[:k], tr.measured_current[:k], tr.model_current[:k],
                      tr.cycle_period_s)
     sensor, on = run(VirtualCollisionSensor, PARAMS, short)
@@ -210,9 +214,9 @@ def test_the_envelope_leaves_the_papers_signals_unchanged(waits_trace):
 def test_a_restored_state_continues_the_envelope_identically(waits_trace):
     """get_state / set_state carry the learned envelope: a sensor restored mid-run (armed)
     continues exactly as the one that ran through, and copies do not share its arrays."""
-    onset = next(m[0] for m in waits_trace.moves if m[0] > 25.0) + 0.1
+    onset = next(m[0] for m in waits_trace.moves if m[0] > 44.0) + 0.1
     tr = held_collision(waits_trace, onset)
-    k, end = int(22.0 / 0.001), int(30.0 / 0.001)
+    k, end = int(41.0 / 0.001), int(49.0 / 0.001)
     req = tr.time >= REQUEST_S
     a = VirtualCollisionSensor(PARAMS)
     a.run(tr.measured_current[:k], tr.model_current[:k], req[:k])
@@ -233,8 +237,10 @@ def test_a_program_that_does_not_repeat_during_learning_stands_down():
     envelope stands down at the Set and flags nothing."""
     tr = program_currents(cycles=2, wait_s=(0.0, 0.0), **PROGRAM)
     sensor, out = run(VirtualCollisionSensor, PARAMS.replace(learning_time_s=3.0), tr)
-    assert sensor.envelope_mode == STANDBY
-    assert out.envelope_standby[tr.time > 3.6].all() and not out.envelope_collision.any()
+    assert sensor.envelope_mode == STANDBY and sensor.set_time is not None
+    after_set = tr.time > sensor.set_time - 0.0005       # from the sample of the Set on
+    assert out.envelope_standby[after_set].all() and not out.envelope_standby[~after_set].any()
+    assert not out.envelope_collision.any()
 
 
 @needs_cc
@@ -382,3 +388,28 @@ def test_a_sample_only_the_envelope_flags_teaches_none_of_the_papers_learning(wa
         np.testing.assert_allclose(np.asarray(getattr(out_c, name), dtype=float),
                                    np.asarray(value, dtype=float), rtol=0, atol=1e-9,
                                    err_msg=name)
+
+
+@needs_cc
+def test_learning_longer_than_the_envelope_memory_still_arms_on_what_it_recorded(waits_trace):
+    """The Set service may wait for a reliable estimate long after the learning time (here
+    it comes after about seven cycles). With bins for only about 2.5 cycles, the recording
+    stops when they are used up, the envelope counts the segments it no longer records,
+    and at the Set it arms on the right segment: no alarm before a held mid-move
+    collision, which it then flags; the Python reference does the same, sample for
+    sample. (Before, running out of bins made it stand down for good.)"""
+    params = PARAMS.replace(envelope_bins=900)
+    tr = waits_trace
+    sensor, clean = run(CSensor, params, tr)
+    assert sensor.envelope_mode == ARMED and sensor.set_time > 30.0
+    assert not clean.envelope_collision.any() and not clean.envelope_standby.any()
+    move = next(m for m in tr.moves if m[0] > sensor.set_time + 1.0)
+    onset = move[0] + 0.5 * (move[1] - move[0])
+    hit = held_collision(tr, onset)
+    out = run(CSensor, params, hit)[1]
+    after = hit.time >= onset
+    assert not out.envelope_collision[~after].any()
+    assert out.envelope_collision[after & (hit.time < onset + 0.04)].any()
+    out_py = run(VirtualCollisionSensor, params, hit)[1]
+    np.testing.assert_array_equal(out_py.envelope_collision, out.envelope_collision)
+    np.testing.assert_array_equal(out_py.envelope_standby, out.envelope_standby)

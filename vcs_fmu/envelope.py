@@ -37,8 +37,12 @@ c. Learning (mode LEARNING, FSM in LEARNING): every segment seen from the
    range [rlo, rhi] of I_DM,f over the bin's samples (the program's clock
    face) and the band [lo, hi] of R. A sample flagged by the paper's test or
    an input fault is left out of its joint's band (a bin opened on one starts
-   empty), a faulty one also out of the range of I_DM,f. More bins than
-   ``envelope_bins`` make the learning fail.
+   empty), a faulty one also out of the range of I_DM,f. When the
+   ``envelope_bins`` bins (or as many occurrences) are used up, the recording
+   stops where it is (its last occurrence partial) and only the move starts
+   are counted (``n_late``) until learning ends: the Set service may wait
+   for a reliable estimate (issue 10) far beyond the learning time, and a
+   long learning phase is no reason to stand down.
 d. Tracking (mode ARMED): the segments repeat in the learned order (a move
    start moves on to the next learned segment). At every sample, I_DM,f of
    every joint (but faulty ones) must lie in the learned range of its bin
@@ -62,12 +66,13 @@ f. Fold (at the end of learning): occurrence K - 1 is the segment in
    segments for which occurrence k matches occurrence k + M for every k
    (ranges of I_DM,f of their common bins within envelope_match_tol, the
    last bin of the partial occurrence left out); every segment must have
-   been seen twice, the second time possibly partial (K >= 2 M).
+   been seen twice in the recording, the second time possibly partial
+   (K >= 2 M).
    Occurrences m + M, m + 2 M, ... are united into occurrence m (bins beyond
    its length into its last bin), in place; then each bin's band becomes the
    union of its own and its neighbours' in the segment (one bin of timing
    tolerance, so the test reads one bin); the live segment continues as
-   (K - 1) mod M.
+   (K - 1 + n_late) mod M (n_late: move starts after the recording filled).
 """
 
 from __future__ import annotations
@@ -102,7 +107,7 @@ class EnvelopeState:
 
     __slots__ = (
         "mode", "n", "started", "yp", "dp", "quiet", "t_bin", "t_pos", "frozen", "in_seg",
-        "n_occ", "used", "overflow", "n_seg", "cur",
+        "n_occ", "used", "overflow", "n_seg", "cur", "n_late",
         "rlo", "rhi", "lo", "hi", "seg_first", "seg_nb",
     )
 
@@ -119,9 +124,10 @@ class EnvelopeState:
         self.in_seg = False               # a move start was seen
         self.n_occ = 0                    # occurrences recorded (learning)
         self.used = 0                     # bins in use
-        self.overflow = False             # learning ran out of bins
+        self.overflow = False             # the recording is full (learning goes on)
         self.n_seg = 0                    # M, segments of the learned cycle
         self.cur = 0                      # learned segment of the live one
+        self.n_late = 0                   # move starts since the recording filled
         size = capacity * n_joints if enabled else 0
         self.rlo = array("d", bytes(8 * size))
         self.rhi = array("d", bytes(8 * size))
@@ -164,7 +170,7 @@ def _same_occurrence(E: EnvelopeState, a: int, b: int, partial_b: bool, tol) -> 
 def _fold(E: EnvelopeState, tol) -> None:
     """Step f: find the period of the recording and unite its occurrences."""
     K = E.n_occ
-    if E.overflow or K < 2:
+    if K < 2:
         E.mode = STANDBY
         return
     period = 0
@@ -222,7 +228,7 @@ def _fold(E: EnvelopeState, tol) -> None:
                 prev_lo = cur_lo
     E.n_seg = period
     E.used = E.seg_first[period - 1] + E.seg_nb[period - 1]
-    E.cur = (K - 1) % period
+    E.cur = (K - 1 + E.n_late) % period     # later by the move starts not recorded
     E.mode = ARMED
 
 
@@ -306,6 +312,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.n_occ = 0
         E.used = 0
         E.overflow = False
+        E.n_late = 0
         E.n_seg = 0
     elif E.mode == LEARNING and adapt_state != _LEARNING:
         _fold(E, tol)
@@ -353,7 +360,12 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
 
     # c. Learning: record the segments.
     if E.mode == LEARNING:
-        if adapt_state != _LEARNING or E.overflow:
+        if adapt_state != _LEARNING:
+            return ecol
+        if E.overflow:
+            # the recording is full: count the segments it no longer records
+            if move_start and E.n_late < 2**31 - 1:
+                E.n_late += 1
             return ecol
         if move_start:
             if E.n_occ < len(E.seg_first):
@@ -363,6 +375,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
                 _open_bin(E, ym, res, col, fault)
             else:
                 E.overflow = True
+                E.n_late = 1
         elif E.n_occ > 0:
             if new_bin:
                 _open_bin(E, ym, res, col, fault)

@@ -188,7 +188,10 @@ class SensorParams:
         27 s of motion; dwells and waits use no bins beyond
         `envelope_quiet_s`). The C core allocates them at instantiation: 32
         bytes per bin and joint plus 8 bytes per bin (1.6 MB for 6 joints).
-        A longer learning makes the envelope stand down. 1 to 1e6.
+        Learning that lasts longer (the Set service waits for a reliable
+        estimate) records the first bins only, which is enough when they
+        hold every segment of the cycle twice; else the envelope stands
+        down at the Set. 1 to 1e6.
     envelope_quiet_s : float
         Time the model current must stay steady on every joint (as row 1 of
         the motion FSM) before the envelope stops opening bins: the rest of

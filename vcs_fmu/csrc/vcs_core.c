@@ -902,7 +902,7 @@ static void env_fold(VcsSensor *s) {
     const size_t n = (size_t)s->n_joints;
     double *rlo = s->env_rlo, *rhi = s->env_rhi, *lo = s->env_lo, *hi = s->env_hi;
     int32_t K = E->n_occ, M, period = 0, k, m;
-    if (E->overflow || K < 2) {
+    if (K < 2) {
         E->mode = VCS_ENV_STANDBY;
         return;
     }
@@ -964,7 +964,8 @@ static void env_fold(VcsSensor *s) {
     }
     E->n_seg = period;
     E->used = s->env_seg_first[period - 1] + s->env_seg_nb[period - 1];
-    E->cur = (K - 1) % period;
+    /* the live segment: K - 1, or later by the move starts not recorded */
+    E->cur = (int32_t)(((int64_t)K - 1 + E->n_late) % period);
     E->mode = VCS_ENV_ARMED;
 }
 
@@ -1052,6 +1053,7 @@ static int envelope_step(VcsSensor *s) {
         E->n_occ = 0;
         E->used = 0;
         E->overflow = 0;
+        E->n_late = 0;
         E->n_seg = 0;
     } else if (E->mode == VCS_ENV_LEARNING && adapt_state != VCS_LEARNING) {
         env_fold(s);
@@ -1117,7 +1119,12 @@ static int envelope_step(VcsSensor *s) {
 
     /* c. Learning: record the segments. */
     if (E->mode == VCS_ENV_LEARNING) {
-        if (adapt_state != VCS_LEARNING || E->overflow) goto done;
+        if (adapt_state != VCS_LEARNING) goto done;
+        if (E->overflow) {
+            /* the recording is full: count the segments it no longer records */
+            if (move_start && E->n_late < INT32_MAX) E->n_late += 1;
+            goto done;
+        }
         if (move_start) {
             if (E->n_occ < p->envelope_bins) {
                 s->env_seg_first[E->n_occ] = E->used;
@@ -1126,6 +1133,7 @@ static int envelope_step(VcsSensor *s) {
                 env_open_bin(s);
             } else {
                 E->overflow = 1;
+                E->n_late = 1;
             }
         } else if (E->n_occ > 0) {
             if (new_bin)

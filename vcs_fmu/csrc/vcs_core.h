@@ -184,9 +184,11 @@ typedef struct {
     int32_t in_seg;
     int32_t n_occ;
     int32_t used;
-    int32_t overflow;
+    int32_t overflow;           /* the recording is full (learning goes on) */
     int32_t n_seg;
     int32_t cur;
+    int32_t n_late;             /* move starts since the recording filled */
+    int32_t pad;
 } VcsEnvelope;
 
 /* One instance.  Treat as opaque outside vcs_core.c; the layout is public
