@@ -121,6 +121,43 @@ def test_check_finds_misses_and_false_alarms():
     assert "soak: 1 false alarms" in checks.all_detected_no_false_alarm(soak_fa)[0]
 
 
+def test_check_covers_the_envelope_sensor_where_it_ran():
+    """The envelope column is checked as the adaptive one: a miss in a test or on the
+    electrode, a false alarm in a test or the soak, the largest payload error unflagged."""
+    env_ok = {"collisions": [_coll()], "false_alarms": []}
+    ok = {"tests": [_test_row(envelope=env_ok)], "soak": {"envelope": {"false_alarms": []}}}
+    assert checks.all_detected_no_false_alarm(ok) == []
+    missed = {"tests": [_test_row(envelope={"collisions": [_coll(detected=False)],
+                                            "false_alarms": []})]}
+    assert "envelope missed" in checks.all_detected_no_false_alarm(missed)[0]
+    fa = {"tests": [_test_row(envelope={"collisions": [_coll()],
+                                        "false_alarms": [{"time": 2.0, "axes": [1]}]})]}
+    assert "envelope: 1 false alarms" in checks.all_detected_no_false_alarm(fa)[0]
+    soak = {"tests": [], "soak": {"envelope": {"false_alarms": [{"time": 5.0, "axes": [2]}]}}}
+    assert "false alarms of the envelope sensor" in checks.all_detected_no_false_alarm(soak)[0]
+    electrode = {"tests": [], "electrode": {
+        "adaptive": env_ok, "envelope": {"collisions": [_coll(detected=False)]}}}
+    assert checks.all_detected_no_false_alarm(electrode) == ["electrode: envelope missed it"]
+    payload = {"tests": [], "payload_left": [{"added_kg": 3.0, "adaptive": env_ok,
+                                              "envelope": {"collisions": [
+                                                  _coll(detected=False)]}}]}
+    assert "not flagged by the envelope sensor" in \
+        checks.all_detected_no_false_alarm(payload)[0]
+
+
+def test_reaction_table_has_the_electrode_stopped_by_the_envelope_sensor():
+    from drake_plant.evaluation.report import reaction_table
+
+    ev = {"tests": [], "electrode": {"none_peak_force_n": 951.0, "stop_peak_force_n": 106.0,
+                                     "stop_collisions": [_coll(delay=0.065)],
+                                     "stop_envelope_peak_force_n": 80.0,
+                                     "stop_envelope_collisions": [_coll(delay=0.055)]}}
+    lines = reaction_table(ev)
+    assert lines[-1] == ("| electrode (spring force), envelope sensor in the loop | 951 | 80 | "
+                         "55 ms | – | – |")
+    assert lines[-2].startswith("| electrode (spring force) | 951 | 106 | 65 ms")
+
+
 def test_tasks_run_in_order_and_follow_ups_jump_the_queue():
     order = []
 

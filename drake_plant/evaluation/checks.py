@@ -15,14 +15,17 @@ def reduction_pct(dt_basic: float | None, dt_adapt: float | None) -> float | Non
 def all_detected_no_false_alarm(ev: dict) -> list[str]:
     """Problems found (empty when every collision was detected without a false alarm).
 
-    Checked: every contact of every test and the electrode by both sensors,
-    the largest payload error by the adaptive sensor, no false alarm of the
-    adaptive sensor anywhere (soak included), none of the basic sensor in the
-    tests.
+    Checked: every contact of every test and the electrode by every sensor
+    mode (basic, adaptive, envelope: those the evaluation ran), the largest
+    payload error by the adaptive and the envelope sensor, no false alarm of
+    the adaptive or the envelope sensor anywhere (soak included), none of the
+    basic sensor in the tests.
     """
     problems = []
     for t in ev["tests"]:
-        for mode in ("basic", "adaptive"):
+        for mode in ("basic", "adaptive", "envelope"):
+            if mode not in t:
+                continue
             for c in t[mode]["collisions"]:
                 if not c["detected"]:
                     problems.append(f"{t['name']}: {mode} missed the contact at "
@@ -31,16 +34,21 @@ def all_detected_no_false_alarm(ev: dict) -> list[str]:
                 problems.append(f"{t['name']}: {mode}: {len(t[mode]['false_alarms'])} "
                                 f"false alarms")
     if "electrode" in ev:
-        for mode in ("basic", "adaptive"):
+        for mode in ("basic", "adaptive", "envelope"):
+            if mode not in ev["electrode"]:
+                continue
             for c in ev["electrode"][mode]["collisions"]:
                 if not c["detected"]:
                     problems.append(f"electrode: {mode} missed it")
     if ev.get("payload_left"):
         big = ev["payload_left"][-1]
-        if not any(c["detected"] for c in big["adaptive"]["collisions"]):
-            problems.append(f"payload +{big['added_kg']:g} kg not flagged by the adaptive sensor")
+        for mode in ("adaptive", "envelope"):
+            if mode in big and not any(c["detected"] for c in big[mode]["collisions"]):
+                problems.append(f"payload +{big['added_kg']:g} kg not flagged by the {mode} "
+                                f"sensor")
     soak = ev.get("soak", {})
-    if "adaptive" in soak and soak["adaptive"]["false_alarms"]:
-        problems.append(f"soak: {len(soak['adaptive']['false_alarms'])} false alarms of the "
-                        f"adaptive sensor")
+    for mode in ("adaptive", "envelope"):
+        if mode in soak and soak[mode]["false_alarms"]:
+            problems.append(f"soak: {len(soak[mode]['false_alarms'])} false alarms of the "
+                            f"{mode} sensor")
     return problems

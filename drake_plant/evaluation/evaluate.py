@@ -304,6 +304,9 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
         x = results["electrode"]
         row = {k: x[k] for k in ("attach_time_s", "spec", "events", "meta", *SENSOR_MODES,
                                  "stop_peak_force_n", "none_peak_force_n", "stop_collisions")}
+        for k in ("stop_envelope_peak_force_n", "stop_envelope_collisions"):
+            if k in x:
+                row[k] = x[k]
         if thr is not None:
             cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr,
                                           x["force"])

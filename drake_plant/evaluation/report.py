@@ -272,6 +272,12 @@ def reaction_table(ev: dict) -> list[str]:
         lines.append(f"| electrode (spring force) | {_f(e['none_peak_force_n'])} | "
                      f"{_f(e['stop_peak_force_n'])} | "
                      f"{_ms(c['detection_delay']) if c and c['detected'] else 'missed'} | – | – |")
+        if "stop_envelope_peak_force_n" in e:
+            c = _first({"collisions": e.get("stop_envelope_collisions") or []})
+            lines.append(f"| electrode (spring force), envelope sensor in the loop | "
+                         f"{_f(e['none_peak_force_n'])} | {_f(e['stop_envelope_peak_force_n'])} | "
+                         f"{_ms(c['detection_delay']) if c and c['detected'] else 'missed'} | "
+                         f"– | – |")
     return lines
 
 

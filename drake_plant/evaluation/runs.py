@@ -40,7 +40,7 @@ from drake_plant.plant.arm import tcp_frame_and_offset
 from drake_plant.plant.ground_truth import contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.scenario import Scenario
-from drake_plant.sensors import BASIC_SENSOR, make_sensor_system
+from drake_plant.sensors import BASIC_SENSOR, ENVELOPE_SENSOR, make_sensor_system
 from drake_plant.testbed import (
     Testbed,
     advance,
@@ -152,7 +152,7 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
            reaction: str = "none", electrode: StuckElectrode | None = None,
            payload: PayloadChange | None = None,
            progress: Callable[[float, float], None] | None = None,
-           chunk_s: float = 5.0) -> Recording:
+           chunk_s: float = 5.0, envelope: bool = False) -> Recording:
     """Simulate a scenario and keep what the evaluation needs.
 
     Parameters
@@ -172,6 +172,9 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
         ``progress(t_sim_s, duration_s)`` after each chunk.
     chunk_s : float
         Simulated time between log drains and progress calls, s.
+    envelope : bool
+        With an adaptive sensor in the loop: the envelope sensor
+        (:data:`drake_plant.sensors.ENVELOPE_SENSOR`, the cycle envelope on).
 
     Returns
     -------
@@ -195,6 +198,8 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
     params = sensor_params(sc, n, dt, ref.period_s)
     if not adaptive:
         params = params.replace(**BASIC_SENSOR)
+    elif envelope:
+        params = params.replace(**ENVELOPE_SENSOR)
     tb = build_testbed(sc, make_sensor_system(sensor, params), arm=arm)
     return _simulate(tb, params, electrode, payload, progress, chunk_s)
 

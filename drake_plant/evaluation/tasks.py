@@ -272,6 +272,11 @@ def task_electrode(path: str, sensor: str, gain: float, spec: dict) -> dict:
     out["none_peak_force_n"] = float(rec.force[:, -1].max())
     out["stop_collisions"], _ = score(stop, stop.collision)
     out["stop_force"] = stop.force[:, -1]
+    # the envelope sensor in the loop too: the electrode is where it is faster
+    stop_env = record(sc, sensor=sensor, adaptive=True, envelope=True,
+                      reaction=_loop_reaction(sc), electrode=el)
+    out["stop_envelope_peak_force_n"] = float(stop_env.force[:, -1].max())
+    out["stop_envelope_collisions"], _ = score(stop_env, stop_env.collision)
     log(f"  done {sc.name} (stuck electrode) in {wall.perf_counter() - t0:.0f} s")
     return out
 
