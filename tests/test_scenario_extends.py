@@ -162,8 +162,9 @@ def test_every_scenario_the_paper_plan_names_loads():
     plan = load_plan(PAPER)
     named = [t["file"] for t in plan["table1"] + plan["table3"]]
     named += [plan[k]["file"] for k in ("soak", "payload_left", "electrode")]
-    assert sorted(named) == sorted(p.name for p in PAPER_SCENARIOS)
-    for f in named:
+    extra = [t["file"] for t in plan["extra"]]          # run as extra collision tests
+    assert sorted(named + extra) == sorted(p.name for p in PAPER_SCENARIOS)
+    for f in named + extra:
         assert load_scenario(PAPER / f).name
 
 
