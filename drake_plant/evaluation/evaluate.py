@@ -254,7 +254,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
             continue
         row = {k: v for k, v in t.items()}
         row.update({m: r[m] for m in SENSOR_MODES})
-        row.update(name=r["name"], events=r["events"],
+        row.update(name=r["name"], description=r.get("description", ""), events=r["events"],
                    peak_force_none_n=r["peak_force_none_n"], duration_s=r["duration_s"])
         if thr is not None:
             cols, fas = _observer_scoring(r["observer_residual"], r["time"], r["events"], thr,
@@ -304,6 +304,9 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
         x = results["electrode"]
         row = {k: x[k] for k in ("attach_time_s", "spec", "events", "meta", *SENSOR_MODES,
                                  "stop_peak_force_n", "none_peak_force_n", "stop_collisions")}
+        for k in ("stop_envelope_peak_force_n", "stop_envelope_collisions"):
+            if k in x:
+                row[k] = x[k]
         if thr is not None:
             cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr,
                                           x["force"])
