@@ -248,7 +248,7 @@ class Run(_Section):
     contact_gap_s: float = _key("float", 1.0)
     min_collision_force_n: float = _key("float", 20.0)
     time_step_s: float = _key("float", 0.001)
-    contact_approximation: str = _key("str", "auto")
+    contact_approximation: str = _key("str", "lagged")
     sleep_resting_obstacles: bool = _key("bool", True)
 
 
@@ -602,8 +602,8 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
     _positive(w, run, ("min_collision_force_n",), allow_zero=True)
     if run.time_step_s != 0.001:
         _positive(w, run, ("time_step_s",), upper=0.01)
-    _one_of(w, run, "contact_approximation", ("auto", "lagged", "sap", "tamsi", "similar"),
-            "auto, lagged, sap, similar or tamsi")
+    _one_of(w, run, "contact_approximation", ("lagged", "sap", "tamsi", "similar"),
+            "lagged, sap, similar or tamsi")
     if run.adapt_request_cycle is not None and run.adapt_request_cycle < 1:
         raise ScenarioError(f"{w('adapt_request_cycle')} adapt_request_cycle: cycles count "
                             f"from 1, got {run.adapt_request_cycle!r}")

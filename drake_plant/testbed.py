@@ -44,8 +44,7 @@ from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from vcs_fmu.signals import OUTPUTS, names
 
 __all__ = ["SENSOR_SIGNALS", "ArmModel", "Cell", "RunResult", "Testbed", "adaptation_summary",
-           "add_cell", "advance", "build_testbed", "check_placements", "collect",
-           "contact_approximation", "cycle_reference",
+           "add_cell", "advance", "build_testbed", "check_placements", "collect", "cycle_reference",
            "load_arm", "run_length", "run_testbed", "sensor_params"]
 
 SENSOR_SIGNALS = names(OUTPUTS)
@@ -88,7 +87,6 @@ class Testbed:
     n_joints: int
     meshcat: Any = None
     visualizer: Any = None
-    contact_approximation: str = ""     # Drake's, as resolved (:func:`contact_approximation`)
 
 
 @dataclass
@@ -154,25 +152,6 @@ def run_length(scenario: Scenario, period_s: float, dt: float) -> tuple[float, f
     return duration, req
 
 
-def contact_approximation(name: str, elastic: bool) -> str:
-    """Drake's discrete contact approximation for ``[run] contact_approximation``.
-
-    ``"auto"`` (the default) is TAMSI for an arm of rigid joints and the lagged
-    SAP approximation when a joint is elastic (its gearbox spring is a compliant
-    constraint, which only the SAP family has). On this testbed TAMSI gives the
-    same detections, axes and contact forces to within 1 N as lagged SAP
-    (default, tb_eos, polystyrene and foam scenarios: 90 / 89 N, 388 / 388 N,
-    2009 / 2010 N, 191 / 191 N peak; the same sleep and wake times), and a step
-    with contact costs about half: SAP builds and solves a new contact problem
-    at every step (the arm held against the crushed carton after a stop: 528
-    against 289 us per step, measured with the Python drives). Any other value
-    is used as it is.
-    """
-    if name == "auto":
-        return "lagged" if elastic else "tamsi"
-    return name
-
-
 @dataclass
 class Cell:
     """The plant and scene graph of a testbed: arm, obstacles (parked), floor."""
@@ -183,7 +162,6 @@ class Cell:
     arm_geometry_ids: list
     placed: list
     rotors: Any = None      # plant.elastic rotors of elastic joints, None when rigid
-    approximation: str = "tamsi"    # Drake's discrete contact approximation in use
 
 
 def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float,
@@ -194,8 +172,7 @@ def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float,
 
     :func:`build_testbed` wires the drives, sensor and loggers around it; the speed
     benchmark steps it alone (the floor of the testbed's cost)."""
-    approx = contact_approximation(scenario.run.contact_approximation,
-                                   arm is not None and arm.drives.elastic)
+    approx = scenario.run.contact_approximation
     config = MultibodyPlantConfig(time_step=scenario.run.time_step_s,
                                   discrete_contact_approximation=approx,
                                   contact_model="hydroelastic_with_fallback")
@@ -223,7 +200,7 @@ def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float,
     acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
     if [a.joint().name() for a in acts] != [j.name() for j in joints]:
         raise ScenarioError(f"{scenario.arm_path}: actuators must be declared in joint order")
-    return Cell(plant, scene_graph, instance, arm_geoms, placed, rotors, approx)
+    return Cell(plant, scene_graph, instance, arm_geoms, placed, rotors)
 
 
 def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
@@ -356,8 +333,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                  sensor_system=sensor_system, reference=ref, i_dm_table=i_dm, model=model,
                  designs=designs, placed=placed, loggers=loggers, arm_geometry_ids=arm_geoms,
                  duration_s=duration, dt=dt, adapt_request_s=adapt_s, joint_names=arm.joint_names,
-                 n_joints=n, meshcat=meshcat, visualizer=visualizer,
-                 contact_approximation=cell.approximation)
+                 n_joints=n, meshcat=meshcat, visualizer=visualizer)
     check_placements(tb)
     return tb
 

@@ -125,18 +125,6 @@ def test_elastic_joints_on_tamsi_are_a_one_line_error(tmp_path):
     assert "\n" not in str(err.value)
 
 
-def test_auto_contact_approximation_is_tamsi_when_rigid_and_sap_when_elastic(tmp_path):
-    rigid = build_testbed(_one_joint_scenario(tmp_path), None)
-    elastic = build_testbed(_one_joint_scenario(tmp_path, f"gear_stiffness_nm_rad = {K_NM_RAD}"),
-                            None)
-    assert (rigid.contact_approximation, elastic.contact_approximation) == ("tamsi", "lagged")
-    assert rigid.plant.get_discrete_contact_approximation().name == "kTamsi"
-    assert elastic.plant.get_discrete_contact_approximation().name == "kLagged"
-    sc = _one_joint_scenario(tmp_path)
-    sc.run.contact_approximation = "similar"        # an explicit choice is kept
-    assert build_testbed(sc, None).plant.get_discrete_contact_approximation().name == "kSimilar"
-
-
 def test_a_bad_mechanical_reduction_is_a_one_line_error(tmp_path):
     from drake_plant.scenario import ScenarioError
 

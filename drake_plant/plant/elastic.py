@@ -110,7 +110,7 @@ def add_rotors(plant, instance, drives: DriveData, joint_names: list[str],
     if contact_approximation == "tamsi":
         raise ScenarioError(f"{where} [run] contact_approximation: elastic joints need a "
                             "SAP-based "
-                            "approximation (auto, lagged, similar or sap), not tamsi; or set "
+                            "approximation (lagged, similar or sap), not tamsi; or set "
                             "[drives] gear_stiffness_nm_rad = 0 for a rigid gearbox")
     rotors = plant.AddModelInstance("rotors")
     acts = {}
