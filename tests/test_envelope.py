@@ -40,9 +40,11 @@ def run(sensor_cls, params, trace):
     return sensor, sensor.run(trace.measured_current, trace.model_current, req)
 
 
-def held_collision(trace, onset_s, sign=1.0):
-    """2.5 A (2.5 Coll_bias0) reached in 80 ms on joints 2 and 3, then held."""
-    hit = inject_collision(trace, onset_s, joints=(1, 2), rise_a_per_s=2.5 / 0.08, peak_a=2.5)
+def held_collision(trace, onset_s, sign=1.0, peak_a=2.5, rise_s=0.08):
+    """``peak_a`` (default 2.5 A, 2.5 Coll_bias0) reached in ``rise_s`` on joints 2 and 3,
+    then held."""
+    hit = inject_collision(trace, onset_s, joints=(1, 2), rise_a_per_s=peak_a / rise_s,
+                           peak_a=peak_a)
     hit.measured_current[:] = trace.measured_current + sign * (hit.measured_current
                                                                - trace.measured_current)
     return hit
@@ -61,12 +63,18 @@ def waits_trace():
 
 
 @needs_cc
+@pytest.mark.parametrize(("peak_a", "rise_s", "within_s", "gain_s"), [
+    (2.5, 0.08, 0.040, 0.005),      # a hard hit: the envelope is sooner by 5 ms or more
+    (1.0, 0.30, 0.130, 0.050),      # a slow push: sooner by 50 ms or more
+], ids=["hard hit", "slow push"])
 def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_sooner(
-        waits_trace):
+        waits_trace, peak_a, rise_s, within_s, gain_s):
     """Eight points of a cycle after learning, a collision that starts while the arm moves
-    and then holds (2.5 x Coll_bias0) on two joints, pushing with and against the current:
-    the envelope flags every one within 40 ms, raises nothing before, and is never later
-    than the paper's sensor alone. Before issue 10 the paper's sensor missed half of these
+    and then holds on two joints, pushing with and against the current (a hard hit: 2.5 x
+    Coll_bias0 in 80 ms; a slow push: 1 x Coll_bias0 in 0.3 s): the envelope flags every
+    one in time, raises nothing before, is never later than the paper's sensor alone, and
+    is sooner somewhere by the gain (measured on these traces: up to 11 ms on the hard hit,
+    up to 185 ms on the slow push). Before issue 10 the paper's sensor missed half of these
     entirely (no test in the moving state, and the unsteady m_err rose with the residue);
     tested against the model error held from before the unsafe episode, it now catches
     them, later: the envelope's gain is the time it does not wait for a non-moving state."""
@@ -76,18 +84,19 @@ def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_soon
     onsets = [m[0] + f * (m[1] - m[0]) for m in moves for f in (0.1, 0.9)]
     gains = []
     for k, onset in enumerate(onsets):
-        hit = held_collision(tr, onset, sign=1.0 if k % 3 else -1.0)
+        hit = held_collision(tr, onset, sign=1.0 if k % 3 else -1.0, peak_a=peak_a,
+                             rise_s=rise_s)
         delay, early = first_alarm(hit, run(CSensor, PARAMS, hit)[1], onset)
         assert early == 0, onset
-        assert delay is not None and delay <= 0.040, (onset, delay)
+        assert delay is not None and delay <= within_s, (onset, delay)
         delay_paper, _ = first_alarm(hit, run(CSensor, PARAMS.replace(cycle_envelope=False),
                                                hit)[1], onset)
         paper = np.inf if delay_paper is None else delay_paper
         assert delay <= paper, (onset, delay, delay_paper)
         gains.append(paper - delay)
-    assert max(gains) >= 0.005     # sooner by 5 ms or more somewhere in the cycle
+    assert max(gains) >= gain_s     # sooner somewhere in the cycle
     # the Python reference flags the first point as the C core does
-    hit = held_collision(tr, onsets[0], sign=-1.0)
+    hit = held_collision(tr, onsets[0], sign=-1.0, peak_a=peak_a, rise_s=rise_s)
     out_c = run(CSensor, PARAMS, hit)[1]
     out_py = run(VirtualCollisionSensor, PARAMS, hit)[1]
     np.testing.assert_array_equal(out_py.envelope_collision, out_c.envelope_collision)
