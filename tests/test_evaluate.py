@@ -11,7 +11,13 @@ import pytest
 from drake_plant.evaluation import checks, tasks
 from drake_plant.evaluation import evaluate as E
 from drake_plant.evaluation.plan import load_plan
-from drake_plant.evaluation.report import false_alarm_table, payload_table, table1, table4
+from drake_plant.evaluation.report import (
+    false_alarm_table,
+    gearbox_table,
+    payload_table,
+    table1,
+    table4,
+)
 
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper"
 
@@ -74,6 +80,40 @@ def test_plan_errors_name_the_problem(tmp_path):
     (tmp_path / "evaluation.toml").write_text('[tables]\n')
     with pytest.raises(ValueError, match=r"\[tables\]: unknown section"):
         load_plan(tmp_path)
+
+
+def test_the_gearbox_study_takes_its_stiffness_from_a_scenario_file(tmp_path):
+    plan = load_plan(PAPER)
+    gb = plan["gearbox"]
+    assert gb["file"] == "mat_paper_cardboard.toml" and gb["scales"] == [0.0, 1.0, 0.1]
+    assert gb["stiffness_from"] == (PAPER.parent / "elastic.toml").resolve()
+    (tmp_path / "a.toml").write_text((PAPER / "tb_nr.toml").read_text())
+    (tmp_path / "evaluation.toml").write_text(
+        '[gearbox]\nfile = "a.toml"\nstiffness_from = "nowhere.toml"\n')
+    with pytest.raises(ValueError, match=r"\[gearbox\] stiffness_from: .*nowhere.toml"):
+        load_plan(tmp_path)
+    (tmp_path / "evaluation.toml").write_text(
+        '[gearbox]\nfile = "a.toml"\nstiffness_from = "a.toml"\nscales = [1.0, -0.5]\n')
+    with pytest.raises(ValueError, match=r"\[gearbox\] scales"):
+        load_plan(tmp_path)
+
+
+def test_gearbox_table_has_a_row_per_stiffness_with_impact_peak_and_every_detector():
+    def det(delay):
+        return {"collisions": [_coll(delay=delay)], "false_alarms": []}
+
+    rows = [{"scale": s, "gear_stiffness_nm_rad": [s * 6.7e5, s * 2.5e4],
+             "impact_peak_n": peak, "impact_window_s": 0.03, "peak_force_n": peak + 100,
+             "basic": det(0.012), "adaptive": det(0.013), "envelope": det(0.013),
+             "observer": det(0.002)} for s, peak in ((0.0, 1966.0), (1.0, 1424.0),
+                                                   (0.1, 1194.0))]
+    lines = gearbox_table({"gearbox": {"rows": rows}})
+    assert "first 30 ms" in lines[0] and len(lines) == 2 + 3
+    cells = [[c.strip() for c in line.split("|")[1:-1]] for line in lines[2:]]
+    assert [c[0] for c in cells] == ["rigid", "1 x catalogue", "0.1 x catalogue"]
+    assert [c[2] for c in cells] == ["1966", "1424", "1194"]
+    assert cells[1][1] == "6.7e+05, 2.5e+04" and cells[0][1] == "–"
+    assert cells[2][4:8] == ["12 ms", "13 ms", "13 ms", "2 ms"]
 
 
 def test_folder_without_plan_makes_every_scenario_a_test(tmp_path):

@@ -63,6 +63,7 @@ from drake_plant.evaluation.tasks import (
     force_until,
     task_collision,
     task_electrode,
+    task_gearbox,
     task_payload,
     task_reaction,
     task_soak_observer,
@@ -152,6 +153,12 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
         tasks.append((f"payload +{kg:g} kg", task_payload,
                       (str(folder / payload["file"]), sensor, gain,
                        int(payload.get("cycle", 4)), payload["segment"], float(kg))))
+    gearbox = plan.get("gearbox")
+    if gearbox and not reduced:
+        for scale in gearbox["scales"]:
+            tasks.append((f"gearbox x{scale:g}", task_gearbox,
+                          (str(folder / gearbox["file"]), sensor, gain, scale,
+                           str(gearbox["stiffness_from"]))))
     for t in tests:
         if t["table"] == 0:
             continue
@@ -300,6 +307,22 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
             row["observer"] = {"collisions": cols, "false_alarms": fas}
         pay.append(row)
     ev["payload_left"] = pay
+    gb = []
+    for k in sorted((k for k in results if k.startswith("gearbox x")),
+                    key=lambda k: (results[k]["scale"] == 0.0, -results[k]["scale"])):
+        x = results[k]
+        row = {key: x[key] for key in ("name", "scale", "gear_stiffness_nm_rad",
+                                       "gear_damping_nm_s_rad", "events", "impact_peak_n",
+                                       "impact_window_s", "peak_force_n", *SENSOR_MODES)}
+        if thr is not None:
+            cols, fas = _observer_scoring(x["observer_residual"], x["time"], x["events"], thr,
+                                          x["force"])
+            row["observer"] = {"collisions": cols, "false_alarms": fas}
+        gb.append(row)
+    if gb:
+        ev["gearbox"] = {"file": plan["gearbox"]["file"],
+                         "stiffness_from": Path(plan["gearbox"]["stiffness_from"]).name,
+                         "rows": gb}
     if "electrode" in results:
         x = results["electrode"]
         row = {k: x[k] for k in ("attach_time_s", "spec", "events", "meta", *SENSOR_MODES,

@@ -3,7 +3,8 @@
 The plan names which scenarios are the paper's Table 1/2 tests and Table 3/4
 tests (with the paper's values), the false-alarm soak, the workpiece left in
 the gripper, the stuck electrode, the observer's settings and the
-approach-speed sweep. Without it every scenario in the folder is a collision
+approach-speed sweep, and the gearbox study (the same hit with rigid joints and
+elastic gearboxes of scaled stiffness). Without it every scenario in the folder is a collision
 test.
 """
 
@@ -25,6 +26,7 @@ _PLAN_KEYS = {
     "payload_left": {"file", "cycle", "segment", "added_kg"},
     "electrode": {"file", "cycle", "segment", "stiffness_n_m", "damping_n_s_m", "break_force_n"},
     "observer": {"gain_1_s", "margin"},
+    "gearbox": {"file", "stiffness_from", "scales"},
 }
 
 
@@ -44,7 +46,8 @@ def load_plan(folder: Path) -> dict[str, Any]:
     if not files:
         raise ValueError(f"{folder}: no scenario files (*.toml)")
     plan: dict[str, Any] = {"evaluation": {}, "table1": [], "table3": [], "soak": None,
-                            "payload_left": None, "electrode": None, "observer": {}}
+                            "payload_left": None, "electrode": None, "observer": {},
+                            "gearbox": None}
     pf = folder / PLAN_FILE
     if pf.is_file():
         try:
@@ -66,6 +69,18 @@ def load_plan(folder: Path) -> dict[str, Any]:
                 if "file" in item and item["file"] not in files:
                     raise ValueError(f"{pf}: [{section}] file: {item['file']!r} not in {folder}")
             plan[section] = value
+    gb = plan["gearbox"]
+    if gb:
+        src = (folder / gb.get("stiffness_from", "")).resolve()
+        if "stiffness_from" not in gb or not src.is_file():
+            raise ValueError(f"{pf}: [gearbox] stiffness_from: a scenario file with the "
+                             f"gearboxes' [drives] gear_stiffness_nm_rad is required "
+                             f"({src} not found)")
+        scales = gb.get("scales", [0.0, 1.0, 0.1])
+        if not scales or any(not isinstance(x, int | float) or x < 0 for x in scales):
+            raise ValueError(f"{pf}: [gearbox] scales: a list of factors >= 0 (0: rigid)")
+        gb["stiffness_from"] = src
+        gb["scales"] = [float(x) for x in scales]
     named = {t["file"] for t in plan["table1"] + plan["table3"]}
     for key in ("soak", "payload_left", "electrode"):
         if plan[key]:

@@ -182,6 +182,26 @@ def electrode_table(ev: dict) -> list[str]:
     return lines
 
 
+def gearbox_table(ev: dict) -> list[str]:
+    """The same hit with rigid joints and elastic gearboxes of scaled stiffness."""
+    g = ev["gearbox"]
+    w = 1e3 * g["rows"][0]["impact_window_s"] if g["rows"] else 30
+    lines = [f"| gearboxes | stiffness axes 1-6 (Nm/rad) | peak force of the first {w:.0f} ms "
+             f"(N) | peak force (N) | DT basic | DT adaptive | DT envelope | DT observer | "
+             f"false alarms (basic / adaptive / envelope / observer) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in g["rows"]:
+        k = r["gear_stiffness_nm_rad"]
+        ks = (", ".join(f"{v:.3g}" for v in k) if isinstance(k, list) else f"{k:.3g}")
+        name = "rigid" if r["scale"] == 0 else f"{r['scale']:g} x catalogue"
+        fas = " / ".join(_fa(r.get(m)) for m in DETECTORS)
+        lines.append(f"| {name} | {ks if r['scale'] else '–'} | {_f(r['impact_peak_n'])} | "
+                     f"{_f(r['peak_force_n'])} | {_ms(_dt(r.get('basic')))} | "
+                     f"{_ms(_dt(r.get('adaptive')))} | {_ms(_dt(r.get('envelope')))} | "
+                     f"{_ms(_dt(r.get('observer')))} | {fas} |")
+    return lines
+
+
 def baseline_table(ev: dict) -> list[str]:
     """The momentum observer beside the sensor, per test."""
     lines = ["| test | adaptive DT | basic DT | observer DT | observer axes | "
@@ -706,6 +726,16 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
                f"{e['spec']['break_force_n']:.0f} N.", ""]
         md += electrode_table(ev) + [""]
         fig("electrode", "electrode")
+    if ev.get("gearbox"):
+        g = ev["gearbox"]
+        md += ["## Elastic gearboxes: the same hit, softer gearboxes", "",
+               f"`{g['file']}` (recorded without reaction) with rigid joints and with elastic "
+               f"joints: each joint's motor-side rotor tied to its link by the gearbox spring "
+               f"and damper (`drake_plant/plant/elastic.py`), the stiffness of "
+               f"`{g['stiffness_from']}` (reducer catalogue values, cited there) times the "
+               f"factor, the damping times its square root (the same damping ratio). The "
+               f"controller's internal model stays rigid.", ""]
+        md += gearbox_table(ev) + [""]
     if ev.get("observer"):
         o = ev["observer"]
         thr = ", ".join(f"{v:.2f}" for v in o["threshold_nm"])

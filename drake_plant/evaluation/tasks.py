@@ -14,6 +14,7 @@ arrays), so it can run in a spawned process.
 
 from __future__ import annotations
 
+import math
 import time as wall
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,8 @@ from vcs_fmu.results import score_detections, write_result
 
 __all__ = ["SENSOR_MODES", "envelope_standby", "force_at", "force_until", "make_sensor",
            "observer_residual", "replay", "replay_params", "score",
-           "segment_time", "task_collision", "task_electrode", "task_payload", "task_reaction",
+           "segment_time", "task_collision", "task_electrode", "task_gearbox", "task_payload",
+           "task_reaction",
            "task_soak_observer", "task_soak_record", "task_soak_sensor", "task_sweep"]
 
 SOAK_CHUNK = 100_000
@@ -234,6 +236,42 @@ def task_sweep(path: str, sensor: str, scale: float, gain: float) -> dict:
     out.update(_replays(sc, rec, sensor, gain), events=rec.events)
     out["force"] = rec.force.max(axis=1) if rec.force.shape[1] else np.zeros(len(rec.time))
     log(f"  done {base.name} at {scale:g} x speed in {wall.perf_counter() - t0:.0f} s")
+    return out
+
+
+def _scaled(value, factor: float):
+    """A scalar or per-joint ``[drives]`` value times ``factor``."""
+    if isinstance(value, list | tuple | np.ndarray):
+        return [factor * float(v) for v in value]
+    return factor * float(value)
+
+
+def task_gearbox(path: str, sensor: str, gain: float, scale: float, stiffness_from: str,
+                 window_s: float = 0.03) -> dict:
+    """A collision test with elastic gearboxes: ``stiffness_from``'s ``[drives]``
+    gear_stiffness_nm_rad times ``scale`` (0: rigid joints) and its damping times
+    sqrt(scale) (the same damping ratio); recorded without reaction, replayed through
+    every sensor mode and the observer. Adds the largest contact force of the first
+    ``window_s`` of the first contact (the impact peak)."""
+    t0 = wall.perf_counter()
+    sc = load_scenario(path)
+    src = load_scenario(stiffness_from).drives
+    sc.drives.gear_stiffness_nm_rad = _scaled(src.gear_stiffness_nm_rad, scale)
+    sc.drives.gear_damping_nm_s_rad = _scaled(src.gear_damping_nm_s_rad, math.sqrt(scale))
+    rec = record(sc)
+    out = {"name": sc.name, "scale": scale, "events": rec.events,
+           "gear_stiffness_nm_rad": sc.drives.gear_stiffness_nm_rad,
+           "gear_damping_nm_s_rad": sc.drives.gear_damping_nm_s_rad}
+    out.update(_replays(sc, rec, sensor, gain))
+    out["force"] = rec.force.max(axis=1) if rec.force.shape[1] else np.zeros(len(rec.time))
+    onset = rec.events[0]["onset_time"] if rec.events else None
+    out["impact_peak_n"] = (None if onset is None else
+                            force_until(rec.time, out["force"], onset, onset + window_s))
+    out["impact_window_s"] = window_s
+    out["peak_force_n"] = max((e["peak_contact_force"] or 0.0 for e in rec.events),
+                              default=0.0)
+    log(f"  done {sc.name} with gearboxes at {scale:g} x {Path(stiffness_from).name}'s "
+        f"stiffness in {wall.perf_counter() - t0:.0f} s")
     return out
 
 
