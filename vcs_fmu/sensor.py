@@ -1075,24 +1075,26 @@ def _per_joint_arrays(columns) -> dict[str, np.ndarray]:
 def _filter_steady_start(sos, z, x0: float) -> None:
     """Set transposed-DF-II section states to the steady state of input x0."""
     x = x0
-    for s in range(len(sos)):
-        b0, b1, b2, a1, a2 = sos[s]
+    q = 0                                   # z[q], z[q + 1]: the section's two states
+    for b0, b1, b2, a1, a2 in sos:
         y = x * ((b0 + b1 + b2) / (1.0 + a1 + a2))
         z1 = b2 * x - a2 * y
         z0 = b1 * x - a1 * y + z1
-        z[2 * s] = z0
-        z[2 * s + 1] = z1
+        z[q] = z0
+        z[q + 1] = z1
         x = y
+        q += 2
 
 
 def _filter_step(sos, z, x: float) -> float:
     """One sample through the cascade of sections (transposed direct form II)."""
-    for s in range(len(sos)):
-        b0, b1, b2, a1, a2 = sos[s]
-        y = b0 * x + z[2 * s]
-        z[2 * s] = b1 * x - a1 * y + z[2 * s + 1]
-        z[2 * s + 1] = b2 * x - a2 * y
+    q = 0                                   # z[q], z[q + 1]: the section's two states
+    for b0, b1, b2, a1, a2 in sos:
+        y = b0 * x + z[q]
+        z[q] = b1 * x - a1 * y + z[q + 1]
+        z[q + 1] = b2 * x - a2 * y
         x = y
+        q += 2
     return x
 
 
