@@ -102,12 +102,12 @@ class _SharedState:
         return self.state
 
 
-def _pack(last, state: SensorState) -> list[float]:
+def _pack(last, state: SensorState, size: int) -> np.ndarray:
     """``SensorState.last``, the sensitivity state and the cycle envelope's standby flag
-    in the layout of ``signals``."""
-    return [*itertools.chain.from_iterable(last),
-            1.0 if any(last[_COLLISION]) else 0.0, float(state.adapt_state),
-            1.0 if state.envelope.mode == STANDBY else 0.0]
+    in the layout of ``signals`` (``size`` values)."""
+    return np.fromiter(itertools.chain(
+        *last, (1.0 if any(last[_COLLISION]) else 0.0, float(state.adapt_state),
+                1.0 if state.envelope.mode == STANDBY else 0.0)), float, size)
 
 
 def _pydrake_system_block(name: str) -> str:
@@ -258,6 +258,7 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         super().__init__(params)
         # The algorithm; it advances the context's state at each update.
         self._engine = VirtualCollisionSensor(self.params)
+        self._packed_size = packed_size(self.params.n_joints)
         initial = _SharedState(self._engine.get_state())
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
 
@@ -275,7 +276,7 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
             value.set_value(holder)
         last = self._engine.advance(holder.mutable(replaced=held), measured.tolist(),
                                     model.tolist(), request)
-        return np.array(_pack(last, holder.state))
+        return _pack(last, holder.state, self._packed_size)
 
 
 class CoreCollisionSensorSystem(CollisionSensorSystem):

@@ -541,6 +541,25 @@ class VirtualCollisionSensor:
         # (b0, b1, b2, a1, a2) per section, plain floats for the scalar loop
         self._sos = [tuple(float(v) for v in (s[0], s[1], s[2], s[4], s[5])) for s in sos]
         self._noise_ratio = residue_noise_ratio(self._sos, self.params)
+        # Per-sample constants, derived once from the (frozen) parameters with
+        # the same operations _update would repeat at every sample.
+        p = self.params
+        self._constants = (
+            p.dt,                            # dt
+            1.0 / p.dt,                      # inv_dt
+            p.dt / p.noise_tau_s,            # a_n: weight of the noise statistics
+            p.noise_k, p.impulse_k, p.delta, p.alpha,
+            p.us_buffer_len, p.ts_steady_samples, p.tau_a_s,
+            p.unsafe_min_dwell_samples,
+            1.0 + p.learning_growth_tol,     # growth_f
+        )
+        # per joint: noise floor of sigma, the steady limits of row 1, and the
+        # same limits times steady_entry_ratio (the hysteresis of the entry)
+        self._joint_limits = [
+            (p.noise_floor[i], p.steady_rate_limit[i], p.steady_accel_limit[i],
+             p.steady_entry_ratio * p.steady_rate_limit[i],
+             p.steady_entry_ratio * p.steady_accel_limit[i])
+            for i in range(p.n_joints)]
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -769,23 +788,14 @@ class VirtualCollisionSensor:
         p = self.params
         S = self._state
         self._adapt_fsm(req)
-        dt = p.dt
-        inv_dt = 1.0 / dt
+        (dt, inv_dt, a_n, noise_k, impulse_k, delta, alpha, buf_len, ts_n, tau_a,
+         dwell_n, growth_f) = self._constants
         sos = self._sos
-        a_n = dt / p.noise_tau_s
-        noise_k = p.noise_k
-        impulse_k = p.impulse_k
-        delta = p.delta
-        alpha = p.alpha
-        buf_len = p.us_buffer_len
-        ts_n = p.ts_steady_samples
         active = S.adapt_active
-        tau_a = p.tau_a_s
-        entry_ratio = p.steady_entry_ratio
-        dwell_n = p.unsafe_min_dwell_samples
-        growth_f = 1.0 + p.learning_growth_tol
         push_us = self._push_unsteady
         learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
+        isfinite = math.isfinite
+        sqrt = math.sqrt
 
         n = p.n_joints
         o_res = [0.0] * n
@@ -799,11 +809,9 @@ class VirtualCollisionSensor:
         later = [None] * n       # what steps 8 to 10 take from steps 1 to 7, per joint
         env_on = S.envelope.mode != OFF
         taken = [None] * n       # the unsteady estimator before a moving sample entered it
-        for i in range(n):
-            j = S.joints[i]
-            x_i = meas[i]
-            x_m = model[i]
-            if not (math.isfinite(x_i) and math.isfinite(x_m)):
+        for i, (j, x_i, x_m, limits) in enumerate(zip(S.joints, meas, model,
+                                                      self._joint_limits, strict=True)):
+            if not (isfinite(x_i) and isfinite(x_m)):
                 # Input fault: hold the state, assert the collision.
                 o_res[i] = j.o_res
                 o_me[i] = j.m_err
@@ -837,9 +845,10 @@ class VirtualCollisionSensor:
             r_abs = abs(r)
 
             # 3. Motion FSM (the graph in the module docstring).
-            sigma = math.sqrt(j.var)
-            if sigma < p.noise_floor[i]:
-                sigma = p.noise_floor[i]
+            floor, rate_limit, accel_limit, rate_entry, accel_entry = limits
+            sigma = sqrt(j.var)
+            if sigma < floor:
+                sigma = floor
             band = noise_k * sigma
             e = d_i - d_m
             dev = e - j.mu
@@ -858,12 +867,11 @@ class VirtualCollisionSensor:
             acc_m = abs(dd_m)
             if prev_state == 0:
                 # steady is left, for the moving state, past its limits
-                if rate_m > p.steady_rate_limit[i] or acc_m > p.steady_accel_limit[i]:
+                if rate_m > rate_limit or acc_m > accel_limit:
                     state = 1
                 else:
                     state = 0
-            elif rate_m <= entry_ratio * p.steady_rate_limit[i] and \
-                    acc_m <= entry_ratio * p.steady_accel_limit[i]:
+            elif rate_m <= rate_entry and acc_m <= accel_entry:
                 state = 0                  # steady (I_DM only), within the hysteresis
             elif abs(dev) > impulse_k * sigma:
                 state = 4                                    # impulse
@@ -950,14 +958,13 @@ class VirtualCollisionSensor:
         # Steps 8 to 10 of every joint come after both tests: a sample the envelope
         # flagged on joint i stays out of joint i's learning (the bias block, eq. 13,
         # and step 10) as a sample over the paper's threshold stays out of step 10.
-        for i in range(n):
-            if o_fault[i]:
+        for i, (j, fault, flagged) in enumerate(zip(S.joints, o_fault, o_env, strict=True)):
+            if fault:
                 continue
-            j = S.joints[i]
             r_abs, m_err, cb, thr, thri, tested, push, state, dev, band = later[i]
             # 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in
             # parallel with the main test.
-            if tested and r_abs > thri and not o_env[i]:
+            if tested and r_abs > thri and not flagged:
                 j.c_ident = r_abs - m_err
                 if learning and j.c_ident > j.g_ref * growth_f:
                     # the value Set would apply, max(Coll_Ident, coll_bias_min), grew
@@ -976,8 +983,8 @@ class VirtualCollisionSensor:
             # 10. Learning after the test: the unsteady estimator takes an
             # unsafe sample, and the noise statistics a steady or moving one,
             # unless its residue is over the threshold.
-            over = r_abs > thr or o_env[i]
-            if o_env[i] and taken[i] is not None:
+            over = r_abs > thr or flagged
+            if flagged and taken[i] is not None:
                 # the envelope flagged a sample the estimator took in step 4: out again
                 (j.us_max, pos, j.buf_n, j.sum_err, j.sum_dev, j.buf_err[pos],
                  j.buf_dev[pos], j.m_us) = taken[i]
