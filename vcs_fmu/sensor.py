@@ -553,6 +553,9 @@ class VirtualCollisionSensor:
             p.unsafe_min_dwell_samples,
             1.0 + p.learning_growth_tol,     # growth_f
         )
+        # the learning time and the window of the reliability test, in samples
+        self._learning_samples = p.learning_samples
+        self._learning_stable_samples = p.learning_stable_samples
         # per joint: noise floor of sigma, the steady limits of row 1, and the
         # same limits times steady_entry_ratio (the hysteresis of the entry)
         self._joint_limits = [
@@ -732,10 +735,10 @@ class VirtualCollisionSensor:
         elif st == AdaptState.ADAPT:
             st = AdaptState.IDLE
         if st == AdaptState.LEARNING:
-            if S.learn_count >= p.learning_samples:
+            if S.learn_count >= self._learning_samples:
                 if S.learn_end_k < 0:
                     S.learn_end_k = S.k
-                if S.k - S.growth_k >= p.learning_stable_samples:
+                if S.k - S.growth_k >= self._learning_stable_samples:
                     # LearningEnd on a reliable estimate: no joint's Coll_Ident
                     # grew for learning_stable_s. Set service (eq. 15), then Adapt.
                     for i, j in enumerate(S.joints):
