@@ -133,6 +133,27 @@ def test_filter_starts_at_steady_state_so_constant_inputs_pass_unchanged():
     assert np.all(trace.joint_state == JointState.STEADY)
 
 
+
+@pytest.mark.parametrize("order", [2, 5])
+def test_both_currents_pass_the_same_filter_bit_for_bit_as_each_one_alone(order):
+    """Step 1 filters I and I_DM in one pass over the sections: every output and
+    every section state is, to the bit, that of the signal filtered on its own."""
+    from vcs_fmu.sensor import _filter_step, _filter_step_pair
+
+    params = SensorParams(filter_order=order, filter_cutoff_hz=30.0)
+    sos = [(float(s[0]), float(s[1]), float(s[2]), float(s[4]), float(s[5]))
+           for s in design_lowpass(params)]
+    rng = np.random.default_rng(order)
+    a, b = rng.normal(size=(2, 400)) * [[1.0], [50.0]]
+    za, zb = [0.0] * (2 * len(sos)), [0.0] * (2 * len(sos))
+    alone_a, alone_b = za[:], zb[:]
+    for x_a, x_b in zip(a.tolist(), b.tolist(), strict=True):
+        y_a, y_b = _filter_step_pair(sos, za, zb, x_a, x_b)
+        assert y_a == _filter_step(sos, alone_a, x_a)
+        assert y_b == _filter_step(sos, alone_b, x_b)
+        assert za == alone_a and zb == alone_b
+    assert any(v != 0.0 for v in za)
+
 # -- steady state, eqs. (7) and (8) ------------------------------------------------
 def test_eq7_steady_model_error_on_five_samples_written_out():
     params = SensorParams(**FAST, ts_steady_s=0.01)          # T_s = dt: m_err = ERR_ss

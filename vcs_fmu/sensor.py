@@ -830,8 +830,7 @@ class VirtualCollisionSensor:
             if not j.init:
                 _filter_steady_start(sos, j.zi, x_i)
                 _filter_steady_start(sos, j.zm, x_m)
-            y_i = _filter_step(sos, j.zi, x_i)
-            y_m = _filter_step(sos, j.zm, x_m)
+            y_i, y_m = _filter_step_pair(sos, j.zi, j.zm, x_i, x_m)
             if not j.init:
                 j.yi = y_i
                 j.ym = y_m
@@ -1106,6 +1105,23 @@ def _filter_step(sos, z, x: float) -> float:
         x = y
         q += 2
     return x
+
+
+def _filter_step_pair(sos, z_a, z_b, x_a: float, x_b: float) -> tuple[float, float]:
+    """Two signals, one sample each, through the same cascade: ``_filter_step`` of
+    both (the same operations in the same order), in one pass over the sections."""
+    q = 0                                   # z[q], z[q + 1]: the section's two states
+    for b0, b1, b2, a1, a2 in sos:
+        y = b0 * x_a + z_a[q]
+        z_a[q] = b1 * x_a - a1 * y + z_a[q + 1]
+        z_a[q + 1] = b2 * x_a - a2 * y
+        x_a = y
+        y = b0 * x_b + z_b[q]
+        z_b[q] = b1 * x_b - a1 * y + z_b[q + 1]
+        z_b[q + 1] = b2 * x_b - a2 * y
+        x_b = y
+        q += 2
+    return x_a, x_b
 
 
 def check_run_inputs(n: int, measured_current, model_current, adapt_request=None):
