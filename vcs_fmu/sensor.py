@@ -664,7 +664,10 @@ class VirtualCollisionSensor:
         T = meas.shape[0]
         req = [False] * T if req_arr is None else [bool(v) for v in req_arr]
         t0 = self._state.k
-        rows = []
+        # one flat list per output, sample after sample (no list kept per sample:
+        # millions of them would keep the garbage collector busy)
+        cols = [[] for _ in PER_JOINT_OUTPUTS]
+        extend = [c.extend for c in cols]
         adapt = []
         standby = []
         env = self._state.envelope
@@ -672,12 +675,12 @@ class VirtualCollisionSensor:
         model_l = model.tolist()
         update = self._update
         for k in range(T):
-            rows.append(update(meas_l[k], model_l[k], req[k]))
+            for add, values in zip(extend, update(meas_l[k], model_l[k], req[k]), strict=True):
+                add(values)
             adapt.append(self._state.adapt_state)
             standby.append(env.mode == STANDBY)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in PER_JOINT_OUTPUTS]
         per_joint = {name: a.reshape(T, n) for name, a in _per_joint_arrays(cols).items()}
         return SensorTrace(
             time=(t0 + np.arange(T)) * self.params.dt, **per_joint,
