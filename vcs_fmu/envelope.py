@@ -272,11 +272,13 @@ def _record(E: EnvelopeState, ym, res, col, fault) -> None:
 
 def _on_program(E: EnvelopeState, ym, k: int, tol, fault) -> bool:
     """I_DM,f of every joint (but faulty ones) in the learned range of bin k, within tol."""
+    rlo, rhi = E.rlo, E.rhi
     base = k * E.n
     for i in range(E.n):
         if fault[i]:
             continue
-        if ym[i] < E.rlo[base + i] - tol[i] or ym[i] > E.rhi[base + i] + tol[i]:
+        y = ym[i]
+        if y < rlo[base + i] - tol[i] or y > rhi[base + i] + tol[i]:
             return False
     return True
 
@@ -324,17 +326,19 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
             E.dp[i] = 0.0
         E.started = True
     active = False
+    yp, dp = E.yp, E.dp
+    rate_limit, accel_limit = p.steady_rate_limit, p.steady_accel_limit
     for i in range(n):
         if fault[i]:
             # I_DM,f is held: keep the derivatives, judge by the last one
-            if abs(E.dp[i]) > p.steady_rate_limit[i]:
+            if abs(dp[i]) > rate_limit[i]:
                 active = True
             continue
-        d = (ym[i] - E.yp[i]) * inv_dt
-        dd = (d - E.dp[i]) * inv_dt
-        E.yp[i] = ym[i]
-        E.dp[i] = d
-        if abs(d) > p.steady_rate_limit[i] or abs(dd) > p.steady_accel_limit[i]:
+        d = (ym[i] - yp[i]) * inv_dt
+        dd = (d - dp[i]) * inv_dt
+        yp[i] = ym[i]
+        dp[i] = d
+        if abs(d) > rate_limit[i] or abs(dd) > accel_limit[i]:
             active = True
     move_start = active and E.quiet >= 1
     E.quiet = 0 if active else E.quiet + 1
@@ -399,6 +403,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
     # e. Test, then adaptation from unflagged samples.
     lo, hi = E.lo, E.hi
     base = (first + b) * n
+    margin_k, bias0 = p.envelope_margin, p.coll_bias0
     any_col = False
     for i in range(n):
         if fault[i]:
@@ -407,7 +412,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         h = hi[base + i]
         lw = lo[base + i]
         if lw <= h:
-            m = p.envelope_margin * p.coll_bias0[i]
+            m = margin_k * bias0[i]
             r = res[i]
             if r > h + m or r < lw - m:
                 ecol[i] = True
