@@ -541,6 +541,28 @@ class VirtualCollisionSensor:
         # (b0, b1, b2, a1, a2) per section, plain floats for the scalar loop
         self._sos = [tuple(float(v) for v in (s[0], s[1], s[2], s[4], s[5])) for s in sos]
         self._noise_ratio = residue_noise_ratio(self._sos, self.params)
+        # Per-sample constants, derived once from the (frozen) parameters with
+        # the same operations _update would repeat at every sample.
+        p = self.params
+        self._constants = (
+            p.dt,                            # dt
+            1.0 / p.dt,                      # inv_dt
+            p.dt / p.noise_tau_s,            # a_n: weight of the noise statistics
+            p.noise_k, p.impulse_k, p.delta, p.alpha,
+            p.us_buffer_len, p.ts_steady_samples, p.tau_a_s,
+            p.unsafe_min_dwell_samples,
+            1.0 + p.learning_growth_tol,     # growth_f
+        )
+        # the learning time and the window of the reliability test, in samples
+        self._learning_samples = p.learning_samples
+        self._learning_stable_samples = p.learning_stable_samples
+        # per joint: noise floor of sigma, the steady limits of row 1, and the
+        # same limits times steady_entry_ratio (the hysteresis of the entry)
+        self._joint_limits = [
+            (p.noise_floor[i], p.steady_rate_limit[i], p.steady_accel_limit[i],
+             p.steady_entry_ratio * p.steady_rate_limit[i],
+             p.steady_entry_ratio * p.steady_accel_limit[i])
+            for i in range(p.n_joints)]
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -642,7 +664,10 @@ class VirtualCollisionSensor:
         T = meas.shape[0]
         req = [False] * T if req_arr is None else [bool(v) for v in req_arr]
         t0 = self._state.k
-        rows = []
+        # one flat list per output, sample after sample (no list kept per sample:
+        # millions of them would keep the garbage collector busy)
+        cols = [[] for _ in PER_JOINT_OUTPUTS]
+        extend = [c.extend for c in cols]
         adapt = []
         standby = []
         env = self._state.envelope
@@ -650,12 +675,12 @@ class VirtualCollisionSensor:
         model_l = model.tolist()
         update = self._update
         for k in range(T):
-            rows.append(update(meas_l[k], model_l[k], req[k]))
+            for add, values in zip(extend, update(meas_l[k], model_l[k], req[k]), strict=True):
+                add(values)
             adapt.append(self._state.adapt_state)
             standby.append(env.mode == STANDBY)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in PER_JOINT_OUTPUTS]
         per_joint = {name: a.reshape(T, n) for name, a in _per_joint_arrays(cols).items()}
         return SensorTrace(
             time=(t0 + np.arange(T)) * self.params.dt, **per_joint,
@@ -713,10 +738,10 @@ class VirtualCollisionSensor:
         elif st == AdaptState.ADAPT:
             st = AdaptState.IDLE
         if st == AdaptState.LEARNING:
-            if S.learn_count >= p.learning_samples:
+            if S.learn_count >= self._learning_samples:
                 if S.learn_end_k < 0:
                     S.learn_end_k = S.k
-                if S.k - S.growth_k >= p.learning_stable_samples:
+                if S.k - S.growth_k >= self._learning_stable_samples:
                     # LearningEnd on a reliable estimate: no joint's Coll_Ident
                     # grew for learning_stable_s. Set service (eq. 15), then Adapt.
                     for i, j in enumerate(S.joints):
@@ -769,23 +794,14 @@ class VirtualCollisionSensor:
         p = self.params
         S = self._state
         self._adapt_fsm(req)
-        dt = p.dt
-        inv_dt = 1.0 / dt
+        (dt, inv_dt, a_n, noise_k, impulse_k, delta, alpha, buf_len, ts_n, tau_a,
+         dwell_n, growth_f) = self._constants
         sos = self._sos
-        a_n = dt / p.noise_tau_s
-        noise_k = p.noise_k
-        impulse_k = p.impulse_k
-        delta = p.delta
-        alpha = p.alpha
-        buf_len = p.us_buffer_len
-        ts_n = p.ts_steady_samples
         active = S.adapt_active
-        tau_a = p.tau_a_s
-        entry_ratio = p.steady_entry_ratio
-        dwell_n = p.unsafe_min_dwell_samples
-        growth_f = 1.0 + p.learning_growth_tol
         push_us = self._push_unsteady
         learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
+        isfinite = math.isfinite
+        sqrt = math.sqrt
 
         n = p.n_joints
         o_res = [0.0] * n
@@ -799,11 +815,9 @@ class VirtualCollisionSensor:
         later = [None] * n       # what steps 8 to 10 take from steps 1 to 7, per joint
         env_on = S.envelope.mode != OFF
         taken = [None] * n       # the unsteady estimator before a moving sample entered it
-        for i in range(n):
-            j = S.joints[i]
-            x_i = meas[i]
-            x_m = model[i]
-            if not (math.isfinite(x_i) and math.isfinite(x_m)):
+        for i, (j, x_i, x_m, limits) in enumerate(zip(S.joints, meas, model,
+                                                      self._joint_limits, strict=True)):
+            if not (isfinite(x_i) and isfinite(x_m)):
                 # Input fault: hold the state, assert the collision.
                 o_res[i] = j.o_res
                 o_me[i] = j.m_err
@@ -819,8 +833,7 @@ class VirtualCollisionSensor:
             if not j.init:
                 _filter_steady_start(sos, j.zi, x_i)
                 _filter_steady_start(sos, j.zm, x_m)
-            y_i = _filter_step(sos, j.zi, x_i)
-            y_m = _filter_step(sos, j.zm, x_m)
+            y_i, y_m = _filter_step_pair(sos, j.zi, j.zm, x_i, x_m)
             if not j.init:
                 j.yi = y_i
                 j.ym = y_m
@@ -837,9 +850,10 @@ class VirtualCollisionSensor:
             r_abs = abs(r)
 
             # 3. Motion FSM (the graph in the module docstring).
-            sigma = math.sqrt(j.var)
-            if sigma < p.noise_floor[i]:
-                sigma = p.noise_floor[i]
+            floor, rate_limit, accel_limit, rate_entry, accel_entry = limits
+            sigma = sqrt(j.var)
+            if sigma < floor:
+                sigma = floor
             band = noise_k * sigma
             e = d_i - d_m
             dev = e - j.mu
@@ -858,12 +872,11 @@ class VirtualCollisionSensor:
             acc_m = abs(dd_m)
             if prev_state == 0:
                 # steady is left, for the moving state, past its limits
-                if rate_m > p.steady_rate_limit[i] or acc_m > p.steady_accel_limit[i]:
+                if rate_m > rate_limit or acc_m > accel_limit:
                     state = 1
                 else:
                     state = 0
-            elif rate_m <= entry_ratio * p.steady_rate_limit[i] and \
-                    acc_m <= entry_ratio * p.steady_accel_limit[i]:
+            elif rate_m <= rate_entry and acc_m <= accel_entry:
                 state = 0                  # steady (I_DM only), within the hysteresis
             elif abs(dev) > impulse_k * sigma:
                 state = 4                                    # impulse
@@ -950,14 +963,13 @@ class VirtualCollisionSensor:
         # Steps 8 to 10 of every joint come after both tests: a sample the envelope
         # flagged on joint i stays out of joint i's learning (the bias block, eq. 13,
         # and step 10) as a sample over the paper's threshold stays out of step 10.
-        for i in range(n):
-            if o_fault[i]:
+        for i, (j, fault, flagged) in enumerate(zip(S.joints, o_fault, o_env, strict=True)):
+            if fault:
                 continue
-            j = S.joints[i]
             r_abs, m_err, cb, thr, thri, tested, push, state, dev, band = later[i]
             # 8. Bias estimation block (Figure 9), eq. (13), eq. (16), in
             # parallel with the main test.
-            if tested and r_abs > thri and not o_env[i]:
+            if tested and r_abs > thri and not flagged:
                 j.c_ident = r_abs - m_err
                 if learning and j.c_ident > j.g_ref * growth_f:
                     # the value Set would apply, max(Coll_Ident, coll_bias_min), grew
@@ -976,8 +988,8 @@ class VirtualCollisionSensor:
             # 10. Learning after the test: the unsteady estimator takes an
             # unsafe sample, and the noise statistics a steady or moving one,
             # unless its residue is over the threshold.
-            over = r_abs > thr or o_env[i]
-            if o_env[i] and taken[i] is not None:
+            over = r_abs > thr or flagged
+            if flagged and taken[i] is not None:
                 # the envelope flagged a sample the estimator took in step 4: out again
                 (j.us_max, pos, j.buf_n, j.sum_err, j.sum_dev, j.buf_err[pos],
                  j.buf_dev[pos], j.m_us) = taken[i]
@@ -1075,25 +1087,44 @@ def _per_joint_arrays(columns) -> dict[str, np.ndarray]:
 def _filter_steady_start(sos, z, x0: float) -> None:
     """Set transposed-DF-II section states to the steady state of input x0."""
     x = x0
-    for s in range(len(sos)):
-        b0, b1, b2, a1, a2 = sos[s]
+    q = 0                                   # z[q], z[q + 1]: the section's two states
+    for b0, b1, b2, a1, a2 in sos:
         y = x * ((b0 + b1 + b2) / (1.0 + a1 + a2))
         z1 = b2 * x - a2 * y
         z0 = b1 * x - a1 * y + z1
-        z[2 * s] = z0
-        z[2 * s + 1] = z1
+        z[q] = z0
+        z[q + 1] = z1
         x = y
+        q += 2
 
 
 def _filter_step(sos, z, x: float) -> float:
     """One sample through the cascade of sections (transposed direct form II)."""
-    for s in range(len(sos)):
-        b0, b1, b2, a1, a2 = sos[s]
-        y = b0 * x + z[2 * s]
-        z[2 * s] = b1 * x - a1 * y + z[2 * s + 1]
-        z[2 * s + 1] = b2 * x - a2 * y
+    q = 0                                   # z[q], z[q + 1]: the section's two states
+    for b0, b1, b2, a1, a2 in sos:
+        y = b0 * x + z[q]
+        z[q] = b1 * x - a1 * y + z[q + 1]
+        z[q + 1] = b2 * x - a2 * y
         x = y
+        q += 2
     return x
+
+
+def _filter_step_pair(sos, z_a, z_b, x_a: float, x_b: float) -> tuple[float, float]:
+    """Two signals, one sample each, through the same cascade: ``_filter_step`` of
+    both (the same operations in the same order), in one pass over the sections."""
+    q = 0                                   # z[q], z[q + 1]: the section's two states
+    for b0, b1, b2, a1, a2 in sos:
+        y = b0 * x_a + z_a[q]
+        z_a[q] = b1 * x_a - a1 * y + z_a[q + 1]
+        z_a[q + 1] = b2 * x_a - a2 * y
+        x_a = y
+        y = b0 * x_b + z_b[q]
+        z_b[q] = b1 * x_b - a1 * y + z_b[q + 1]
+        z_b[q + 1] = b2 * x_b - a2 * y
+        x_b = y
+        q += 2
+    return x_a, x_b
 
 
 def check_run_inputs(n: int, measured_current, model_current, adapt_request=None):
