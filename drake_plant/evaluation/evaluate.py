@@ -309,7 +309,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
     ev["payload_left"] = pay
     gb = []
     for k in sorted((k for k in results if k.startswith("gearbox x")),
-                    key=lambda k: (results[k]["scale"] == 0.0, -results[k]["scale"])):
+                    key=lambda k: (results[k]["scale"] != 0.0, -results[k]["scale"])):
         x = results[k]
         row = {key: x[key] for key in ("name", "scale", "gear_stiffness_nm_rad",
                                        "gear_damping_nm_s_rad", "events", "impact_peak_n",
