@@ -37,6 +37,7 @@ __all__ = [
     "CSensor",
     "cache_dir",
     "compile_core",
+    "compile_library",
     "design_lowpass",
     "find_c_compiler",
     "load_core",
@@ -105,22 +106,42 @@ def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
     cc = cc or find_c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler found: set $CC or install cc, gcc or clang")
-    sources = [CSRC / "vcs_core.c"]
-    flags = list(C_FLAGS["core"]) + list(extra_flags)
+    return compile_library(CSRC, ("vcs_core.c",), ("vcs_core.h",), "libvcs_core.so",
+                           cc, list(C_FLAGS["core"]) + list(extra_flags), out_dir,
+                           what="the C core")
+
+
+def compile_library(src_dir: Path, sources, headers, lib_name: str, cc: str, flags: list[str],
+                    out_dir: str | Path | None = None, cache_prefix: str = "",
+                    what: str = "the C code") -> Path:
+    """Compile ``sources`` of ``src_dir`` into the shared library ``lib_name`` and return
+    its path: by default in a cache folder named from the hash of the sources, headers,
+    compiler and flags (``cache_prefix`` + 16 hex digits), reused when it exists; written
+    under a temporary name and renamed into place (concurrent builds are safe).
+
+    Raises
+    ------
+    RuntimeError
+        The compilation failed (the command and the compiler's output).
+    """
+    src_dir = Path(src_dir)
     digest = hashlib.sha256()
-    for src in sources + [CSRC / "vcs_core.h"]:
-        digest.update(src.read_bytes())
+    for name in (*sources, *headers):
+        digest.update((src_dir / name).read_bytes())
     digest.update(" ".join([cc, *flags]).encode())
-    out_dir = Path(out_dir) if out_dir is not None else cache_dir() / digest.hexdigest()[:16]
-    lib = out_dir / "libvcs_core.so"
+    out_dir = (Path(out_dir) if out_dir is not None
+               else cache_dir() / f"{cache_prefix}{digest.hexdigest()[:16]}")
+    lib = out_dir / lib_name
     if lib.exists():
         return lib
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / f"libvcs_core.{os.getpid()}.tmp.so"
-    cmd = [*cc.split(), *flags, "-I", str(CSRC), *map(str, sources), "-o", str(tmp), "-lm"]
+    stem = lib_name.removesuffix(".so")
+    tmp = out_dir / f"{stem}.{os.getpid()}.tmp.so"
+    cmd = [*cc.split(), *flags, "-I", str(src_dir), *(str(src_dir / s) for s in sources),
+           "-o", str(tmp), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError(f"compiling the C core failed:\n{' '.join(cmd)}\n{proc.stderr}")
+        raise RuntimeError(f"compiling {what} failed:\n{' '.join(cmd)}\n{proc.stderr}")
     os.replace(tmp, lib)
     return lib
 

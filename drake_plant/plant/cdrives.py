@@ -25,14 +25,11 @@ the sources and flags.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
 
-from vcs_fmu.ccore import C_FLAGS, cache_dir, find_c_compiler
+from vcs_fmu.ccore import C_FLAGS, compile_library, find_c_compiler
 
 __all__ = ["CSRC", "DrivesKernel", "compile_drives", "load_drives"]
 
@@ -83,26 +80,9 @@ def compile_drives(out_dir: str | Path | None = None, cc: str | None = None) -> 
     if cc is None:
         raise RuntimeError("the testbed's drives need a C compiler (drake_plant/plant/csrc): "
                            "set $CC or install cc, gcc or clang")
-    flags = list(C_FLAGS["core"])
-    digest = hashlib.sha256()
-    for name in _SOURCES + _HEADERS:
-        digest.update((CSRC / name).read_bytes())
-    digest.update(" ".join([cc, *flags]).encode())
-    out_dir = (Path(out_dir) if out_dir is not None
-               else cache_dir() / f"drives-{digest.hexdigest()[:16]}")
-    lib = out_dir / "libvcs_drives.so"
-    if lib.exists():
-        return lib
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / f"libvcs_drives.{os.getpid()}.tmp.so"
-    cmd = [*cc.split(), *flags, "-I", str(CSRC), *(str(CSRC / s) for s in _SOURCES),
-           "-o", str(tmp), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"compiling the drives' C code failed:\n{' '.join(cmd)}\n"
-                           f"{proc.stderr}")
-    os.replace(tmp, lib)
-    return lib
+    return compile_library(CSRC, _SOURCES, _HEADERS, "libvcs_drives.so", cc,
+                           list(C_FLAGS["core"]), out_dir, cache_prefix="drives-",
+                           what="the drives' C code")
 
 
 _LIBS: dict[str, ctypes.CDLL] = {}
