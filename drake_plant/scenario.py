@@ -20,7 +20,8 @@ default is the default of its field, written nowhere else::
     [program]      home_deg and [[program.moves]]             (Program, Move)
     [[obstacles]]  shape, size, pose, material, mass or fixed (Obstacle, Support)
     [sensor]       fields of vcs_fmu.SensorParams (n_joints and dt are filled in)
-    [reaction]     mode = "none" | "stop" | "retract"         (Reaction)
+    [reaction]     mode = "none" | "stop" | "retract",        (Reaction)
+                   timings, holding brakes after the stop
     [run]          cycles or duration_s, adapt request,       (Run)
                    ground-truth settings
 
@@ -233,6 +234,8 @@ class Reaction(_Section):
     mode: str = _key("str", "stop")
     stop_time_s: float = _key("float", 0.05)
     retract_time_s: float = _key("float", 0.3)
+    brakes: bool = _key("bool", True)
+    brake_delay_s: float = _key("float", 0.2)
 
 
 @dataclass
@@ -590,7 +593,7 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
 
     r, w = sec["reaction"], where["reaction"]
     _one_of(w, r, "mode", ("none", "stop", "retract"), "'none', 'stop' or 'retract'")
-    _positive(w, r, ("stop_time_s", "retract_time_s"), upper=10.0)
+    _positive(w, r, ("stop_time_s", "retract_time_s", "brake_delay_s"), upper=10.0)
 
     run, w = sec["run"], where["run"]
     if run.cycles is None and run.duration_s is None:

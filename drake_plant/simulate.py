@@ -223,6 +223,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
             "touches_below_min_collision_force": res.extra.get("touches", []),
             "obstacle_placement_time": {p.spec.name: p.place_time_s for p in tb.placed},
             "obstacle_sleep_wake": res.extra.get("sleep_wake", []),
+            "brakes": res.extra.get("brakes"),
             "payload_true_kg": tb.model.payload_true_kg,
             "payload_declared_kg": tb.model.payload_declared_kg,
             "controller": [

@@ -87,6 +87,7 @@ class Testbed:
     n_joints: int
     meshcat: Any = None
     visualizer: Any = None
+    rotors: Any = None      # plant.elastic rotors of elastic joints, None when rigid
 
 
 @dataclass
@@ -333,7 +334,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                  sensor_system=sensor_system, reference=ref, i_dm_table=i_dm, model=model,
                  designs=designs, placed=placed, loggers=loggers, arm_geometry_ids=arm_geoms,
                  duration_s=duration, dt=dt, adapt_request_s=adapt_s, joint_names=arm.joint_names,
-                 n_joints=n, meshcat=meshcat, visualizer=visualizer)
+                 n_joints=n, meshcat=meshcat, visualizer=visualizer, rotors=rotors)
     check_placements(tb)
     return tb
 
@@ -393,12 +394,13 @@ def run_testbed(tb: Testbed, progress: Callable[[float, float], None] | None = N
         tb.visualizer.StartRecording()
     simulator.Initialize()
     report = None if progress is None else (lambda t: progress(t, tb.duration_s))
-    wall_s, sleep_log = advance(tb, simulator, chunk_s, after_chunk=report)
+    wall_s, sleep_log, brakes = advance(tb, simulator, chunk_s, after_chunk=report)
     if tb.meshcat is not None:
         tb.visualizer.StopRecording()
         tb.visualizer.PublishRecording()
     res = collect(tb, context, wall_s)
     res.extra["sleep_wake"] = sleep_log
+    res.extra["brakes"] = brakes
     return res
 
 
@@ -412,8 +414,16 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     after their time), puts resting free obstacles to sleep and wakes them
     (:mod:`drake_plant.plant.resting`, unless ``[run] sleep_resting_obstacles`` is
     false) and calls ``after_chunk(t)`` every ``chunk_s`` of simulated time
-    and at the end. Returns the wall time of the loop (s) and the sleep/wake
-    changes (``time``, ``obstacle``, ``change``).
+    and at the end. Engages the arm's holding brakes after a reaction (``[reaction]
+    brakes``): at the step the drives' :meth:`~ArmDrivesAndController.brake_time_s`
+    gives, whatever ``chunk_s`` is, it locks every joint of the arm (and of its rotors)
+    and switches the drives off (:meth:`~ArmDrivesAndController.engage_brakes`); an
+    obstacle that then sleeps against the braked arm keeps its contact force in the
+    ground truth (:meth:`ContactForceMonitor.hold`).
+
+    Returns the wall time of the loop (s), the sleep/wake changes (``time``,
+    ``obstacle``, ``change``) and the brakes' record (None if they never engaged:
+    ``time_s``, ``max_joint_speed_rad_s`` just before the joints were locked).
     """
     context = simulator.get_mutable_context()
     pc = tb.plant.GetMyMutableContextFromRoot(context)
@@ -428,11 +438,23 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     end_k = int(round(tb.duration_s / dt))
     report_k = max(1, int(round(chunk_s / dt)))
     check_k = max(1, int(round(resting.check_s / dt))) if resting is not None else end_k
+    drives = tb.drives_system
+    dc = drives.GetMyMutableContextFromRoot(context)
+    brakes = None
+    # The reaction must be seen before its brake step: steps no longer than the time
+    # from a reaction's start to its brakes.
+    brake_lead_k = (max(1, int(round((drives.reaction_length_s() + drives.brake_delay) / dt)))
+                    if drives.brakes else None)
+    braking_k = None            # the brake step, once a reaction is seen
     t0 = wall.perf_counter()
     k = 0
     while k < end_k:
         step_k = check_k if resting is not None and in_cell else report_k
+        if brake_lead_k is not None and braking_k is None:
+            step_k = min(step_k, brake_lead_k)
         k_next = min(end_k, k + step_k, (k // report_k + 1) * report_k)
+        if braking_k is not None and brakes is None:
+            k_next = min(k_next, braking_k)
         if todo:
             k_next = min(k_next, max(k + 1, math.ceil(todo[0][0] / dt - 1e-6)))
         k = k_next
@@ -448,14 +470,64 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
             in_cell.add(ob.spec.name)
             if resting is not None:
                 resting.placed(ob.spec.name)
+        if brake_lead_k is not None and brakes is None:
+            if braking_k is None:
+                t_brake = drives.brake_time_s(drives.reaction_time_s(dc))
+                if t_brake is not None:
+                    braking_k = int(round(t_brake / dt))
+                    if braking_k < k:
+                        raise RuntimeError(f"advance: a reaction seen after its brake step "
+                                           f"({k} > {braking_k})")
+            if braking_k is not None and k == braking_k:
+                brakes = _engage_brakes(tb, context, t)
+                if resting is not None:
+                    resting.arm_braked = True
         if resting is not None and in_cell:
-            resting.update(context, t, in_cell)
+            if brakes is not None:
+                _sleep_holding_forces(tb, context, resting, t, in_cell)
+            else:
+                resting.update(context, t, in_cell)
         if after_chunk is not None and (k % report_k == 0 or k == end_k):
             after_chunk(t)
     wall_s = wall.perf_counter() - t0
     log = [] if resting is None else [dict(time=t_, obstacle=name, change=what)
                                       for t_, name, what in resting.log]
-    return wall_s, log
+    return wall_s, log, brakes
+
+
+def _engage_brakes(tb: Testbed, context, t: float) -> dict:
+    """Lock every joint of the arm and of its rotors, switch the drives off."""
+    pc = tb.plant.GetMyMutableContextFromRoot(context)
+    speed = float(np.max(np.abs(tb.plant.GetVelocities(pc, tb.arm_instance)), initial=0.0))
+    # A fixed obstacle touching the arm: no moving body is left in the contact, which
+    # Drake then leaves out of its results; the force stays what it was.
+    mc = tb.monitor.GetMyMutableContextFromRoot(context)
+    force = tb.monitor.GetOutputPort("contact_force").Eval(mc).copy()
+    for i, ob in enumerate(tb.placed):
+        if not ob.spec.is_free and force[i] > 0.0:
+            tb.monitor.hold(mc, i, float(force[i]))
+    instances = [tb.arm_instance] + ([tb.rotors.instance] if tb.rotors is not None else [])
+    for instance in instances:
+        for j in tb.plant.GetJointIndices(instance):
+            joint = tb.plant.get_joint(j)
+            if joint.num_velocities() > 0:
+                joint.Lock(pc)
+    tb.drives_system.engage_brakes(tb.drives_system.GetMyMutableContextFromRoot(context))
+    return {"time_s": t, "max_joint_speed_rad_s": speed}
+
+
+def _sleep_holding_forces(tb: Testbed, context, resting: RestingObstacles, t: float,
+                          in_cell: set[str]) -> None:
+    """``resting.update`` with the arm braked: an obstacle that falls asleep keeps the
+    contact force it had (Drake reports none between two locked bodies)."""
+    mc = tb.monitor.GetMyMutableContextFromRoot(context)
+    before = tb.monitor.GetOutputPort("contact_force").Eval(mc).copy()
+    seen = len(resting.log)
+    resting.update(context, t, in_cell)
+    index = {ob.spec.name: i for i, ob in enumerate(tb.placed)}
+    for _t, name, change in resting.log[seen:]:
+        i = index[name]
+        tb.monitor.hold(mc, i, float(before[i]) if change == "sleep" else None)
 
 
 def collect(tb: Testbed, context, wall_s: float) -> RunResult:

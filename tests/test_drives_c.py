@@ -46,8 +46,9 @@ def _bits(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64).view(np.int64)
 
 
-def _run_open_loop(system, arm_states, collision, motor_states=None):
-    """Step ``system``'s update by hand on the given inputs; the states and torques."""
+def _run_open_loop(system, arm_states, collision, motor_states=None, brake_at=None):
+    """Step ``system``'s update by hand on the given inputs; the states and torques
+    (``brake_at``: the step before which the brakes engage)."""
     context = system.CreateDefaultContext()
     system.set_initial_state(context, arm_states[0][: system.n])
     arm_port = system.GetInputPort("arm_state")
@@ -56,6 +57,8 @@ def _run_open_loop(system, arm_states, collision, motor_states=None):
     values = system.AllocateDiscreteVariables()
     states, torques = [], []
     for k, qv in enumerate(arm_states):
+        if k == brake_at:
+            system.engage_brakes(context)
         arm_port.FixValue(context, qv)
         coll_port.FixValue(context, [collision[k]])
         if motor_states is not None:
@@ -82,7 +85,7 @@ def _inputs(tb, steps, offset_rad, seed=3):
     return np.hstack([q, v]), collision
 
 
-def _assert_same(tb, kwargs, steps=300, offset_rad=1e-3, elastic=None):
+def _assert_same(tb, kwargs, steps=300, offset_rad=1e-3, elastic=None, brake_at=None):
     arm, coll = _inputs(tb, steps, offset_rad)
     motor = None
     if elastic is not None:
@@ -90,8 +93,10 @@ def _assert_same(tb, kwargs, steps=300, offset_rad=1e-3, elastic=None):
         m = elastic.joint_index.size
         motor = np.hstack([arm[:, elastic.joint_index] + 1e-3 * rng.standard_normal((steps, m)),
                            arm[:, tb.n_joints + elastic.joint_index]])
-    ref = _run_open_loop(_drives(tb, "numpy", rotors=elastic, **kwargs), arm, coll, motor)
-    fast = _run_open_loop(_drives(tb, "c", rotors=elastic, **kwargs), arm, coll, motor)
+    ref = _run_open_loop(_drives(tb, "numpy", rotors=elastic, **kwargs), arm, coll, motor,
+                         brake_at)
+    fast = _run_open_loop(_drives(tb, "c", rotors=elastic, **kwargs), arm, coll, motor,
+                          brake_at)
     for name, a, b in (("state", ref[0], fast[0]), ("joint_torque", ref[1], fast[1])):
         differ = np.argwhere(_bits(a) != _bits(b))
         assert differ.size == 0, f"{name}: first difference at (step, element) {differ[0]}"
@@ -104,6 +109,22 @@ def test_c_drives_equal_numpy_bit_for_bit_through_a_stop_and_hold(parts):
     n = tb.n_joints
     hold = states[:, 10 * n + 5]            # _HOLD: the run reached the hold branch
     assert hold[-1] == 1.0 and hold[0] == 0.0
+
+
+def test_c_drives_equal_numpy_bit_for_bit_through_a_stop_hold_and_brakes(parts):
+    _sc, tb = parts
+    states, torques = _assert_same(tb, {}, steps=300, brake_at=200)
+    n = tb.n_joints
+    hold = states[:, 10 * n + 5]
+    assert hold[150] == 1.0 and np.all(hold[200:] == 2.0)     # held, then braked
+    # braked: no command, no I_DM, no integral; the reference follows the encoders
+    assert np.all(states[200:, 4 * n:5 * n] == 0.0)           # _I_CMD
+    assert np.all(states[200:, 3 * n:4 * n] == 0.0)           # _I_DM
+    assert np.all(states[200:, 1 * n:2 * n] == 0.0)           # _INTEG
+    np.testing.assert_array_equal(states[200:, 5 * n:6 * n], states[200:, 8 * n:9 * n])
+    # the motor current decays through the current loop: 1 % left after 10 steps
+    i0 = np.abs(states[199, 0:n]).max()
+    assert i0 > 0.1 and np.abs(states[210, 0:n]).max() < 0.01 * i0
 
 
 def test_c_drives_equal_numpy_bit_for_bit_through_a_retract(parts):

@@ -300,7 +300,7 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         if progress is not None:
             progress(t, end)
 
-    wall_s, sleep_log = advance(tb, simulator, chunk_s, actions, after_chunk)
+    wall_s, sleep_log, brakes = advance(tb, simulator, chunk_s, actions, after_chunk)
 
     time = np.concatenate(times)
     sig = {name: np.concatenate(parts) for name, parts in chunks.items()}
@@ -328,6 +328,7 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         events.sort(key=lambda e: e["onset_time"])
     meta["payload_declared_kg"] = tb.model.payload_declared_kg
     meta["sleep_wake"] = sleep_log
+    meta["brakes"] = brakes
     meta.setdefault("payload_true_kg", tb.model.payload_true_kg)
     return Recording(
         name=tb.scenario.name, time=time,

@@ -9,7 +9,14 @@ control period dt:
    r: "stop" ramps it to 0 in ``stop_time_s`` (a category 1 stop), then holds
    the position the arm actually reached (integrator cleared); "retract" ramps
    it to -0.5, runs the path backwards for ``retract_time_s``, then stops and
-   holds the same way. The reference is the cycle table at s:
+   holds the same way. With ``[reaction] brakes`` (default), the holding
+   brakes engage ``brake_delay_s`` after the reference has stopped (stop
+   category 1, IEC 60204-1 9.2.2: power is removed once the stop is
+   achieved): the testbed's loop locks the arm's joints
+   (:func:`drake_plant.testbed.advance`) and calls :meth:`engage_brakes`,
+   after which the drives are off: reference := encoder reading, I_DM = 0,
+   integrator cleared, so the command current is exactly 0 and the motor
+   current decays through the current loop. The reference is the cycle table at s:
    q_d = Q(s), q'_d = Q'(s) r, q''_d = Q''(s) r^2 + Q'(s) r'.
 2. Feedforward: I_ff = I_DM, eq. (2), from the precomputed table of the
    internal model (it depends only on the reference), or computed on line from
@@ -83,7 +90,8 @@ from drake_plant.plant.control_design import JointDesign
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ReferenceTable
 
-__all__ = ["KD_MOTOR_LIMIT", "ArmDrivesAndController", "DriveSettings"]
+__all__ = ["HOLD_BRAKED", "HOLD_NONE", "HOLD_SERVO", "KD_MOTOR_LIMIT", "ArmDrivesAndController",
+           "DriveSettings"]
 
 
 @dataclass
@@ -115,6 +123,9 @@ _I_MOTOR, _INTEG, _I_MEAS, _I_DM, _I_CMD, _Q_REF, _THETA, _OMEGA, _Q_ENC, _V_ENC
 _N_BLOCKS = 10
 _S, _RATE, _T_REACT, _ADAPT, _STEP, _HOLD = range(6)
 _N_SCALARS = 6
+#: Values of the _HOLD scalar: running (or in a reaction's ramp), holding the
+#: position reached (servo on), braked (servo off).
+HOLD_NONE, HOLD_SERVO, HOLD_BRAKED = 0.0, 1.0, 2.0
 
 
 class ArmDrivesAndController(LeafSystem):
@@ -209,6 +220,8 @@ class ArmDrivesAndController(LeafSystem):
         self.reaction_mode = reaction.mode
         self.stop_time = reaction.stop_time_s
         self.retract_time = reaction.retract_time_s
+        self.brakes = bool(reaction.brakes) and reaction.mode != "none"
+        self.brake_delay = reaction.brake_delay_s
         self.adapt_request_s = adapt_request_s
         rng = np.random.default_rng(settings.seed)
         self.noise = rng.standard_normal((n_steps + 2, n)) * settings.noise_rms_a
@@ -378,6 +391,30 @@ class ArmDrivesAndController(LeafSystem):
         return q0[j] + self.k_i[j] * self.i_dm_table[0][j] / self.k_gear[j]
 
     # -- reaction -------------------------------------------------------------
+    def reaction_length_s(self) -> float:
+        """Time from the start of a reaction until its reference stands still, s."""
+        ts = self.stop_time
+        return ts if self.reaction_mode == "stop" else 1.5 * ts + self.retract_time
+
+    def brake_time_s(self, t_react: float) -> float | None:
+        """When the holding brakes engage after a reaction that began at ``t_react``
+        (s): ``brake_delay_s`` after the reference stood still; None without brakes."""
+        if not self.brakes or t_react < 0:
+            return None
+        return t_react + self.reaction_length_s() + self.brake_delay
+
+    def reaction_time_s(self, context) -> float:
+        """When the reaction began (s), -1 before one (this system's ``context``)."""
+        return float(self.state_vector(context)[_N_BLOCKS * self.n + _T_REACT])
+
+    def engage_brakes(self, context) -> None:
+        """The drives go off (this system's ``context``): from the next update on,
+        reference := encoder reading, I_DM = 0, integrator cleared, command current 0.
+        Called by the loop that locks the joints (:func:`drake_plant.testbed.advance`)."""
+        x = context.get_discrete_state(self._state_index).get_value().copy()
+        x[_N_BLOCKS * self.n + _HOLD] = HOLD_BRAKED
+        context.SetDiscreteState(self._state_index, x)
+
     def _rate(self, tau: float) -> tuple[float, float]:
         """Path rate r and its derivative r' (1/s) tau s after the reaction began."""
         ts = self.stop_time
@@ -438,7 +475,14 @@ class ArmDrivesAndController(LeafSystem):
             i_dm = self.i_dm_table[k]
         else:
             rate, rate_dot = self._rate(t - t_react)
-            if rate == 0.0 and rate_dot == 0.0:
+            if hold == HOLD_BRAKED:
+                # Braked, drives off: no command (e = 0, e' = 0, I_DM = 0, no integral).
+                q_ref = q_enc
+                qd_ref = v_enc
+                x = x.copy()
+                x[_INTEG * n:(_INTEG + 1) * n] = 0.0
+                i_dm = np.zeros(n)
+            elif rate == 0.0 and rate_dot == 0.0:
                 # Stopped: hold the position the arm actually reached (reference :=
                 # measured position, integrator cleared), as a stop with brakes does,
                 # rather than keep pushing towards a reference inside the obstacle.
@@ -583,7 +627,13 @@ class ArmDrivesAndController(LeafSystem):
         rate, rate_dot = self._rate(t - t_react)
         k.update(self._k_mode[1])           # encoders: q_enc, v_enc into k.out
         clear = 0.0
-        if rate == 0.0 and rate_dot == 0.0:
+        if hold == HOLD_BRAKED:
+            # Braked, drives off (see _update).
+            k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]
+            k.qd_ref[:] = k.out[_V_ENC * n:(_V_ENC + 1) * n]
+            k.i_dm[:] = 0.0
+            clear = 1.0
+        elif rate == 0.0 and rate_dot == 0.0:
             # Stopped: hold the position reached, integrator cleared (see _update).
             if hold == 0.0:
                 k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]

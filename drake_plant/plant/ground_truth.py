@@ -9,6 +9,12 @@ for ``contact_gap_s``) and its peak force, and
 :func:`vcs_fmu.results.score_detections` matches the sensor's flags against
 them. The sensor never sees any of this.
 
+Drake reports no contact between two locked bodies: an obstacle put to sleep
+against an arm held by its brakes (:mod:`drake_plant.plant.resting`,
+:func:`drake_plant.testbed.advance`) would seem to let go. Nothing moves
+while both are locked, so the loop *holds* that obstacle's force at its
+last value (:meth:`ContactForceMonitor.hold`) until it wakes.
+
 .. pydrake_system::
 
     name: ContactForceMonitor
@@ -74,15 +80,35 @@ class ContactForceMonitor(LeafSystem):
         for g in self.arm_geoms:
             for h, i in self.geom_to_obstacle.items():
                 self._geom_pair[(g, h)] = self._geom_pair[(h, g)] = i
+        # Held forces (a state set only between steps, by the loop): the value, then
+        # 1 where held. No update event: the state never changes by itself.
+        self._held_index = self.DeclareDiscreteState(2 * max(self.m, 1))
         self.DeclareVectorOutputPort("contact_force", max(self.m, 1), self._calc)
 
+    def hold(self, context, i: int, force_n: float | None) -> None:
+        """From now on, report ``force_n`` for obstacle ``i`` (this system's
+        ``context``); None: report the contact results again."""
+        x = context.get_discrete_state(self._held_index).get_value().copy()
+        m = max(self.m, 1)
+        x[i], x[m + i] = (0.0, 0.0) if force_n is None else (force_n, 1.0)
+        context.SetDiscreteState(self._held_index, x)
+
     def _calc(self, context, output: BasicVector):
+        held = context.get_discrete_state(self._held_index).get_value()
+        m = max(self.m, 1)
+        if np.count_nonzero(held[m:]):
+            f = self._forces(context)
+            output.SetFromVector(np.where(held[m:] > 0.5, held[:m], f))
+            return
         # Every step: the common case (nothing touches the arm) costs one port
         # evaluation; the contact results are searched only when a contact exists.
         if self.arm_forces.HasValue(context) and not np.count_nonzero(
                 self.arm_forces.Eval(context)):      # (ndarray.any costs 4 x more)
             output.SetZero()
             return
+        output.SetFromVector(self._forces(context))
+
+    def _forces(self, context) -> list[float]:
         # The sums in the order of the contact results; |F| = sqrt(F . F), which is
         # what np.linalg.norm computes for a vector (same bits), without its overhead.
         f = [0.0] * max(self.m, 1)
@@ -102,7 +128,7 @@ class ContactForceMonitor(LeafSystem):
             if i is not None:
                 force = info.F_Ac_W().translational()
                 f[i] += math.sqrt(force.dot(force))
-        output.SetFromVector(f)
+        return f
 
 
 @dataclass

@@ -23,6 +23,19 @@ does the same between ``Simulator.AdvanceTo`` calls:
   sleeping ones the same way, with its own speed bound (a box pushed into
   another).
 
+Once the arm is held by its brakes (:attr:`RestingObstacles.arm_braked`,
+set by :func:`drake_plant.testbed.advance`) it cannot move: nearness to the arm
+no longer keeps an obstacle awake, so an obstacle at rest against the braked
+arm sleeps too. "At rest" is then ``BRAKED_SLEEP_SPEED_M_S``: a body that
+static friction holds against the braked arm does not stop in Drake's SAP
+solver, whose regularised friction lets a sticking contact creep (measured on
+the default scenario's carton, pressed by the braked arm with 29 N, 44 % of
+its friction limit on the table: 1.0e-4 m/s and 7e-5 rad/s, steady). Nothing
+drives a real slide there (the push of a locked arm falls as the body moves
+away), so the creep is the solver's, and locking the body is the static answer
+(the ground truth holds its contact force,
+:meth:`drake_plant.plant.ground_truth.ContactForceMonitor.hold`).
+
 The scenario key ``[run] sleep_resting_obstacles = false`` turns it off (a
 test runs the default scenario both ways and compares the results).
 """
@@ -34,13 +47,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CHECK_S", "SLEEP_AFTER_S", "SLEEP_SPEED_M_S", "WAKE_GAP_M", "RestingObstacles",
-           "shape_radius"]
+__all__ = ["BRAKED_SLEEP_SPEED_M_S", "CHECK_S", "SLEEP_AFTER_S", "SLEEP_SPEED_M_S", "WAKE_GAP_M",
+           "RestingObstacles", "shape_radius"]
 
 #: Interval between sleep/wake checks, in s.
 CHECK_S = 0.005
 #: A body is at rest when no point of it moves faster than this, in m/s.
 SLEEP_SPEED_M_S = 1e-4
+#: ... once the arm is braked (the creep of a sticking contact in SAP, see above).
+BRAKED_SLEEP_SPEED_M_S = 1e-3
 #: ... for this long, in s.
 SLEEP_AFTER_S = 0.02
 #: Distance added to the wake distance (and the nearest arm geometry allowed for
@@ -113,6 +128,8 @@ class RestingObstacles:
                       for g in self.plant.GetCollisionGeometriesForBody(b.ob.body)}
         #: (time s, obstacle name, "sleep" | "wake") of every change
         self.log: list[tuple[float, str, str]] = []
+        #: True once the arm's joints are locked by its brakes
+        self.arm_braked = False
 
     @property
     def active(self) -> bool:
@@ -126,13 +143,15 @@ class RestingObstacles:
         todo = [b for b in self.bodies if b.ob.spec.name in placed_names]
         if not todo:
             return
-        v_arm = self._arm_speed(pc)
-        wake_m = 2.0 * v_arm * self.check_s + WAKE_GAP_M
+        # A braked arm neither wakes an obstacle nor keeps one awake.
+        wake_m = (-1.0 if self.arm_braked
+                  else 2.0 * self._arm_speed(pc) * self.check_s + WAKE_GAP_M)
         # awake obstacles that move wake the sleeping ones they may reach, as the arm does
         speed = {b.ob.spec.name: self._body_speed(pc, b.ob.body, b.radius)
                  for b in todo if not b.asleep}
+        at_rest = BRAKED_SLEEP_SPEED_M_S if self.arm_braked else SLEEP_SPEED_M_S
         reach = {name: 2.0 * v * self.check_s + WAKE_GAP_M for name, v in speed.items()
-                 if v > SLEEP_SPEED_M_S}
+                 if v > at_rest}
         sg = self.scene_graph.GetMyContextFromRoot(root_context)
         query = self.scene_graph.get_query_output_port().Eval(sg)
         near = self._near(query, wake_m, reach)
@@ -145,7 +164,7 @@ class RestingObstacles:
                     b.rest_since = None
                     self.log.append((t, name, "wake"))
                 continue
-            if name in near or speed[name] > SLEEP_SPEED_M_S:
+            if name in near or speed[name] > at_rest:
                 b.rest_since = None
                 continue
             if b.rest_since is None:
@@ -183,6 +202,8 @@ class RestingObstacles:
         moving obstacle ``name`` than ``reach[name]``."""
         near = set()
         limit = max([arm_m, *reach.values()])
+        if limit < 0:
+            return near
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(limit):
             a, b = self.owner.get(pair.id_A), self.owner.get(pair.id_B)
             if pair.id_A in self.arm_geometry:
