@@ -83,6 +83,10 @@ class ContactForceMonitor(LeafSystem):
         # Held forces (a state set only between steps, by the loop): the value, then
         # 1 where held. No update event: the state never changes by itself.
         self._held_index = self.DeclareDiscreteState(2 * max(self.m, 1))
+        # False until hold() is first called on any context: the held state is all
+        # zeros then and need not be read at every step (an optimisation only; the
+        # state stays the truth).
+        self._may_hold = False
         self.DeclareVectorOutputPort("contact_force", max(self.m, 1), self._calc)
 
     def hold(self, context, i: int, force_n: float | None) -> None:
@@ -92,21 +96,24 @@ class ContactForceMonitor(LeafSystem):
         m = max(self.m, 1)
         x[i], x[m + i] = (0.0, 0.0) if force_n is None else (force_n, 1.0)
         context.SetDiscreteState(self._held_index, x)
+        self._may_hold = True
 
     def _calc(self, context, output: BasicVector):
-        held = context.get_discrete_state(self._held_index).get_value()
-        m = max(self.m, 1)
-        if np.count_nonzero(held[m:]):
-            f = self._forces(context)
-            output.SetFromVector(np.where(held[m:] > 0.5, held[:m], f))
-            return
         # Every step: the common case (nothing touches the arm) costs one port
         # evaluation; the contact results are searched only when a contact exists.
-        if self.arm_forces.HasValue(context) and not np.count_nonzero(
-                self.arm_forces.Eval(context)):      # (ndarray.any costs 4 x more)
+        touch = not (self.arm_forces.HasValue(context) and not np.count_nonzero(
+            self.arm_forces.Eval(context)))          # (ndarray.any costs 4 x more)
+        if self._may_hold:
+            held = context.get_discrete_state(self._held_index).get_value()
+            m = max(self.m, 1)
+            if np.count_nonzero(held[m:]):
+                f = self._forces(context) if touch else np.zeros(m)
+                output.SetFromVector(np.where(held[m:] > 0.5, held[:m], f))
+                return
+        if touch:
+            output.SetFromVector(self._forces(context))
+        else:
             output.SetZero()
-            return
-        output.SetFromVector(self._forces(context))
 
     def _forces(self, context) -> list[float]:
         # The sums in the order of the contact results; |F| = sqrt(F . F), which is
