@@ -108,6 +108,7 @@ class EnvelopeState:
     __slots__ = (
         "mode", "n", "started", "yp", "dp", "quiet", "t_bin", "t_pos", "frozen", "in_seg",
         "n_occ", "used", "overflow", "n_seg", "cur", "n_late",
+        "v_bin", "v_spoiled", "vlo", "vhi",
         "rlo", "rhi", "lo", "hi", "seg_first", "seg_nb",
     )
 
@@ -128,6 +129,10 @@ class EnvelopeState:
         self.n_seg = 0                    # M, segments of the learned cycle
         self.cur = 0                      # learned segment of the live one
         self.n_late = 0                   # move starts since the recording filled
+        self.v_bin = -1                   # bin of the visit in progress (-1: none)
+        self.v_spoiled = False            # a sample of that visit was flagged
+        self.vlo = [math.inf] * n_joints  # range of R over that visit's samples
+        self.vhi = [-math.inf] * n_joints
         size = capacity * n_joints if enabled else 0
         self.rlo = array("d", bytes(8 * size))
         self.rhi = array("d", bytes(8 * size))
@@ -316,6 +321,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.overflow = False
         E.n_late = 0
         E.n_seg = 0
+        E.v_bin = -1
     elif E.mode == LEARNING and adapt_state != _LEARNING:
         _fold(E, tol)
 
@@ -400,9 +406,19 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.mode = STANDBY
         return ecol
 
-    # e. Test, then adaptation from unflagged samples.
+    # e. Adaptation at the end of a bin's visit, then the test.
     lo, hi = E.lo, E.hi
-    base = (first + b) * n
+    k = first + b
+    vlo, vhi = E.vlo, E.vhi
+    if move_start or k != E.v_bin:
+        if E.v_bin >= 0 and not E.v_spoiled:
+            _adapt(E, p, E.v_bin)
+        E.v_bin = k
+        E.v_spoiled = False
+        for i in range(n):
+            vlo[i] = math.inf
+            vhi[i] = -math.inf
+    base = k * n
     margin_k, bias0 = p.envelope_margin, p.coll_bias0
     any_col = False
     for i in range(n):
@@ -418,14 +434,30 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
                 ecol[i] = True
                 col[i] = True
         any_col = any_col or col[i]
-    if not any_col and not E.frozen:
-        a = p.dt / p.envelope_tau_s
+    if any_col:
+        E.v_spoiled = True
+    else:
         for i in range(n):
-            k = base + i
-            if lo[k] <= hi[k]:
-                r = res[i]
-                if r > hi[k]:
-                    hi[k] += a * (r - hi[k])
-                elif r < lo[k]:
-                    lo[k] += a * (r - lo[k])
+            r = res[i]
+            if r > vhi[i]:
+                vhi[i] = r
+            if r < vlo[i]:
+                vlo[i] = r
     return ecol
+
+
+def _adapt(E: EnvelopeState, p, k: int) -> None:
+    """Step e: the band of bin k moves towards the range of R over its visit."""
+    a = p.envelope_bin_samples * p.dt / p.envelope_tau_s
+    if a > 1.0:
+        a = 1.0
+    n = E.n
+    lo, hi, vlo, vhi = E.lo, E.hi, E.vlo, E.vhi
+    base = k * n
+    for i in range(n):
+        j = base + i
+        if lo[j] <= hi[j]:
+            if vhi[i] > hi[j]:
+                hi[j] += a * (vhi[i] - hi[j])
+            if vlo[i] < lo[j]:
+                lo[j] += a * (vlo[i] - lo[j])

@@ -544,8 +544,8 @@ size_t vcs_sensor_memory_size_ex(int32_t n_joints, int32_t capacity, int32_t env
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
            align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
            2 * n * c * sizeof(double) +
-           /* the cycle envelope: yp, dp; rlo, rhi, lo, hi; seg_first, seg_nb */
-           2 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
+           /* the cycle envelope: yp, dp, vlo, vhi; rlo, rhi, lo, hi; seg_first, seg_nb */
+           4 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
            align8(2 * ec * sizeof(int32_t));
 }
 
@@ -585,7 +585,9 @@ VcsSensor *vcs_sensor_new_ex(int32_t n_joints, int32_t capacity, int32_t env_cap
     s->buf_dev = s->buf_err + (size_t)n_joints * (size_t)capacity;
     s->env_yp = s->buf_dev + (size_t)n_joints * (size_t)capacity;
     s->env_dp = s->env_yp + n_joints;
-    s->env_rlo = s->env_dp + n_joints;
+    s->env_vlo = s->env_dp + n_joints;
+    s->env_vhi = s->env_vlo + n_joints;
+    s->env_rlo = s->env_vhi + n_joints;
     s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
     s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
     s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
@@ -715,10 +717,13 @@ void vcs_sensor_reset(VcsSensor *s) {
     /* the cycle envelope (EnvelopeState.__init__) */
     memset(&s->env, 0, sizeof s->env);
     s->env.mode = s->params.cycle_envelope ? VCS_ENV_WAITING : VCS_ENV_OFF;
+    s->env.v_bin = -1;
     s->envelope_standby = 0;
     for (i = 0; i < s->n_joints; i++) {
         s->env_yp[i] = 0.0;
         s->env_dp[i] = 0.0;
+        s->env_vlo[i] = INFINITY;
+        s->env_vhi[i] = -INFINITY;
     }
 }
 
@@ -1029,6 +1034,22 @@ static int env_on_program(const VcsSensor *s, int32_t k) {
     return 1;
 }
 
+/* Step e: the band of bin k moves towards the range of R over its visit. */
+static void env_adapt(VcsSensor *s, int32_t k) {
+    const size_t n = (size_t)s->n_joints;
+    const size_t base = (size_t)k * n;
+    double a = (double)s->envelope_bin_samples * s->params.dt / s->params.envelope_tau_s;
+    size_t i;
+    if (a > 1.0) a = 1.0;
+    for (i = 0; i < n; i++) {
+        size_t j = base + i;
+        if (s->env_lo[j] <= s->env_hi[j]) {
+            if (s->env_vhi[i] > s->env_hi[j]) s->env_hi[j] += a * (s->env_vhi[i] - s->env_hi[j]);
+            if (s->env_vlo[i] < s->env_lo[j]) s->env_lo[j] += a * (s->env_vlo[i] - s->env_lo[j]);
+        }
+    }
+}
+
 /* One sample of the cycle envelope, after steps 1 to 7 of every joint and
  * before their steps 8 to 10 (vcs_fmu/envelope.py, envelope_step): sets
  * out.envelope_collision, OR-s it into out.collision and returns 1 if it
@@ -1055,6 +1076,7 @@ static int envelope_step(VcsSensor *s) {
         E->overflow = 0;
         E->n_late = 0;
         E->n_seg = 0;
+        E->v_bin = -1;
     } else if (E->mode == VCS_ENV_LEARNING && adapt_state != VCS_LEARNING) {
         env_fold(s);
         if (s->log != NULL) {
@@ -1156,8 +1178,20 @@ static int envelope_step(VcsSensor *s) {
         goto done;
     }
 
-    /* e. Test, then adaptation from unflagged samples. */
-    base = (size_t)(first + b) * (size_t)n;
+    /* e. Adaptation at the end of a bin's visit, then the test. */
+    {
+        const int32_t kb = first + b;
+        if (move_start || kb != E->v_bin) {
+            if (E->v_bin >= 0 && !E->v_spoiled) env_adapt(s, E->v_bin);
+            E->v_bin = kb;
+            E->v_spoiled = 0;
+            for (i = 0; i < n; i++) {
+                s->env_vlo[i] = INFINITY;
+                s->env_vhi[i] = -INFINITY;
+            }
+        }
+        base = (size_t)kb * (size_t)n;
+    }
     for (i = 0; i < n; i++) {
         VcsJointOutput *o = &s->joints[i].out;
         double h, lw;
@@ -1185,17 +1219,13 @@ static int envelope_step(VcsSensor *s) {
         }
         any_col = any_col || o->collision;
     }
-    if (!any_col && !E->frozen) {
-        const double a = p->dt / p->envelope_tau_s;
+    if (any_col) {
+        E->v_spoiled = 1;
+    } else {
         for (i = 0; i < n; i++) {
-            size_t k = base + (size_t)i;
-            if (s->env_lo[k] <= s->env_hi[k]) {
-                double r = s->joints[i].out.residue;
-                if (r > s->env_hi[k])
-                    s->env_hi[k] += a * (r - s->env_hi[k]);
-                else if (r < s->env_lo[k])
-                    s->env_lo[k] += a * (r - s->env_lo[k]);
-            }
+            double r = s->joints[i].out.residue;
+            if (r > s->env_vhi[i]) s->env_vhi[i] = r;
+            if (r < s->env_vlo[i]) s->env_vlo[i] = r;
         }
     }
 done:
@@ -1719,7 +1749,7 @@ static int32_t env_seg_count(const VcsEnvelope *E) {
 
 /* Bytes of the envelope part of a serialised state. */
 static size_t env_state_size(int32_t n, const VcsEnvelope *E) {
-    return sizeof(EnvScalars) + 2 * (size_t)n * sizeof(double) +
+    return sizeof(EnvScalars) + 4 * (size_t)n * sizeof(double) +
            4 * (size_t)E->used * (size_t)n * sizeof(double) +
            2 * (size_t)env_seg_count(E) * sizeof(int32_t);
 }
@@ -1802,6 +1832,10 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         w += n * sizeof(double);
         memcpy(w, s->env_dp, n * sizeof(double));
         w += n * sizeof(double);
+        memcpy(w, s->env_vlo, n * sizeof(double));
+        w += n * sizeof(double);
+        memcpy(w, s->env_vhi, n * sizeof(double));
+        w += n * sizeof(double);
         memcpy(w, s->env_rlo, m);
         w += m;
         memcpy(w, s->env_rhi, m);
@@ -1867,6 +1901,7 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
                 E->used > cap || E->n_occ < 0 || E->n_occ > cap || E->n_seg < 0 ||
                 E->n_seg > E->n_occ || E->cur < 0 || (E->n_seg > 0 && E->cur >= E->n_seg) ||
                 E->t_bin < 0 || E->t_pos < 0 || E->quiet < 0 ||
+                E->v_bin < -1 || E->v_bin >= cap ||
                 (E->n_occ > 0 && E->used < 1) ||
                 env_sc.envelope_bin_samples < 1 || env_sc.envelope_quiet_samples < 1 ||
                 E->t_pos >= env_sc.envelope_bin_samples ||
@@ -1931,6 +1966,10 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         memcpy(s->env_yp, e, n * sizeof(double));
         e += n * sizeof(double);
         memcpy(s->env_dp, e, n * sizeof(double));
+        e += n * sizeof(double);
+        memcpy(s->env_vlo, e, n * sizeof(double));
+        e += n * sizeof(double);
+        memcpy(s->env_vhi, e, n * sizeof(double));
         e += n * sizeof(double);
         memcpy(s->env_rlo, e, m);
         e += m;

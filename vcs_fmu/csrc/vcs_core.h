@@ -24,7 +24,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 2
+#define VCS_CORE_VERSION 3
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -171,9 +171,9 @@ typedef enum {
 
 /* Scalar state of the cycle envelope (EnvelopeState in vcs_fmu/envelope.py,
  * same names).  Its arrays live in the instance's single allocation:
- * per joint yp, dp; per bin and joint rlo, rhi, lo, hi (bin-major); per bin
- * seg_first, seg_nb.  Memory: 32 bytes per bin of capacity and joint, plus
- * 8 bytes per bin, plus 16 bytes per joint. */
+ * per joint yp, dp, vlo, vhi; per bin and joint rlo, rhi, lo, hi (bin-major);
+ * per bin seg_first, seg_nb.  Memory: 32 bytes per bin of capacity and joint,
+ * plus 8 bytes per bin, plus 32 bytes per joint. */
 typedef struct {
     int32_t mode;               /* VcsEnvelopeMode             */
     int32_t started;
@@ -188,6 +188,8 @@ typedef struct {
     int32_t n_seg;
     int32_t cur;
     int32_t n_late;             /* move starts since the recording filled */
+    int32_t v_bin;              /* bin of the visit in progress (-1: none) */
+    int32_t v_spoiled;          /* a sample of that visit was flagged */
     int32_t pad;
 } VcsEnvelope;
 
@@ -236,6 +238,7 @@ typedef struct {
     int32_t envelope_standby;   /* output: mode is STANDBY      */
     VcsEnvelope env;
     double *env_yp, *env_dp;    /* n_joints each                */
+    double *env_vlo, *env_vhi;  /* n_joints each: R over the visit */
     double *env_rlo, *env_rhi;  /* envelope_capacity x n_joints  */
     double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
     int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
