@@ -171,8 +171,8 @@ def test_an_hour_of_friction_warm_up_raises_no_alarm():
 def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
     """A 3 A collision held on joint 2 for ten cycles after learning is flagged all along,
     and the band is the same after it as before (to the few samples of its onset): the
-    adaptation never takes a flagged sample. The same ten cycles with a 0.2 A offset, inside
-    the margin and so not flagged, do move the band: the adaptation is live. (alpha = 100
+    adaptation never takes a flagged sample. The same ten cycles with an offset of half the
+    margin (0.1 A), inside it and so not flagged, do move the band: the adaptation is live. (alpha = 100
     keeps the paper's test out of it: only the envelope's own flags gate here.)"""
     tr = program_currents(cycles=20, wait_s=(0.0, 1.0), **PROGRAM)
     req = tr.time >= REQUEST_S
@@ -197,9 +197,10 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
     change, out = band_change(3.0)
     assert out.envelope_collision[20:, 1].mean() > 0.99      # flagged all along ...
     assert change < 0.01                                      # ... and never learned
-    change_small, out_small = band_change(0.2)
+    offset = 0.5 * PARAMS.envelope_margin
+    change_small, out_small = band_change(offset)
     assert not out_small.collision_any.any()
-    assert change_small > 0.05
+    assert change_small > 0.3 * offset          # 1 - 0.95^10 = 40 % of it in ten visits
 
 
 def test_the_envelope_leaves_the_papers_signals_unchanged(waits_trace):
@@ -422,3 +423,74 @@ def test_learning_longer_than_the_envelope_memory_still_arms_on_what_it_recorded
     out_py = run(VirtualCollisionSensor, params, hit)[1]
     np.testing.assert_array_equal(out_py.envelope_collision, out.envelope_collision)
     np.testing.assert_array_equal(out_py.envelope_standby, out.envelope_standby)
+
+
+def _two_segment_cycle(n_cycles, residue):
+    """Drive ``envelope_step`` itself through a cycle whose first segment ends in a bin of
+    one sample: 10 samples of rise of I_DM,f (bin 0), 1 steady sample (bin 1, visited for
+    that one sample), then the next segment falls back (10 samples) and dwells (120
+    samples). ``residue(cycle, k)`` gives R; a learning phase of 4 cycles comes first (R 0),
+    then ``n_cycles`` armed. Returns the state, the flags per armed cycle and the band of
+    the two bins of the first segment after every armed cycle."""
+    from types import SimpleNamespace
+
+    from vcs_fmu.envelope import EnvelopeState, envelope_step
+
+    p = SensorParams(n_joints=1, cycle_envelope=True, steady_accel_limit=1e9)
+    ym = np.concatenate([0.02 * np.arange(1, 11), [0.2], 0.2 - 0.02 * np.arange(1, 11),
+                         np.zeros(120)])
+    E = EnvelopeState(1, 64, True)
+    joint = SimpleNamespace(ym=0.0)
+    for _ in range(130):                                        # steady before the program
+        envelope_step(E, p, [joint], 0, [0.0], [False], [False])
+    flags, bands = [], []
+    for c in range(-4, n_cycles):
+        learning = c < 0
+        hit = False
+        for k, y in enumerate(ym):
+            joint.ym = float(y)
+            state = (1 if c == -4 and k == 0 else 2) if learning else 3
+            r = 0.0 if learning else residue(c, k)
+            hit = envelope_step(E, p, [joint], state, [r], [False], [False])[0] or hit
+        if not learning:
+            assert E.mode == ARMED and E.n_seg == 2
+            seg = [m for m in range(2) if E.seg_nb[m] == 2]       # the rise: 2 bins
+            assert len(seg) == 1
+            first = E.seg_first[seg[0]]
+            flags.append(hit)
+            bands.append([(E.lo[first + b], E.hi[first + b]) for b in (0, 1)])
+    return E, np.array(flags), np.array(bands)
+
+
+def test_the_band_follows_drift_as_fast_in_a_bin_visited_for_one_sample():
+    """The band adapts once per visit of a bin, by bin_s / tau of the gap to the range R
+    took over the visit: a bin visited for a single sample per cycle (here the steady
+    sample that ends a segment, in the hour soak of the evaluation the one at 4.49 s into
+    the cycle) follows a drift as closely as a bin visited for ten. R drifts up by 5 mA
+    per cycle for 300 cycles: no flag, and both bins lag the drift by about 5 mA / 0.05 =
+    0.1 A. (Adapted per sample above the band, as before, the one-sample bin closed 0.5 %
+    of the gap per cycle: measured, it lagged 1.5 A and, margin 0.2, was flagged from
+    cycle 44 on, in 256 of the 300 cycles: once flagged, a bin no longer learns.)"""
+    drift = 0.005
+    _, flags, bands = _two_segment_cycle(300, lambda c, k: drift * (c + 1))
+    assert not flags.any()
+    lag = drift * 300 - bands[-1, :, 1]                   # R minus hi, per bin
+    assert np.all(np.abs(lag - drift * 20) < 0.03), lag
+    assert abs(lag[1] - lag[0]) < 0.01
+
+
+def test_a_visit_with_a_flagged_sample_teaches_the_band_nothing():
+    """One sample 1 A above the band in bin 0 of the first segment, in an armed cycle
+    where the other nine samples of the visit sit 0.1 A above it (inside the margin): the
+    sample is flagged and bin 0 does not move, not even towards the nine unflagged
+    samples; the cycle after, the same nine samples alone do move it."""
+    def residue(c, k):
+        if c >= 1 and k < 10:
+            return 1.0 if (c == 1 and k == 5) else 0.1
+        return 0.0
+
+    _, flags, bands = _two_segment_cycle(3, residue)
+    assert flags.tolist() == [False, True, False]
+    hi0 = bands[:, 0, 1]
+    assert hi0[1] == hi0[0] == 0.0                           # the visit with the flag
+    assert hi0[2] == pytest.approx(0.05 * 0.1)               # an unflagged visit

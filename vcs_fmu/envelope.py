@@ -52,15 +52,22 @@ d. Tracking (mode ARMED): the segments repeat in the learned order (a move
    that freezes more than one bin before its learned length is another
    program. Any mismatch: mode STANDBY (output ``envelope_standby``) before
    the test, until the next adaptation request.
-e. Test and adaptation (mode ARMED): b = the segment's bin (at most the last
-   learned one); its band widened by margin_i = envelope_margin *
-   coll_bias0_i; ``envelope_collision[i]`` = R outside it (not on an input fault; bins with
-   no unflagged learned sample do not test). ``collision[i]`` becomes the OR
-   with the paper's flag. Then, when no joint is flagged (``collision_any``
-   false) and the segment is not frozen, each joint's bound of bin b that R
-   exceeds moves towards R by dt / envelope_tau_s of the gap (first order,
-   like eq. 14): the band follows drift, never a flagged sample, and a long
-   wait does not speed it up.
+e. Adaptation and test (mode ARMED): b = the segment's bin (at most the last
+   learned one). A *visit* of a bin is the run of samples that the live
+   segment spends on it (the frozen bin of a dwell is one visit, however long
+   the wait). When a sample belongs to another bin than the visit in progress
+   (or is a move start), that visit ends: unless a sample of it was flagged
+   (``collision_any``: either test, any joint), each joint's bound of its bin
+   that the range [vlo, vhi] of R over the visit exceeds moves towards it by
+   a = B * dt / envelope_tau_s of the gap (at most 1), first order like eq.
+   14: once per visit, so a bin visited for one sample follows a drift as
+   closely as one visited for B, and a long wait does not speed it up. Then
+   the test: bin b's band widened by margin_i = envelope_margin *
+   coll_bias0_i; ``envelope_collision[i]`` = R outside it (not on an input
+   fault; bins with no unflagged learned sample do not test).
+   ``collision[i]`` becomes the OR with the paper's flag. A sample with no
+   joint flagged enters the visit's range of R of every joint; a flagged one
+   spoils the visit (it teaches nothing).
 f. Fold (at the end of learning): occurrence K - 1 is the segment in
    progress (partial). The program's period M is the smallest number of
    segments for which occurrence k matches occurrence k + M for every k

@@ -206,18 +206,29 @@ class SensorParams:
         `coll_bias0`). Further away, the envelope stands down. Positive.
     envelope_margin : float
         Margin beyond the learned band, as a fraction of `coll_bias0` of the
-        joint (default 0.3: 0.3 A with the default 1 A; about 30 standard
-        deviations of the filtered residue noise of 50 mA rms sensor noise,
-        and scaled with the sensitivity the user sets for the robot).
-        Positive.
+        joint (default 0.2: 0.2 A with the default 1 A, scaled with the
+        sensitivity the user sets for the robot). What it must cover is the
+        band's lag behind a drift: the band closes bin_s / tau of its gap to
+        R at every visit (`envelope_tau_s`), so it trails a drift of d per
+        visit by d * tau / bin_s (about 20 d by default), and the margin
+        0.2 x coll_bias0 tolerates a drift of 0.01 x coll_bias0 per visit of
+        each point of the program; the noise of R beyond the learned band
+        (about 10 mA rms filtered, for 50 mA rms sensor noise) is a small part
+        of it. Measured: the hour soak of the evaluation (friction falling
+        30 %, worst drift 4.7 mA per cycle) needs 0.08; it passes with its
+        drift made 2.5 times larger. Positive.
     envelope_tau_s : float
         Time constant of the slow adaptation of the band (like eq. 14), in s
-        of time spent at the same point of the program, waits excluded
-        (default 0.2: a bin of 10 ms visited once per cycle closes 5 % of the
-        gap per cycle, so the band follows a friction warm-up of 20 % over 20
-        minutes a few hundredths of an A behind, while a collision grows
-        through the margin in milliseconds). Samples flagged as a collision
-        (either test, any joint) never move it. At least dt.
+        of bin time: at the end of each visit of a bin, the bin's band moves
+        towards the range R took over the visit by envelope_bin_s / tau of
+        the gap (default 0.2: 5 % per visit, so the band follows a friction
+        warm-up of 20 % over 20 minutes a few hundredths of an A behind, while
+        a collision grows through the margin in milliseconds). Once per
+        visit, whatever its length: a bin visited for one sample (the end of
+        a segment) follows a drift as closely as one visited for ten, and a
+        long wait (the frozen bin of a dwell is one visit) does not speed it
+        up. A visit in which a sample was flagged as a collision (either
+        test, any joint) never moves it. At least dt (a step above 1 is 1).
     """
 
     n_joints: int = 6
@@ -250,7 +261,7 @@ class SensorParams:
     envelope_bins: int = 8192
     envelope_quiet_s: float = 0.05
     envelope_match_tol: Any = 0.05
-    envelope_margin: float = 0.3
+    envelope_margin: float = 0.2
     envelope_tau_s: float = 0.2
 
     def __post_init__(self) -> None:
@@ -327,7 +338,7 @@ class SensorParams:
         need(self.envelope_margin > 0, "envelope_margin",
              "must be positive (the learned band alone flags every new noise peak)")
         need(self.envelope_tau_s >= self.dt, "envelope_tau_s",
-             "must be at least dt (a step dt / tau above 1 overshoots)")
+             "must be at least dt (s; the step of a visit, bin_s / tau, is capped at 1)")
 
     # -- derived quantities -------------------------------------------------
     @property

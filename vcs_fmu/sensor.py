@@ -206,9 +206,12 @@ learned range of its bin: a changed program (another move, a stop in the
 middle of one, a robot jogged by hand) shows in I_DM before the current loop
 shows it in R, and the envelope stands down (``envelope_standby``) before it
 can raise a false alarm, until the next adaptation request. The band adapts
-slowly (time constant ``envelope_tau_s`` of time spent at that point, like
-eq. 14) to drift such as friction warm-up, never from a sample flagged as a
-collision by either test on any joint. Memory: ``envelope_bins`` bins (all
+slowly to drift such as friction warm-up (like eq. 14): at the end of each
+visit of a bin it moves towards the range R took over the visit by
+``envelope_bin_s / envelope_tau_s`` of the gap, once per visit whatever its
+length (a bin at the end of a segment may be visited for one sample), and
+never from a visit in which a sample was flagged as a collision by either
+test on any joint. Memory: ``envelope_bins`` bins (all
 learned cycles together), 32 bytes per bin and joint, allocated once.
 
 What it does not do: it is blind until an adaptation request has been

@@ -110,7 +110,7 @@ void vcs_params_default(VcsParams *p, VcsJointParams *jp, int32_t n_joints) {
         p->envelope_bin_s = 0.01;
         p->envelope_bins = 8192;
         p->envelope_quiet_s = 0.05;
-        p->envelope_margin = 0.3;
+        p->envelope_margin = 0.2;
         p->envelope_tau_s = 0.2;
     }
     if (jp != NULL) {
@@ -240,8 +240,8 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "envelope_margin", 0,
                     "must be positive (the learned band alone flags every new noise peak)");
     if (!(p->envelope_tau_s >= p->dt))
-        return fail(e, "envelope_tau_s", 0, "must be at least dt (a step dt / tau above 1"
-                    " overshoots)");
+        return fail(e, "envelope_tau_s", 0, "must be at least dt (s; the step of a visit,"
+                    " bin_s / tau, is capped at 1)");
     /* limits of the C implementation (Python integers are unbounded) */
     if (!(learning_duration_s(p) / p->dt < VCS_MAX_SAMPLES))
         return fail(e, p->learning_cycles > 0 ? "cycle_period_s" : "learning_time_s", 0,
