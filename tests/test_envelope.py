@@ -172,8 +172,8 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
     """A 3 A collision held on joint 2 for ten cycles after learning is flagged all along,
     and the band is the same after it as before (to the few samples of its onset): the
     adaptation never takes a flagged sample. The same ten cycles with an offset of half the
-    margin (0.1 A), inside it and so not flagged, do move the band: the adaptation is live. (alpha = 100
-    keeps the paper's test out of it: only the envelope's own flags gate here.)"""
+    margin (0.1 A), inside it and so not flagged, do move the band: the adaptation is live.
+    (alpha = 100 keeps the paper's test out of it: only the envelope's own flags gate here.)"""
     tr = program_currents(cycles=20, wait_s=(0.0, 1.0), **PROGRAM)
     req = tr.time >= REQUEST_S
     start = tr.moves[9 * 4][0] - 0.05               # a dwell, after the Set
