@@ -94,6 +94,55 @@ def test_c_core_equals_python(case):
         assert ref.envelope_collision.any() or ref.envelope_standby.any()
 
 
+def _c_envelope_arrays(state: bytes, n: int, used: int, n_segments: int) -> dict:
+    """The envelope's arrays at the end of a C core state (vcs_sensor_state_get): per
+    joint yp, dp, vlo, vhi; per bin and joint rlo, rhi, lo, hi; per segment seg_first,
+    seg_nb."""
+    seg = 2 * n_segments * 4
+    body = np.frombuffer(state[len(state) - seg - (4 * n + 4 * used * n) * 8:len(state) - seg],
+                         dtype=np.float64)
+    out = {}
+    for k, name in enumerate(("yp", "dp", "vlo", "vhi")):
+        out[name] = body[k * n:(k + 1) * n]
+    rest = body[4 * n:]
+    for k, name in enumerate(("rlo", "rhi", "lo", "hi")):
+        out[name] = rest[k * used * n:(k + 1) * used * n]
+    return out
+
+
+@pytest.mark.parametrize("tau_s", [0.05, 0.004], ids=["tau 50 ms", "tau below a bin"])
+@pytest.mark.parametrize("case", sorted(c for c in CASES if c.startswith("envelope")))
+def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
+    """The envelope's state itself, not only the flags it gives: after the trace (and
+    half-way through it) the learned ranges and bands of every bin, the range of R over
+    the visit in progress and the program clock's last I_DM,f and its derivative are bit
+    for bit those of the Python reference (a band that adapts differently may flag the same samples on a
+    short trace). ``tau below a bin`` runs the step of a visit capped at 1."""
+    tkw, pkw = CASES[case]
+    trace = make_trace(tkw)
+    params = SensorParams(**{**pkw, "envelope_tau_s": tau_s})
+    half = trace.n_samples // 2 + 1234
+    for end in (half, trace.n_samples):
+        py = VirtualCollisionSensor(params)
+        c = CSensor(params)
+        args = (trace.measured_current[:end], trace.model_current[:end],
+                trace.adapt_request[:end])
+        py.run(*args)
+        c.run(*args)
+        E = py._state.envelope
+        assert E.mode == c.envelope_mode
+        g = E.n_seg if E.n_seg > 0 else E.n_occ
+        arrays = _c_envelope_arrays(c.get_state(), E.n, E.used, g)
+        used = E.used * E.n
+        assert used > 0
+        for name in ("rlo", "rhi", "lo", "hi"):
+            np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)[:used]),
+                                          err_msg=f"{case} {name} at {end}")
+        for name in ("vlo", "vhi", "yp", "dp"):
+            np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)),
+                                          err_msg=f"{case} {name} at {end}")
+
+
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case):
