@@ -99,8 +99,8 @@ def _c_envelope_arrays(state: bytes, n: int, used: int, n_segments: int) -> dict
     joint yp, dp, vlo, vhi; per bin and joint rlo, rhi, lo, hi; per segment seg_first,
     seg_nb."""
     seg = 2 * n_segments * 4
-    body = np.frombuffer(state[len(state) - seg - (4 * n + 4 * used * n) * 8:len(state) - seg],
-                         dtype=np.float64)
+    start = len(state) - seg - (4 * n + 4 * used * n) * 8
+    body = np.frombuffer(state[start:len(state) - seg], dtype=np.float64)
     out = {}
     for k, name in enumerate(("yp", "dp", "vlo", "vhi")):
         out[name] = body[k * n:(k + 1) * n]
@@ -116,8 +116,9 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
     """The envelope's state itself, not only the flags it gives: after the trace (and
     half-way through it) the learned ranges and bands of every bin, the range of R over
     the visit in progress and the program clock's last I_DM,f and its derivative are bit
-    for bit those of the Python reference (a band that adapts differently may flag the same samples on a
-    short trace). ``tau below a bin`` runs the step of a visit capped at 1."""
+    for bit those of the Python reference (a band that adapts differently may flag the
+    same samples on a short trace). ``tau below a bin`` runs the step of a visit capped
+    at 1."""
     tkw, pkw = CASES[case]
     trace = make_trace(tkw)
     params = SensorParams(**{**pkw, "envelope_tau_s": tau_s})
