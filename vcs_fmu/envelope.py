@@ -65,9 +65,9 @@ e. Adaptation and test (mode ARMED): b = the segment's bin (at most the last
    the test: bin b's band widened by margin_i = envelope_margin *
    coll_bias0_i; ``envelope_collision[i]`` = R outside it (not on an input
    fault; bins with no unflagged learned sample do not test).
-   ``collision[i]`` becomes the OR with the paper's flag. A sample with no
-   joint flagged enters the visit's range of R of every joint; a flagged one
-   spoils the visit (it teaches nothing).
+   ``collision[i]`` becomes the OR with the paper's flag. Every sample enters
+   the visit's range of R (of the joints without an input fault); a sample
+   flagged on any joint spoils the visit: it teaches nothing.
 f. Fold (at the end of learning): occurrence K - 1 is the segment in
    progress (partial). The program's period M is the smallest number of
    segments for which occurrence k matches occurrence k + M for every k
@@ -432,24 +432,21 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         if fault[i]:
             any_col = any_col or col[i]
             continue
+        r = res[i]
+        if r > vhi[i]:
+            vhi[i] = r
+        if r < vlo[i]:
+            vlo[i] = r
         h = hi[base + i]
         lw = lo[base + i]
         if lw <= h:
             m = margin_k * bias0[i]
-            r = res[i]
             if r > h + m or r < lw - m:
                 ecol[i] = True
                 col[i] = True
         any_col = any_col or col[i]
     if any_col:
-        E.v_spoiled = True
-    else:
-        for i in range(n):
-            r = res[i]
-            if r > vhi[i]:
-                vhi[i] = r
-            if r < vlo[i]:
-                vlo[i] = r
+        E.v_spoiled = True      # the visit's range holds a flagged sample: never applied
     return ecol
 
 

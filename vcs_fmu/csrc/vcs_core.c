@@ -1194,16 +1194,18 @@ static int envelope_step(VcsSensor *s) {
     }
     for (i = 0; i < n; i++) {
         VcsJointOutput *o = &s->joints[i].out;
-        double h, lw;
+        double h, lw, r;
         if (o->input_fault) {
             any_col = any_col || o->collision;
             continue;
         }
+        r = o->residue;
+        if (r > s->env_vhi[i]) s->env_vhi[i] = r;
+        if (r < s->env_vlo[i]) s->env_vlo[i] = r;
         h = s->env_hi[base + (size_t)i];
         lw = s->env_lo[base + (size_t)i];
         if (lw <= h) {
             double m = p->envelope_margin * s->jparams[i].coll_bias0;
-            double r = o->residue;
             if (r > h + m || r < lw - m) {
                 if (!o->collision && s->log != NULL) {
                     char buf[160];
@@ -1219,15 +1221,7 @@ static int envelope_step(VcsSensor *s) {
         }
         any_col = any_col || o->collision;
     }
-    if (any_col) {
-        E->v_spoiled = 1;
-    } else {
-        for (i = 0; i < n; i++) {
-            double r = s->joints[i].out.residue;
-            if (r > s->env_vhi[i]) s->env_vhi[i] = r;
-            if (r < s->env_vlo[i]) s->env_vlo[i] = r;
-        }
-    }
+    if (any_col) E->v_spoiled = 1; /* the visit's range holds a flagged sample: never applied */
 done:
     if (E->mode == VCS_ENV_STANDBY && !s->envelope_standby && s->log != NULL) {
         char buf[160];
