@@ -52,15 +52,22 @@ d. Tracking (mode ARMED): the segments repeat in the learned order (a move
    that freezes more than one bin before its learned length is another
    program. Any mismatch: mode STANDBY (output ``envelope_standby``) before
    the test, until the next adaptation request.
-e. Test and adaptation (mode ARMED): b = the segment's bin (at most the last
-   learned one); its band widened by margin_i = envelope_margin *
-   coll_bias0_i; ``envelope_collision[i]`` = R outside it (not on an input fault; bins with
-   no unflagged learned sample do not test). ``collision[i]`` becomes the OR
-   with the paper's flag. Then, when no joint is flagged (``collision_any``
-   false) and the segment is not frozen, each joint's bound of bin b that R
-   exceeds moves towards R by dt / envelope_tau_s of the gap (first order,
-   like eq. 14): the band follows drift, never a flagged sample, and a long
-   wait does not speed it up.
+e. Adaptation and test (mode ARMED): b = the segment's bin (at most the last
+   learned one). A *visit* of a bin is the run of samples that the live
+   segment spends on it (the frozen bin of a dwell is one visit, however long
+   the wait). When a sample belongs to another bin than the visit in progress
+   (or is a move start), that visit ends: unless a sample of it was flagged
+   (``collision_any``: either test, any joint), each joint's bound of its bin
+   that the range [vlo, vhi] of R over the visit exceeds moves towards it by
+   a = B * dt / envelope_tau_s of the gap (at most 1), first order like eq.
+   14: once per visit, so a bin visited for one sample follows a drift as
+   closely as one visited for B, and a long wait does not speed it up. Then
+   the test: bin b's band widened by margin_i = envelope_margin *
+   coll_bias0_i; ``envelope_collision[i]`` = R outside it (not on an input
+   fault; bins with no unflagged learned sample do not test).
+   ``collision[i]`` becomes the OR with the paper's flag. Every sample enters
+   the visit's range of R (of the joints without an input fault); a sample
+   flagged on any joint spoils the visit: it teaches nothing.
 f. Fold (at the end of learning): occurrence K - 1 is the segment in
    progress (partial). The program's period M is the smallest number of
    segments for which occurrence k matches occurrence k + M for every k
@@ -108,6 +115,7 @@ class EnvelopeState:
     __slots__ = (
         "mode", "n", "started", "yp", "dp", "quiet", "t_bin", "t_pos", "frozen", "in_seg",
         "n_occ", "used", "overflow", "n_seg", "cur", "n_late",
+        "v_bin", "v_spoiled", "vlo", "vhi",
         "rlo", "rhi", "lo", "hi", "seg_first", "seg_nb",
     )
 
@@ -128,6 +136,10 @@ class EnvelopeState:
         self.n_seg = 0                    # M, segments of the learned cycle
         self.cur = 0                      # learned segment of the live one
         self.n_late = 0                   # move starts since the recording filled
+        self.v_bin = -1                   # bin of the visit in progress (-1: none)
+        self.v_spoiled = False            # a sample of that visit was flagged
+        self.vlo = [math.inf] * n_joints  # range of R over that visit's samples
+        self.vhi = [-math.inf] * n_joints
         size = capacity * n_joints if enabled else 0
         self.rlo = array("d", bytes(8 * size))
         self.rhi = array("d", bytes(8 * size))
@@ -316,6 +328,7 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.overflow = False
         E.n_late = 0
         E.n_seg = 0
+        E.v_bin = -1
     elif E.mode == LEARNING and adapt_state != _LEARNING:
         _fold(E, tol)
 
@@ -400,32 +413,55 @@ def envelope_step(E: EnvelopeState, p, joints, adapt_state: int, res, col, fault
         E.mode = STANDBY
         return ecol
 
-    # e. Test, then adaptation from unflagged samples.
+    # e. Adaptation at the end of a bin's visit, then the test.
     lo, hi = E.lo, E.hi
-    base = (first + b) * n
+    k = first + b
+    vlo, vhi = E.vlo, E.vhi
+    if move_start or k != E.v_bin:
+        if E.v_bin >= 0 and not E.v_spoiled:
+            _adapt(E, p, E.v_bin)
+        E.v_bin = k
+        E.v_spoiled = False
+        for i in range(n):
+            vlo[i] = math.inf
+            vhi[i] = -math.inf
+    base = k * n
     margin_k, bias0 = p.envelope_margin, p.coll_bias0
     any_col = False
     for i in range(n):
         if fault[i]:
             any_col = any_col or col[i]
             continue
+        r = res[i]
+        if r > vhi[i]:
+            vhi[i] = r
+        if r < vlo[i]:
+            vlo[i] = r
         h = hi[base + i]
         lw = lo[base + i]
         if lw <= h:
             m = margin_k * bias0[i]
-            r = res[i]
             if r > h + m or r < lw - m:
                 ecol[i] = True
                 col[i] = True
         any_col = any_col or col[i]
-    if not any_col and not E.frozen:
-        a = p.dt / p.envelope_tau_s
-        for i in range(n):
-            k = base + i
-            if lo[k] <= hi[k]:
-                r = res[i]
-                if r > hi[k]:
-                    hi[k] += a * (r - hi[k])
-                elif r < lo[k]:
-                    lo[k] += a * (r - lo[k])
+    if any_col:
+        E.v_spoiled = True      # the visit's range holds a flagged sample: never applied
     return ecol
+
+
+def _adapt(E: EnvelopeState, p, k: int) -> None:
+    """Step e: the band of bin k moves towards the range of R over its visit."""
+    a = p.envelope_bin_samples * p.dt / p.envelope_tau_s
+    if a > 1.0:
+        a = 1.0
+    n = E.n
+    lo, hi, vlo, vhi = E.lo, E.hi, E.vlo, E.vhi
+    base = k * n
+    for i in range(n):
+        j = base + i
+        if lo[j] <= hi[j]:
+            if vhi[i] > hi[j]:
+                hi[j] += a * (vhi[i] - hi[j])
+            if vlo[i] < lo[j]:
+                lo[j] += a * (vlo[i] - lo[j])
