@@ -104,6 +104,29 @@ def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_soon
 
 
 @needs_cc
+def test_a_light_held_collision_mid_move_is_flagged_with_the_envelope_and_missed_without(
+        waits_trace):
+    """A light collision (0.5 x Coll_bias0 in 0.1 s on two joints, then held) that starts
+    while the arm moves: the envelope flags it at every one of eight points of the cycle;
+    the paper's sensor alone misses some of them entirely (measured: 3 of 8): nothing
+    tests the moving state, and at the next steady entry the held residue is taken into
+    m_err (eq. 7), the behaviour the issue documents."""
+    tr = waits_trace
+    set_s = run(CSensor, PARAMS, tr)[0].set_time
+    moves = [m for m in tr.moves if m[0] > set_s + 1.0][:4]
+    onsets = [m[0] + f * (m[1] - m[0]) for m in moves for f in (0.1, 0.9)]
+    missed = 0
+    for k, onset in enumerate(onsets):
+        hit = held_collision(tr, onset, sign=1.0 if k % 3 else -1.0, peak_a=0.5, rise_s=0.1)
+        delay, early = first_alarm(hit, run(CSensor, PARAMS, hit)[1], onset)
+        assert early == 0 and delay is not None and delay <= 0.08, (onset, delay)
+        paper, _ = first_alarm(hit, run(CSensor, PARAMS.replace(cycle_envelope=False), hit)[1],
+                               onset)
+        missed += paper is None
+    assert missed >= 2
+
+
+@needs_cc
 def test_cycles_with_random_waits_zero_included_raise_no_alarm():
     """30 cycles with waits of 0 to 2 s between them (a quarter of them no wait at all):
     the envelope tracks the program through every one (armed to the end, never standing
