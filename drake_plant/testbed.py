@@ -449,7 +449,8 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     t0 = wall.perf_counter()
     k = 0
     while k < end_k:
-        step_k = check_k if resting is not None and in_cell else report_k
+        watch = resting is not None and in_cell and not resting.settled(in_cell)
+        step_k = check_k if watch else report_k
         if brake_lead_k is not None and braking_k is None:
             step_k = min(step_k, brake_lead_k)
         k_next = min(end_k, k + step_k, (k // report_k + 1) * report_k)
@@ -482,7 +483,7 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
                 brakes = _engage_brakes(tb, context, t)
                 if resting is not None:
                     resting.arm_braked = True
-        if resting is not None and in_cell:
+        if resting is not None and in_cell and not resting.settled(in_cell):
             if brakes is not None:
                 _sleep_holding_forces(tb, context, resting, t, in_cell)
             else:

@@ -39,7 +39,7 @@ _SOURCES = ("vcs_drives.c",)
 _HEADERS = ("vcs_drives.h",)
 
 #: ``mode`` of ``vcs_drives_update`` (vcs_drives.h).
-NORMAL, ENCODERS, REGULATE = 0, 1, 2
+NORMAL, ENCODERS, REGULATE, OFF = 0, 1, 2, 3
 
 _P = ctypes.POINTER(ctypes.c_double)
 _U8 = ctypes.POINTER(ctypes.c_uint8)
@@ -209,7 +209,8 @@ class DrivesKernel:
         self.theta, self.omega = theta, omega
 
     def update(self, mode: int) -> None:
-        """``vcs_drives_update`` on the bound buffers (``NORMAL``, ``ENCODERS``, ``REGULATE``)."""
+        """``vcs_drives_update`` on the bound buffers (``NORMAL``, ``ENCODERS``, ``REGULATE``,
+        ``OFF``)."""
         if self._update(self._address, mode) != 0:
             raise ValueError(f"vcs_drives_update: unknown mode {mode}")
 

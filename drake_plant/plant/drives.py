@@ -476,7 +476,9 @@ class ArmDrivesAndController(LeafSystem):
         else:
             rate, rate_dot = self._rate(t - t_react)
             if hold == HOLD_BRAKED:
-                # Braked, drives off: no command (e = 0, e' = 0, I_DM = 0, no integral).
+                # Braked, drives off: no command (e = 0, e' = 0, I_DM = 0, no integral);
+                # the path stands still.
+                rate = 0.0
                 q_ref = q_enc
                 qd_ref = v_enc
                 x = x.copy()
@@ -566,7 +568,7 @@ class ArmDrivesAndController(LeafSystem):
             # theta, omega: the arm state with the rotors' in the elastic joints
             k.bind_motor_buffers(np.zeros(n), np.zeros(n))
         self._kernel = k
-        self._k_mode = (cdrives.NORMAL, cdrives.ENCODERS, cdrives.REGULATE)
+        self._k_mode = (cdrives.NORMAL, cdrives.ENCODERS, cdrives.REGULATE, cdrives.OFF)
         sc = _N_BLOCKS * n
         self._sc = sc
         # Views of the result, for the state groups of the signals.
@@ -623,17 +625,14 @@ class ArmDrivesAndController(LeafSystem):
         x = k.x
         sc = self._sc
         s, hold = x[sc + _S], x[sc + _HOLD]
+        if hold == HOLD_BRAKED:
+            k.update(self._k_mode[3])       # braked, drives off: the whole step (see _update)
+            return
         t = int(x[sc + _STEP]) * self.dt
         rate, rate_dot = self._rate(t - t_react)
         k.update(self._k_mode[1])           # encoders: q_enc, v_enc into k.out
         clear = 0.0
-        if hold == HOLD_BRAKED:
-            # Braked, drives off (see _update).
-            k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]
-            k.qd_ref[:] = k.out[_V_ENC * n:(_V_ENC + 1) * n]
-            k.i_dm[:] = 0.0
-            clear = 1.0
-        elif rate == 0.0 and rate_dot == 0.0:
+        if rate == 0.0 and rate_dot == 0.0:
             # Stopped: hold the position reached, integrator cleared (see _update).
             if hold == 0.0:
                 k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]

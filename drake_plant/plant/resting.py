@@ -174,6 +174,13 @@ class RestingObstacles:
                 b.asleep = True
                 self.log.append((t, name, "sleep"))
 
+    def settled(self, placed_names: set[str]) -> bool:
+        """True when nothing in the cell can move until something is placed: the arm is
+        braked and every managed obstacle of ``placed_names`` sleeps (:meth:`update`
+        would change nothing)."""
+        return self.arm_braked and all(b.asleep for b in self.bodies
+                                       if b.ob.spec.name in placed_names)
+
     def placed(self, name: str) -> None:
         """An obstacle was (re)placed: it starts awake."""
         for b in self.bodies:

@@ -61,7 +61,8 @@ static void regulate(const VcsDrives *d, const double *q_ref, const double *qd_r
         const double q_enc = out[Q_ENC * n + i], v_enc = out[V_ENC * n + i];
         const double integ = clear_integral ? 0.0 : x[INTEG * n + i];
         const double e = q_ref[i] - q_enc;
-        const double i_cmd = i_dm[i] + d->kp[i] * e + d->ki[i] * integ
+        const double dm = i_dm ? i_dm[i] : 0.0;     /* NULL: the drives are off */
+        const double i_cmd = dm + d->kp[i] * e + d->ki[i] * integ
                              + d->kd[i] * (qd_ref[i] - v_enc);
         const double i_sat = np_minimum(np_maximum(i_cmd, -d->i_max[i]), d->i_max[i]);
         const double integ_new = integ + d->dt_s * (e + d->aw_gain[i] * (i_sat - i_cmd));
@@ -72,7 +73,7 @@ static void regulate(const VcsDrives *d, const double *q_ref, const double *qd_r
         out[I_MOTOR * n + i] = i_motor;
         out[INTEG * n + i] = integ_new;
         out[I_MEAS * n + i] = meas;
-        out[I_DM * n + i] = i_dm[i];
+        out[I_DM * n + i] = dm;
         out[I_CMD * n + i] = i_sat;
         out[Q_REF * n + i] = q_ref[i];
     }
@@ -103,6 +104,16 @@ int vcs_drives_update(const VcsDrives *d, int mode)
     case VCS_DRIVES_ENCODERS:
         encoders(d);
         return 0;
+    case VCS_DRIVES_OFF:
+        /* braked: reference := encoder reading, I_DM = 0, integrator cleared (the
+           numpy code's HOLD_BRAKED branch); the path stands still */
+        encoders(d);
+        regulate(d, d->out + Q_ENC * n, d->out + V_ENC * n, NULL, 1, step);
+        out_sc[S] = sc[S] + 0.0;
+        out_sc[RATE] = 0.0;
+        out_sc[T_REACT] = sc[T_REACT];
+        out_sc[HOLD] = sc[HOLD];
+        break;
     case VCS_DRIVES_REGULATE: {
         const double *r = d->reaction;
         regulate(d, d->q_ref, d->qd_ref, d->i_dm, r[R_CLEAR] != 0.0, step);

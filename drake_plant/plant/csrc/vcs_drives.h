@@ -57,7 +57,8 @@ typedef struct {
 enum {
     VCS_DRIVES_NORMAL = 0,      /* the whole step on the cycle table (no reaction) */
     VCS_DRIVES_ENCODERS = 1,    /* only the encoders (out: THETA, OMEGA, Q_ENC, V_ENC) */
-    VCS_DRIVES_REGULATE = 2     /* the rest of the step, reference from q_ref, qd_ref, i_dm */
+    VCS_DRIVES_REGULATE = 2,    /* the rest of the step, reference from q_ref, qd_ref, i_dm */
+    VCS_DRIVES_OFF = 3          /* the whole step of braked drives (no command) */
 };
 
 /* sizeof(VcsDrives), for the binding to check its mirror of the struct. */
