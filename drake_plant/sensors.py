@@ -1,6 +1,7 @@
 """The sensor systems the testbed can put in the loop, chosen by name.
 
-``vcs simulate --sensor`` and the evaluation's in-loop runs pick one of:
+``vcs simulate --sensor`` and the evaluation's in-loop runs pick one of (``vcs simulate``
+without ``--sensor``: :func:`default_sensor_kind`, the C core when it can be compiled):
 ``"python"`` (the reference, :class:`vcs_fmu.drake.VirtualCollisionSensorSystem`),
 ``"c"`` (the C core through ctypes, :class:`vcs_fmu.drake.CoreCollisionSensorSystem`),
 ``"fmu"`` (the FMU through fmpy, :class:`fmu_build.drake_system.FmuSensorSystem`)
@@ -10,7 +11,8 @@ the others' dependencies.
 
 from __future__ import annotations
 
-__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "SENSOR_KINDS", "SENSOR_MODES", "make_sensor_system"]
+__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "SENSOR_KINDS", "SENSOR_MODES", "default_sensor_kind",
+           "make_sensor_system"]
 
 #: What makes the sensor the paper's *basic* one wherever "basic" is named (evaluation,
 #: campaigns): these ``SensorParams`` changes, and no adaptation request (Remark 4: the
@@ -31,6 +33,19 @@ SENSOR_MODES: dict[str, tuple[bool, dict]] = {
 
 #: The names :func:`make_sensor_system` accepts besides ``"none"``.
 SENSOR_KINDS = ("python", "c", "fmu")
+
+
+def default_sensor_kind() -> tuple[str, str | None]:
+    """The sensor ``vcs simulate`` runs unless told: ``"c"``, the C core (the fast path in
+    the loop, what the FMU ships; the back-to-back tests hold it equal to the reference),
+    when a C compiler is found, else ``"python"``, the reference. Returns the kind and,
+    for the fallback, a one-line note saying why."""
+    from vcs_fmu.ccore import find_c_compiler
+
+    if find_c_compiler() is not None:
+        return "c", None
+    return "python", ("no C compiler found ($CC, cc, gcc, clang): the Python reference "
+                      "sensor runs in the loop (the same results, slower)")
 
 
 def make_sensor_system(kind: str, params):

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from drake_plant.scenario import Scenario, load_scenario
-from drake_plant.sensors import make_sensor_system
+from drake_plant.sensors import default_sensor_kind, make_sensor_system
 from drake_plant.testbed import (
     RunResult,
     Testbed,
@@ -349,8 +349,13 @@ def cli_simulate(args) -> int:
     """Entry of ``vcs simulate`` (see :mod:`vcs_fmu.cli`); returns the exit code."""
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("out") / sc.name
+    sensor = getattr(args, "sensor", None)
+    if sensor is None:
+        sensor, note = default_sensor_kind()
+        if note is not None:
+            print(f"vcs simulate: {note}", file=sys.stderr)
     try:
-        result, _res, _tb = simulate_scenario(sc, sensor=args.sensor, out_dir=out,
+        result, _res, _tb = simulate_scenario(sc, sensor=sensor, out_dir=out,
                                               html=getattr(args, "html", False),
                                               quiet=getattr(args, "quiet", False))
     except OutputError as exc:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from drake_plant.scenario import load_scenario
+from drake_plant.sensors import default_sensor_kind
 from drake_plant.simulate import simulate_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -27,6 +28,16 @@ def _short(name: str, **run):
     return sc
 
 
+def test_vcs_simulate_runs_the_c_core_unless_no_compiler_is_found(monkeypatch):
+    import vcs_fmu.ccore as ccore
+
+    if ccore.find_c_compiler() is not None:
+        assert default_sensor_kind() == ("c", None)
+    monkeypatch.setattr(ccore, "find_c_compiler", lambda: None)
+    kind, note = default_sensor_kind()
+    assert kind == "python" and "no C compiler" in note
+
+
 @pytest.mark.slow
 def test_default_scenario_detects_its_collision_and_writes_every_output(tmp_path):
     out = tmp_path / "demo"
@@ -39,7 +50,8 @@ def test_default_scenario_detects_its_collision_and_writes_every_output(tmp_path
     for key in ("scenario", "sensor", "dt", "duration", "collisions", "false_alarms",
                 "adaptation"):
         assert key in result
-    assert result["sensor"] == "python" and result["dt"] == 0.001
+    # without --sensor: the C core when it can be compiled, else the reference
+    assert result["sensor"] == default_sensor_kind()[0] and result["dt"] == 0.001
     (col,) = result["collisions"]
     assert col["obstacle"] == "cardboard_box" and col["detected"]
     assert 0.0 <= col["detection_delay"] < 0.1

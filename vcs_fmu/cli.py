@@ -41,9 +41,10 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="simulate a scenario with the sensor in the loop")
     p.add_argument("scenario", help="scenario file (TOML)")
-    p.add_argument("--sensor", choices=["python", "c", "fmu"], default="python",
+    p.add_argument("--sensor", choices=["python", "c", "fmu"], default=None,
                    help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy) "
-                        "(default: %(default)s)")
+                        "(default: c when a C compiler is found, else python; the same "
+                        "results)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
