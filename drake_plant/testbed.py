@@ -443,8 +443,8 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
     brakes = None
     # The reaction must be seen before its brake step: steps no longer than the time
     # from a reaction's start to its brakes.
-    brake_lead_k = (max(1, int(round((drives.reaction_length_s() + drives.brake_delay) / dt)))
-                    if drives.brakes else None)
+    brake_lead = drives.brake_time_s(0.0)      # the brakes' time after a reaction at 0
+    brake_lead_k = None if brake_lead is None else max(1, int(round(brake_lead / dt)))
     braking_k = None            # the brake step, once a reaction is seen
     t0 = wall.perf_counter()
     k = 0

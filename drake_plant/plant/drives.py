@@ -488,11 +488,11 @@ class ArmDrivesAndController(LeafSystem):
                 # Stopped: hold the position the arm actually reached (reference :=
                 # measured position, integrator cleared), as a stop with brakes does,
                 # rather than keep pushing towards a reference inside the obstacle.
-                if hold == 0.0:
+                if hold == HOLD_NONE:
                     q_ref = q_enc.copy()
                     x = x.copy()
                     x[_INTEG * n:(_INTEG + 1) * n] = 0.0
-                    hold = 1.0
+                    hold = HOLD_SERVO
                 else:
                     q_ref = x[_Q_REF * n:(_Q_REF + 1) * n]
                 qd_ref = np.zeros(n)
@@ -634,10 +634,10 @@ class ArmDrivesAndController(LeafSystem):
         clear = 0.0
         if rate == 0.0 and rate_dot == 0.0:
             # Stopped: hold the position reached, integrator cleared (see _update).
-            if hold == 0.0:
+            if hold == HOLD_NONE:
                 k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]
                 clear = 1.0
-                hold = 1.0
+                hold = HOLD_SERVO
             else:
                 k.q_ref[:] = x[_Q_REF * n:(_Q_REF + 1) * n]
             k.qd_ref[:] = 0.0
