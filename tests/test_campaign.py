@@ -12,6 +12,7 @@ import pytest
 
 from drake_plant.evaluation import campaign as C
 from drake_plant.evaluation import campaign_report as R
+from drake_plant.scenario import scenario_from_raw
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "scenarios" / "campaigns" / "tiny.toml"
@@ -134,7 +135,7 @@ key = "model_error.mass_frac[2]"
 values = [0.2]
 """)
     camp = C.load_campaign(path)
-    base = C.scenario_from_raw(camp.base)
+    base = scenario_from_raw(camp.base)
     sc = camp.case_scenario(0)
     ob, ob0 = sc.obstacles[0], base.obstacles[0]
     assert ob.position_m == [ob0.position_m[0], 0.25, ob0.position_m[2]]
