@@ -19,6 +19,10 @@ Modules, each importing only those listed before it (and the testbed below):
   assembles the results; ``vcs evaluate``;
 - :mod:`~drake_plant.evaluation.campaign_report`: the ``report.md`` of a
   campaign, with the exact bounds (it takes the campaign as an argument);
+- :mod:`~drake_plant.evaluation.campaign_file`: the campaign file (factors,
+  the case table); :mod:`~drake_plant.evaluation.detectors`: what a campaign
+  scores; :mod:`~drake_plant.evaluation.campaign_store`: ``cases.parquet`` and
+  ``cases/<case>/``;
 - :mod:`~drake_plant.evaluation.campaign`: ``vcs campaign``, many variants of
   a scenario scored for several detectors.
 """
