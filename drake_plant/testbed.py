@@ -18,7 +18,6 @@ returns every logged signal and the ground-truth scoring.
 
 from __future__ import annotations
 
-import math
 import time as wall
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,9 +37,9 @@ from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
 from drake_plant.plant.elastic import add_rotors
 from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.plant.internal_model import InternalModel
-from drake_plant.plant.resting import RestingObstacles
 from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
+from drake_plant.schedule import RunSchedule
 from vcs_fmu.signals import OUTPUTS, names
 
 __all__ = ["SENSOR_SIGNALS", "ArmModel", "Cell", "RunResult", "Testbed", "adaptation_summary",
@@ -409,126 +408,25 @@ def advance(tb: Testbed, simulator, chunk_s: float = 0.25,
             after_chunk: Callable[[float], None] | None = None) -> tuple[float, list[dict]]:
     """Advance an initialised simulator of ``tb`` to the end of its run.
 
-    On whole steps (no drift of summed float times): places the obstacles at
-    their times, runs ``actions`` (``(time_s, fn)``, at the first step at or
-    after their time), puts resting free obstacles to sleep and wakes them
-    (:mod:`drake_plant.plant.resting`, unless ``[run] sleep_resting_obstacles`` is
-    false) and calls ``after_chunk(t)`` every ``chunk_s`` of simulated time
-    and at the end. Engages the arm's holding brakes after a reaction (``[reaction]
-    brakes``): at the step the drives' :meth:`~ArmDrivesAndController.brake_time_s`
-    gives, whatever ``chunk_s`` is, it locks every joint of the arm (and of its rotors)
-    and switches the drives off (:meth:`~ArmDrivesAndController.engage_brakes`); an
-    obstacle that then sleeps against the braked arm keeps its contact force in the
-    ground truth (:meth:`ContactForceMonitor.hold`).
+    The events between steps (placements, ``actions`` as ``(time_s, fn)``, sleeping
+    obstacles, the holding brakes after a reaction) are
+    :class:`~drake_plant.schedule.RunSchedule`'s; ``after_chunk(t)`` is called every
+    ``chunk_s`` of simulated time and at the end.
 
     Returns the wall time of the loop (s), the sleep/wake changes (``time``,
     ``obstacle``, ``change``) and the brakes' record (None if they never engaged:
     ``time_s``, ``max_joint_speed_rad_s`` just before the joints were locked).
     """
-    context = simulator.get_mutable_context()
-    pc = tb.plant.GetMyMutableContextFromRoot(context)
-    dt = tb.dt
-    todo = [(ob.place_time_s, 0, i) for i, ob in enumerate(tb.placed) if ob.place_time_s > 0]
-    todo += [(t_s, 1, i) for i, (t_s, _fn) in enumerate(actions or [])]
-    todo.sort()
-    in_cell = {ob.spec.name for ob in tb.placed if ob.place_time_s <= 0}
-    resting = RestingObstacles(tb) if tb.scenario.run.sleep_resting_obstacles else None
-    if resting is not None and not resting.active:
-        resting = None
-    end_k = int(round(tb.duration_s / dt))
-    report_k = max(1, int(round(chunk_s / dt)))
-    check_k = max(1, int(round(resting.check_s / dt))) if resting is not None else end_k
-    drives = tb.drives_system
-    dc = drives.GetMyMutableContextFromRoot(context)
-    brakes = None
-    # The reaction must be seen before its brake step: steps no longer than the time
-    # from a reaction's start to its brakes.
-    brake_lead = drives.brake_time_s(0.0)      # the brakes' time after a reaction at 0
-    brake_lead_k = None if brake_lead is None else max(1, int(round(brake_lead / dt)))
-    braking_k = None            # the brake step, once a reaction is seen
+    schedule = RunSchedule(tb, simulator.get_mutable_context(), chunk_s, actions)
     t0 = wall.perf_counter()
-    k = 0
-    while k < end_k:
-        watch = resting is not None and in_cell and not resting.settled(in_cell)
-        step_k = check_k if watch else report_k
-        if brake_lead_k is not None and braking_k is None:
-            step_k = min(step_k, brake_lead_k)
-        k_next = min(end_k, k + step_k, (k // report_k + 1) * report_k)
-        if braking_k is not None and brakes is None:
-            k_next = min(k_next, braking_k)
-        if todo:
-            k_next = min(k_next, max(k + 1, math.ceil(todo[0][0] / dt - 1e-6)))
-        k = k_next
-        t = k * dt
+    while not schedule.finished:
+        t = schedule.next_time()
         simulator.AdvanceTo(t)
-        while todo and todo[0][0] <= t + 1e-9:
-            _t, kind, i = todo.pop(0)
-            if kind == 1:
-                actions[i][1]()
-                continue
-            ob = tb.placed[i]
-            obs.place(tb.plant, pc, ob)
-            in_cell.add(ob.spec.name)
-            if resting is not None:
-                resting.placed(ob.spec.name)
-        if brake_lead_k is not None and brakes is None:
-            if braking_k is None:
-                t_brake = drives.brake_time_s(drives.reaction_time_s(dc))
-                if t_brake is not None:
-                    braking_k = int(round(t_brake / dt))
-                    if braking_k < k:
-                        raise RuntimeError(f"advance: a reaction seen after its brake step "
-                                           f"({k} > {braking_k})")
-            if braking_k is not None and k == braking_k:
-                brakes = _engage_brakes(tb, context, t)
-                if resting is not None:
-                    resting.arm_braked = True
-        if resting is not None and in_cell and not resting.settled(in_cell):
-            if brakes is not None:
-                _sleep_holding_forces(tb, context, resting, t, in_cell)
-            else:
-                resting.update(context, t, in_cell)
-        if after_chunk is not None and (k % report_k == 0 or k == end_k):
+        schedule.act(t)
+        if after_chunk is not None and schedule.report_due:
             after_chunk(t)
     wall_s = wall.perf_counter() - t0
-    log = [] if resting is None else [dict(time=t_, obstacle=name, change=what)
-                                      for t_, name, what in resting.log]
-    return wall_s, log, brakes
-
-
-def _engage_brakes(tb: Testbed, context, t: float) -> dict:
-    """Lock every joint of the arm and of its rotors, switch the drives off."""
-    pc = tb.plant.GetMyMutableContextFromRoot(context)
-    speed = float(np.max(np.abs(tb.plant.GetVelocities(pc, tb.arm_instance)), initial=0.0))
-    # A fixed obstacle touching the arm: no moving body is left in the contact, which
-    # Drake then leaves out of its results; the force stays what it was.
-    mc = tb.monitor.GetMyMutableContextFromRoot(context)
-    force = tb.monitor.GetOutputPort("contact_force").Eval(mc).copy()
-    for i, ob in enumerate(tb.placed):
-        if not ob.spec.is_free and force[i] > 0.0:
-            tb.monitor.hold(mc, i, float(force[i]))
-    instances = [tb.arm_instance] + ([tb.rotors.instance] if tb.rotors is not None else [])
-    for instance in instances:
-        for j in tb.plant.GetJointIndices(instance):
-            joint = tb.plant.get_joint(j)
-            if joint.num_velocities() > 0:
-                joint.Lock(pc)
-    tb.drives_system.engage_brakes(tb.drives_system.GetMyMutableContextFromRoot(context))
-    return {"time_s": t, "max_joint_speed_rad_s": speed}
-
-
-def _sleep_holding_forces(tb: Testbed, context, resting: RestingObstacles, t: float,
-                          in_cell: set[str]) -> None:
-    """``resting.update`` with the arm braked: an obstacle that falls asleep keeps the
-    contact force it had (Drake reports none between two locked bodies)."""
-    mc = tb.monitor.GetMyMutableContextFromRoot(context)
-    before = tb.monitor.GetOutputPort("contact_force").Eval(mc).copy()
-    seen = len(resting.log)
-    resting.update(context, t, in_cell)
-    index = {ob.spec.name: i for i, ob in enumerate(tb.placed)}
-    for _t, name, change in resting.log[seen:]:
-        i = index[name]
-        tb.monitor.hold(mc, i, float(before[i]) if change == "sleep" else None)
+    return wall_s, schedule.sleep_log(), schedule.brakes
 
 
 def collect(tb: Testbed, context, wall_s: float) -> RunResult:

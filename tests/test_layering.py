@@ -23,8 +23,8 @@ ALLOWED = {
 }
 # Inside the testbed the physics knows nothing of the runner or the evaluation built on it.
 PLANT = "drake_plant.plant"
-ABOVE_PLANT = ("drake_plant.testbed", "drake_plant.simulate", "drake_plant.sensors",
-               "drake_plant.evaluation")
+ABOVE_PLANT = ("drake_plant.testbed", "drake_plant.schedule", "drake_plant.simulate",
+               "drake_plant.sensors", "drake_plant.evaluation")
 
 
 def module_name(path: Path) -> str:

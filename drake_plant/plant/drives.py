@@ -440,6 +440,39 @@ class ArmDrivesAndController(LeafSystem):
             return a
         return a + f * (table[(k0 + 1) % N] - a)
 
+    def _reaction_reference(self, s: float, tau: float, hold: float, q_enc: np.ndarray,
+                            q_ref_held: np.ndarray):
+        """The reference of a step tau s into a reaction (stop, retract, then hold).
+
+        Returns ``(rate, q_ref, qd_ref, i_dm, hold, clear)``: the path rate, the joint
+        reference, its rate, the model current, the hold flag after the step and whether
+        the integrator is cleared. Stopped, the drives hold the position the arm actually
+        reached (reference := encoder reading on the first stopped step, integrator
+        cleared), as a stop with brakes does, rather than keep pushing towards a reference
+        inside the obstacle.
+        """
+        rate, rate_dot = self._rate(tau)
+        clear = False
+        if rate == 0.0 and rate_dot == 0.0:
+            if hold == HOLD_NONE:
+                q_ref = q_enc.copy()
+                clear = True
+                hold = HOLD_SERVO
+            else:
+                q_ref = q_ref_held
+            qd_ref = np.zeros(self.n)
+            key = q_ref.tobytes()
+            if self._hold_cache is None or self._hold_cache[0] != key:
+                # I_DM of a still arm is constant: computed once per hold.
+                self._hold_cache = (key, self.model.currents(q_ref, qd_ref, qd_ref))
+            return rate, q_ref, qd_ref, self._hold_cache[1], hold, clear
+        q_ref = self._lookup(self.ref.q, s)
+        qd_tab = self._lookup(self.ref.qd, s)
+        qdd_tab = self._lookup(self.ref.qdd, s)
+        qd_ref = qd_tab * rate
+        i_dm = self.model.currents(q_ref, qd_ref, qdd_tab * rate * rate + qd_tab * rate_dot)
+        return rate, q_ref, qd_ref, i_dm, hold, clear
+
     # -- update ---------------------------------------------------------------
     def _update(self, context, discrete_state):
         n = self.n
@@ -468,46 +501,26 @@ class ArmDrivesAndController(LeafSystem):
             if self.collision_port.Eval(context)[0] > 0.5:
                 t_react = t
         if t_react < 0:
-            rate, rate_dot = 1.0, 0.0
+            rate = 1.0
             k = int(round(s)) % self.ref.n_samples
             q_ref = self.ref.q[k]
             qd_ref = self.ref.qd[k]
             i_dm = self.i_dm_table[k]
+        elif hold == HOLD_BRAKED:
+            # Braked, drives off: no command (e = 0, e' = 0, I_DM = 0, no integral);
+            # the path stands still.
+            rate = 0.0
+            q_ref = q_enc
+            qd_ref = v_enc
+            x = x.copy()
+            x[_INTEG * n:(_INTEG + 1) * n] = 0.0
+            i_dm = np.zeros(n)
         else:
-            rate, rate_dot = self._rate(t - t_react)
-            if hold == HOLD_BRAKED:
-                # Braked, drives off: no command (e = 0, e' = 0, I_DM = 0, no integral);
-                # the path stands still.
-                rate = 0.0
-                q_ref = q_enc
-                qd_ref = v_enc
+            rate, q_ref, qd_ref, i_dm, hold, clear = self._reaction_reference(
+                s, t - t_react, hold, q_enc, x[_Q_REF * n:(_Q_REF + 1) * n])
+            if clear:
                 x = x.copy()
                 x[_INTEG * n:(_INTEG + 1) * n] = 0.0
-                i_dm = np.zeros(n)
-            elif rate == 0.0 and rate_dot == 0.0:
-                # Stopped: hold the position the arm actually reached (reference :=
-                # measured position, integrator cleared), as a stop with brakes does,
-                # rather than keep pushing towards a reference inside the obstacle.
-                if hold == HOLD_NONE:
-                    q_ref = q_enc.copy()
-                    x = x.copy()
-                    x[_INTEG * n:(_INTEG + 1) * n] = 0.0
-                    hold = HOLD_SERVO
-                else:
-                    q_ref = x[_Q_REF * n:(_Q_REF + 1) * n]
-                qd_ref = np.zeros(n)
-                key = q_ref.tobytes()
-                if self._hold_cache is None or self._hold_cache[0] != key:
-                    # I_DM of a still arm is constant: computed once per hold.
-                    self._hold_cache = (key, self.model.currents(q_ref, qd_ref, qd_ref))
-                i_dm = self._hold_cache[1]
-            else:
-                q_ref = self._lookup(self.ref.q, s)
-                qd_tab = self._lookup(self.ref.qd, s)
-                qdd_tab = self._lookup(self.ref.qdd, s)
-                qd_ref = qd_tab * rate
-                i_dm = self.model.currents(q_ref, qd_ref,
-                                           qdd_tab * rate * rate + qd_tab * rate_dot)
 
         integ = x[_INTEG * n:(_INTEG + 1) * n]
         e = q_ref - q_enc
@@ -629,31 +642,12 @@ class ArmDrivesAndController(LeafSystem):
             k.update(self._k_mode[3])       # braked, drives off: the whole step (see _update)
             return
         t = int(x[sc + _STEP]) * self.dt
-        rate, rate_dot = self._rate(t - t_react)
         k.update(self._k_mode[1])           # encoders: q_enc, v_enc into k.out
-        clear = 0.0
-        if rate == 0.0 and rate_dot == 0.0:
-            # Stopped: hold the position reached, integrator cleared (see _update).
-            if hold == HOLD_NONE:
-                k.q_ref[:] = k.out[_Q_ENC * n:(_Q_ENC + 1) * n]
-                clear = 1.0
-                hold = HOLD_SERVO
-            else:
-                k.q_ref[:] = x[_Q_REF * n:(_Q_REF + 1) * n]
-            k.qd_ref[:] = 0.0
-            key = k.q_ref.tobytes()
-            if self._hold_cache is None or self._hold_cache[0] != key:
-                zeros = np.zeros(n)
-                self._hold_cache = (key, self.model.currents(k.q_ref.copy(), zeros, zeros))
-            k.i_dm[:] = self._hold_cache[1]
-        else:
-            q_ref = self._lookup(self.ref.q, s)
-            qd_tab = self._lookup(self.ref.qd, s)
-            qdd_tab = self._lookup(self.ref.qdd, s)
-            qd_ref = qd_tab * rate
-            k.i_dm[:] = self.model.currents(q_ref, qd_ref,
-                                            qdd_tab * rate * rate + qd_tab * rate_dot)
-            k.q_ref[:] = q_ref
-            k.qd_ref[:] = qd_ref
-        k.reaction[:] = (s + rate, rate, t_react, hold, clear)
+        rate, q_ref, qd_ref, i_dm, hold, clear = self._reaction_reference(
+            s, t - t_react, hold, k.out[_Q_ENC * n:(_Q_ENC + 1) * n],
+            x[_Q_REF * n:(_Q_REF + 1) * n])
+        k.q_ref[:] = q_ref
+        k.qd_ref[:] = qd_ref
+        k.i_dm[:] = i_dm
+        k.reaction[:] = (s + rate, rate, t_react, hold, 1.0 if clear else 0.0)
         k.update(self._k_mode[2])
