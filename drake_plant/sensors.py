@@ -11,16 +11,13 @@ the others' dependencies.
 
 from __future__ import annotations
 
-__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "SENSOR_KINDS", "SENSOR_MODES", "default_sensor_kind",
-           "make_sensor_system"]
+from vcs_fmu.params import BASIC_SENSOR
 
-#: What makes the sensor the paper's *basic* one wherever "basic" is named (evaluation,
-#: campaigns): these ``SensorParams`` changes, and no adaptation request (Remark 4: the
-#: basic version of [15] is S = m_err + Coll_bias0, without alpha).
-BASIC_SENSOR = {"alpha": 1.0}
+__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "REPLAY_KINDS", "SENSOR_KINDS", "SENSOR_MODES",
+           "default_sensor_kind", "make_sensor_system", "replay_kind"]
 
-#: What makes the sensor the *envelope* one (beyond the paper, issue 14): the adaptive
-#: sensor's parameters and adaptation request, plus the cycle envelope.
+#: What makes the sensor the *envelope* one (beyond the paper): the adaptive sensor's
+#: parameters and adaptation request, plus the cycle envelope.
 ENVELOPE_SENSOR = {"cycle_envelope": True}
 
 #: The sensor detectors the evaluation replays on every recording, and the campaigns
@@ -31,8 +28,21 @@ SENSOR_MODES: dict[str, tuple[bool, dict]] = {
     "envelope": (True, ENVELOPE_SENSOR),
 }
 
-#: The names :func:`make_sensor_system` accepts besides ``"none"``.
+#: The names :func:`make_sensor_system` accepts besides ``"none"``: the implementation
+#: in the loop.
 SENSOR_KINDS = ("python", "c", "fmu")
+
+#: The implementations a recording is replayed through: the reference and the C core (the
+#: FMU's code, without fmpy's per-sample calls: the same numbers).
+REPLAY_KINDS = ("c", "python")
+
+
+def replay_kind(kind: str) -> str:
+    """The replay implementation that stands for sensor ``kind``: the reference for
+    ``"python"``, the C core for ``"c"`` and ``"fmu"`` (what the FMU ships)."""
+    if kind not in SENSOR_KINDS:
+        raise ValueError(f"--sensor: unknown sensor {kind!r} ({', '.join(SENSOR_KINDS)})")
+    return "python" if kind == "python" else "c"
 
 
 def default_sensor_kind() -> tuple[str, str | None]:

@@ -79,7 +79,7 @@ class Progress:
             print(file=sys.stderr)
 
 
-def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
+def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None,
                       out_dir: str | Path | None = None, html: bool = False,
                       quiet: bool = True, plots: bool = True, write_trace: bool = True,
                       overrides: dict[str, dict[str, Any]] | None = None):
@@ -89,8 +89,9 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     ----------
     scenario : path or Scenario
         The scenario file (or an already loaded one).
-    sensor : {"python", "fmu", "none"}
-        Which sensor implementation runs in the loop.
+    sensor : {"c", "python", "fmu", "none"}, optional
+        Which sensor implementation runs in the loop (:data:`~drake_plant.sensors.SENSOR_KINDS`);
+        default :func:`~drake_plant.sensors.default_sensor_kind`, the C core.
     out_dir : path, optional
         Output folder (default ``out/<scenario name>``); None with
         ``write_trace=False`` and ``plots=False`` writes nothing.
@@ -112,6 +113,8 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
     testbed : Testbed
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if sensor is None:
+        sensor, _note = default_sensor_kind()
     for section, values in (overrides or {}).items():
         getattr(sc, section).update(values)
     if out_dir is None and (plots or write_trace or html):

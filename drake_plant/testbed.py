@@ -40,6 +40,7 @@ from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_reference
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from drake_plant.schedule import RunSchedule
+from vcs_fmu.sensor import AdaptState
 from vcs_fmu.signals import OUTPUTS, names
 
 __all__ = ["SENSOR_SIGNALS", "ArmModel", "Cell", "RunResult", "Testbed", "adaptation_summary",
@@ -487,17 +488,22 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
 
 
 def adaptation_summary(tb: Testbed, res: RunResult) -> dict:
-    """``adaptation`` of result.json: requested, set_time, final coll_bias per joint."""
+    """``adaptation`` of result.json: requested, set_time, final coll_bias per joint.
+
+    ``set_time`` is read from the sensor's own ``adapt_state`` output (every
+    implementation has it, the FMU's included): the first sample after LEARNING,
+    where the Set service applied the learned sensitivity (Section 4).
+    """
     sig = res.signals
     out = {"requested": tb.adapt_request_s is not None and tb.adapt_request_s < tb.duration_s,
            "request_time": tb.adapt_request_s, "set_time": None, "coll_bias": None}
     if "coll_bias" in sig:
         out["coll_bias"] = [float(v) for v in sig["coll_bias"][-1]]
     if "adapt_state" in sig and out["requested"]:
-        st = sig["adapt_state"]
-        learning = np.flatnonzero(st == 2)
-        if learning.size:
-            after = np.flatnonzero((np.arange(len(st)) > learning[0]) & (st != 2))
+        learning = np.asarray(sig["adapt_state"]) == AdaptState.LEARNING
+        first = int(np.argmax(learning))
+        if learning[first]:
+            after = np.flatnonzero(~learning[first:])
             if after.size:
-                out["set_time"] = float(sig["time"][after[0]])
+                out["set_time"] = float(sig["time"][first + after[0]])
     return out

@@ -57,7 +57,7 @@ def test_no_sensor_mode_raises_a_false_alarm_before_the_push(recording):
 
     _, rec = recording
     for mode in SENSOR_MODES:
-        trace, _ = replay(rec, mode, "fmu")
+        trace, _ = replay(rec, mode, "c")
         _, false_alarms = score(rec, trace.collision)
         assert false_alarms == [], mode
 

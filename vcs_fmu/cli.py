@@ -103,9 +103,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("folder", help="folder of scenario files (the paper's: scenarios/paper)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder: one result per run, report.md (default out/report)")
-    p.add_argument("--sensor", choices=["python", "fmu"], default="python",
-                   help="sensor in every run: python, the reference; fmu, the FMU (fmpy) "
-                        "(default: %(default)s)")
+    p.add_argument("--sensor", choices=["python", "c", "fmu"], default="python",
+                   help="sensor of the in-loop runs: python, the reference; c, the C core; "
+                        "fmu, the FMU (fmpy); replays run the reference for python, else "
+                        "the C core (default: %(default)s)")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes of the local Dask cluster (default: one per core)")
     p.add_argument("--scheduler", default=None,

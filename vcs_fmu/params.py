@@ -24,9 +24,16 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "BASIC_SENSOR",
     "PER_JOINT_FIELDS",
     "SensorParams",
 ]
+
+#: What makes the sensor the paper's *basic* one wherever "basic" is named
+#: (:meth:`SensorParams.basic`, the evaluation, campaigns, ``result.json``): these
+#: field changes, and no adaptation request (Remark 4: the basic version of [15] is
+#: S = m_err + Coll_bias0, without alpha).
+BASIC_SENSOR = {"alpha": 1.0}
 
 #: Fields that hold one value per joint.
 PER_JOINT_FIELDS = (
@@ -439,12 +446,12 @@ class SensorParams:
         Path(path).write_text(tomli_w.dumps({"sensor": self.to_dict()}))
 
     def basic(self) -> SensorParams:
-        """These parameters as the basic sensor of [15] (Remark 4): alpha = 1.
+        """These parameters as the basic sensor of [15] (Remark 4): :data:`BASIC_SENSOR`.
 
         Run it without an adaptation request (Remark 3: Coll_bias0 throughout),
         so S = m_err + Coll_bias0 is the threshold of the collision test.
         """
-        return self.replace(alpha=1.0)
+        return self.replace(**BASIC_SENSOR)
 
     def replace(self, **changes: Any) -> SensorParams:
         """Copy with some fields changed (validated again).

@@ -72,6 +72,7 @@ from drake_plant.scenario import (
     load_raw,
     scenario_from_raw,
 )
+from drake_plant.sensors import REPLAY_KINDS
 
 __all__ = ["Campaign", "CampaignError", "Factor", "load_campaign"]
 
@@ -412,10 +413,10 @@ def load_campaign(path: str | Path) -> Campaign:
     seed = c.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise CampaignError(f"{w} seed: must be a non-negative integer, got {seed!r}")
-    replay = c.get("replay", "fmu")
-    if replay not in ("python", "fmu"):
-        raise CampaignError(f"{w} replay: must be 'python' (the reference) or 'fmu' (the C "
-                            f"core the FMU ships), got {replay!r}")
+    replay = c.get("replay", "c")
+    if replay not in REPLAY_KINDS:
+        raise CampaignError(f"{w} replay: must be 'c' (the C core the FMU ships) or 'python' "
+                            f"(the reference), got {replay!r}")
     name = c.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise CampaignError(f"{w} name: must be a string, got {name!r}")

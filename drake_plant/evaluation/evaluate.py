@@ -20,7 +20,7 @@ How each number is obtained
   recorded currents are replayed through the *basic* sensor (no adaptation
   request: Coll_bias0 throughout, Remark 3) and the *adaptive* sensor (the
   scenario's request: three learning cycles, then Set and Adapt) and the
-  *envelope* sensor (beyond the paper, issue 14: the adaptive sensor with
+  *envelope* sensor (beyond the paper: the adaptive sensor with
   ``cycle_envelope=True``; all three in ``drake_plant.sensors.SENSOR_MODES``), and the
   recorded positions, velocities and currents through the momentum observer
   (:mod:`drake_plant.evaluation.momentum_observer`) fed by the controller's own wrong
@@ -71,6 +71,7 @@ from drake_plant.evaluation.tasks import (
     task_soak_sensor,
     task_sweep,
 )
+from drake_plant.sensors import replay_kind
 from vcs_fmu.results import score_detections
 
 __all__ = ["assemble", "cli_evaluate", "code_version", "evaluate", "run_tasks"]
@@ -89,9 +90,10 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
         Scenario files and, optionally, ``evaluation.toml``.
     out_dir : path
         Where ``report.md``, the PNGs, ``evaluation.json`` and ``runs/`` go.
-    sensor : {"python", "fmu"}
-        Replays through the Python reference or the C core the FMU ships; the
-        in-loop runs use ``vcs simulate``'s sensor of that name.
+    sensor : {"python", "c", "fmu"}
+        The sensor of the in-loop runs, as ``vcs simulate --sensor``; the
+        replays run the reference for "python", else the C core (the FMU's
+        code: :func:`drake_plant.sensors.replay_kind`).
     workers : int, optional
         Worker processes of the local Dask cluster (default 2; None: one per
         core; 1 runs in this process).
@@ -111,8 +113,7 @@ def evaluate(folder: str | Path, out_dir: str | Path = "out/report", sensor: str
     dict
         What ``evaluation.json`` holds.
     """
-    if sensor not in ("python", "fmu"):
-        raise ValueError(f"--sensor: unknown sensor {sensor!r} (python, fmu)")
+    replay_kind(sensor)                      # an unknown name fails here, before any run
     t_start = wall.perf_counter()
     plan = load_plan(Path(folder))
     folder = plan["folder"]
@@ -339,7 +340,7 @@ def assemble(plan: dict, tests: list[dict], results: dict, margin: float, sensor
 
 
 def cli_evaluate(args) -> int:
-    """Entry of ``vcs evaluate FOLDER [--out DIR] [--sensor python|fmu]``."""
+    """Entry of ``vcs evaluate FOLDER [--out DIR] [--sensor python|c|fmu]``."""
     out = Path(args.out) if getattr(args, "out", None) else Path("out/report")
     ev = evaluate(args.folder, out, sensor=getattr(args, "sensor", "python"),
                   workers=getattr(args, "workers", None),

@@ -158,7 +158,7 @@ def record(sc: Scenario, sensor: str | None = None, adaptive: bool = True,
     Parameters
     ----------
     sc : Scenario
-    sensor : {None, "python", "fmu"}
+    sensor : {None, "python", "c", "fmu"}
         A sensor in the loop (None: none, the run is for replays).
     adaptive : bool
         With a sensor in the loop: request adaptation as the scenario says

@@ -32,7 +32,7 @@ from drake_plant.evaluation.runs import (
     scaled_speed,
 )
 from drake_plant.scenario import load_scenario
-from drake_plant.sensors import SENSOR_MODES
+from drake_plant.sensors import REPLAY_KINDS, SENSOR_MODES, replay_kind
 from drake_plant.testbed import cycle_reference, load_arm, sensor_params
 from vcs_fmu.results import score_detections, write_result
 
@@ -47,16 +47,17 @@ SOAK_CHUNK = 100_000
 
 # -- replays ----------------------------------------------------------------------
 def make_sensor(params, kind: str):
-    """The sensor for replays: the Python reference or the C core the FMU ships."""
+    """The sensor for replays (:data:`drake_plant.sensors.REPLAY_KINDS`): ``"python"``,
+    the reference, or ``"c"``, the C core the FMU ships."""
     if kind == "python":
         from vcs_fmu import VirtualCollisionSensor
 
         return VirtualCollisionSensor(params)
-    if kind == "fmu":
+    if kind == "c":
         from vcs_fmu.ccore import CSensor
 
         return CSensor(params)
-    raise ValueError(f"--sensor: unknown sensor {kind!r} (python, fmu)")
+    raise ValueError(f"replay: unknown sensor {kind!r} ({', '.join(REPLAY_KINDS)})")
 
 
 def replay_params(params, mode: str):
@@ -163,7 +164,7 @@ def _replays(sc, rec, sensor: str, gain: float) -> dict:
     """A recording through every sensor mode, and the observer's residual."""
     out: dict[str, Any] = {}
     for mode in SENSOR_MODES:
-        trace, set_time = replay(rec, mode, sensor)
+        trace, set_time = replay(rec, mode, replay_kind(sensor))
         out[mode] = _sensor_summary(rec, trace, set_time, mode)
     out["observer_residual"] = observer_residual(sc, rec, gain).astype(np.float32)
     out["time"] = rec.time
@@ -187,7 +188,7 @@ def task_collision(path: str, sensor: str, gain: float, out: str) -> dict:
                            "record_wall_s": rec.wall_s}
     figure = None
     for mode in SENSOR_MODES:
-        trace, set_time = replay(rec, mode, sensor)
+        trace, set_time = replay(rec, mode, replay_kind(sensor))
         summ = _sensor_summary(rec, trace, set_time, mode)
         res[mode] = summ
         _result_json(Path(out) / "runs" / sc.name / mode, rec, summ, sensor)
@@ -357,7 +358,7 @@ def task_soak_sensor(path: str, npz: str, sensor: str, mode: str) -> dict:
     dt = sc.run.time_step_s
     adaptive = SENSOR_MODES[mode][0]
     params = replay_params(sensor_params(sc, meas.shape[1], dt, period), mode)
-    s = make_sensor(params, sensor)
+    s = make_sensor(params, replay_kind(sensor))
     T = len(time)
     coll = np.zeros((T, meas.shape[1]), bool)
     ratio_max = []
