@@ -50,6 +50,8 @@ from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from drake_plant.packages import ArmFileError, package_folders, resolve_uri
+
 __all__ = [
     "ALTERNATIVES", "MERGED_BY_NAME", "MODELS_DIR", "SECTIONS", "Arm", "Controller", "Drives",
     "ModelError", "Move", "Obstacle", "Program", "RawScenario", "Reaction", "Run", "Scenario",
@@ -115,6 +117,10 @@ class Arm(_Section):
     tcp_offset_m: list[float] = _key("vec3", [0.0, 0.0, 0.0])
     payload_link: str | None = _key("str", None)
     cartesian_task: str | None = _key("str", None)
+    packages: dict[str, str] | None = _key("table", None)
+    joints: list[str] | None = _key("list", None)
+    locked_joints: list[str] | None = _key("list", None)
+    locked_positions_deg: float | list[float] | None = _key("vec", None)
 
 
 @dataclass
@@ -291,11 +297,32 @@ class Scenario:
     @property
     def arm_path(self) -> Path:
         """The arm model file, resolved (see :func:`resolve_arm_file`)."""
-        return resolve_arm_file(self.arm.file, self.path)
+        return resolve_arm_file(self.arm.file, self.path, self.arm_packages)
+
+    @property
+    def arm_packages(self) -> dict[str, Path]:
+        """``[arm] packages`` as package name -> folder (:mod:`drake_plant.packages`)."""
+        try:
+            return package_folders(self.arm.packages, self.path,
+                                   f"{self.path}: [arm] packages")
+        except ArmFileError as exc:
+            raise ScenarioError(str(exc)) from None
 
 
-def resolve_arm_file(name: str, scenario_path: Path) -> Path:
-    """Find an arm file: as given, next to the scenario, or in drake_plant/plant/models."""
+def resolve_arm_file(name: str, scenario_path: Path,
+                     packages: dict[str, Path] | None = None) -> Path:
+    """Find an arm file: a ``package://`` URI (through ``packages``), as given, next to the
+    scenario, or in drake_plant/plant/models."""
+    if name.startswith("package://"):
+        try:
+            path = resolve_uri(name, scenario_path.parent, packages or {},
+                               f"{scenario_path}: [arm] file")
+        except ArmFileError as exc:
+            raise ScenarioError(str(exc)) from None
+        if not path.is_file():
+            raise FileNotFoundError(f"{scenario_path}: [arm] file: {name!r} is {path}, "
+                                    f"which does not exist")
+        return path.resolve()
     candidates = [Path(name), scenario_path.parent / name, MODELS_DIR / name]
     for c in candidates:
         if c.is_file():
@@ -647,7 +674,16 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
                                 f"testbed (arm joints, [run] time_step_s); remove it")
 
     meta = sec["scenario"]
-    resolve_arm_file(sec["arm"].file, path)
+    arm = sec["arm"]
+    if arm.packages is not None:
+        # folders relative to the file that named them, made absolute once
+        where = raw.file_of("arm", "packages")
+        try:
+            folders = package_folders(arm.packages, where, f"{where}: [arm] packages")
+        except ArmFileError as exc:
+            raise ScenarioError(str(exc)) from None
+        arm.packages = {name: str(folder) for name, folder in folders.items()}
+    resolve_arm_file(arm.file, path, package_folders(arm.packages))
     return Scenario(
         path=path, name=meta.name or path.stem, description=meta.description,
         arm=sec["arm"], drives=sec["drives"], model_error=sec["model_error"],

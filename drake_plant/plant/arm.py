@@ -24,6 +24,7 @@ gearbox (see :mod:`drake_plant.plant.drives`).
 from __future__ import annotations
 
 import math
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,8 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointIndex, RevoluteJoint
 
+from drake_plant.packages import ArmFileError
+from drake_plant.plant.arm_files import prepare_arm_file
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 
 __all__ = ["DriveData", "add_arm", "arm_joints", "deg", "drive_data", "read_drive_elements",
@@ -203,28 +206,79 @@ def _set_gear_data(plant: MultibodyPlant, instance, scenario: Scenario) -> None:
             act.set_default_rotor_inertia(rotors[i])
 
 
+class ArmFileNote(UserWarning):
+    """What was changed to load a vendor's arm file (:mod:`drake_plant.plant.arm_files`)."""
+
+
+def prepare_scenario_arm(scenario: Scenario):
+    """The scenario's arm file made loadable
+    (:func:`~drake_plant.plant.arm_files.prepare_arm_file`), each note issued once as an
+    :class:`ArmFileNote` warning."""
+    a = scenario.arm
+    where = f"{scenario.path}: [arm]"
+    positions = a.locked_positions_deg
+    if positions is not None and not isinstance(positions, list):
+        positions = [positions] * len(a.locked_joints or [])
+    for key in ("joints", "locked_joints"):
+        value = getattr(a, key)
+        if value is not None and not all(isinstance(v, str) and v for v in value):
+            raise ScenarioError(f"{where} {key}: must be a list of joint names, got {value!r}")
+    try:
+        prepared = prepare_arm_file(scenario.arm_path, scenario.arm_packages, joints=a.joints,
+                                    locked_joints=a.locked_joints,
+                                    locked_positions_deg=positions, tool_link=a.tcp_link,
+                                    where=where)
+    except ArmFileError as exc:
+        raise ScenarioError(str(exc)) from None
+    for note in prepared.notes:
+        warnings.warn(f"{prepared.source.name}: {note}", ArmFileNote, stacklevel=3)
+    return prepared
+
+
 def add_arm(plant: MultibodyPlant, scenario: Scenario):
     """Parse the scenario's arm file into ``plant`` and weld its base.
+
+    Vendor files are loaded as published (:mod:`drake_plant.plant.arm_files`): their
+    packages resolved, meshes Drake cannot read converted, a weld to ``world`` replaced by
+    the scenario's base pose, joints that are not the arm's held fixed; an arm joint with
+    no actuator in the file gets one (its effort limit from the file).
 
     Returns
     -------
     model_instance : ModelInstanceIndex
     """
-    path = scenario.arm_path
+    prepared = prepare_scenario_arm(scenario)
+    path = prepared.path
+    parser = Parser(plant, "arm")
+    for name, folder in prepared.packages.items():
+        if not parser.package_map().Contains(name):
+            parser.package_map().Add(name, str(folder))
     try:
-        models = Parser(plant, "arm").AddModels(str(path))
+        models = parser.AddModels(str(path))
     except RuntimeError as exc:
-        raise ScenarioError(f"{path}: Drake could not parse the arm file: "
+        raise ScenarioError(f"{prepared.source}: Drake could not parse the arm file: "
                             f"{str(exc).splitlines()[0]}") from None
     if len(models) != 1:
-        raise ScenarioError(f"{path}: must hold exactly one model, found {len(models)}")
+        raise ScenarioError(f"{prepared.source}: must hold exactly one model, "
+                            f"found {len(models)}")
     instance = models[0]
     bodies = plant.GetBodyIndices(instance)
     base = plant.get_body(bodies[0])
     X = RigidTransform(np.array(scenario.arm.base_xyz_m))
     plant.WeldFrames(plant.world_frame(), base.body_frame(), X)
+    _add_missing_actuators(plant, instance, prepared.effort)
     _set_gear_data(plant, instance, scenario)
     return instance
+
+
+def _add_missing_actuators(plant: MultibodyPlant, instance, effort: dict[str, float]) -> None:
+    """An actuator for each one-dof joint of the arm that the file gives none."""
+    have = {plant.get_joint_actuator(a).joint().name()
+            for a in plant.GetJointActuatorIndices()       # (no-argument overload: not final)
+            if plant.get_joint_actuator(a).model_instance() == instance}
+    for j in _joints_in_chain_order(plant, instance):
+        if j.name() not in have:
+            plant.AddJointActuator(f"{j.name()}_actuator", j, effort.get(j.name(), math.inf))
 
 
 def arm_joints(plant: MultibodyPlant, instance) -> list[RevoluteJoint]:
