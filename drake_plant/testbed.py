@@ -45,7 +45,7 @@ from vcs_fmu.signals import OUTPUTS, names
 
 __all__ = ["SENSOR_SIGNALS", "ArmModel", "Cell", "RunResult", "Testbed", "adaptation_summary",
            "add_cell", "advance", "build_testbed", "check_placements", "collect", "cycle_reference",
-           "load_arm", "run_length", "run_testbed", "sensor_params"]
+           "load_arm", "run_length", "run_testbed", "score_contacts", "sensor_params"]
 
 SENSOR_SIGNALS = names(OUTPUTS)
 
@@ -462,20 +462,10 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
     run = tb.scenario.run
     all_events = contact_events(time, force, names, run.contact_threshold_n,
                                 run.contact_gap_s)
-    # Touches whose force never reaches min_collision_force_n (a box settling
-    # against the stopped arm) are recorded, not scored as collisions.
     events = [ev for ev in all_events if ev.peak_contact_force >= run.min_collision_force_n]
-    touches = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle,
-                    peak_contact_force=ev.peak_contact_force)
-               for ev in all_events if ev.peak_contact_force < run.min_collision_force_n]
     collision = signals.get("collision", np.zeros((len(time), n)))
-    from vcs_fmu.results import score_detections
-
-    collisions, false_alarms = score_detections(
-        time, collision > 0.5,
-        [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
-              peak_contact_force=ev.peak_contact_force) for ev in events],
-        window_s=run.detection_window_s)
+    collisions, touches, false_alarms = score_contacts(
+        time, collision > 0.5, all_events, run.min_collision_force_n, run.detection_window_s)
     dc = tb.drives_system.GetMyContextFromRoot(context)
     drives_final = tb.drives_system.named_state(tb.drives_system.state_vector(dc))
     pc = tb.plant.GetMyContextFromRoot(context)
@@ -485,6 +475,34 @@ def collect(tb: Testbed, context, wall_s: float) -> RunResult:
                      false_alarms=false_alarms, obstacle_names=names, wall_time_s=wall_s,
                      extra={"final_obstacle_position_m": final, "touches": touches,
                             "drives_final_state": drives_final})
+
+
+def score_contacts(time, flags, events, min_force_n: float, window_s: float):
+    """Score the sensor's flags against every contact of the ground truth.
+
+    A contact whose force reaches ``min_force_n`` is a collision; a lighter one
+    (a fingertip brushing a box, a box settling against the stopped arm) is a
+    touch. Both are scored alike (:func:`vcs_fmu.results.score_detections`): a flag
+    raised during a touch is that touch detected, never a false alarm.
+
+    Returns
+    -------
+    collisions, touches : list of dict
+        As ``score_detections``' collisions (``detected``, ``detection_time``, ...).
+    false_alarms : list of dict
+        Flags during no contact: ``time``, ``axes``.
+    """
+    from vcs_fmu.results import score_detections
+
+    scored, false_alarms = score_detections(
+        time, flags,
+        [dict(onset_time=ev.onset_time, end_time=ev.end_time, obstacle=ev.obstacle,
+              peak_contact_force=ev.peak_contact_force) for ev in events],
+        window_s=window_s)
+    heavy = [ev.peak_contact_force >= min_force_n for ev in events]
+    collisions = [c for c, h in zip(scored, heavy, strict=True) if h]
+    touches = [c for c, h in zip(scored, heavy, strict=True) if not h]
+    return collisions, touches, false_alarms
 
 
 def adaptation_summary(tb: Testbed, res: RunResult) -> dict:

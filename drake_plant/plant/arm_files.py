@@ -297,6 +297,13 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
         if names & set(lock):
             root.remove(tr)
 
+    # ROS-only joint elements Drake warns about and ignores
+    for j in root.findall("joint"):
+        for tag in ("safety_controller", "calibration"):
+            for el in j.findall(tag):
+                j.remove(el)
+                changed = True
+
     # meshes
     visual_dropped = 0
     converted = 0
