@@ -188,3 +188,41 @@ def test_published_arms_run_unmodified_and_detect_the_box(name, n_joints, tmp_pa
     assert result["collisions"][0]["detection_delay"] < 0.05
     assert result["false_alarms"] == []
     assert len(list(out.glob("joint*.png"))) == n_joints
+
+
+@pytest.mark.parametrize(("file", "tcp_link", "arm_joints"), [
+    ("xarm_description/urdf/xarm7.urdf", "link7", [f"joint{i}" for i in range(1, 8)]),
+    ("z1_description/urdf/z1.urdf", "link06", [f"joint{i}" for i in range(1, 7)]),
+    ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector",
+     [f"j2s6s200_joint_{i}" for i in range(1, 7)]),
+    ("ur_description/urdf/ur10_robot.urdf", "tool0",
+     ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+      "wrist_2_joint", "wrist_3_joint"]),
+])
+def test_other_published_arms_load_by_scenario_alone(file, tcp_link, arm_joints, tmp_path):
+    """xArm7 (a weld to world), Z1 (a revolute gripper joint), Kinova (DAE collision meshes,
+    continuous joints), UR10: the arm's joints, nothing else movable."""
+    from drake_plant.plant.arm import add_arm, arm_joints as joints_of
+
+    (tmp_path / "s.toml").write_text(textwrap.dedent(f"""
+        extends = "{SCENARIOS / 'ur5.toml'}"
+        [arm]
+        file = "package://example-robot-data/robots/{file}"
+        tcp_link = "{tcp_link}"
+        [drives]
+        rotor_inertia_kg_m2 = 1e-5
+        torque_constant_nm_a = 10.0
+        current_limit_a = 10.0
+        coulomb_nm = 1.0
+        viscous_nm_s = 1.0
+        max_accel_deg_s2 = 400.0
+        """))
+    sc = load_scenario(tmp_path / "s.toml")
+    plant = MultibodyPlant(0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        instance = add_arm(plant, sc)
+    plant.Finalize()
+    assert [j.name() for j in joints_of(plant, instance)] == arm_joints
+    assert plant.num_velocities() == len(arm_joints)
+    assert plant.num_actuators() == len(arm_joints)
