@@ -202,7 +202,8 @@ def test_published_arms_run_unmodified_and_detect_the_box(name, n_joints, tmp_pa
 def test_other_published_arms_load_by_scenario_alone(file, tcp_link, arm_joints, tmp_path):
     """xArm7 (a weld to world), Z1 (a revolute gripper joint), Kinova (DAE collision meshes,
     continuous joints), UR10: the arm's joints, nothing else movable."""
-    from drake_plant.plant.arm import add_arm, arm_joints as joints_of
+    from drake_plant.plant.arm import add_arm
+    from drake_plant.plant.arm import arm_joints as joints_of
 
     (tmp_path / "s.toml").write_text(textwrap.dedent(f"""
         extends = "{SCENARIOS / 'ur5.toml'}"
