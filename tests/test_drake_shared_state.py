@@ -52,17 +52,17 @@ def test_freeing_a_holder_runs_no_code():
 
 
 def _count_state_copies(monkeypatch) -> list:
-    """Record every deep copy of a SensorState from now on."""
+    """Record every copy of a SensorState from now on."""
     from vcs_fmu.sensor import SensorState
 
     copies = []
-    original = SensorState.__deepcopy__
+    original = SensorState.copy
 
-    def counted(self, memo):
+    def counted(self):
         copies.append(self)
-        return original(self, memo)
+        return original(self)
 
-    monkeypatch.setattr(SensorState, "__deepcopy__", counted)
+    monkeypatch.setattr(SensorState, "copy", counted)
     return copies
 
 

@@ -449,7 +449,7 @@ def test_learning_longer_than_the_envelope_memory_still_arms_on_what_it_recorded
 
 
 def _two_segment_cycle(n_cycles, residue):
-    """Drive ``envelope_step`` itself through a cycle whose first segment ends in a bin of
+    """Drive the envelope itself (``envelope_test``, then ``envelope_learn``) through a cycle whose first segment ends in a bin of
     one sample: 10 samples of rise of I_DM,f (bin 0), 1 steady sample (bin 1, visited for
     that one sample), then the next segment falls back (10 samples) and dwells (120
     samples). ``residue(cycle, k)`` gives R; a learning phase of 4 cycles comes first (R 0),
@@ -457,12 +457,20 @@ def _two_segment_cycle(n_cycles, residue):
     the two bins of the first segment after every armed cycle."""
     from types import SimpleNamespace
 
-    from vcs_fmu.envelope import EnvelopeState, envelope_step
+    from vcs_fmu.envelope import EnvelopeState, envelope_learn, envelope_test
+
+    def envelope_step(E, p, joints, adapt_state, res, col, fault):
+        """One sample of the envelope; ``adapt_state`` that of the sensitivity FSM."""
+        ym = [j.ym for j in joints]
+        flags = envelope_test(E, p, ym, res, fault, adapt_state == 1, adapt_state == 2)
+        envelope_learn(E, ym, res, [c or f for c, f in zip(col, flags, strict=True)], fault,
+                       adapt_state == 2)
+        return flags
 
     p = SensorParams(n_joints=1, cycle_envelope=True, steady_accel_limit=1e9)
     ym = np.concatenate([0.02 * np.arange(1, 11), [0.2], 0.2 - 0.02 * np.arange(1, 11),
                          np.zeros(120)])
-    E = EnvelopeState(1, 64, True)
+    E = EnvelopeState.empty(1, 64, True)
     joint = SimpleNamespace(ym=0.0)
     for _ in range(130):                                        # steady before the program
         envelope_step(E, p, [joint], 0, [0.0], [False], [False])

@@ -138,7 +138,7 @@ def test_filter_starts_at_steady_state_so_constant_inputs_pass_unchanged():
 def test_both_currents_pass_the_same_filter_bit_for_bit_as_each_one_alone(order):
     """Step 1 filters I and I_DM in one pass over the sections: every output and
     every section state is, to the bit, that of the signal filtered on its own."""
-    from vcs_fmu.sensor import _filter_step, _filter_step_pair
+    from vcs_fmu.lowpass import filter_step, filter_step_pair
 
     params = SensorParams(filter_order=order, filter_cutoff_hz=30.0)
     sos = [(float(s[0]), float(s[1]), float(s[2]), float(s[4]), float(s[5]))
@@ -148,9 +148,9 @@ def test_both_currents_pass_the_same_filter_bit_for_bit_as_each_one_alone(order)
     za, zb = [0.0] * (2 * len(sos)), [0.0] * (2 * len(sos))
     alone_a, alone_b = za[:], zb[:]
     for x_a, x_b in zip(a.tolist(), b.tolist(), strict=True):
-        y_a, y_b = _filter_step_pair(sos, za, zb, x_a, x_b)
-        assert y_a == _filter_step(sos, alone_a, x_a)
-        assert y_b == _filter_step(sos, alone_b, x_b)
+        y_a, y_b = filter_step_pair(sos, za, zb, x_a, x_b)
+        assert y_a == filter_step(sos, alone_a, x_a)
+        assert y_b == filter_step(sos, alone_b, x_b)
         assert za == alone_a and zb == alone_b
     assert any(v != 0.0 for v in za)
 

@@ -97,7 +97,7 @@ class _SharedState:
                                 and owners == 2)
         if owners > 1 and not shared_with_replaced:
             self.holders[:] = [r for r in self.holders if r() is not self]
-            self.state = self.state.__deepcopy__(None)
+            self.state = self.state.copy()
             self.holders = [weakref.ref(self)]
         return self.state
 
