@@ -1,9 +1,10 @@
 """Steps per second of the Python reference sensor's ``run``, and of the C core's.
 
 6 joints, a 60 s synthetic cyclic trace at 1 kHz (60,000 samples), with
-adaptation requested. Goals: Python at least 20,000 steps/s (issue 2, 20 x
-real time); the C core batch at least 5,000,000 steps/s (issue 13; measured
-in detail, FMU included, by ``benchmarks/fmu_speed.py``).
+adaptation requested. Goals: Python at least 20,000 steps/s (20 x real time:
+the reference is written as the specification, and this is its floor); the C
+core batch at least 5,000,000 steps/s (measured in detail, FMU included, by
+``benchmarks/fmu_speed.py``).
 
 Also, per sample and in CPU time (less disturbed by a shared machine than wall
 time), what the Python sensor costs in a Drake loop: ``advance()`` on a state

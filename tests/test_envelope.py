@@ -1,11 +1,11 @@
-"""The cycle envelope (issue 14, beyond the paper): what it catches, and when it keeps quiet.
+"""The cycle envelope (beyond the paper): what it catches, and when it keeps quiet.
 
 The traces are a cyclic 6-joint program of our own (``vcs_fmu.synthetic.program_currents``):
 four joint moves per cycle with dwells, a random wait between cycles (the robot waits for
 parts), a model with a gain error on inertia and gravity, a lagging current loop and 30 mA
 rms sensor noise. The adaptation is requested at 0.5 s; the learning time is 15 s (three
 cycles and more), and every other learning parameter is the default: the Set service then
-waits for a reliable estimate (issue 10: no Coll_Ident growth over a window that is, with
+waits for a reliable estimate (no Coll_Ident growth over a window that is, with
 no ``cycle_period_s`` given, the learning time again), which comes about 37 s into these
 traces; the envelope learns over the whole of it. The scans over many runs use the C
 core, which the back-to-back tests hold equal to the Python reference
@@ -28,7 +28,7 @@ from vcs_fmu.synthetic import inject_collision, program_currents
 needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 REQUEST_S = 0.5
-# The default learning parameters (the Set service waits for a reliable estimate, issue 10)
+# The default learning parameters (the Set service waits for a reliable estimate)
 PARAMS = SensorParams(cycle_envelope=True, learning_time_s=15.0)
 PROGRAM = dict(n_joints=6, moves=4, move_s=(0.5, 1.2), dwell_s=0.3, noise_rms_a=0.03,
                gain_error=0.05, seed=1)
@@ -74,10 +74,9 @@ def test_a_held_collision_that_starts_mid_move_is_flagged_with_the_envelope_soon
     Coll_bias0 in 80 ms; a slow push: 1 x Coll_bias0 in 0.3 s): the envelope flags every
     one in time, raises nothing before, is never later than the paper's sensor alone, and
     is sooner somewhere by the gain (measured on these traces: up to 11 ms on the hard hit,
-    up to 185 ms on the slow push). Before issue 10 the paper's sensor missed half of these
-    entirely (no test in the moving state, and the unsteady m_err rose with the residue);
-    tested against the model error held from before the unsafe episode, it now catches
-    them, later: the envelope's gain is the time it does not wait for a non-moving state."""
+    up to 185 ms on the slow push). The paper's sensor, testing the unsafe states against
+    the model error held from before the unsafe episode, catches them too, later: the
+    envelope's gain is the time it does not wait for a non-moving state."""
     tr = waits_trace
     set_s = run(CSensor, PARAMS, tr)[0].set_time
     moves = [m for m in tr.moves if m[0] > set_s + 1.0][:4]
@@ -110,7 +109,7 @@ def test_a_light_held_collision_mid_move_is_flagged_with_the_envelope_and_missed
     while the arm moves: the envelope flags it at every one of eight points of the cycle;
     the paper's sensor alone misses some of them entirely (measured: 3 of 8): nothing
     tests the moving state, and at the next steady entry the held residue is taken into
-    m_err (eq. 7), the behaviour the issue documents."""
+    m_err (eq. 7) (docs/design/paper-readings.md, "What is kept as published")."""
     tr = waits_trace
     set_s = run(CSensor, PARAMS, tr)[0].set_time
     moves = [m for m in tr.moves if m[0] > set_s + 1.0][:4]
@@ -449,12 +448,13 @@ def test_learning_longer_than_the_envelope_memory_still_arms_on_what_it_recorded
 
 
 def _two_segment_cycle(n_cycles, residue):
-    """Drive the envelope itself (``envelope_test``, then ``envelope_learn``) through a cycle whose first segment ends in a bin of
-    one sample: 10 samples of rise of I_DM,f (bin 0), 1 steady sample (bin 1, visited for
-    that one sample), then the next segment falls back (10 samples) and dwells (120
-    samples). ``residue(cycle, k)`` gives R; a learning phase of 4 cycles comes first (R 0),
-    then ``n_cycles`` armed. Returns the state, the flags per armed cycle and the band of
-    the two bins of the first segment after every armed cycle."""
+    """Drive the envelope itself (``envelope_test``, then ``envelope_learn``) through a
+    cycle whose first segment ends in a bin of one sample: 10 samples of rise of I_DM,f
+    (bin 0), 1 steady sample (bin 1, visited for that one sample), then the next segment
+    falls back (10 samples) and dwells (120 samples). ``residue(cycle, k)`` gives R; a
+    learning phase of 4 cycles comes first (R 0), then ``n_cycles`` armed. Returns the
+    state, the flags per armed cycle and the band of the two bins of the first segment
+    after every armed cycle."""
     from types import SimpleNamespace
 
     from vcs_fmu.envelope import EnvelopeState, envelope_learn, envelope_test
@@ -499,9 +499,9 @@ def test_the_band_follows_drift_as_fast_in_a_bin_visited_for_one_sample():
     sample that ends a segment, in the hour soak of the evaluation the one at 4.49 s into
     the cycle) follows a drift as closely as a bin visited for ten. R drifts up by 5 mA
     per cycle for 300 cycles: no flag, and both bins lag the drift by about 5 mA / 0.05 =
-    0.1 A. (Adapted per sample above the band, as before, the one-sample bin closed 0.5 %
-    of the gap per cycle: measured, it lagged 1.5 A and, margin 0.2, was flagged from
-    cycle 44 on, in 256 of the 300 cycles: once flagged, a bin no longer learns.)"""
+    0.1 A. (Adapted per sample above the band instead, the one-sample bin would close
+    0.5 % of the gap per cycle: measured, it lagged 1.5 A and, margin 0.2, was flagged
+    from cycle 44 on, in 256 of the 300 cycles, and once flagged a bin learns nothing.)"""
     drift = 0.005
     _, flags, bands = _two_segment_cycle(300, lambda c, k: drift * (c + 1))
     assert not flags.any()

@@ -7,7 +7,7 @@ import copy
 import numpy as np
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
-from vcs_fmu.sensor import _Joint
+from vcs_fmu.sensor_state import _Joint
 from vcs_fmu.synthetic import cyclic_currents
 
 

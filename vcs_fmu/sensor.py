@@ -129,17 +129,13 @@ step 10 (it is still reported with the m_err the estimator would give with it).
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from array import array
-from enum import IntEnum
 
 import numpy as np
 
 from vcs_fmu.envelope import (
     STANDBY,
     EnvelopeMode,
-    EnvelopeState,
     envelope_learn,
     envelope_test,
 )
@@ -158,6 +154,19 @@ from vcs_fmu.sensor_outputs import (
     per_joint_arrays,
     set_record,
 )
+from vcs_fmu.sensor_state import (
+    IMPULSE,
+    MOVING,
+    REVERSING,
+    REVERSING_DM,
+    STAT_START_SAMPLES,
+    STEADY,
+    UNSAFE_STATES,
+    AdaptState,
+    JointState,
+    SensorState,
+    _Joint,
+)
 from vcs_fmu.signals import PER_JOINT_OUTPUTS, TRACE_DTYPES
 
 __all__ = [
@@ -173,144 +182,6 @@ __all__ = [
 ]
 
 
-class JointState(IntEnum):
-    """States of the per-joint motion FSM (Section 3.2, Figure 6)."""
-
-    STEADY = 0
-    MOVING = 1
-    REVERSING = 2
-    REVERSING_DM = 3
-    IMPULSE = 4
-
-
-class AdaptState(IntEnum):
-    """States of the sensitivity learning and adaptation FSM (Figure 10)."""
-
-    IDLE = 0
-    INIT = 1
-    LEARNING = 2
-    ADAPT = 3
-
-
-# The states by name, bound once (an IntEnum member read from its class costs a lookup).
-STEADY = JointState.STEADY
-MOVING = JointState.MOVING
-REVERSING = JointState.REVERSING
-REVERSING_DM = JointState.REVERSING_DM
-IMPULSE = JointState.IMPULSE
-#: The states Section 3.2 calls "surely unsafe".
-UNSAFE_STATES = frozenset((REVERSING, REVERSING_DM, IMPULSE))
-
-#: Samples over which the noise statistics start as a plain mean and variance
-#: (about +/- 20 % on a standard deviation) before the exponential weight of
-#: ``noise_tau_s`` takes over; from a zero variance the limits would sit at the
-#: floor, and flag impulses on noise, for hundreds of samples.
-STAT_START_SAMPLES = 50
-
-
-@dataclasses.dataclass(slots=True)
-class _Joint:
-    """State of one joint, by step; :meth:`initial` makes that of a new sensor."""
-
-    init: bool = False               # a finite sample was seen
-    # 1. pre-processing: filter states (2 per section) and the latest values
-    zi: list = dataclasses.field(default_factory=list)    # low-pass of I
-    zm: list = dataclasses.field(default_factory=list)    # low-pass of I_DM
-    yi: float = 0.0                  # filtered I
-    ym: float = 0.0                  # filtered I_DM
-    di: float = 0.0                  # dI/dt
-    dm: float = 0.0                  # dI_DM/dt
-    ddm: float = 0.0                 # d2I_DM/dt2
-    # 3. motion FSM and its noise statistics
-    mu: float = 0.0                  # mean of e = dI/dt - dI_DM/dt
-    var: float = 0.0                 # variance of e (floored when used)
-    n_stat: int = 0                  # samples mu and var learned from
-    trend_i: int = 0                 # last significant sign of dI/dt
-    trend_dm: int = 0                # last significant sign of dI_DM/dt
-    last_changed_i: bool = False     # I changed trend after I_DM
-    state: JointState = STEADY
-    unsafe_n: int = 0                # samples in the current unsafe episode
-    # 4. model error, steady (eqs. 7, 8)
-    r_prev: float = 0.0              # |R| of the previous sample
-    ss_rt: float = 0.0               # |R(t_ss)|
-    ss_max: float = 0.0              # err_ss: running max of |R|
-    ss_sum: float = 0.0              # sum of err_ss over the steady interval
-    ss_n: int = 0                    # N
-    m_ss: float = 0.0                # m_err held between T_s samples
-    # 4. model error, unsteady (eqs. 9-11): err_us, two ring buffers and their sums
-    us_max: float = 0.0              # err_us: running max of |R|
-    buf_err: array = dataclasses.field(default_factory=lambda: array("d"))  # err_us(tau)
-    buf_dev: array = dataclasses.field(default_factory=lambda: array("d"))  # (ERR_us - err_us)^2
-    buf_pos: int = 0
-    buf_n: int = 0
-    sum_err: float = 0.0
-    sum_dev: float = 0.0
-    m_us: float = 0.0                # unsteady m_err of the samples before
-    m_err: float = 0.0               # m_err of the latest sample
-    # 5. and 8. sensitivity (eq. 14) and bias estimation (eqs. 12, 13, 16)
-    c_ident: float = 0.0             # Coll_Ident
-    c0: float = 0.0                  # Coll_0
-    c_target: float = 0.0            # max(Coll_Ident^(k), floor)
-    adapt_count: int = 0             # t_adapt = adapt_count * dt
-    g_ref: float = 0.0               # max(Coll_Ident, coll_bias_min) at its last growth
-    var_ss: float = 0.0              # variance of e in the steady state only (sigma_R)
-    n_ss: int = 0                    # samples var_ss learned from
-    # outputs of the latest finite sample, held on an input fault
-    o_res: float = 0.0
-    o_cb: float = 0.0
-    o_thr: float = 0.0
-    o_thri: float = 0.0
-
-    @classmethod
-    def initial(cls, n_sections: int, buffer_len: int, coll_bias0: float,
-                coll_bias_min: float) -> _Joint:
-        # ring buffers as arrays of doubles: they copy several times faster than lists
-        return cls(zi=[0.0] * (2 * n_sections), zm=[0.0] * (2 * n_sections),
-                   buf_err=array("d", bytes(8 * buffer_len)),
-                   buf_dev=array("d", bytes(8 * buffer_len)),
-                   c0=coll_bias0, c_target=coll_bias0, g_ref=coll_bias_min, o_cb=coll_bias0)
-
-    def copy(self) -> _Joint:
-        """An independent copy: every field, the filter states and ring buffers copied."""
-        return dataclasses.replace(self, zi=self.zi[:], zm=self.zm[:],
-                                   buf_err=self.buf_err[:], buf_dev=self.buf_dev[:])
-
-
-@dataclasses.dataclass(slots=True)
-class SensorState:
-    """The whole state of a sensor: per-joint states, the sensitivity FSM, the envelope.
-
-    :meth:`copy` (and ``copy.deepcopy``) give independent copies, so a Drake
-    context can hold it as abstract state and an FMU-like master can roll back.
-    """
-
-    joints: list                     # _Joint per joint
-    envelope: EnvelopeState          # the cycle envelope beyond the paper
-    adapt_state: AdaptState = AdaptState.IDLE
-    req_prev: bool = False           # adapt_request of the previous sample
-    learn_count: int = 0             # LEARNING samples so far
-    adapt_active: bool = False       # the adaptation law (14) runs
-    k: int = 0                       # samples processed
-    set_time: float | None = None    # time the Set service applied, s
-    last: tuple | None = None        # outputs of the latest sample (lists, never changed)
-    growth_k: int = 0                # sample of the last growth of any Coll_Ident
-    learn_end_k: int = -1            # sample the learning time passed (-1: not yet)
-    set_k: int = -1                  # sample of the Set service (-1: not yet)
-
-    @classmethod
-    def initial(cls, params: SensorParams, n_sections: int) -> SensorState:
-        joints = [_Joint.initial(n_sections, params.us_buffer_len, params.coll_bias0[i],
-                                 params.coll_bias_min[i]) for i in range(params.n_joints)]
-        envelope = EnvelopeState.empty(params.n_joints, params.envelope_bins,
-                                       params.cycle_envelope)
-        return cls(joints=joints, envelope=envelope)
-
-    def copy(self) -> SensorState:
-        """An independent copy of every joint, the FSM and the envelope."""
-        return dataclasses.replace(self, joints=[j.copy() for j in self.joints],
-                                   envelope=self.envelope.copy())
-
-
 class VirtualCollisionSensor:
     """The virtual collision sensor of Indri et al. (2017), n joints.
 
@@ -322,7 +193,7 @@ class VirtualCollisionSensor:
     Notes
     -----
     The algorithm, step by step with its equation numbers, is in the module
-    docstring; the methods ``_step_*`` below are its steps, in its order. Feed
+    docstring; the methods after ``_update`` are its steps, in its order. Feed
     one sample at a time with :meth:`step`, or whole arrays with :meth:`run`;
     both give the same results. :meth:`get_state` and :meth:`set_state` copy
     and restore the whole state (a co-simulation master may roll a step back).
@@ -503,7 +374,7 @@ class VirtualCollisionSensor:
         S = self._state
         joints = S.joints
         n = len(joints)
-        self._step_sensitivity_fsm(req)                                  # step 0
+        self._sensitivity_fsm(req)                                  # step 0
         learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
         fault = [False] * n
         for i in range(n):
@@ -511,7 +382,7 @@ class VirtualCollisionSensor:
             x_i = meas[i]
             x_m = model[i]
             if math.isfinite(x_i) and math.isfinite(x_m):
-                self._step_preprocess(j, x_i, x_m)                       # step 1
+                self._preprocess(j, x_i, x_m)                       # step 1
                 j.o_res = j.yi - j.ym                                    # step 2, eq. (1)
             else:
                 fault[i] = True          # input fault: the joint's state holds
@@ -546,7 +417,7 @@ class VirtualCollisionSensor:
         band = p.noise_k * sigma                 # the noise limits mu +/- band
         dev = (j.di - j.dm) - j.mu               # e - mu
         prev = j.state if j.init else None       # None: the first sample
-        state = self._step_motion_fsm(i, j, prev, sigma, band, dev)
+        state = self._motion_fsm(i, j, prev, sigma, band, dev)
 
         # 4. Model error: steady (eqs. 7, 8) or unsteady (eqs. 9-11).
         entering_unsteady = prev == STEADY or prev is None
@@ -591,7 +462,7 @@ class VirtualCollisionSensor:
                 self._noise_statistics(j, dev, band, state == STEADY)
         return col
 
-    def _step_sensitivity_fsm(self, req: bool) -> None:
+    def _sensitivity_fsm(self, req: bool) -> None:
         """Step 0: the sensitivity FSM of Figure 10 and its services Init, Set, Adapt."""
         p = self.params
         S = self._state
@@ -641,7 +512,7 @@ class VirtualCollisionSensor:
                 S.learn_count += 1
         S.adapt_state = st
 
-    def _step_preprocess(self, j: _Joint, x_i: float, x_m: float) -> None:
+    def _preprocess(self, j: _Joint, x_i: float, x_m: float) -> None:
         """Step 1: the same low-pass on both currents, then backward differences."""
         sos = self._sos
         first = not j.init
@@ -666,7 +537,7 @@ class VirtualCollisionSensor:
         floor = self.params.noise_floor[i]
         return floor if sigma < floor else sigma
 
-    def _step_motion_fsm(self, i: int, j: _Joint, prev: JointState | None, sigma: float,
+    def _motion_fsm(self, i: int, j: _Joint, prev: JointState | None, sigma: float,
                          band: float, dev: float) -> JointState:
         """Step 3: the motion FSM (Section 3.2, Figures 6 and 8); the graph of the
         module docstring. ``prev`` is None on the first sample (any state may follow)."""

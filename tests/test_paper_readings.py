@@ -1,4 +1,4 @@
-"""The paper read closely (issue 10): each test names a behaviour the old reading broke.
+"""The readings of the paper the sensor takes (docs/design/paper-readings.md), one behaviour each.
 
 - Remark 4: the basic sensor is S = m_err + Coll_bias0, alpha = 1.
 - Section 3.2 / Remark 4: reversing, reversing_dm and impulse are "surely unsafe"
@@ -82,8 +82,8 @@ def unsteady_bound_before(sensor, params):
 
 @pytest.mark.parametrize("delta", [0.5, 0.05], ids=["paper_delta", "figure5_delta_0.05"])
 def test_collision_in_reversing_at_1_5_times_delta_est_err_plus_coll_bias_is_flagged(delta):
-    """Old reading: err_us took |R| before the test, so m_err >= (1 - delta) |R| and a
-    collision needed about 2.4 (delta est_err + Coll_bias); with delta <= 1 - 1/alpha
+    """Read with err_us taking |R| before the test, m_err >= (1 - delta) |R| and a
+    collision would need about 2.4 (delta est_err + Coll_bias); with delta <= 1 - 1/alpha
     (0.05 of Figure 5) it could never be flagged."""
     params, measured, model = reversal_collision(delta)
     sensor = VirtualCollisionSensor(params)
@@ -134,13 +134,14 @@ def test_model_current_derivative_hovering_at_the_steady_limit_does_not_flip_the
     trace = VirtualCollisionSensor(params).run(model[:, None], model[:, None])
     states = trace.joint_state[:, 0]
     assert np.any(states == JointState.STEADY) and np.any(states != JointState.STEADY)
-    # old reading: one steady entry and exit per crossing, about 20 crossings in 2 s
+    # without the hysteresis: one steady entry and exit per crossing, about 20 in 2 s
     assert state_changes(states) <= 3
 
 
 def test_derivative_error_hovering_at_the_noise_limit_does_not_flip_every_sample():
     """e = dI/dt - dI_DM/dt sits on the noise limit (1.5 A/s) with 5 mA of sensor
-    noise on top, while I_DM rises: each noise crossing was a state change."""
+    noise on top, while I_DM rises: read afresh each sample, every noise crossing would
+    be a state change."""
     n = 1500
     t = np.arange(n) * DT
     params = SensorParams(n_joints=1, dt=DT, noise_tau_s=1e9, noise_floor=0.5)
