@@ -412,7 +412,7 @@ def envelope_learn(E: EnvelopeState, ym, res, col, fault, learning: bool) -> Non
     of :func:`envelope_test` for the same sample.
     """
     if E.mode == LEARNING:
-        if learning:
+        if learning:                # e. Recording (not on the sample of the Init service)
             _record_sample(E, ym, res, col, fault)
     elif E.mode == ARMED:
         # f. The visit learns the range of R, unless a sample of it is flagged.
