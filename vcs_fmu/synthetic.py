@@ -1,10 +1,22 @@
 """Synthetic current traces for tests, demos and benchmarks.
 
-A cyclic point-to-point program per joint gives a smooth I_DM (inertia,
-viscous friction and gravity of a one-link model); the "measured" current is
-I_DM through a lagging current loop, plus a gain error, a small offset and
-sensor noise, so its model error grows with |dI_DM/dt| as on a real arm
-(Section 3.1 of the paper). A collision is a current rise on chosen joints.
+A synthetic run is a :class:`SyntheticProgram`: a joint motion (moves, dwells
+and waits, sampled every ``dt``), a one-link model per joint that turns the
+motion into I_DM (inertia, viscous and Coulomb friction, gravity), the real
+robot that differs from that model (gains on its terms, a friction that
+drifts, an offset), and the current sensor (a lagging current loop, noise,
+quantisation). The model error therefore grows with |dI_DM/dt| as on a real
+arm (Section 3.1 of the paper). A collision is a current rise on chosen joints
+(:func:`inject_collision`).
+
+The generators are presets of that one program:
+
+- :func:`cyclic_currents`: each joint out and back once per cycle;
+- :func:`program_currents`: a tour of poses through several joints, dwells,
+  random waits between cycles, optionally a changed program and a friction
+  warm-up;
+- :func:`work_cell_currents`: an hour of a pick-and-place cell.
+
 None of this is physics of a particular robot: the Drake testbed
 (``drake_plant``) is for that.
 """
@@ -17,12 +29,21 @@ import numpy as np
 from scipy import signal
 
 __all__ = [
+    "Drift",
+    "JointMotion",
+    "OneLinkJoints",
+    "RealRobot",
+    "SyntheticProgram",
     "SyntheticTrace",
+    "WorkCellTrace",
     "cyclic_currents",
     "inject_collision",
     "program_currents",
+    "work_cell_currents",
 ]
 
+
+# -- the traces -----------------------------------------------------------------------
 
 @dataclasses.dataclass
 class SyntheticTrace:
@@ -47,7 +68,245 @@ class SyntheticTrace:
     moves: tuple[tuple[float, float], ...] = ()
 
 
-def _move_profile(n: int, dt: float, q0: float, q1: float):
+@dataclasses.dataclass
+class WorkCellTrace(SyntheticTrace):
+    """A :class:`SyntheticTrace` of :func:`work_cell_currents`, with its program.
+
+    Attributes
+    ----------
+    cycle_starts_s : (C,) start of each cycle (after its random wait), s.
+    move_starts_s : (C, M) start of move m of cycle c, s.
+    """
+
+    cycle_starts_s: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    move_starts_s: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+
+
+def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
+                     rise_a_per_s: float = 60.0, peak_a: float = 4.0) -> SyntheticTrace:
+    """Add a collision: from ``onset_s`` the measured current of ``joints``
+    rises at ``rise_a_per_s`` up to ``peak_a`` (a compliant obstacle being
+    pushed), the model current unchanged. Returns a new trace."""
+    meas = trace.measured_current.copy()
+    dt_rel = np.clip(trace.time - onset_s, 0.0, None)
+    bump = np.minimum(rise_a_per_s * dt_rel, peak_a)
+    for j in joints:
+        meas[:, j] += bump
+    return dataclasses.replace(trace, measured_current=meas, collision_onset_s=onset_s,
+                               collision_joints=tuple(joints))
+
+
+# -- the program: motion, model, real robot, current sensor ---------------------------
+
+@dataclasses.dataclass
+class JointMotion:
+    """Joint reference of a synthetic run: position, velocity, acceleration per sample.
+
+    Attributes
+    ----------
+    dt : sampling period, s.
+    time : (T,) s.
+    q, qd, qdd : (T, n) rad, rad/s, rad/s^2.
+    """
+
+    dt: float
+    time: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class OneLinkJoints:
+    """The controller's one-link model of each joint (eq. 2 for a single link).
+
+    I_DM = inertia qdd + viscous qd + coulomb tanh(qd / coulomb_smoothing_rad_s)
+    + gravity cos(q); the coefficients are (n,) arrays in A per rad/s^2, A per
+    rad/s, A and A.
+    """
+
+    inertia: np.ndarray
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    gravity: np.ndarray
+    coulomb_smoothing_rad_s: float = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class Drift:
+    """A relative change of a friction term over time t (s).
+
+    Warming up (default): 1 + change (1 - exp(-t / tau_s)), from 1 towards
+    1 + change; ``settling=True``: 1 + change exp(-t / tau_s), from 1 + change
+    back to 1.
+    """
+
+    change: float
+    tau_s: float
+    settling: bool = False
+
+    def factor(self, time: np.ndarray) -> np.ndarray:
+        """(T, 1) factor at the times ``time`` (T,)."""
+        e = np.exp(-time / self.tau_s)
+        return 1.0 + self.change * (e if self.settling else (1.0 - e))[:, None]
+
+
+@dataclasses.dataclass(frozen=True)
+class RealRobot:
+    """How the real robot differs from the model: the true current is
+
+    inertia_gain inertia qdd
+    + F(t) (V(t) viscous qd + coulomb_gain coulomb tanh(qd / smoothing))
+    + gravity_gain gravity cos(q) + offset_a,
+
+    with F the ``friction_drift`` factor of the whole friction and V the
+    ``viscous_drift`` factor of the viscous term (1 when None).
+    """
+
+    inertia_gain: float = 1.0
+    gravity_gain: float = 1.0
+    coulomb_gain: float = 1.0
+    offset_a: float = 0.0
+    friction_drift: Drift | None = None
+    viscous_drift: Drift | None = None
+
+
+@dataclasses.dataclass
+class SyntheticProgram:
+    """A synthetic run: the motion, the model, the real robot and the current sensor.
+
+    Attributes
+    ----------
+    motion : JointMotion
+    joints : OneLinkJoints
+        The model the controller uses for I_DM.
+    robot : RealRobot
+        The robot the measured current comes from.
+    lag_s : float
+        Time constant of the current loop (first-order lag), s.
+    noise_rms_a : float
+        Current-sensor noise, A rms.
+    quantum_a : float
+        Current-sensor resolution, A (0: none).
+    """
+
+    motion: JointMotion
+    joints: OneLinkJoints
+    robot: RealRobot = RealRobot()
+    lag_s: float = 0.003
+    noise_rms_a: float = 0.02
+    quantum_a: float = 0.0
+
+    def _coulomb_shape(self) -> np.ndarray:
+        return np.tanh(self.motion.qd / self.joints.coulomb_smoothing_rad_s)
+
+    def model_current(self) -> np.ndarray:
+        """I_DM (T, n), A: the one-link model on the reference."""
+        m, j = self.motion, self.joints
+        return (j.inertia * m.qdd + j.viscous * m.qd + j.coulomb * self._coulomb_shape()
+                + j.gravity * np.cos(m.q))
+
+    def true_current(self) -> np.ndarray:
+        """The current the real robot draws (T, n), A, before the current loop."""
+        m, j, r = self.motion, self.joints, self.robot
+        viscous = j.viscous if r.viscous_drift is None else (
+            r.viscous_drift.factor(m.time) * j.viscous)
+        inertial = r.inertia_gain * j.inertia * m.qdd
+        coulomb = r.coulomb_gain * j.coulomb * self._coulomb_shape()
+        if r.friction_drift is None:
+            moving = inertial + viscous * m.qd + coulomb
+        else:       # the friction as a whole drifts: summed first, then scaled
+            moving = inertial + r.friction_drift.factor(m.time) * (viscous * m.qd + coulomb)
+        true = moving + r.gravity_gain * j.gravity * np.cos(m.q)
+        return true + r.offset_a if r.offset_a else true
+
+    def measured_current(self, rng: np.random.Generator) -> np.ndarray:
+        """The true current through the lagging loop, with noise drawn from ``rng``
+        and quantised (T, n), A."""
+        true = self.true_current()
+        # the current loop lags: first order, discretised exactly (zero-order hold)
+        a = np.exp(-self.motion.dt / self.lag_s)
+        lagged = signal.lfilter([1 - a], [1, -a], true, axis=0, zi=np.outer([a], true[0]))[0]
+        measured = lagged + self.noise_rms_a * rng.standard_normal(true.shape)
+        if self.quantum_a > 0:
+            measured = np.round(measured / self.quantum_a) * self.quantum_a
+        return measured
+
+
+# -- motion: moves and holds ----------------------------------------------------------
+
+def _ramped_velocity(n: int, ramp: int) -> np.ndarray:
+    """Velocity shape of one move of n samples (unscaled): a raised-cosine
+    acceleration ramp of ``ramp`` samples, a cruise at 1, a ramp down."""
+    v = np.ones(n)
+    up = 0.5 * (1 - np.cos(np.pi * np.arange(ramp) / ramp))
+    v[:ramp] = up
+    v[n - ramp:] = up[::-1]
+    return v
+
+
+def _quarter_ramp_move(n: int, dt: float):
+    """Normalised position, velocity, acceleration of one move of n samples, from 0 to 1:
+    ramp, cruise, ramp (25 %, 50 %, 25 % of the move)."""
+    v = _ramped_velocity(n, max(1, n // 4))
+    v /= v.sum() * dt
+    s = np.concatenate(([0.0], np.cumsum(v[:-1]) * dt))
+    a = np.gradient(v, dt)
+    return s, v, a
+
+
+def _jerk_limited_move(n: int, duration_s: float):
+    """Normalised position, velocity, acceleration of one move of n samples lasting
+    ``duration_s``, from 0 to 1: a trapezoidal velocity with raised-cosine
+    (jerk-limited) ramps of 30 % of the move each, the profile of an industrial
+    controller's joint move."""
+    u = np.arange(n) / n
+    ramp = 0.3
+    v = np.ones(n)
+    up = u < ramp
+    dn = u > 1 - ramp
+    v[up] = 0.5 * (1 - np.cos(np.pi * u[up] / ramp))
+    v[dn] = 0.5 * (1 - np.cos(np.pi * (1 - u[dn]) / ramp))
+    v /= v.mean()                          # integral over u in [0, 1) is 1
+    s = np.concatenate(([0.0], np.cumsum(v[:-1]))) / n
+    a = np.gradient(v, 1.0 / n)
+    return s, v / duration_s, a / duration_s ** 2
+
+
+class _Path:
+    """A joint motion built segment by segment: moves between poses and holds."""
+
+    def __init__(self, n_joints: int) -> None:
+        self.n = n_joints
+        self.parts: tuple[list, list, list] = ([], [], [])
+        self.samples = 0
+
+    def move(self, q0: np.ndarray, q1: np.ndarray, shape) -> None:
+        """From ``q0`` to ``q1`` along ``shape`` (normalised s, v, a of the move)."""
+        s, v, a = shape
+        d = q1 - q0
+        for part, x in zip(self.parts, (q0 + np.outer(s, d), np.outer(v, d), np.outer(a, d)),
+                           strict=True):
+            part.append(x)
+        self.samples += len(s)
+
+    def hold(self, pose: np.ndarray, samples: int) -> None:
+        """At rest at ``pose``."""
+        self.parts[0].append(np.tile(pose, (samples, 1)))
+        self.parts[1].append(np.zeros((samples, self.n)))
+        self.parts[2].append(np.zeros((samples, self.n)))
+        self.samples += samples
+
+    def motion(self, dt: float, start_time_s: float = 0.0,
+               samples: int | None = None) -> JointMotion:
+        """The motion so far (its first ``samples`` samples when given)."""
+        q, qd, qdd = (np.concatenate(p)[:samples] for p in self.parts)
+        return JointMotion(dt, start_time_s + np.arange(q.shape[0]) * dt, q, qd, qdd)
+
+
+# -- presets --------------------------------------------------------------------------
+
+def _out_and_back(n: int, dt: float, q0: float, q1: float):
     """Position, velocity, acceleration over one cycle of n samples.
 
     Two moves per cycle, q0 -> q1 and back, each 40 % of the cycle: a smooth
@@ -56,11 +315,7 @@ def _move_profile(n: int, dt: float, q0: float, q1: float):
     """
     half = n // 2
     m = int(0.4 * n)
-    ramp = m // 4
-    v = np.ones(m)
-    up = 0.5 * (1 - np.cos(np.pi * np.arange(ramp) / ramp))
-    v[:ramp] = up
-    v[m - ramp:] = up[::-1]
+    v = _ramped_velocity(m, m // 4)
     v *= (q1 - q0) / (v.sum() * dt)
     qd = np.zeros(n)
     qd[:m] = v
@@ -74,7 +329,7 @@ def cyclic_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
                     period_s: float = 2.0, noise_rms_a: float = 0.02,
                     lag_s: float = 0.003, gain_error: float = 0.05,
                     seed: int = 0) -> SyntheticTrace:
-    """A cyclic collision-free trace.
+    """A cyclic collision-free trace: every joint out and back once per cycle.
 
     Parameters
     ----------
@@ -96,55 +351,24 @@ def cyclic_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     rng = np.random.default_rng(seed)
     n_cycle = int(round(period_s / dt))
     T = cycles * n_cycle
-    t = np.arange(T) * dt
-    model = np.empty((T, n_joints))
-    true = np.empty((T, n_joints))
+    q, qd, qdd = (np.empty((T, n_joints)) for _ in range(3))
+    coef = np.empty((3, n_joints))
     for i in range(n_joints):
         q0 = rng.uniform(-1.0, 0.0)
         q1 = q0 + rng.uniform(0.5, 1.5)
-        inertia = rng.uniform(0.2, 1.0)      # A per rad/s^2
-        viscous = rng.uniform(0.5, 2.0)      # A per rad/s
-        gravity = rng.uniform(0.0, 6.0)      # A
-        q, qd, qdd = (np.tile(v, cycles) for v in _move_profile(n_cycle, dt, q0, q1))
-        model[:, i] = inertia * qdd + viscous * qd + gravity * np.cos(q)
-        true[:, i] = ((1 + gain_error) * inertia * qdd + viscous * qd
-                      + (1 + gain_error) * gravity * np.cos(q) + 0.05)
-    # the current loop lags: first order, discretised exactly (zero-order hold)
-    a = np.exp(-dt / lag_s)
-    lagged = signal.lfilter([1 - a], [1, -a], true, axis=0, zi=np.outer([a], true[0]))[0]
-    measured = lagged + noise_rms_a * rng.standard_normal((T, n_joints))
-    return SyntheticTrace(t, measured, model, period_s)
-
-
-def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
-                     rise_a_per_s: float = 60.0, peak_a: float = 4.0) -> SyntheticTrace:
-    """Add a collision: from ``onset_s`` the measured current of ``joints``
-    rises at ``rise_a_per_s`` up to ``peak_a`` (a compliant obstacle being
-    pushed), the model current unchanged. Returns a new trace."""
-    meas = trace.measured_current.copy()
-    dt_rel = np.clip(trace.time - onset_s, 0.0, None)
-    bump = np.minimum(rise_a_per_s * dt_rel, peak_a)
-    for j in joints:
-        meas[:, j] += bump
-    return dataclasses.replace(trace, measured_current=meas, collision_onset_s=onset_s,
-                               collision_joints=tuple(joints))
-
-
-def _move_shape(n: int, dt: float):
-    """Normalised position, velocity, acceleration of one move of n samples.
-
-    A raised-cosine acceleration ramp, a constant-velocity cruise and a ramp
-    down (25 %, 50 %, 25 % of the move), from 0 to 1.
-    """
-    ramp = max(1, n // 4)
-    v = np.ones(n)
-    up = 0.5 * (1 - np.cos(np.pi * np.arange(ramp) / ramp))
-    v[:ramp] = up
-    v[n - ramp:] = up[::-1]
-    v /= v.sum() * dt
-    s = np.concatenate(([0.0], np.cumsum(v[:-1]) * dt))
-    a = np.gradient(v, dt)
-    return s, v, a
+        coef[:, i] = (rng.uniform(0.2, 1.0),      # inertia, A per rad/s^2
+                      rng.uniform(0.5, 2.0),      # viscous, A per rad/s
+                      rng.uniform(0.0, 6.0))      # gravity, A
+        for out, v in zip((q, qd, qdd), _out_and_back(n_cycle, dt, q0, q1), strict=True):
+            out[:, i] = np.tile(v, cycles)
+    program = SyntheticProgram(
+        JointMotion(dt, np.arange(T) * dt, q, qd, qdd),
+        OneLinkJoints(inertia=coef[0], viscous=coef[1], coulomb=np.zeros(n_joints),
+                      gravity=coef[2]),
+        RealRobot(inertia_gain=1 + gain_error, gravity_gain=1 + gain_error, offset_a=0.05),
+        lag_s=lag_s, noise_rms_a=noise_rms_a)
+    model = program.model_current()
+    return SyntheticTrace(program.motion.time, program.measured_current(rng), model, period_s)
 
 
 def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
@@ -212,7 +436,7 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     """
     rng = np.random.default_rng(seed)
     prog_rng = np.random.default_rng(seed if program_seed is None else program_seed)
-    joint = dict(
+    joints = OneLinkJoints(
         inertia=prog_rng.uniform(0.2, 1.0, n_joints),     # A per rad/s^2
         viscous=prog_rng.uniform(0.5, 2.0, n_joints),     # A per rad/s
         coulomb=prog_rng.uniform(0.1, 0.5, n_joints),     # A
@@ -234,79 +458,30 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
         programs.append(make_program(np.random.default_rng(changed_program_seed),
                                      home=programs[0][0][0]))
     n_dwell = int(round(dwell_s / dt))
-    q_parts, v_parts, a_parts, spans = [], [], [], []
-    t = 0
+    path = _Path(n_joints)
+    spans = []
     for c in range(cycles):
         poses, durations = programs[1 if (change_after_cycles is not None
                                           and c >= change_after_cycles) else 0]
         for k in range(moves):
-            q0, q1 = poses[k], poses[(k + 1) % moves]
-            sh, vh, ah = _move_shape(durations[k], dt)
-            q_parts.append(q0 + np.outer(sh, q1 - q0))
-            v_parts.append(np.outer(vh, q1 - q0))
-            a_parts.append(np.outer(ah, q1 - q0))
+            t = path.samples
             spans.append((start_time_s + t * dt, start_time_s + (t + durations[k]) * dt))
-            t += durations[k]
+            path.move(poses[k], poses[(k + 1) % moves], _quarter_ramp_move(durations[k], dt))
             n_rest = n_dwell
             if k == moves - 1:
                 n_rest += max(0, int(round(rng.uniform(*wait_s) / dt)))
-            q_parts.append(np.tile(q1, (n_rest, 1)))
-            v_parts.append(np.zeros((n_rest, n_joints)))
-            a_parts.append(np.zeros((n_rest, n_joints)))
-            t += n_rest
-    q = np.concatenate(q_parts)
-    qd = np.concatenate(v_parts)
-    qdd = np.concatenate(a_parts)
-    T = q.shape[0]
-    time = start_time_s + np.arange(T) * dt
-    friction = np.tanh(qd / 0.01)
-    model = (joint["inertia"] * qdd + joint["viscous"] * qd + joint["coulomb"] * friction
-             + joint["gravity"] * np.cos(q))
-    drift = 1.0 + friction_drift * (1.0 - np.exp(-time / drift_tau_s))[:, None]
-    true = ((1 + gain_error) * joint["inertia"] * qdd
-            + drift * (joint["viscous"] * qd + joint["coulomb"] * friction)
-            + (1 + gain_error) * joint["gravity"] * np.cos(q) + 0.05)
-    a = np.exp(-dt / lag_s)
-    lagged = signal.lfilter([1 - a], [1, -a], true, axis=0, zi=np.outer([a], true[0]))[0]
-    measured = lagged + noise_rms_a * rng.standard_normal((T, n_joints))
+            path.hold(poses[(k + 1) % moves], n_rest)
+    drift = Drift(friction_drift, drift_tau_s)
+    program = SyntheticProgram(
+        path.motion(dt, start_time_s), joints,
+        RealRobot(inertia_gain=1 + gain_error, gravity_gain=1 + gain_error, offset_a=0.05,
+                  friction_drift=drift),
+        lag_s=lag_s, noise_rms_a=noise_rms_a)
+    model = program.model_current()
     poses, durations = programs[0]
     period = (sum(durations) + moves * n_dwell) * dt
-    return SyntheticTrace(time, measured, model, period, moves=tuple(spans))
-
-
-# -- an industrial work cell, for long soaks ----------------------------------------
-
-@dataclasses.dataclass
-class WorkCellTrace(SyntheticTrace):
-    """A :class:`SyntheticTrace` of :func:`work_cell_currents`, with its program.
-
-    Attributes
-    ----------
-    cycle_starts_s : (C,) start of each cycle (after its random wait), s.
-    move_starts_s : (C, M) start of move m of cycle c, s.
-    """
-
-    cycle_starts_s: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
-    move_starts_s: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
-
-
-def _smooth_move(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Normalised point-to-point move over n samples: s, ds/du, d2s/du2 for u in [0, 1).
-
-    A trapezoidal velocity with raised-cosine (jerk-limited) ramps of 30 % of
-    the move each: the profile of an industrial controller's joint move.
-    """
-    u = np.arange(n) / n
-    ramp = 0.3
-    v = np.ones(n)
-    up = u < ramp
-    dn = u > 1 - ramp
-    v[up] = 0.5 * (1 - np.cos(np.pi * u[up] / ramp))
-    v[dn] = 0.5 * (1 - np.cos(np.pi * (1 - u[dn]) / ramp))
-    v /= v.mean()                          # integral over u in [0, 1) is 1
-    s = np.concatenate(([0.0], np.cumsum(v[:-1]))) / n
-    a = np.gradient(v, 1.0 / n)
-    return s, v, a
+    return SyntheticTrace(program.motion.time, program.measured_current(rng), model, period,
+                          moves=tuple(spans))
 
 
 def work_cell_currents(duration_s: float = 3600.0, n_joints: int = 6, dt: float = 0.001,
@@ -346,68 +521,44 @@ def work_cell_currents(duration_s: float = 3600.0, n_joints: int = 6, dt: float 
     rng = np.random.default_rng(seed)
     T = int(round(duration_s / dt))
     n_moves = 6
-    # six poses per joint, rad, around a home pose; move m goes pose m -> pose m+1
+    # six poses per joint, rad, around a home pose; move m goes pose m-1 -> pose m
     home = rng.uniform(-0.5, 0.5, n_joints)
     poses = home + rng.uniform(-0.5, 0.5, (n_moves, n_joints))
     durations = rng.uniform(0.8, 1.6, n_moves)          # s per move
-    inertia = rng.uniform(0.15, 0.6, n_joints)          # A per rad/s^2
-    viscous = rng.uniform(0.5, 1.5, n_joints)           # A per rad/s
-    coulomb = rng.uniform(0.2, 0.5, n_joints)           # A
-    gravity = rng.uniform(0.0, 4.0, n_joints) * (np.arange(n_joints) % 3 != 0)
-    q = np.empty((T, n_joints))
-    qd = np.empty((T, n_joints))
-    qdd = np.empty((T, n_joints))
+    joints = OneLinkJoints(
+        inertia=rng.uniform(0.15, 0.6, n_joints),        # A per rad/s^2
+        viscous=rng.uniform(0.5, 1.5, n_joints),         # A per rad/s
+        coulomb=rng.uniform(0.2, 0.5, n_joints),         # A
+        gravity=rng.uniform(0.0, 4.0, n_joints) * (np.arange(n_joints) % 3 != 0),
+        coulomb_smoothing_rad_s=0.02)
+    path = _Path(n_joints)
     cycle_starts = []
     move_starts = []
-    k = 0
-    pose = poses[-1].copy()
-
-    def hold(k0, n_s, p):
-        k1 = min(T, k0 + n_s)
-        q[k0:k1] = p
-        qd[k0:k1] = 0.0
-        qdd[k0:k1] = 0.0
-        return k1
-
-    while k < T:
-        k = hold(k, int(rng.uniform(0.2, 3.0) / dt), pose)
-        if k >= T:
+    pose = poses[-1]
+    while path.samples < T:
+        path.hold(pose, int(rng.uniform(0.2, 3.0) / dt))        # waiting for the part
+        if path.samples >= T:
             break
-        cycle_starts.append(k * dt)
+        cycle_starts.append(path.samples * dt)
         starts = []
         for m in range(n_moves):
-            starts.append(k * dt)
-            target = poses[m]
+            starts.append(path.samples * dt)
             n_s = int(round(durations[m] / dt))
-            s, v, a = _smooth_move(n_s)
-            d = target - pose
-            k1 = min(T, k + n_s)
-            m_n = k1 - k
-            tm = durations[m]
-            q[k:k1] = pose + s[:m_n, None] * d
-            qd[k:k1] = (v[:m_n, None] / tm) * d
-            qdd[k:k1] = (a[:m_n, None] / tm ** 2) * d
-            k = k1
-            pose = target.copy()
-            if k >= T:
+            path.move(pose, poses[m], _jerk_limited_move(n_s, durations[m]))
+            pose = poses[m]
+            if path.samples >= T:
                 break
-            k = hold(k, int(rng.uniform(0.15, 0.4) / dt), pose)
-            if k >= T:
+            path.hold(pose, int(rng.uniform(0.15, 0.4) / dt))     # gripper
+            if path.samples >= T:
                 break
         move_starts.append(starts + [np.nan] * (n_moves - len(starts)))
-    t = np.arange(T) * dt
-    eps = 0.02                                           # rad/s, Coulomb smoothing
-    model = (inertia * qdd + viscous * qd + coulomb * np.tanh(qd / eps)
-             + gravity * np.cos(q))
-    warm = 1.0 + 0.3 * np.exp(-t / 900.0)[:, None]
-    true = (1.08 * inertia * qdd + warm * viscous * qd + 1.15 * coulomb * np.tanh(qd / eps)
-            + 1.04 * gravity * np.cos(q))
-    a_lag = np.exp(-dt / lag_s)
-    lagged = signal.lfilter([1 - a_lag], [1, -a_lag], true, axis=0,
-                            zi=np.outer([a_lag], true[0]))[0]
-    measured = lagged + noise_rms_a * rng.standard_normal((T, n_joints))
-    if quantum_a > 0:
-        measured = np.round(measured / quantum_a) * quantum_a
+    program = SyntheticProgram(
+        path.motion(dt, samples=T), joints,
+        RealRobot(inertia_gain=1.08, gravity_gain=1.04, coulomb_gain=1.15,
+                  viscous_drift=Drift(0.3, 900.0, settling=True)),
+        lag_s=lag_s, noise_rms_a=noise_rms_a, quantum_a=quantum_a)
+    model = program.model_current()
     period = float(np.mean(np.diff(cycle_starts))) if len(cycle_starts) > 1 else duration_s
-    return WorkCellTrace(t, measured, model, period, cycle_starts_s=np.array(cycle_starts),
+    return WorkCellTrace(program.motion.time, program.measured_current(rng), model, period,
+                         cycle_starts_s=np.array(cycle_starts),
                          move_starts_s=np.array(move_starts, dtype=float))
