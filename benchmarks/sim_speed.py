@@ -103,7 +103,7 @@ def measure_floor(path: Path, cycles: float | None) -> tuple[float, float, float
 
 
 class _ChunkClock:
-    """Stands in for ``drake_plant.simulate.Progress``: the wall time at every progress
+    """Stands in for ``vcs_fmu.progress.SimulatedTimeProgress``: the wall time at every progress
     call of the loop (each chunk of simulated time), to split the loop's cost by phase."""
 
     marks: list[tuple[float, float]] = []
@@ -147,7 +147,7 @@ def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, ...]:
     import drake_plant.simulate as simulate
 
     sc = _scenario(path, cycles)
-    simulate.Progress = _ChunkClock         # the loop reports each chunk to it
+    simulate.SimulatedTimeProgress = _ChunkClock   # the loop reports each chunk to it
     t0, c0 = time.perf_counter(), time.process_time()
     _result, res, tb = simulate.simulate_scenario(sc, sensor=sensor, out_dir=None, plots=False,
                                                   write_trace=False, quiet=False)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import math
 import sys
-import time as wall
 from pathlib import Path
 from typing import Any
 
@@ -45,38 +44,10 @@ from drake_plant.testbed import (
     sensor_params,
 )
 from vcs_fmu.outputs import OutputError, atomic_output_dir
+from vcs_fmu.progress import SimulatedTimeProgress
 
-__all__ = ["Progress", "cli_simulate", "make_result", "simulate_scenario", "summary",
-           "trace_columns", "write_csv_block", "write_outputs", "write_plots", "write_trace_csv"]
-
-
-class Progress:
-    """A one-line progress display on stderr for runs longer than a few seconds."""
-
-    def __init__(self, enabled: bool, min_wall_s: float = 2.0):
-        self.enabled = enabled
-        self.t0 = wall.perf_counter()
-        self.min_wall_s = min_wall_s
-        self.shown = False
-        self.last = 0.0
-
-    def __call__(self, t_sim: float, duration: float) -> None:
-        if not self.enabled:
-            return
-        now = wall.perf_counter()
-        el = now - self.t0
-        if el < self.min_wall_s or (now - self.last < 0.5 and t_sim < duration):
-            return
-        self.last = now
-        self.shown = True
-        rate = t_sim / el if el > 0 else 0.0
-        eta = (duration - t_sim) / rate if rate > 0 else math.inf
-        print(f"\r  simulated {t_sim:7.2f} / {duration:.2f} s  ({rate:4.1f} x real time, "
-              f"{eta:5.0f} s left)", end="", file=sys.stderr, flush=True)
-
-    def done(self) -> None:
-        if self.shown:
-            print(file=sys.stderr)
+__all__ = ["cli_simulate", "make_result", "simulate_scenario", "summary", "trace_columns",
+           "write_outputs", "write_plots", "write_trace_csv"]
 
 
 def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
@@ -133,7 +104,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str = "python",
 
             meshcat = Meshcat()
         tb = build_testbed(sc, sensor_system, meshcat=meshcat, arm=arm, reference=ref)
-        progress = Progress(not quiet)
+        progress = SimulatedTimeProgress(not quiet)
         res = run_testbed(tb, progress=progress)
         progress.done()
         result = make_result(tb, res, sensor, params)
@@ -273,26 +244,12 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
 
 
 def write_trace_csv(path: Path, tb: Testbed, res: RunResult, rows_per_block: int = 4096) -> None:
-    """Write every logged signal to a CSV file (header line, then ``%.7g`` values).
+    """Write every logged signal to a CSV file (header line, then ``%.7g`` values:
+    :func:`vcs_fmu.tracefile.write_csv`, the file ``numpy.savetxt`` writes)."""
+    from vcs_fmu.tracefile import write_csv
 
-    The text of a block of rows is made by one ``%`` formatting of the whole block
-    (no Python loop per row or value); the file is the one ``numpy.savetxt(path,
-    data, fmt="%.7g", delimiter=",", header=..., comments="")`` writes, byte for byte.
-    """
     names, data = trace_columns(tb, res)
-    write_csv_block(path, names, data, rows_per_block)
-
-
-def write_csv_block(path: Path, names: list[str], data: np.ndarray,
-                    rows_per_block: int = 4096) -> None:
-    """``names`` as the header line, then the rows of ``data`` (T, m) as ``%.7g``."""
-    data = np.asarray(data, dtype=float)
-    row = ",".join(["%.7g"] * data.shape[1]) + "\n"
-    with open(path, "w", newline="") as f:
-        f.write(",".join(names) + "\n")
-        for a in range(0, data.shape[0], rows_per_block):
-            block = data[a:a + rows_per_block]
-            f.write((row * block.shape[0]) % tuple(block.ravel().tolist()))
+    write_csv(path, names, data, "%.7g", rows_per_block)
 
 
 def write_plots(out: Path, tb: Testbed, res: RunResult, result: dict,

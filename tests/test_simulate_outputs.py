@@ -14,6 +14,7 @@ from drake_plant import plots
 from drake_plant import simulate as sim
 from drake_plant.scenario import load_scenario
 from drake_plant.simulate import simulate_scenario
+from vcs_fmu.tracefile import write_csv
 
 SCEN = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -51,7 +52,7 @@ def test_csv_block_writer_formats_special_values_as_numpy_does(tmp_path):
                      [1e-300, 123456789.0, -1.5e-7, 0.1, 2.0 / 3.0]])
     old = io.StringIO()
     np.savetxt(old, data, delimiter=",", header="a,b,c,d,e", comments="", fmt="%.7g")
-    sim.write_csv_block(tmp_path / "x.csv", list("abcde"), data, rows_per_block=1)
+    write_csv(tmp_path / "x.csv", list("abcde"), data, rows_per_block=1)
     assert (tmp_path / "x.csv").read_text() == old.getvalue()
 
 

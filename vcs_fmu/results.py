@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
+from collections.abc import Callable
+from pathlib import Path, PurePath
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,8 @@ import numpy as np
 __all__ = [
     "episodes",
     "events_from_labels",
+    "json_default",
+    "json_safe",
     "score_detections",
     "score_flagged",
     "summary_lines",
@@ -198,20 +201,22 @@ def _rounding(key: str, inherited: int | None) -> int | None:
     return inherited
 
 
-def _clean(obj, decimals: int | None = None):
+def json_safe(obj, decimals: int | None = None):
     """JSON-safe: numpy scalars to Python, NaN/Inf to None, times and forces rounded.
 
     A float is rounded by the nearest enclosing key that names a time
     (``time``, ``duration``, ``*_time``, ``*_delay``: to the microsecond)
     or a force (``*force*``: to 0.1 N); the parameters of the run
-    (``sensor_params``, ``dt``) are written exactly.
+    (``sensor_params``, ``dt``) are written exactly. ``decimals`` rounds the
+    floats outside such keys (None: exact). Anything else JSON cannot write
+    goes to :func:`json_default` when dumped.
     """
     if isinstance(obj, dict):
-        return {k: _clean(v, _rounding(str(k), decimals)) for k, v in obj.items()}
+        return {k: json_safe(v, _rounding(str(k), decimals)) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v, decimals) for v in obj]
+        return [json_safe(v, decimals) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist(), decimals)
+        return json_safe(obj.tolist(), decimals)
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float):
@@ -222,11 +227,33 @@ def _clean(obj, decimals: int | None = None):
     return obj
 
 
+def json_default(obj, unknown: Callable[[Any], Any] | None = None):
+    """The ``default`` of ``json.dumps``: what JSON cannot write, as what it can.
+
+    numpy arrays to lists, numpy scalars to Python numbers, paths to strings,
+    sets to lists; anything else to ``unknown(obj)`` (e.g. ``str``), or a
+    ``TypeError`` without ``unknown``. Floats are left as they are (``json``
+    writes NaN as ``NaN``; :func:`json_safe` makes them None). For a ``default``
+    with an ``unknown``: ``functools.partial(json_default, unknown=str)``.
+    """
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, PurePath):
+        return str(obj)
+    if isinstance(obj, (set, frozenset)):
+        return list(obj)
+    if unknown is not None:
+        return unknown(obj)
+    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
+
+
 def write_result(path: str | Path, result: dict[str, Any]) -> Path:
     """Write ``result.json`` (pretty, JSON-safe) and return its path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(result), indent=2) + "\n")
+    path.write_text(json.dumps(json_safe(result), indent=2, default=json_default) + "\n")
     return path
 
 

@@ -648,7 +648,8 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
            "sensor: constant Coll_bias0 (no adaptation request) and alpha = 1 (Remark 4); "
            "adaptive = three learning cycles, then Set and Adapt; "
            "envelope = the adaptive sensor with the cycle envelope on "
-           "(`SensorParams(cycle_envelope=True)`, beyond the paper: issue 14; its flags are "
+           "(`SensorParams(cycle_envelope=True)`, a test beyond the paper that also runs "
+           "while the arm moves; its flags are "
            "the OR of the paper's test and the envelope's). "
            "Each scenario is simulated once without reaction and the recorded currents are "
            "replayed through the three sensor modes and the momentum observer; the reaction "
@@ -777,18 +778,8 @@ def write_report(ev: dict, results: dict, out: Path) -> Path:
     return path
 
 
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(type(o))
-
-
 def write_json(path: Path, ev: dict) -> None:
     """``evaluation.json``."""
-    path.write_text(json.dumps(ev, indent=1, default=_json_default) + "\n")
+    from vcs_fmu.results import json_default
+
+    path.write_text(json.dumps(ev, indent=1, default=json_default) + "\n")
