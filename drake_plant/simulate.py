@@ -17,7 +17,7 @@ an interrupt leaves nothing or the earlier result):
   as background bands, events marked; ``contact_force.png``: contact force
   per obstacle and the unfiltered residue; each the whole run (up to a little
   after the last event) and a zoom on every collision
-  (:mod:`drake_plant.plots`);
+  (:mod:`vcs_fmu.plots`, :mod:`drake_plant.plots`);
 - with ``html=True``, ``replay.html``: a self-contained Meshcat replay page.
 """
 
@@ -255,8 +255,9 @@ def write_trace_csv(path: Path, tb: Testbed, res: RunResult, rows_per_block: int
 def write_plots(out: Path, tb: Testbed, res: RunResult, result: dict,
                 joints: range | None = None, contact: bool = True) -> list[Path]:
     """Per-joint sensor plots (``joints``, 0-based; default all) and the contact-force
-    plot (``contact``) (:mod:`drake_plant.plots`); their paths."""
-    from drake_plant.plots import plot_contact_force, plot_joints
+    plot (``contact``) (:mod:`vcs_fmu.plots`, :mod:`drake_plant.plots`); their paths."""
+    from drake_plant.plots import plot_contact_force
+    from vcs_fmu.plots import plot_joints
 
     sig = res.signals
     paths = []

@@ -11,8 +11,9 @@ import pytest
 
 from vcs_fmu import SensorParams
 from vcs_fmu.cli import main
-from vcs_fmu.replay import read_trace, write_trace_csv
+from vcs_fmu.logs import read_trace
 from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.tracefile import write_signals_csv
 
 ONSET = 14.4
 
@@ -22,7 +23,7 @@ def labelled_csv(tmp_path_factory):
     tr = inject_collision(cyclic_currents(cycles=8, seed=1), ONSET, joints=(1,))
     label = ((tr.time >= ONSET) & (tr.time < ONSET + 0.2)).astype(float)
     path = tmp_path_factory.mktemp("rec") / "run.csv"
-    write_trace_csv(path, tr.time, {"measured_current": tr.measured_current,
+    write_signals_csv(path, tr.time, {"measured_current": tr.measured_current,
                                     "model_current": tr.model_current,
                                     "adapt_request": (tr.time >= 0.5).astype(float),
                                     "label": label})
@@ -147,7 +148,7 @@ def long_csv(tmp_path_factory):
         tr = inject_collision(tr, onset, joints=joints)
     label = (((tr.time >= 40.3) & (tr.time < 40.5)) | ((tr.time >= 95.1) & (tr.time < 95.3)))
     path = tmp_path_factory.mktemp("long") / "long.csv"
-    write_trace_csv(path, tr.time, {"measured_current": tr.measured_current,
+    write_signals_csv(path, tr.time, {"measured_current": tr.measured_current,
                                     "model_current": tr.model_current,
                                     "adapt_request": (tr.time >= 0.5).astype(float),
                                     "label": label.astype(float)})

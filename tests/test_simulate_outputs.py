@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_plant import plots
+from drake_plant import plots as contact_plots
 from drake_plant import simulate as sim
 from drake_plant.scenario import load_scenario
 from drake_plant.simulate import simulate_scenario
+from vcs_fmu import plots
 from vcs_fmu.tracefile import write_csv
 
 SCEN = Path(__file__).resolve().parent.parent / "scenarios"
@@ -99,7 +100,7 @@ def test_one_zoom_panel_per_collision_in_both_figures(onsets):
     assert titles == [f"zoom: collision {k + 1} with box at {o:.3f} s, detected after 10 ms"
                       for k, o in enumerate(onsets)]
     fig.clf()
-    fig = plots.contact_force_figure(sig, result, ["box"], "t", 10.0)
+    fig = contact_plots.contact_force_figure(sig, result, ["box"], "t", 10.0)
     assert len(fig.axes) == 2 + len(onsets)
     fig.clf()
     if not onsets:      # nothing happened: the whole run is shown
