@@ -226,8 +226,8 @@ def test_an_interrupt_exits_130_with_one_line(monkeypatch, capsys):
 
 
 def test_an_interrupt_inside_a_finalizer_is_not_swallowed(tmp_path):
-    # Ctrl-C while a __del__ runs (vcs_fmu.drake._SharedState.__del__ runs every sample):
-    # Python drops exceptions raised in finalizers, so the run went on and exited 0
+    # Ctrl-C while a __del__ runs (vcs_fmu.ccore.CSensor.__del__ runs whenever a sensor
+    # is dropped): Python drops exceptions raised in finalizers, and the run must not go on
     script = tmp_path / "run.py"
     script.write_text(textwrap.dedent("""
         import os, signal, sys, time

@@ -153,12 +153,14 @@ def _run(args: argparse.Namespace) -> int:
 class _Interrupts:
     """SIGINT as ``KeyboardInterrupt``, never lost in a finalizer.
 
-    Python ignores (prints and drops) an exception raised inside ``__del__``: an
-    interrupt arriving while ``vcs_fmu.drake._SharedState.__del__`` runs (Drake
-    copies and drops those holders every sample) was swallowed and the run went on
-    to exit 0. Here the handler does not raise inside a ``__del__`` frame; it
-    re-delivers the interrupt 10 ms later (SIGALRM), outside the finalizer. And an
-    interrupt that was seen makes the exit status 130, whatever happened after it.
+    Python ignores (prints and drops) an exception raised inside ``__del__``, so
+    an interrupt arriving while a finalizer runs (``vcs_fmu.ccore.CSensor.__del__``
+    frees a C sensor whenever one is dropped; any library's may run) would be
+    swallowed and the command would go on. The handler does not raise inside a
+    ``__del__`` frame: it delivers the interrupt again 10 ms later (SIGALRM),
+    outside the finalizer. And an interrupt that was seen makes the exit status
+    130, whatever happened after it (a library that catches ``KeyboardInterrupt``
+    and returns).
     """
 
     def __init__(self) -> None:
