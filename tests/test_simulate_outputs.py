@@ -212,3 +212,18 @@ def test_summary_says_what_happened(default_run):
     replayed = {k: v for k, v in result.items() if k != "testbed"}
     assert "replayed through the c sensor" in summary_lines(replayed)[0]
     assert "simulated/replayed" not in " ".join(sim.summary(result) + summary_lines(replayed))
+
+
+def test_plot_modules_leave_the_users_matplotlib_backend_alone(tmp_path):
+    import subprocess
+    import sys
+
+    png = str(tmp_path / "x.png")
+    code = ("import matplotlib; matplotlib.use('pdf')\n"
+            "import drake_plant.evaluation.report, drake_plant.plots, vcs_fmu.plots as p\n"
+            f"fig, ax = p.subplots(figsize=(2, 2)); ax.plot([0, 1]); fig.savefig({png!r})\n"
+            "assert matplotlib.get_backend() == 'pdf', matplotlib.get_backend()\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "x.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -55,6 +55,7 @@ __all__ = [
     "plot_joints",
     "plot_replay_joints",
     "shown_until",
+    "subplots",
     "whole_run_title",
     "zoom_title",
 ]
@@ -101,6 +102,13 @@ def new_figure(**kwargs) -> Figure:
     fig = Figure(**kwargs)
     FigureCanvasAgg(fig)
     return fig
+
+
+def subplots(*grid, figsize=None, layout=None, **kwargs):
+    """``(figure, axes)``: :func:`new_figure` with a grid of panels
+    (:meth:`~matplotlib.figure.Figure.subplots` of ``grid`` and ``kwargs``)."""
+    fig = new_figure(figsize=figsize, layout=layout)
+    return fig, fig.subplots(*grid, **kwargs)
 
 
 def _states(ax, time: np.ndarray, states: np.ndarray, t0: float = -np.inf,

@@ -180,14 +180,11 @@ def _worst(campaign, rows: list[dict], out: Path, n: int = 8) -> list[dict]:
 
 
 def _figures(campaign, rows: list[dict], summary: dict, out: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from vcs_fmu.plots import subplots
 
     names = []
     sensors = list(campaign.sensors)
-    fig, ax = plt.subplots(figsize=(6, 3.2))
+    fig, ax = subplots(figsize=(6, 3.2))
     x = np.arange(len(sensors))
     p = [summary["sensors"][s]["detection"]["p"] or 0.0 for s in sensors]
     low = [summary["sensors"][s]["detection"]["low"] or 0.0 for s in sensors]
@@ -200,13 +197,12 @@ def _figures(campaign, rows: list[dict], summary: dict, out: Path) -> list[str]:
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "detection.png", dpi=110)
-    plt.close(fig)
     names.append("detection.png")
     for col, label, scale, fname in (("detection_delay", "detection delay, ms", 1e3,
                                       "delay.png"),
                                      ("force_at_detection", "contact force at detection, N",
                                       1.0, "force.png")):
-        fig, ax = plt.subplots(figsize=(6, 3.2))
+        fig, ax = subplots(figsize=(6, 3.2))
         data = [[r[col] * scale for r in rows if r["sensor"] == s and r["status"] == "ok"
                  and r[col] is not None] for s in sensors]
         allv = [v for d in data for v in d]
@@ -220,7 +216,6 @@ def _figures(campaign, rows: list[dict], summary: dict, out: Path) -> list[str]:
         ax.set_ylabel("cases")
         fig.tight_layout()
         fig.savefig(out / fname, dpi=110)
-        plt.close(fig)
         names.append(fname)
     return names
 

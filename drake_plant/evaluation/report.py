@@ -16,6 +16,7 @@ import numpy as np
 
 from drake_plant.evaluation.checks import all_detected_no_false_alarm, reduction_pct
 from drake_plant.sensors import SENSOR_MODES
+from vcs_fmu.plots import subplots
 
 __all__ = ["summary_lines", "write_json", "write_report"]
 
@@ -338,22 +339,12 @@ def envelope_standby_lines(ev: dict) -> list[str]:
 
 
 # -- figures ------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def fig_detection_times(ev: dict, path: Path) -> Path | None:
     """Bars: detection time per test, ours (basic, adaptive, observer) and the paper's."""
     tests = [t for t in ev["tests"] if t["table"] in (1, 3)]
     if not tests:
         return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
+    fig, ax = subplots(figsize=(10, 4), layout="constrained")
     x = np.arange(len(tests))
     series = [("basic (ours)", lambda t: _dt(t["basic"]), "tab:orange", None),
               ("adaptive (ours)", lambda t: _dt(t["adaptive"]), "tab:blue", None),
@@ -372,7 +363,6 @@ def fig_detection_times(ev: dict, path: Path) -> Path | None:
     ax.legend(fontsize=8)
     ax.grid(True, axis="y", lw=0.3)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
@@ -383,8 +373,7 @@ def fig_materials(ev: dict, results: dict, path: Path) -> Path | None:
     figs = [(t, f) for t, f in figs if f]
     if not figs:
         return None
-    plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained")
+    fig, axes = subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained")
     for t, f in figs:
         j = (f["first_axes"] or [6])[0] - 1
         tt = 1000 * np.asarray(f["t"])
@@ -409,7 +398,6 @@ def fig_materials(ev: dict, results: dict, path: Path) -> Path | None:
     for ax in axes:
         ax.grid(True, lw=0.3)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
@@ -473,8 +461,7 @@ def fig_contact_onset(ev: dict, results: dict, path: Path) -> Path | None:
     curves = _onset_curves(ev, results)
     if not curves:
         return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 3.8), layout="constrained")
+    fig, ax = subplots(figsize=(9, 3.8), layout="constrained")
     for t, tt, ff in curves:
         ax.plot(1000 * tt, ff, lw=1.2, marker=".", ms=3, label=t["label"])
     ax.set_xlabel("time from contact onset (ms)")
@@ -483,7 +470,6 @@ def fig_contact_onset(ev: dict, results: dict, path: Path) -> Path | None:
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
@@ -492,8 +478,7 @@ def fig_sensitivity(ev: dict, path: Path) -> Path | None:
     rows = sensitivity_rows(ev)
     if not rows:
         return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
+    fig, ax = subplots(figsize=(9, 4.5), layout="constrained")
     for name in dict.fromkeys(r["label"] for r in rows):
         sel = sorted((r for r in rows if r["label"] == name), key=lambda r: r["scale"])
         s = [r["scale"] for r in sel]
@@ -511,7 +496,6 @@ def fig_sensitivity(ev: dict, path: Path) -> Path | None:
     ax.legend(fontsize=7, ncol=2)
     ax.grid(True, which="both", lw=0.3)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
@@ -520,8 +504,7 @@ def fig_reaction(ev: dict, path: Path) -> Path | None:
     tests = [t for t in ev["tests"] if t.get("reaction_adaptive") or t.get("reaction_basic")]
     if not tests:
         return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
+    fig, ax = subplots(figsize=(10, 4), layout="constrained")
     x = np.arange(len(tests))
     w = 0.27
     none = [t["events"][0]["peak_contact_force"] if t["events"] else 0 for t in tests]
@@ -536,7 +519,6 @@ def fig_reaction(ev: dict, path: Path) -> Path | None:
     ax.legend(fontsize=8)
     ax.grid(True, axis="y", lw=0.3)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
@@ -547,7 +529,6 @@ def fig_soak(ev: dict, results: dict, path: Path) -> Path | None:
     o = results.get("soak: observer")
     if not (a or b):
         return None
-    plt = _plt()
     period = ev.get("soak", {}).get("period_s") or 1.0
     w = max(1, int(math.ceil(period)))
 
@@ -556,7 +537,7 @@ def fig_soak(ev: dict, results: dict, path: Path) -> Path | None:
 
         return maximum_filter1d(r, size=w, mode="nearest")
 
-    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
+    fig, ax = subplots(figsize=(10, 4), layout="constrained")
     for x, label, colour in ((b, "basic: max |R| / S_coll", "tab:orange"),
                              (a, "adaptive: max |R| / S_coll", "tab:blue")):
         if x is None:
@@ -575,7 +556,6 @@ def fig_soak(ev: dict, results: dict, path: Path) -> Path | None:
     ax.legend(fontsize=8)
     ax.grid(True, lw=0.3)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
@@ -584,11 +564,10 @@ def fig_electrode(ev: dict, results: dict, path: Path) -> Path | None:
     x = results.get("electrode")
     if x is None:
         return None
-    plt = _plt()
     t = np.asarray(x["time"])
     t0 = x["attach_time_s"]
     sel = (t > t0 - 0.2) & (t < t0 + 1.5)
-    fig, ax = plt.subplots(figsize=(9, 3.5), layout="constrained")
+    fig, ax = subplots(figsize=(9, 3.5), layout="constrained")
     ax.plot(t[sel] - t0, np.asarray(x["force"])[sel], label="no reaction", color="tab:red")
     ax.plot(t[sel] - t0, np.asarray(x["stop_force"])[:len(t)][sel], label="stop (adaptive)",
             color="tab:blue")
@@ -603,7 +582,6 @@ def fig_electrode(ev: dict, results: dict, path: Path) -> Path | None:
     ax.legend(fontsize=8)
     ax.grid(True, lw=0.3)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 
