@@ -111,6 +111,7 @@ class _Pass:
     last_coll_bias: np.ndarray | None = None
     plot: Any = None
     writer: Any = None
+    #: the last sample of the previous block: a detection flagged, a label on
     centres_state: dict = field(default_factory=lambda: {"any": False, "on": False})
 
 
@@ -215,14 +216,6 @@ def _make_sensor(params: SensorParams, kind: str):
 
         return CSensor(params)
     raise ValueError(f"--sensor: must be c or python, got {kind!r}")
-
-
-def _resolve_trace_kind(trace: str | None, rows: int) -> str:
-    if trace is None:
-        return "parquet" if rows > PARQUET_ABOVE_ROWS else "csv"
-    if trace not in ("none", "csv", "parquet"):
-        raise ValueError(f"--trace: must be none, csv or parquet, got {trace!r}")
-    return trace
 
 
 def _resolve_trace_kind(trace: str | None, rows: int) -> str:
