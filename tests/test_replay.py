@@ -133,7 +133,7 @@ def test_command_line_bad_input_exits_nonzero_without_traceback(tmp_path):
     assert "Traceback" not in missing.stderr
 
 
-# -- streaming replay (issue 13) and its rough edges (issue 15) -------------------------------
+# -- streaming replay and its rough edges ---------------------------------------------------
 
 from vcs_fmu.cli import _build_parser  # noqa: E402
 from vcs_fmu.replay import replay  # noqa: E402

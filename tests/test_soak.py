@@ -1,4 +1,4 @@
-"""An hour of a work cell at 1 kHz (issue 10, point 6): no false alarm, and the same
+"""An hour of a work cell at 1 kHz: no false alarm, and the same
 detection at minute 60 as at minute 2.
 
 The trace is :func:`vcs_fmu.synthetic.work_cell_currents`: six joints, random
