@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_plant import plots
+from drake_plant import plots as contact_plots
 from drake_plant import simulate as sim
 from drake_plant.scenario import load_scenario
 from drake_plant.simulate import simulate_scenario
+from vcs_fmu import plots
+from vcs_fmu.tracefile import write_csv
 
 SCEN = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -51,7 +53,7 @@ def test_csv_block_writer_formats_special_values_as_numpy_does(tmp_path):
                      [1e-300, 123456789.0, -1.5e-7, 0.1, 2.0 / 3.0]])
     old = io.StringIO()
     np.savetxt(old, data, delimiter=",", header="a,b,c,d,e", comments="", fmt="%.7g")
-    sim.write_csv_block(tmp_path / "x.csv", list("abcde"), data, rows_per_block=1)
+    write_csv(tmp_path / "x.csv", list("abcde"), data, rows_per_block=1)
     assert (tmp_path / "x.csv").read_text() == old.getvalue()
 
 
@@ -98,7 +100,7 @@ def test_one_zoom_panel_per_collision_in_both_figures(onsets):
     assert titles == [f"zoom: collision {k + 1} with box at {o:.3f} s, detected after 10 ms"
                       for k, o in enumerate(onsets)]
     fig.clf()
-    fig = plots.contact_force_figure(sig, result, ["box"], "t", 10.0)
+    fig = contact_plots.contact_force_figure(sig, result, ["box"], "t", 10.0)
     assert len(fig.axes) == 2 + len(onsets)
     fig.clf()
     if not onsets:      # nothing happened: the whole run is shown
@@ -210,3 +212,18 @@ def test_summary_says_what_happened(default_run):
     replayed = {k: v for k, v in result.items() if k != "testbed"}
     assert "replayed through the c sensor" in summary_lines(replayed)[0]
     assert "simulated/replayed" not in " ".join(sim.summary(result) + summary_lines(replayed))
+
+
+def test_plot_modules_leave_the_users_matplotlib_backend_alone(tmp_path):
+    import subprocess
+    import sys
+
+    png = str(tmp_path / "x.png")
+    code = ("import matplotlib; matplotlib.use('pdf')\n"
+            "import drake_plant.evaluation.report, drake_plant.plots, vcs_fmu.plots as p\n"
+            f"fig, ax = p.subplots(figsize=(2, 2)); ax.plot([0, 1]); fig.savefig({png!r})\n"
+            "assert matplotlib.get_backend() == 'pdf', matplotlib.get_backend()\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "x.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
