@@ -28,6 +28,7 @@ from drake_plant.evaluation.detectors import (
     sensor_detector,
 )
 from drake_plant.evaluation.engine import Engine, log
+from vcs_fmu.progress import CasesProgress
 
 __all__ = ["DETECTORS", "ROW_COLUMNS", "Campaign", "CampaignError", "Detector", "Factor",
            "ResultStore", "cli_campaign", "load_campaign", "register_detector", "run_campaign",
@@ -109,39 +110,6 @@ def run_case(campaign: Campaign, k: int) -> dict[str, Any]:
 
 
 # -- the whole campaign ----------------------------------------------------------------------
-class Progress:
-    """Cases done, running, failed, elapsed and estimated time left, on stderr."""
-
-    def __init__(self, total: int, already: int, engine: Engine, quiet: bool = False,
-                 every_s: float = 2.0):
-        self.total = total
-        self.already = already
-        self.done = 0
-        self.failed = 0
-        self.engine = engine
-        self.quiet = quiet
-        self.every_s = every_s
-        self.t0 = wall.perf_counter()
-        self.last = -1e9
-
-    def line(self) -> str:
-        el = wall.perf_counter() - self.t0
-        left = self.total - self.already - self.done
-        eta = f"{el / self.done * left / 60:.1f} min" if self.done else "?"
-        return (f"[{el:7.1f} s] {self.already + self.done}/{self.total} cases done, "
-                f"{self.engine.running()} running, {self.failed} failed, "
-                f"elapsed {el / 60:.1f} min, ETA {eta}")
-
-    def update(self, failed: bool, force: bool = False) -> None:
-        self.done += 1
-        self.failed += int(failed)
-        now = wall.perf_counter()
-        if not self.quiet and (force or now - self.last >= self.every_s
-                               or self.done + self.already == self.total):
-            self.last = now
-            log(self.line())
-
-
 def _case_task(campaign: Campaign, k: int) -> dict[str, Any]:
     return run_case(campaign, k)
 
@@ -195,7 +163,7 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
                 f"{len(done)} already done, {len(todo)} to run {engine.describe()}")
             if engine.dashboard_link:
                 log(f"  Dask dashboard: {engine.dashboard_link}")
-        progress = Progress(len(todo) + len(done), len(done), engine, quiet)
+        progress = CasesProgress(len(todo) + len(done), len(done), engine.running, quiet)
         for k in todo:
             engine.submit(f"case-{k}", _case_task, campaign, k, priority=-k)
         last_flush = wall.perf_counter()

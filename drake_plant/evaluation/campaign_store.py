@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from drake_plant.evaluation.campaign_file import Campaign, _number
 from drake_plant.evaluation.campaign_report import rerun_command
 from drake_plant.scenario import resolve_arm_file
+from vcs_fmu.results import json_default
 
 __all__ = ["ROW_COLUMNS", "ResultStore", "write_text"]
+
+#: ``result.json`` of a case: numpy values as numbers, anything else as its text.
+_JSON_DEFAULT = functools.partial(json_default, unknown=str)
 
 #: The columns of ``cases.parquet`` before the factor columns (DESIGN.md, "Campaigns").
 ROW_COLUMNS = ("case", "sensor", "status", "error", "n_collisions", "detected",
@@ -121,7 +124,8 @@ class ResultStore:
         folder.mkdir(parents=True, exist_ok=True)
         result = dict(case["result"])
         result["rerun"] = rerun_command(self.campaign, k, self.out)
-        write_text(folder / "result.json", json.dumps(result, indent=1, default=_json) + "\n")
+        write_text(folder / "result.json",
+                   json.dumps(result, indent=1, default=_JSON_DEFAULT) + "\n")
 
     def write_scenario(self, k: int) -> Path:
         """``cases/<k>/scenario.toml``: case k as a scenario file ``vcs simulate`` runs."""
@@ -157,16 +161,6 @@ class ResultStore:
         for p in parts:
             p.unlink(missing_ok=True)
         return len(rows)
-
-
-def _json(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, (set, tuple)):
-        return list(x)
-    return str(x)
 
 
 def write_text(path: Path, text: str) -> None:
