@@ -24,6 +24,7 @@ an interrupt leaves nothing or the earlier result):
 from __future__ import annotations
 
 import contextlib
+import warnings
 import math
 import sys
 from pathlib import Path
@@ -31,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from drake_plant.plant.arm import ArmFileNote
 from drake_plant.scenario import Scenario, load_scenario
 from drake_plant.sensors import default_sensor_kind, make_sensor_system
 from drake_plant.testbed import (
@@ -279,6 +281,11 @@ def summary(result: dict) -> list[str]:
     lines = summary_lines(result, action="simulated")
     tbr = result["testbed"]
     peaks = ", ".join(f"{k} {v:.0f} N" for k, v in tbr["peak_contact_force_by_obstacle"].items())
+    for t in tbr.get("touches_below_min_collision_force", []):
+        how = (f"detected after {t['detection_delay'] * 1e3:.0f} ms by axes "
+               f"{t['axes_detected']}" if t.get("detected") else "not flagged")
+        lines.append(f"  touch of {t['obstacle']} at {t['onset_time']:.3f} s (peak "
+                     f"{t['peak_contact_force']:.0f} N, under the collision force): {how}")
     lines.append(f"  reaction: {tbr['reaction']}; peak contact force: {peaks or 'no obstacles'}")
     ctl = tbr["controller"]
 
@@ -306,6 +313,20 @@ def summary(result: dict) -> list[str]:
     return lines
 
 
+def _show_notes(caught: list) -> None:
+    """The arm file's notes once each, as ``note:`` lines; other warnings as Python shows
+    them."""
+    seen = set()
+    for w in caught:
+        if issubclass(w.category, ArmFileNote):
+            text = str(w.message)
+            if text not in seen:
+                seen.add(text)
+                print(f"vcs simulate: note: {text}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+
+
 def cli_simulate(args) -> int:
     """Entry of ``vcs simulate`` (see :mod:`vcs_fmu.cli`); returns the exit code."""
     sc = load_scenario(args.scenario)
@@ -316,12 +337,16 @@ def cli_simulate(args) -> int:
         if note is not None:
             print(f"vcs simulate: {note}", file=sys.stderr)
     try:
-        result, _res, _tb = simulate_scenario(sc, sensor=sensor, out_dir=out,
-                                              html=getattr(args, "html", False),
-                                              quiet=getattr(args, "quiet", False))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ArmFileNote)
+            result, _res, _tb = simulate_scenario(sc, sensor=sensor, out_dir=out,
+                                                  html=getattr(args, "html", False),
+                                                  quiet=getattr(args, "quiet", False))
     except OutputError as exc:
         print(f"vcs simulate: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        _show_notes(caught)
     for line in summary(result):
         print(line)
     print(f"  outputs in {out}/ (result.json, trace.csv, *.png"
