@@ -9,8 +9,9 @@
    (:mod:`fmu_build.variables`);
 2. ``modelDescription.xml``, ``sources/vcs_variables.h`` and (FMI 3)
    ``sources/buildDescription.xml`` are written from them;
-3. the C sources (the core from ``vcs_fmu/csrc``, the model and FMI wrappers
-   from ``fmu_build/csrc``) are compiled with the machine's C compiler against
+3. the C sources (the core from ``vcs_fmu/csrc``, every file of
+   :data:`vcs_fmu.ccore.CORE_SOURCES`, the model and FMI wrappers from
+   ``fmu_build/csrc``) are compiled with the machine's C compiler against
    the FMI headers that ship with fmpy, into ``binaries/<platform>/``;
 4. binary and sources are packed into the ``.fmu`` (so ``fmpy compile`` can
    rebuild it), and ``fmpy.validation.validate_fmu`` checks the result.
@@ -30,7 +31,7 @@ from pathlib import Path
 
 from fmu_build import model_description as md
 from fmu_build.variables import build_variables, check_units_cover_params
-from vcs_fmu.ccore import C_FLAGS, cache_dir, find_c_compiler
+from vcs_fmu.ccore import C_FLAGS, CORE_HEADERS, CORE_SOURCES, cache_dir, find_c_compiler
 from vcs_fmu.outputs import OutputError, check_output_file
 from vcs_fmu.params import SensorParams
 
@@ -114,7 +115,7 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     sources = stage / "sources"
     sources.mkdir(parents=True, exist_ok=True)
     blob = b""
-    for name in ("vcs_core.c", "vcs_core.h"):
+    for name in (*CORE_SOURCES, *CORE_HEADERS):
         shutil.copyfile(CORE_SRC / name, sources / name)
         blob += (CORE_SRC / name).read_bytes()
     for name in ("vcs_model.c", "vcs_model.h", "fmi2_functions.c", "fmi3_functions.c",

@@ -12,6 +12,7 @@ import time
 import xml.etree.ElementTree as ET
 
 from fmu_build.variables import ENUMERATIONS, UNIT_DEFINITIONS, Variable
+from vcs_fmu.ccore import CORE_SOURCES
 
 __all__ = [
     "C_SOURCES",
@@ -43,7 +44,8 @@ LOG_CATEGORIES = (
 )
 
 #: C sources of an FMU, in the order they are listed.
-C_SOURCES = ("vcs_core.c", "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c")
+#: Every C source of the FMU: the core (``vcs_fmu/csrc``), the model and the FMI wrappers.
+C_SOURCES = (*CORE_SOURCES, "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c")
 
 
 def instantiation_token(fmi_version: str, variables: list[Variable], sources: bytes) -> str:

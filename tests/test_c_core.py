@@ -10,7 +10,15 @@ from fmu_traces import synthetic_trace
 from scipy import signal
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
-from vcs_fmu.ccore import CSensor, design_lowpass, find_c_compiler, load_core, param_names
+from vcs_fmu.ccore import (
+    CSensor,
+    design_lowpass,
+    find_c_compiler,
+    load_core,
+    param_names,
+    param_table,
+)
+from vcs_fmu.params import PER_JOINT_FIELDS
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
@@ -25,18 +33,18 @@ def test_lowpass_design_is_bit_identical_to_scipy(order):
 
 
 def _core_with_hypot(tmp_path):
-    """The C core as it was before c_abs stopped calling hypot (GLIBC_2.35)."""
+    """The C core's low-pass design with c_abs calling hypot (GLIBC_2.35)."""
     import subprocess
 
     from vcs_fmu.ccore import C_FLAGS, CSRC
 
-    src = (CSRC / "vcs_core.c").read_text()
+    src = (CSRC / "vcs_lowpass.c").read_text()
     now = "return sqrt(a.re * a.re + a.im * a.im);"
     assert src.count(now) == 1
-    (tmp_path / "vcs_core.c").write_text(src.replace(now, "return hypot(a.re, a.im);"))
+    (tmp_path / "vcs_lowpass.c").write_text(src.replace(now, "return hypot(a.re, a.im);"))
     lib = tmp_path / "libvcs_core_hypot.so"
     subprocess.run([*find_c_compiler().split(), *C_FLAGS["core"], "-I", str(CSRC),
-                    str(tmp_path / "vcs_core.c"), "-o", str(lib), "-lm"], check=True)
+                    str(tmp_path / "vcs_lowpass.c"), "-o", str(lib), "-lm"], check=True)
     return lib
 
 
@@ -64,20 +72,42 @@ def test_parameter_table_lists_every_sensor_param_in_order():
 def test_c_defaults_equal_the_sensor_params_defaults():
     import ctypes
 
+    from vcs_fmu.ccore import _Capacities
+
     lib = load_core()
     defaults = SensorParams(n_joints=2)
-    h = lib.vcs_sensor_new(2, 200, None, None, None)
+    caps = _Capacities(n_joints=2, max_buffer_len=200, envelope_capacity=0)
+    h = lib.vcs_sensor_new(ctypes.byref(caps))
     try:
         for i, name in enumerate(param_names()):
             info = lib.vcs_param_info(i).contents
             values = getattr(defaults, name)
             values = values if isinstance(values, tuple) else (values,)
             for j, expected in enumerate(values):
-                addr = lib.vcs_sensor_param_address(h, i, j)
-                ctype = ctypes.c_double if info.type == 0 else ctypes.c_int32
-                assert ctype.from_address(addr).value == expected, name
+                value = ctypes.c_double() if info.type == 0 else ctypes.c_int32()
+                get = lib.vcs_param_get_real if info.type == 0 else lib.vcs_param_get_int
+                assert get(h, i, j, ctypes.byref(value)) == 0, name
+                assert value.value == expected, name
     finally:
         lib.vcs_sensor_free(h)
+
+
+def test_c_parameter_table_has_the_sensor_params_types_joints_and_defaults():
+    # one table in C: a field added to SensorParams, or a default changed on one side
+    # only, fails here (and the FMU variables are built from SensorParams)
+    defaults = SensorParams()
+    fields = {f.name: f for f in dataclasses.fields(SensorParams)}
+    table = param_table()
+    assert [row["name"] for row in table] == list(fields)
+    for row in table:
+        name = row["name"]
+        assert row["type"] == {"int": "int", "bool": "bool"}.get(fields[name].type, "real"), name
+        assert row["per_joint"] == (name in PER_JOINT_FIELDS), name
+        value = getattr(defaults, name)
+        expected = value[0] if row["per_joint"] else value
+        if row["per_joint"]:
+            assert set(value) == {expected}, name      # one default for every joint
+        assert type(row["default"]) is type(expected) and row["default"] == expected, name
 
 
 # Every rule of SensorParams._validate, broken once: the C core must name the same field.

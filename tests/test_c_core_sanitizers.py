@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.build import find_c_compiler, fmi_headers_dir, stage_sources
-from vcs_fmu.ccore import C_FLAGS
+from vcs_fmu.ccore import C_FLAGS, CORE_SOURCES
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "vcs_fmu" / "csrc"
@@ -35,8 +35,8 @@ def _compile_and_run(sources, includes, exe: Path) -> subprocess.CompletedProces
 
 
 def test_c_core_unit_tests_pass_under_sanitizers(tmp_path):
-    run = _compile_and_run([CORE / "vcs_core.c", CORE / "tests" / "test_vcs_core.c"], [CORE],
-                           tmp_path / "test_vcs_core")
+    run = _compile_and_run([*(CORE / n for n in CORE_SOURCES), CORE / "tests" / "test_vcs_core.c"],
+                           [CORE], tmp_path / "test_vcs_core")
     assert run.returncode == 0, run.stdout + run.stderr
     assert "all C core tests passed" in run.stdout
 
@@ -47,7 +47,7 @@ def test_fmi_api_misuse_never_crashes_under_sanitizers(tmp_path, fmi_version):
     stage.mkdir()
     stage_sources(stage, 3, fmi_version)
     src = stage / "sources"
-    sources = [src / n for n in ("vcs_core.c", "vcs_model.c", "fmi2_functions.c",
+    sources = [src / n for n in (*CORE_SOURCES, "vcs_model.c", "fmi2_functions.c",
                                  "fmi3_functions.c")]
     sources.append(ROOT / "fmu_build" / "csrc" / "tests" / "test_fmi_api.c")
     run = _compile_and_run(sources, [src, fmi_headers_dir()], tmp_path / "test_fmi_api")

@@ -75,12 +75,18 @@ def test_descriptions_come_from_the_sensor_params_docstring():
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_packs_binary_and_sources(tmp_path_factory, fmi_version):
+    from vcs_fmu.ccore import CORE_HEADERS, CORE_SOURCES
+
     with zipfile.ZipFile(built_fmu(tmp_path_factory, fmi_version)) as zf:
         names = set(zf.namelist())
+        listing = zf.read("sources/buildDescription.xml" if fmi_version == "3"
+                          else "modelDescription.xml").decode()
     assert "modelDescription.xml" in names
-    for src in ("vcs_core.c", "vcs_core.h", "vcs_model.c", "vcs_model.h", "vcs_variables.h",
+    for src in (*CORE_SOURCES, *CORE_HEADERS, "vcs_model.c", "vcs_model.h", "vcs_variables.h",
                 "fmi2_functions.c", "fmi3_functions.c"):
         assert f"sources/{src}" in names
+    for src in (*CORE_SOURCES, "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c"):
+        assert f'name="{src}"' in listing, src      # what fmpy compile builds
     assert any(n.startswith("binaries/") and n.endswith(".so") for n in names)
     assert ("sources/buildDescription.xml" in names) == (fmi_version == "3")
 

@@ -13,10 +13,13 @@ from pathlib import Path
 import pytest
 from setuptools import find_namespace_packages
 
+from vcs_fmu.ccore import CORE_HEADERS, CORE_SOURCES
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
 #: Data files the installed code needs, relative to the repository.
-NEEDED = ("vcs_fmu/csrc/vcs_core.c", "vcs_fmu/csrc/vcs_core.h", "fmu_build/csrc/vcs_model.c",
+NEEDED = (*(f"vcs_fmu/csrc/{name}" for name in (*CORE_SOURCES, *CORE_HEADERS)),
+          "fmu_build/csrc/vcs_model.c",
           "fmu_build/csrc/vcs_glibc_compat.h", "drake_plant/plant/csrc/vcs_drives.c",
           "drake_plant/plant/csrc/vcs_drives.h", "drake_plant/plant/models/ns12_like.urdf",
           "drake_plant/plant/data/materials.toml")

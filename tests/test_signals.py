@@ -29,7 +29,7 @@ from vcs_fmu.signals import (
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE_H = (ROOT / "vcs_fmu" / "csrc" / "vcs_core.h").read_text()
-CORE_C = (ROOT / "vcs_fmu" / "csrc" / "vcs_core.c").read_text()
+CORE_C = "".join(p.read_text() for p in sorted((ROOT / "vcs_fmu" / "csrc").glob("*.c")))
 MODEL_C = (ROOT / "fmu_build" / "csrc" / "vcs_model.c").read_text()
 
 #: C element type of a per-joint output in VcsJointOutput, by kind.

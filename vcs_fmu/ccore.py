@@ -1,10 +1,13 @@
-"""ctypes binding of the C core (``vcs_fmu/csrc/vcs_core.c``), for tests and benchmarks.
+"""ctypes binding of the C core (``vcs_fmu/csrc``): the sensor's fast path.
 
 The C core is what the FMU ships; this binding runs it without FMI, with the
-interface of :class:`vcs_fmu.sensor.VirtualCollisionSensor`, so the two can be
-compared sample by sample. The shared library is compiled on first use with
-the machine's C compiler into a cache folder outside the source tree (keyed
-by a hash of the sources and flags), never into the repository.
+interface of :class:`vcs_fmu.sensor.VirtualCollisionSensor`. It is the sensor
+of ``vcs simulate`` (by default), ``vcs replay``, the campaigns and
+:class:`vcs_fmu.drake.CoreCollisionSensorSystem`, and the back-to-back tests
+compare it with the Python reference sample by sample. The shared library is
+compiled on first use with the machine's C compiler into a cache folder
+outside the source tree (keyed by a hash of the sources and flags), never into
+the repository.
 
 Examples
 --------
@@ -32,6 +35,8 @@ from vcs_fmu.signals import OUTPUTS, PER_JOINT_OUTPUTS, TRACE_DTYPES, packed_siz
 
 __all__ = [
     "BoundStepper",
+    "CORE_HEADERS",
+    "CORE_SOURCES",
     "CSRC",
     "C_FLAGS",
     "CSensor",
@@ -42,10 +47,16 @@ __all__ = [
     "find_c_compiler",
     "load_core",
     "param_names",
+    "param_table",
 ]
 
 #: Folder of the C sources.
 CSRC = Path(__file__).resolve().parent / "csrc"
+#: The C core's sources (in ``CSRC``), one idea each: they are compiled together.
+CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_sensor.c", "vcs_envelope.c",
+                "vcs_batch.c", "vcs_state.c")
+#: Its headers: the public interface and the private layout.
+CORE_HEADERS = ("vcs_core.h", "vcs_internal.h")
 #: The C dialect and the arithmetic of the Python reference (no contraction into
 #: FMA, no fast-math): every compilation of the C sources starts with these.
 _ARITHMETIC_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
@@ -87,7 +98,7 @@ def cache_dir() -> Path:
 
 def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
                  extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile ``vcs_core.c`` into a shared library and return its path.
+    """Compile the C core (:data:`CORE_SOURCES`) into a shared library and return its path.
 
     Parameters
     ----------
@@ -106,7 +117,7 @@ def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
     cc = cc or find_c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler found: set $CC or install cc, gcc or clang")
-    return compile_library(CSRC, ("vcs_core.c",), ("vcs_core.h",), "libvcs_core.so",
+    return compile_library(CSRC, CORE_SOURCES, CORE_HEADERS, "libvcs_core.so",
                            cc, list(C_FLAGS["core"]) + list(extra_flags), out_dir,
                            what="the C core")
 
@@ -164,8 +175,22 @@ class _TraceBuffers(ctypes.Structure):
 
 
 class _ParamInfo(ctypes.Structure):
+    """``VcsParamInfo``: a row of the C core's parameter table."""
+
     _fields_ = [("name", ctypes.c_char_p), ("type", ctypes.c_int), ("per_joint", ctypes.c_int),
-                ("offset", ctypes.c_size_t)]
+                ("default_value", ctypes.c_double)]
+
+
+class _Capacities(ctypes.Structure):
+    """``VcsCapacities``: what an instance is created for (NULL allocator: calloc)."""
+
+    _fields_ = [("n_joints", ctypes.c_int32), ("max_buffer_len", ctypes.c_int32),
+                ("envelope_capacity", ctypes.c_int32), ("alloc", ctypes.c_void_p),
+                ("free", ctypes.c_void_p), ("mem_env", ctypes.c_void_p)]
+
+
+#: ``VcsParamType`` codes of the parameter table.
+PARAM_REAL, PARAM_INT, PARAM_BOOL = 0, 1, 2
 
 
 #: Element types of the C trace buffers, by signal kind (flags are uint8 in C).
@@ -182,12 +207,16 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
     lib = ctypes.CDLL(path)
     vp, i32, i64, d = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.c_double
     sig = {
-        "vcs_sensor_new": (vp, [i32, i32, vp, vp, vp]),
-        "vcs_sensor_new_ex": (vp, [i32, i32, i32, vp, vp, vp]),
+        "vcs_sensor_new": (vp, [ctypes.POINTER(_Capacities)]),
+        "vcs_sensor_memory_size": (ctypes.c_size_t, [ctypes.POINTER(_Capacities)]),
         "vcs_sensor_envelope_mode": (ctypes.c_int, [vp]),
         "vcs_sensor_envelope_standby": (ctypes.c_int, [vp]),
         "vcs_sensor_free": (None, [vp]),
-        "vcs_sensor_param_address": (vp, [vp, ctypes.c_int, i32]),
+        "vcs_param_set_real": (ctypes.c_int, [vp, ctypes.c_int, i32, d]),
+        "vcs_param_set_int": (ctypes.c_int, [vp, ctypes.c_int, i32, i32]),
+        "vcs_param_get_real": (ctypes.c_int, [vp, ctypes.c_int, i32, ctypes.POINTER(d)]),
+        "vcs_param_get_int": (ctypes.c_int, [vp, ctypes.c_int, i32, ctypes.POINTER(i32)]),
+        "vcs_sensor_restore_defaults": (None, [vp]),
         "vcs_sensor_configure": (ctypes.c_int, [vp, ctypes.POINTER(_ParamError)]),
         "vcs_sensor_reset": (None, [vp]),
         "vcs_sensor_step": (ctypes.c_int, [vp, vp, vp, ctypes.c_int]),
@@ -220,8 +249,21 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
 
 def param_names(lib: ctypes.CDLL | None = None) -> list[str]:
     """Names of the parameters in the C core's table, in its order."""
+    return [row["name"] for row in param_table(lib)]
+
+
+def param_table(lib: ctypes.CDLL | None = None) -> list[dict]:
+    """The C core's parameter table, in its order: per row ``name``, ``type`` ("real",
+    "int" or "bool"), ``per_joint`` and ``default`` (a float, int or bool)."""
     lib = lib or load_core()
-    return [lib.vcs_param_info(i).contents.name.decode() for i in range(lib.vcs_param_count())]
+    rows = []
+    for i in range(lib.vcs_param_count()):
+        info = lib.vcs_param_info(i).contents
+        kind = {PARAM_REAL: "real", PARAM_INT: "int", PARAM_BOOL: "bool"}[info.type]
+        default = {"real": float, "int": int, "bool": bool}[kind](info.default_value)
+        rows.append({"name": info.name.decode(), "type": kind,
+                     "per_joint": bool(info.per_joint), "default": default})
+    return rows
 
 
 def design_lowpass(order: int, cutoff_hz: float, dt: float) -> np.ndarray:
@@ -268,7 +310,8 @@ class CSensor:
                else max(1, self.params.us_buffer_len))
         if envelope_capacity is None:
             envelope_capacity = self.params.envelope_bins if self.params.cycle_envelope else 0
-        self._h = self._lib.vcs_sensor_new_ex(n, cap, envelope_capacity, None, None, None)
+        caps = _Capacities(n_joints=n, max_buffer_len=cap, envelope_capacity=envelope_capacity)
+        self._h = self._lib.vcs_sensor_new(ctypes.byref(caps))
         if not self._h:
             raise MemoryError("vcs_sensor_new failed")
         for name, value in self.params.to_dict().items():
@@ -288,11 +331,10 @@ class CSensor:
         info = lib.vcs_param_info(idx).contents
         values = list(value) if name in PER_JOINT_FIELDS else [value]
         for j, v in enumerate(values):
-            addr = lib.vcs_sensor_param_address(self._h, idx, j)
-            if info.type == 0:
-                ctypes.c_double.from_address(addr).value = float(v)
-            else:
-                ctypes.c_int32.from_address(addr).value = int(v)
+            rc = (lib.vcs_param_set_real(self._h, idx, j, float(v)) if info.type == PARAM_REAL
+                  else lib.vcs_param_set_int(self._h, idx, j, int(v)))
+            if rc != 0:
+                raise ValueError(f"{name}: the C core refused joint {j + 1}")
 
     def __del__(self) -> None:
         h = getattr(self, "_h", None)

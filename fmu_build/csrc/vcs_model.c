@@ -93,74 +93,143 @@ static const OutputField JOINT_OUTPUTS[] = {
     {"envelope_collision", VT_BOOL, offsetof(VcsJointOutput, envelope_collision)},
 };
 
+/* What an input or an output variable is (VcsBinding.ref). */
+typedef enum { IN_MEASURED, IN_MODEL, IN_ADAPT_REQUEST } VcsInputRef;
+typedef enum {
+    OUT_JOINT,            /* a field of the joint's VcsJointOutput (VcsBinding.offset) */
+    OUT_COLLISION_ANY,
+    OUT_INPUT_FAULT_ANY,
+    OUT_ENVELOPE_STANDBY,
+    OUT_ADAPT_STATE
+} VcsOutputRef;
+
 static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
     size_t i;
-    VcsSensor *s = m->core;
     b->count = v->count;
     b->start = v->start;
-    b->stride = 0;
+    b->first = v->first;
+    b->ref = 0;
+    b->offset = 0;
     if (v->first < 0 || v->count < 1 || v->first + v->count > VCS_N_JOINTS) return -1;
     if (strcmp(v->base, "time") == 0) {
-        b->type = VT_REAL; b->kind = VK_TIME; b->base = (char *)&m->time;
+        b->type = VT_REAL; b->kind = VK_TIME;
         return 0;
     }
     if (strcmp(v->base, "measured_current") == 0 || strcmp(v->base, "model_current") == 0) {
-        double *arr = v->base[1] == 'e' ? m->measured_current : m->model_current;
         b->type = VT_REAL; b->kind = VK_INPUT;
-        b->base = (char *)&arr[v->first]; b->stride = sizeof(double);
+        b->ref = v->base[1] == 'e' ? IN_MEASURED : IN_MODEL;
         return 0;
     }
     if (strcmp(v->base, "adapt_request") == 0) {
-        b->type = VT_BOOL; b->kind = VK_INPUT; b->base = (char *)&m->adapt_request;
+        b->type = VT_BOOL; b->kind = VK_INPUT; b->ref = IN_ADAPT_REQUEST;
         return 0;
     }
     for (i = 0; i < sizeof JOINT_OUTPUTS / sizeof JOINT_OUTPUTS[0]; i++) {
         if (strcmp(v->base, JOINT_OUTPUTS[i].name) == 0) {
             b->type = JOINT_OUTPUTS[i].type; b->kind = VK_OUTPUT;
-            b->base = (char *)&s->joints[v->first].out + JOINT_OUTPUTS[i].offset;
-            b->stride = sizeof(VcsJoint);
+            b->ref = OUT_JOINT; b->offset = JOINT_OUTPUTS[i].offset;
             return 0;
         }
     }
     /* vcs build-fmu --integer-enum-copies: Integer copies of the enumeration outputs */
     if (strcmp(v->base, "joint_state_code") == 0) {
         b->type = VT_INT; b->kind = VK_OUTPUT;
-        b->base = (char *)&s->joints[v->first].out.joint_state;
-        b->stride = sizeof(VcsJoint);
+        b->ref = OUT_JOINT; b->offset = offsetof(VcsJointOutput, joint_state);
         return 0;
     }
     if (strcmp(v->base, "adapt_state_code") == 0) {
-        b->type = VT_INT; b->kind = VK_OUTPUT; b->base = (char *)&s->adapt_state;
+        b->type = VT_INT; b->kind = VK_OUTPUT; b->ref = OUT_ADAPT_STATE;
         return 0;
     }
     if (strcmp(v->base, "collision_any") == 0) {
-        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->collision_any;
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_COLLISION_ANY;
         return 0;
     }
     if (strcmp(v->base, "input_fault_any") == 0) {
-        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->input_fault_any;
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_INPUT_FAULT_ANY;
         return 0;
     }
     if (strcmp(v->base, "envelope_standby") == 0) {
-        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->base = (char *)&s->envelope_standby;
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_ENVELOPE_STANDBY;
         return 0;
     }
     if (strcmp(v->base, "adapt_state") == 0) {
-        b->type = VT_ENUM; b->kind = VK_OUTPUT; b->base = (char *)&s->adapt_state;
+        b->type = VT_ENUM; b->kind = VK_OUTPUT; b->ref = OUT_ADAPT_STATE;
         return 0;
     }
     {
         int idx = vcs_param_index(v->base);
         const VcsParamInfo *info = vcs_param_info(idx);
+        (void)m;
         if (info == NULL) return -1;
         b->type = info->type == VCS_PARAM_REAL ? VT_REAL
                   : info->type == VCS_PARAM_BOOL ? VT_BOOL : VT_INT;
         b->kind = strcmp(v->base, "n_joints") == 0 ? VK_CONSTANT : VK_PARAM;
-        b->base = (char *)vcs_sensor_param_address(s, idx, v->first);
-        b->stride = info->per_joint ? sizeof(VcsJointParams) : 0;
-        if (b->base == NULL || (!info->per_joint && v->count != 1)) return -1;
+        b->ref = idx;
+        if (!info->per_joint && v->count != 1) return -1;
         return 0;
     }
+}
+
+/* Element k of a Real variable. */
+static double read_real(const VcsModel *m, const VcsBinding *b, int k) {
+    const int32_t joint = b->first + k;
+    double v = 0.0;
+    switch (b->kind) {
+    case VK_TIME: return m->time;
+    case VK_INPUT: return b->ref == IN_MEASURED ? m->measured_current[joint]
+                                                : m->model_current[joint];
+    case VK_OUTPUT:
+        memcpy(&v, (const char *)vcs_sensor_output(m->core, joint) + b->offset, sizeof v);
+        return v;
+    case VK_PARAM:
+    case VK_CONSTANT: (void)vcs_param_get_real(m->core, b->ref, joint, &v); return v;
+    }
+    return v;
+}
+
+/* Element k of an Integer, Boolean or Enumeration variable. */
+static int32_t read_int(const VcsModel *m, const VcsBinding *b, int k) {
+    const int32_t joint = b->first + k;
+    int32_t v = 0;
+    switch (b->kind) {
+    case VK_TIME: return 0;
+    case VK_INPUT: return m->adapt_request;
+    case VK_OUTPUT:
+        switch ((VcsOutputRef)b->ref) {
+        case OUT_JOINT:
+            memcpy(&v, (const char *)vcs_sensor_output(m->core, joint) + b->offset, sizeof v);
+            return v;
+        case OUT_COLLISION_ANY: return vcs_sensor_collision_any(m->core);
+        case OUT_INPUT_FAULT_ANY: return vcs_sensor_input_fault_any(m->core);
+        case OUT_ENVELOPE_STANDBY: return vcs_sensor_envelope_standby(m->core);
+        case OUT_ADAPT_STATE: return vcs_sensor_adapt_state(m->core);
+        }
+        return 0;
+    case VK_PARAM:
+    case VK_CONSTANT: (void)vcs_param_get_int(m->core, b->ref, joint, &v); return v;
+    }
+    return v;
+}
+
+/* Set element k of an input or a parameter (check_refs refused the others). */
+static void write_real(VcsModel *m, const VcsBinding *b, int k, double v) {
+    const int32_t joint = b->first + k;
+    if (b->kind == VK_INPUT) {
+        if (b->ref == IN_MEASURED)
+            m->measured_current[joint] = v;
+        else
+            m->model_current[joint] = v;
+    } else if (b->kind == VK_PARAM) {
+        (void)vcs_param_set_real(m->core, b->ref, joint, v);
+    }
+}
+
+static void write_int(VcsModel *m, const VcsBinding *b, int k, int32_t v) {
+    if (b->kind == VK_INPUT)
+        m->adapt_request = v;
+    else if (b->kind == VK_PARAM)
+        (void)vcs_param_set_int(m->core, b->ref, b->first + k, v);
 }
 
 static void apply_start_values(VcsModel *m) {
@@ -169,12 +238,11 @@ static void apply_start_values(VcsModel *m) {
         VcsBinding *b = &m->bind[i];
         if (b->start < 0 || (b->kind != VK_INPUT && b->kind != VK_PARAM)) continue;
         for (k = 0; k < b->count; k++) {
-            char *p = b->base + (size_t)k * b->stride;
             double v = START_VALUES[b->start + k];
             if (b->type == VT_REAL)
-                *(double *)p = v;
+                write_real(m, b, k, v);
             else
-                *(int32_t *)p = (int32_t)v;
+                write_int(m, b, k, (int32_t)v);
         }
     }
 }
@@ -217,8 +285,18 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
     m->mem_env = mem_env;
     m->log_events = logging_on ? 1 : 0;
     m->log_calls = 0;
-    m->core = vcs_sensor_new_ex(VCS_N_JOINTS, VCS_US_BUFFER_CAPACITY, VCS_ENVELOPE_CAPACITY,
-                                alloc, free_fn, mem_env);
+    {
+        VcsCapacities caps;
+        caps.n_joints = VCS_N_JOINTS;
+        caps.max_buffer_len = VCS_US_BUFFER_CAPACITY;
+        caps.envelope_capacity = VCS_ENVELOPE_CAPACITY;
+        caps.alloc = alloc;
+        caps.free = free_fn;
+        caps.mem_env = mem_env;
+        m->core = vcs_sensor_new(&caps);
+    }
+    m->param_dt = vcs_param_index("dt");
+    m->param_n_joints = vcs_param_index("n_joints");
     if (m->core == NULL) {
         vcs_model_log(m, VCS_ERROR, "logStatusError", "instantiate: out of memory");
         free_fn(mem_env, m);
@@ -301,14 +379,23 @@ VcsStatus vcs_model_enter_initialization(VcsModel *m, double start_time) {
     return VCS_OK;
 }
 
+/* The core's sample period dt, s. */
+static double core_dt(const VcsModel *m) {
+    double dt = 0.0;
+    (void)vcs_param_get_real(m->core, m->param_dt, 0, &dt);
+    return dt;
+}
+
 VcsStatus vcs_model_exit_initialization(VcsModel *m) {
     VcsParamError e;
+    int32_t n_joints = 0;
     if (not_allowed(m, "exitInitializationMode", VCS_MODE_INITIALIZATION)) return VCS_ERROR;
-    if (m->core->params.n_joints != VCS_N_JOINTS) {
+    (void)vcs_param_get_int(m->core, m->param_n_joints, 0, &n_joints);
+    if (n_joints != VCS_N_JOINTS) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "invalid parameter n_joints = %d: this FMU was built for %d joints"
-                      " (vcs build-fmu --joints %d)", (int)m->core->params.n_joints,
-                      VCS_N_JOINTS, (int)m->core->params.n_joints);
+                      " (vcs build-fmu --joints %d)", (int)n_joints,
+                      VCS_N_JOINTS, (int)n_joints);
         m->mode = VCS_MODE_ERROR;
         return VCS_ERROR;
     }
@@ -325,7 +412,7 @@ VcsStatus vcs_model_exit_initialization(VcsModel *m) {
     m->step_k0 = vcs_sensor_sample_count(m->core);
     m->mode = VCS_MODE_STEP;
     vcs_model_log(m, VCS_OK, "logCalls", "exitInitializationMode: %d joints, dt = %g s",
-                  VCS_N_JOINTS, m->core->params.dt);
+                  VCS_N_JOINTS, core_dt(m));
     return VCS_OK;
 }
 
@@ -333,7 +420,7 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
     double dt, ratio, n;
     int64_t samples;
     if (not_allowed(m, "doStep", VCS_MODE_STEP)) return VCS_ERROR;
-    dt = m->core->params.dt;
+    dt = core_dt(m);
     if (!(isfinite(t) && isfinite(h) && h > 0)) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "doStep: communication step size %g s must be positive and finite", h);
@@ -363,9 +450,8 @@ VcsStatus vcs_model_terminate(VcsModel *m) {
 }
 
 VcsStatus vcs_model_reset(VcsModel *m) {
-    vcs_params_default(&m->core->params, m->core->jparams, VCS_N_JOINTS);
+    vcs_sensor_restore_defaults(m->core);
     apply_start_values(m);
-    m->core->configured = 0;
     vcs_sensor_reset(m->core);
     m->time = 0.0;
     m->start_time = 0.0;
@@ -465,13 +551,12 @@ VcsStatus vcs_model_get(VcsModel *m, VcsValueKind kind, const uint32_t vr[], siz
     for (i = 0; i < n_vr; i++) {
         const VcsBinding *b = &m->bind[vr[i]];
         for (k = 0; k < b->count; k++, at++) {
-            const char *p = b->base + (size_t)k * b->stride;
             switch (kind) {
-            case VCS_VALUE_FLOAT64: ((double *)values)[at] = *(const double *)p; break;
-            case VCS_VALUE_INT32: ((int32_t *)values)[at] = *(const int32_t *)p; break;
-            case VCS_VALUE_INT64: ((int64_t *)values)[at] = *(const int32_t *)p; break;
-            case VCS_VALUE_BOOL_INT: ((int *)values)[at] = *(const int32_t *)p != 0; break;
-            case VCS_VALUE_BOOL_U8: ((uint8_t *)values)[at] = *(const int32_t *)p != 0; break;
+            case VCS_VALUE_FLOAT64: ((double *)values)[at] = read_real(m, b, k); break;
+            case VCS_VALUE_INT32: ((int32_t *)values)[at] = read_int(m, b, k); break;
+            case VCS_VALUE_INT64: ((int64_t *)values)[at] = read_int(m, b, k); break;
+            case VCS_VALUE_BOOL_INT: ((int *)values)[at] = read_int(m, b, k) != 0; break;
+            case VCS_VALUE_BOOL_U8: ((uint8_t *)values)[at] = read_int(m, b, k) != 0; break;
             }
         }
     }
@@ -488,17 +573,20 @@ VcsStatus vcs_model_set(VcsModel *m, VcsValueKind kind, const uint32_t vr[], siz
     for (i = 0; i < n_vr; i++) {
         const VcsBinding *b = &m->bind[vr[i]];
         for (k = 0; k < b->count; k++, at++) {
-            char *p = b->base + (size_t)k * b->stride;
             switch (kind) {
-            case VCS_VALUE_FLOAT64: *(double *)p = ((const double *)values)[at]; break;
-            case VCS_VALUE_INT32: *(int32_t *)p = ((const int32_t *)values)[at]; break;
+            case VCS_VALUE_FLOAT64: write_real(m, b, k, ((const double *)values)[at]); break;
+            case VCS_VALUE_INT32: write_int(m, b, k, ((const int32_t *)values)[at]); break;
             case VCS_VALUE_INT64: {
                 int64_t v = ((const int64_t *)values)[at];
-                *(int32_t *)p = (v > INT32_MAX || v < INT32_MIN) ? -1 : (int32_t)v;
+                write_int(m, b, k, (v > INT32_MAX || v < INT32_MIN) ? -1 : (int32_t)v);
                 break;
             }
-            case VCS_VALUE_BOOL_INT: *(int32_t *)p = ((const int *)values)[at] != 0; break;
-            case VCS_VALUE_BOOL_U8: *(int32_t *)p = ((const uint8_t *)values)[at] != 0; break;
+            case VCS_VALUE_BOOL_INT:
+                write_int(m, b, k, ((const int *)values)[at] != 0);
+                break;
+            case VCS_VALUE_BOOL_U8:
+                write_int(m, b, k, ((const uint8_t *)values)[at] != 0);
+                break;
             }
         }
     }

@@ -63,11 +63,15 @@ typedef enum { VT_REAL, VT_INT, VT_BOOL, VT_ENUM } VcsVarType;
 /* VK_CONSTANT: n_joints, the structural constant the FMU is built for (read-only) */
 typedef enum { VK_TIME, VK_INPUT, VK_OUTPUT, VK_PARAM, VK_CONSTANT } VcsVarKind;
 
+/* A variable: the model's own inputs, or the core's parameters and outputs
+ * reached through the functions of vcs_core.h (never its memory). */
 typedef struct {
     VcsVarType type;
     VcsVarKind kind;
-    char *base;         /* address of element 0 of joint `first`     */
-    size_t stride;      /* bytes between joints                      */
+    int32_t ref;        /* VK_INPUT: VcsInputRef; VK_PARAM, VK_CONSTANT: parameter
+                           index; VK_OUTPUT: VcsOutputRef                           */
+    size_t offset;      /* VK_OUTPUT of a joint: offsetof in VcsJointOutput          */
+    int32_t first;      /* 0-based first joint                                       */
     int32_t count;
     int32_t start;
 } VcsBinding;
@@ -90,6 +94,8 @@ typedef struct {
     double model_current[VCS_N_JOINTS];
     int32_t adapt_request;
     VcsSensor *core;
+    int param_dt;       /* index of dt in the core's parameter table       */
+    int param_n_joints; /* index of n_joints                               */
     VcsBinding bind[VCS_N_VARIABLES];
 } VcsModel;
 

@@ -55,10 +55,36 @@ static void make_trace(int T, int n, double dt, int t_col, double *meas, double 
     }
 }
 
-static VcsSensor *new_sensor(int n, int cap, Counter *c) {
-    VcsSensor *s = vcs_sensor_new(n, cap, c ? count_alloc : NULL, c ? count_free : NULL, c);
+/* an instance for n joints, buffers of cap samples and env_cap envelope bins */
+static VcsSensor *new_sensor_env(int n, int cap, int env_cap, Counter *c) {
+    VcsCapacities caps;
+    VcsSensor *s;
+    memset(&caps, 0, sizeof caps);
+    caps.n_joints = n;
+    caps.max_buffer_len = cap;
+    caps.envelope_capacity = env_cap;
+    caps.alloc = c ? count_alloc : NULL;
+    caps.free = c ? count_free : NULL;
+    caps.mem_env = c;
+    s = vcs_sensor_new(&caps);
     CHECK(s != NULL);
     return s;
+}
+
+static VcsSensor *new_sensor(int n, int cap, Counter *c) { return new_sensor_env(n, cap, 0, c); }
+
+/* a scalar parameter by name */
+static void set_real(VcsSensor *s, const char *name, double v) {
+    CHECK(vcs_param_set_real(s, vcs_param_index(name), 0, v) == 0);
+}
+
+static void set_int(VcsSensor *s, const char *name, int32_t v) {
+    CHECK(vcs_param_set_int(s, vcs_param_index(name), 0, v) == 0);
+}
+
+/* a per-joint parameter of one joint (0-based) */
+static void set_joint(VcsSensor *s, const char *name, int32_t joint, double v) {
+    CHECK(vcs_param_set_real(s, vcs_param_index(name), joint, v) == 0);
 }
 
 static void test_memory_is_allocated_once(void) {
@@ -98,10 +124,10 @@ static void test_step_equals_batch(void) {
     int k, j;
     make_trace(T, N, 0.001, 1800, meas, model);
     for (k = 0; k < T; k++) req[k] = k > 100;
-    vcs_sensor_params(a)->learning_time_s = 1.0;
-    vcs_sensor_params(b)->learning_time_s = 1.0;
-    vcs_sensor_params(a)->learning_stable_s = 0.05;
-    vcs_sensor_params(b)->learning_stable_s = 0.05;
+    set_real(a, "learning_time_s", 1.0);
+    set_real(b, "learning_time_s", 1.0);
+    set_real(a, "learning_stable_s", 0.05);
+    set_real(b, "learning_stable_s", 0.05);
     CHECK(vcs_sensor_configure(a, NULL) == 0);
     CHECK(vcs_sensor_configure(b, NULL) == 0);
     memset(&out, 0, sizeof out);
@@ -126,7 +152,7 @@ static void test_state_round_trip(void) {
     size_t size, written;
     unsigned char *buf;
     make_trace(T, N, 0.001, -1, meas, model);
-    vcs_sensor_params(s)->us_buffer_len = 37;
+    set_int(s, "us_buffer_len", 37);
     CHECK(vcs_sensor_configure(s, NULL) == 0);
     CHECK(vcs_sensor_run(s, 700, meas, model, NULL, 0, NULL) == 0);
     size = vcs_sensor_state_size(s);
@@ -204,24 +230,24 @@ static void expect_bad(const char *field, int joint, void (*mutate)(VcsSensor *)
     vcs_sensor_free(s);
 }
 
-static void m_dt(VcsSensor *s) { vcs_sensor_params(s)->dt = 0.0; }
-static void m_nan_dt(VcsSensor *s) { vcs_sensor_params(s)->dt = NAN; }
-static void m_cutoff(VcsSensor *s) { vcs_sensor_params(s)->filter_cutoff_hz = 600.0; }
-static void m_order(VcsSensor *s) { vcs_sensor_params(s)->filter_order = 9; }
-static void m_rate(VcsSensor *s) { vcs_sensor_joint_params(s, 2)->steady_rate_limit = -1.0; }
-static void m_bias0(VcsSensor *s) { vcs_sensor_joint_params(s, 1)->coll_bias0 = 0.0; }
-static void m_bias_inf(VcsSensor *s) { vcs_sensor_joint_params(s, 0)->coll_bias0 = INFINITY; }
-static void m_bmin(VcsSensor *s) { vcs_sensor_joint_params(s, 0)->coll_bias_min = -0.1; }
-static void m_impulse(VcsSensor *s) { vcs_sensor_params(s)->impulse_k = 2.0; }
-static void m_delta(VcsSensor *s) { vcs_sensor_params(s)->delta = 1.5; }
-static void m_buf(VcsSensor *s) { vcs_sensor_params(s)->us_buffer_len = 0; }
-static void m_cap(VcsSensor *s) { vcs_sensor_params(s)->us_buffer_len = 201; }
-static void m_alpha(VcsSensor *s) { vcs_sensor_params(s)->alpha = 0.99; }
-static void m_tau(VcsSensor *s) { vcs_sensor_params(s)->tau_a_s = 0.0; }
-static void m_cycles(VcsSensor *s) { vcs_sensor_params(s)->learning_cycles = 3; }
-static void m_n(VcsSensor *s) { vcs_sensor_params(s)->n_joints = 4; }
-static void m_noise_tau(VcsSensor *s) { vcs_sensor_params(s)->noise_tau_s = 0.0001; }
-static void m_learn(VcsSensor *s) { vcs_sensor_params(s)->learning_time_s = 1e300; }
+static void m_dt(VcsSensor *s) { set_real(s, "dt", 0.0); }
+static void m_nan_dt(VcsSensor *s) { set_real(s, "dt", NAN); }
+static void m_cutoff(VcsSensor *s) { set_real(s, "filter_cutoff_hz", 600.0); }
+static void m_order(VcsSensor *s) { set_int(s, "filter_order", 9); }
+static void m_rate(VcsSensor *s) { set_joint(s, "steady_rate_limit", 2, -1.0); }
+static void m_bias0(VcsSensor *s) { set_joint(s, "coll_bias0", 1, 0.0); }
+static void m_bias_inf(VcsSensor *s) { set_joint(s, "coll_bias0", 0, INFINITY); }
+static void m_bmin(VcsSensor *s) { set_joint(s, "coll_bias_min", 0, -0.1); }
+static void m_impulse(VcsSensor *s) { set_real(s, "impulse_k", 2.0); }
+static void m_delta(VcsSensor *s) { set_real(s, "delta", 1.5); }
+static void m_buf(VcsSensor *s) { set_int(s, "us_buffer_len", 0); }
+static void m_cap(VcsSensor *s) { set_int(s, "us_buffer_len", 201); }
+static void m_alpha(VcsSensor *s) { set_real(s, "alpha", 0.99); }
+static void m_tau(VcsSensor *s) { set_real(s, "tau_a_s", 0.0); }
+static void m_cycles(VcsSensor *s) { set_int(s, "learning_cycles", 3); }
+static void m_n(VcsSensor *s) { set_int(s, "n_joints", 4); }
+static void m_noise_tau(VcsSensor *s) { set_real(s, "noise_tau_s", 0.0001); }
+static void m_learn(VcsSensor *s) { set_real(s, "learning_time_s", 1e300); }
 
 static void test_invalid_parameters_are_named(void) {
     expect_bad("dt", 0, m_dt);
@@ -248,8 +274,20 @@ static void test_null_and_bad_arguments(void) {
     double sos[VCS_MAX_SECTIONS][5];
     double x[2] = {0, 0};
     VcsSensor *s;
-    CHECK(vcs_sensor_new(0, 10, NULL, NULL, NULL) == NULL);
-    CHECK(vcs_sensor_new(2, 0, NULL, NULL, NULL) == NULL);
+    {
+        VcsCapacities caps;
+        memset(&caps, 0, sizeof caps);
+        caps.n_joints = 0;
+        caps.max_buffer_len = 10;
+        CHECK(vcs_sensor_new(&caps) == NULL && vcs_sensor_memory_size(&caps) == 0);
+        caps.n_joints = 2;
+        caps.max_buffer_len = 0;
+        CHECK(vcs_sensor_new(&caps) == NULL && vcs_sensor_memory_size(&caps) == 0);
+        caps.max_buffer_len = 10;
+        caps.envelope_capacity = -1;
+        CHECK(vcs_sensor_new(&caps) == NULL && vcs_sensor_memory_size(&caps) == 0);
+        CHECK(vcs_sensor_new(NULL) == NULL && vcs_sensor_memory_size(NULL) == 0);
+    }
     CHECK(vcs_sensor_step(NULL, x, x, 0) == -1);
     CHECK(vcs_sensor_run(NULL, 1, x, x, NULL, 0, NULL) == -1);
     CHECK(vcs_sensor_configure(NULL, NULL) == -1);
@@ -258,15 +296,28 @@ static void test_null_and_bad_arguments(void) {
     vcs_sensor_free(NULL);
     vcs_sensor_reset(NULL);
     s = new_sensor(2, 10, NULL);
-    vcs_sensor_params(s)->us_buffer_len = 10;
+    set_int(s, "us_buffer_len", 10);
     CHECK(vcs_sensor_configure(s, NULL) == 0);
     CHECK(vcs_sensor_step(s, NULL, x, 0) == -1);
     CHECK(vcs_sensor_run(s, -1, x, x, NULL, 0, NULL) == -1);
     CHECK(vcs_sensor_output(s, 2) == NULL);
     CHECK(vcs_sensor_output(s, -1) == NULL);
-    CHECK(vcs_sensor_joint_params(s, 5) == NULL);
-    CHECK(vcs_sensor_param_address(s, 999, 0) == NULL);
-    CHECK(vcs_sensor_param_address(s, vcs_param_index("coll_bias0"), 2) == NULL);
+    CHECK(vcs_param_set_real(s, vcs_param_index("coll_bias0"), 5, 1.0) == -1);
+    CHECK(vcs_param_set_real(s, 999, 0, 1.0) == -1);
+    CHECK(vcs_param_set_real(s, vcs_param_index("coll_bias0"), 2, 1.0) == -1);
+    {
+        /* the type must fit, and a value set is the value got */
+        double d = 0.0;
+        int32_t v = 0;
+        int ia = vcs_param_index("alpha"), ib = vcs_param_index("us_buffer_len");
+        CHECK(vcs_param_set_int(s, ia, 0, 2) == -1 && vcs_param_set_real(s, ib, 0, 2.0) == -1);
+        CHECK(vcs_param_get_int(s, ia, 0, &v) == -1 && vcs_param_get_real(s, ib, 0, &d) == -1);
+        CHECK(vcs_param_get_real(s, ia, 0, NULL) == -1 && vcs_param_get_real(NULL, ia, 0, &d) == -1);
+        CHECK(vcs_param_get_real(s, ia, 0, &d) == 0 && d == 1.1);
+        CHECK(vcs_param_get_int(s, ib, 0, &v) == 0 && v == 10);
+        CHECK(vcs_param_info(ia)->default_value == 1.1 && vcs_param_info(-1) == NULL);
+        CHECK(vcs_param_info(ib)->default_value == 200.0);
+    }
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
     CHECK(vcs_param_count() == 32);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
@@ -325,9 +376,9 @@ static void test_envelope_allocates_once_and_round_trips(void) {
     static uint8_t req[T], env1[T * N], env2[T * N];
     VcsTraceBuffers out;
     Counter c = {0, 0};
-    VcsSensor *a = vcs_sensor_new_ex(N, 200, 512, count_alloc, count_free, &c);
-    VcsSensor *b = vcs_sensor_new_ex(N, 200, 512, NULL, NULL, NULL);
-    VcsSensor *small = vcs_sensor_new_ex(N, 200, 0, NULL, NULL, NULL);
+    VcsSensor *a = new_sensor_env(N, 200, 512, &c);
+    VcsSensor *b = new_sensor_env(N, 200, 512, NULL);
+    VcsSensor *small = new_sensor_env(N, 200, 0, NULL);
     VcsSensor *both[2];
     VcsParamError e;
     size_t size;
@@ -340,15 +391,15 @@ static void test_envelope_allocates_once_and_round_trips(void) {
     both[0] = a;
     both[1] = b;
     for (i = 0; i < 2; i++) {
-        vcs_sensor_params(both[i])->cycle_envelope = 1;
-        vcs_sensor_params(both[i])->envelope_bins = 512;
-        vcs_sensor_params(both[i])->learning_time_s = 3.5;
+        set_int(both[i], "cycle_envelope", 1);
+        set_int(both[i], "envelope_bins", 512);
+        set_real(both[i], "learning_time_s", 3.5);
         CHECK(vcs_sensor_configure(both[i], &e) == 0);
     }
     /* more bins than the capacity: refused, naming envelope_bins */
-    vcs_sensor_params(small)->cycle_envelope = 1;
+    set_int(small, "cycle_envelope", 1);
     CHECK(vcs_sensor_configure(small, &e) == -1 && strcmp(e.field, "envelope_bins") == 0);
-    vcs_sensor_params(small)->cycle_envelope = 0;
+    set_int(small, "cycle_envelope", 0);
     CHECK(vcs_sensor_configure(small, &e) == 0);
     memset(&out, 0, sizeof out);
     out.residue = r1;
@@ -401,7 +452,7 @@ static void test_log_messages(void) {
     meas[50 * N] = NAN;
     meas[51 * N] = NAN;
     vcs_sensor_set_logger(s, count_log, NULL);
-    vcs_sensor_params(s)->learning_time_s = 1.0;
+    set_real(s, "learning_time_s", 1.0);
     CHECK(vcs_sensor_configure(s, NULL) == 0);
     CHECK(vcs_sensor_run(s, T, meas, model, req, 0, NULL) == 0);
     CHECK(warnings == 1);  /* one warning per fault onset, not per sample */

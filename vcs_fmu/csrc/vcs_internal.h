@@ -1,0 +1,243 @@
+/*
+ * The private layout of the C core, shared by its sources (see vcs_core.h for
+ * the list) and by nothing else: the FMU and the ctypes binding reach an
+ * instance through the functions of vcs_core.h only.
+ */
+#ifndef VCS_INTERNAL_H
+#define VCS_INTERNAL_H
+
+#include <math.h>
+
+#include "vcs_core.h"
+
+/* Samples of plain mean and variance at the start of the noise statistics
+ * (sensor.py STAT_START_SAMPLES). */
+#define VCS_STAT_START_SAMPLES 50
+
+/* Per-joint parameters (fields of SensorParams listed in PER_JOINT_FIELDS). */
+typedef struct {
+    double steady_rate_limit;  /* A/s   */
+    double steady_accel_limit; /* A/s^2 */
+    double noise_floor;        /* A/s   */
+    double coll_bias0;         /* A     */
+    double coll_bias_min;      /* A     */
+    double envelope_match_tol; /* A     */
+} VcsJointParams;
+
+/* Scalar parameters: the other fields of SensorParams, same names. */
+typedef struct {
+    int32_t n_joints;
+    double dt;                 /* s  */
+    double filter_cutoff_hz;   /* Hz */
+    int32_t filter_order;
+    double noise_tau_s;        /* s  */
+    double noise_k;
+    double impulse_k;
+    double steady_entry_ratio;
+    double unsafe_min_dwell_s; /* s  */
+    double ts_steady_s;        /* s  */
+    double delta;
+    int32_t us_buffer_len;
+    double alpha;
+    double noise_bias_k;
+    double tau_a_s;            /* s  */
+    double learning_time_s;    /* s  */
+    int32_t learning_cycles;
+    double cycle_period_s;     /* s  */
+    double learning_growth_tol;
+    double learning_stable_s;  /* s  */
+    /* the cycle envelope, beyond the paper (vcs_fmu/envelope.py) */
+    int32_t cycle_envelope;    /* 0 / 1 */
+    double envelope_bin_s;     /* s  */
+    int32_t envelope_bins;
+    double envelope_quiet_s;   /* s  */
+    double envelope_margin;    /* fraction of coll_bias0 */
+    double envelope_tau_s;     /* s  */
+} VcsParams;
+
+/* State of one joint: the fields of _Joint in sensor.py, same names. */
+typedef struct {
+    int32_t init;
+    double zi[2 * VCS_MAX_SECTIONS]; /* filter state of I    */
+    double zm[2 * VCS_MAX_SECTIONS]; /* filter state of I_DM */
+    double yi, ym, di, dm;
+    double mu, var;
+    int32_t trend_i, trend_dm, last_changed_i, state;
+    double r_prev, ss_rt, ss_max, ss_sum;
+    int64_t ss_n;
+    double m_ss;
+    double us_max;
+    int32_t buf_pos, buf_n;
+    double sum_err, sum_dev;
+    double m_err, c_ident, c0, c_target;
+    int64_t adapt_count;            /* t_adapt = adapt_count dt (eq. 14) */
+    double m_us;                    /* unsteady m_err of the samples before (eq. 9) */
+    int64_t unsafe_n;               /* samples in the current unsafe episode */
+    double g_ref;                   /* max(Coll_Ident, coll_bias_min) at its last growth */
+    int64_t n_stat;                 /* samples the noise statistics learned from */
+    double var_ss;                  /* variance of e in the steady state only */
+    int64_t n_ss;                   /* samples var_ss learned from */
+    double o_res, o_cb, o_thr, o_thri;
+    VcsJointOutput out;             /* outputs of the last sample */
+} VcsJoint;
+
+/* What steps 8 to 10 of a sample take from its steps 1 to 7, per joint (the
+ * list `later` of VirtualCollisionSensor._update): scratch of one sample, not
+ * state.  t_*: the unsteady estimator as it was before a moving sample entered
+ * it in step 4 (`taken`), restored if the envelope flags that sample. */
+typedef struct {
+    double r_abs, m_err, cb, thr, thri, dev, band;
+    int32_t tested, push, state, taken;
+    double t_us_max, t_sum_err, t_sum_dev, t_buf_err, t_buf_dev, t_m_us;
+    int32_t t_buf_pos, t_buf_n;
+} VcsJointScratch;
+
+/* Scalar state of the cycle envelope (EnvelopeState in vcs_fmu/envelope.py,
+ * same names).  Its arrays live in the instance's single allocation:
+ * per joint yp, dp, vlo, vhi; per bin and joint rlo, rhi, lo, hi (bin-major);
+ * per bin seg_first, seg_nb.  Memory: 32 bytes per bin of capacity and joint,
+ * plus 8 bytes per bin, plus 32 bytes per joint. */
+typedef struct {
+    int32_t mode;               /* VcsEnvelopeMode             */
+    int32_t started;
+    int64_t quiet;
+    int64_t t_pos;
+    int32_t t_bin;
+    int32_t frozen;
+    int32_t in_seg;
+    int32_t n_occ;
+    int32_t used;
+    int32_t overflow;           /* the recording is full (learning goes on) */
+    int32_t n_seg;
+    int32_t cur;
+    int32_t n_late;             /* move starts since the recording filled */
+    int32_t v_bin;              /* bin of the visit in progress (-1: none) */
+    int32_t v_spoiled;          /* a sample of that visit was flagged */
+    int32_t pad;
+} VcsEnvelope;
+
+/* One instance (the opaque VcsSensor of vcs_core.h). */
+struct VcsSensor {
+    /* memory */
+    VcsAllocFn alloc;
+    VcsFreeFn free;
+    void *mem_env;
+    VcsLogFn log;
+    void *log_env;
+    int32_t n_joints;           /* fixed at creation            */
+    int32_t buffer_capacity;    /* largest us_buffer_len        */
+    /* parameters */
+    VcsParams params;
+    VcsJointParams *jparams;    /* n_joints entries             */
+    int32_t configured;         /* vcs_sensor_configure passed  */
+    /* derived from the parameters by vcs_sensor_configure */
+    int32_t n_sections;
+    double sos[VCS_MAX_SECTIONS][5]; /* b0, b1, b2, a1, a2      */
+    int64_t ts_steady_samples;
+    int64_t learning_samples;
+    int64_t unsafe_dwell_samples;
+    int64_t learning_stable_samples;
+    double noise_ratio;         /* sigma_R / sigma_dR/dt of the low-pass, s */
+    /* state of the sensitivity FSM and the clock */
+    int32_t adapt_state;
+    int32_t req_prev;
+    int64_t learn_count;
+    int32_t adapt_active;
+    int64_t k;                  /* samples processed            */
+    int64_t set_sample;         /* sample of the Set service, -1 */
+    int64_t learn_end_sample;   /* sample the learning time passed, -1 */
+    int64_t growth_sample;      /* last growth of any Coll_Ident since Init */
+    int32_t collision_any;
+    int32_t input_fault_any;
+    /* per-joint state */
+    VcsJoint *joints;           /* n_joints entries             */
+    double *buf_err;            /* n_joints x buffer_capacity   */
+    double *buf_dev;            /* n_joints x buffer_capacity   */
+    /* the cycle envelope, beyond the paper */
+    int32_t envelope_capacity;  /* largest envelope_bins        */
+    int64_t envelope_bin_samples;
+    int64_t envelope_quiet_samples;
+    int32_t envelope_standby;   /* output: mode is STANDBY      */
+    VcsEnvelope env;
+    double *env_yp, *env_dp;    /* n_joints each                */
+    double *env_vlo, *env_vhi;  /* n_joints each: R over the visit */
+    double *env_rlo, *env_rhi;  /* envelope_capacity x n_joints  */
+    double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
+    int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
+    VcsJointScratch *scratch;   /* n_joints entries: one sample's, not state */
+};
+
+
+/* -- vcs_params.c ----------------------------------------------------------- */
+
+/* The defaults of SensorParams for n joints (from the parameter table). */
+void vcs_params_default(VcsParams *params, VcsJointParams *joint_params, int32_t n_joints);
+/* Check every rule of SensorParams._validate (and the buffer capacity of the
+ * instance).  Returns 0 and leaves *error untouched when all is well, or -1
+ * with *error naming the first bad field. */
+int vcs_params_check(const VcsParams *params, const VcsJointParams *joint_params,
+                     int32_t buffer_capacity, VcsParamError *error);
+/* Fill *error (may be NULL) and return -1. */
+int vcs_param_fail(VcsParamError *error, const char *field, int joint, const char *what);
+/* The learning duration, s: learning_cycles cycle_period_s, else learning_time_s. */
+double vcs_learning_duration_s(const VcsParams *params);
+/* Window of the Set service's reliability test, s (SensorParams.learning_stable_samples). */
+double vcs_stable_window_s(const VcsParams *params);
+
+/* -- vcs_lowpass.c ---------------------------------------------------------- */
+
+/* sigma_R / sigma_dR/dt of white noise through the low-pass, s. */
+double vcs_residue_noise_ratio(const double (*sos)[5], int n_sections, double cutoff_hz,
+                               double dt);
+
+/* Set transposed-DF-II section states to the steady state of input x0. */
+static inline void vcs_filter_steady_start(const double (*sos)[5], int ns, double *z,
+                                           double x0) {
+    double x = x0;
+    int i;
+    for (i = 0; i < ns; i++) {
+        double b0 = sos[i][0], b1 = sos[i][1], b2 = sos[i][2], a1 = sos[i][3], a2 = sos[i][4];
+        double y = x * ((b0 + b1 + b2) / (1.0 + a1 + a2));
+        double z1 = b2 * x - a2 * y;
+        double z0 = b1 * x - a1 * y + z1;
+        z[2 * i] = z0;
+        z[2 * i + 1] = z1;
+        x = y;
+    }
+}
+
+/* One sample through the cascade of sections (transposed direct form II). */
+static inline double vcs_filter_step(const double (*sos)[5], int ns, double *z, double x) {
+    int i;
+    for (i = 0; i < ns; i++) {
+        double b0 = sos[i][0], b1 = sos[i][1], b2 = sos[i][2], a1 = sos[i][3], a2 = sos[i][4];
+        double y = b0 * x + z[2 * i];
+        z[2 * i] = b1 * x - a1 * y + z[2 * i + 1];
+        z[2 * i + 1] = b2 * x - a2 * y;
+        x = y;
+    }
+    return x;
+}
+
+/* -- vcs_sensor.c ----------------------------------------------------------- */
+
+/* One sample for all joints (VirtualCollisionSensor._update); configured. */
+void vcs_sensor_update(VcsSensor *sensor, const double *measured, const double *model,
+                       int adapt_request);
+
+/* -- vcs_envelope.c ---------------------------------------------------------- */
+
+/* The envelope's state as after EnvelopeState.__init__ (by vcs_sensor_reset). */
+void vcs_envelope_reset(VcsSensor *sensor);
+/* One sample of the cycle envelope, after steps 1 to 7 of every joint and
+ * before their steps 8 to 10: sets out.envelope_collision, OR-s it into
+ * out.collision and returns 1 if it flagged a joint. */
+int vcs_envelope_step(VcsSensor *sensor);
+
+/* -- messages ----------------------------------------------------------------- */
+
+static inline void vcs_log(const VcsSensor *s, VcsLogLevel level, const char *msg) {
+    if (s->log != NULL) s->log(s->log_env, level, msg);
+}
+
+#endif /* VCS_INTERNAL_H */

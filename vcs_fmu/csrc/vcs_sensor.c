@@ -1,0 +1,727 @@
+/*
+ * The sensor: the life cycle of an instance and one sample of the algorithm,
+ * step after step as the module docstring of vcs_fmu/sensor.py (the
+ * specification) numbers them, with the paper's equation numbers.  One
+ * sample: step 0 (the sensitivity FSM), steps 1 to 7 of every joint, the
+ * cycle envelope (vcs_envelope.c), then steps 8 to 10 of every joint.
+ */
+#include "vcs_internal.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ------------------------------------------------------------------------ */
+/* Life cycle                                                               */
+/* ------------------------------------------------------------------------ */
+
+static void *default_alloc(void *env, size_t count, size_t size) {
+    (void)env;
+    return calloc(count, size);
+}
+
+static void default_free(void *env, void *ptr) {
+    (void)env;
+    free(ptr);
+}
+
+static size_t align8(size_t n) { return (n + 7u) & ~(size_t)7u; }
+
+static int capacities_fit(const VcsCapacities *c) {
+    return c != NULL && c->n_joints >= 1 && c->n_joints <= 100000 && c->max_buffer_len >= 1 &&
+           c->max_buffer_len <= 1000000 && c->envelope_capacity >= 0 &&
+           c->envelope_capacity <= 1000000;
+}
+
+size_t vcs_sensor_memory_size(const VcsCapacities *caps) {
+    size_t n, c, ec;
+    if (!capacities_fit(caps)) return 0;
+    n = (size_t)caps->n_joints;
+    c = (size_t)caps->max_buffer_len;
+    ec = (size_t)caps->envelope_capacity;
+    return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
+           align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
+           2 * n * c * sizeof(double) +
+           /* the cycle envelope: yp, dp, vlo, vhi; rlo, rhi, lo, hi; seg_first, seg_nb */
+           4 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
+           align8(2 * ec * sizeof(int32_t));
+}
+
+VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
+    size_t size;
+    char *mem;
+    VcsSensor *s;
+    VcsAllocFn alloc;
+    VcsFreeFn free_fn;
+    int32_t n_joints, capacity, env_capacity;
+    if (!capacities_fit(caps)) return NULL;
+    n_joints = caps->n_joints;
+    capacity = caps->max_buffer_len;
+    env_capacity = caps->envelope_capacity;
+    alloc = caps->alloc;
+    free_fn = caps->free;
+    if (alloc == NULL || free_fn == NULL) {
+        alloc = default_alloc;
+        free_fn = default_free;
+    }
+    size = vcs_sensor_memory_size(caps);
+    mem = (char *)alloc(caps->mem_env, 1, size);
+    if (mem == NULL) return NULL;
+    memset(mem, 0, size);
+    s = (VcsSensor *)mem;
+    mem += align8(sizeof(VcsSensor));
+    s->jparams = (VcsJointParams *)mem;
+    mem += align8((size_t)n_joints * sizeof(VcsJointParams));
+    s->joints = (VcsJoint *)mem;
+    mem += align8((size_t)n_joints * sizeof(VcsJoint));
+    s->scratch = (VcsJointScratch *)mem;
+    mem += align8((size_t)n_joints * sizeof(VcsJointScratch));
+    s->buf_err = (double *)mem;
+    s->buf_dev = s->buf_err + (size_t)n_joints * (size_t)capacity;
+    s->env_yp = s->buf_dev + (size_t)n_joints * (size_t)capacity;
+    s->env_dp = s->env_yp + n_joints;
+    s->env_vlo = s->env_dp + n_joints;
+    s->env_vhi = s->env_vlo + n_joints;
+    s->env_rlo = s->env_vhi + n_joints;
+    s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
+    s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
+    s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
+    s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
+    s->env_seg_nb = s->env_seg_first + env_capacity;
+    s->envelope_capacity = env_capacity;
+    s->alloc = alloc;
+    s->free = free_fn;
+    s->mem_env = caps->mem_env;
+    s->n_joints = n_joints;
+    s->buffer_capacity = capacity;
+    vcs_params_default(&s->params, s->jparams, n_joints);
+    s->configured = 0;
+    s->set_sample = -1;
+    s->learn_end_sample = -1;
+    return s;
+}
+
+void vcs_sensor_free(VcsSensor *s) {
+    if (s == NULL) return;
+    s->free(s->mem_env, s);
+}
+
+void vcs_sensor_set_logger(VcsSensor *s, VcsLogFn log, void *log_env) {
+    if (s == NULL) return;
+    s->log = log;
+    s->log_env = log_env;
+}
+
+int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
+    VcsParamError local;
+    double sos[VCS_MAX_SECTIONS][5];
+    int ns;
+    if (e == NULL) e = &local;
+    if (s == NULL) return vcs_param_fail(e, "sensor", 0, "is a null pointer");
+    s->configured = 0;
+    if (s->params.n_joints != s->n_joints)
+        return vcs_param_fail(e, "n_joints", 0,
+                              "differs from the number of joints of this instance");
+    if (vcs_params_check(&s->params, s->jparams, s->buffer_capacity, e) != 0) return -1;
+    if (s->params.cycle_envelope && s->params.envelope_bins > s->envelope_capacity)
+        return vcs_param_fail(e, "envelope_bins", 0, "exceeds the envelope capacity this"
+                              " instance was created with");
+    memset(sos, 0, sizeof(sos));
+    ns = vcs_design_lowpass(s->params.filter_order, s->params.filter_cutoff_hz, s->params.dt,
+                            sos);
+    if (ns < 1) return vcs_param_fail(e, "filter_cutoff_hz", 0, "gives no valid low-pass filter");
+    s->n_sections = ns;
+    memcpy(s->sos, sos, sizeof(sos));
+    {
+        /* SensorParams.ts_steady_samples and .learning_samples: int(round(duration / dt))
+         * with round half to even as Python's round (nearbyint in the default rounding
+         * mode) */
+        double ts = nearbyint(s->params.ts_steady_s / s->params.dt);
+        double ls = nearbyint(vcs_learning_duration_s(&s->params) / s->params.dt);
+        double eb = nearbyint(s->params.envelope_bin_s / s->params.dt);
+        double eq = nearbyint(s->params.envelope_quiet_s / s->params.dt);
+        double dw = nearbyint(s->params.unsafe_min_dwell_s / s->params.dt);
+        double sw = nearbyint(vcs_stable_window_s(&s->params) / s->params.dt);
+        s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
+        s->learning_samples = (int64_t)ls;
+        s->envelope_bin_samples = eb < 1.0 ? 1 : (int64_t)eb;
+        s->envelope_quiet_samples = eq < 1.0 ? 1 : (int64_t)eq;
+        s->unsafe_dwell_samples = (int64_t)dw;
+        s->learning_stable_samples = sw < 1.0 ? 1 : (int64_t)sw;
+    }
+    s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
+                                             s->params.filter_cutoff_hz, s->params.dt);
+    s->configured = 1;
+    vcs_sensor_reset(s);
+    return 0;
+}
+
+void vcs_sensor_reset(VcsSensor *s) {
+    int32_t i;
+    if (s == NULL) return;
+    for (i = 0; i < s->n_joints; i++) {
+        VcsJoint *j = &s->joints[i];
+        double cb0 = s->jparams[i].coll_bias0;
+        memset(j, 0, sizeof(*j));
+        j->init = 0;
+        j->state = VCS_STEADY;
+        j->c0 = cb0;
+        j->c_target = cb0;
+        j->g_ref = s->jparams[i].coll_bias_min;
+        j->o_cb = cb0;
+        /* outputs before the first sample: as the FMU start values */
+        j->out.coll_bias = cb0;
+        j->out.threshold = s->params.alpha * cb0;
+        j->out.joint_state = VCS_STEADY;
+        /* the buffers are written before they are read: no need to clear */
+    }
+    s->adapt_state = VCS_IDLE;
+    s->req_prev = 0;
+    s->learn_count = 0;
+    s->adapt_active = 0;
+    s->k = 0;
+    s->set_sample = -1;
+    s->learn_end_sample = -1;
+    s->growth_sample = 0;
+    s->collision_any = 0;
+    s->input_fault_any = 0;
+    vcs_envelope_reset(s);
+}
+
+/* ------------------------------------------------------------------------ */
+/* The sensitivity FSM (step 0)                                             */
+/* ------------------------------------------------------------------------ */
+
+static const char *ADAPT_NAMES[] = {"idle", "init", "learning", "adapt"};
+
+/* Smallest Coll_bias the Set service or a new estimate applies on joint i:
+ * max(coll_bias_min, noise_bias_k sigma_R) (VirtualCollisionSensor._bias_floor). */
+static double bias_floor(const VcsSensor *s, int32_t i) {
+    const VcsJoint *j = &s->joints[i];
+    double f = s->params.noise_bias_k * (sqrt(j->var_ss) * s->noise_ratio);
+    double mn = s->jparams[i].coll_bias_min;
+    return f > mn ? f : mn;
+}
+
+/* Step 0: the sensitivity FSM of Figure 10 and its services. */
+static void adapt_fsm(VcsSensor *s, int req) {
+    int edge = req && !s->req_prev;
+    int32_t st = s->adapt_state, prev = s->adapt_state, i;
+    s->req_prev = req;
+    if (edge) {
+        if (s->params.alpha <= 1.0) {
+            /* alpha = 1 is the basic sensor: S_coll would equal S_Ident after
+             * Set (Section 5), so the request is ignored */
+            if (s->log != NULL) {
+                char buf[128];
+                snprintf(buf, sizeof buf, "sample %lld: adaptation request ignored: alpha = 1"
+                         " is the basic sensor", (long long)s->k);
+                vcs_log(s, VCS_LOG_WARNING, buf);
+            }
+            return;
+        }
+        /* Init service: Coll_Ident = 0, t_adapt = 0 and locked. */
+        s->adapt_active = 0;
+        for (i = 0; i < s->n_joints; i++) {
+            s->joints[i].adapt_count = 0;
+            s->joints[i].c_ident = 0.0;
+            s->joints[i].g_ref = s->jparams[i].coll_bias_min;
+            s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
+        }
+        s->growth_sample = s->k;
+        s->learn_end_sample = -1;
+        s->set_sample = -1;
+        s->adapt_state = VCS_INIT;
+        if (s->log != NULL) {
+            char buf[128];
+            snprintf(buf, sizeof buf, "sample %lld: adaptation requested: %s -> init",
+                     (long long)s->k, ADAPT_NAMES[prev]);
+            vcs_log(s, VCS_LOG_EVENT, buf);
+        }
+        return;
+    }
+    if (st == VCS_INIT) {
+        st = VCS_LEARNING;
+        s->learn_count = 0;
+    } else if (st == VCS_ADAPT) {
+        st = VCS_IDLE;
+    }
+    if (st == VCS_LEARNING) {
+        if (s->learn_count >= s->learning_samples) {
+            if (s->learn_end_sample < 0) s->learn_end_sample = s->k;
+            if (s->k - s->growth_sample >= s->learning_stable_samples) {
+                /* LearningEnd on a reliable estimate: no joint's Coll_Ident grew
+                 * for learning_stable_s.  Set service (eq. 15), then Adapt. */
+                for (i = 0; i < s->n_joints; i++) {
+                    VcsJoint *j = &s->joints[i];
+                    double mn = bias_floor(s, i);
+                    j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
+                    j->c0 = j->c_target;
+                    j->adapt_count = 0;
+                }
+                s->adapt_active = 1;
+                s->set_sample = s->k;
+                st = VCS_ADAPT;
+            }
+        } else {
+            s->learn_count += 1;
+        }
+    }
+    s->adapt_state = st;
+    if (st != prev && s->log != NULL) {
+        char buf[128];
+        snprintf(buf, sizeof buf, "sample %lld: adaptation %s -> %s%s", (long long)s->k,
+                 ADAPT_NAMES[prev], ADAPT_NAMES[st],
+                 st == VCS_ADAPT ? " (Set service applied the learned sensitivity)" : "");
+        vcs_log(s, VCS_LOG_EVENT, buf);
+    }
+}
+
+/* ------------------------------------------------------------------------ */
+/* Helpers of steps 4 and 5                                                 */
+/* ------------------------------------------------------------------------ */
+
+/* Eqs. (9)-(11): one unsteady sample into err_us and the ring buffers;
+ * returns est_err (eq. 10).  VirtualCollisionSensor._push_unsteady. */
+static double push_unsteady(VcsJoint *j, double *buf_err, double *buf_dev, double r_abs,
+                            int32_t buf_len) {
+    double err_us, big_err, d, d2, mean_dev;
+    int32_t pos;
+    if (r_abs > j->us_max) j->us_max = r_abs;
+    err_us = j->us_max;
+    pos = j->buf_pos;
+    if (j->buf_n == buf_len) {
+        j->sum_err -= buf_err[pos];
+        j->sum_dev -= buf_dev[pos];
+    } else {
+        j->buf_n += 1;
+    }
+    buf_err[pos] = err_us;
+    j->sum_err += err_us;
+    big_err = j->sum_err / (double)j->buf_n;                  /* eq. (11) */
+    d = big_err - err_us;
+    d2 = d * d;
+    buf_dev[pos] = d2;
+    j->sum_dev += d2;
+    j->buf_pos = pos + 1 < buf_len ? pos + 1 : 0;
+    mean_dev = j->sum_dev / (double)j->buf_n;
+    if (mean_dev < 0.0) mean_dev = 0.0; /* running-sum round-off */
+    return big_err + 3.0 * sqrt(mean_dev);                    /* eq. (10) */
+}
+
+/* (m % ts_n) == 0 for m >= 0, ts_n >= 1; a 32-bit division when both fit
+ * (several times cheaper than a 64-bit one on common x86 cores). */
+static int steady_period_starts(int64_t m, int64_t ts_n) {
+    if ((uint64_t)m <= UINT32_MAX && (uint64_t)ts_n <= UINT32_MAX)
+        return (uint32_t)m % (uint32_t)ts_n == 0;
+    return m % ts_n == 0;
+}
+
+
+/* ------------------------------------------------------------------------ */
+/* Steps 1 to 10 of one joint                                               */
+/* ------------------------------------------------------------------------ */
+
+/* What a sample holds fixed for all joints: the parameters as the steps use
+ * them and the state of the sensitivity FSM after step 0. */
+typedef struct {
+    double dt, inv_dt, a_n, noise_k, impulse_k, delta, alpha, entry_ratio, growth_f, tau_a_s;
+    int32_t buf_len;
+    int64_t ts_n, dwell_n;
+    int ns;
+    const double (*sos)[5];
+    size_t cap;
+    int active, learning, env_on;
+    /* exp() of eq. (14) depends on the joint only through t_adapt: joints with
+     * the same count (all of them after the Set service) share one call per
+     * sample.  Same arguments, same result: no bit changes. */
+    int64_t decay_count;
+    double decay_value;
+} SampleContext;
+
+/* Input fault: a measured or model current that is not finite.  The joint's
+ * state is held, its outputs repeat the last sample's and the collision is
+ * asserted. */
+static void hold_on_input_fault(VcsSensor *s, int32_t i, double x_i, double x_m) {
+    VcsJoint *j = &s->joints[i];
+    if (!j->out.input_fault && s->log != NULL) {
+        char buf[160];
+        snprintf(buf, sizeof buf,
+                 "sample %lld: joint %d: %s current is not finite (%s): input fault,"
+                 " collision asserted",
+                 (long long)s->k, (int)i + 1, isfinite(x_i) ? "model" : "measured",
+                 isnan(isfinite(x_i) ? x_m : x_i) ? "NaN" : "Inf");
+        vcs_log(s, VCS_LOG_WARNING, buf);
+    }
+    j->out.residue = j->o_res;
+    j->out.model_error = j->m_err;
+    j->out.coll_bias = j->o_cb;
+    j->out.threshold = j->o_thr;
+    j->out.threshold_ident = j->o_thri;
+    j->out.collision = 1;
+    j->out.joint_state = j->state;
+    j->out.input_fault = 1;
+}
+
+/* Step 1, pre-processing: the same low-pass on both currents (started in its
+ * steady state on the first sample), and the derivatives of the filtered
+ * currents; returns dI_DM/dt's derivative, d^2 I_DM / dt^2. */
+static double preprocess(VcsJoint *j, const SampleContext *c, double x_i, double x_m) {
+    double y_i, y_m, d_i, d_m, dd_m;
+    if (!j->init) {
+        vcs_filter_steady_start(c->sos, c->ns, j->zi, x_i);
+        vcs_filter_steady_start(c->sos, c->ns, j->zm, x_m);
+    }
+    y_i = vcs_filter_step(c->sos, c->ns, j->zi, x_i);
+    y_m = vcs_filter_step(c->sos, c->ns, j->zm, x_m);
+    if (!j->init) {
+        j->yi = y_i;
+        j->ym = y_m;
+    }
+    d_i = (y_i - j->yi) * c->inv_dt;
+    d_m = (y_m - j->ym) * c->inv_dt;
+    dd_m = (d_m - j->dm) * c->inv_dt;
+    j->yi = y_i;
+    j->ym = y_m;
+    j->di = d_i;
+    j->dm = d_m;
+    return dd_m;
+}
+
+/* Step 3: the motion FSM (Sections 3.2, 3.2.1; the graph in sensor.py) from
+ * the derivatives of step 1, the noise band and the deviation of
+ * dI/dt - dI_DM/dt from its mean.  Returns the new state. */
+static int motion_fsm(VcsJoint *j, const VcsJointParams *jp, const SampleContext *c,
+                      int prev_state, double dd_m, double sigma, double band, double dev) {
+    const double d_i = j->di, d_m = j->dm;
+    double rate_m, acc_m;
+    int s_i, s_m, state;
+    s_i = d_i > band ? 1 : (d_i < -band ? -1 : 0);
+    s_m = d_m > band ? 1 : (d_m < -band ? -1 : 0);
+    if (s_m != 0 && s_m != j->trend_dm) {
+        j->trend_dm = s_m;
+        j->last_changed_i = 0;
+    }
+    if (s_i != 0 && s_i != j->trend_i) {
+        j->trend_i = s_i;
+        j->last_changed_i = 1;
+    }
+    rate_m = fabs(d_m);
+    acc_m = fabs(dd_m);
+    if (prev_state == VCS_STEADY) {
+        /* steady is left, for the moving state, past its limits */
+        if (rate_m > jp->steady_rate_limit || acc_m > jp->steady_accel_limit)
+            state = VCS_MOVING;
+        else
+            state = VCS_STEADY;
+    } else if (rate_m <= c->entry_ratio * jp->steady_rate_limit &&
+               acc_m <= c->entry_ratio * jp->steady_accel_limit)
+        state = VCS_STEADY;                 /* steady (I_DM only), within the hysteresis */
+    else if (fabs(dev) > c->impulse_k * sigma)
+        state = VCS_IMPULSE;                         /* impulse */
+    else if (fabs(dev) <= band)
+        state = VCS_MOVING;                          /* moving, Figure 8a */
+    else if (s_i != 0 && s_i == s_m)
+        state = VCS_MOVING;                          /* moving, Figure 8b */
+    else if (j->last_changed_i)
+        state = VCS_REVERSING;                       /* reversing */
+    else
+        state = VCS_REVERSING_DM;                    /* reversing_dm */
+    if (state == VCS_MOVING && prev_state >= VCS_REVERSING && j->unsafe_n < c->dwell_n)
+        state = prev_state; /* minimum dwell in the unsafe states */
+    if (state >= VCS_REVERSING) j->unsafe_n = prev_state >= VCS_REVERSING ? j->unsafe_n + 1 : 1;
+    j->state = state;
+    return state;
+}
+
+/* Step 4 in the steady state: m_err from the running maximum of |R| since the
+ * steady state was entered at t_ss (eq. 7), held for ts_steady_s (eq. 8). */
+static double model_error_steady(VcsJoint *j, const SampleContext *c, int prev_state,
+                                 double r_abs) {
+    double err_ss;
+    if (prev_state != VCS_STEADY) {
+        /* entering the steady state at t_ss, eq. (7) */
+        j->ss_rt = j->init ? j->r_prev : r_abs;
+        j->ss_max = r_abs;
+        j->ss_sum = 0.0;
+        j->ss_n = 0;
+    }
+    if (r_abs > j->ss_max) j->ss_max = r_abs;
+    j->ss_sum += j->ss_max;
+    j->ss_n += 1;
+    err_ss = (j->ss_rt + j->ss_sum) / (double)(j->ss_n + 1); /* eq. (7) */
+    if (steady_period_starts(j->ss_n - 1, c->ts_n)) j->m_ss = err_ss; /* eq. (8) */
+    return j->m_ss;
+}
+
+/* Step 4 in an unsteady state: the estimator of eqs. (9)-(11) takes a moving
+ * sample (and the first of an unsteady episode) now; an unsafe one waits for
+ * the test (*push: step 10 takes it unless it is over the threshold).  With
+ * the envelope on, what a taken sample overwrites is kept in the scratch, so
+ * that step 10 can take it back out if the envelope flags it. */
+static double model_error_unsteady(VcsJoint *j, VcsJointScratch *sc, const SampleContext *c,
+                                   double *buf_err, double *buf_dev, int state,
+                                   int prev_state, double r_abs, int *push) {
+    if (prev_state == VCS_STEADY || prev_state == -1)
+        j->us_max = 0.0; /* entering an unsteady state */
+    if (state == VCS_MOVING || prev_state == VCS_STEADY || prev_state == -1) {
+        double est_err;
+        if (c->env_on) {
+            int32_t pos = j->buf_pos;
+            sc->taken = 1;
+            sc->t_us_max = j->us_max;
+            sc->t_buf_pos = pos;
+            sc->t_buf_n = j->buf_n;
+            sc->t_sum_err = j->sum_err;
+            sc->t_sum_dev = j->sum_dev;
+            sc->t_buf_err = buf_err[pos];
+            sc->t_buf_dev = buf_dev[pos];
+            sc->t_m_us = j->m_us;
+        }
+        est_err = push_unsteady(j, buf_err, buf_dev, r_abs, c->buf_len);
+        j->m_us = c->delta * est_err + (1.0 - c->delta) * j->us_max; /* eq. (9) */
+    } else {
+        *push = 1; /* unsafe: test first, learn after */
+    }
+    return j->m_us;
+}
+
+/* Step 5: the sensitivity Coll_bias, eq. (14) (Remark 3: Coll_0 until adaptation). */
+static double sensitivity(const VcsJoint *j, SampleContext *c) {
+    double decay;
+    if (c->active) {
+        if (j->adapt_count != c->decay_count) {
+            c->decay_count = j->adapt_count;
+            c->decay_value = exp(-((double)c->decay_count * c->dt) / c->tau_a_s);
+        }
+        decay = c->decay_value;
+        return j->c_target + decay * (j->c0 - j->c_target);
+    }
+    return j->c0;
+}
+
+/* Steps 1 to 7 of joint i: filter, residue, motion FSM, model error,
+ * sensitivity, thresholds and the collision test; what steps 8 to 10 need
+ * goes into the joint's scratch.  Returns the collision flag. */
+static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, double x_m) {
+    VcsJoint *j = &s->joints[i];
+    const VcsJointParams *jp = &s->jparams[i];
+    VcsJointScratch *sc = &s->scratch[i];
+    double *buf_err = s->buf_err + (size_t)i * c->cap;
+    double *buf_dev = s->buf_dev + (size_t)i * c->cap;
+    double dd_m, r, r_abs, sigma, band, e, dev, m_err, cb, thr, thri;
+    int prev_state, state, tested, col, push;
+
+    /* 1. Pre-processing. */
+    dd_m = preprocess(j, c, x_i, x_m);
+
+    /* 2. Residue, eq. (1). */
+    r = j->yi - j->ym;
+    r_abs = fabs(r);
+
+    /* 3. Motion FSM, on the noise band of dI/dt - dI_DM/dt. */
+    sigma = sqrt(j->var);
+    if (sigma < jp->noise_floor) sigma = jp->noise_floor;
+    band = c->noise_k * sigma;
+    e = j->di - j->dm;
+    dev = e - j->mu;
+    prev_state = j->state;
+    if (!j->init) prev_state = -1; /* first sample: enter whichever state */
+    state = motion_fsm(j, jp, c, prev_state, dd_m, sigma, band, dev);
+
+    /* 4. Model error estimate. */
+    push = 0;
+    if (state == VCS_STEADY)
+        m_err = model_error_steady(j, c, prev_state, r_abs);                 /* eqs. 7, 8 */
+    else
+        m_err = model_error_unsteady(j, sc, c, buf_err, buf_dev, state, prev_state, r_abs,
+                                     &push);                                /* eqs. 9-11 */
+    j->m_err = m_err;
+
+    /* 5. Sensitivity, eq. (14). */
+    cb = sensitivity(j, c);
+
+    /* 6. Thresholds, eqs. (4), (17), (12). */
+    thr = c->alpha * (m_err + cb);
+    thri = m_err + j->c_ident;
+
+    /* 7. Collision test, eq. (3), skipped in the moving state. */
+    tested = state != VCS_MOVING;
+    col = tested && r_abs > thr;
+
+    if (col && !j->out.collision && s->log != NULL) {
+        char buf[160];
+        snprintf(buf, sizeof buf, "sample %lld: joint %d: collision, |R| = %.6g A > S_coll"
+                 " = %.6g A", (long long)s->k, (int)i + 1, r_abs, thr);
+        vcs_log(s, VCS_LOG_EVENT, buf);
+    }
+    j->r_prev = r_abs;
+    j->init = 1;
+    j->o_res = r;
+    j->o_cb = cb;
+    j->o_thr = thr;
+    j->o_thri = thri;
+    j->out.residue = r;
+    j->out.model_error = m_err;
+    j->out.coll_bias = cb;
+    j->out.threshold = thr;
+    j->out.threshold_ident = thri;
+    j->out.collision = col;
+    j->out.joint_state = state;
+    j->out.input_fault = 0;
+    sc->r_abs = r_abs;
+    sc->m_err = m_err;
+    sc->cb = cb;
+    sc->thr = thr;
+    sc->thri = thri;
+    sc->dev = dev;
+    sc->band = band;
+    sc->tested = tested;
+    sc->push = push;
+    sc->state = state;
+    return col;
+}
+
+/* Step 8: the bias estimation block (Figure 9) in parallel with the main test:
+ * Coll_Ident from a sample over S_Ident (eqs. 12, 13); while learning, the
+ * growth the Set service's reliability test watches; with the adaptation
+ * active, a new target of eq. (14) (eq. 16).  A sample the envelope flagged
+ * stays out. */
+static void bias_identification(VcsSensor *s, int32_t i, const SampleContext *c, int env) {
+    VcsJoint *j = &s->joints[i];
+    const VcsJointScratch *sc = &s->scratch[i];
+    if (sc->tested && sc->r_abs > sc->thri && !env) {
+        j->c_ident = sc->r_abs - sc->m_err;
+        if (c->learning && j->c_ident > j->g_ref * c->growth_f) {
+            /* the value Set would apply, max(Coll_Ident, coll_bias_min), grew */
+            j->g_ref = j->c_ident;
+            s->growth_sample = s->k;
+        }
+        if (c->active) {
+            double mn = bias_floor(s, i);
+            j->c0 = sc->cb;
+            j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
+            j->adapt_count = 0;
+        }
+    }
+}
+
+/* Step 10: learning after the test.  The unsteady estimator takes an unsafe
+ * sample, and the noise statistics (Remark 2) a steady or moving one, unless
+ * its residue is over the threshold or the envelope flagged it (a sample the
+ * estimator took in step 4 is then taken back out). */
+static void learn_after_test(VcsSensor *s, int32_t i, const SampleContext *c, int env) {
+    VcsJoint *j = &s->joints[i];
+    const VcsJointScratch *sc = &s->scratch[i];
+    double *buf_err = s->buf_err + (size_t)i * c->cap;
+    double *buf_dev = s->buf_dev + (size_t)i * c->cap;
+    const double dev = sc->dev, band = sc->band;
+    const int over = sc->r_abs > sc->thr || env;
+    if (env && sc->taken) {
+        int32_t pos = sc->t_buf_pos;
+        j->us_max = sc->t_us_max;
+        j->buf_pos = pos;
+        j->buf_n = sc->t_buf_n;
+        j->sum_err = sc->t_sum_err;
+        j->sum_dev = sc->t_sum_dev;
+        buf_err[pos] = sc->t_buf_err;
+        buf_dev[pos] = sc->t_buf_dev;
+        j->m_us = sc->t_m_us;
+    }
+    if (sc->push && !over) (void)push_unsteady(j, buf_err, buf_dev, sc->r_abs, c->buf_len);
+    if (sc->state <= VCS_MOVING && !over) {
+        double dv = dev <= band ? dev : band, w;
+        if (dv < -band) dv = -band;
+        /* start-up (Remark 2): plain mean and variance of the first
+         * VCS_STAT_START_SAMPLES samples, then the exponential weight */
+        w = c->a_n;
+        if (j->n_stat < VCS_STAT_START_SAMPLES) {
+            j->n_stat += 1;
+            if (1.0 / (double)j->n_stat > c->a_n) w = 1.0 / (double)j->n_stat;
+        }
+        j->mu += w * dv;
+        j->var += w * (dv * dv - j->var);
+        if (sc->state == VCS_STEADY) {
+            /* the residue's noise, for the noise floor of Coll_bias */
+            w = c->a_n;
+            if (j->n_ss < VCS_STAT_START_SAMPLES) {
+                j->n_ss += 1;
+                if (1.0 / (double)j->n_ss > c->a_n) w = 1.0 / (double)j->n_ss;
+            }
+            j->var_ss += w * (dv * dv - j->var_ss);
+        }
+    }
+}
+
+/* ------------------------------------------------------------------------ */
+/* One sample                                                               */
+/* ------------------------------------------------------------------------ */
+
+void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, int req) {
+    const VcsParams *p = &s->params;
+    SampleContext c;
+    int any_col = 0, any_fault = 0;
+    int32_t i;
+
+    c.dt = p->dt;
+    c.inv_dt = 1.0 / c.dt;
+    c.a_n = c.dt / p->noise_tau_s;
+    c.noise_k = p->noise_k;
+    c.impulse_k = p->impulse_k;
+    c.delta = p->delta;
+    c.alpha = p->alpha;
+    c.entry_ratio = p->steady_entry_ratio;
+    c.growth_f = 1.0 + p->learning_growth_tol;
+    c.tau_a_s = p->tau_a_s;
+    c.buf_len = p->us_buffer_len;
+    c.ts_n = s->ts_steady_samples;
+    c.dwell_n = s->unsafe_dwell_samples;
+    c.ns = s->n_sections;
+    c.sos = (const double (*)[5])s->sos;
+    c.cap = (size_t)s->buffer_capacity;
+    c.decay_count = -1;
+    c.decay_value = 1.0;
+
+    /* 0. The sensitivity FSM and its services. */
+    adapt_fsm(s, req);
+    c.env_on = s->env.mode != VCS_ENV_OFF;
+    c.active = s->adapt_active;
+    c.learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
+
+    /* 1 to 7, joint after joint. */
+    for (i = 0; i < s->n_joints; i++) {
+        const double x_i = meas[i], x_m = model[i];
+        s->scratch[i].taken = 0;
+        if (!(isfinite(x_i) && isfinite(x_m))) {
+            hold_on_input_fault(s, i, x_i, x_m);
+            any_col = 1;
+            any_fault = 1;
+            continue;
+        }
+        any_col |= steps_1_to_7(s, i, &c, x_i, x_m);
+    }
+    /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
+    any_col |= vcs_envelope_step(s);
+
+    /* Steps 8 to 10 of every joint come after both tests: a sample the envelope
+     * flagged on joint i stays out of joint i's learning (the bias block, eq. 13,
+     * and step 10) as a sample over the paper's threshold stays out of step 10. */
+    for (i = 0; i < s->n_joints; i++) {
+        const int env = s->joints[i].out.envelope_collision;
+        if (s->joints[i].out.input_fault) continue;
+        bias_identification(s, i, &c, env);                        /* eqs. 12, 13, 16 */
+        /* 9. With the adaptation active, this joint's t_adapt advances by dt
+         * (it is 0 on the sample of the Set service or of a new estimate). */
+        if (c.active) s->joints[i].adapt_count += 1;
+        learn_after_test(s, i, &c, env);
+    }
+    s->k += 1;
+    s->collision_any = any_col;
+    s->input_fault_any = any_fault;
+}
+
+int vcs_sensor_step(VcsSensor *s, const double *meas, const double *model, int req) {
+    if (s == NULL || meas == NULL || model == NULL || !s->configured) return -1;
+    vcs_sensor_update(s, meas, model, req ? 1 : 0);
+    return 0;
+}
