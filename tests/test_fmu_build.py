@@ -66,6 +66,27 @@ def test_fmi2_uses_per_joint_scalars_and_fmi3_arrays(tmp_path_factory):
     assert {v.name: v.causality for v in md2.modelVariables}["measured_current[1]"] == "input"
 
 
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_fmu_parameters_are_the_c_parameter_table_with_its_types_and_defaults(fmi_version):
+    # the FMU binds each parameter by name to the C core's table: every one must be
+    # there, with the same type, joints and default start value
+    from fmu_build.variables import build_variables
+    from vcs_fmu.ccore import param_table
+
+    table = {row["name"]: row for row in param_table()}
+    n = 3
+    params = [v for v in build_variables(n, fmi_version)
+              if v.causality == "parameter" or v.base == "n_joints"]
+    assert sorted({v.base for v in params}) == sorted(table)
+    fmi_type = {"real": "Real", "int": "Integer", "bool": "Boolean"}
+    for v in params:
+        row = table[v.base]
+        assert v.type == fmi_type[row["type"]], v.name
+        assert v.per_joint == row["per_joint"], v.name
+        expected = n if v.base == "n_joints" else row["default"]
+        assert v.start == (expected,) * v.count, v.name
+
+
 def test_descriptions_come_from_the_sensor_params_docstring():
     d = param_descriptions()
     assert set(d) == {f.name for f in dataclasses.fields(SensorParams)}

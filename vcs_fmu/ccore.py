@@ -53,8 +53,8 @@ __all__ = [
 #: Folder of the C sources.
 CSRC = Path(__file__).resolve().parent / "csrc"
 #: The C core's sources (in ``CSRC``), one idea each: they are compiled together.
-CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_sensor.c", "vcs_envelope.c",
-                "vcs_batch.c", "vcs_state.c")
+CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_sensor.c", "vcs_adapt.c",
+                "vcs_envelope.c", "vcs_batch.c", "vcs_state.c")
 #: Its headers: the public interface and the private layout.
 CORE_HEADERS = ("vcs_core.h", "vcs_internal.h")
 #: The C dialect and the arithmetic of the Python reference (no contraction into

@@ -7,7 +7,7 @@
  * exp, exp2, log, log2 and pow got a new default version at GLIBC_2.29 that only drops the SVID
  * error-handling wrapper: the older versions return the same bits (exp and pow
  * checked on glibc 2.35 over 2e7 arguments each).  hypot (GLIBC_2.35) is not used (see c_abs in
- * vcs_core.c).  tests/test_fmu_portability.py reads the binary's symbol versions.
+ * vcs_lowpass.c).  tests/test_fmu_portability.py reads the binary's symbol versions.
  */
 #ifndef VCS_GLIBC_COMPAT_H
 #define VCS_GLIBC_COMPAT_H

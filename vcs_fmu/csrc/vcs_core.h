@@ -18,6 +18,7 @@
  *                   and its validation
  *   vcs_lowpass.c   the Butterworth design and the residue's noise ratio
  *   vcs_sensor.c    life cycle and one sample: the paper's steps
+ *   vcs_adapt.c     its step 0, the sensitivity FSM and its services
  *   vcs_envelope.c  the cycle envelope, beyond the paper
  *   vcs_batch.c     many samples in one call, trace buffers, output access
  *   vcs_state.c     state serialisation

@@ -219,6 +219,14 @@ static inline double vcs_filter_step(const double (*sos)[5], int ns, double *z, 
     return x;
 }
 
+/* -- vcs_adapt.c ------------------------------------------------------------ */
+
+/* Step 0: the sensitivity FSM and its services, on the adaptation request. */
+void vcs_adapt_fsm(VcsSensor *sensor, int adapt_request);
+/* Smallest Coll_bias the Set service or a new estimate applies on joint i:
+ * max(coll_bias_min, noise_bias_k sigma_R). */
+double vcs_bias_floor(const VcsSensor *sensor, int32_t joint);
+
 /* -- vcs_sensor.c ----------------------------------------------------------- */
 
 /* One sample for all joints (VirtualCollisionSensor._update); configured. */

@@ -2,8 +2,9 @@
  * The sensor: the life cycle of an instance and one sample of the algorithm,
  * step after step as the module docstring of vcs_fmu/sensor.py (the
  * specification) numbers them, with the paper's equation numbers.  One
- * sample: step 0 (the sensitivity FSM), steps 1 to 7 of every joint, the
- * cycle envelope (vcs_envelope.c), then steps 8 to 10 of every joint.
+ * sample: step 0 (the sensitivity FSM, vcs_adapt.c), steps 1 to 7 of every
+ * joint, the cycle envelope (vcs_envelope.c), then steps 8 to 10 of every
+ * joint.
  */
 #include "vcs_internal.h"
 
@@ -186,95 +187,6 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->collision_any = 0;
     s->input_fault_any = 0;
     vcs_envelope_reset(s);
-}
-
-/* ------------------------------------------------------------------------ */
-/* The sensitivity FSM (step 0)                                             */
-/* ------------------------------------------------------------------------ */
-
-static const char *ADAPT_NAMES[] = {"idle", "init", "learning", "adapt"};
-
-/* Smallest Coll_bias the Set service or a new estimate applies on joint i:
- * max(coll_bias_min, noise_bias_k sigma_R) (VirtualCollisionSensor._bias_floor). */
-static double bias_floor(const VcsSensor *s, int32_t i) {
-    const VcsJoint *j = &s->joints[i];
-    double f = s->params.noise_bias_k * (sqrt(j->var_ss) * s->noise_ratio);
-    double mn = s->jparams[i].coll_bias_min;
-    return f > mn ? f : mn;
-}
-
-/* Step 0: the sensitivity FSM of Figure 10 and its services. */
-static void adapt_fsm(VcsSensor *s, int req) {
-    int edge = req && !s->req_prev;
-    int32_t st = s->adapt_state, prev = s->adapt_state, i;
-    s->req_prev = req;
-    if (edge) {
-        if (s->params.alpha <= 1.0) {
-            /* alpha = 1 is the basic sensor: S_coll would equal S_Ident after
-             * Set (Section 5), so the request is ignored */
-            if (s->log != NULL) {
-                char buf[128];
-                snprintf(buf, sizeof buf, "sample %lld: adaptation request ignored: alpha = 1"
-                         " is the basic sensor", (long long)s->k);
-                vcs_log(s, VCS_LOG_WARNING, buf);
-            }
-            return;
-        }
-        /* Init service: Coll_Ident = 0, t_adapt = 0 and locked. */
-        s->adapt_active = 0;
-        for (i = 0; i < s->n_joints; i++) {
-            s->joints[i].adapt_count = 0;
-            s->joints[i].c_ident = 0.0;
-            s->joints[i].g_ref = s->jparams[i].coll_bias_min;
-            s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
-        }
-        s->growth_sample = s->k;
-        s->learn_end_sample = -1;
-        s->set_sample = -1;
-        s->adapt_state = VCS_INIT;
-        if (s->log != NULL) {
-            char buf[128];
-            snprintf(buf, sizeof buf, "sample %lld: adaptation requested: %s -> init",
-                     (long long)s->k, ADAPT_NAMES[prev]);
-            vcs_log(s, VCS_LOG_EVENT, buf);
-        }
-        return;
-    }
-    if (st == VCS_INIT) {
-        st = VCS_LEARNING;
-        s->learn_count = 0;
-    } else if (st == VCS_ADAPT) {
-        st = VCS_IDLE;
-    }
-    if (st == VCS_LEARNING) {
-        if (s->learn_count >= s->learning_samples) {
-            if (s->learn_end_sample < 0) s->learn_end_sample = s->k;
-            if (s->k - s->growth_sample >= s->learning_stable_samples) {
-                /* LearningEnd on a reliable estimate: no joint's Coll_Ident grew
-                 * for learning_stable_s.  Set service (eq. 15), then Adapt. */
-                for (i = 0; i < s->n_joints; i++) {
-                    VcsJoint *j = &s->joints[i];
-                    double mn = bias_floor(s, i);
-                    j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
-                    j->c0 = j->c_target;
-                    j->adapt_count = 0;
-                }
-                s->adapt_active = 1;
-                s->set_sample = s->k;
-                st = VCS_ADAPT;
-            }
-        } else {
-            s->learn_count += 1;
-        }
-    }
-    s->adapt_state = st;
-    if (st != prev && s->log != NULL) {
-        char buf[128];
-        snprintf(buf, sizeof buf, "sample %lld: adaptation %s -> %s%s", (long long)s->k,
-                 ADAPT_NAMES[prev], ADAPT_NAMES[st],
-                 st == VCS_ADAPT ? " (Set service applied the learned sensitivity)" : "");
-        vcs_log(s, VCS_LOG_EVENT, buf);
-    }
 }
 
 /* ------------------------------------------------------------------------ */
@@ -598,7 +510,7 @@ static void bias_identification(VcsSensor *s, int32_t i, const SampleContext *c,
             s->growth_sample = s->k;
         }
         if (c->active) {
-            double mn = bias_floor(s, i);
+            double mn = vcs_bias_floor(s, i);
             j->c0 = sc->cb;
             j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
             j->adapt_count = 0;
@@ -683,7 +595,7 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.decay_value = 1.0;
 
     /* 0. The sensitivity FSM and its services. */
-    adapt_fsm(s, req);
+    vcs_adapt_fsm(s, req);
     c.env_on = s->env.mode != VCS_ENV_OFF;
     c.active = s->adapt_active;
     c.learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
