@@ -103,7 +103,7 @@ typedef enum {
     OUT_ADAPT_STATE
 } VcsOutputRef;
 
-static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
+static int bind_variable(const VcsVariableInfo *v, VcsBinding *b) {
     size_t i;
     b->count = v->count;
     b->start = v->start;
@@ -160,7 +160,6 @@ static int bind_variable(VcsModel *m, const VcsVariableInfo *v, VcsBinding *b) {
     {
         int idx = vcs_param_index(v->base);
         const VcsParamInfo *info = vcs_param_info(idx);
-        (void)m;
         if (info == NULL) return -1;
         b->type = info->type == VCS_PARAM_REAL ? VT_REAL
                   : info->type == VCS_PARAM_BOOL ? VT_BOOL : VT_INT;
@@ -304,7 +303,7 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
     }
     vcs_sensor_set_logger(m->core, core_log, m);
     for (i = 0; i < VCS_N_VARIABLES; i++) {
-        if (VARIABLES[i].vr != (uint32_t)i || bind_variable(m, &VARIABLES[i], &m->bind[i]) != 0) {
+        if (VARIABLES[i].vr != (uint32_t)i || bind_variable(&VARIABLES[i], &m->bind[i]) != 0) {
             vcs_model_log(m, VCS_ERROR, "logStatusError",
                           "instantiate: variable table entry %d (%s) does not fit the model", i,
                           VARIABLES[i].base);
