@@ -66,6 +66,27 @@ def test_fmi2_uses_per_joint_scalars_and_fmi3_arrays(tmp_path_factory):
     assert {v.name: v.causality for v in md2.modelVariables}["measured_current[1]"] == "input"
 
 
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_fmu_parameters_are_the_c_parameter_table_with_its_types_and_defaults(fmi_version):
+    # the FMU binds each parameter by name to the C core's table: every one must be
+    # there, with the same type, joints and default start value
+    from fmu_build.variables import build_variables
+    from vcs_fmu.ccore import param_table
+
+    table = {row["name"]: row for row in param_table()}
+    n = 3
+    params = [v for v in build_variables(n, fmi_version)
+              if v.causality == "parameter" or v.base == "n_joints"]
+    assert sorted({v.base for v in params}) == sorted(table)
+    fmi_type = {"real": "Real", "int": "Integer", "bool": "Boolean"}
+    for v in params:
+        row = table[v.base]
+        assert v.type == fmi_type[row["type"]], v.name
+        assert v.per_joint == row["per_joint"], v.name
+        expected = n if v.base == "n_joints" else row["default"]
+        assert v.start == (expected,) * v.count, v.name
+
+
 def test_descriptions_come_from_the_sensor_params_docstring():
     d = param_descriptions()
     assert set(d) == {f.name for f in dataclasses.fields(SensorParams)}
@@ -75,12 +96,18 @@ def test_descriptions_come_from_the_sensor_params_docstring():
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_packs_binary_and_sources(tmp_path_factory, fmi_version):
+    from vcs_fmu.ccore import CORE_HEADERS, CORE_SOURCES
+
     with zipfile.ZipFile(built_fmu(tmp_path_factory, fmi_version)) as zf:
         names = set(zf.namelist())
+        listing = zf.read("sources/buildDescription.xml" if fmi_version == "3"
+                          else "modelDescription.xml").decode()
     assert "modelDescription.xml" in names
-    for src in ("vcs_core.c", "vcs_core.h", "vcs_model.c", "vcs_model.h", "vcs_variables.h",
+    for src in (*CORE_SOURCES, *CORE_HEADERS, "vcs_model.c", "vcs_model.h", "vcs_variables.h",
                 "fmi2_functions.c", "fmi3_functions.c"):
         assert f"sources/{src}" in names
+    for src in (*CORE_SOURCES, "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c"):
+        assert f'name="{src}"' in listing, src      # what fmpy compile builds
     assert any(n.startswith("binaries/") and n.endswith(".so") for n in names)
     assert ("sources/buildDescription.xml" in names) == (fmi_version == "3")
 
