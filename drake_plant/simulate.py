@@ -24,9 +24,9 @@ an interrupt leaves nothing or the earlier result):
 from __future__ import annotations
 
 import contextlib
-import warnings
 import math
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
