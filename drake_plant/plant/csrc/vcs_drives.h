@@ -5,7 +5,7 @@
  * sequences are equal to the last bit (tests/test_drives_c.py). Compile with
  * -ffp-contract=off and without -ffast-math (vcs_fmu.ccore.C_FLAGS["core"]).
  *
- * Not the sensor: the sensor's C core is vcs_fmu/csrc/vcs_core.c.
+ * Not the sensor: the sensor's C core is vcs_fmu/csrc/ (vcs_core.h).
  *
  * State layout (drives.py): ten blocks of n joints, then six scalars:
  *   I_MOTOR, INTEG, I_MEAS, I_DM, I_CMD, Q_REF, THETA, OMEGA, Q_ENC, V_ENC;
