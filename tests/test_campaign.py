@@ -298,6 +298,56 @@ def test_two_worker_cluster_gives_the_serial_rows(serial_run, tmp_path):
     assert _rows_without_wall(res["rows"]) == _rows_without_wall(serial_run[1]["rows"])
 
 
+def test_a_local_cluster_listens_on_this_machine_only():
+    from drake_plant.evaluation.engine import Engine
+
+    with Engine(workers=2) as engine:
+        assert engine.cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        # the sockets the dashboard's server really listens on (its link names the
+        # scheduler's host whatever it binds)
+        bound = [sock.getsockname()[0]
+                 for sock in engine.cluster.scheduler.http_server._sockets.values()]
+        assert bound and set(bound) == {"127.0.0.1"}
+
+
+def test_a_campaign_runs_on_a_tls_cluster_and_gives_the_serial_rows(serial_run, tmp_path):
+    seen = []
+    res = C.run_campaign(TINY, tmp_path, workers=2, quiet=True, report=False, security=True,
+                         on_case=lambda case, engine: seen.append(
+                             engine.cluster.scheduler_address))
+    assert seen and all(a.startswith("tls://127.0.0.1:") for a in seen)
+    assert _rows_without_wall(res["rows"]) == _rows_without_wall(serial_run[1]["rows"])
+
+
+def test_a_client_without_the_cluster_s_certificate_is_refused():
+    from dask.distributed import Client
+    from distributed.security import Security
+
+    from drake_plant.evaluation.engine import Engine
+
+    with Engine(workers=2, security=True) as engine:
+        address = engine.cluster.scheduler_address
+        assert engine.client.submit(sum, [1, 2]).result(timeout=30) == 3
+        for security in (None, Security.temporary()):   # no certificate; another one
+            with pytest.raises((OSError, TimeoutError, TypeError)):
+                Client(address, security=security, timeout="3s")
+        with pytest.raises((OSError, TimeoutError, AssertionError)):
+            Client(address.replace("tls://", "tcp://"), timeout="3s")
+
+
+def test_tls_options_are_checked_before_anything_runs(tmp_path):
+    from drake_plant.evaluation.engine import tls_security
+
+    assert tls_security() is None and tls_security(tls=True) is True
+    with pytest.raises(ValueError, match="--tls-ca-file: .* not found"):
+        tls_security(ca_file=str(tmp_path / "ca.pem"), cert=str(tmp_path / "c.pem"))
+    (tmp_path / "ca.pem").write_text("x")
+    with pytest.raises(ValueError, match="needs --tls-ca-file and --tls-cert"):
+        tls_security(ca_file=str(tmp_path / "ca.pem"))
+    with pytest.raises(ValueError, match="temporary certificates"):
+        tls_security(tls=True, ca_file=str(tmp_path / "ca.pem"))
+
+
 @pytest.mark.slow
 def test_a_worker_killed_mid_campaign_loses_nothing_and_counts_nothing_twice(serial_run,
                                                                              tmp_path):

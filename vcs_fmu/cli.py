@@ -123,6 +123,17 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="run only the cases the output folder has no results for")
     p.add_argument("--case", type=int, default=None,
                    help="run case K alone, in this process (rerun a worst case)")
+    p.add_argument("--tls", action="store_true",
+                   help="local cluster: encrypt and authenticate every connection with "
+                        "temporary certificates only this process holds")
+    p.add_argument("--tls-ca-file", default=None, metavar="FILE",
+                   help="TLS: the certificate authority of a tls:// scheduler")
+    p.add_argument("--tls-cert", default=None, metavar="FILE",
+                   help="TLS: this client's certificate (or certificate and key)")
+    p.add_argument("--tls-key", default=None, metavar="FILE", help="TLS: this client's key")
+    p.add_argument("--dashboard", default="127.0.0.1:0", metavar="ADDRESS",
+                   help="local cluster: where the Dask dashboard listens (default: this "
+                        "machine only, a free port; ':8787' serves every interface)")
     return parser
 
 

@@ -27,7 +27,7 @@ from drake_plant.evaluation.detectors import (
     register_detector,
     sensor_detector,
 )
-from drake_plant.evaluation.engine import Engine, log
+from drake_plant.evaluation.engine import Engine, log, tls_security
 from vcs_fmu.progress import CasesProgress
 
 __all__ = ["DETECTORS", "ROW_COLUMNS", "Campaign", "CampaignError", "Detector", "Factor",
@@ -118,7 +118,8 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
                  scheduler: str | None = None, resume: bool = False, serial: bool = False,
                  cases: Iterable[int] | None = None, quiet: bool = False,
                  on_case: Callable[[dict, Engine], None] | None = None,
-                 report: bool = True) -> dict[str, Any]:
+                 report: bool = True, security=None,
+                 dashboard_address: str = "127.0.0.1:0") -> dict[str, Any]:
     """Run a campaign (or the missing cases of one) and write its results and report.
 
     Parameters
@@ -134,6 +135,8 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
         Run only these cases (``--case K``).
     on_case : callable, optional
         ``on_case(case_result, engine)`` after each case is written (tests).
+    security, dashboard_address
+        TLS and the local dashboard's address (:class:`~drake_plant.evaluation.engine.Engine`).
     report : bool
         Write ``report.md`` at the end.
 
@@ -156,7 +159,8 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
     todo = [k for k in todo if k not in done]
     t0 = wall.perf_counter()
     failed = 0
-    with Engine(workers=workers, scheduler=scheduler, serial=serial or not todo) as engine:
+    with Engine(workers=workers, scheduler=scheduler, serial=serial or not todo,
+                security=security, dashboard_address=dashboard_address) as engine:
         if not quiet:
             log(f"vcs campaign {campaign.name}: {campaign.n_cases} cases x "
                 f"{len(campaign.sensors)} sensors ({', '.join(campaign.sensors)}), "
@@ -216,7 +220,12 @@ def cli_campaign(args) -> int:
         return 0
     try:
         res = run_campaign(campaign, out, workers=args.workers, scheduler=args.scheduler,
-                           resume=args.resume)
+                           resume=args.resume,
+                           security=tls_security(getattr(args, "tls", False),
+                                                 getattr(args, "tls_ca_file", None),
+                                                 getattr(args, "tls_cert", None),
+                                                 getattr(args, "tls_key", None)),
+                           dashboard_address=getattr(args, "dashboard", "127.0.0.1:0"))
     except KeyboardInterrupt:
         print(f"vcs campaign: interrupted; the finished cases are kept in {out / 'cases.parquet'}"
               f" (vcs campaign {args.campaign} --out {out} --resume runs the rest)",

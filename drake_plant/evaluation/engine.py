@@ -31,7 +31,7 @@ import uuid
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["Engine", "default_workers", "log"]
+__all__ = ["Engine", "default_workers", "log", "tls_security"]
 
 
 def log(msg: str) -> None:
@@ -47,6 +47,34 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def tls_security(tls: bool = False, ca_file: str | None = None, cert: str | None = None,
+                 key: str | None = None):
+    """The ``security`` of an :class:`Engine` from command-line options.
+
+    ``tls``: temporary certificates for a local cluster (True). ``ca_file``, ``cert``,
+    ``key``: a ``distributed.security.Security`` for a ``tls://`` scheduler, encryption
+    required. None of them: None (Dask's configuration decides).
+    """
+    files = {"ca_file": ca_file, "cert": cert, "key": key}
+    if tls and any(files.values()):
+        raise ValueError("--tls makes temporary certificates for a local cluster; "
+                         "--tls-ca-file/--tls-cert/--tls-key are for a running scheduler")
+    if tls:
+        return True
+    if not any(files.values()):
+        return None
+    for name, path in files.items():
+        if path is not None and not os.path.isfile(path):
+            raise ValueError(f"--tls-{name.replace('_', '-')}: {path!r} not found")
+    if ca_file is None or cert is None:
+        raise ValueError("TLS to a scheduler needs --tls-ca-file and --tls-cert "
+                         "(and --tls-key unless the key is in the certificate file)")
+    from distributed.security import Security
+
+    return Security(tls_ca_file=ca_file, tls_client_cert=cert, tls_client_key=key,
+                    require_encryption=True)
+
+
 class Engine:
     """A batch of keyed tasks on Dask (or in this process).
 
@@ -60,17 +88,30 @@ class Engine:
         cluster is started.
     serial : bool
         Run every task in this process, in priority order (no Dask).
+    security : distributed.security.Security or True, optional
+        TLS for the scheduler, the workers and this client. ``True``: a local cluster
+        with temporary certificates that only this process holds
+        (``Security.temporary()``). A ``Security`` of your certificates for a running
+        ``tls://`` scheduler. None: Dask's configuration (``distributed.comm.tls``).
+    dashboard_address : str
+        Where a local cluster serves the Dask dashboard: this machine only unless
+        told (``":8787"`` serves every interface).
 
-    Use as a context manager: the cluster starts on entry and stops on exit.
+    Use as a context manager: the cluster starts on entry and stops on exit. A local
+    cluster listens on 127.0.0.1 only: nobody else on the network reaches its scheduler,
+    workers or dashboard.
     """
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None,
-                 serial: bool = False):
+                 serial: bool = False, security=None,
+                 dashboard_address: str = "127.0.0.1:0"):
         if workers is not None and workers < 1:
             raise ValueError(f"--workers: must be at least 1, got {workers}")
         self.workers = workers or default_workers()
         self.scheduler = scheduler
         self.serial = serial or (scheduler is None and self.workers == 1)
+        self.security = security
+        self.dashboard_address = dashboard_address
         self.client = None
         self.cluster = None
         self._seq = itertools.count()
@@ -87,14 +128,18 @@ class Engine:
         from dask.distributed import Client, LocalCluster
 
         if self.scheduler is not None:
+            security = None if self.security is True else self.security
             try:
-                self.client = Client(self.scheduler, timeout="20s")
-            except OSError as exc:
-                raise ValueError(f"--scheduler: cannot reach {self.scheduler}: {exc}") from None
+                self.client = Client(self.scheduler, timeout="20s", security=security)
+            except (OSError, TimeoutError) as exc:
+                raise ValueError(f"--scheduler: cannot reach {self.scheduler}: "
+                                 f"{' '.join(str(exc).split())}") from None
         else:
+            protocol = "tls://" if self.security is not None else "tcp://"
             self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=":0",
-                                        silence_logs=logging.ERROR)
+                                        processes=True, host=f"{protocol}127.0.0.1",
+                                        dashboard_address=self.dashboard_address,
+                                        security=self.security, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         return self
 
