@@ -34,6 +34,7 @@ reader. :func:`read_trace` reads a whole (small) log into memory.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 from collections.abc import Iterator
@@ -183,8 +184,20 @@ def is_parquet(path: Path) -> bool:
     return path.suffix.lower() in PARQUET_SUFFIXES
 
 
+@contextlib.contextmanager
+def _reading(path: Path):
+    """What a CSV reader raises on a file that is not text, as a one-line error naming it."""
+    try:
+        yield
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a UTF-8 text file ({exc.reason} at byte "
+                         f"{exc.start}): a CSV log is text") from None
+    except csv.Error as exc:
+        raise ValueError(f"{path}: not a readable CSV file ({exc})") from None
+
+
 def _csv_header(path: Path) -> list[str]:
-    with path.open(newline="") as fh:
+    with path.open(newline="") as fh, _reading(path):
         try:
             return [h.strip() for h in next(csv.reader(fh))]
         except StopIteration:
@@ -241,7 +254,7 @@ def _csv_blocks_exact(path: Path, header: list[str], wanted: list[str],
     for k, h in enumerate(header):
         index.setdefault(h, k)
     cols = [index[name] for name in wanted]
-    with path.open(newline="") as fh:
+    with path.open(newline="") as fh, _reading(path):
         reader = csv.reader(fh)
         next(reader)
         rows, linenos = [], []
@@ -274,11 +287,25 @@ def _csv_blocks_exact(path: Path, header: list[str], wanted: list[str],
 
 def _parquet_blocks(path: Path, wanted: list[str],
                     block_rows: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     pf = pq.ParquetFile(path)
+    names = pf.schema_arrow.names
+    for name in wanted:
+        if names.count(name) > 1:
+            raise ValueError(f"{path}: column {name!r} appears {names.count(name)} times; "
+                             f"a Parquet log needs one column of each name")
     first = 1
-    for batch in pf.iter_batches(batch_size=block_rows, columns=wanted):
+    batches = pf.iter_batches(batch_size=block_rows, columns=wanted)
+    while True:
+        try:
+            batch = next(batches)
+        except StopIteration:
+            return
+        except (pa.ArrowException, OSError) as exc:
+            raise ValueError(f"{path}: cannot read rows from {first} on: "
+                             f"{' '.join(str(exc).split())}") from None
         cols = []
         for name in wanted:
             arr = batch.column(name)

@@ -300,10 +300,14 @@ def _start(job: ReplayJob, run: _Pass) -> None:
 
     dt = run.clock.dt
     params = job.params
-    if params is None:
-        params = SensorParams(n_joints=job.n_joints, dt=dt)
-    elif not math.isclose(params.dt, dt, rel_tol=1e-6):
-        params = params.replace(dt=dt)
+    try:
+        if params is None:
+            params = SensorParams(n_joints=job.n_joints, dt=dt)
+        elif not math.isclose(params.dt, dt, rel_tol=1e-6):
+            params = params.replace(dt=dt)
+    except ValueError as exc:
+        raise ValueError(f"{job.path}: sampled every {dt:g} s ({1.0 / dt:g} Hz), which the "
+                         f"sensor's parameters do not allow: {exc}") from None
     run.params = params
     run.sensor = _make_sensor(params, job.sensor)
     if job.out_dir is not None and job.trace_kind != "none":
