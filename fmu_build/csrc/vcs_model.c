@@ -320,8 +320,13 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
 }
 
 void vcs_model_free(VcsModel *m) {
+    int i;
     if (!vcs_model_valid(m)) return;
     m->magic = 0;
+    for (i = 0; i < VCS_MAX_FMU_STATES; i++) {   /* states the master did not free */
+        if (m->states[i] != NULL) m->free(m->mem_env, m->states[i]);
+        m->states[i] = NULL;
+    }
     vcs_sensor_free(m->core);
     m->free(m->mem_env, m);
 }
@@ -427,7 +432,13 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
     }
     ratio = h / dt;
     n = nearbyint(ratio);
-    if (!(n >= 1 && n < 4.0e18) || fabs(h - n * dt) > 1e-6 * dt) {
+    if (n > VCS_MAX_STEP_SAMPLES && fabs(h - n * dt) <= 1e-6 * dt) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "doStep: communication step size %.17g s is %.3g samples, more than the"
+                      " %.3g one step runs; use shorter steps", h, n, VCS_MAX_STEP_SAMPLES);
+        return VCS_ERROR;
+    }
+    if (!(n >= 1 && n <= VCS_MAX_STEP_SAMPLES) || fabs(h - n * dt) > 1e-6 * dt) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "doStep: communication step size %.17g s is not a whole multiple of the"
                       " sample period dt = %.17g s (h/dt = %.9g); use a step of k*dt", h, dt,
@@ -611,6 +622,47 @@ typedef struct {
 #define STATE_MODES (VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION | VCS_MODE_STEP | \
                      VCS_MODE_TERMINATED)
 
+/* The slot of a state this instance holds, -1 if it is not one (freed, another
+ * instance's, or not a state at all). */
+static int state_slot(const VcsModel *m, const void *state) {
+    int i;
+    if (state == NULL) return -1;
+    for (i = 0; i < VCS_MAX_FMU_STATES; i++)
+        if (m->states[i] == state) return i;
+    return -1;
+}
+
+/* A new state buffer of `size` bytes, registered; NULL (logged) when none. */
+static void *new_state(VcsModel *m, size_t size, const char *what) {
+    int i;
+    void *buf;
+    for (i = 0; i < VCS_MAX_FMU_STATES && m->states[i] != NULL; i++) {}
+    if (i == VCS_MAX_FMU_STATES) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "%s: this instance already holds %d FMU states; free some first", what,
+                      VCS_MAX_FMU_STATES);
+        return NULL;
+    }
+    buf = model_alloc(m, size);
+    if (buf == NULL) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "%s: out of memory", what);
+        return NULL;
+    }
+    m->states[i] = buf;
+    return buf;
+}
+
+static void drop_state(VcsModel *m, int slot) {
+    m->free(m->mem_env, m->states[slot]);
+    m->states[slot] = NULL;
+}
+
+static VcsStatus not_ours(VcsModel *m, const char *what) {
+    vcs_model_log(m, VCS_ERROR, "logStatusError",
+                  "%s: not an FMU state of this instance (freed, or another instance's)", what);
+    return VCS_ERROR;
+}
+
 VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     size_t core_size, size;
     ModelStateHeader h;
@@ -624,17 +676,16 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     size = sizeof h + core_size;
     if (*state != NULL) { /* FMI: overwrite a state given back by the master */
         ModelStateHeader old;
+        int slot = state_slot(m, *state);
+        if (slot < 0) return not_ours(m, "getFMUState");
         memcpy(&old, *state, sizeof old);
-        if (old.magic != VCS_FMUSTATE_MAGIC || old.size != size) {
-            m->free(m->mem_env, *state);
+        if (old.size != size) {
+            drop_state(m, slot);
             *state = NULL;
         }
     }
-    buf = (unsigned char *)(*state != NULL ? *state : model_alloc(m, size));
-    if (buf == NULL) {
-        vcs_model_log(m, VCS_ERROR, "logStatusError", "getFMUState: out of memory");
-        return VCS_ERROR;
-    }
+    buf = (unsigned char *)(*state != NULL ? *state : new_state(m, size, "getFMUState"));
+    if (buf == NULL) return VCS_ERROR;
     memset(&h, 0, sizeof h);
     h.magic = VCS_FMUSTATE_MAGIC;
     h.n_joints = VCS_N_JOINTS;
@@ -647,7 +698,7 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     h.adapt_request = m->adapt_request;
     memcpy(buf, &h, sizeof h);
     if (vcs_sensor_state_get(m->core, buf + sizeof h, core_size) != core_size) {
-        if (*state == NULL) m->free(m->mem_env, buf);
+        if (*state == NULL) drop_state(m, state_slot(m, buf));
         vcs_model_log(m, VCS_ERROR, "logStatusError", "getFMUState: core state failed");
         return VCS_ERROR;
     }
@@ -668,6 +719,7 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
     ModelStateHeader h;
     const unsigned char *buf = (const unsigned char *)state;
     if (not_allowed(m, "setFMUState", STATE_MODES)) return VCS_ERROR;
+    if (state_slot(m, state) < 0) return not_ours(m, "setFMUState");
     if (state_header(state, (size_t)-1, &h) != 0 ||
         vcs_sensor_state_set(m->core, buf + sizeof h, (size_t)h.size - sizeof h) != 0) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
@@ -684,14 +736,18 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
 }
 
 VcsStatus vcs_model_free_state(VcsModel *m, void **state) {
-    if (state == NULL) return VCS_OK;
-    if (*state != NULL) m->free(m->mem_env, *state);
+    int slot;
+    if (state == NULL || *state == NULL) return VCS_OK;   /* FMI: freeing NULL is a no-op */
+    slot = state_slot(m, *state);
+    if (slot < 0) return not_ours(m, "freeFMUState");
+    drop_state(m, slot);
     *state = NULL;
     return VCS_OK;
 }
 
 VcsStatus vcs_model_state_size(VcsModel *m, const void *state, size_t *size) {
     ModelStateHeader h;
+    if (state_slot(m, state) < 0) return not_ours(m, "serializedFMUStateSize");
     if (size == NULL || state_header(state, (size_t)-1, &h) != 0) {
         vcs_model_log(m, VCS_ERROR, "logStatusError", "serializedFMUStateSize: bad state");
         return VCS_ERROR;
@@ -702,6 +758,7 @@ VcsStatus vcs_model_state_size(VcsModel *m, const void *state, size_t *size) {
 
 VcsStatus vcs_model_serialize(VcsModel *m, const void *state, unsigned char *buf, size_t size) {
     ModelStateHeader h;
+    if (state_slot(m, state) < 0) return not_ours(m, "serializeFMUState");
     if (buf == NULL || state_header(state, (size_t)-1, &h) != 0 || size < h.size) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "serializeFMUState: bad state or buffer too small");
@@ -720,13 +777,11 @@ VcsStatus vcs_model_deserialize(VcsModel *m, const unsigned char *buf, size_t si
                       "deserializeFMUState: not a serialised state of this FMU");
         return VCS_ERROR;
     }
-    copy = model_alloc(m, size);
-    if (copy == NULL) {
-        vcs_model_log(m, VCS_ERROR, "logStatusError", "deserializeFMUState: out of memory");
-        return VCS_ERROR;
-    }
+    if (*state != NULL && state_slot(m, *state) < 0) return not_ours(m, "deserializeFMUState");
+    copy = new_state(m, size, "deserializeFMUState");
+    if (copy == NULL) return VCS_ERROR;
     memcpy(copy, buf, size);
-    if (*state != NULL) m->free(m->mem_env, *state);
+    if (*state != NULL) drop_state(m, state_slot(m, *state));
     *state = copy;
     return VCS_OK;
 }

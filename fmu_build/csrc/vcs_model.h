@@ -58,6 +58,12 @@ typedef struct {
     int32_t start;      /* index into the start values, -1: none     */
 } VcsVariableInfo;
 
+/* FMU states one instance holds at once (getFMUState / deSerializeFMUState). */
+#define VCS_MAX_FMU_STATES 64
+/* The longest communication step, in samples: a step runs every sample, so a
+ * step of 1e12 s would not return; 1e8 samples is a day at 1 kHz. */
+#define VCS_MAX_STEP_SAMPLES 1.0e8
+
 /* Where a variable lives, resolved once at instantiation. */
 typedef enum { VT_REAL, VT_INT, VT_BOOL, VT_ENUM } VcsVarType;
 /* VK_CONSTANT: n_joints, the structural constant the FMU is built for (read-only) */
@@ -94,6 +100,10 @@ typedef struct {
     double model_current[VCS_N_JOINTS];
     int32_t adapt_request;
     VcsSensor *core;
+    /* The FMU states this instance handed out and has not freed: a state is
+     * looked up here before it is read, so a freed state or another instance's
+     * is refused, never dereferenced. */
+    void *states[VCS_MAX_FMU_STATES];
     int param_dt;       /* index of dt in the core's parameter table       */
     int param_n_joints; /* index of n_joints                               */
     VcsBinding bind[VCS_N_VARIABLES];
