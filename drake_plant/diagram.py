@@ -402,7 +402,9 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
         The measured currents' noise and resolution (:class:`MeasuredCurrentSystem`).
     actuation : OutputPort, optional
         Joint torques to measure (default ``plant.get_net_actuation_output_port(
-        model_instance)``).
+        model_instance)``). A discrete plant in its default configuration samples
+        that port: it gives the torque applied over the last step, 0 at t = 0. The
+        controller's output port gives the torque of the current step.
     supervision_scale : OutputPort, optional
         Connected to the sensor's ``supervision_scale`` input when given.
 
