@@ -11,5 +11,8 @@ Layers, each importing only those below it:
 - :mod:`drake_plant.sensors`: :func:`~drake_plant.sensors.make_sensor_system`,
   the sensor system of a name;
 - :mod:`drake_plant.simulate`: ``vcs simulate``;
+- :mod:`drake_plant.diagram`: the sensor in a user's own Drake diagram
+  (:func:`~drake_plant.diagram.add_collision_sensor`, model and measured currents,
+  the adaptation request, the ground-truth contact monitor);
 - :mod:`drake_plant.evaluation`: ``vcs evaluate``, the paper's experiments.
 """

@@ -16,5 +16,6 @@ the runner or the evaluation above it):
   material table (``data/materials.toml``) and the obstacles;
 - :mod:`~drake_plant.plant.resting`: resting free obstacles locked until
   something comes near;
-- :mod:`~drake_plant.plant.ground_truth`: contact forces from Drake's contact results.
+- :mod:`~drake_plant.plant.ground_truth`: contact forces from Drake's contact results
+  (the testbed's per obstacle; per body pair for a user's diagram).
 """
