@@ -335,6 +335,64 @@ def test_a_client_without_the_cluster_s_certificate_is_refused():
             Client(address.replace("tls://", "tcp://"), timeout="3s")
 
 
+def test_an_unreachable_scheduler_is_a_clear_error_at_once():
+    import socket
+    import time
+
+    from drake_plant.evaluation.engine import Engine
+
+    with socket.socket() as sock:                 # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    t0 = time.monotonic()
+    with pytest.raises(ValueError, match=f"cannot reach tcp://127.0.0.1:{port}: .*refused"):
+        with Engine(scheduler=f"tcp://127.0.0.1:{port}"):
+            pass
+    assert time.monotonic() - t0 < 5.0
+    with pytest.raises(ValueError, match="not a scheduler address"):
+        with Engine(scheduler="127.0.0.1"):
+            pass
+
+
+def test_a_full_disk_mid_campaign_keeps_what_finished_and_resume_completes(
+        serial_run, tmp_path, monkeypatch):
+    import errno
+
+    from drake_plant.evaluation.campaign_store import ResultStore
+    from vcs_fmu.outputs import OutputError
+
+    real_add = ResultStore.add
+    written = []
+
+    def add_until_full(self, case):
+        if len(written) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device",
+                          str(self.parts / f"{case['case']}.parquet"))
+        written.append(case["case"])
+        real_add(self, case)
+
+    monkeypatch.setattr(ResultStore, "add", add_until_full)
+    with pytest.raises(OutputError, match=r"cannot write the results of case \d.*No space "
+                                          r"left on device.*2 cases finished before are kept"
+                                          r".*--resume"):
+        C.run_campaign(TINY, tmp_path, serial=True, quiet=True)
+    monkeypatch.setattr(ResultStore, "add", real_add)
+    res = C.run_campaign(TINY, tmp_path, serial=True, quiet=True, resume=True, report=False)
+    assert res["skipped"] == 2 and res["ran"] == 2
+    assert _rows_without_wall(res["rows"]) == _rows_without_wall(serial_run[1]["rows"])
+
+
+def test_a_case_over_its_time_limit_is_an_error_row(tmp_path):
+    path = _write(tmp_path, 'name = "slow"\nsensors = ["basic"]\ncase_timeout_s = 0.2\n'
+                            '[[factors]]\nkey = "drives.seed"\nvalues = [1]\n')
+    res = C.run_campaign(path, tmp_path / "out", serial=True, quiet=True, report=False)
+    (row,) = res["rows"]
+    assert row["status"] == "error" and "case_timeout_s = 0.2 s" in row["error"]
+    with pytest.raises(C.CampaignError, match="case_timeout_s: must be a positive number"):
+        C.load_campaign(_write(tmp_path, "case_timeout_s = -1\n[[factors]]\n"
+                                         'key = "drives.seed"\nvalues = [1]\n', "bad.toml"))
+
+
 def test_tls_options_are_checked_before_anything_runs(tmp_path):
     from drake_plant.evaluation.engine import tls_security
 

@@ -28,6 +28,7 @@ from drake_plant.evaluation.detectors import (
     sensor_detector,
 )
 from drake_plant.evaluation.engine import Engine, log, tls_security
+from vcs_fmu.outputs import OutputError
 from vcs_fmu.progress import CasesProgress
 
 __all__ = ["DETECTORS", "ROW_COLUMNS", "Campaign", "CampaignError", "Detector", "Factor",
@@ -62,6 +63,19 @@ def _error(exc: BaseException) -> str:
     return " ".join(text.split())[:2000]
 
 
+def _cannot_write(out: Path, k: int | None, exc: OSError, kept: int) -> OutputError:
+    """Writing a result failed (a full disk, a read-only folder): what is kept, what to do."""
+    what = f"the results of case {k}" if k is not None else "cases.parquet"
+    where = exc.filename or out
+    return OutputError(f"{out}: cannot write {what} ({where}: {exc.strerror or exc}); "
+                       f"the {kept} cases finished before are kept: make room or make the "
+                       f"folder writable, then run again with --resume")
+
+
+class CaseTimeout(RuntimeError):
+    """A case ran longer than its campaign's ``case_timeout_s``."""
+
+
 def run_case(campaign: Campaign, k: int) -> dict[str, Any]:
     """Record case ``k`` once and score every detector on it (a pure function of its arguments).
 
@@ -78,9 +92,16 @@ def run_case(campaign: Campaign, k: int) -> dict[str, Any]:
     values = campaign.case_values(k)
     result: dict[str, Any] = {"campaign": campaign.name, "case": k, "factors": values,
                               "seed": campaign.seed, "sensors": {}}
+    limit = campaign.case_timeout_s
+
+    def deadline(t_sim: float, duration: float) -> None:
+        if wall.perf_counter() - t0 > limit:
+            raise CaseTimeout(f"the case ran longer than case_timeout_s = {limit:g} s "
+                              f"(at {t_sim:.2f} of {duration:.2f} s simulated)")
+
     try:
         sc = campaign.case_scenario(k)
-        rec = record(sc)
+        rec = record(sc) if limit is None else record(sc, progress=deadline, chunk_s=0.25)
     except Exception as exc:                 # noqa: BLE001 (an error row, not a lost campaign)
         msg = _error(exc)
         result.update(status="error", error=msg)
@@ -183,16 +204,23 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
                                     for s in campaign.sensors]}
                 bad = any(r["status"] != "ok" for r in res["rows"])
                 failed += int(bad)
-                store.add(res)
-                store.write_scenario(k)
+                try:
+                    store.add(res)
+                    store.write_scenario(k)
+                    if wall.perf_counter() - last_flush > 10.0:
+                        store.consolidate()
+                        last_flush = wall.perf_counter()
+                except OSError as exc:
+                    raise _cannot_write(out, k, exc, len(store.done_cases())) from None
                 if on_case is not None:
                     on_case(res, engine)
                 progress.update(bad)
-                if wall.perf_counter() - last_flush > 10.0:
-                    store.consolidate()
-                    last_flush = wall.perf_counter()
         finally:
-            store.consolidate()
+            try:
+                store.consolidate()
+            except OSError as exc:
+                if sys.exc_info()[0] is None:        # no error in flight: this is the one
+                    raise _cannot_write(out, None, exc, len(store.done_cases())) from None
     rows = store.read_rows()
     summary = {"ran": len(todo), "skipped": len(done), "failed": failed, "rows": rows,
                "wall_s": wall.perf_counter() - t0, "out": out}

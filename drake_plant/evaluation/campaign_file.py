@@ -76,7 +76,8 @@ from drake_plant.sensors import REPLAY_KINDS
 
 __all__ = ["Campaign", "CampaignError", "Factor", "load_campaign"]
 
-_CAMPAIGN_KEYS = {"name", "scenario", "sensors", "method", "samples", "seed", "replay"}
+_CAMPAIGN_KEYS = {"name", "scenario", "sensors", "method", "samples", "seed", "replay",
+                  "case_timeout_s"}
 _FACTOR_KEYS = {"key", "values", "range"}
 _OBSERVER_KEYS = {"gain_1_s", "margin", "threshold_nm"}
 _METHODS = ("grid", "random", "sobol")
@@ -119,6 +120,8 @@ class Campaign:
     observer: dict = field(compare=False)
     replay: str
     cases: tuple[tuple, ...] = field(repr=False)
+    #: Wall time a case may take (s) before it becomes an error row; None: no limit.
+    case_timeout_s: float | None = None
 
     @property
     def n_cases(self) -> int:
@@ -420,6 +423,11 @@ def load_campaign(path: str | Path) -> Campaign:
     name = c.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise CampaignError(f"{w} name: must be a string, got {name!r}")
+    timeout = c.get("case_timeout_s")
+    if timeout is not None and not (_number(timeout) and math.isfinite(timeout)
+                                    and timeout > 0):
+        raise CampaignError(f"{w} case_timeout_s: must be a positive number of seconds, "
+                            f"got {timeout!r}")
 
     observer = data.get("observer", {})
     if not isinstance(observer, dict):
@@ -466,4 +474,5 @@ def load_campaign(path: str | Path) -> Campaign:
     return Campaign(path=path.resolve(), name=name, scenario_path=scenario_path.resolve(),
                     base=base, sensors=tuple(sensors), method=method, samples=samples,
                     seed=seed, factors=factors, observer=dict(observer), replay=replay,
-                    cases=_design(method, factors, samples, seed))
+                    cases=_design(method, factors, samples, seed),
+                    case_timeout_s=None if timeout is None else float(timeout))

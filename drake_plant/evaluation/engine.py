@@ -75,6 +75,28 @@ def tls_security(tls: bool = False, ca_file: str | None = None, cert: str | None
                     require_encryption=True)
 
 
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Fail at once, with the reason, when nothing answers at a scheduler's address
+    (Dask's own client retries for its whole timeout)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if parts.scheme not in ("tcp", "tls") or not host or not port:
+        raise ValueError(f"--scheduler: {address!r} is not a scheduler address "
+                         f"(tcp://HOST:PORT or tls://HOST:PORT)")
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--scheduler: cannot reach {address}: "
+                         f"{exc.strerror or exc} (is the scheduler running?)") from None
+
+
 class Engine:
     """A batch of keyed tasks on Dask (or in this process).
 
@@ -128,6 +150,7 @@ class Engine:
         from dask.distributed import Client, LocalCluster
 
         if self.scheduler is not None:
+            _check_reachable(self.scheduler)
             security = None if self.security is True else self.security
             try:
                 self.client = Client(self.scheduler, timeout="20s", security=security)
