@@ -227,3 +227,34 @@ def test_other_published_arms_load_by_scenario_alone(file, tcp_link, arm_joints,
     assert [j.name() for j in joints_of(plant, instance)] == arm_joints
     assert plant.num_velocities() == len(arm_joints)
     assert plant.num_actuators() == len(arm_joints)
+
+
+def test_the_same_file_in_two_folders_uses_each_folder_s_meshes(tmp_path, monkeypatch):
+    """A prepared copy names relative meshes by absolute path: the same file in another
+    folder (a new test folder, a moved checkout) is prepared anew, never pointed at the
+    first folder's meshes."""
+    import trimesh
+
+    monkeypatch.setenv("VCS_CACHE", str(tmp_path / "cache"))
+    urdf = textwrap.dedent("""
+        <?xml version="1.0"?>
+        <robot name="r"><link name="world"/>
+          <joint name="w" type="fixed"><parent link="world"/><child link="base"/></joint>
+          <link name="base"><collision><geometry><mesh filename="cap.obj"/></geometry>
+          </collision></link>
+          <link name="l1"><inertial><mass value="1"/>
+            <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+          </link>
+          <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+            <axis xyz="0 0 1"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>
+        </robot>""").strip() + "\n"
+    paths = []
+    for name in ("a", "b"):
+        folder = tmp_path / name
+        folder.mkdir()
+        trimesh.creation.box(extents=[0.1, 0.1, 0.1]).export(str(folder / "cap.obj"))
+        (folder / "arm.urdf").write_text(urdf)
+        paths.append(prepare_arm_file(folder / "arm.urdf").path)
+    assert paths[0] != paths[1]
+    assert str(tmp_path / "b" / "cap.obj") in paths[1].read_text()
+    assert str(tmp_path / "a") not in paths[1].read_text()

@@ -351,7 +351,9 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
         effort[name] = e if e > 0 else math.inf
     if not changed:
         return PreparedArm(path, path, pkgs, arm, lock, effort, notes)
-    key = json.dumps({"v": _PREPARE_VERSION, "file": hashlib.sha256(path.read_bytes()).hexdigest(),
+    # the file's folder is part of the key: relative mesh paths become absolute ones
+    key = json.dumps({"v": _PREPARE_VERSION, "source": str(path),
+                      "file": hashlib.sha256(path.read_bytes()).hexdigest(),
                       "packages": {k: str(v) for k, v in sorted(pkgs.items())},
                       "arm": arm, "lock": lock}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:20]
