@@ -17,6 +17,7 @@ from pathlib import Path
 
 from fmu_build.build import sensor_fmu_path
 from fmu_build.variables import sensor_start_values
+from vcs_fmu.drake import add_port_accessors
 from vcs_fmu.fmu_system import FmuSystem
 from vcs_fmu.params import SensorParams
 from vcs_fmu.signals import INPUTS, PACKED_OUTPUTS, names
@@ -28,14 +29,20 @@ SENSOR_INPUTS = names(INPUTS)
 #: Outputs of the sensor FMU made ports, in the order of the Python system's
 #: ports and of its packed ``signals`` port.
 SENSOR_OUTPUTS = names(PACKED_OUTPUTS)
+#: Inputs that may stay unconnected, with the value they then take.
+OPTIONAL_INPUTS = {s.name: s.default for s in INPUTS
+                   if s.name in ("adapt_request", "supervision_scale")}
 
 
+@add_port_accessors
 class FmuSensorSystem(FmuSystem):
     """The sensor FMU as a Drake system (ports as the Python sensor system).
 
-    Input ports measured_current, model_current, adapt_request; output ports
-    those of :class:`vcs_fmu.drake.CollisionSensorSystem`, ``signals``
-    included; stepped every ``params.dt``.
+    Input ports measured_current, model_current, adapt_request (optional: no
+    request) and supervision_scale (optional: 1); output ports those of
+    :class:`vcs_fmu.drake.CollisionSensorSystem`, ``signals`` included, with
+    the same ``get_*_port`` accessors; stepped every ``params.dt``; every
+    parameter, the learning ones included, from ``params``.
 
     Parameters
     ----------
@@ -57,6 +64,7 @@ class FmuSensorSystem(FmuSystem):
         params = params if params is not None else SensorParams()
         path = fmu_path if fmu_path is not None else sensor_fmu_path(params.n_joints, version)
         super().__init__(path, SENSOR_INPUTS, SENSOR_OUTPUTS, period=params.dt,
-                         start_values=sensor_start_values(params), packed_output="signals")
+                         start_values=sensor_start_values(params), packed_output="signals",
+                         input_defaults=OPTIONAL_INPUTS)
         self.params = params
         self.set_name("VirtualCollisionSensorFmu")

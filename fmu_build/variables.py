@@ -58,6 +58,11 @@ PARAM_UNITS = {
     "cycle_period_s": "s",
     "learning_growth_tol": "1",
     "learning_stable_s": "s",
+    "learning_max_s": "s",
+    "recurrence_cycles": "",
+    "recurrence_match": "1",
+    "startup_hold_s": "s",
+    "stat_start_samples": "",
     "cycle_envelope": "",
     "envelope_bin_s": "s",
     "envelope_bins": "",
@@ -224,7 +229,7 @@ def build_variables(n_joints: int, fmi_version: str,
         "simulation time")
     for sig in INPUTS:
         typ = FMI_TYPES[sig.kind]
-        zero = False if typ == "Boolean" else 0.0
+        zero = bool(sig.default) if typ == "Boolean" else float(sig.default)
         # Real inputs are continuous-time signals the FMU samples at the communication
         # points (fmpy 0.3.32 cannot feed array inputs declared discrete)
         variability = "continuous" if typ == "Real" else "discrete"

@@ -227,7 +227,7 @@ def test_packed_outputs_are_the_last_sample_in_the_signals_layout():
     for k in range(tr.measured_current.shape[0]):
         out = ref.step(tr.measured_current[k], tr.model_current[k])
         c._lib.vcs_sensor_step(c._h, np.ascontiguousarray(tr.measured_current[k]).ctypes.data,
-                               np.ascontiguousarray(tr.model_current[k]).ctypes.data, 0)
+                               np.ascontiguousarray(tr.model_current[k]).ctypes.data, 0, 1.0)
         assert c._lib.vcs_sensor_outputs_packed(c._h, packed.ctypes.data) == 0
         if k % 97:
             continue

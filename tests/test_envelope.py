@@ -430,7 +430,8 @@ def test_learning_longer_than_the_envelope_memory_still_arms_on_what_it_recorded
     and at the Set it arms on the right segment: no alarm before a held mid-move
     collision, which it then flags; the Python reference does the same, sample for
     sample. (Before, running out of bins made it stand down for good.)"""
-    params = PARAMS.replace(envelope_bins=900)
+    # learning_max_s beyond the wait, so that the wait is the reliability test's
+    params = PARAMS.replace(envelope_bins=900, learning_max_s=100.0)
     tr = waits_trace
     sensor, clean = run(CSensor, params, tr)
     assert sensor.envelope_mode == ARMED and sensor.set_time > 30.0

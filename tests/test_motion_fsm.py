@@ -26,7 +26,8 @@ from conftest import (
 )
 
 from vcs_fmu.params import SensorParams
-from vcs_fmu.sensor import STAT_START_SAMPLES, JointState, VirtualCollisionSensor
+from vcs_fmu.sensor import JointState, VirtualCollisionSensor
+from vcs_fmu.sensor_state import STAT_START_SAMPLES
 
 N = 800
 DT = 0.001
@@ -101,7 +102,7 @@ PATTERNS = {
 
 def check_edge(name):
     row, previous, measured, model, overrides = PATTERNS[name]
-    params = SensorParams(**FROZEN, **overrides)
+    params = SensorParams(startup_hold_s=0.0, **FROZEN, **overrides)
     rows = reference_motion_rows(params, measured, model)
     expected = reference_motion_states(params, measured, model)
     states = joint_states(params, measured, model)
@@ -152,7 +153,7 @@ def test_row6_reversing_dm_when_model_current_changed_trend_last(name):
 
 
 def test_first_sample_is_steady():
-    params = SensorParams(**FROZEN)
+    params = SensorParams(startup_hold_s=0.0, **FROZEN)
     states = joint_states(params, ramp([(0, 50.0)]) + 3.0, ramp([(0, -50.0)]))
     assert states[0] == STEADY
     assert states[5] != STEADY
@@ -160,7 +161,7 @@ def test_first_sample_is_steady():
 
 def test_steady_ignores_the_measured_current():
     """Row 1 looks at I_DM only: steps, noise and ramps of I do not leave steady."""
-    params = SensorParams(**FROZEN)
+    params = SensorParams(startup_hold_s=0.0, **FROZEN)
     rng = np.random.default_rng(3)
     measured = step_at(200, 3.0) - ramp([(400, 20.0)]) + 0.2 * rng.standard_normal(N)
     states = joint_states(params, measured, np.full(N, 1.5))
@@ -168,7 +169,8 @@ def test_steady_ignores_the_measured_current():
 
 
 def test_steady_rate_limit_is_per_joint():
-    params = SensorParams(n_joints=2, noise_tau_s=1e9, steady_rate_limit=[0.5, 2.0],
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=2, noise_tau_s=1e9, steady_rate_limit=[0.5, 2.0],
                           steady_entry_ratio=1.0)
     model = ramp([(50, 1.0)], n=600)                       # 1 A/s, gentle: d2/dt2 < 50 A/s^2
     trace = VirtualCollisionSensor(params).run(np.column_stack([model, model]),
@@ -181,7 +183,7 @@ def test_steady_rate_limit_is_per_joint():
 
 
 def test_steady_accel_limit_leaves_steady_on_a_fast_small_oscillation():
-    params = SensorParams(**FROZEN)
+    params = SensorParams(startup_hold_s=0.0, **FROZEN)
     t = np.arange(N) * DT
     slow = 0.004 * np.sin(2 * np.pi * 10.0 * t)            # d2/dt2 ~ 15 A/s^2 < 50
     # filtered: d2/dt2 ~ 85 A/s^2 > 50, then dying out from 0.4 s (below 25 A/s^2)
@@ -206,7 +208,7 @@ def test_noise_statistics_learn_on_steady_and_moving_only(reversal):
     Each sample enters clipped to the noise limits (+/- noise_k sigma, sigma
     floored), and none whose residue is over the threshold."""
     tau = 0.05
-    params = SensorParams(n_joints=1, dt=DT, noise_tau_s=tau, noise_floor=0.5)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, dt=DT, noise_tau_s=tau, noise_floor=0.5)
     rng = np.random.default_rng(7)
     noise = 0.002 * rng.standard_normal(N)
     reversing = [(100, 2.0), (300, -2.0), (400, 2.0), (600, 0.0)]
@@ -272,7 +274,8 @@ def residue_then_motion(variant, n=2400):
     else:
         model = piecewise_ramp(n, DT, moving_first + [(2000, -2.0)])
         measured = piecewise_ramp(n, DT, moving_first + [(1950, 2.0)]) + offset
-    params = SensorParams(n_joints=1, dt=DT, delta=1.0, us_buffer_len=1000, coll_bias0=0.1,
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=1, dt=DT, delta=1.0, us_buffer_len=1000, coll_bias0=0.1,
                           noise_tau_s=1e9, noise_floor=0.5)
     trace = VirtualCollisionSensor(params).run(measured[:, None], model[:, None])
     return params, measured, model, trace

@@ -31,7 +31,7 @@ def ramp(n, slopes, start=0.0):
 
 # -- Remark 4: the basic sensor ------------------------------------------------------
 def test_basic_sensor_has_alpha_one_and_threshold_m_err_plus_coll_bias0():
-    params = SensorParams(n_joints=1, alpha=1.0, ts_steady_s=100.0)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, alpha=1.0, ts_steady_s=100.0)
     n = 300
     model = np.full(n, 2.0)
     measured = model + 0.1
@@ -41,7 +41,8 @@ def test_basic_sensor_has_alpha_one_and_threshold_m_err_plus_coll_bias0():
 
 
 def test_basic_params_carry_alpha_one_and_keep_every_other_field():
-    params = SensorParams(n_joints=3, coll_bias0=[1.0, 2.0, 3.0], learning_cycles=3,
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=3, coll_bias0=[1.0, 2.0, 3.0], learning_cycles=3,
                           cycle_period_s=8.0)
     basic = params.basic()
     assert basic.alpha == 1.0 and params.alpha == 1.1
@@ -51,7 +52,7 @@ def test_basic_params_carry_alpha_one_and_keep_every_other_field():
 
 def test_an_adaptation_request_with_alpha_one_is_ignored():
     """Section 5: with alpha = 1, S_coll would equal S_Ident after Set."""
-    params = SensorParams(n_joints=1, alpha=1.0, learning_time_s=0.01)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, alpha=1.0, learning_time_s=0.01)
     n = 100
     x = np.full((n, 1), 1.0)
     sensor = VirtualCollisionSensor(params)
@@ -65,7 +66,8 @@ def reversal_collision(delta: float, n: int = 900):
     """I_DM rises at 2 A/s; the measured current follows (0.3 A above it) and then
     reverses at sample 400 while I_DM goes on rising: the joint is in reversing
     and the residue grows at 4 A/s, as when an obstacle holds the joint back."""
-    params = SensorParams(n_joints=1, dt=DT, delta=delta, noise_tau_s=1e9, noise_floor=0.5)
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=1, dt=DT, delta=delta, noise_tau_s=1e9, noise_floor=0.5)
     model = ramp(n, [(100, 2.0)])
     measured = ramp(n, [(100, 2.0), (400, -2.0)]) + 0.3
     return params, measured, model
@@ -130,7 +132,7 @@ def test_model_current_derivative_hovering_at_the_steady_limit_does_not_flip_the
     t = np.arange(n) * DT
     # slope 1 A/s plus a ripple whose filtered derivative is about +/- 0.15 A/s
     model = 1.0 * t + 0.15 / (2 * np.pi * 5.0) * np.sin(2 * np.pi * 5.0 * t)
-    params = SensorParams(n_joints=1, dt=DT)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, dt=DT)
     trace = VirtualCollisionSensor(params).run(model[:, None], model[:, None])
     states = trace.joint_state[:, 0]
     assert np.any(states == JointState.STEADY) and np.any(states != JointState.STEADY)
@@ -144,7 +146,7 @@ def test_derivative_error_hovering_at_the_noise_limit_does_not_flip_every_sample
     be a state change."""
     n = 1500
     t = np.arange(n) * DT
-    params = SensorParams(n_joints=1, dt=DT, noise_tau_s=1e9, noise_floor=0.5)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, dt=DT, noise_tau_s=1e9, noise_floor=0.5)
     model = ramp(n, [(100, 3.0)])
     rng = np.random.default_rng(2)
     measured = (model + np.where(t > 0.3, -1.5 * (t - 0.3), 0.0)
@@ -169,7 +171,7 @@ def sigma_of(sensor):
 
 
 def test_noise_limits_follow_20_ma_of_sensor_noise_not_the_floor():
-    params = SensorParams(n_joints=1, dt=DT)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, dt=DT)
     measured, model = steady_with_noise(3000)
     sensor = VirtualCollisionSensor(params)
     sensor.run(measured[:, None], model[:, None])
@@ -179,7 +181,7 @@ def test_noise_limits_follow_20_ma_of_sensor_noise_not_the_floor():
 
 
 def test_a_contact_during_steady_does_not_widen_the_noise_limits():
-    params = SensorParams(n_joints=1, dt=DT)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, dt=DT)
     measured, model = steady_with_noise(4000)
     sensor = VirtualCollisionSensor(params)
     sensor.run(measured[:2000, None], model[:2000, None])
@@ -198,7 +200,8 @@ def test_set_waits_until_coll_ident_stopped_growing_for_the_stable_window():
     waits learning_stable_s after it instead of applying at the end of the time."""
     from conftest import bump
 
-    params = SensorParams(n_joints=1, dt=DT, ts_steady_s=100.0, learning_time_s=0.2,
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=1, dt=DT, ts_steady_s=100.0, learning_time_s=0.2,
                           learning_stable_s=0.1)
     n = 800
     model = np.zeros(n)
@@ -222,12 +225,13 @@ def test_set_waits_until_coll_ident_stopped_growing_for_the_stable_window():
 def test_result_json_set_reason_tells_a_wait_from_a_set_at_the_end_of_learning():
     from vcs_fmu.results import set_reason
 
-    params = SensorParams(learning_cycles=3, cycle_period_s=8.0)
+    params = SensorParams(startup_hold_s=0.0, learning_cycles=3, cycle_period_s=8.0)
     end = 0.5 + 0.001 + 24.0                        # Init sample after the request, then 3 cycles
     on_time = set_reason(params, 0.5, end + 0.002)  # a logged Set a sample or two late
     assert on_time["learning_end_time"] == pytest.approx(end)
     assert on_time["set_reason"].endswith("at once")
     late = set_reason(params, 0.5, end + 3.0)
     assert "waited 3.000 s for a reliable estimate" in late["set_reason"]
-    assert set_reason(params, None, None) == {"learning_end_time": None, "set_reason": None}
+    assert set_reason(params, None, None) == {"learning_end_time": None, "set_by": None,
+                                              "set_reason": None}
     assert set_reason(params, 0.5, None)["set_reason"].startswith("not applied")

@@ -34,7 +34,7 @@ def params_for(n_joints=1, **changes):
     base = dict(n_joints=n_joints, ts_steady_s=100.0, coll_bias0=1.0, learning_time_s=0.2,
                 learning_stable_s=0.001)
     base.update(changes)
-    return SensorParams(**base)
+    return SensorParams(startup_hold_s=0.0, **base)
 
 
 def currents(n, bumps, n_joints):

@@ -79,7 +79,8 @@ def reference_model_error(params, r_abs, steady):
 @pytest.mark.parametrize(("order", "cutoff_hz", "dt"),
                          [(2, 15.0, 0.001), (1, 10.0, 0.001), (3, 20.0, 0.0005), (4, 40.0, 0.01)])
 def test_lowpass_is_minus_3db_at_the_cutoff_with_unit_dc_gain(order, cutoff_hz, dt):
-    params = SensorParams(n_joints=1, dt=dt, filter_cutoff_hz=cutoff_hz, filter_order=order)
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=1, dt=dt, filter_cutoff_hz=cutoff_hz, filter_order=order)
     sos = design_lowpass(params)
     fs = 1.0 / dt
     _, h = signal.sosfreqz(sos, worN=[0.0, cutoff_hz, 0.45 * fs], fs=fs)
@@ -90,7 +91,7 @@ def test_lowpass_is_minus_3db_at_the_cutoff_with_unit_dc_gain(order, cutoff_hz, 
 
 
 def test_sensor_attenuates_a_sine_at_the_cutoff_by_3db():
-    params = SensorParams(n_joints=1, dt=0.001, filter_cutoff_hz=15.0)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, dt=0.001, filter_cutoff_hz=15.0)
     t = np.arange(2000) * params.dt
     measured = np.sin(2 * np.pi * 15.0 * t)
     _, trace = run1(params, measured, np.zeros_like(t))
@@ -102,7 +103,7 @@ def test_sensor_attenuates_a_sine_at_the_cutoff_by_3db():
 
 def test_identical_currents_give_exactly_zero_residue():
     """Both currents go through the same filter: eq. (1) of equal inputs is 0."""
-    params = SensorParams(n_joints=2)
+    params = SensorParams(startup_hold_s=0.0, n_joints=2)
     t = np.arange(3000) * params.dt
     current = np.column_stack([3 * np.sin(2 * np.pi * 1.3 * t) + 0.2 * np.sin(2 * np.pi * 40 * t),
                                np.where(t > 1.0, 5.0, -1.0)])
@@ -112,7 +113,7 @@ def test_identical_currents_give_exactly_zero_residue():
 
 
 def test_residue_is_filtered_measured_minus_filtered_model_eq1():
-    params = SensorParams(n_joints=2)
+    params = SensorParams(startup_hold_s=0.0, n_joints=2)
     t = np.arange(3000) * params.dt
     model = np.column_stack([2 * np.sin(2 * np.pi * 0.7 * t), 1.0 + t])
     measured = model * 1.05 + np.column_stack([0.1 * np.sin(2 * np.pi * 30 * t),
@@ -125,7 +126,7 @@ def test_residue_is_filtered_measured_minus_filtered_model_eq1():
 
 
 def test_filter_starts_at_steady_state_so_constant_inputs_pass_unchanged():
-    params = SensorParams(n_joints=3)
+    params = SensorParams(startup_hold_s=0.0, n_joints=3)
     measured = np.tile([2.5, -1.0, 0.0], (50, 1))
     model = np.tile([2.0, -1.25, 3.0], (50, 1))
     trace = VirtualCollisionSensor(params).run(measured, model)
@@ -140,7 +141,7 @@ def test_both_currents_pass_the_same_filter_bit_for_bit_as_each_one_alone(order)
     every section state is, to the bit, that of the signal filtered on its own."""
     from vcs_fmu.lowpass import filter_step, filter_step_pair
 
-    params = SensorParams(filter_order=order, filter_cutoff_hz=30.0)
+    params = SensorParams(startup_hold_s=0.0, filter_order=order, filter_cutoff_hz=30.0)
     sos = [(float(s[0]), float(s[1]), float(s[2]), float(s[4]), float(s[5]))
            for s in design_lowpass(params)]
     rng = np.random.default_rng(order)
@@ -156,7 +157,8 @@ def test_both_currents_pass_the_same_filter_bit_for_bit_as_each_one_alone(order)
 
 # -- steady state, eqs. (7) and (8) ------------------------------------------------
 def test_eq7_steady_model_error_on_five_samples_written_out():
-    params = SensorParams(**FAST, ts_steady_s=0.01)          # T_s = dt: m_err = ERR_ss
+    params = SensorParams(startup_hold_s=0.0,
+                          **FAST, ts_steady_s=0.01)          # T_s = dt: m_err = ERR_ss
     crafted = np.array([0.3, 0.5, 0.2, 0.6, 0.1])
     model = np.full(5, 2.0)                                  # I_DM constant: steady
     _, trace = run1(params, model + crafted, model)
@@ -179,7 +181,7 @@ def test_eq7_steady_model_error_on_five_samples_written_out():
 
 
 def test_eq7_uses_the_residue_of_the_last_sample_before_the_steady_entry():
-    params = SensorParams(**FAST, ts_steady_s=0.01, steady_entry_ratio=1.0)
+    params = SensorParams(startup_hold_s=0.0, **FAST, ts_steady_s=0.01, steady_entry_ratio=1.0)
     n = 40
     model = piecewise_ramp(n, params.dt, [(1, 50.0), (12, 0.0)], 2.0)
     crafted = 0.4 + 0.3 * np.sin(np.arange(n) * 0.9)
@@ -198,7 +200,7 @@ def test_eq7_uses_the_residue_of_the_last_sample_before_the_steady_entry():
 
 
 def test_eq8_model_error_takes_err_ss_every_ts_and_holds_it_in_between():
-    params = SensorParams(**FAST, ts_steady_s=0.05)          # T_s = 5 samples
+    params = SensorParams(startup_hold_s=0.0, **FAST, ts_steady_s=0.05)          # T_s = 5 samples
     n = 23
     model = np.full(n, 1.0)
     measured = model + 0.1 + 0.02 * np.arange(n)              # a slowly rising residue
@@ -220,7 +222,7 @@ MOVING_ONLY = dict(noise_floor=1e4, steady_entry_ratio=1.0)
 
 def test_eq9_to_eq11_unsteady_model_error_written_out_with_a_ring_buffer_of_three():
     delta = 0.3
-    params = SensorParams(**FAST, **MOVING_ONLY, us_buffer_len=3, delta=delta)
+    params = SensorParams(startup_hold_s=0.0, **FAST, **MOVING_ONLY, us_buffer_len=3, delta=delta)
     model = piecewise_ramp(7, params.dt, [(1, 50.0)], 2.0)    # unsteady from sample 1
     crafted = np.array([0.3, 0.3, 0.6, 0.2, 0.9, 0.4, 1.3])
     measured = model + crafted
@@ -263,7 +265,7 @@ def test_eq9_to_eq11_unsteady_model_error_written_out_with_a_ring_buffer_of_thre
 
 @pytest.mark.parametrize("delta", [0.0, 1.0])
 def test_eq9_delta_zero_gives_err_us_and_delta_one_gives_est_err(delta):
-    params = SensorParams(**FAST, **MOVING_ONLY, us_buffer_len=4, delta=delta)
+    params = SensorParams(startup_hold_s=0.0, **FAST, **MOVING_ONLY, us_buffer_len=4, delta=delta)
     n = 15
     model = piecewise_ramp(n, params.dt, [(1, 50.0)], 0.0)
     measured = model + 0.3 + 0.2 * np.sin(np.arange(n))
@@ -280,7 +282,8 @@ def test_eq9_delta_zero_gives_err_us_and_delta_one_gives_est_err(delta):
 
 def test_eq7_to_eq11_over_alternating_steady_and_unsteady_intervals():
     """err_us restarts at each unsteady entry; the eq. (10)/(11) buffers persist."""
-    params = SensorParams(n_joints=1, dt=0.001, us_buffer_len=50, delta=0.5, ts_steady_s=0.02,
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=1, dt=0.001, us_buffer_len=50, delta=0.5, ts_steady_s=0.02,
                           **MOVING_ONLY)
     n = 1600
     model = piecewise_ramp(n, params.dt, [(100, 20.0), (300, 0.0), (700, -15.0), (900, 0.0),
@@ -304,7 +307,8 @@ def test_eq7_to_eq11_over_alternating_steady_and_unsteady_intervals():
 # -- thresholds and collision test, eqs. (3), (4), (12), (17) ------------------------
 def collision_scenario(alpha=1.1, n=400, step_a=2.0):
     """Steady I_DM, residue 0.1 A held as m_err (long T_s), then a residue step."""
-    params = SensorParams(n_joints=1, alpha=alpha, ts_steady_s=100.0, coll_bias0=1.0)
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=1, alpha=alpha, ts_steady_s=100.0, coll_bias0=1.0)
     model = np.full(n, 3.0)
     measured = model + 0.1 + np.where(np.arange(n) >= 100, step_a, 0.0)
     return params, measured, model
@@ -351,7 +355,8 @@ def test_eq3_residue_a_hair_above_threshold_is_a_collision_a_hair_below_is_not(m
 
 
 def test_threshold_output_is_alpha_times_model_error_plus_coll_bias_on_every_sample():
-    params = SensorParams(n_joints=2, alpha=1.3, learning_time_s=0.3, tau_a_s=0.2)
+    params = SensorParams(startup_hold_s=0.0,
+                          n_joints=2, alpha=1.3, learning_time_s=0.3, tau_a_s=0.2)
     t = np.arange(2500) * params.dt
     model = np.column_stack([2 * np.sin(2 * np.pi * t), np.cos(2 * np.pi * 0.5 * t)])
     measured = model * 1.1 + 0.05 + np.column_stack([bump(2500, 1500, 80, 0.3),
@@ -364,7 +369,7 @@ def test_threshold_output_is_alpha_times_model_error_plus_coll_bias_on_every_sam
 
 
 def test_eq12_eq13_coll_ident_learns_the_peak_of_residue_minus_model_error():
-    params = SensorParams(n_joints=1, ts_steady_s=100.0, coll_bias0=1.0)
+    params = SensorParams(startup_hold_s=0.0, n_joints=1, ts_steady_s=100.0, coll_bias0=1.0)
     n = 300
     model = np.zeros(n)
     measured = 0.1 + bump(n, 50, 60, 0.4) + bump(n, 180, 60, 0.25)

@@ -209,7 +209,8 @@ def test_input_fault_flags_collision_on_that_joint_only_and_holds_its_state(bad,
 @pytest.mark.parametrize("k_bad", [0, 1, 700, 701])
 def test_after_an_input_fault_the_joint_continues_as_if_the_bad_sample_never_came(k_bad):
     trace = small_trace(n_joints=1)
-    params = params_for(1)
+    # no start-up hold: the hold lasts a time, which a bad sample in it also takes
+    params = params_for(1, startup_hold_s=0.0)
     meas = trace.measured_current.copy()
     meas[k_bad, 0] = math.nan
     with_fault = VirtualCollisionSensor(params).run(meas, trace.model_current)

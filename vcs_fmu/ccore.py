@@ -219,8 +219,8 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
         "vcs_sensor_restore_defaults": (None, [vp]),
         "vcs_sensor_configure": (ctypes.c_int, [vp, ctypes.POINTER(_ParamError)]),
         "vcs_sensor_reset": (None, [vp]),
-        "vcs_sensor_step": (ctypes.c_int, [vp, vp, vp, ctypes.c_int]),
-        "vcs_sensor_run": (ctypes.c_int, [vp, i64, vp, vp, vp, ctypes.c_int,
+        "vcs_sensor_step": (ctypes.c_int, [vp, vp, vp, ctypes.c_int, d]),
+        "vcs_sensor_run": (ctypes.c_int, [vp, i64, vp, vp, vp, vp, ctypes.c_int,
                                           ctypes.POINTER(_TraceBuffers)]),
         "vcs_sensor_output": (ctypes.POINTER(_JointOutput), [vp, i32]),
         "vcs_sensor_outputs_packed": (ctypes.c_int, [vp, vp]),
@@ -230,6 +230,7 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
         "vcs_sensor_set_sample": (i64, [vp]),
         "vcs_sensor_learning_end_sample": (i64, [vp]),
         "vcs_sensor_growth_sample": (i64, [vp]),
+        "vcs_sensor_set_by_limit": (ctypes.c_int, [vp]),
         "vcs_sensor_coll_ident": (d, [vp, i32]),
         "vcs_sensor_state_size": (ctypes.c_size_t, [vp]),
         "vcs_sensor_state_get": (ctypes.c_size_t, [vp, vp, ctypes.c_size_t]),
@@ -390,7 +391,8 @@ class CSensor:
         k = self._lib.vcs_sensor_set_sample(self._h)
         e = self._lib.vcs_sensor_learning_end_sample(self._h)
         return set_record(self.params, None if k < 0 else k, None if e < 0 else e,
-                          self._lib.vcs_sensor_growth_sample(self._h))
+                          self._lib.vcs_sensor_growth_sample(self._h),
+                          bool(self._lib.vcs_sensor_set_by_limit(self._h)))
 
     @property
     def sample_count(self) -> int:
@@ -398,7 +400,8 @@ class CSensor:
         return self._lib.vcs_sensor_sample_count(self._h)
 
     # -- stepping ------------------------------------------------------------------
-    def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
+    def step(self, measured_current, model_current, adapt_request: bool = False,
+             supervision_scale: float = 1.0) -> SensorSample:
         """One sample, as :meth:`VirtualCollisionSensor.step`."""
         n = self.params.n_joints
         meas = np.ascontiguousarray(measured_current, dtype=float).reshape(-1)
@@ -407,7 +410,7 @@ class CSensor:
             if a.shape[0] != n:
                 raise ValueError(f"{name}: expected {n} values, got {a.shape[0]}")
         if self._lib.vcs_sensor_step(self._h, meas.ctypes.data, model.ctypes.data,
-                                     int(bool(adapt_request))) != 0:
+                                     int(bool(adapt_request)), float(supervision_scale)) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         outs = [self._lib.vcs_sensor_output(self._h, i).contents for i in range(n)]
         per_joint = {s.name: np.array([getattr(o, s.name) for o in outs],
@@ -417,7 +420,7 @@ class CSensor:
                             envelope_standby=bool(self._lib.vcs_sensor_envelope_standby(self._h)))
 
     def step_packed(self, measured_current: np.ndarray, model_current: np.ndarray,
-                    adapt_request: bool, out: np.ndarray) -> None:
+                    adapt_request: bool, out: np.ndarray, supervision_scale: float = 1.0) -> None:
         """One sample, every output written into ``out`` in the layout of ``signals``.
 
         For a host's inner loop (the Drake system): no checks; the currents are
@@ -426,7 +429,8 @@ class CSensor:
         """
         lib = self._lib
         if lib.vcs_sensor_step(self._h, measured_current.ctypes.data,
-                               model_current.ctypes.data, int(adapt_request)) != 0:
+                               model_current.ctypes.data, int(adapt_request),
+                               float(supervision_scale)) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         lib.vcs_sensor_outputs_packed(self._h, out.ctypes.data)
 
@@ -468,7 +472,8 @@ class CSensor:
                 for s in OUTPUTS}
 
     def run(self, measured_current, model_current, adapt_request=None,
-            store: bool = True, out: dict[str, np.ndarray] | None = None) -> SensorTrace | None:
+            store: bool = True, out: dict[str, np.ndarray] | None = None,
+            supervision_scale=None) -> SensorTrace | None:
         """Whole arrays through the batch entry point ``vcs_sensor_run``.
 
         Parameters
@@ -484,18 +489,23 @@ class CSensor:
             saves the page faults of fresh memory). The returned trace then
             holds views into them, overwritten by the next call with the same
             ``out``.
+        supervision_scale : array_like of float, shape (T,), optional
+            As :meth:`VirtualCollisionSensor.run` (default: 1).
         """
         n = self.params.n_joints
-        meas, model, req = check_run_inputs(n, measured_current, model_current, adapt_request)
+        meas, model, req, scale = check_run_inputs(n, measured_current, model_current,
+                                                   adapt_request, supervision_scale)
         meas = np.ascontiguousarray(meas)
         model = np.ascontiguousarray(model)
         T = meas.shape[0]
         if req is not None:
             req = np.ascontiguousarray(req, dtype=np.uint8)
+        if scale is not None:
+            scale = np.ascontiguousarray(scale, dtype=np.float64)
         t0 = self.sample_count
         if not store:
             rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
-                                          _ptr(req), 0, None)
+                                          _ptr(req), _ptr(scale), 0, None)
             if rc != 0:
                 raise RuntimeError("vcs_sensor_run failed")
             return None
@@ -512,7 +522,7 @@ class CSensor:
                 arrays[s.name] = a[:T]
         bufs = _TraceBuffers(*(_ptr(arrays[s.name]) for s in OUTPUTS))
         rc = self._lib.vcs_sensor_run(self._h, T, meas.ctypes.data, model.ctypes.data,
-                                      _ptr(req), 0, ctypes.byref(bufs))
+                                      _ptr(req), _ptr(scale), 0, ctypes.byref(bufs))
         if rc != 0:
             raise RuntimeError("vcs_sensor_run failed")
         # flags are 0 / 1 bytes: viewed as bool without a copy
@@ -551,9 +561,10 @@ class BoundStepper:
         self._state = state.ctypes.data
         self._size = state.nbytes
 
-    def step(self, adapt_request: bool) -> None:
+    def step(self, adapt_request: bool, supervision_scale: float = 1.0) -> None:
         """One sample from the bound inputs; every output written into ``out``."""
-        if self._step(self._h, *self._args, 1 if adapt_request else 0) != 0:
+        if self._step(self._h, *self._args, 1 if adapt_request else 0,
+                      supervision_scale) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         self._packed(self._h, self._out)
 

@@ -34,6 +34,7 @@ from vcs_fmu.signals import (
 
 __all__ = [
     "CollisionSensorSystem",
+    "add_port_accessors",
     "CoreCollisionSensorSystem",
     "VirtualCollisionSensorSystem",
     "unpack_signals",
@@ -130,10 +131,14 @@ class CollisionSensorSystem(LeafSystem):
     """Ports, sample clock and output state shared by the two sensor systems.
 
     Every input and every per-joint output has size n (``params.n_joints``);
-    ``adapt_request``, ``collision_any`` and ``adapt_state`` have size 1
-    (:mod:`vcs_fmu.signals` defines them all). Currents are in A.
-    ``adapt_request`` counts as requested above 0.5; its rising edge starts
-    Init, Learning, Set and Adapt (Section 4). Boolean outputs are 0.0 / 1.0;
+    ``adapt_request``, ``supervision_scale``, ``collision_any`` and
+    ``adapt_state`` have size 1 (:mod:`vcs_fmu.signals` defines them all).
+    Currents are in A. ``adapt_request`` counts as requested above 0.5; its
+    rising edge starts Init, Learning, Set and Adapt (Section 4).
+    ``supervision_scale`` (1 normal, above 1 less sensitive, 0 muted; nothing
+    is learned while it is not 1) is the program's own relaxation of the
+    supervision for an intended contact. Both are optional: unconnected,
+    ``adapt_request`` is never raised and ``supervision_scale`` is 1. Boolean outputs are 0.0 / 1.0;
     ``joint_state`` and ``adapt_state`` carry the integer codes of
     :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
     packs every other output in one vector of size 9 n + 3 (in the order of
@@ -173,6 +178,7 @@ class CollisionSensorSystem(LeafSystem):
         self._measured = self._ports["measured_current"]
         self._model = self._ports["model_current"]
         self._request = self._ports["adapt_request"]
+        self._scale = self._ports["supervision_scale"]
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
         self._declare_outputs()
@@ -202,17 +208,23 @@ class CollisionSensorSystem(LeafSystem):
         return self.DeclareVectorOutputPort(name, sl.stop - sl.start, calc,
                                             prerequisites_of_calc=ticket)
 
+    def _optional_inputs(self, context) -> tuple[bool, float]:
+        """``adapt_request`` (False unconnected) and ``supervision_scale`` (1 unconnected)."""
+        request = self._request.HasValue(context) and bool(self._request.Eval(context)[0] > 0.5)
+        scale = float(self._scale.Eval(context)[0]) if self._scale.HasValue(context) else 1.0
+        return request, scale
+
     def _update(self, context, state) -> None:
         measured = self._measured.Eval(context)
         model = self._model.Eval(context)
-        request = bool(self._request.Eval(context)[0] > 0.5)
-        packed = self._advance(context, state, measured, model, request)
+        request, scale = self._optional_inputs(context)
+        packed = self._advance(context, state, measured, model, request, scale)
         discrete = state.get_mutable_discrete_state()
         discrete.set_value(0, packed)
         discrete.set_value(1, packed[self._any])
 
     def _advance(self, context, state, measured: np.ndarray, model: np.ndarray,
-                 request: bool) -> np.ndarray:
+                 request: bool, scale: float) -> np.ndarray:
         """One sample: advance the sensor state held in ``context`` into ``state``
         and return the outputs in the layout of ``signals``."""
         raise NotImplementedError
@@ -220,20 +232,30 @@ class CollisionSensorSystem(LeafSystem):
 
 def _port_accessor(name: str, direction: str):
     """``get_<name>_<direction>_port``, Drake's accessor of a port by name."""
-    def get(self):
-        return self._ports[name]
+    if direction == "input":
+        def get(self):
+            return self.GetInputPort(name)
+    else:
+        def get(self):
+            return self.GetOutputPort(name)
     get.__name__ = get.__qualname__ = f"get_{name}_{direction}_port"
     get.__doc__ = f"The ``{name}`` {direction} port."
     return get
 
 
+def add_port_accessors(cls: type) -> type:
+    """Give a sensor system class the ``get_<port>_<input|output>_port`` accessors of
+    every port of :mod:`vcs_fmu.signals` (and ``get_signals_output_port``): the one set
+    all three sensor systems (Python, C core, FMU) share."""
+    for name, direction in ([(s.name, "input") for s in INPUTS]
+                            + [(s.name, "output") for s in PACKED_OUTPUTS]
+                            + [("signals", "output")]):
+        setattr(cls, f"get_{name}_{direction}_port", _port_accessor(name, direction))
+    return cls
+
+
 # Accessors for every port, named in Drake's style, from the same tables as the ports.
-for _name, _direction in ([(s.name, "input") for s in INPUTS]
-                          + [(s.name, "output") for s in PACKED_OUTPUTS]
-                          + [("signals", "output")]):
-    setattr(CollisionSensorSystem, f"get_{_name}_{_direction}_port",
-            _port_accessor(_name, _direction))
-del _name, _direction
+add_port_accessors(CollisionSensorSystem)
 
 
 _with_ports_block(CollisionSensorSystem)
@@ -266,7 +288,7 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         """The sensor state held in ``context`` (read only)."""
         return context.get_abstract_state(self._state_index).get_value().state
 
-    def _advance(self, context, state, measured, model, request) -> np.ndarray:
+    def _advance(self, context, state, measured, model, request, scale) -> np.ndarray:
         # `state` holds a copy of the context's holder: unshare, then advance.
         value = state.get_mutable_abstract_state(self._state_index)
         holder = value.get_mutable_value()
@@ -275,7 +297,7 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
             holder = copy.deepcopy(holder)      # never change the context's own
             value.set_value(holder)
         last = self._engine.advance(holder.mutable(replaced=held), measured.tolist(),
-                                    model.tolist(), request)
+                                    model.tolist(), request, scale)
         return _pack(last, holder.state, self._packed_size)
 
 
@@ -330,12 +352,12 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     def _update(self, context, state) -> None:
         np.copyto(self._meas_buf, self._measured.Eval(context))
         np.copyto(self._model_buf, self._model.Eval(context))
-        request = self._request.Eval(context)[0] > 0.5
+        request, scale = self._optional_inputs(context)
         held = context.get_discrete_state(2)
         if held.GetAtIndex(0) != self._generation:  # not the state the C core holds
             self._blob[:] = held.get_value()
             self._stepper.load(int(self._blob[1]))
-        self._stepper.step(request)
+        self._stepper.step(request, scale)
         self._generation += 1
         self._blob[0] = self._generation
         self._blob[1] = self._stepper.save()

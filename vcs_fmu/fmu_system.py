@@ -445,11 +445,15 @@ class FmuSystem(LeafSystem):
         If given, one more output port of this name carrying every output
         variable concatenated in the order of ``outputs`` (one logger then
         records them all).
+    input_defaults : mapping, optional
+        Input name -> value used while its port is not connected (those inputs
+        are optional; every other input port must be connected).
     """
 
     def __init__(self, filename: str | Path, inputs: Sequence[str], outputs: Sequence[str],
                  period: float, start_values: Mapping[str, Any] | None = None,
-                 packed_output: str | None = None) -> None:
+                 packed_output: str | None = None,
+                 input_defaults: Mapping[str, Any] | None = None) -> None:
         super().__init__()
         if not period > 0:
             raise ValueError(f"period: must be positive, got {period!r}")
@@ -479,6 +483,13 @@ class FmuSystem(LeafSystem):
         #: Serialisations taken in updates (for tests and benchmarks).
         self.snapshots_taken = 0
         self._in_ports = [self.DeclareVectorInputPort(v.name, v.size) for v in self._in]
+        defaults = dict(input_defaults or {})
+        unknown = sorted(set(defaults) - {v.name for v in self._in})
+        if unknown:
+            raise ValueError(f"input_defaults: {unknown[0]} is not one of the inputs")
+        self._in_defaults = [None if v.name not in defaults
+                             else np.broadcast_to(np.asarray(defaults[v.name], dtype=float),
+                                                  (v.size,)).copy() for v in self._in]
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.period, offset_sec=0.0, update=self._update)
         ticket = {self.discrete_state_ticket(self._out_state)}
@@ -525,8 +536,11 @@ class FmuSystem(LeafSystem):
             scratch = state.get_abstract_state(self._fmu_state).get_value()
             self._keep_live_state(exclude=(held, scratch))
         at = 0
-        for v, port in zip(self._in, self._in_ports, strict=True):
-            self._u[at:at + v.size] = port.Eval(context)
+        for v, port, default in zip(self._in, self._in_ports, self._in_defaults, strict=True):
+            if default is not None and not port.HasValue(context):
+                self._u[at:at + v.size] = default
+            else:
+                self._u[at:at + v.size] = port.Eval(context)
             at += v.size
         self._in_batch.set_from(self._u)
         t = context.get_time()

@@ -81,8 +81,12 @@ class SensorParams:
         samples at 1 kHz, short enough to follow a change of the motion).
         The statistics learn in the steady and moving states only, never on a
         sample whose residue is over the collision threshold, and each sample
-        enters them clipped to the noise limits (a contact's derivative
-        cannot widen the limits by more than about 0.8 % per sample).
+        enters them clipped to the noise limits: a contact's derivative
+        widens the limits by at most about 0.8 % per sample (dt /
+        `noise_tau_s` of 8 variances), so a contact that stays under the
+        collision threshold does widen them while it lasts, about 2.2 times
+        per 100 ms with the defaults, and they narrow back with
+        `noise_tau_s` once it is gone.
     noise_k : float
         Th_max / Th_min = mean(e) +/- noise_k * std(e) (default 3: 99.7 % of
         Gaussian noise inside the limits).
@@ -173,8 +177,64 @@ class SensorParams:
         all been seen keeps Coll_bias0, the safe side.
     learning_stable_s : float
         The window of that test, in s (default 0: one cycle,
-        `cycle_period_s`, when known, else `learning_time_s`: every point of
-        the cycle has been seen once more without teaching anything new).
+        `cycle_period_s`, when known, else the learning duration; with no cycle
+        period that is `learning_time_s`, which is a whole cycle only when the
+        learning time covers one: every point of the cycle has been seen once
+        more without teaching anything new).
+    learning_max_s : float
+        Upper bound of the learning phase, in s (default 0: three times the
+        learning time, `learning_duration_s`). The Set service waits for a
+        reliable estimate (`learning_stable_s` without growth); an estimate
+        that still grows after three learning times grows from something the
+        program does every cycle (a drift, a contact repeated on purpose)
+        rather than from extremes not yet seen, so waiting longer teaches
+        nothing new: Set applies what was learned, and its record says the
+        bound ended learning. A value below the learning time counts as the
+        learning time.
+    recurrence_cycles : int
+        After the Set service, the samples of a flagged episode (from a
+        collision flag until abs(R) has been back under S_Ident for
+        `ts_steady_s`, the step at which m_err and S_Ident move, eq. 8) do
+        not teach Coll_Ident (eq. 13): once Set, a flag may be a real
+        collision, and learning from it would numb the sensor. An episode
+        that starts at the same point of the program as the previous one of
+        the joint (its filtered I_DM within `recurrence_match`, the joint's
+        I_DM having left that point in between: a later pass, not the
+        release of the same contact) for this many consecutive episodes is
+        a model change, not a collision: it teaches, and its
+        estimate applies at once (as the Set service applies the learned
+        one) instead of through the slow law of eq. (14) (default 3: the
+        paper learns in three cycles; a real collision repeated at the same
+        point of three consecutive cycles is rare, and stopping the robot
+        twice is what makes an operator look). At least 1 (1: every episode
+        teaches, the paper's reading).
+    recurrence_match : float
+        How close, as a fraction of `coll_bias0` of the joint, the filtered
+        I_DM at the start of an episode must be to that at the start of the
+        joint's previous episode for it to count as the same point of the
+        program (default 0.1: 0.1 A with the default 1 A; I_DM repeats to
+        rounding from cycle to cycle, while the first flagged sample jitters
+        by a few samples with the noise, about 5 ms at 20 A/s of I_DM).
+        Positive.
+    startup_hold_s : float
+        Start-up hold, in s (default 0.3): for this long after the first
+        sample the sensor only watches. Its filters, motion FSM and
+        derivatives run, but nothing is tested and nothing learned (the
+        model error estimators, the noise statistics, Coll_Ident, the
+        envelope), as with `supervision_scale` 0. The first samples of a
+        cell that starts are those of drives that have not settled (a zero
+        actuation before the first torque command, an arm settling on its
+        brakes or gearboxes: residues of amperes for tens of ms) and would
+        lock the model error, or teach the sensitivity, for the whole first
+        dwell. 0.3 s covers a current loop, the 15 Hz filter and a settling
+        arm several times over, and no cell moves in its first 0.3 s.
+        0 disables it.
+    stat_start_samples : int
+        Samples over which the noise statistics of the motion FSM start as a
+        plain mean and variance before the exponential weight of
+        `noise_tau_s` takes over (default 50: about +/- 20 % on a standard
+        deviation; from a zero variance the limits would sit at the floor,
+        and flag impulses on noise, for hundreds of samples). At least 1.
     cycle_envelope : bool
         Beyond the paper: the cycle envelope, a second collision test that
         runs in every state, moving included (default False: the sensor is
@@ -263,6 +323,11 @@ class SensorParams:
     cycle_period_s: float = 0.0
     learning_growth_tol: float = 0.05
     learning_stable_s: float = 0.0
+    learning_max_s: float = 0.0
+    recurrence_cycles: int = 3
+    recurrence_match: float = 0.1
+    startup_hold_s: float = 0.3
+    stat_start_samples: int = 50
     cycle_envelope: bool = False
     envelope_bin_s: float = 0.01
     envelope_bins: int = 8192
@@ -333,6 +398,12 @@ class SensorParams:
         need(self.learning_growth_tol >= 0, "learning_growth_tol", "must be >= 0")
         need(self.noise_bias_k >= 0, "noise_bias_k", "must be >= 0")
         need(self.learning_stable_s >= 0, "learning_stable_s", "must be >= 0 (s)")
+        need(self.learning_max_s >= 0, "learning_max_s", "must be >= 0 (s)")
+        need(1 <= self.recurrence_cycles <= 1_000_000, "recurrence_cycles", "must be 1 to 1e6")
+        need(self.recurrence_match > 0, "recurrence_match", "must be positive")
+        need(self.startup_hold_s >= 0, "startup_hold_s", "must be >= 0 (s)")
+        need(1 <= self.stat_start_samples <= 1_000_000, "stat_start_samples",
+             "must be 1 to 1e6 samples")
         # the cycle envelope (checked also when off: a file that switches it on stays valid)
         need(self.envelope_bin_s >= self.dt, "envelope_bin_s",
              "must be at least dt (a bin holds one sample or more)")
@@ -367,6 +438,20 @@ class SensorParams:
         if w <= 0:
             w = self.cycle_period_s if self.cycle_period_s > 0 else self.learning_time_s
         return max(1, int(round(w / self.dt)))
+
+    @property
+    def learning_max_samples(self) -> int:
+        """Upper bound of the learning phase in samples: `learning_max_s` (0: three
+        learning durations), never below `learning_samples`."""
+        w = self.learning_max_s
+        if w <= 0:
+            w = 3.0 * self.learning_duration_s
+        return max(self.learning_samples, int(round(w / self.dt)))
+
+    @property
+    def startup_hold_samples(self) -> int:
+        """`startup_hold_s` in samples (0: no hold)."""
+        return int(round(self.startup_hold_s / self.dt))
 
     @property
     def unsafe_min_dwell_samples(self) -> int:

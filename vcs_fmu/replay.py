@@ -400,6 +400,7 @@ def _result(job: ReplayJob, run: _Pass) -> dict:
             "learning_end_time": at(rec_set["learning_end_time"]),
             "last_growth_time": (at(rec_set["last_growth_time"]) if flags.adapt_requested
                                  else None),
+            "set_by": rec_set["set_by"],
             "set_reason": (None if rec_set["set_reason"] is None else rec_set["set_reason"]
                            + (f" (times from the first sample; the log starts at {t0:g} s)"
                               if t0 else "")),

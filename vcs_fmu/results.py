@@ -158,28 +158,39 @@ def set_reason(params, request_time: float | None, set_time: float | None) -> di
     signals): the learning time ends ``params.learning_duration_s`` after the
     Init sample (the sample after the request); any wait beyond it was the
     reliability test (no Coll_Ident grew by more than
-    ``params.learning_growth_tol`` for ``params.learning_stable_s``).
-    Returns ``learning_end_time`` and ``set_reason`` (None without a request).
+    ``params.learning_growth_tol`` for ``params.learning_stable_s``), unless
+    Set came at the upper bound ``params.learning_max_s``.
+    Returns ``learning_end_time``, ``set_by`` ("stable estimate" or
+    "learning_max_s") and ``set_reason`` (None without a request).
     A Set within 10 samples of the end of the learning time counts as at once:
     signals logged in a Drake diagram lag the sensor's own clock by a sample or
     two.
     """
     if request_time is None:
-        return {"learning_end_time": None, "set_reason": None}
+        return {"learning_end_time": None, "set_by": None, "set_reason": None}
     dt = params.dt
     end = request_time + dt + params.learning_samples * dt
+    limit = request_time + dt + params.learning_max_samples * dt
     window = params.learning_stable_samples * dt
     tol = 100 * params.learning_growth_tol
+    set_by = None
     if set_time is None:
         reason = (f"not applied: learning time {params.learning_duration_s:g} s, then no "
                   f"Coll_Ident growth over {tol:g} % for {window:g} s, not both reached")
+    elif set_time >= limit - 10 * dt and limit > end + 10 * dt:
+        set_by = "learning_max_s"
+        reason = (f"learning time {params.learning_duration_s:g} s passed at {end:.3f} s; "
+                  f"Coll_Ident still grew by more than {tol:g} % within {window:g} s: "
+                  f"learning ended at its upper bound learning_max_s, "
+                  f"{params.learning_max_samples * dt:g} s")
     else:
+        set_by = "stable estimate"
         waited = set_time - end
         reason = (f"learning time {params.learning_duration_s:g} s passed at {end:.3f} s; "
                   f"Set when no Coll_Ident had grown by more than {tol:g} % for "
                   f"{window:g} s" + (f": waited {waited:.3f} s for a reliable estimate"
                                      if waited > 10 * dt else ": at once"))
-    return {"learning_end_time": end, "set_reason": reason}
+    return {"learning_end_time": end, "set_by": set_by, "set_reason": reason}
 
 
 #: Sections of a result written exactly (the parameters of the run).

@@ -159,7 +159,6 @@ from vcs_fmu.sensor_state import (
     MOVING,
     REVERSING,
     REVERSING_DM,
-    STAT_START_SAMPLES,
     STEADY,
     UNSAFE_STATES,
     AdaptState,
@@ -224,6 +223,11 @@ class VirtualCollisionSensor:
         self._dwell_samples = p.unsafe_min_dwell_samples
         self._learning_samples = p.learning_samples
         self._learning_stable_samples = p.learning_stable_samples
+        self._learning_max_samples = p.learning_max_samples
+        self._hold_samples = p.startup_hold_samples
+        self._stat_start = p.stat_start_samples
+        # I_DM tolerance of "the same point of the program" (step 8), per joint
+        self._rep_tol = [p.recurrence_match * c for c in p.coll_bias0]
         # the steady limits of row 1 times steady_entry_ratio: the entry hysteresis
         self._rate_entry = [p.steady_entry_ratio * v for v in p.steady_rate_limit]
         self._accel_entry = [p.steady_entry_ratio * v for v in p.steady_accel_limit]
@@ -262,7 +266,8 @@ class VirtualCollisionSensor:
         """
         S = self._state
         return set_record(self.params, None if S.set_k < 0 else S.set_k,
-                          None if S.learn_end_k < 0 else S.learn_end_k, S.growth_k)
+                          None if S.learn_end_k < 0 else S.learn_end_k, S.growth_k,
+                          S.set_by_limit)
 
     @property
     def adapt_state(self) -> AdaptState:
@@ -281,7 +286,8 @@ class VirtualCollisionSensor:
         return self._state.envelope.mode
 
     # -- one sample ------------------------------------------------------------
-    def step(self, measured_current, model_current, adapt_request: bool = False) -> SensorSample:
+    def step(self, measured_current, model_current, adapt_request: bool = False,
+             supervision_scale: float = 1.0) -> SensorSample:
         """Process one sample.
 
         Parameters
@@ -292,6 +298,10 @@ class VirtualCollisionSensor:
             I_DM,i, currents of the internal dynamic model (eq. 2), in A.
         adapt_request : bool
             AdaptReq; its rising edge starts Init, Learning, Set, Adapt.
+        supervision_scale : float
+            1 normal supervision; above 1 less sensitive (both tests' thresholds
+            times the scale), below 1 more sensitive, 0 (or below) muted; while it
+            is not 1 nothing is learned. NaN counts as 1.
 
         Returns
         -------
@@ -300,13 +310,14 @@ class VirtualCollisionSensor:
         n = self.params.n_joints
         meas = as_vector("measured_current", measured_current, n)
         model = as_vector("model_current", model_current, n)
-        per_joint = per_joint_arrays(self._update(meas, model, bool(adapt_request)))
+        per_joint = per_joint_arrays(self._update(meas, model, bool(adapt_request),
+                                                  float(supervision_scale)))
         return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
                             adapt_state=self._state.adapt_state,
                             envelope_standby=self._state.envelope.mode == STANDBY)
 
     def run(self, measured_current, model_current, adapt_request=None,
-            progress=None) -> SensorTrace:
+            progress=None, supervision_scale=None) -> SensorTrace:
         """Process whole arrays, sample after sample, from the current state.
 
         Parameters
@@ -317,16 +328,19 @@ class VirtualCollisionSensor:
             AdaptReq per sample (default: never).
         progress : callable, optional
             Called as ``progress(k, T)`` every 10,000 samples.
+        supervision_scale : array_like of float, shape (T,), optional
+            The ``supervision_scale`` of :meth:`step` per sample (default: 1).
 
         Returns
         -------
         SensorTrace
         """
         n = self.params.n_joints
-        meas, model, req_arr = check_run_inputs(n, measured_current, model_current,
-                                                adapt_request)
+        meas, model, req_arr, scale_arr = check_run_inputs(
+            n, measured_current, model_current, adapt_request, supervision_scale)
         T = meas.shape[0]
         req = [False] * T if req_arr is None else [bool(v) for v in req_arr]
+        scale = [1.0] * T if scale_arr is None else scale_arr.tolist()
         t0 = self._state.k
         # one flat list per output, sample after sample (no list kept per sample:
         # millions of them would keep the garbage collector busy)
@@ -337,7 +351,8 @@ class VirtualCollisionSensor:
         meas_l = meas.tolist()
         model_l = model.tolist()
         for k in range(T):
-            for add, values in zip(extend, self._update(meas_l[k], model_l[k], req[k]),
+            for add, values in zip(extend, self._update(meas_l[k], model_l[k], req[k],
+                                                                scale[k]),
                                    strict=True):
                 add(values)
             adapt.append(self._state.adapt_state)
@@ -353,7 +368,8 @@ class VirtualCollisionSensor:
         )
 
     def advance(self, state: SensorState, measured_current: list[float],
-                model_current: list[float], adapt_request: bool) -> tuple:
+                model_current: list[float], adapt_request: bool,
+                supervision_scale: float = 1.0) -> tuple:
         """Advance ``state`` by one sample, in place, and make it this sensor's state.
 
         For a host that keeps the state itself (the Drake system keeps it in
@@ -366,14 +382,20 @@ class VirtualCollisionSensor:
         :data:`vcs_fmu.signals.PER_JOINT_OUTPUTS`.
         """
         self._state = state
-        return self._update(measured_current, model_current, adapt_request)
+        return self._update(measured_current, model_current, adapt_request,
+                            supervision_scale)
 
     # -- the algorithm: one sample, the steps of the module docstring in order ---
-    def _update(self, meas, model, req: bool) -> tuple:
+    def _update(self, meas, model, req: bool, scale: float) -> tuple:
         """One sample for all joints; returns the per-joint output lists."""
         S = self._state
         joints = S.joints
         n = len(joints)
+        if scale != scale:
+            scale = 1.0                  # NaN: normal supervision
+        if S.k < self._hold_samples:
+            scale = 0.0                  # the start-up hold: the sensor only watches
+        S.supervision_scale = scale
         self._sensitivity_fsm(req)                                  # step 0
         learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
         fault = [False] * n
@@ -395,7 +417,7 @@ class VirtualCollisionSensor:
         collision = [True] * n           # asserted on an input fault
         for i in range(n):
             if not fault[i]:
-                collision[i] = self._joint_steps(i, joints[i], flagged[i], learning) \
+                collision[i] = self._joint_steps(i, joints[i], flagged[i], learning, scale) \
                     or flagged[i]
         envelope_learn(env, ym, residue, collision, fault,
                        S.adapt_state == AdaptState.LEARNING)
@@ -405,12 +427,15 @@ class VirtualCollisionSensor:
                   [j.state for j in joints], fault, flagged)
         return S.last
 
-    def _joint_steps(self, i: int, j: _Joint, flagged: bool, learning: bool) -> bool:
+    def _joint_steps(self, i: int, j: _Joint, flagged: bool, learning: bool,
+                     scale: float) -> bool:
         """Steps 3 to 10 of joint i, after its steps 1 and 2; ``flagged``: the
-        envelope's test flagged this sample of the joint. Returns the paper's test."""
+        envelope's test flagged this sample of the joint; ``scale``: the sample's
+        supervision scale (learning only at 1). Returns the paper's test."""
         p = self.params
         r_abs = abs(j.o_res)
         active = self._state.adapt_active
+        learn = scale == 1.0
 
         # 3. Motion FSM (Sections 3.2, 3.2.1, Figure 6).
         sigma = self._noise_sigma(i, j)
@@ -422,9 +447,10 @@ class VirtualCollisionSensor:
         # 4. Model error: steady (eqs. 7, 8) or unsteady (eqs. 9-11).
         entering_unsteady = prev == STEADY or prev is None
         if state == STEADY:
-            m_err = self._model_error_steady(j, prev, r_abs)
+            m_err = self._model_error_steady(j, prev, r_abs, learn)
         elif state == MOVING or entering_unsteady:
-            m_err = self._model_error_unsteady(j, r_abs, entering_unsteady, flagged)
+            m_err = self._model_error_unsteady(j, r_abs, entering_unsteady,
+                                               flagged or not learn)
         else:
             m_err = j.m_us                        # unsafe: that of the samples before
         j.m_err = m_err
@@ -436,29 +462,47 @@ class VirtualCollisionSensor:
         thr = p.alpha * (m_err + cb)
         thri = m_err + j.c_ident
 
-        # 7. Collision test, eq. (3), skipped in the moving state.
+        # 7. Collision test, eq. (3), skipped in the moving state, against the
+        # threshold times the supervision scale (muted at 0).
         tested = state != MOVING
-        col = tested and r_abs > thr
+        col = tested and scale > 0.0 and r_abs > scale * thr
         j.r_prev = r_abs
         j.init = True
         j.o_cb = cb
         j.o_thr = thr
         j.o_thri = thri
 
-        # 8. Bias estimation block (Figure 9), in parallel with the test.
-        if tested and r_abs > thri and not flagged:
-            self._bias_estimation(i, j, r_abs, m_err, cb, learning, active)
+        # 8. Bias estimation block (Figure 9), in parallel with the test; after
+        # the Set service, not from a flagged episode unless it recurs.
+        if j.rep_n > 0 and not j.rep_away and abs(j.ym - j.rep_ym) > self._rep_tol[i]:
+            j.rep_away = True             # the program left the point of the last episode
+        if active and (col or flagged):
+            if not j.ep:
+                self._episode_starts(i, j)
+            j.ep_quiet = 0
+        elif j.ep:
+            if r_abs > thri:
+                j.ep_quiet = 0
+            else:
+                j.ep_quiet += 1
+                if j.ep_quiet >= self._ts_samples:
+                    j.ep = False          # back under S_Ident for T_s: the episode is over
+        if tested and r_abs > thri and not flagged and learn \
+                and not (active and j.ep and not j.ep_teach):
+            self._bias_estimation(i, j, r_abs, m_err, cb, learning, active, active and j.ep)
 
         # 9. t_adapt advances by dt.
         if active:
             j.adapt_count += 1
 
         # 10. Learning after the test, not from a sample over either threshold.
+        # During the start-up hold the noise statistics learn (the motion FSM needs
+        # its limits when the hold ends); at a supervision scale other than 1 nothing.
         if not (r_abs > thr or flagged):
             if state in UNSAFE_STATES:
-                if not entering_unsteady:
+                if learn and not entering_unsteady:
                     self._unsteady_estimate(j, r_abs, keep=True)
-            else:
+            elif learn or self._state.k < self._hold_samples:
                 self._noise_statistics(j, dev, band, state == STEADY)
         return col
 
@@ -482,9 +526,12 @@ class VirtualCollisionSensor:
                 j.c_ident = 0.0
                 j.g_ref = p.coll_bias_min[i]
                 j.c0 = j.o_cb            # continue from the applied sensitivity
+                j.ep = False
+                j.rep_n = 0
             S.growth_k = S.k
             S.learn_end_k = -1
             S.set_k = -1
+            S.set_by_limit = False
             S.set_time = None
             S.adapt_state = st
             return
@@ -497,9 +544,11 @@ class VirtualCollisionSensor:
             if S.learn_count >= self._learning_samples:
                 if S.learn_end_k < 0:
                     S.learn_end_k = S.k
-                if S.k - S.growth_k >= self._learning_stable_samples:
-                    # LearningEnd on a reliable estimate: no joint's Coll_Ident
-                    # grew for learning_stable_s. Set service (eq. 15), then Adapt.
+                stable = S.k - S.growth_k >= self._learning_stable_samples
+                if stable or S.learn_count >= self._learning_max_samples:
+                    # LearningEnd on a reliable estimate (no joint's Coll_Ident grew
+                    # for learning_stable_s) or at learning_max_s. Set service
+                    # (eq. 15), then Adapt.
                     for i, j in enumerate(S.joints):
                         j.c_target = max(j.c_ident, self._bias_floor(i, j))
                         j.c0 = j.c_target
@@ -507,9 +556,9 @@ class VirtualCollisionSensor:
                     S.adapt_active = True
                     S.set_time = S.k * p.dt
                     S.set_k = S.k
+                    S.set_by_limit = not stable
                     st = AdaptState.ADAPT
-            else:
-                S.learn_count += 1
+            S.learn_count += 1
         S.adapt_state = st
 
     def _preprocess(self, j: _Joint, x_i: float, x_m: float) -> None:
@@ -580,11 +629,18 @@ class VirtualCollisionSensor:
         j.state = state
         return state
 
-    def _model_error_steady(self, j: _Joint, prev: JointState | None, r_abs: float) -> float:
-        """Step 4, steady: ERR_ss of eq. (7), held for T_s by eq. (8)."""
-        if prev != STEADY:
+    def _model_error_steady(self, j: _Joint, prev: JointState | None, r_abs: float,
+                            learn: bool) -> float:
+        """Step 4, steady: ERR_ss of eq. (7), held for T_s by eq. (8). Without
+        ``learn`` the estimate holds, and the next sample that learns starts eq. (7)
+        afresh, as the first sample of a sensor does (abs(R(t_ss)) its own)."""
+        if not learn:
+            j.ss_restart = True
+            return j.m_ss
+        if prev != STEADY or j.ss_restart:
             # entering the steady state at t_ss
-            j.ss_rt = j.r_prev if j.init else r_abs
+            j.ss_rt = j.r_prev if j.init and not j.ss_restart else r_abs
+            j.ss_restart = False
             j.ss_max = r_abs
             j.ss_sum = 0.0
             j.ss_n = 0
@@ -600,7 +656,8 @@ class VirtualCollisionSensor:
     def _model_error_unsteady(self, j: _Joint, r_abs: float, entering: bool,
                               flagged: bool) -> float:
         """Step 4, a moving sample or the first unsteady one: m_err of eq. (9) with
-        this sample. The estimator keeps the sample unless the envelope flagged it."""
+        this sample. The estimator keeps the sample unless ``flagged`` (the envelope
+        flagged it, or the sample teaches nothing: supervision scale not 1)."""
         if entering:
             j.us_max = 0.0               # err_us restarts with the unsteady interval
         err_us = r_abs if r_abs > j.us_max else j.us_max
@@ -649,30 +706,48 @@ class VirtualCollisionSensor:
         decay = math.exp(-(j.adapt_count * self.params.dt) / self.params.tau_a_s)
         return j.c_target + decay * (j.c0 - j.c_target)
 
+    def _episode_starts(self, i: int, j: _Joint) -> None:
+        """Step 8, after the Set service: a flagged episode starts on joint i. It
+        teaches when it is the ``recurrence_cycles``-th in a row to start at the same
+        point of the program (I_DM within ``recurrence_match`` of the previous) on a
+        later pass (I_DM left that point in between); on the same pass (the release
+        of a held contact) it goes on as the episode before."""
+        j.ep = True
+        if j.rep_n > 0 and not j.rep_away:
+            return
+        if j.rep_n > 0 and abs(j.ym - j.rep_ym) <= self._rep_tol[i]:
+            j.rep_n += 1
+        else:
+            j.rep_n = 1
+        j.rep_ym = j.ym
+        j.rep_away = False
+        j.ep_teach = j.rep_n >= self.params.recurrence_cycles
+
     def _bias_estimation(self, i: int, j: _Joint, r_abs: float, m_err: float, cb: float,
-                         learning: bool, active: bool) -> None:
-        """Step 8, |R| > S_Ident: Coll_Ident by eq. (13); a new estimate k, eq. (16)."""
+                         learning: bool, active: bool, recurring: bool) -> None:
+        """Step 8, |R| > S_Ident: Coll_Ident by eq. (13); a new estimate k, eq. (16),
+        applied at once in a recurring episode (a model change, as Set applies)."""
         j.c_ident = r_abs - m_err
         if learning and j.c_ident > j.g_ref * self._growth_factor:
             # the value Set would apply, max(Coll_Ident, coll_bias_min), grew
             j.g_ref = j.c_ident
             self._state.growth_k = self._state.k
         if active:
-            j.c0 = cb
             j.c_target = max(j.c_ident, self._bias_floor(i, j))
+            j.c0 = j.c_target if recurring else cb
             j.adapt_count = 0
 
     def _noise_statistics(self, j: _Joint, dev: float, band: float, steady: bool) -> None:
         """Step 10, a steady or moving sample: mu and sigma of Section 3.2.1 learn
         e - mu clipped to the noise limits (Remark 2: a plain mean and variance of
-        the first ``STAT_START_SAMPLES``, then the exponential weight); a steady
+        the first ``stat_start_samples``, then the exponential weight); a steady
         one also the residue noise of step 5."""
         dv = dev if dev <= band else band
         if dv < -band:
             dv = -band
         a_n = self._noise_weight
         w = a_n
-        if j.n_stat < STAT_START_SAMPLES:
+        if j.n_stat < self._stat_start:
             j.n_stat += 1
             if 1.0 / j.n_stat > a_n:
                 w = 1.0 / j.n_stat
@@ -680,7 +755,7 @@ class VirtualCollisionSensor:
         j.var += w * (dv * dv - j.var)
         if steady:
             w = a_n
-            if j.n_ss < STAT_START_SAMPLES:
+            if j.n_ss < self._stat_start:
                 j.n_ss += 1
                 if 1.0 / j.n_ss > a_n:
                     w = 1.0 / j.n_ss

@@ -96,7 +96,7 @@ class SensorTrace:
 
 
 def set_record(params: SensorParams, set_k: int | None, learn_end_k: int | None,
-               growth_k: int) -> dict:
+               growth_k: int, by_limit: bool = False) -> dict:
     """``adaptation`` entries of result.json that say when Set applied and why.
 
     Parameters
@@ -106,13 +106,30 @@ def set_record(params: SensorParams, set_k: int | None, learn_end_k: int | None,
         Samples of the Set service and of the end of the learning time.
     growth_k : int
         Sample of the last growth of any joint's Coll_Ident since Init.
+    by_limit : bool
+        The upper bound ``learning_max_s`` ended learning, not a reliable estimate.
+
+    Returns
+    -------
+    dict with ``set_time``, ``learning_end_time``, ``last_growth_time`` (s),
+    ``set_by`` ("stable estimate", "learning_max_s" or None before Set) and
+    ``set_reason`` (a sentence).
     """
     dt = params.dt
     window = params.learning_stable_samples * dt
     out = {"set_time": None if set_k is None else set_k * dt,
            "learning_end_time": None if learn_end_k is None else learn_end_k * dt,
-           "last_growth_time": growth_k * dt, "set_reason": None}
-    if set_k is not None:
+           "last_growth_time": growth_k * dt, "set_by": None, "set_reason": None}
+    if set_k is not None and by_limit:
+        out["set_by"] = "learning_max_s"
+        out["set_reason"] = (
+            f"learning time {params.learning_duration_s:g} s passed at "
+            f"{out['learning_end_time']:.3f} s; Coll_Ident still grew by more than "
+            f"{100 * params.learning_growth_tol:g} % within {window:g} s (last growth at "
+            f"{out['last_growth_time']:.3f} s): learning ended at its upper bound "
+            f"learning_max_s, {params.learning_max_samples * dt:g} s")
+    elif set_k is not None:
+        out["set_by"] = "stable estimate"
         waited = (set_k - (learn_end_k if learn_end_k is not None else set_k)) * dt
         out["set_reason"] = (
             f"learning time {params.learning_duration_s:g} s passed at "
@@ -127,8 +144,10 @@ def set_record(params: SensorParams, set_k: int | None, learn_end_k: int | None,
     return out
 
 
-def check_run_inputs(n: int, measured_current, model_current, adapt_request=None):
-    """Check the arrays of a whole run; return them as float (T, n), (T, n) and (T,) or None.
+def check_run_inputs(n: int, measured_current, model_current, adapt_request=None,
+                     supervision_scale=None):
+    """Check the arrays of a whole run; return them as float (T, n), (T, n), the request
+    (T,) or None and the supervision scale as float (T,) or None.
 
     Raises ``ValueError`` naming the argument whose shape is wrong.
     """
@@ -146,7 +165,13 @@ def check_run_inputs(n: int, measured_current, model_current, adapt_request=None
         if req.shape[0] != meas.shape[0]:
             raise ValueError(f"adapt_request: expected {meas.shape[0]} samples, "
                              f"got {req.shape[0]}")
-    return meas, model, req
+    scale = None
+    if supervision_scale is not None:
+        scale = np.asarray(supervision_scale, dtype=float).reshape(-1)
+        if scale.shape[0] != meas.shape[0]:
+            raise ValueError(f"supervision_scale: expected {meas.shape[0]} samples, "
+                             f"got {scale.shape[0]}")
+    return meas, model, req, scale
 
 
 def per_joint_arrays(columns) -> dict[str, np.ndarray]:

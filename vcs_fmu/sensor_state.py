@@ -60,11 +60,9 @@ IMPULSE = JointState.IMPULSE
 #: The states Section 3.2 calls "surely unsafe".
 UNSAFE_STATES = frozenset((REVERSING, REVERSING_DM, IMPULSE))
 
-#: Samples over which the noise statistics start as a plain mean and variance
-#: (about +/- 20 % on a standard deviation) before the exponential weight of
-#: ``noise_tau_s`` takes over; from a zero variance the limits would sit at the
-#: floor, and flag impulses on noise, for hundreds of samples.
-STAT_START_SAMPLES = 50
+#: The default of ``SensorParams.stat_start_samples`` (the samples over which the
+#: noise statistics start as a plain mean and variance; the reason is there).
+STAT_START_SAMPLES = SensorParams.stat_start_samples
 
 
 @dataclasses.dataclass(slots=True)
@@ -96,6 +94,7 @@ class _Joint:
     ss_sum: float = 0.0              # sum of err_ss over the steady interval
     ss_n: int = 0                    # N
     m_ss: float = 0.0                # m_err held between T_s samples
+    ss_restart: bool = False         # samples that learn nothing came: eq. (7) starts afresh
     # 4. model error, unsteady (eqs. 9-11): err_us, two ring buffers and their sums
     us_max: float = 0.0              # err_us: running max of |R|
     buf_err: array = dataclasses.field(default_factory=lambda: array("d"))  # err_us(tau)
@@ -119,6 +118,13 @@ class _Joint:
     o_cb: float = 0.0
     o_thr: float = 0.0
     o_thri: float = 0.0
+    # 8. flagged episodes after the Set service (a hit does not teach Coll_Ident)
+    ep: bool = False                 # in a flagged episode (until abs(R) <= S_Ident for T_s)
+    ep_quiet: int = 0                # samples of the episode since abs(R) > S_Ident
+    ep_teach: bool = False           # the episode recurs: it teaches
+    rep_n: int = 0                   # consecutive episodes at the same point of the program
+    rep_ym: float = 0.0              # filtered I_DM at the start of the latest episode
+    rep_away: bool = False           # I_DM left that point since (the program went on)
 
     @classmethod
     def initial(cls, n_sections: int, buffer_len: int, coll_bias0: float,
@@ -155,6 +161,10 @@ class SensorState:
     growth_k: int = 0                # sample of the last growth of any Coll_Ident
     learn_end_k: int = -1            # sample the learning time passed (-1: not yet)
     set_k: int = -1                  # sample of the Set service (-1: not yet)
+    set_by_limit: bool = False       # learning_max_s, not a reliable estimate, ended learning
+    #: supervision_scale of the sample being processed (set at the start of each
+    #: step: 0 during the start-up hold, a NaN input read as 1); both tests read it
+    supervision_scale: float = 1.0
 
     @classmethod
     def initial(cls, params: SensorParams, n_sections: int) -> SensorState:

@@ -52,10 +52,12 @@ class Signal:
     name : the name of the port, the field and the FMU variable.
     per_joint : one value per joint (size n), else a scalar (size 1).
     kind : "float" (in ``unit``), "bool" (0 / 1) or "enum" (integer codes).
-    unit : "A", or "" for flags and codes.
+    unit : "A", "1" for a dimensionless factor, or "" for flags and codes.
     description : one line, as in the model description.
     enum : for ``kind == "enum"``, the name of the enumeration
         (:class:`vcs_fmu.sensor.JointState` or ``AdaptState``).
+    default : for an input, its value when nothing drives it (the FMU's start
+        value, an unconnected Drake port).
     """
 
     name: str
@@ -64,6 +66,7 @@ class Signal:
     unit: str
     description: str
     enum: str | None = None
+    default: float = 0.0
 
     def size(self, n_joints: int) -> int:
         """Number of values for ``n_joints`` joints."""
@@ -78,6 +81,10 @@ INPUTS = (
            "I_DM,i: current predicted by the controller's internal dynamic model (eq. 2)"),
     Signal("adapt_request", False, "bool", "",
            "AdaptReq: its rising edge starts Init, Learning, Set and Adapt (Section 4)"),
+    Signal("supervision_scale", False, "float", "1",
+           "beyond the paper: 1 normal supervision; above 1 less sensitive (both tests'"
+           " thresholds times it), 0 muted (intended contact); learns nothing unless 1",
+           default=1.0),
 )
 
 #: The sensor's outputs, in the order of a sample and a trace.

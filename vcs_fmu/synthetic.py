@@ -83,13 +83,19 @@ class WorkCellTrace(SyntheticTrace):
 
 
 def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
-                     rise_a_per_s: float = 60.0, peak_a: float = 4.0) -> SyntheticTrace:
+                     rise_a_per_s: float = 60.0, peak_a: float = 4.0,
+                     duration_s: float | None = None) -> SyntheticTrace:
     """Add a collision: from ``onset_s`` the measured current of ``joints``
     rises at ``rise_a_per_s`` up to ``peak_a`` (a compliant obstacle being
-    pushed), the model current unchanged. Returns a new trace."""
+    pushed), the model current unchanged; with ``duration_s`` it is cleared
+    then, falling at the same rate (the obstacle removed). Returns a new trace."""
     meas = trace.measured_current.copy()
     dt_rel = np.clip(trace.time - onset_s, 0.0, None)
     bump = np.minimum(rise_a_per_s * dt_rel, peak_a)
+    if duration_s is not None:
+        after = np.clip(trace.time - onset_s - duration_s, 0.0, None)
+        bump = bump - np.minimum(rise_a_per_s * after, peak_a)
+        bump = np.maximum(bump, 0.0)
     for j in joints:
         meas[:, j] += bump
     return dataclasses.replace(trace, measured_current=meas, collision_onset_s=onset_s,

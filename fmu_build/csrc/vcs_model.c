@@ -10,7 +10,7 @@
 #include <string.h>
 
 #define VCS_MODEL_MAGIC 0x564d4f44u  /* "VMOD" */
-#define VCS_FMUSTATE_MAGIC 0x56535431u /* "VST1" */
+#define VCS_FMUSTATE_MAGIC 0x56535432u /* "VST2" */
 
 static const VcsVariableInfo VARIABLES[VCS_N_VARIABLES] = VCS_VARIABLE_TABLE;
 static const double START_VALUES[VCS_N_START] = VCS_START_TABLE;
@@ -94,7 +94,7 @@ static const OutputField JOINT_OUTPUTS[] = {
 };
 
 /* What an input or an output variable is (VcsBinding.ref). */
-typedef enum { IN_MEASURED, IN_MODEL, IN_ADAPT_REQUEST } VcsInputRef;
+typedef enum { IN_MEASURED, IN_MODEL, IN_ADAPT_REQUEST, IN_SUPERVISION_SCALE } VcsInputRef;
 typedef enum {
     OUT_JOINT,            /* a field of the joint's VcsJointOutput (VcsBinding.offset) */
     OUT_COLLISION_ANY,
@@ -122,6 +122,11 @@ static int bind_variable(const VcsVariableInfo *v, VcsBinding *b) {
     }
     if (strcmp(v->base, "adapt_request") == 0) {
         b->type = VT_BOOL; b->kind = VK_INPUT; b->ref = IN_ADAPT_REQUEST;
+        return 0;
+    }
+    if (strcmp(v->base, "supervision_scale") == 0) {
+        if (v->count != 1) return -1;
+        b->type = VT_REAL; b->kind = VK_INPUT; b->ref = IN_SUPERVISION_SCALE;
         return 0;
     }
     for (i = 0; i < sizeof JOINT_OUTPUTS / sizeof JOINT_OUTPUTS[0]; i++) {
@@ -177,7 +182,8 @@ static double read_real(const VcsModel *m, const VcsBinding *b, int k) {
     switch (b->kind) {
     case VK_TIME: return m->time;
     case VK_INPUT: return b->ref == IN_MEASURED ? m->measured_current[joint]
-                                                : m->model_current[joint];
+                          : b->ref == IN_MODEL ? m->model_current[joint]
+                                               : m->supervision_scale;
     case VK_OUTPUT:
         memcpy(&v, (const char *)vcs_sensor_output(m->core, joint) + b->offset, sizeof v);
         return v;
@@ -217,8 +223,10 @@ static void write_real(VcsModel *m, const VcsBinding *b, int k, double v) {
     if (b->kind == VK_INPUT) {
         if (b->ref == IN_MEASURED)
             m->measured_current[joint] = v;
-        else
+        else if (b->ref == IN_MODEL)
             m->model_current[joint] = v;
+        else
+            m->supervision_scale = v;
     } else if (b->kind == VK_PARAM) {
         (void)vcs_param_set_real(m->core, b->ref, joint, v);
     }
@@ -436,7 +444,8 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
     }
     samples = (int64_t)n;
     vcs_sensor_run(m->core, samples, m->measured_current, m->model_current,
-                   m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0", 1, NULL);
+                   m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
+                   &m->supervision_scale, 1, NULL);
     m->time = t + h;
     return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;
 }
@@ -606,6 +615,7 @@ typedef struct {
     double model_current[VCS_N_JOINTS];
     int32_t adapt_request;
     int32_t pad;
+    double supervision_scale;
 } ModelStateHeader;
 
 #define STATE_MODES (VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION | VCS_MODE_STEP | \
@@ -645,6 +655,7 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     memcpy(h.measured_current, m->measured_current, sizeof h.measured_current);
     memcpy(h.model_current, m->model_current, sizeof h.model_current);
     h.adapt_request = m->adapt_request;
+    h.supervision_scale = m->supervision_scale;
     memcpy(buf, &h, sizeof h);
     if (vcs_sensor_state_get(m->core, buf + sizeof h, core_size) != core_size) {
         if (*state == NULL) m->free(m->mem_env, buf);
@@ -680,6 +691,7 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
     memcpy(m->measured_current, h.measured_current, sizeof h.measured_current);
     memcpy(m->model_current, h.model_current, sizeof h.model_current);
     m->adapt_request = h.adapt_request;
+    m->supervision_scale = h.supervision_scale;
     return VCS_OK;
 }
 

@@ -93,6 +93,7 @@ typedef struct {
     double measured_current[VCS_N_JOINTS];
     double model_current[VCS_N_JOINTS];
     int32_t adapt_request;
+    double supervision_scale;
     VcsSensor *core;
     int param_dt;       /* index of dt in the core's parameter table       */
     int param_n_joints; /* index of n_joints                               */

@@ -42,10 +42,13 @@ void vcs_adapt_fsm(VcsSensor *s, int req) {
             s->joints[i].c_ident = 0.0;
             s->joints[i].g_ref = s->jparams[i].coll_bias_min;
             s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
+            s->joints[i].ep = 0;
+            s->joints[i].rep_n = 0;
         }
         s->growth_sample = s->k;
         s->learn_end_sample = -1;
         s->set_sample = -1;
+        s->set_by_limit = 0;
         s->adapt_state = VCS_INIT;
         if (s->log != NULL) {
             char buf[128];
@@ -64,9 +67,11 @@ void vcs_adapt_fsm(VcsSensor *s, int req) {
     if (st == VCS_LEARNING) {
         if (s->learn_count >= s->learning_samples) {
             if (s->learn_end_sample < 0) s->learn_end_sample = s->k;
-            if (s->k - s->growth_sample >= s->learning_stable_samples) {
-                /* LearningEnd on a reliable estimate: no joint's Coll_Ident grew
-                 * for learning_stable_s.  Set service (eq. 15), then Adapt. */
+            int stable = s->k - s->growth_sample >= s->learning_stable_samples;
+            if (stable || s->learn_count >= s->learning_max_samples) {
+                /* LearningEnd on a reliable estimate (no joint's Coll_Ident grew
+                 * for learning_stable_s) or at learning_max_s.  Set service
+                 * (eq. 15), then Adapt. */
                 for (i = 0; i < s->n_joints; i++) {
                     VcsJoint *j = &s->joints[i];
                     double mn = vcs_bias_floor(s, i);
@@ -76,18 +81,21 @@ void vcs_adapt_fsm(VcsSensor *s, int req) {
                 }
                 s->adapt_active = 1;
                 s->set_sample = s->k;
+                s->set_by_limit = !stable;
                 st = VCS_ADAPT;
             }
-        } else {
-            s->learn_count += 1;
         }
+        s->learn_count += 1;
     }
     s->adapt_state = st;
     if (st != prev && s->log != NULL) {
         char buf[128];
         snprintf(buf, sizeof buf, "sample %lld: adaptation %s -> %s%s", (long long)s->k,
                  ADAPT_NAMES[prev], ADAPT_NAMES[st],
-                 st == VCS_ADAPT ? " (Set service applied the learned sensitivity)" : "");
+                 st != VCS_ADAPT ? ""
+                 : s->set_by_limit ? " (Set service applied the learned sensitivity at"
+                                     " learning_max_s, the estimate still growing)"
+                                   : " (Set service applied the learned sensitivity)");
         vcs_log(s, VCS_LOG_EVENT, buf);
     }
 }

@@ -63,7 +63,8 @@ static int stores_all(const VcsTraceBuffers *o) {
 }
 
 int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *model,
-                   const uint8_t *req, int hold, const VcsTraceBuffers *out) {
+                   const uint8_t *req, const double *scale, int hold,
+                   const VcsTraceBuffers *out) {
     int64_t t;
     const size_t n = s == NULL ? 0 : (size_t)s->n_joints;
     if (s == NULL || meas == NULL || model == NULL || !s->configured || T < 0) return -1;
@@ -71,7 +72,8 @@ int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *mo
         for (t = 0; t < T; t++) {
             const size_t row = hold ? 0 : (size_t)t * n;
             int r = req == NULL ? 0 : (req[hold ? 0 : t] != 0);
-            vcs_sensor_update(s, meas + row, model + row, r);
+            double g = scale == NULL ? 1.0 : scale[hold ? 0 : t];
+            vcs_sensor_update(s, meas + row, model + row, r, g);
             store_all(s, t, out);
         }
         return 0;
@@ -79,7 +81,8 @@ int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *mo
     for (t = 0; t < T; t++) {
         const size_t row = hold ? 0 : (size_t)t * n;
         int r = req == NULL ? 0 : (req[hold ? 0 : t] != 0);
-        vcs_sensor_update(s, meas + row, model + row, r);
+        double g = scale == NULL ? 1.0 : scale[hold ? 0 : t];
+        vcs_sensor_update(s, meas + row, model + row, r, g);
         if (out != NULL) store(s, t, out);
     }
     return 0;
@@ -121,6 +124,7 @@ int64_t vcs_sensor_learning_end_sample(const VcsSensor *s) {
     return s == NULL ? -1 : s->learn_end_sample;
 }
 int64_t vcs_sensor_growth_sample(const VcsSensor *s) { return s == NULL ? 0 : s->growth_sample; }
+int vcs_sensor_set_by_limit(const VcsSensor *s) { return s == NULL ? 0 : s->set_by_limit; }
 
 int vcs_sensor_envelope_mode(const VcsSensor *s) { return s == NULL ? 0 : s->env.mode; }
 int vcs_sensor_envelope_standby(const VcsSensor *s) {

@@ -34,7 +34,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 3
+#define VCS_CORE_VERSION 4
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -192,19 +192,24 @@ void vcs_sensor_reset(VcsSensor *sensor);
 
 /* -- stepping ------------------------------------------------------------------- */
 
-/* One sample: currents in A (n values each), adapt_request 0 or 1.
+/* One sample: currents in A (n values each), adapt_request 0 or 1,
+ * supervision_scale 1 for normal supervision (above 1 less sensitive: both
+ * tests' thresholds times the scale; 0 or below muted; anything but 1 learns
+ * nothing; NaN counts as 1).
  * Returns 0, or -1 if the instance is not configured or a pointer is NULL. */
 int vcs_sensor_step(VcsSensor *sensor, const double *measured_current,
-                    const double *model_current, int adapt_request);
+                    const double *model_current, int adapt_request,
+                    double supervision_scale);
 
 /* T samples in one call (vcs_batch.c): measured and model currents T x n
- * row-major, adapt_request T values (NULL: never), outputs stored into *out
- * (NULL: none).  hold_inputs != 0 uses row 0 of the inputs (and
- * adapt_request[0]) for every sample: the inputs held over a communication
- * step.  Returns 0 or -1. */
+ * row-major, adapt_request T values (NULL: never), supervision_scale T values
+ * (NULL: 1 throughout), outputs stored into *out (NULL: none).  hold_inputs
+ * != 0 uses row 0 of the inputs (and adapt_request[0], supervision_scale[0])
+ * for every sample: the inputs held over a communication step.  Returns 0 or -1. */
 int vcs_sensor_run(VcsSensor *sensor, int64_t T, const double *measured_current,
                    const double *model_current, const uint8_t *adapt_request,
-                   int hold_inputs, const VcsTraceBuffers *out);
+                   const double *supervision_scale, int hold_inputs,
+                   const VcsTraceBuffers *out);
 
 /* -- outputs and status (vcs_batch.c) -------------------------------------------- */
 
@@ -229,6 +234,9 @@ int64_t vcs_sensor_learning_end_sample(const VcsSensor *sensor);
 /* Sample of the last growth of any joint's Coll_Ident since Init (by more
  * than learning_growth_tol; the reliability test of the Set service). */
 int64_t vcs_sensor_growth_sample(const VcsSensor *sensor);
+/* 1 if the upper bound learning_max_s ended the last learning phase (Set applied
+ * an estimate that was still growing), 0 if a reliable estimate did. */
+int vcs_sensor_set_by_limit(const VcsSensor *sensor);
 /* Coll_Ident of one joint, eq. (13), in A. */
 double vcs_sensor_coll_ident(const VcsSensor *sensor, int32_t joint);
 /* Mode of the cycle envelope (VcsEnvelopeMode) and its standby flag. */

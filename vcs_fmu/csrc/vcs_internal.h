@@ -10,10 +10,6 @@
 
 #include "vcs_core.h"
 
-/* Samples of plain mean and variance at the start of the noise statistics
- * (sensor.py STAT_START_SAMPLES). */
-#define VCS_STAT_START_SAMPLES 50
-
 /* Per-joint parameters (fields of SensorParams listed in PER_JOINT_FIELDS). */
 typedef struct {
     double steady_rate_limit;  /* A/s   */
@@ -46,6 +42,11 @@ typedef struct {
     double cycle_period_s;     /* s  */
     double learning_growth_tol;
     double learning_stable_s;  /* s  */
+    double learning_max_s;     /* s  */
+    int32_t recurrence_cycles;
+    double recurrence_match;   /* fraction of coll_bias0 */
+    double startup_hold_s;     /* s  */
+    int32_t stat_start_samples;
     /* the cycle envelope, beyond the paper (vcs_fmu/envelope.py) */
     int32_t cycle_envelope;    /* 0 / 1 */
     double envelope_bin_s;     /* s  */
@@ -78,6 +79,12 @@ typedef struct {
     double var_ss;                  /* variance of e in the steady state only */
     int64_t n_ss;                   /* samples var_ss learned from */
     double o_res, o_cb, o_thr, o_thri;
+    /* step 8 after the Set service: flagged episodes (sensor.py _episode_starts) */
+    int32_t ep, ep_teach;
+    int64_t rep_n;
+    double rep_ym;
+    int32_t rep_away, ss_restart;
+    int64_t ep_quiet;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
 
@@ -137,6 +144,8 @@ struct VcsSensor {
     int64_t learning_samples;
     int64_t unsafe_dwell_samples;
     int64_t learning_stable_samples;
+    int64_t learning_max_samples;   /* upper bound of LEARNING (learning_max_s) */
+    int64_t startup_hold_samples;
     double noise_ratio;         /* sigma_R / sigma_dR/dt of the low-pass, s */
     /* state of the sensitivity FSM and the clock */
     int32_t adapt_state;
@@ -147,6 +156,10 @@ struct VcsSensor {
     int64_t set_sample;         /* sample of the Set service, -1 */
     int64_t learn_end_sample;   /* sample the learning time passed, -1 */
     int64_t growth_sample;      /* last growth of any Coll_Ident since Init */
+    int32_t set_by_limit;       /* learning_max_s, not a reliable estimate, ended learning */
+    /* supervision_scale of the sample being processed (set at the start of each
+     * sample: 0 during the start-up hold, a NaN input read as 1); both tests read it */
+    double supervision_scale;
     int32_t collision_any;
     int32_t input_fault_any;
     /* per-joint state */
@@ -183,6 +196,9 @@ int vcs_param_fail(VcsParamError *error, const char *field, int joint, const cha
 double vcs_learning_duration_s(const VcsParams *params);
 /* Window of the Set service's reliability test, s (SensorParams.learning_stable_samples). */
 double vcs_stable_window_s(const VcsParams *params);
+/* Upper bound of the learning phase, s, before the floor of the learning duration
+ * (SensorParams.learning_max_samples). */
+double vcs_learning_max_s(const VcsParams *params);
 
 /* -- vcs_lowpass.c ---------------------------------------------------------- */
 
@@ -231,7 +247,7 @@ double vcs_bias_floor(const VcsSensor *sensor, int32_t joint);
 
 /* One sample for all joints (VirtualCollisionSensor._update); configured. */
 void vcs_sensor_update(VcsSensor *sensor, const double *measured, const double *model,
-                       int adapt_request);
+                       int adapt_request, double supervision_scale);
 
 /* -- vcs_envelope.c ---------------------------------------------------------- */
 

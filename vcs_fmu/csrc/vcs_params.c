@@ -46,6 +46,11 @@ static const ParamEntry PARAM_TABLE[] = {
     P_SCALAR(cycle_period_s, VCS_PARAM_REAL, 0.0),
     P_SCALAR(learning_growth_tol, VCS_PARAM_REAL, 0.05),
     P_SCALAR(learning_stable_s, VCS_PARAM_REAL, 0.0),
+    P_SCALAR(learning_max_s, VCS_PARAM_REAL, 0.0),
+    P_SCALAR(recurrence_cycles, VCS_PARAM_INT, 3),
+    P_SCALAR(recurrence_match, VCS_PARAM_REAL, 0.1),
+    P_SCALAR(startup_hold_s, VCS_PARAM_REAL, 0.3),
+    P_SCALAR(stat_start_samples, VCS_PARAM_INT, 50),
     P_SCALAR(cycle_envelope, VCS_PARAM_BOOL, 0),
     P_SCALAR(envelope_bin_s, VCS_PARAM_REAL, 0.01),
     P_SCALAR(envelope_bins, VCS_PARAM_INT, 8192),
@@ -174,6 +179,11 @@ double vcs_stable_window_s(const VcsParams *p) {
     return p->cycle_period_s > 0 ? p->cycle_period_s : p->learning_time_s;
 }
 
+double vcs_learning_max_s(const VcsParams *p) {
+    if (p->learning_max_s > 0) return p->learning_max_s;
+    return 3.0 * vcs_learning_duration_s(p);
+}
+
 #define VCS_MAX_SAMPLES 4.0e18 /* counts are int64 */
 
 int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capacity,
@@ -245,6 +255,13 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "learning_growth_tol", 0, "must be >= 0");
     if (!(p->noise_bias_k >= 0)) return fail(e, "noise_bias_k", 0, "must be >= 0");
     if (!(p->learning_stable_s >= 0)) return fail(e, "learning_stable_s", 0, "must be >= 0 (s)");
+    if (!(p->learning_max_s >= 0)) return fail(e, "learning_max_s", 0, "must be >= 0 (s)");
+    if (!(1 <= p->recurrence_cycles && p->recurrence_cycles <= 1000000))
+        return fail(e, "recurrence_cycles", 0, "must be 1 to 1e6");
+    if (!(p->recurrence_match > 0)) return fail(e, "recurrence_match", 0, "must be positive");
+    if (!(p->startup_hold_s >= 0)) return fail(e, "startup_hold_s", 0, "must be >= 0 (s)");
+    if (!(1 <= p->stat_start_samples && p->stat_start_samples <= 1000000))
+        return fail(e, "stat_start_samples", 0, "must be 1 to 1e6 samples");
     /* the cycle envelope (checked also when off, as SensorParams) */
     if (!(p->cycle_envelope == 0 || p->cycle_envelope == 1))
         return fail(e, "cycle_envelope", 0, "must be true or false");
@@ -276,6 +293,10 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "unsafe_min_dwell_s", 0, "gives more than 4e18 samples");
     if (!(vcs_stable_window_s(p) / p->dt < VCS_MAX_SAMPLES))
         return fail(e, "learning_stable_s", 0, "gives more than 4e18 samples");
+    if (!(vcs_learning_max_s(p) / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "learning_max_s", 0, "gives more than 4e18 samples");
+    if (!(p->startup_hold_s / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "startup_hold_s", 0, "gives more than 4e18 samples");
     if (!(p->envelope_bin_s / p->dt < VCS_MAX_SAMPLES))
         return fail(e, "envelope_bin_s", 0, "gives more than 4e18 samples");
     if (!(p->envelope_quiet_s / p->dt < VCS_MAX_SAMPLES))

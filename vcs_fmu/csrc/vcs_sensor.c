@@ -143,12 +143,17 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         double eq = nearbyint(s->params.envelope_quiet_s / s->params.dt);
         double dw = nearbyint(s->params.unsafe_min_dwell_s / s->params.dt);
         double sw = nearbyint(vcs_stable_window_s(&s->params) / s->params.dt);
+        double lm = nearbyint(vcs_learning_max_s(&s->params) / s->params.dt);
+        double sh = nearbyint(s->params.startup_hold_s / s->params.dt);
         s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
         s->learning_samples = (int64_t)ls;
         s->envelope_bin_samples = eb < 1.0 ? 1 : (int64_t)eb;
         s->envelope_quiet_samples = eq < 1.0 ? 1 : (int64_t)eq;
         s->unsafe_dwell_samples = (int64_t)dw;
         s->learning_stable_samples = sw < 1.0 ? 1 : (int64_t)sw;
+        s->learning_max_samples = (int64_t)lm < s->learning_samples ? s->learning_samples
+                                                                     : (int64_t)lm;
+        s->startup_hold_samples = (int64_t)sh;
     }
     s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
                                              s->params.filter_cutoff_hz, s->params.dt);
@@ -184,6 +189,8 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->set_sample = -1;
     s->learn_end_sample = -1;
     s->growth_sample = 0;
+    s->set_by_limit = 0;
+    s->supervision_scale = 1.0;
     s->collision_any = 0;
     s->input_fault_any = 0;
     vcs_envelope_reset(s);
@@ -244,6 +251,11 @@ typedef struct {
     const double (*sos)[5];
     size_t cap;
     int active, learning, env_on;
+    /* the sample's supervision scale; learn: it is 1 (anything else learns nothing) */
+    double scale;
+    int learn;
+    int learn_noise; /* learn, or the start-up hold: the noise statistics learn */
+    int64_t stat_start;
     /* exp() of eq. (14) depends on the joint only through t_adapt: joints with
      * the same count (all of them after the Set service) share one call per
      * sample.  Same arguments, same result: no bit changes. */
@@ -347,13 +359,20 @@ static int motion_fsm(VcsJoint *j, const VcsJointParams *jp, const SampleContext
 }
 
 /* Step 4 in the steady state: m_err from the running maximum of |R| since the
- * steady state was entered at t_ss (eq. 7), held for ts_steady_s (eq. 8). */
+ * steady state was entered at t_ss (eq. 7), held for ts_steady_s (eq. 8).  A
+ * sample that learns nothing holds m_err, and the next sample that learns
+ * starts eq. (7) afresh, as the first sample of a sensor does. */
 static double model_error_steady(VcsJoint *j, const SampleContext *c, int prev_state,
                                  double r_abs) {
     double err_ss;
-    if (prev_state != VCS_STEADY) {
+    if (!c->learn) {
+        j->ss_restart = 1;
+        return j->m_ss;
+    }
+    if (prev_state != VCS_STEADY || j->ss_restart) {
         /* entering the steady state at t_ss, eq. (7) */
-        j->ss_rt = j->init ? j->r_prev : r_abs;
+        j->ss_rt = j->init && !j->ss_restart ? j->r_prev : r_abs;
+        j->ss_restart = 0;
         j->ss_max = r_abs;
         j->ss_sum = 0.0;
         j->ss_n = 0;
@@ -378,7 +397,7 @@ static double model_error_unsteady(VcsJoint *j, VcsJointScratch *sc, const Sampl
         j->us_max = 0.0; /* entering an unsteady state */
     if (state == VCS_MOVING || prev_state == VCS_STEADY || prev_state == -1) {
         double est_err;
-        if (c->env_on) {
+        if (c->env_on || !c->learn) {
             int32_t pos = j->buf_pos;
             sc->taken = 1;
             sc->t_us_max = j->us_max;
@@ -457,9 +476,10 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
     thr = c->alpha * (m_err + cb);
     thri = m_err + j->c_ident;
 
-    /* 7. Collision test, eq. (3), skipped in the moving state. */
+    /* 7. Collision test, eq. (3), skipped in the moving state, against the
+     * threshold times the supervision scale (muted at 0). */
     tested = state != VCS_MOVING;
-    col = tested && r_abs > thr;
+    col = tested && c->scale > 0.0 && r_abs > c->scale * thr;
 
     if (col && !j->out.collision && s->log != NULL) {
         char buf[160];
@@ -494,15 +514,51 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
     return col;
 }
 
+/* Step 8, after the Set service: a flagged episode starts on joint i.  It
+ * teaches when it is the recurrence_cycles-th in a row to start at the same
+ * point of the program (I_DM within recurrence_match of the previous) on a
+ * later pass (I_DM left that point in between); on the same pass (the release
+ * of a held contact) it goes on as the episode before. */
+static void episode_starts(VcsSensor *s, int32_t i, double tol) {
+    VcsJoint *j = &s->joints[i];
+    j->ep = 1;
+    if (j->rep_n > 0 && !j->rep_away) return;
+    if (j->rep_n > 0 && fabs(j->ym - j->rep_ym) <= tol)
+        j->rep_n += 1;
+    else
+        j->rep_n = 1;
+    j->rep_ym = j->ym;
+    j->rep_away = 0;
+    j->ep_teach = j->rep_n >= s->params.recurrence_cycles;
+}
+
 /* Step 8: the bias estimation block (Figure 9) in parallel with the main test:
  * Coll_Ident from a sample over S_Ident (eqs. 12, 13); while learning, the
  * growth the Set service's reliability test watches; with the adaptation
  * active, a new target of eq. (14) (eq. 16).  A sample the envelope flagged
- * stays out. */
+ * stays out, and so does, after the Set service, a flagged episode (until
+ * |R| is back under S_Ident) unless it recurs: its estimate then applies at
+ * once.  Only at a supervision scale of 1. */
 static void bias_identification(VcsSensor *s, int32_t i, const SampleContext *c, int env) {
     VcsJoint *j = &s->joints[i];
     const VcsJointScratch *sc = &s->scratch[i];
-    if (sc->tested && sc->r_abs > sc->thri && !env) {
+    const double tol = s->params.recurrence_match * s->jparams[i].coll_bias0;
+    if (j->rep_n > 0 && !j->rep_away && fabs(j->ym - j->rep_ym) > tol)
+        j->rep_away = 1; /* the program left the point of the last episode */
+    if (c->active && j->out.collision) {
+        if (!j->ep) episode_starts(s, i, tol);
+        j->ep_quiet = 0;
+    } else if (j->ep) {
+        if (sc->r_abs > sc->thri) {
+            j->ep_quiet = 0;
+        } else {
+            j->ep_quiet += 1;
+            /* back under S_Ident for T_s: the episode is over */
+            if (j->ep_quiet >= c->ts_n) j->ep = 0;
+        }
+    }
+    if (sc->tested && sc->r_abs > sc->thri && !env && c->learn &&
+        !(c->active && j->ep && !j->ep_teach)) {
         j->c_ident = sc->r_abs - sc->m_err;
         if (c->learning && j->c_ident > j->g_ref * c->growth_f) {
             /* the value Set would apply, max(Coll_Ident, coll_bias_min), grew */
@@ -511,8 +567,8 @@ static void bias_identification(VcsSensor *s, int32_t i, const SampleContext *c,
         }
         if (c->active) {
             double mn = vcs_bias_floor(s, i);
-            j->c0 = sc->cb;
             j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
+            j->c0 = j->ep ? j->c_target : sc->cb; /* a recurring episode: at once */
             j->adapt_count = 0;
         }
     }
@@ -529,7 +585,7 @@ static void learn_after_test(VcsSensor *s, int32_t i, const SampleContext *c, in
     double *buf_dev = s->buf_dev + (size_t)i * c->cap;
     const double dev = sc->dev, band = sc->band;
     const int over = sc->r_abs > sc->thr || env;
-    if (env && sc->taken) {
+    if ((env || !c->learn) && sc->taken) {
         int32_t pos = sc->t_buf_pos;
         j->us_max = sc->t_us_max;
         j->buf_pos = pos;
@@ -540,14 +596,17 @@ static void learn_after_test(VcsSensor *s, int32_t i, const SampleContext *c, in
         buf_dev[pos] = sc->t_buf_dev;
         j->m_us = sc->t_m_us;
     }
-    if (sc->push && !over) (void)push_unsteady(j, buf_err, buf_dev, sc->r_abs, c->buf_len);
-    if (sc->state <= VCS_MOVING && !over) {
+    if (sc->push && !over && c->learn)
+        (void)push_unsteady(j, buf_err, buf_dev, sc->r_abs, c->buf_len);
+    /* during the start-up hold the noise statistics learn (the motion FSM needs
+     * its limits when the hold ends); at a supervision scale other than 1 nothing */
+    if (sc->state <= VCS_MOVING && !over && c->learn_noise) {
         double dv = dev <= band ? dev : band, w;
         if (dv < -band) dv = -band;
         /* start-up (Remark 2): plain mean and variance of the first
-         * VCS_STAT_START_SAMPLES samples, then the exponential weight */
+         * stat_start_samples samples, then the exponential weight */
         w = c->a_n;
-        if (j->n_stat < VCS_STAT_START_SAMPLES) {
+        if (j->n_stat < c->stat_start) {
             j->n_stat += 1;
             if (1.0 / (double)j->n_stat > c->a_n) w = 1.0 / (double)j->n_stat;
         }
@@ -556,7 +615,7 @@ static void learn_after_test(VcsSensor *s, int32_t i, const SampleContext *c, in
         if (sc->state == VCS_STEADY) {
             /* the residue's noise, for the noise floor of Coll_bias */
             w = c->a_n;
-            if (j->n_ss < VCS_STAT_START_SAMPLES) {
+            if (j->n_ss < c->stat_start) {
                 j->n_ss += 1;
                 if (1.0 / (double)j->n_ss > c->a_n) w = 1.0 / (double)j->n_ss;
             }
@@ -569,7 +628,8 @@ static void learn_after_test(VcsSensor *s, int32_t i, const SampleContext *c, in
 /* One sample                                                               */
 /* ------------------------------------------------------------------------ */
 
-void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, int req) {
+void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, int req,
+                       double scale) {
     const VcsParams *p = &s->params;
     SampleContext c;
     int any_col = 0, any_fault = 0;
@@ -593,6 +653,13 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.cap = (size_t)s->buffer_capacity;
     c.decay_count = -1;
     c.decay_value = 1.0;
+    c.stat_start = p->stat_start_samples;
+    if (isnan(scale)) scale = 1.0;                  /* NaN: normal supervision */
+    if (s->k < s->startup_hold_samples) scale = 0.0; /* the start-up hold: only watch */
+    s->supervision_scale = scale;
+    c.scale = scale;
+    c.learn = scale == 1.0;
+    c.learn_noise = c.learn || s->k < s->startup_hold_samples;
 
     /* 0. The sensitivity FSM and its services. */
     vcs_adapt_fsm(s, req);
@@ -632,8 +699,9 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     s->input_fault_any = any_fault;
 }
 
-int vcs_sensor_step(VcsSensor *s, const double *meas, const double *model, int req) {
+int vcs_sensor_step(VcsSensor *s, const double *meas, const double *model, int req,
+                    double supervision_scale) {
     if (s == NULL || meas == NULL || model == NULL || !s->configured) return -1;
-    vcs_sensor_update(s, meas, model, req ? 1 : 0);
+    vcs_sensor_update(s, meas, model, req ? 1 : 0, supervision_scale);
     return 0;
 }

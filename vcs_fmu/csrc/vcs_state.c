@@ -30,12 +30,15 @@ typedef struct {
     int32_t n_sections;
     double sos[VCS_MAX_SECTIONS][5];
     int64_t ts_steady_samples, learning_samples, unsafe_dwell_samples, learning_stable_samples;
+    int64_t learning_max_samples, startup_hold_samples;
     double noise_ratio;
     int32_t adapt_state, req_prev;
     int64_t learn_count;
     int32_t adapt_active;
     int64_t k, set_sample, learn_end_sample, growth_sample;
     int32_t collision_any, input_fault_any;
+    int32_t set_by_limit, pad;
+    double supervision_scale;
 } StateScalars;
 
 typedef struct {
@@ -95,6 +98,10 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
     sc.unsafe_dwell_samples = s->unsafe_dwell_samples;
     sc.noise_ratio = s->noise_ratio;
     sc.learning_stable_samples = s->learning_stable_samples;
+    sc.learning_max_samples = s->learning_max_samples;
+    sc.startup_hold_samples = s->startup_hold_samples;
+    sc.set_by_limit = s->set_by_limit;
+    sc.supervision_scale = s->supervision_scale;
     sc.learn_end_sample = s->learn_end_sample;
     sc.growth_sample = s->growth_sample;
     sc.adapt_state = s->adapt_state;
@@ -184,7 +191,9 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     if (sc.n_sections < 0 || sc.n_sections > VCS_MAX_SECTIONS) return -1;
     if (sc.adapt_state < VCS_IDLE || sc.adapt_state > VCS_ADAPT) return -1;
     if (h.configured && (sc.n_sections < 1 || sc.ts_steady_samples < 1 ||
-                         sc.learning_stable_samples < 1 || sc.unsafe_dwell_samples < 0))
+                         sc.learning_stable_samples < 1 || sc.unsafe_dwell_samples < 0 ||
+                         sc.learning_max_samples < sc.learning_samples ||
+                         sc.startup_hold_samples < 0))
         return -1;
     off = sizeof h + sizeof params + n * sizeof(VcsJointParams) + sizeof sc;
     {
@@ -242,6 +251,10 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     s->unsafe_dwell_samples = sc.unsafe_dwell_samples;
     s->noise_ratio = sc.noise_ratio;
     s->learning_stable_samples = sc.learning_stable_samples;
+    s->learning_max_samples = sc.learning_max_samples;
+    s->startup_hold_samples = sc.startup_hold_samples;
+    s->set_by_limit = sc.set_by_limit;
+    s->supervision_scale = sc.supervision_scale;
     s->learn_end_sample = sc.learn_end_sample;
     s->growth_sample = sc.growth_sample;
     s->adapt_state = sc.adapt_state;

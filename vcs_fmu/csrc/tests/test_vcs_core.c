@@ -102,7 +102,7 @@ static void test_memory_is_allocated_once(void) {
     memset(&out, 0, sizeof out);
     out.residue = residue;
     out.collision_any = col_any;
-    CHECK(vcs_sensor_run(s, T, meas, model, NULL, 0, &out) == 0);
+    CHECK(vcs_sensor_run(s, T, meas, model, NULL, NULL, 0, &out) == 0);
     CHECK(c.allocs == 1); /* nothing allocated after instantiation */
     {
         int k, first = -1;
@@ -132,9 +132,9 @@ static void test_step_equals_batch(void) {
     CHECK(vcs_sensor_configure(b, NULL) == 0);
     memset(&out, 0, sizeof out);
     out.residue = r1;
-    CHECK(vcs_sensor_run(a, T, meas, model, req, 0, &out) == 0);
+    CHECK(vcs_sensor_run(a, T, meas, model, req, NULL, 0, &out) == 0);
     for (k = 0; k < T; k++) {
-        CHECK(vcs_sensor_step(b, meas + k * N, model + k * N, req[k]) == 0);
+        CHECK(vcs_sensor_step(b, meas + k * N, model + k * N, req[k], 1.0) == 0);
         for (j = 0; j < N; j++) r2[k * N + j] = vcs_sensor_output(b, j)->residue;
     }
     CHECK(memcmp(r1, r2, sizeof r1) == 0);
@@ -154,7 +154,7 @@ static void test_state_round_trip(void) {
     make_trace(T, N, 0.001, -1, meas, model);
     set_int(s, "us_buffer_len", 37);
     CHECK(vcs_sensor_configure(s, NULL) == 0);
-    CHECK(vcs_sensor_run(s, 700, meas, model, NULL, 0, NULL) == 0);
+    CHECK(vcs_sensor_run(s, 700, meas, model, NULL, NULL, 0, NULL) == 0);
     size = vcs_sensor_state_size(s);
     buf = (unsigned char *)malloc(size);
     CHECK(vcs_sensor_state_get(s, buf, size - 1) == 0); /* too small */
@@ -162,11 +162,11 @@ static void test_state_round_trip(void) {
     CHECK(written == size);
     memset(&out, 0, sizeof out);
     out.residue = ra;
-    CHECK(vcs_sensor_run(s, T - 700, meas + 700 * N, model + 700 * N, NULL, 0, &out) == 0);
+    CHECK(vcs_sensor_run(s, T - 700, meas + 700 * N, model + 700 * N, NULL, NULL, 0, &out) == 0);
     /* restore into another instance (unconfigured, other parameters) */
     CHECK(vcs_sensor_state_set(other, buf, size) == 0);
     out.residue = rb;
-    CHECK(vcs_sensor_run(other, T - 700, meas + 700 * N, model + 700 * N, NULL, 0, &out) == 0);
+    CHECK(vcs_sensor_run(other, T - 700, meas + 700 * N, model + 700 * N, NULL, NULL, 0, &out) == 0);
     CHECK(memcmp(ra, rb, (size_t)(T - 700) * N * sizeof(double)) == 0);
     /* bad states are refused and change nothing */
     CHECK(vcs_sensor_state_set(other, buf, size - 8) == -1);
@@ -195,20 +195,20 @@ static void test_input_fault(void) {
     VcsSensor *s = new_sensor(2, 200, NULL);
     int k;
     CHECK(vcs_sensor_configure(s, NULL) == 0);
-    for (k = 0; k < 100; k++) CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    for (k = 0; k < 100; k++) CHECK(vcs_sensor_step(s, meas, model, 0, 1.0) == 0);
     CHECK(!vcs_sensor_collision_any(s));
     meas[0] = NAN;
-    CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    CHECK(vcs_sensor_step(s, meas, model, 0, 1.0) == 0);
     CHECK(vcs_sensor_output(s, 0)->input_fault == 1);
     CHECK(vcs_sensor_output(s, 0)->collision == 1);
     CHECK(vcs_sensor_output(s, 1)->input_fault == 0);
     CHECK(vcs_sensor_collision_any(s) && vcs_sensor_input_fault_any(s));
     meas[0] = 1.0;
     model[1] = INFINITY;
-    CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    CHECK(vcs_sensor_step(s, meas, model, 0, 1.0) == 0);
     CHECK(vcs_sensor_output(s, 0)->input_fault == 0 && vcs_sensor_output(s, 1)->input_fault == 1);
     model[1] = 2.0;
-    for (k = 0; k < 10; k++) CHECK(vcs_sensor_step(s, meas, model, 0) == 0);
+    for (k = 0; k < 10; k++) CHECK(vcs_sensor_step(s, meas, model, 0, 1.0) == 0);
     CHECK(!vcs_sensor_collision_any(s) && !vcs_sensor_input_fault_any(s));
     CHECK(isfinite(vcs_sensor_output(s, 0)->residue));
     vcs_sensor_free(s);
@@ -226,7 +226,7 @@ static void expect_bad(const char *field, int joint, void (*mutate)(VcsSensor *)
         fprintf(stderr, "  expected %s, got %s (%s)\n", field, e.field, e.what);
     CHECK(e.joint == joint);
     CHECK(e.what != NULL && strlen(e.what) > 0);
-    CHECK(vcs_sensor_step(s, meas, meas, 0) == -1); /* unconfigured: refuses */
+    CHECK(vcs_sensor_step(s, meas, meas, 0, 1.0) == -1); /* unconfigured: refuses */
     vcs_sensor_free(s);
 }
 
@@ -288,8 +288,8 @@ static void test_null_and_bad_arguments(void) {
         CHECK(vcs_sensor_new(&caps) == NULL && vcs_sensor_memory_size(&caps) == 0);
         CHECK(vcs_sensor_new(NULL) == NULL && vcs_sensor_memory_size(NULL) == 0);
     }
-    CHECK(vcs_sensor_step(NULL, x, x, 0) == -1);
-    CHECK(vcs_sensor_run(NULL, 1, x, x, NULL, 0, NULL) == -1);
+    CHECK(vcs_sensor_step(NULL, x, x, 0, 1.0) == -1);
+    CHECK(vcs_sensor_run(NULL, 1, x, x, NULL, NULL, 0, NULL) == -1);
     CHECK(vcs_sensor_configure(NULL, NULL) == -1);
     CHECK(vcs_sensor_state_size(NULL) == 0);
     CHECK(vcs_sensor_output(NULL, 0) == NULL);
@@ -298,8 +298,8 @@ static void test_null_and_bad_arguments(void) {
     s = new_sensor(2, 10, NULL);
     set_int(s, "us_buffer_len", 10);
     CHECK(vcs_sensor_configure(s, NULL) == 0);
-    CHECK(vcs_sensor_step(s, NULL, x, 0) == -1);
-    CHECK(vcs_sensor_run(s, -1, x, x, NULL, 0, NULL) == -1);
+    CHECK(vcs_sensor_step(s, NULL, x, 0, 1.0) == -1);
+    CHECK(vcs_sensor_run(s, -1, x, x, NULL, NULL, 0, NULL) == -1);
     CHECK(vcs_sensor_output(s, 2) == NULL);
     CHECK(vcs_sensor_output(s, -1) == NULL);
     CHECK(vcs_param_set_real(s, vcs_param_index("coll_bias0"), 5, 1.0) == -1);
@@ -319,7 +319,7 @@ static void test_null_and_bad_arguments(void) {
         CHECK(vcs_param_info(ib)->default_value == 200.0);
     }
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
-    CHECK(vcs_param_count() == 32);
+    CHECK(vcs_param_count() == 37);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
@@ -404,7 +404,7 @@ static void test_envelope_allocates_once_and_round_trips(void) {
     memset(&out, 0, sizeof out);
     out.residue = r1;
     out.envelope_collision = env1;
-    CHECK(vcs_sensor_run(a, H, meas, model, req, 0, &out) == 0);
+    CHECK(vcs_sensor_run(a, H, meas, model, req, NULL, 0, &out) == 0);
     CHECK(vcs_sensor_envelope_mode(a) == VCS_ENV_ARMED);
     CHECK(c.allocs == 1); /* learning and folding allocate nothing */
     /* roll b onto a's state, then both continue identically */
@@ -416,10 +416,10 @@ static void test_envelope_allocates_once_and_round_trips(void) {
     CHECK(vcs_sensor_state_set(b, blob, size - 1) == -1);
     out.residue = r1 + H * N;
     out.envelope_collision = env1 + H * N;
-    CHECK(vcs_sensor_run(a, T - H, meas + H * N, model + H * N, req + H, 0, &out) == 0);
+    CHECK(vcs_sensor_run(a, T - H, meas + H * N, model + H * N, req + H, NULL, 0, &out) == 0);
     out.residue = r2 + H * N;
     out.envelope_collision = env2 + H * N;
-    CHECK(vcs_sensor_run(b, T - H, meas + H * N, model + H * N, req + H, 0, &out) == 0);
+    CHECK(vcs_sensor_run(b, T - H, meas + H * N, model + H * N, req + H, NULL, 0, &out) == 0);
     CHECK(memcmp(r1 + H * N, r2 + H * N, sizeof(double) * (T - H) * N) == 0);
     CHECK(memcmp(env1 + H * N, env2 + H * N, (size_t)(T - H) * N) == 0);
     CHECK(vcs_sensor_envelope_mode(a) == VCS_ENV_ARMED && vcs_sensor_envelope_standby(a) == 0);
@@ -454,7 +454,7 @@ static void test_log_messages(void) {
     vcs_sensor_set_logger(s, count_log, NULL);
     set_real(s, "learning_time_s", 1.0);
     CHECK(vcs_sensor_configure(s, NULL) == 0);
-    CHECK(vcs_sensor_run(s, T, meas, model, req, 0, NULL) == 0);
+    CHECK(vcs_sensor_run(s, T, meas, model, req, NULL, 0, NULL) == 0);
     CHECK(warnings == 1);  /* one warning per fault onset, not per sample */
     CHECK(events >= 4);    /* init, learning, adapt, idle, collision */
     vcs_sensor_free(s);
