@@ -21,7 +21,8 @@ One sample (the order of the steps is part of the specification)
    5); INIT -> LEARNING on the next sample; LEARNING -> ADAPT once
    ``learning_samples`` LEARNING samples have passed *and* the estimate is
    reliable: no joint's max(Coll_Ident, coll_bias_min) grew by more than
-   ``learning_growth_tol`` over the last ``learning_stable_samples``. Leaving
+   ``learning_growth_tol`` over the last ``learning_stable_samples``, or at
+   ``learning_max_samples`` LEARNING samples whatever the estimate. Leaving
    LEARNING applies the Set service (eq. 15) and the Adapt service (t_adapt
    unlocked); ADAPT -> IDLE on the next sample, the adaptation law (14) left
    active. :attr:`VirtualCollisionSensor.set_record` says when and why.
@@ -41,7 +42,7 @@ joint:
 3. Motion FSM (Sections 3.2, 3.2.1) from the derivative error
    e = dI/dt - dI_DM/dt, its on-line mean mu and standard deviation sigma
    (exponentially weighted, time constant ``noise_tau_s``; a plain mean and
-   variance over the first ``STAT_START_SAMPLES`` samples; sigma never below
+   variance over the first ``stat_start_samples`` samples; sigma never below
    ``noise_floor``). A derivative is "outside the limits" when its magnitude
    exceeds noise_k sigma; its sign is then its trend. The FSM is a graph
    (Figure 6):
@@ -76,16 +77,25 @@ joint:
    adaptation (Remark 3) Coll_bias = Coll_bias0.
 6. Thresholds: S = m_err + Coll_bias (eq. 4), S_coll = alpha S (eq. 17),
    S_Ident = m_err + Coll_Ident (eq. 12).
-7. Collision test, eq. (3): |R| > S_coll, in every state but moving.
+7. Collision test, eq. (3): |R| > S_coll times the sample's supervision
+   scale (0: muted), in every state but moving.
 8. Bias estimation block (Figure 9), in parallel with the test (Figure 12b)
    where the test runs: if |R| > S_Ident, Coll_Ident = |R| - m_err (eq. 13);
    with the adaptation active a new estimate k: Coll_0 = Coll_bias,
-   t_adapt = 0 (eq. 16), for this joint only.
+   t_adapt = 0 (eq. 16), for this joint only. After the Set service the
+   samples of a flagged episode (a flag until |R| has been back under
+   S_Ident for T_s) do not teach, unless the episode is the
+   ``recurrence_cycles``-th in a row to start at the same point of the
+   program (I_DM, on a later pass): a model change, applied at once.
 9. With the adaptation active, t_adapt advances by dt.
 10. Learning after the test, never from a sample whose |R| > S_coll: an
     unsafe sample enters eqs. (9)-(11); a steady or moving one the noise
-    statistics of step 3 with e - mu clipped to the noise limits, and a steady
-    one also the residue-noise variance of step 5.
+    statistics of step 3 with e - mu clipped to the noise limits (so a contact
+    under the threshold widens them, by up to about 0.8 % per sample), and a
+    steady one also the residue-noise variance of step 5. At a supervision
+    scale other than 1 nothing is learned (step 4 holds m_err; eq. 7 restarts
+    afresh after); during ``startup_hold_s`` the scale is 0 but the noise
+    statistics learn. A NaN scale counts as 1.
 
 Then the envelope's learning (:func:`vcs_fmu.envelope.envelope_learn`).
 
