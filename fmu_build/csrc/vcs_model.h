@@ -99,6 +99,7 @@ typedef struct {
     double measured_current[VCS_N_JOINTS];
     double model_current[VCS_N_JOINTS];
     int32_t adapt_request;
+    double supervision_scale;
     VcsSensor *core;
     /* The FMU states this instance handed out and has not freed: a state is
      * looked up here before it is read, so a freed state or another instance's
