@@ -96,15 +96,15 @@ def test_c_core_equals_python(case):
 
 def _c_envelope_arrays(state: bytes, n: int, used: int, n_segments: int) -> dict:
     """The envelope's arrays at the end of a C core state (vcs_sensor_state_get): per
-    joint yp, dp, vlo, vhi; per bin and joint rlo, rhi, lo, hi; per segment seg_first,
-    seg_nb."""
+    joint yp, dp, vlo, vhi, off; per bin and joint rlo, rhi, lo, hi; per segment
+    seg_first, seg_nb."""
     seg = 2 * n_segments * 4
-    start = len(state) - seg - (4 * n + 4 * used * n) * 8
+    start = len(state) - seg - (5 * n + 4 * used * n) * 8
     body = np.frombuffer(state[start:len(state) - seg], dtype=np.float64)
     out = {}
-    for k, name in enumerate(("yp", "dp", "vlo", "vhi")):
+    for k, name in enumerate(("yp", "dp", "vlo", "vhi", "off")):
         out[name] = body[k * n:(k + 1) * n]
-    rest = body[4 * n:]
+    rest = body[5 * n:]
     for k, name in enumerate(("rlo", "rhi", "lo", "hi")):
         out[name] = rest[k * used * n:(k + 1) * used * n]
     return out
@@ -139,7 +139,7 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
         for name in ("rlo", "rhi", "lo", "hi"):
             np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)[:used]),
                                           err_msg=f"{case} {name} at {end}")
-        for name in ("vlo", "vhi", "yp", "dp"):
+        for name in ("vlo", "vhi", "yp", "dp", "off"):
             np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)),
                                           err_msg=f"{case} {name} at {end}")
 

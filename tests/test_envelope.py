@@ -22,7 +22,7 @@ import pytest
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
-from vcs_fmu.envelope import ARMED, OFF, STANDBY
+from vcs_fmu.envelope import ARMED, OFF, STANDBY, StandbyReason
 from vcs_fmu.synthetic import inject_collision, program_currents
 
 needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
@@ -192,9 +192,10 @@ def test_an_hour_of_friction_warm_up_raises_no_alarm():
 @needs_cc
 def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
     """A 3 A collision held on joint 2 for ten cycles after learning is flagged all along,
-    and the band is the same after it as before (to the few samples of its onset): the
-    adaptation never takes a flagged sample. The same ten cycles with an offset of half the
-    margin (0.1 A), inside it and so not flagged, do move the band: the adaptation is live.
+    and the band as tested (learned band plus offset) is the same after it as before (to
+    the few samples of its onset): neither the adaptation nor the offset takes it. The same
+    ten cycles with an offset of half the margin (0.1 A), inside it and so not flagged, do
+    move the band as tested: the adaptation is live.
     (alpha = 100 keeps the paper's test out of it: only the envelope's own flags gate here.)"""
     tr = program_currents(cycles=20, wait_s=(0.0, 1.0), **PROGRAM)
     req = tr.time >= REQUEST_S
@@ -211,9 +212,13 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
         before = copy.deepcopy(sensor._state.envelope)
         out = sensor.run(meas[k0:k1], tr.model_current[k0:k1], req[k0:k1])
         env = sensor._state.envelope
-        used = env.used * env.n
-        change = max(np.max(np.abs(np.subtract(env.hi[:used], before.hi[:used]))),
-                     np.max(np.abs(np.subtract(env.lo[:used], before.lo[:used]))))
+
+        def applied(E, name):        # joint 2's band as tested: learned band plus offset
+            return np.asarray(getattr(E, name)[:env.used * E.n]).reshape(-1, E.n)[:, 1] \
+                + E.off[1]
+
+        change = max(np.max(np.abs(applied(env, "hi") - applied(before, "hi"))),
+                     np.max(np.abs(applied(env, "lo") - applied(before, "lo"))))
         return change, out
 
     change, out = band_change(3.0)
@@ -265,13 +270,19 @@ def test_a_restored_state_continues_the_envelope_identically(waits_trace):
 
 
 def test_a_program_that_does_not_repeat_during_learning_stands_down():
-    """Learning that sees no repetition (one cycle in 3 s) cannot place the program: the
-    envelope stands down at the Set and flags nothing."""
+    """Learning that sees no repetition (less than two cycles by the end of its 3 s, and
+    no complete second one in the trace) cannot place the program: the envelope stands
+    down at the first move start after the learning time (its own end of learning, not
+    the Set's), stays down, and flags nothing."""
     tr = program_currents(cycles=2, wait_s=(0.0, 0.0), **PROGRAM)
     sensor, out = run(VirtualCollisionSensor, PARAMS.replace(learning_time_s=3.0), tr)
-    assert sensor.envelope_mode == STANDBY and sensor.set_time is not None
-    after_set = tr.time > sensor.set_time - 0.0005       # from the sample of the Set on
-    assert out.envelope_standby[after_set].all() and not out.envelope_standby[~after_set].any()
+    assert sensor.envelope_mode == STANDBY
+    assert sensor._state.envelope.why == StandbyReason.NOT_REPEATED
+    end = REQUEST_S + 3.0
+    move = next(m for m in tr.moves if m[0] > end)
+    down = np.flatnonzero(out.envelope_standby)[0]
+    assert move[0] <= tr.time[down] <= move[0] + 0.05
+    assert out.envelope_standby[down:].all()
     assert not out.envelope_collision.any()
 
 
@@ -462,12 +473,14 @@ def _two_segment_cycle(n_cycles, residue):
     def envelope_step(E, p, joints, adapt_state, res, col, fault):
         """One sample of the envelope; ``adapt_state`` that of the sensitivity FSM."""
         ym = [j.ym for j in joints]
-        flags = envelope_test(E, p, ym, res, fault, adapt_state == 1, adapt_state == 2)
-        envelope_learn(E, ym, res, [c or f for c, f in zip(col, flags, strict=True)], fault,
-                       adapt_state == 2)
+        flags = envelope_test(E, p, ym, res, fault, adapt_state == 1)
+        envelope_learn(E, p, ym, res, [c or f for c, f in zip(col, flags, strict=True)],
+                       fault)
         return flags
 
-    p = SensorParams(n_joints=1, cycle_envelope=True, steady_accel_limit=1e9)
+    # learning: the 4 cycles (564 samples) cover the learning time (500 samples)
+    p = SensorParams(n_joints=1, cycle_envelope=True, steady_accel_limit=1e9,
+                     learning_time_s=0.5)
     ym = np.concatenate([0.02 * np.arange(1, 11), [0.2], 0.2 - 0.02 * np.arange(1, 11),
                          np.zeros(120)])
     E = EnvelopeState.empty(1, 64, True)
@@ -501,9 +514,11 @@ def test_the_band_follows_drift_as_fast_in_a_bin_visited_for_one_sample():
     per cycle for 300 cycles: no flag, and both bins lag the drift by about 5 mA / 0.05 =
     0.1 A. (Adapted per sample above the band instead, the one-sample bin would close
     0.5 % of the gap per cycle: measured, it lagged 1.5 A and, margin 0.2, was flagged
-    from cycle 44 on, in 256 of the 300 cycles, and once flagged a bin learns nothing.)"""
+    from cycle 44 on, in 256 of the 300 cycles, and once flagged a bin learns nothing.)
+    The drift is that of the moving part (friction); the dwell stays at 0, so the offset
+    the dwells track stays 0."""
     drift = 0.005
-    _, flags, bands = _two_segment_cycle(300, lambda c, k: drift * (c + 1))
+    _, flags, bands = _two_segment_cycle(300, lambda c, k: drift * (c + 1) if k < 11 else 0.0)
     assert not flags.any()
     lag = drift * 300 - bands[-1, :, 1]                   # R minus hi, per bin
     assert np.all(np.abs(lag - drift * 20) < 0.03), lag

@@ -8,22 +8,21 @@ docstring of :mod:`vcs_fmu.sensor`.
 
 It sees only what the paper's sensor computes: the filtered model current
 I_DM,f of every joint, the residue R (eq. 1), the paper's collision flags, the
-input faults and the state of the sensitivity FSM (Figure 10). Each sample has
-two halves. :func:`envelope_test` runs beside the paper's test, after the
-pre-processing of every joint and before the paper's steps 3 to 10 (so a
-sample it flags on a joint can be kept out of that joint's learning from the
-start); :func:`envelope_learn` runs after the paper's steps, when the paper's
-flags are known.
+input faults, the Init service of the sensitivity FSM (Figure 10) and the
+``supervision_scale`` input. Each sample has two halves. :func:`envelope_test`
+runs beside the paper's test, after the pre-processing of every joint and
+before the paper's steps 3 to 10 (so a sample it flags on a joint can be kept
+out of that joint's learning from the start); :func:`envelope_learn` runs
+after the paper's steps, when the paper's flags are known.
 
 One sample (E is the envelope state)
 ------------------------------------
 :func:`envelope_test`:
 
-a. Mode, from the sensitivity FSM: on the INIT sample (a rising edge of
-   ``adapt_request``) the learned envelope is dropped and E.mode = LEARNING;
-   recording starts at the first move start during LEARNING. When the FSM
-   leaves LEARNING (or never entered it), the recording is folded (step g)
-   into the envelope: mode ARMED, or STANDBY if the recording does not repeat.
+a. Mode: on the INIT sample (a rising edge of ``adapt_request``) the learned
+   envelope is dropped and E.mode = LEARNING, the recording restarted (step
+   e) and the learning clock ``learn_k`` set to 0; in LEARNING and STANDBY
+   ``learn_k`` counts the samples since.
 b. Program clock, from I_DM only: per joint, backward differences of I_DM,f
    (d, dd as step 1 of the paper); the program is *active* when any joint has
    |d| > steady_rate_limit or |dd| > steady_accel_limit (the paper's row 1,
@@ -37,59 +36,80 @@ b. Program clock, from I_DM only: per joint, backward differences of I_DM,f
    *frozen* on its last bin, which covers the rest of the dwell however long
    the robot waits. The clock's reading of the sample (``move_start``,
    ``new_bin``) is kept for :func:`envelope_learn`.
-c. Tracking (mode ARMED): the segments repeat in the learned order (a move
+c. Fold (modes LEARNING and STANDBY, at a move start once ``learn_k`` has
+   reached the learning time ``learning_samples``): the recording's complete
+   occurrences (step e) are searched for the program's period (step g). Found:
+   mode ARMED on this sample. Not found: mode STANDBY (the recording goes on,
+   and the fold is tried again at the next move start; a full recording
+   starts again from this move start). The envelope thus arms at the end of
+   the learning time or at the first full repetition of the program after it,
+   whatever the Set service of the paper does.
+d. Tracking (mode ARMED): the segments repeat in the learned order (a move
    start moves on to the next learned segment). At every sample, I_DM,f of
-   every joint (but faulty ones) must lie in the learned range of its bin
-   widened by envelope_match_tol (a changed program shows in I_DM before the
-   current loop makes it show in R); beyond its learned length a live segment
-   may only be quiet (its bin stays the last learned one); and a live segment
-   that freezes more than one bin before its learned length is another
-   program. Any mismatch: mode STANDBY (output ``envelope_standby``) before
-   the test, until the next adaptation request.
-d. Adaptation and test (mode ARMED): b = the segment's bin (at most the last
-   learned one). A *visit* of a bin is the run of samples that the live
-   segment spends on it (the frozen bin of a dwell is one visit, however long
-   the wait). When a sample belongs to another bin than the visit in progress
-   (or is a move start), that visit ends: unless a sample of it was flagged
-   (step f), each joint's bound of its bin that the range [vlo, vhi] of R
-   over the visit exceeds moves towards it by a = B * dt / envelope_tau_s of
-   the gap (at most 1), first order like eq. 14: once per visit, so a bin
-   visited for one sample follows a drift as closely as one visited for B,
-   and a long wait does not speed it up. Then the test: bin b's band widened
-   by margin_i = envelope_margin * coll_bias0_i; ``envelope_collision[i]`` =
-   R outside it (not on an input fault; bins with no unflagged learned sample
-   do not test). The sensor's ``collision[i]`` is the OR with the paper's flag.
+   every joint (but faulty ones) must lie in the learned range of its bin or
+   of a neighbour in the segment, widened by envelope_match_tol (a changed
+   program shows in I_DM before the current loop makes it show in R; the
+   neighbours make it independent of where a sample falls within a bin);
+   beyond its learned length a live segment may only be quiet (its bin stays
+   the last learned one); and a live segment that freezes more than one bin
+   before its learned length is another program. Any mismatch: mode STANDBY
+   (output ``envelope_standby``, ``why`` the reason) before the test; the
+   learned envelope is dropped, ``learn_k`` restarts and the recording starts
+   again: the envelope re-learns the program it now sees and re-arms by step
+   c once that repeats, with no adaptation request.
+e. Visits, the offset and the test (mode ARMED): b = the segment's bin (at
+   most the last learned one). A *visit* of a bin is the run of samples that
+   the live segment spends on it (the frozen bin of a dwell is one visit,
+   however long the wait). When a sample belongs to another bin than the
+   visit in progress (or is a move start), that visit ends: unless it was
+   spoiled (step f) or frozen, each joint's band of its bin moves towards the
+   range [vlo, vhi] of R - off over the visit by a = B * dt / envelope_tau_s of
+   the gap (at most 1), both bounds and both ways, first order like eq. 14:
+   once per visit, so a bin visited for one sample follows a drift as closely
+   as one visited for B, and a long wait does not speed it up. Then the test,
+   when ``supervision_scale`` s > 0: the band of bin b united with its
+   neighbours' in the segment, widened by margin_i = envelope_margin *
+   coll_bias0_i * s; ``envelope_collision[i]`` = R - off_i outside it (not on
+   an input fault; bins with no unflagged learned sample do not test). The
+   sensor's ``collision[i]`` is the OR with the paper's flag.
 
 :func:`envelope_learn`:
 
-e. Recording (mode LEARNING, FSM in LEARNING): every segment seen from the
-   first move start on is recorded as an *occurrence*: per bin and joint, the
-   range [rlo, rhi] of I_DM,f over the bin's samples (the program's clock
-   face) and the band [lo, hi] of R. A sample flagged by the paper's test or
-   an input fault is left out of its joint's band (a bin opened on one starts
-   empty), a faulty one also out of the range of I_DM,f. When the
-   ``envelope_bins`` bins (or as many occurrences) are used up, the recording
-   stops where it is (its last occurrence partial) and only the move starts
-   are counted (``n_late``) until learning ends: the Set service may wait for
-   a reliable estimate far beyond the learning time, and a long learning
-   phase is no reason to stand down.
-f. The visit learns (mode ARMED, the test ran): R of every joint without an
-   input fault enters the visit's range [vlo, vhi]; a sample flagged on any
-   joint (``collision_any``: either test, or an input fault) spoils the
-   visit: it teaches nothing (step d).
+f. The visit (mode ARMED): R - off of every joint without an input fault
+   enters the visit's range [vlo, vhi]; a sample flagged on any joint
+   (``collision_any``: either test, or an input fault) spoils the visit, and
+   so does one with s != 1 or an input fault, which also *mutes* it. A frozen
+   visit (its segment froze while on it) that has lasted 2 B samples, not
+   muted, flagged or not, moves the offset once (the way eq. 7 tracks the
+   steady model error): per joint, dev = mid(vlo, vhi) - mid(lo, hi) of the
+   bin; off_i += dev when |dev| <= coll_bias0_i. A change of the residue
+   shared by the whole program (a dress pack, a tool, a warm restart) thus
+   costs at most the rest of the move it appears in and the first 2 B
+   samples of the next dwell; a step larger than coll_bias0 is a collision,
+   never absorbed.
+g. Recording (modes LEARNING and STANDBY): every segment seen from the first
+   move start on is recorded as an *occurrence*: per bin and joint, the range
+   [rlo, rhi] of I_DM,f over the bin's samples (the program's clock face) and
+   the band [lo, hi] of R. A sample flagged by the paper's test, an input
+   fault or a sample with s != 1 is left out of its joint's band (a bin
+   opened on one starts empty), a faulty one also out of the range of I_DM,f.
+   When the ``envelope_bins`` bins (or as many occurrences) are used up, the
+   recording stops where it is (its last occurrence partial: left out of the
+   fold) and only the move starts are counted (``n_late``).
 
-g. Fold (at the end of learning, step a): occurrence K - 1 is the segment in
-   progress (partial). The program's period M is the smallest number of
-   segments for which occurrence k matches occurrence k + M for every k
-   (ranges of I_DM,f of their common bins within envelope_match_tol, the
-   last bin of the partial occurrence left out); every segment must have
-   been seen twice in the recording, the second time possibly partial
-   (K >= 2 M).
-   Occurrences m + M, m + 2 M, ... are united into occurrence m (bins beyond
-   its length into its last bin), in place; then each bin's band becomes the
-   union of its own and its neighbours' in the segment (one bin of timing
-   tolerance, so the test reads one bin); the live segment continues as
-   (K - 1 + n_late) mod M (n_late: move starts after the recording filled).
+h. The fold (step c), over the K complete occurrences: the program's period
+   is the smallest number of segments M for which a run of occurrences s ..
+   K - 1 with K - s >= 2 M repeats with period M: occurrence k matches k + M
+   (their lengths within one bin, and over their common bins the ranges of
+   I_DM,f overlap within envelope_match_tol: a shift of a sample within a bin,
+   where I_DM is steep, changes the range but never separates it) for every k
+   from s on, with s the smallest such start for that M. Occurrences before s
+   (a first cycle from home, a prefix that never repeats) are left out;
+   alternating program variants make one period of all their segments.
+   Occurrences s + m + M, s + m + 2 M, ... are united into occurrence s + m
+   (bins beyond its length into its last bin), in place, and become learned
+   segment m; the live segment continues as (L - s) mod M, L the number of
+   move starts since the recording began. The offsets start at 0.
 """
 
 from __future__ import annotations
@@ -107,6 +127,7 @@ __all__ = [
     "WAITING",
     "EnvelopeMode",
     "EnvelopeState",
+    "StandbyReason",
     "envelope_learn",
     "envelope_test",
 ]
@@ -117,9 +138,19 @@ class EnvelopeMode(IntEnum):
 
     OFF = 0          # switched off (``cycle_envelope`` false)
     WAITING = 1      # no adaptation request yet
-    LEARNING = 2     # recording the program
+    LEARNING = 2     # recording the program, within the learning time
     ARMED = 3        # testing
-    STANDBY = 4      # stood down until the next adaptation request
+    STANDBY = 4      # not testing: recording until the program repeats
+
+
+class StandbyReason(IntEnum):
+    """Why the envelope stands down (``EnvelopeState.why``; values shared with the C core)."""
+
+    NONE = 0
+    NOT_REPEATED = 1     # the recording holds no repetition of the program (yet)
+    OFF_PROGRAM = 2      # I_DM,f left the learned range of its point of the program
+    LONGER = 3           # a segment went on moving beyond its learned length
+    SHORTER = 4          # a segment ended more than one bin before its learned length
 
 
 OFF = EnvelopeMode.OFF
@@ -134,14 +165,15 @@ class EnvelopeState:
     """State of the cycle envelope of one sensor (all joints).
 
     Per bin (``envelope_bins`` of them) and joint, flat ``[bin * n + joint]``:
-    ``rlo``, ``rhi`` (range of I_DM,f, A), ``lo``, ``hi`` (band of R, A). Per
-    segment (at most one per bin): ``seg_first`` (its first bin), ``seg_nb``
+    ``rlo``, ``rhi`` (range of I_DM,f, A), ``lo``, ``hi`` (band of R - off, A).
+    Per segment (at most one per bin): ``seg_first`` (its first bin), ``seg_nb``
     (its bins). :meth:`empty` makes the state of a new sensor; ``copy.deepcopy``
     and the faster :meth:`copy` give independent copies.
     """
 
     n: int                            # joints
     mode: EnvelopeMode = OFF
+    why: StandbyReason = StandbyReason.NONE   # reason of the latest stand-down
     started: bool = False             # yp, dp hold a previous sample
     yp: list = dataclasses.field(default_factory=list)   # I_DM,f of the previous sample
     dp: list = dataclasses.field(default_factory=list)   # its derivative
@@ -152,16 +184,21 @@ class EnvelopeState:
     in_seg: bool = False              # a move start was seen
     move_start: bool = False          # the clock's reading of the latest sample (step b)
     new_bin: bool = False             # ... and whether it opened a bin
-    n_occ: int = 0                    # occurrences recorded (learning)
+    learn_k: int = 0                  # samples since the learning (or re-learning) began
+    n_occ: int = 0                    # occurrences recorded
     used: int = 0                     # bins in use
-    overflow: bool = False            # the recording is full (learning goes on)
+    overflow: bool = False            # the recording is full
     n_seg: int = 0                    # M, segments of the learned cycle
     cur: int = 0                      # learned segment of the live one
     n_late: int = 0                   # move starts since the recording filled
     v_bin: int = -1                   # bin of the visit in progress (-1: none)
-    v_spoiled: bool = False           # a sample of that visit was flagged
-    vlo: list = dataclasses.field(default_factory=list)  # range of R over that visit
+    v_len: int = 0                    # its samples so far
+    v_spoiled: bool = False           # a sample of that visit was flagged or muted
+    v_muted: bool = False             # ... muted (supervision_scale != 1, input fault)
+    v_frozen: bool = False            # its segment froze while on it
+    vlo: list = dataclasses.field(default_factory=list)  # range of R - off over that visit
     vhi: list = dataclasses.field(default_factory=list)
+    off: list = dataclasses.field(default_factory=list)  # offset of R per joint, A
     rlo: array = dataclasses.field(default_factory=lambda: array("d"))
     rhi: array = dataclasses.field(default_factory=lambda: array("d"))
     lo: array = dataclasses.field(default_factory=lambda: array("d"))
@@ -177,6 +214,7 @@ class EnvelopeState:
         return cls(n=n_joints, mode=WAITING if enabled else OFF,
                    yp=[0.0] * n_joints, dp=[0.0] * n_joints,
                    vlo=[math.inf] * n_joints, vhi=[-math.inf] * n_joints,
+                   off=[0.0] * n_joints,
                    rlo=array("d", bytes(8 * size)), rhi=array("d", bytes(8 * size)),
                    lo=array("d", bytes(8 * size)), hi=array("d", bytes(8 * size)),
                    seg_first=array("i", bytes(4 * cap)), seg_nb=array("i", bytes(4 * cap)))
@@ -192,46 +230,58 @@ _SEQUENCE_FIELDS = tuple(f.name for f in dataclasses.fields(EnvelopeState)
                          if f.default_factory is not dataclasses.MISSING)
 
 
-def _same_occurrence(E: EnvelopeState, a: int, b: int, partial_b: bool, tol) -> bool:
-    """Occurrences a and b (b after a; ``partial_b``: still being recorded) of the
-    recording are the same segment of the program."""
+def _restart(E: EnvelopeState, mode: EnvelopeMode, why: StandbyReason) -> None:
+    """Drop the learned envelope and the recording; learn again from now."""
+    E.mode = mode
+    E.why = why
+    E.learn_k = 0
+    E.n_occ = 0
+    E.used = 0
+    E.overflow = False
+    E.n_late = 0
+    E.n_seg = 0
+    E.v_bin = -1
+    for i in range(E.n):
+        E.off[i] = 0.0
+
+
+def _same_occurrence(E: EnvelopeState, a: int, b: int, tol) -> bool:
+    """Complete occurrences a and b of the recording are the same segment of the
+    program: lengths within one bin, ranges of I_DM,f overlapping within tol."""
     fa, fb = E.seg_first[a], E.seg_first[b]
     na, nb = E.seg_nb[a], E.seg_nb[b]
-    if partial_b:
-        nb -= 1                     # its last bin is not complete
+    if na - nb > 1 or nb - na > 1:
+        return False
     n = E.n
     rlo, rhi = E.rlo, E.rhi
     for k in range(na if na < nb else nb):
         pa = (fa + k) * n
         pb = (fb + k) * n
         for i in range(n):
-            if abs(rlo[pa + i] - rlo[pb + i]) > tol[i] or abs(rhi[pa + i] - rhi[pb + i]) > tol[i]:
+            if rlo[pb + i] > rhi[pa + i] + tol[i] or rlo[pa + i] > rhi[pb + i] + tol[i]:
                 return False
     return True
 
 
-def _fold(E: EnvelopeState, tol) -> None:
-    """Step g: find the period of the recording and unite its occurrences."""
-    K = E.n_occ
-    if K < 2:
-        E.mode = STANDBY
-        return
+def _fold(E: EnvelopeState, tol) -> bool:
+    """Step h: find the period of the recording and unite its occurrences; True
+    when found (mode ARMED)."""
+    K = E.n_occ - 1 if E.overflow else E.n_occ     # complete occurrences
     period = 0
+    first = 0
     for M in range(1, K // 2 + 1):
-        ok = True
-        for k in range(K - M):
-            if not _same_occurrence(E, k, k + M, k + M == K - 1, tol):
-                ok = False
-                break
-        if ok:
+        k = K - M - 1
+        while k >= 0 and _same_occurrence(E, k, k + M, tol):
+            k -= 1
+        if K - (k + 1) >= 2 * M:
             period = M
+            first = k + 1
             break
     if period == 0:
-        E.mode = STANDBY
-        return
+        return False
     n = E.n
     rlo, rhi, lo, hi = E.rlo, E.rhi, E.lo, E.hi
-    for m in range(period):
+    for m in range(first, first + period):
         fm = E.seg_first[m]
         last = E.seg_nb[m] - 1
         for k in range(m + period, K, period):
@@ -249,34 +299,22 @@ def _fold(E: EnvelopeState, tol) -> None:
                     if rlo[src + i] < rlo[dst + i]:
                         rlo[dst + i] = rlo[src + i]
     for m in range(period):
-        fm = E.seg_first[m]
-        nb = E.seg_nb[m]
-        for i in range(n):
-            prev_hi = hi[fm * n + i]
-            prev_lo = lo[fm * n + i]
-            for b in range(nb):
-                k = (fm + b) * n + i
-                cur_hi = hi[k]
-                cur_lo = lo[k]
-                h = cur_hi if cur_hi > prev_hi else prev_hi
-                lw = cur_lo if cur_lo < prev_lo else prev_lo
-                if b + 1 < nb:
-                    if hi[k + n] > h:
-                        h = hi[k + n]
-                    if lo[k + n] < lw:
-                        lw = lo[k + n]
-                hi[k] = h
-                lo[k] = lw
-                prev_hi = cur_hi
-                prev_lo = cur_lo
+        E.seg_first[m] = E.seg_first[first + m]
+        E.seg_nb[m] = E.seg_nb[first + m]
     E.n_seg = period
     E.used = E.seg_first[period - 1] + E.seg_nb[period - 1]
-    E.cur = (K - 1 + E.n_late) % period     # later by the move starts not recorded
+    # the live segment: move start number n_occ + n_late of the recording
+    E.cur = (E.n_occ + E.n_late - first - 1) % period
     E.mode = ARMED
+    E.why = StandbyReason.NONE
+    E.v_bin = -1
+    for i in range(n):
+        E.off[i] = 0.0
+    return True
 
 
 def _open_bin(E: EnvelopeState, ym, res, col, fault) -> None:
-    """Learning: a new bin for the occurrence being recorded (or overflow)."""
+    """Recording: a new bin for the occurrence being recorded (or overflow)."""
     if E.used >= len(E.seg_first):
         E.overflow = True
         return
@@ -296,7 +334,7 @@ def _open_bin(E: EnvelopeState, ym, res, col, fault) -> None:
 
 
 def _record(E: EnvelopeState, ym, res, col, fault) -> None:
-    """Learning: one more sample into the bin being recorded."""
+    """Recording: one more sample into the bin being recorded."""
     base = (E.used - 1) * E.n
     for i in range(E.n):
         if fault[i]:
@@ -313,21 +351,32 @@ def _record(E: EnvelopeState, ym, res, col, fault) -> None:
                 E.lo[k] = res[i]
 
 
-def _on_program(E: EnvelopeState, ym, k: int, tol, fault) -> bool:
-    """I_DM,f of every joint (but faulty ones) in the learned range of bin k, within tol."""
+def _on_program(E: EnvelopeState, ym, first: int, nb: int, b: int, tol, fault) -> bool:
+    """I_DM,f of every joint (but faulty ones) in the learned range of bin b of the
+    segment or of a neighbour, within tol."""
     rlo, rhi = E.rlo, E.rhi
-    base = k * E.n
-    for i in range(E.n):
+    n = E.n
+    k0 = first + (b - 1 if b > 0 else b)
+    k1 = first + (b + 1 if b + 1 < nb else b)
+    for i in range(n):
         if fault[i]:
             continue
+        lw = rlo[k0 * n + i]
+        h = rhi[k0 * n + i]
+        for k in range(k0 + 1, k1 + 1):
+            if rlo[k * n + i] < lw:
+                lw = rlo[k * n + i]
+            if rhi[k * n + i] > h:
+                h = rhi[k * n + i]
         y = ym[i]
-        if y < rlo[base + i] - tol[i] or y > rhi[base + i] + tol[i]:
+        if y < lw - tol[i] or y > h + tol[i]:
             return False
     return True
 
 
-def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool, learning: bool) -> list:
-    """The first half of a sample: steps a to d of the module docstring.
+def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
+                  scale: float = 1.0) -> list:
+    """The first half of a sample: steps a to e of the module docstring.
 
     Parameters
     ----------
@@ -335,9 +384,10 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool, learning: boo
     p : SensorParams
     ym, res, fault : lists, per joint
         I_DM,f (held on an input fault), R (eq. 1) and the input faults of this sample.
-    init, learning : bool
-        The sensitivity FSM is in INIT (this is the sample of the Init service), or
-        in LEARNING, after its step of this sample.
+    init : bool
+        The sensitivity FSM is in INIT (this is the sample of the Init service).
+    scale : float
+        ``supervision_scale`` of this sample (1 normal, above 1 less sensitive, 0 muted).
 
     Returns
     -------
@@ -350,83 +400,118 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool, learning: boo
         return ecol
     tol = p.envelope_match_tol
 
-    # a. Mode, from the sensitivity FSM.
+    # a. Mode, and the learning clock.
     if init:
-        E.mode = LEARNING
-        E.n_occ = 0
-        E.used = 0
-        E.overflow = False
-        E.n_late = 0
-        E.n_seg = 0
-        E.v_bin = -1
-    elif E.mode == LEARNING and not learning:
-        _fold(E, tol)
+        _restart(E, LEARNING, StandbyReason.NONE)
+    elif E.mode == LEARNING or E.mode == STANDBY:
+        E.learn_k += 1
 
     # b. Program clock, from I_DM,f.
     active, froze = _program_clock(E, p, ym, fault)
+
+    # c. Fold, at a move start once the learning time has passed.
+    if (E.mode == LEARNING or E.mode == STANDBY) and E.move_start \
+            and E.learn_k >= p.learning_samples:
+        if not _fold(E, tol):
+            if E.mode == LEARNING:
+                E.why = StandbyReason.NOT_REPEATED
+            E.mode = STANDBY
+            if E.overflow:              # full: record again from this move start
+                E.n_occ = 0
+                E.used = 0
+                E.overflow = False
+                E.n_late = 0
     if E.mode != ARMED:
         return ecol
 
-    # c. Tracking: the live segment must follow the learned program.
+    # d. Tracking: the live segment must follow the learned program.
     if E.move_start:
         E.cur = E.cur + 1 if E.cur + 1 < E.n_seg else 0
     nb = E.seg_nb[E.cur]
     first = E.seg_first[E.cur]
     b = E.t_bin if E.t_bin < nb else nb - 1
-    if (not E.move_start and active and E.t_bin >= nb) or (froze and E.t_bin < nb - 2) \
-            or not _on_program(E, ym, first + b, tol, fault):
-        E.mode = STANDBY
+    why = StandbyReason.NONE
+    if not E.move_start and active and E.t_bin >= nb:
+        why = StandbyReason.LONGER
+    elif froze and E.t_bin < nb - 2:
+        why = StandbyReason.SHORTER
+    elif not _on_program(E, ym, first, nb, b, tol, fault):
+        why = StandbyReason.OFF_PROGRAM
+    if why != StandbyReason.NONE:
+        _restart(E, STANDBY, why)
         return ecol
 
-    # d. Adaptation at the end of a bin's visit, then the test.
+    # e. Visits: adaptation at the end of a bin's visit; then the test.
     k = first + b
     if E.move_start or k != E.v_bin:
-        if E.v_bin >= 0 and not E.v_spoiled:
+        if E.v_bin >= 0 and not E.v_spoiled and not E.v_frozen:
             _adapt(E, p, E.v_bin)
         E.v_bin = k
+        E.v_len = 0
         E.v_spoiled = False
+        E.v_muted = False
+        E.v_frozen = False
         for i in range(n):
             E.vlo[i] = math.inf
             E.vhi[i] = -math.inf
-    lo, hi = E.lo, E.hi
-    base = k * n
-    margin_k, bias0 = p.envelope_margin, p.coll_bias0
-    for i in range(n):
-        if fault[i]:
-            continue
-        r = res[i]
-        h = hi[base + i]
-        lw = lo[base + i]
-        if lw <= h:
-            m = margin_k * bias0[i]
-            if r > h + m or r < lw - m:
-                ecol[i] = True
+    if E.frozen:
+        E.v_frozen = True
+    E.v_len += 1
+    if scale > 0.0:
+        lo, hi, off = E.lo, E.hi, E.off
+        k0 = first + (b - 1 if b > 0 else b)
+        k1 = first + (b + 1 if b + 1 < nb else b)
+        margin_k, bias0 = p.envelope_margin, p.coll_bias0
+        for i in range(n):
+            if fault[i]:
+                continue
+            r = res[i] - off[i]
+            h = hi[k0 * n + i]
+            lw = lo[k0 * n + i]
+            for kk in range(k0 + 1, k1 + 1):
+                if hi[kk * n + i] > h:
+                    h = hi[kk * n + i]
+                if lo[kk * n + i] < lw:
+                    lw = lo[kk * n + i]
+            if lw <= h:
+                m = margin_k * bias0[i] * scale
+                if r > h + m or r < lw - m:
+                    ecol[i] = True
     return ecol
 
 
-def envelope_learn(E: EnvelopeState, ym, res, col, fault, learning: bool) -> None:
-    """The second half of a sample: steps e and f of the module docstring.
+def envelope_learn(E: EnvelopeState, p, ym, res, col, fault, scale: float = 1.0) -> None:
+    """The second half of a sample: steps f and g of the module docstring.
 
     ``col`` is the sensor's ``collision`` of this sample per joint (the paper's test
     OR the envelope's, asserted on an input fault); the other arguments are those
     of :func:`envelope_test` for the same sample.
     """
-    if E.mode == LEARNING:
-        if learning:                # e. Recording (not on the sample of the Init service)
-            _record_sample(E, ym, res, col, fault)
+    if E.mode == LEARNING or E.mode == STANDBY:
+        # g. Recording; a sample with scale != 1 teaches no band
+        if scale != 1.0:
+            col = [True] * E.n
+        _record_sample(E, ym, res, col, fault)
     elif E.mode == ARMED:
-        # f. The visit learns the range of R, unless a sample of it is flagged.
-        vlo, vhi = E.vlo, E.vhi
+        # f. The visit's range of R - off; spoiled by a flag, muted by a scale != 1.
+        vlo, vhi, off = E.vlo, E.vhi, E.off
+        faulty = False
         for i in range(E.n):
             if fault[i]:
+                faulty = True
                 continue
-            r = res[i]
+            r = res[i] - off[i]
             if r > vhi[i]:
                 vhi[i] = r
             if r < vlo[i]:
                 vlo[i] = r
         if any(col):
             E.v_spoiled = True      # the visit's range holds a flagged sample: never applied
+        if scale != 1.0 or faulty:
+            E.v_spoiled = True
+            E.v_muted = True
+        if E.v_frozen and not E.v_muted and E.v_len == 2 * p.envelope_bin_samples:
+            _track_offset(E, p, E.v_bin)
 
 
 def _program_clock(E: EnvelopeState, p, ym, fault) -> tuple[bool, bool]:
@@ -482,7 +567,7 @@ def _program_clock(E: EnvelopeState, p, ym, fault) -> tuple[bool, bool]:
 
 
 def _record_sample(E: EnvelopeState, ym, res, col, fault) -> None:
-    """Step e: one sample of the learning phase into the recording."""
+    """Step g: one sample into the recording."""
     if E.overflow:
         # the recording is full: count the segments it no longer records
         if E.move_start and E.n_late < 2**31 - 1:
@@ -505,7 +590,8 @@ def _record_sample(E: EnvelopeState, ym, res, col, fault) -> None:
 
 
 def _adapt(E: EnvelopeState, p, k: int) -> None:
-    """Step d: the band of bin k moves towards the range of R over its visit."""
+    """Step e: the band of bin k moves towards the range of R - off over its visit,
+    both bounds, both ways."""
     a = p.envelope_bin_samples * p.dt / p.envelope_tau_s
     if a > 1.0:
         a = 1.0
@@ -514,8 +600,20 @@ def _adapt(E: EnvelopeState, p, k: int) -> None:
     base = k * n
     for i in range(n):
         j = base + i
-        if lo[j] <= hi[j]:
-            if vhi[i] > hi[j]:
-                hi[j] += a * (vhi[i] - hi[j])
-            if vlo[i] < lo[j]:
-                lo[j] += a * (vlo[i] - lo[j])
+        if lo[j] <= hi[j] and vlo[i] <= vhi[i]:
+            hi[j] += a * (vhi[i] - hi[j])
+            lo[j] += a * (vlo[i] - lo[j])
+
+
+def _track_offset(E: EnvelopeState, p, k: int) -> None:
+    """Step f: the offset of every joint moves by the shift of the middle of its
+    range over this frozen visit from the middle of the band of bin k."""
+    n = E.n
+    lo, hi, vlo, vhi, off = E.lo, E.hi, E.vlo, E.vhi, E.off
+    base = k * n
+    for i in range(n):
+        j = base + i
+        if lo[j] <= hi[j] and vlo[i] <= vhi[i]:
+            dev = 0.5 * (vlo[i] + vhi[i]) - 0.5 * (lo[j] + hi[j])
+            if abs(dev) <= p.coll_bias0[i]:
+                off[i] += dev

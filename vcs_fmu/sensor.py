@@ -390,15 +390,13 @@ class VirtualCollisionSensor:
         ym = [j.ym for j in joints]
         env = S.envelope
         flagged = envelope_test(env, self.params, ym, residue, fault,
-                                S.adapt_state == AdaptState.INIT,
-                                S.adapt_state == AdaptState.LEARNING)
+                                S.adapt_state == AdaptState.INIT, S.supervision_scale)
         collision = [True] * n           # asserted on an input fault
         for i in range(n):
             if not fault[i]:
                 collision[i] = self._joint_steps(i, joints[i], flagged[i], learning) \
                     or flagged[i]
-        envelope_learn(env, ym, residue, collision, fault,
-                       S.adapt_state == AdaptState.LEARNING)
+        envelope_learn(env, self.params, ym, residue, collision, fault, S.supervision_scale)
         S.k += 1
         S.last = (residue, [j.m_err for j in joints], [j.o_cb for j in joints],
                   [j.o_thr for j in joints], [j.o_thri for j in joints], collision,

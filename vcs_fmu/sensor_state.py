@@ -155,6 +155,7 @@ class SensorState:
     growth_k: int = 0                # sample of the last growth of any Coll_Ident
     learn_end_k: int = -1            # sample the learning time passed (-1: not yet)
     set_k: int = -1                  # sample of the Set service (-1: not yet)
+    supervision_scale: float = 1.0   # the supervision_scale input of this sample
 
     @classmethod
     def initial(cls, params: SensorParams, n_sections: int) -> SensorState:

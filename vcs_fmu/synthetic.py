@@ -36,6 +36,7 @@ __all__ = [
     "SyntheticProgram",
     "SyntheticTrace",
     "WorkCellTrace",
+    "add_offset",
     "cyclic_currents",
     "inject_collision",
     "program_currents",
@@ -94,6 +95,17 @@ def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
         meas[:, j] += bump
     return dataclasses.replace(trace, measured_current=meas, collision_onset_s=onset_s,
                                collision_joints=tuple(joints))
+
+
+def add_offset(trace: SyntheticTrace, from_s: float, joints=(1,),
+               offset_a: float = 0.3) -> SyntheticTrace:
+    """Add a constant offset of ``offset_a`` to the measured current of ``joints`` from
+    ``from_s`` on (a dress pack or a tool changed, which the model does not know).
+    Returns a new trace."""
+    meas = trace.measured_current.copy()
+    for j in joints:
+        meas[trace.time >= from_s, j] += offset_a
+    return dataclasses.replace(trace, measured_current=meas)
 
 
 # -- the program: motion, model, real robot, current sensor ---------------------------
@@ -273,6 +285,48 @@ def _jerk_limited_move(n: int, duration_s: float):
     return s, v / duration_s, a / duration_s ** 2
 
 
+def _continuous_quarter_ramp(u: np.ndarray, duration_s: float):
+    """The move of :func:`_quarter_ramp_move` in continuous time: normalised position,
+    velocity and acceleration at the times ``u`` (s) from the move's start, a move of
+    ``duration_s`` from 0 to 1 (before its start 0, after its end 1, at rest)."""
+    ramp = 0.25 * duration_s
+    norm = duration_s - ramp                  # the integral of the unscaled velocity
+    w = np.clip(u, 0.0, duration_s)
+    s = (0.5 * ramp + (w - ramp)) / norm
+    v = np.full_like(w, 1.0 / norm)
+    a = np.zeros_like(w)
+    for side, x, sign in ((w < ramp, w, 1.0), (w > duration_s - ramp, duration_s - w, -1.0)):
+        xs = x[side]
+        sin = np.sin(np.pi * xs / ramp)
+        part = 0.5 * (xs - ramp / np.pi * sin) / norm
+        s[side] = part if sign > 0 else 1.0 - part
+        v[side] = 0.5 * (1 - np.cos(np.pi * xs / ramp)) / norm
+        a[side] = sign * 0.5 * np.pi / ramp * sin / norm
+    rest = (u <= 0.0) | (u >= duration_s)
+    v[rest] = 0.0
+    a[rest] = 0.0
+    return s, v, a
+
+
+def _continuous_motion(pieces, n_joints: int, dt: float, samples: int,
+                       start_time_s: float) -> JointMotion:
+    """Sample at every ``dt`` a motion given in continuous time: ``pieces`` lists the
+    moves (start_s, duration_s, q0, q1) in order; between them the robot rests."""
+    t = np.arange(samples) * dt
+    starts = np.array([p[0] for p in pieces])
+    idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, None)
+    q0 = np.array([p[2] for p in pieces])[idx]
+    d = np.array([p[3] for p in pieces])[idx] - q0
+    s = np.empty(samples)
+    v = np.empty(samples)
+    a = np.empty(samples)
+    for m, (t0, dur, _, _) in enumerate(pieces):
+        sel = idx == m
+        s[sel], v[sel], a[sel] = _continuous_quarter_ramp(t[sel] - t0, dur)
+    return JointMotion(dt, start_time_s + t, q0 + s[:, None] * d, v[:, None] * d,
+                       a[:, None] * d)
+
+
 class _Path:
     """A joint motion built segment by segment: moves between poses and holds."""
 
@@ -380,6 +434,9 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
                      program_seed: int | None = None,
                      changed_program_seed: int | None = None,
                      change_after_cycles: int | None = None,
+                     alternate: bool = False, home_distance: float = 1.0,
+                     override: float = 1.0, override_after_cycles: int | None = None,
+                     continuous_time: bool = False,
                      start_time_s: float = 0.0) -> SyntheticTrace:
     """A cyclic multi-joint program: moves, dwells, and random waits between cycles.
 
@@ -427,6 +484,20 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     changed_program_seed, change_after_cycles : optional
         After ``change_after_cycles`` cycles, run the program of
         ``changed_program_seed`` instead (same joints): a changed program.
+    alternate : bool
+        With ``changed_program_seed``: the cycles alternate between the two
+        programs (two part variants), both tours from the same pose.
+    home_distance : float
+        The first move of the first cycle starts from a home pose this many
+        times as far from its target as the program's own start (1: none; a
+        first cycle that differs, in the same time, so faster).
+    override, override_after_cycles : optional
+        From cycle ``override_after_cycles`` on, the moves run at ``override``
+        times their speed (the operator's speed override; 0.5: twice as long).
+    continuous_time : bool
+        The program runs on the controller's clock, not the sensor's: move
+        durations, dwells and waits are not rounded to samples, so every
+        cycle is sampled at another phase of the program.
 
     Returns
     -------
@@ -450,8 +521,8 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
         for k in range(1, moves):
             hold = r.uniform(size=n_joints) > 0.7
             poses[k, hold] = poses[k - 1, hold]
-        durations = [int(round(r.uniform(*move_s) / dt)) for _ in range(moves)]
-        return poses, durations
+        durations_s = [r.uniform(*move_s) for _ in range(moves)]
+        return poses, [int(round(d / dt)) for d in durations_s], durations_s
 
     programs = [make_program(prog_rng)]
     if changed_program_seed is not None:
@@ -460,25 +531,45 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     n_dwell = int(round(dwell_s / dt))
     path = _Path(n_joints)
     spans = []
+    pieces = []                 # continuous_time: (start_s, duration_s, q0, q1) per move
+    t_s = 0.0
     for c in range(cycles):
-        poses, durations = programs[1 if (change_after_cycles is not None
-                                          and c >= change_after_cycles) else 0]
+        if alternate and changed_program_seed is not None:
+            which = c % 2
+        else:
+            which = 1 if (change_after_cycles is not None and c >= change_after_cycles) else 0
+        poses, durations, durations_s = programs[which]
+        speed = override if (override_after_cycles is not None
+                             and c >= override_after_cycles) else 1.0
         for k in range(moves):
+            q0, q1 = poses[k], poses[(k + 1) % moves]
+            if c == 0 and k == 0 and home_distance != 1.0:
+                q0 = q1 - home_distance * (q1 - q0)
+            wait = rng.uniform(*wait_s) if k == moves - 1 else 0.0
+            if continuous_time:
+                dur = durations_s[k] / speed
+                spans.append((start_time_s + t_s, start_time_s + t_s + dur))
+                pieces.append((t_s, dur, q0, q1))
+                t_s += dur + dwell_s + max(0.0, wait)
+                continue
+            n_move = durations[k] if speed == 1.0 else int(round(durations_s[k] / speed / dt))
             t = path.samples
-            spans.append((start_time_s + t * dt, start_time_s + (t + durations[k]) * dt))
-            path.move(poses[k], poses[(k + 1) % moves], _quarter_ramp_move(durations[k], dt))
+            spans.append((start_time_s + t * dt, start_time_s + (t + n_move) * dt))
+            path.move(q0, q1, _quarter_ramp_move(n_move, dt))
             n_rest = n_dwell
             if k == moves - 1:
-                n_rest += max(0, int(round(rng.uniform(*wait_s) / dt)))
-            path.hold(poses[(k + 1) % moves], n_rest)
+                n_rest += max(0, int(round(wait / dt)))
+            path.hold(q1, n_rest)
     drift = Drift(friction_drift, drift_tau_s)
+    motion = (_continuous_motion(pieces, n_joints, dt, int(round(t_s / dt)), start_time_s)
+              if continuous_time else path.motion(dt, start_time_s))
     program = SyntheticProgram(
-        path.motion(dt, start_time_s), joints,
+        motion, joints,
         RealRobot(inertia_gain=1 + gain_error, gravity_gain=1 + gain_error, offset_a=0.05,
                   friction_drift=drift),
         lag_s=lag_s, noise_rms_a=noise_rms_a)
     model = program.model_current()
-    poses, durations = programs[0]
+    poses, durations, durations_s = programs[0]
     period = (sum(durations) + moves * n_dwell) * dt
     return SyntheticTrace(program.motion.time, program.measured_current(rng), model, period,
                           moves=tuple(spans))

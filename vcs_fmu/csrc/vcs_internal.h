@@ -94,26 +94,30 @@ typedef struct {
 
 /* Scalar state of the cycle envelope (EnvelopeState in vcs_fmu/envelope.py,
  * same names).  Its arrays live in the instance's single allocation:
- * per joint yp, dp, vlo, vhi; per bin and joint rlo, rhi, lo, hi (bin-major);
+ * per joint yp, dp, vlo, vhi, off; per bin and joint rlo, rhi, lo, hi (bin-major);
  * per bin seg_first, seg_nb.  Memory: 32 bytes per bin of capacity and joint,
- * plus 8 bytes per bin, plus 32 bytes per joint. */
+ * plus 8 bytes per bin, plus 40 bytes per joint. */
 typedef struct {
     int32_t mode;               /* VcsEnvelopeMode             */
+    int32_t why;                /* reason of the latest stand-down (StandbyReason) */
     int32_t started;
+    int32_t frozen;
     int64_t quiet;
     int64_t t_pos;
+    int64_t learn_k;            /* samples since the learning (or re-learning) began */
+    int64_t v_len;              /* samples of the visit in progress */
     int32_t t_bin;
-    int32_t frozen;
     int32_t in_seg;
     int32_t n_occ;
     int32_t used;
-    int32_t overflow;           /* the recording is full (learning goes on) */
+    int32_t overflow;           /* the recording is full */
     int32_t n_seg;
     int32_t cur;
     int32_t n_late;             /* move starts since the recording filled */
     int32_t v_bin;              /* bin of the visit in progress (-1: none) */
-    int32_t v_spoiled;          /* a sample of that visit was flagged */
-    int32_t pad;
+    int32_t v_spoiled;          /* a sample of that visit was flagged or muted */
+    int32_t v_muted;            /* ... muted (supervision_scale != 1, input fault) */
+    int32_t v_frozen;           /* its segment froze while on it */
 } VcsEnvelope;
 
 /* One instance (the opaque VcsSensor of vcs_core.h). */
@@ -158,9 +162,11 @@ struct VcsSensor {
     int64_t envelope_bin_samples;
     int64_t envelope_quiet_samples;
     int32_t envelope_standby;   /* output: mode is STANDBY      */
+    double supervision_scale;   /* input of this sample: 1 normal, > 1 less sensitive, 0 muted */
     VcsEnvelope env;
     double *env_yp, *env_dp;    /* n_joints each                */
-    double *env_vlo, *env_vhi;  /* n_joints each: R over the visit */
+    double *env_vlo, *env_vhi;  /* n_joints each: R - off over the visit */
+    double *env_off;            /* n_joints: offset of R (step f)  */
     double *env_rlo, *env_rhi;  /* envelope_capacity x n_joints  */
     double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
     int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */

@@ -43,8 +43,8 @@ size_t vcs_sensor_memory_size(const VcsCapacities *caps) {
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
            align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
            2 * n * c * sizeof(double) +
-           /* the cycle envelope: yp, dp, vlo, vhi; rlo, rhi, lo, hi; seg_first, seg_nb */
-           4 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
+           /* the cycle envelope: yp, dp, vlo, vhi, off; rlo, rhi, lo, hi; seg_first, seg_nb */
+           5 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
            align8(2 * ec * sizeof(int32_t));
 }
 
@@ -83,7 +83,8 @@ VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
     s->env_dp = s->env_yp + n_joints;
     s->env_vlo = s->env_dp + n_joints;
     s->env_vhi = s->env_vlo + n_joints;
-    s->env_rlo = s->env_vhi + n_joints;
+    s->env_off = s->env_vhi + n_joints;
+    s->env_rlo = s->env_off + n_joints;
     s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
     s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
     s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
@@ -186,6 +187,7 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->growth_sample = 0;
     s->collision_any = 0;
     s->input_fault_any = 0;
+    s->supervision_scale = 1.0;
     vcs_envelope_reset(s);
 }
 

@@ -11,7 +11,7 @@
 /*
  * Layout: header, VcsParams, n VcsJointParams, the scalar state, n VcsJoint,
  * then per joint buf_n values of buf_err and of buf_dev; then the cycle
- * envelope: EnvScalars, yp and dp (n each), rlo, rhi, lo and hi of the bins in use
+ * envelope: EnvScalars, yp, dp, vlo, vhi and off (n each), rlo, rhi, lo and hi of the bins in use
  * (used x n each) and seg_first, seg_nb of its segments (env_seg_count).  A
  * raw copy of the structs: a state restores into the same build on the same
  * platform (what FMI asks of a serialised FMU state).
@@ -57,7 +57,7 @@ static int32_t env_seg_count(const VcsEnvelope *E) {
 
 /* Bytes of the envelope part of a serialised state. */
 static size_t env_state_size(int32_t n, const VcsEnvelope *E) {
-    return sizeof(EnvScalars) + 4 * (size_t)n * sizeof(double) +
+    return sizeof(EnvScalars) + 5 * (size_t)n * sizeof(double) +
            4 * (size_t)E->used * (size_t)n * sizeof(double) +
            2 * (size_t)env_seg_count(E) * sizeof(int32_t);
 }
@@ -144,6 +144,8 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         w += n * sizeof(double);
         memcpy(w, s->env_vhi, n * sizeof(double));
         w += n * sizeof(double);
+        memcpy(w, s->env_off, n * sizeof(double));
+        w += n * sizeof(double);
         memcpy(w, s->env_rlo, m);
         w += m;
         memcpy(w, s->env_rhi, m);
@@ -208,7 +210,8 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
             if (E->mode < VCS_ENV_OFF || E->mode > VCS_ENV_STANDBY || E->used < 0 ||
                 E->used > cap || E->n_occ < 0 || E->n_occ > cap || E->n_seg < 0 ||
                 E->n_seg > E->n_occ || E->cur < 0 || (E->n_seg > 0 && E->cur >= E->n_seg) ||
-                E->t_bin < 0 || E->t_pos < 0 || E->quiet < 0 ||
+                E->t_bin < 0 || E->t_pos < 0 || E->quiet < 0 || E->learn_k < 0 ||
+                E->v_len < 0 || E->why < 0 || E->why > 4 ||
                 E->v_bin < -1 || E->v_bin >= cap ||
                 (E->n_occ > 0 && E->used < 1) ||
                 env_sc.envelope_bin_samples < 1 || env_sc.envelope_quiet_samples < 1 ||
@@ -278,6 +281,8 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         memcpy(s->env_vlo, e, n * sizeof(double));
         e += n * sizeof(double);
         memcpy(s->env_vhi, e, n * sizeof(double));
+        e += n * sizeof(double);
+        memcpy(s->env_off, e, n * sizeof(double));
         e += n * sizeof(double);
         memcpy(s->env_rlo, e, m);
         e += m;
