@@ -169,6 +169,17 @@ def write_outputs(out: Path, tb: Testbed, res: RunResult, result: dict, write_tr
     return paths
 
 
+def _envelope_record(sig: dict, params) -> dict | None:
+    """The ``envelope`` record of ``result.json`` (:class:`vcs_fmu.results.EnvelopeLog`)."""
+    from vcs_fmu.results import EnvelopeLog
+
+    on = params is not None and params.cycle_envelope and "envelope_standby" in sig
+    log = EnvelopeLog(bool(on))
+    if on:
+        log.add(sig["time"], sig["envelope_standby"], sig["envelope_collision"] > 0.5)
+    return log.record()
+
+
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
     """The ``result.json`` dict of a run (the common fields and a ``testbed`` record)."""
     sig = res.signals
@@ -187,6 +198,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "collisions": res.collisions,
         "false_alarms": res.false_alarms,
         "adaptation": _adaptation_with_reason(tb, res, params),
+        "envelope": _envelope_record(sig, params),
         "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),
@@ -229,15 +241,16 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
     per_joint = ("measured_current", "model_current", "command_current", "motor_current",
                  "position", "reference_position", "residue", "threshold", "threshold_ident",
                  "model_error",
-                 "coll_bias", "collision", "joint_state", "input_fault")
+                 "coll_bias", "collision", "joint_state", "input_fault", "envelope_collision")
     for key in per_joint:
         if key in sig:
             names += [f"{key}_{i + 1}" for i in range(n)]
             cols.append(sig[key][:, :n])
-    for key in ("collision_any", "adapt_request", "adapt_state", "path_rate"):
+    for key in ("collision_any", "adapt_request", "adapt_state", "envelope_standby",
+                "path_rate"):
         if key in sig:
             names.append(key)
-            cols.append(sig[key][:, None])
+            cols.append(np.reshape(sig[key], (-1, 1)))
     for i, name in enumerate(res.obstacle_names):
         names.append(f"contact_force_{name}")
         cols.append(sig["contact_force"][:, i:i + 1])

@@ -208,3 +208,35 @@ def test_a_contact_while_supervision_is_muted_raises_no_envelope_flag_and_teache
     assert not flagged and not moved and mode == ARMED
     assert contact(1.5, 1.0)[0]
     assert contact(0.4, 1.0)[0] and not contact(0.4, 3.0)[0]
+
+
+def test_replay_reports_when_the_envelope_stood_down_and_re_armed(tmp_path, capsys):
+    """``vcs replay`` of a log whose program changes after 8 cycles, in blocks: the trace
+    has ``envelope_standby`` and ``envelope_collision``, ``result.json`` an ``envelope``
+    record (stood down within the changed program's first move, because the model currents
+    left the learned program, re-armed later with no request, no flag), and the summary
+    says so."""
+    from vcs_fmu.replay import replay
+    from vcs_fmu.tracefile import write_signals_csv
+
+    tr = program_currents(cycles=20, wait_s=(0.0, 1.0), changed_program_seed=11,
+                          change_after_cycles=8, **PROGRAM)
+    log = tmp_path / "cell.csv"
+    write_signals_csv(log, tr.time, {"measured_current": tr.measured_current,
+                                     "model_current": tr.model_current,
+                                     "adapt_request": (tr.time >= REQUEST_S).astype(float)})
+    out = tmp_path / "out"
+    result = replay(log, PARAMS, out, plots=False, trace="csv", block_rows=7000)
+    env = result["envelope"]
+    change = tr.moves[8 * 4]
+    downs = [d for d in env["stood_down"] if d["time"] >= change[0]]
+    assert downs and downs[0]["time"] <= change[1]
+    assert downs[0]["reason"] == "the model currents left the learned program"
+    assert env["rearmed_times"] and env["rearmed_times"][-1] > downs[0]["time"]
+    assert not env["standby_at_end"] and env["flagged_samples"] == 0
+    header = (out / "trace.csv").open().readline().strip().split(",")
+    assert "envelope_standby" in header and "envelope_collision_1" in header
+    from vcs_fmu.results import envelope_lines
+
+    text = "\n".join(envelope_lines(result))
+    assert "armed at the end" in text and "left the learned program" in text

@@ -37,7 +37,13 @@ from vcs_fmu.logs import (
     with_dt,
 )
 from vcs_fmu.params import SensorParams
-from vcs_fmu.results import score_flagged, summary_lines, write_result
+from vcs_fmu.results import (
+    EnvelopeLog,
+    envelope_lines,
+    score_flagged,
+    summary_lines,
+    write_result,
+)
 from vcs_fmu.signals import OUTPUTS
 
 __all__ = [
@@ -111,6 +117,7 @@ class _Pass:
     last_coll_bias: np.ndarray | None = None
     plot: Any = None
     writer: Any = None
+    envelope: Any = None             # EnvelopeLog, once the parameters are known
     #: the last sample of the previous block: a detection flagged, a label on
     centres_state: dict = field(default_factory=lambda: {"any": False, "on": False})
 
@@ -357,6 +364,9 @@ def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
                 tr = run.sensor.run(meas, model, adapt)
             k = run.samples
             run.flags.add(k, time, tr.collision, adapt)
+            if run.envelope is None:
+                run.envelope = EnvelopeLog(run.params.cycle_envelope)
+            run.envelope.add(time, tr.envelope_standby, tr.envelope_collision)
             if run.labels is not None:
                 run.labels.add(time, label)
             if run.writer is not None:
@@ -405,6 +415,7 @@ def _result(job: ReplayJob, run: _Pass) -> dict:
                               if t0 else "")),
             "coll_bias": np.asarray(run.last_coll_bias).tolist(),
         },
+        "envelope": None if run.envelope is None else run.envelope.record(),
         "columns": {"measured": layout.measured, "model": layout.model},
         "sensor_params": params.to_dict(),
     }
@@ -483,6 +494,8 @@ def cli_replay(args) -> int:
             print(f"  collision flagged at {d['time']:.3f} s by axes {d['axes']}")
         if len(dets) > 10:
             print(f"  ... and {len(dets) - 10} more")
+        for line in envelope_lines(result):
+            print(line)
     else:
         for line in summary_lines(result):
             print(line)

@@ -182,6 +182,61 @@ def set_reason(params, request_time: float | None, set_time: float | None) -> di
     return {"learning_end_time": end, "set_reason": reason}
 
 
+class EnvelopeLog:
+    """What the cycle envelope did over a run, block by block, for ``result.json``.
+
+    :meth:`add` takes each block's ``time`` (T,), ``envelope_standby`` (T,) and
+    ``envelope_collision`` (T, n); :meth:`record` gives the ``envelope`` record:
+    ``stood_down`` (each ``time`` and ``reason``), ``rearmed_times`` (the ends of
+    those stand-downs), ``standby_s``, ``flagged_samples`` and ``first_flag_time``;
+    None when the envelope is off. A stand-down before the envelope was ever
+    armed means the program had not repeated by the end of the learning time;
+    after, that the model currents left the learned program (a changed program,
+    a speed override): the envelope then re-learns and re-arms on its own.
+    """
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.prev = False
+        self.ever_armed = False
+        self.down: list[dict] = []
+        self.up: list[float] = []
+        self.standby_s = 0.0
+        self.flagged = 0
+        self.first_flag: float | None = None
+
+    def add(self, time, standby, envelope_collision) -> None:
+        if not self.enabled or len(time) == 0:
+            return
+        sb = np.asarray(standby, bool).reshape(-1)
+        dt = float(time[1] - time[0]) if len(time) > 1 else 0.0
+        self.standby_s += float(sb.sum()) * dt
+        flags = np.asarray(envelope_collision, bool)
+        flags = flags.any(axis=1) if flags.ndim == 2 else flags
+        if flags.any() and self.first_flag is None:
+            self.first_flag = float(time[np.argmax(flags)])
+        self.flagged += int(flags.sum())
+        edges = np.flatnonzero(np.diff(np.concatenate(([self.prev], sb)).astype(np.int8)))
+        for k in edges:
+            if sb[k]:
+                reason = ("the model currents left the learned program" if self.ever_armed
+                          else "the program had not repeated by the end of the learning time")
+                self.down.append({"time": float(time[k]), "reason": reason})
+            else:
+                self.up.append(float(time[k]))
+                self.ever_armed = True
+        if flags.any():
+            self.ever_armed = True
+        self.prev = bool(sb[-1])
+
+    def record(self) -> dict[str, Any] | None:
+        if not self.enabled:
+            return None
+        return {"stood_down": self.down, "rearmed_times": self.up,
+                "standby_at_end": self.prev, "standby_s": self.standby_s,
+                "flagged_samples": self.flagged, "first_flag_time": self.first_flag}
+
+
 #: Sections of a result written exactly (the parameters of the run).
 _EXACT_KEYS = frozenset({"sensor_params", "params", "dt", "wall_s"})
 #: Rounding of result.json: times to the microsecond, forces to 0.1 N.
@@ -257,6 +312,22 @@ def write_result(path: str | Path, result: dict[str, Any]) -> Path:
     return path
 
 
+def envelope_lines(result: dict[str, Any]) -> list[str]:
+    """Summary lines of the cycle envelope of a ``result.json`` dict (none when off)."""
+    env = result.get("envelope")
+    if env is None:
+        return []
+    downs = env.get("stood_down") or []
+    state = "standing down at the end" if env.get("standby_at_end") else "armed at the end"
+    lines = [f"  cycle envelope: {state}; {len(downs)} stand-down(s), "
+             f"{env.get('flagged_samples', 0)} flagged sample(s)"]
+    ups = list(env.get("rearmed_times") or [])
+    for k, d in enumerate(downs[:5]):
+        again = f", re-armed at {ups[k]:.3f} s" if k < len(ups) else ""
+        lines.append(f"    stood down at {d['time']:.3f} s ({d['reason']}){again}")
+    return lines
+
+
 def summary_lines(result: dict[str, Any], action: str | None = None) -> list[str]:
     """A short human summary of a ``result.json`` dict.
 
@@ -284,6 +355,7 @@ def summary_lines(result: dict[str, Any], action: str | None = None) -> list[str
     fa = result.get("false_alarms") or []
     lines.append(f"  false alarms: {len(fa)}"
                  + (f" (first at {fa[0]['time']:.3f} s, axes {fa[0]['axes']})" if fa else ""))
+    lines += envelope_lines(result)
     ad = result.get("adaptation") or {}
     if ad.get("requested"):
         st = ad.get("set_time")
