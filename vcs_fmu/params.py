@@ -178,11 +178,12 @@ class SensorParams:
     cycle_envelope : bool
         Beyond the paper: the cycle envelope, a second collision test that
         runs in every state, moving included (default False: the sensor is
-        the paper's). It learns, during the learning phase that follows an
-        adaptation request, the band of the residue at each point of the
-        program (located by the model current, not by a period), and flags
-        `envelope_collision` when the residue leaves it; `collision` is the OR
-        of both tests. See "Beyond the paper: cycle envelope" in
+        the paper's). From an adaptation request on it learns the band of the
+        residue at each point of the program (located by the model current,
+        not by a period) and arms at the first full repetition after the
+        learning time; it flags `envelope_collision` when the residue leaves
+        the band; `collision` is the OR of both tests. When the program
+        changes it stands down and re-learns on its own. See "Beyond the paper: cycle envelope" in
         `vcs_fmu.sensor`.
     envelope_bin_s : float
         Width of one envelope bin along a move, in s (default 0.01: ten
@@ -195,10 +196,10 @@ class SensorParams:
         27 s of motion; dwells and waits use no bins beyond
         `envelope_quiet_s`). The C core allocates them at instantiation: 32
         bytes per bin and joint plus 8 bytes per bin (1.6 MB for 6 joints).
-        Learning that lasts longer (the Set service waits for a reliable
-        estimate) records the first bins only, which is enough when they
-        hold every segment of the cycle twice; else the envelope stands
-        down at the Set. 1 to 1e6.
+        A recording that fills before the learning time ends stops there
+        and is folded at its end, which is enough when it holds every segment
+        of the cycle twice; a recording that fills with no repetition starts
+        again. 1 to 1e6.
     envelope_quiet_s : float
         Time the model current must stay steady on every joint (as row 1 of
         the motion FSM) before the envelope stops opening bins: the rest of
