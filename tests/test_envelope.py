@@ -435,12 +435,11 @@ def test_a_sample_only_the_envelope_flags_teaches_none_of_the_papers_learning(wa
 
 @needs_cc
 def test_learning_longer_than_the_envelope_memory_still_arms_on_what_it_recorded(waits_trace):
-    """The Set service may wait for a reliable estimate long after the learning time (here
-    it comes after about seven cycles). With bins for only about 2.5 cycles, the recording
-    stops when they are used up, the envelope counts the segments it no longer records,
-    and at the Set it arms on the right segment: no alarm before a held mid-move
-    collision, which it then flags; the Python reference does the same, sample for
-    sample. (Before, running out of bins made it stand down for good.)"""
+    """With bins for only about 2.5 cycles, used up before the learning time (15 s) ends,
+    the recording stops when they are full, the envelope counts the segments it no longer
+    records, and at the first move start after the learning time it arms on the right
+    segment: no alarm before a held mid-move collision, which it then flags; the Python
+    reference does the same, sample for sample."""
     params = PARAMS.replace(envelope_bins=900)
     tr = waits_trace
     sensor, clean = run(CSensor, params, tr)
