@@ -175,7 +175,7 @@ def test_the_envelope_ends_its_own_learning_with_default_parameters_on_a_long_cy
 
 
 def test_a_contact_while_supervision_is_muted_raises_no_envelope_flag_and_teaches_nothing():
-    """The Python reference, a held contact (1.5 A in 0.1 s, mid-move) in the armed
+    """A held contact (1.5 A in 0.1 s, mid-move) in the armed
     envelope: with ``supervision_scale`` 0 for the whole contact (an intended contact: a
     gripper closing, a press) the envelope flags nothing and neither its band nor its
     offset moves; with the scale at 1 the same contact is flagged; at 3 (less sensitive:
@@ -192,14 +192,14 @@ def test_a_contact_while_supervision_is_muted_raises_no_envelope_flag_and_teache
         sensor = VirtualCollisionSensor(params)
         sensor.run(hit.measured_current[:k0], hit.model_current[:k0], req[:k0])
         assert sensor.envelope_mode == ARMED
-        sensor._state.supervision_scale = scale
         # the visit in progress at the change of scale ends on a later sample (and may
         # then learn from its samples before the change): the contact starts 30 ms on
         sensor.run(hit.measured_current[k0:k0 + 25], hit.model_current[k0:k0 + 25],
-                   req[k0:k0 + 25])
+                   req[k0:k0 + 25], supervision_scale=np.full(25, scale))
         E0 = sensor._state.envelope.copy()
+        rest = len(hit.time) - (k0 + 25)
         out = sensor.run(hit.measured_current[k0 + 25:], hit.model_current[k0 + 25:],
-                         req[k0 + 25:])
+                         req[k0 + 25:], supervision_scale=np.full(rest, scale))
         E = sensor._state.envelope
         moved = (list(E.hi) != list(E0.hi) or list(E.lo) != list(E0.lo) or E.off != E0.off)
         return out.envelope_collision.any(), moved, E.mode

@@ -175,7 +175,6 @@ struct VcsSensor {
     int64_t envelope_bin_samples;
     int64_t envelope_quiet_samples;
     int32_t envelope_standby;   /* output: mode is STANDBY      */
-    double supervision_scale;   /* input of this sample: 1 normal, > 1 less sensitive, 0 muted */
     VcsEnvelope env;
     double *env_yp, *env_dp;    /* n_joints each                */
     double *env_vlo, *env_vhi;  /* n_joints each: R - off over the visit */

@@ -194,7 +194,6 @@ void vcs_sensor_reset(VcsSensor *s) {
     s->supervision_scale = 1.0;
     s->collision_any = 0;
     s->input_fault_any = 0;
-    s->supervision_scale = 1.0;
     vcs_envelope_reset(s);
 }
 
