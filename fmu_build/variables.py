@@ -62,6 +62,7 @@ PARAM_UNITS = {
     "recurrence_cycles": "",
     "recurrence_match": "1",
     "startup_hold_s": "s",
+    "steady_rebase_s": "s",
     "stat_start_samples": "",
     "cycle_envelope": "",
     "envelope_bin_s": "s",

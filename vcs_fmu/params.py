@@ -229,6 +229,19 @@ class SensorParams:
         dwell. 0.3 s covers a current loop, the 15 Hz filter and a settling
         arm several times over, and no cell moves in its first 0.3 s.
         0 disables it.
+    steady_rebase_s : float
+        In the steady state, a residue flagged on every sample for this long,
+        in s (default 1.0), restarts eq. (7) from the current sample, as on
+        entering the steady state. Eq. (7) averages the running maximum of
+        abs(R) over the whole steady interval: on a joint the program never
+        moves (a wrist held still, an axis of a 7-axis arm parked) that
+        interval is the whole run, and a step in the residue that stays (a
+        dress pack or a tool changed, which the internal model does not know)
+        would be flagged for as long as the average takes to follow it: for
+        minutes. A collision is stopped by the reaction within tens of ms; a
+        residue flagged without a break for a second on a still joint is a
+        changed model, or a contact the robot is already stopped in, so the
+        estimate takes it from there. Positive.
     stat_start_samples : int
         Samples over which the noise statistics of the motion FSM start as a
         plain mean and variance before the exponential weight of
@@ -328,6 +341,7 @@ class SensorParams:
     recurrence_cycles: int = 3
     recurrence_match: float = 0.1
     startup_hold_s: float = 0.3
+    steady_rebase_s: float = 1.0
     stat_start_samples: int = 50
     cycle_envelope: bool = False
     envelope_bin_s: float = 0.01
@@ -403,6 +417,7 @@ class SensorParams:
         need(1 <= self.recurrence_cycles <= 1_000_000, "recurrence_cycles", "must be 1 to 1e6")
         need(self.recurrence_match > 0, "recurrence_match", "must be positive")
         need(self.startup_hold_s >= 0, "startup_hold_s", "must be >= 0 (s)")
+        need(self.steady_rebase_s > 0, "steady_rebase_s", "must be positive (s)")
         need(1 <= self.stat_start_samples <= 1_000_000, "stat_start_samples",
              "must be 1 to 1e6 samples")
         # the cycle envelope (checked also when off: a file that switches it on stays valid)
@@ -468,6 +483,11 @@ class SensorParams:
     def envelope_quiet_samples(self) -> int:
         """`envelope_quiet_s` in samples (rounded), at least 1."""
         return max(1, int(round(self.envelope_quiet_s / self.dt)))
+
+    @property
+    def steady_rebase_samples(self) -> int:
+        """`steady_rebase_s` in samples, at least 1."""
+        return max(1, int(round(self.steady_rebase_s / self.dt)))
 
     @property
     def ts_steady_samples(self) -> int:

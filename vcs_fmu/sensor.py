@@ -230,6 +230,7 @@ class VirtualCollisionSensor:
         self._noise_weight = p.dt / p.noise_tau_s      # of the noise statistics (step 10)
         self._growth_factor = 1.0 + p.learning_growth_tol
         self._ts_samples = p.ts_steady_samples
+        self._rebase_samples = p.steady_rebase_samples
         self._dwell_samples = p.unsafe_min_dwell_samples
         self._learning_samples = p.learning_samples
         self._learning_stable_samples = p.learning_stable_samples
@@ -474,6 +475,15 @@ class VirtualCollisionSensor:
         # threshold times the supervision scale (muted at 0).
         tested = state != MOVING
         col = tested and scale > 0.0 and r_abs > scale * thr
+        # A still joint flagged for steady_rebase_s without a break: eq. (7) starts
+        # afresh from the next sample (a changed model, not a collision).
+        if state == STEADY and col and learn:
+            j.ss_flagged_n += 1
+            if j.ss_flagged_n >= self._rebase_samples:
+                j.ss_restart = True
+                j.ss_flagged_n = 0
+        else:
+            j.ss_flagged_n = 0
         j.r_prev = r_abs
         j.init = True
         j.o_cb = cb

@@ -95,6 +95,7 @@ class _Joint:
     ss_n: int = 0                    # N
     m_ss: float = 0.0                # m_err held between T_s samples
     ss_restart: bool = False         # samples that learn nothing came: eq. (7) starts afresh
+    ss_flagged_n: int = 0            # steady samples flagged without a break (steady_rebase_s)
     # 4. model error, unsteady (eqs. 9-11): err_us, two ring buffers and their sums
     us_max: float = 0.0              # err_us: running max of |R|
     buf_err: array = dataclasses.field(default_factory=lambda: array("d"))  # err_us(tau)

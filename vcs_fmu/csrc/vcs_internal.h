@@ -46,6 +46,7 @@ typedef struct {
     int32_t recurrence_cycles;
     double recurrence_match;   /* fraction of coll_bias0 */
     double startup_hold_s;     /* s  */
+    double steady_rebase_s;    /* s  */
     int32_t stat_start_samples;
     /* the cycle envelope, beyond the paper (vcs_fmu/envelope.py) */
     int32_t cycle_envelope;    /* 0 / 1 */
@@ -84,6 +85,7 @@ typedef struct {
     int64_t rep_n;
     double rep_ym;
     int32_t rep_away, ss_restart;
+    int64_t ss_flagged_n;           /* steady samples flagged without a break */
     int64_t ep_quiet;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
@@ -150,6 +152,7 @@ struct VcsSensor {
     int64_t learning_stable_samples;
     int64_t learning_max_samples;   /* upper bound of LEARNING (learning_max_s) */
     int64_t startup_hold_samples;
+    int64_t steady_rebase_samples;
     double noise_ratio;         /* sigma_R / sigma_dR/dt of the low-pass, s */
     /* state of the sensitivity FSM and the clock */
     int32_t adapt_state;

@@ -146,6 +146,7 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         double sw = nearbyint(vcs_stable_window_s(&s->params) / s->params.dt);
         double lm = nearbyint(vcs_learning_max_s(&s->params) / s->params.dt);
         double sh = nearbyint(s->params.startup_hold_s / s->params.dt);
+        double rb = nearbyint(s->params.steady_rebase_s / s->params.dt);
         s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
         s->learning_samples = (int64_t)ls;
         s->envelope_bin_samples = eb < 1.0 ? 1 : (int64_t)eb;
@@ -155,6 +156,7 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         s->learning_max_samples = (int64_t)lm < s->learning_samples ? s->learning_samples
                                                                      : (int64_t)lm;
         s->startup_hold_samples = (int64_t)sh;
+        s->steady_rebase_samples = rb < 1.0 ? 1 : (int64_t)rb;
     }
     s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
                                              s->params.filter_cutoff_hz, s->params.dt);
@@ -247,7 +249,7 @@ static int steady_period_starts(int64_t m, int64_t ts_n) {
 typedef struct {
     double dt, inv_dt, a_n, noise_k, impulse_k, delta, alpha, entry_ratio, growth_f, tau_a_s;
     int32_t buf_len;
-    int64_t ts_n, dwell_n;
+    int64_t ts_n, dwell_n, rebase_n;
     int ns;
     const double (*sos)[5];
     size_t cap;
@@ -481,6 +483,17 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
      * threshold times the supervision scale (muted at 0). */
     tested = state != VCS_MOVING;
     col = tested && c->scale > 0.0 && r_abs > c->scale * thr;
+    /* A still joint flagged for steady_rebase_s without a break: eq. (7) starts
+     * afresh from the next sample (a changed model, not a collision). */
+    if (state == VCS_STEADY && col && c->learn) {
+        j->ss_flagged_n += 1;
+        if (j->ss_flagged_n >= c->rebase_n) {
+            j->ss_restart = 1;
+            j->ss_flagged_n = 0;
+        }
+    } else {
+        j->ss_flagged_n = 0;
+    }
 
     if (col && !j->out.collision && s->log != NULL) {
         char buf[160];
@@ -648,6 +661,7 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.tau_a_s = p->tau_a_s;
     c.buf_len = p->us_buffer_len;
     c.ts_n = s->ts_steady_samples;
+    c.rebase_n = s->steady_rebase_samples;
     c.dwell_n = s->unsafe_dwell_samples;
     c.ns = s->n_sections;
     c.sos = (const double (*)[5])s->sos;
