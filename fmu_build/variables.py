@@ -61,6 +61,7 @@ PARAM_UNITS = {
     "learning_max_s": "s",
     "recurrence_cycles": "",
     "recurrence_match": "1",
+    "unsafe_model_ratio": "1",
     "startup_hold_s": "s",
     "stat_start_samples": "",
     "cycle_envelope": "",

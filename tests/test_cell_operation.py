@@ -1,4 +1,5 @@
-"""The paper's sensor left on in a cell: hits after Set, learning that ends, intended contact.
+"""The paper's sensor left on in a cell: hits after Set, learning that ends, move starts,
+intended contact.
 
 Programs as cells run them (:func:`vcs_fmu.synthetic.program_currents`: random
 waits between cycles, sensor noise, a model error, a friction drift), default
@@ -123,6 +124,63 @@ def test_learning_max_s_defaults_to_three_learning_times_and_never_below_one():
     assert SensorParams(learning_max_s=2.0).learning_max_samples == 10_000
 
 
+# -- move starts: a move faster than any before -----------------------------------------------
+
+def _from_home(home_distance: float, seed: int = 1):
+    # a cell switched on, standing 1 s for its first part, a 10 % model error; the first
+    # move of the first cycle starts from home, home_distance x as far, in the same time
+    return program_currents(n_joints=6, cycles=12, wait_s=(0.0, 1.5), friction_drift=0.1,
+                            gain_error=0.1, lead_s=1.0, home_distance=home_distance,
+                            seed=seed)
+
+
+def test_a_first_move_from_home_does_not_alarm_and_a_collision_after_it_is_on_time():
+    # The first move, 1.6 x further than the program's own, enters the impulse state on
+    # its acceleration ramp; with the model error held from the dwell the residue of
+    # the model's 10 % error crossed the threshold: 19 alarm samples on joint 5 from
+    # 1.095 s on the code without the unsafe states' model ratio. Now none, anywhere
+    # before the collision, and the collision at the end of the run is flagged after
+    # 13 ms, as on the run whose first cycle is ordinary (13 ms).
+    p = SensorParams()
+    delays = []
+    for home in (1.6, 1.0):
+        tr = _from_home(home)
+        onset = dwell_point(tr, 11, move=MOVES - 1)
+        hit = inject_collision(tr, onset, joints=(1, 2), peak_a=2.5, duration_s=0.5)
+        out = CSensor(p).run(hit.measured_current, hit.model_current, request_at_start(tr))
+        k_c = int(round(onset / p.dt))
+        if home != 1.0:
+            first = slice(int(round(tr.moves[0][0] / p.dt)),
+                          int(round((tr.moves[0][1] + 0.3) / p.dt)))
+            assert not out.collision[first].any(), np.flatnonzero(out.collision[first])
+            assert not out.collision[:k_c].any()
+        delays.append(first_flag_delay(out, onset, (1, 2), p.dt))
+    assert delays[0] is not None and delays[1] is not None
+    assert delays[0] <= delays[1] + 0.010, delays
+
+
+def test_a_collision_starting_within_a_move_is_still_flagged_in_the_unsafe_states():
+    # 2.5 A at 100 A/s on the joint that moves most, at 10, 30 and 50 % of each move of
+    # the last cycle: flagged within 100 ms at every point (measured 10-31 ms), most of
+    # them in the impulse or reversing state.
+    tr = _from_home(1.0)
+    joint = int(np.argmax(np.ptp(tr.model_current, axis=0)))
+    p = SensorParams()
+    req = request_at_start(tr)
+    states = []
+    for m in range(MOVES):
+        a, b = tr.moves[-MOVES + m]
+        for frac in (0.1, 0.3, 0.5):
+            onset = a + frac * (b - a)
+            hit = inject_collision(tr, onset, joints=(joint,), rise_a_per_s=100.0,
+                                   peak_a=2.5, duration_s=0.3)
+            out = CSensor(p).run(hit.measured_current, hit.model_current, req)
+            d = first_flag_delay(out, onset, (joint,), p.dt, within_s=0.1)
+            assert d is not None, (m, frac)
+            states.append(int(out.joint_state[int(round((onset + d) / p.dt)), joint]))
+    assert sum(s != 0 for s in states) >= len(states) // 2, states
+
+
 # -- intended contact: supervision_scale ------------------------------------------------
 
 def _held_contact(scale_during: float):
@@ -170,7 +228,8 @@ def test_supervision_scale_above_1_relaxes_the_test_by_its_factor():
 def test_new_paths_back_to_back_python_and_c_equal_to_the_bit():
     # short learning, hits after Set (a recurring one), a muted stretch, a relaxed one,
     # a NaN scale (normal supervision), the start-up hold
-    tr = cell_program(9, seed=5)
+    tr = program_currents(n_joints=6, cycles=9, wait_s=(0.0, 1.5), friction_drift=0.1,
+                          gain_error=0.1, lead_s=1.0, home_distance=1.6, seed=5)
     p = SensorParams(learning_time_s=4.0)
     x = tr
     for c in range(3, 9):

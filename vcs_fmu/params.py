@@ -116,6 +116,21 @@ class SensorParams:
         filtered currents is one unsafe episode; the dwell only prolongs
         testing, it never delays it). 0 disables it. The steady state is
         entered at once whenever I_DM is steady.
+    unsafe_model_ratio : float
+        Relative error of the internal model the unsafe states allow for:
+        during an unsafe episode the model error the test uses, held from
+        the samples before the episode, grows by this fraction of the
+        change of the filtered I_DM since the episode began (default 0.05).
+        An error of the model's inertia or masses scales the current it
+        predicts (Section 3.1), so the residue of an ordinary move grows
+        with I_DM's excursion: a move faster than any the estimator has seen
+        (a first cycle from home, a higher speed override) would otherwise
+        be tested against the model error of a slower one and flagged.
+        0.05 is the current error of an identified industrial model (a few
+        percent in masses, more in inertias, errors of mixed signs) and
+        costs a collision that holds the joint back while I_DM changes at
+        half its rate 5 % of alpha's margin; a collision raises the residue
+        without I_DM and is still flagged. 0: the held model error alone.
     ts_steady_s : float
         Sampling time T_s of the steady-state model error, eq. (8), in s
         (default 0.2, the paper's value).
@@ -311,6 +326,7 @@ class SensorParams:
     noise_floor: Any = 0.05
     steady_entry_ratio: float = 0.5
     unsafe_min_dwell_s: float = 0.02
+    unsafe_model_ratio: float = 0.05
     ts_steady_s: float = 0.2
     delta: float = 0.5
     us_buffer_len: int = 200
@@ -396,6 +412,7 @@ class SensorParams:
                  "must be positive when learning_cycles is set")
         need(0 < self.steady_entry_ratio <= 1.0, "steady_entry_ratio", "must be in (0, 1]")
         need(self.unsafe_min_dwell_s >= 0, "unsafe_min_dwell_s", "must be >= 0 (s)")
+        need(0 <= self.unsafe_model_ratio <= 10, "unsafe_model_ratio", "must be 0 to 10")
         need(self.learning_growth_tol >= 0, "learning_growth_tol", "must be >= 0")
         need(self.noise_bias_k >= 0, "noise_bias_k", "must be >= 0")
         need(self.learning_stable_s >= 0, "learning_stable_s", "must be >= 0 (s)")

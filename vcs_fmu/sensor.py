@@ -68,8 +68,11 @@ joint:
    3 sqrt(mean of (ERR_us - err_us)^2) (eq. 10), m_err = delta est_err +
    (1 - delta) err_us (eq. 9). A moving sample (and the first unsteady one)
    enters the estimator here, as it is not tested; an unsafe sample is tested
-   with the m_err of the samples before the unsafe episode and enters the
-   estimator in step 10.
+   with the m_err of the samples before the unsafe episode plus
+   ``unsafe_model_ratio`` times the change of the filtered I_DM since the
+   episode began (a model error scales the current the model predicts: a move
+   faster than any before is not flagged through a model error held from a
+   slower one), and enters the estimator in step 10.
 5. Sensitivity, eq. (14): with the adaptation active Coll_bias = C +
    exp(-t_adapt / tau_a) (Coll_0 - C), C = max(Coll_Ident, floor), floor =
    max(coll_bias_min, noise_bias_k sigma_R) with sigma_R the residue's noise
@@ -105,7 +108,8 @@ Which reading of the paper, and why (``docs/design/paper-readings.md``)
 - The unsafe states are tested (Section 3.2 calls them "surely unsafe"), with
   the model error of the samples before the unsafe episode, as eq. (8) holds
   the steady one: err_us including the tested sample would give m_err >=
-  (1 - delta) |R| and leave the test blind for delta <= 1 - 1/alpha.
+  (1 - delta) |R| and leave the test blind for delta <= 1 - 1/alpha. It grows
+  with I_DM's change during the episode by ``unsafe_model_ratio``.
 - Steady is left for moving (Section 3.2), with an entry hysteresis and a
   minimum unsafe dwell so that the FSM does not chatter.
 - The noise limits learn the noise, not a contact (step 10), and their floor
@@ -460,7 +464,11 @@ class VirtualCollisionSensor:
             m_err = self._model_error_unsteady(j, r_abs, entering_unsteady,
                                                flagged or not learn)
         else:
-            m_err = j.m_us                        # unsafe: that of the samples before
+            # unsafe: that of the samples before, grown with I_DM's change since the
+            # episode began (a model error scales the current the model predicts)
+            if prev not in UNSAFE_STATES:
+                j.u_ym0 = j.ym
+            m_err = j.m_us + p.unsafe_model_ratio * abs(j.ym - j.u_ym0)
         j.m_err = m_err
 
         # 5. Sensitivity, eq. (14).

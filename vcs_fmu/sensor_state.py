@@ -104,6 +104,7 @@ class _Joint:
     sum_err: float = 0.0
     sum_dev: float = 0.0
     m_us: float = 0.0                # unsteady m_err of the samples before
+    u_ym0: float = 0.0               # filtered I_DM at the start of the unsafe episode
     m_err: float = 0.0               # m_err of the latest sample
     # 5. and 8. sensitivity (eq. 14) and bias estimation (eqs. 12, 13, 16)
     c_ident: float = 0.0             # Coll_Ident

@@ -443,7 +443,7 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
                      alternate: bool = False, home_distance: float = 1.0,
                      override: float = 1.0, override_after_cycles: int | None = None,
                      continuous_time: bool = False,
-                     start_time_s: float = 0.0) -> SyntheticTrace:
+                     start_time_s: float = 0.0, lead_s: float = 0.0) -> SyntheticTrace:
     """A cyclic multi-joint program: moves, dwells, and random waits between cycles.
 
     Each cycle runs ``moves`` joint moves through a closed tour of poses; in
@@ -500,6 +500,9 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     override, override_after_cycles : optional
         From cycle ``override_after_cycles`` on, the moves run at ``override``
         times their speed (the operator's speed override; 0.5: twice as long).
+    lead_s : float
+        The robot stands this long at its start pose before the first move, s
+        (a cell switched on, waiting for its first part).
     continuous_time : bool
         The program runs on the controller's clock, not the sensor's: move
         durations, dwells and waits are not rounded to samples, so every
@@ -539,6 +542,15 @@ def program_currents(n_joints: int = 6, cycles: int = 10, dt: float = 0.001,
     spans = []
     pieces = []                 # continuous_time: (start_s, duration_s, q0, q1) per move
     t_s = 0.0
+    if lead_s > 0.0:
+        q_start = programs[0][0][0]
+        if home_distance != 1.0:
+            q_next = programs[0][0][1 % moves]
+            q_start = q_next - home_distance * (q_next - q_start)
+        if continuous_time:
+            t_s = lead_s
+        else:
+            path.hold(q_start, int(round(lead_s / dt)))
     for c in range(cycles):
         if alternate and changed_program_seed is not None:
             which = c % 2

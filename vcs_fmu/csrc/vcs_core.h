@@ -34,7 +34,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 4
+#define VCS_CORE_VERSION 5
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4

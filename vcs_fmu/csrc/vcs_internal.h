@@ -31,6 +31,7 @@ typedef struct {
     double impulse_k;
     double steady_entry_ratio;
     double unsafe_min_dwell_s; /* s  */
+    double unsafe_model_ratio; /* fraction of the change of I_DM */
     double ts_steady_s;        /* s  */
     double delta;
     int32_t us_buffer_len;
@@ -73,6 +74,7 @@ typedef struct {
     double m_err, c_ident, c0, c_target;
     int64_t adapt_count;            /* t_adapt = adapt_count dt (eq. 14) */
     double m_us;                    /* unsteady m_err of the samples before (eq. 9) */
+    double u_ym0;                   /* filtered I_DM at the start of the unsafe episode */
     int64_t unsafe_n;               /* samples in the current unsafe episode */
     double g_ref;                   /* max(Coll_Ident, coll_bias_min) at its last growth */
     int64_t n_stat;                 /* samples the noise statistics learned from */

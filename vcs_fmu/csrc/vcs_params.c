@@ -33,6 +33,7 @@ static const ParamEntry PARAM_TABLE[] = {
     P_JOINT(noise_floor, 0.05),
     P_SCALAR(steady_entry_ratio, VCS_PARAM_REAL, 0.5),
     P_SCALAR(unsafe_min_dwell_s, VCS_PARAM_REAL, 0.02),
+    P_SCALAR(unsafe_model_ratio, VCS_PARAM_REAL, 0.05),
     P_SCALAR(ts_steady_s, VCS_PARAM_REAL, 0.2),
     P_SCALAR(delta, VCS_PARAM_REAL, 0.5),
     P_SCALAR(us_buffer_len, VCS_PARAM_INT, 200),
@@ -251,6 +252,8 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "steady_entry_ratio", 0, "must be in (0, 1]");
     if (!(p->unsafe_min_dwell_s >= 0))
         return fail(e, "unsafe_min_dwell_s", 0, "must be >= 0 (s)");
+    if (!(p->unsafe_model_ratio >= 0 && p->unsafe_model_ratio <= 10))
+        return fail(e, "unsafe_model_ratio", 0, "must be 0 to 10");
     if (!(p->learning_growth_tol >= 0))
         return fail(e, "learning_growth_tol", 0, "must be >= 0");
     if (!(p->noise_bias_k >= 0)) return fail(e, "noise_bias_k", 0, "must be >= 0");

@@ -246,6 +246,7 @@ static int steady_period_starts(int64_t m, int64_t ts_n) {
  * them and the state of the sensitivity FSM after step 0. */
 typedef struct {
     double dt, inv_dt, a_n, noise_k, impulse_k, delta, alpha, entry_ratio, growth_f, tau_a_s;
+    double unsafe_ratio;
     int32_t buf_len;
     int64_t ts_n, dwell_n;
     int ns;
@@ -412,10 +413,14 @@ static double model_error_unsteady(VcsJoint *j, VcsJointScratch *sc, const Sampl
         }
         est_err = push_unsteady(j, buf_err, buf_dev, r_abs, c->buf_len);
         j->m_us = c->delta * est_err + (1.0 - c->delta) * j->us_max; /* eq. (9) */
-    } else {
-        *push = 1; /* unsafe: test first, learn after */
+        return j->m_us;
     }
-    return j->m_us;
+    /* unsafe: test first, learn after, with the m_err of the samples before the
+     * episode grown with I_DM's change since it began (a model error scales the
+     * current the model predicts) */
+    *push = 1;
+    if (prev_state < VCS_REVERSING) j->u_ym0 = j->ym;
+    return j->m_us + c->unsafe_ratio * fabs(j->ym - j->u_ym0);
 }
 
 /* Step 5: the sensitivity Coll_bias, eq. (14) (Remark 3: Coll_0 until adaptation). */
@@ -646,6 +651,7 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.entry_ratio = p->steady_entry_ratio;
     c.growth_f = 1.0 + p->learning_growth_tol;
     c.tau_a_s = p->tau_a_s;
+    c.unsafe_ratio = p->unsafe_model_ratio;
     c.buf_len = p->us_buffer_len;
     c.ts_n = s->ts_steady_samples;
     c.dwell_n = s->unsafe_dwell_samples;
