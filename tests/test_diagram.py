@@ -252,3 +252,52 @@ def test_contact_monitor_records_the_first_contact_and_its_force_per_body_pair()
     again = Simulator(diagram, start)
     again.AdvanceTo(1.0)
     assert monitor.contacts(again.get_context()) == [contact]
+
+
+def _first_dwell_thresholds(**sensor_fields):
+    """A diagram as a new user builds it: the plant's default configuration (its sampled
+    net actuation, 0 at t = 0) measured, the arm held still by an inverse-dynamics
+    controller, the adaptation requested at t = 0; the sensor's thresholds over its
+    first dwell (1 s)."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, 1e-3)
+    arm = _arm(plant)
+    plant.Finalize()
+    from pydrake.systems.controllers import InverseDynamicsController
+    from pydrake.trajectories import PiecewisePolynomial
+
+    control = _arm_plant()
+    n = control.num_velocities()
+    q0 = np.array([0.3, -0.6, 0.9, 0.2])
+    q_traj = PiecewisePolynomial.ZeroOrderHold([0.0, 10.0], np.c_[q0, q0])
+    controller = builder.AddSystem(InverseDynamicsController(
+        control, np.full(n, 100.0), np.zeros(n), np.full(n, 20.0), False))
+    vcs = add_collision_sensor(builder, plant, arm, torque_constant_nm_a=KT, reference=q_traj,
+                               internal_model=control, noise_rms_a=0.01,
+                               adapt_request_time_s=0.0,
+                               params=SensorParams(n_joints=n, **sensor_fields))
+    builder.Connect(vcs.reference_state.get_output_port(),
+                    controller.get_input_port_desired_state())
+    builder.Connect(plant.get_state_output_port(arm), controller.get_input_port_estimated_state())
+    builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port(arm))
+    thr = LogVectorOutput(vcs.sensor.GetOutputPort("threshold"), builder, 1e-3)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), arm, q0)
+    simulator.AdvanceTo(1.0)
+    log = thr.FindLog(context)
+    return log.sample_times(), log.data()
+
+
+def test_a_default_diagram_requesting_adaptation_at_t0_blinds_no_joint_in_its_first_dwell():
+    # The first measured sample is 0 A (the sampled actuation port), a residue of the
+    # whole gravity current. With the start-up hold every threshold stays at alpha (m_err
+    # + Coll_bias0) after the hold (measured at most 1.105 A); without it (startup_hold_s
+    # = 0) that residue locks m_err: the shoulder's threshold sits at 17.8 A and the
+    # elbow's at 7.1 A for the whole dwell.
+    t, thr = _first_dwell_thresholds()
+    after_hold = t > SensorParams().startup_hold_s
+    assert thr[:, after_hold].max() < 1.5, thr[:, after_hold].max(axis=1)
+    t0, thr0 = _first_dwell_thresholds(startup_hold_s=0.0)
+    assert thr0[1, t0 > 0.3].min() > 3.0, thr0[:, t0 > 0.3].max(axis=1)

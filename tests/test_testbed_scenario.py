@@ -141,3 +141,14 @@ def test_cli_missing_scenario_file_names_it(tmp_path):
 
 def test_scenario_error_is_a_value_error():
     assert issubclass(ScenarioError, ValueError)
+
+
+def test_a_sensor_dt_in_the_scenario_is_refused_naming_the_run_time_step(tmp_path):
+    # the testbed samples the sensor on its own step: a [sensor] dt, whether or not a
+    # whole multiple of [run] time_step_s, would be overridden without a word
+    base = _base()
+    text = (base.replace("[sensor]", "[sensor]\ndt = 0.0015") if "[sensor]" in base
+            else base + "\n[sensor]\ndt = 0.0015\n")
+    p = _write(tmp_path, text)
+    with pytest.raises(ValueError, match=r"\[sensor\] dt: set by the testbed.*time_step_s"):
+        load_scenario(p)
