@@ -179,10 +179,10 @@ def test_add_collision_sensor_asks_for_an_internal_model_when_the_plant_holds_mo
                              reference=(None, None))
 
 
-def test_add_collision_sensor_wires_a_held_arm_without_false_alarm():
-    """The arm held still by its gravity torques from a perfect model: every input of the
-    sensor connected, learning run, no flag, coll_bias learned near its floor. (The
-    controller's torques are measured: the plant's sampled actuation port is 0 at t = 0.)"""
+def _held_arm(measure_controller: bool, **sensor_args):
+    """The arm held still at q0 by an inverse-dynamics controller of a perfect model,
+    the sensor wired by add_collision_sensor (measuring the controller's torques, or the
+    plant's own sampled net actuation). Returns (builder, plant, arm, vcs, q0)."""
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, 1e-3)
     arm = _arm(plant)
@@ -196,14 +196,25 @@ def test_add_collision_sensor_wires_a_held_arm_without_false_alarm():
     q_traj = PiecewisePolynomial.ZeroOrderHold([0.0, 10.0], np.c_[q0, q0])
     controller = builder.AddSystem(InverseDynamicsController(
         control, np.full(n, 100.0), np.zeros(n), np.full(n, 20.0), False))
-    vcs = add_collision_sensor(builder, plant, arm, torque_constant_nm_a=KT, reference=q_traj,
-                               internal_model=control, noise_rms_a=0.01,
-                               actuation=controller.get_output_port_control(),
-                               params=SensorParams(n_joints=n, learning_time_s=1.0))
+    fields = {k: v for k, v in sensor_args.items() if k != "adapt_request_time_s"}
+    vcs = add_collision_sensor(
+        builder, plant, arm, torque_constant_nm_a=KT, reference=q_traj,
+        internal_model=control, noise_rms_a=0.01,
+        actuation=controller.get_output_port_control() if measure_controller else None,
+        adapt_request_time_s=sensor_args.get("adapt_request_time_s", 0.0),
+        params=SensorParams(n_joints=n, **fields))
     builder.Connect(vcs.reference_state.get_output_port(),
                     controller.get_input_port_desired_state())
     builder.Connect(plant.get_state_output_port(arm), controller.get_input_port_estimated_state())
     builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port(arm))
+    return builder, plant, arm, vcs, q0
+
+
+def test_add_collision_sensor_wires_a_held_arm_without_false_alarm():
+    """The arm held still by its gravity torques from a perfect model: every input of the
+    sensor connected, learning run, no flag, coll_bias learned near its floor. (The
+    controller's torques are measured: the plant's sampled actuation port is 0 at t = 0.)"""
+    builder, plant, arm, vcs, q0 = _held_arm(True, learning_time_s=1.0)
     flags = LogVectorOutput(vcs.get_collision_any_output_port(), builder, 1e-3)
     states = LogVectorOutput(vcs.sensor.GetOutputPort("adapt_state"), builder, 1e-3)
     diagram = builder.Build()
@@ -259,27 +270,7 @@ def _first_dwell_thresholds(**sensor_fields):
     net actuation, 0 at t = 0) measured, the arm held still by an inverse-dynamics
     controller, the adaptation requested at t = 0; the sensor's thresholds over its
     first dwell (1 s)."""
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, 1e-3)
-    arm = _arm(plant)
-    plant.Finalize()
-    from pydrake.systems.controllers import InverseDynamicsController
-    from pydrake.trajectories import PiecewisePolynomial
-
-    control = _arm_plant()
-    n = control.num_velocities()
-    q0 = np.array([0.3, -0.6, 0.9, 0.2])
-    q_traj = PiecewisePolynomial.ZeroOrderHold([0.0, 10.0], np.c_[q0, q0])
-    controller = builder.AddSystem(InverseDynamicsController(
-        control, np.full(n, 100.0), np.zeros(n), np.full(n, 20.0), False))
-    vcs = add_collision_sensor(builder, plant, arm, torque_constant_nm_a=KT, reference=q_traj,
-                               internal_model=control, noise_rms_a=0.01,
-                               adapt_request_time_s=0.0,
-                               params=SensorParams(n_joints=n, **sensor_fields))
-    builder.Connect(vcs.reference_state.get_output_port(),
-                    controller.get_input_port_desired_state())
-    builder.Connect(plant.get_state_output_port(arm), controller.get_input_port_estimated_state())
-    builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port(arm))
+    builder, plant, arm, vcs, q0 = _held_arm(False, **sensor_fields)
     thr = LogVectorOutput(vcs.sensor.GetOutputPort("threshold"), builder, 1e-3)
     diagram = builder.Build()
     simulator = Simulator(diagram)
