@@ -5,14 +5,14 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint venv clean bench report
+.PHONY: demo test test-fast lint venv clean bench report docs
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,docs]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -34,8 +34,13 @@ bench: $(STAMP)
 	$(PY) benchmarks/replay_speed.py
 	$(PY) benchmarks/sim_speed.py
 
+# The documentation site (docs/): warnings are errors.
+docs: $(STAMP)
+	$(PY) -m sphinx -W --keep-going -q -b html docs out/docs/html
+	@echo "out/docs/html/index.html"
+
 report: $(STAMP)
 	$(VENV)/bin/vcs evaluate scenarios/paper --out out/report
 
 clean:
-	rm -rf $(VENV) out build *.egg-info
+	rm -rf $(VENV) out build *.egg-info docs/_build docs/api

@@ -4,13 +4,13 @@ A log is a CSV file with a header row, or a Parquet file (by extension,
 ``.parquet`` / ``.pq``), with a time column and, per joint, a measured and a
 model current column. Recognised without options (first match wins):
 
-===========================  =====================  ===================
-convention                   measured               model
-===========================  =====================  ===================
-this project (1-based)       ``measured_current_1``  ``model_current_1``
-FMI style (1-based)          ``measured_current[1]`` ``model_current[1]``
-UR RTDE (0-based)            ``actual_current_0``    ``target_current_0``
-===========================  =====================  ===================
+===========================  ========================  =====================
+convention                   measured                  model
+===========================  ========================  =====================
+this project (1-based)       ``measured_current_1``    ``model_current_1``
+FMI style (1-based)          ``measured_current[1]``   ``model_current[1]``
+UR RTDE (0-based)            ``actual_current_0``      ``target_current_0``
+===========================  ========================  =====================
 
 The time column is ``time``, ``t`` or ``timestamp`` (RTDE), in s. Optional
 columns: ``adapt_request`` (0/1) and a ground-truth label ``label`` or
