@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import inspect
 import json
 import pkgutil
 import re
@@ -51,19 +52,40 @@ def _first_line(module: str) -> str:
     return doc.strip().splitlines()[0].rstrip(".") if doc.strip() else ""
 
 
+def defined_here(module, name: str) -> bool:
+    """Whether ``module.name`` is defined in ``module`` (not a class or function imported)."""
+    obj = getattr(module, name)
+    if inspect.isclass(obj) or inspect.isfunction(obj) or inspect.ismodule(obj):
+        return getattr(obj, "__module__", getattr(obj, "__name__", "")) == module.__name__
+    return True
+
+
+def external_origin(module, name: str) -> str | None:
+    """``package.module.Name`` of a class or function ``module`` exports from another library."""
+    obj = getattr(module, name)
+    if not (inspect.isclass(obj) or inspect.isfunction(obj)):
+        return None
+    origin = getattr(obj, "__module__", "") or ""
+    if origin.split(".")[0] in API_PACKAGES:
+        return None
+    return f"{origin}.{obj.__qualname__}"
+
+
 def _module_page(module: str) -> str:
     mod = importlib.import_module(module)
     title = f"``{module}``"
     lines = [title, "=" * len(title), "", f".. automodule:: {module}"]
     exported = list(getattr(mod, "__all__", []))
-    own = [n for n in exported
-           if getattr(getattr(mod, n, None), "__module__", module) == module]
+    own = [n for n in exported if defined_here(mod, n)]
+    foreign = [f"``{external_origin(mod, n)}``" for n in exported if external_origin(mod, n)]
+    if foreign:
+        lines[3:3] = [f"Also exports, from other libraries: {', '.join(foreign)}.", ""]
     if hasattr(mod, "__path__"):            # a package: its own text, the modules, re-exports
         lines += ["   :no-members:", ""]
         again = [n for n in exported if n not in own]
         if again:
             lines += ["Names it exports, documented where they are defined:", ""]
-            for n in again:
+            for n in (n for n in again if not external_origin(mod, n)):
                 target = f"{getattr(mod, n).__module__}.{getattr(mod, n).__qualname__}"
                 lines.append(f"- :py:obj:`{module}.{n} <{target}>`")
             lines.append("")
@@ -72,7 +94,13 @@ def _module_page(module: str) -> str:
         lines += [".. toctree::", "   :maxdepth: 1", ""]
         lines += [f"   {m}" for m in children]
     else:
-        lines += [f"   :members: {', '.join(own)}" if own else "   :no-members:", ""]
+        lines += ["   :no-members:", ""]
+        for n in own:                       # one by one, in __all__ order (data included,
+            obj = getattr(mod, n)           # which autodoc skips when it has no docstring)
+            kind = ("autoexception" if inspect.isclass(obj) and issubclass(obj, BaseException)
+                    else "autoclass" if inspect.isclass(obj)
+                    else "autofunction" if callable(obj) else "autodata")
+            lines += [f".. {kind}:: {module}.{n}", ""]
     return "\n".join(lines) + "\n"
 
 
