@@ -5,15 +5,23 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint venv clean bench report
+# The native libraries (vcs_fmu/_native) are built by the install; a change of a C
+# source, or of the build, installs again (rebuilding them). `make native` only
+# rebuilds them in place.
+C_SOURCES := $(wildcard vcs_fmu/csrc/*.[ch] drake_plant/plant/csrc/*.[ch] fmu_build/csrc/*.[ch])
+
+.PHONY: demo test test-fast lint venv native clean bench report
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+$(STAMP): pyproject.toml setup.py vcs_fmu/native.py $(C_SOURCES)
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+native: $(STAMP)
+	$(PY) -m vcs_fmu.native
 
 demo: $(STAMP)
 	$(VENV)/bin/vcs simulate scenarios/default.toml --out out/demo
@@ -38,4 +46,4 @@ report: $(STAMP)
 	$(VENV)/bin/vcs evaluate scenarios/paper --out out/report
 
 clean:
-	rm -rf $(VENV) out build *.egg-info
+	rm -rf $(VENV) out build *.egg-info vcs_fmu/_native

@@ -1,7 +1,7 @@
 """The sensor systems the testbed can put in the loop, chosen by name.
 
 ``vcs simulate --sensor`` and the evaluation's in-loop runs pick one of (``vcs simulate``
-without ``--sensor``: :func:`default_sensor_kind`, the C core when it can be compiled):
+without ``--sensor``: :func:`default_sensor_kind`, the C core):
 ``"python"`` (the reference, :class:`vcs_fmu.drake.VirtualCollisionSensorSystem`),
 ``"c"`` (the C core through ctypes, :class:`vcs_fmu.drake.CoreCollisionSensorSystem`),
 ``"fmu"`` (the FMU through fmpy, :class:`fmu_build.drake_system.FmuSensorSystem`)
@@ -47,15 +47,19 @@ def replay_kind(kind: str) -> str:
 
 def default_sensor_kind() -> tuple[str, str | None]:
     """The sensor ``vcs simulate`` runs unless told: ``"c"``, the C core (the fast path in
-    the loop, what the FMU ships; the back-to-back tests hold it equal to the reference),
-    when a C compiler is found, else ``"python"``, the reference. Returns the kind and,
-    for the fallback, a one-line note saying why."""
-    from vcs_fmu.ccore import find_c_compiler
+    the loop, what the FMU ships; the back-to-back tests hold it equal to the reference).
+    Returns the kind and a note (always None).
 
-    if find_c_compiler() is not None:
-        return "c", None
-    return "python", ("no C compiler found ($CC, cc, gcc, clang): the Python reference "
-                      "sensor runs in the loop (the same results, slower)")
+    Raises
+    ------
+    vcs_fmu.native.NativeLibraryError
+        The C core library of the package is missing or stale (one line, naming
+        ``--sensor python`` as the way to run the reference).
+    """
+    from vcs_fmu.native import library_path
+
+    library_path("vcs_core")
+    return "c", None
 
 
 def make_sensor_system(kind: str, params):

@@ -197,14 +197,3 @@ def test_np_round_is_the_c_library_nearbyint_on_ties_and_large_values():
         kernel.theta[0] = value
         kernel.update(cdrives.ENCODERS)
         assert kernel.out[8] == np.round(value), value    # _Q_ENC block, step 1
-
-
-def test_without_a_c_compiler_the_drives_run_the_numpy_reference_with_a_warning(parts,
-                                                                                monkeypatch):
-    import vcs_fmu.ccore
-
-    _sc, tb = parts
-    monkeypatch.setattr(vcs_fmu.ccore, "find_c_compiler", lambda: None)
-    with pytest.warns(RuntimeWarning, match="no C compiler"):
-        system = _drives(tb, "auto")
-    assert system.backend == "numpy"

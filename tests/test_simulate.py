@@ -28,14 +28,8 @@ def _short(name: str, **run):
     return sc
 
 
-def test_vcs_simulate_runs_the_c_core_unless_no_compiler_is_found(monkeypatch):
-    import vcs_fmu.ccore as ccore
-
-    if ccore.find_c_compiler() is not None:
-        assert default_sensor_kind() == ("c", None)
-    monkeypatch.setattr(ccore, "find_c_compiler", lambda: None)
-    kind, note = default_sensor_kind()
-    assert kind == "python" and "no C compiler" in note
+def test_vcs_simulate_runs_the_c_core_by_default():
+    assert default_sensor_kind() == ("c", None)
 
 
 @pytest.mark.slow

@@ -5,9 +5,9 @@ interface of :class:`vcs_fmu.sensor.VirtualCollisionSensor`. It is the sensor
 of ``vcs simulate`` (by default), ``vcs replay``, the campaigns and
 :class:`vcs_fmu.drake.CoreCollisionSensorSystem`, and the back-to-back tests
 compare it with the Python reference sample by sample. The shared library is
-compiled on first use with the machine's C compiler into a cache folder
-outside the source tree (keyed by a hash of the sources and flags), never into
-the repository.
+built with the package and loaded from it (:mod:`vcs_fmu.native`); a missing or
+stale one is a :class:`~vcs_fmu.native.NativeLibraryError`. :func:`compile_core`
+compiles variants (other flags, sanitizers) into a cache folder for tests.
 
 Examples
 --------
@@ -22,13 +22,22 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import shutil
 import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from vcs_fmu.native import (
+    C_FLAGS,
+    CORE_HEADERS,
+    CORE_SOURCES,
+    NativeLibraryError,
+    find_c_compiler,
+    library_path,
+    load_library,
+    shared_library_suffix,
+)
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
 from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs, set_record
 from vcs_fmu.signals import OUTPUTS, PER_JOINT_OUTPUTS, TRACE_DTYPES, packed_size
@@ -46,45 +55,15 @@ __all__ = [
     "design_lowpass",
     "find_c_compiler",
     "load_core",
+    "NativeLibraryError",
     "param_names",
     "param_table",
 ]
 
 #: Folder of the C sources.
 CSRC = Path(__file__).resolve().parent / "csrc"
-#: The C core's sources (in ``CSRC``), one idea each: they are compiled together.
-CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_sensor.c", "vcs_adapt.c",
-                "vcs_envelope.c", "vcs_batch.c", "vcs_state.c")
-#: Its headers: the public interface and the private layout.
-CORE_HEADERS = ("vcs_core.h", "vcs_internal.h")
-#: The C dialect and the arithmetic of the Python reference (no contraction into
-#: FMA, no fast-math): every compilation of the C sources starts with these.
-_ARITHMETIC_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
-_WARNING_FLAGS = ("-Wall", "-Wextra")
-#: The one place for the C compiler flags, by build: ``core`` the shared library
-#: of this binding, ``fmu`` the FMU's binary (:mod:`fmu_build.build`),
-#: ``sanitize`` the C test programs under AddressSanitizer and UBSan.
-C_FLAGS = {
-    "core": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared"),
-    "fmu": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
-            *_WARNING_FLAGS),
-    "sanitize": (*_ARITHMETIC_FLAGS, "-O1", "-g", "-fno-omit-frame-pointer", *_WARNING_FLAGS,
-                 "-Werror", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"),
-}
 
 _MAX_SECTIONS = 4
-
-
-def find_c_compiler() -> str | None:
-    """The C compiler to use: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on PATH."""
-    env = os.environ.get("CC")
-    if env:
-        found = shutil.which(env.split()[0])
-        return env if found else None
-    for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
-            return name
-    return None
 
 
 def cache_dir() -> Path:
@@ -117,7 +96,8 @@ def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
     cc = cc or find_c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler found: set $CC or install cc, gcc or clang")
-    return compile_library(CSRC, CORE_SOURCES, CORE_HEADERS, "libvcs_core.so",
+    return compile_library(CSRC, CORE_SOURCES, CORE_HEADERS,
+                           "libvcs_core" + shared_library_suffix(),
                            cc, list(C_FLAGS["core"]) + list(extra_flags), out_dir,
                            what="the C core")
 
@@ -146,8 +126,8 @@ def compile_library(src_dir: Path, sources, headers, lib_name: str, cc: str, fla
     if lib.exists():
         return lib
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = lib_name.removesuffix(".so")
-    tmp = out_dir / f"{stem}.{os.getpid()}.tmp.so"
+    stem, suffix = os.path.splitext(lib_name)
+    tmp = out_dir / f"{stem}.{os.getpid()}.tmp{suffix}"
     cmd = [*cc.split(), *flags, "-I", str(src_dir), *(str(src_dir / s) for s in sources),
            "-o", str(tmp), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -200,11 +180,18 @@ _LIBS: dict[str, ctypes.CDLL] = {}
 
 
 def load_core(path: str | Path | None = None) -> ctypes.CDLL:
-    """Load (compiling if needed) the C core and declare its functions."""
-    path = str(path if path is not None else compile_core())
+    """Load the C core (default: the package's, :func:`vcs_fmu.native.library_path`) and
+    declare its functions.
+
+    Raises
+    ------
+    NativeLibraryError
+        The package's library is missing, stale or does not load.
+    """
+    path = str(path if path is not None else library_path("vcs_core"))
     if path in _LIBS:
         return _LIBS[path]
-    lib = ctypes.CDLL(path)
+    lib = load_library("vcs_core", path)
     vp, i32, i64, d = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.c_double
     sig = {
         "vcs_sensor_new": (vp, [ctypes.POINTER(_Capacities)]),
@@ -294,7 +281,7 @@ class CSensor:
         Bins of the cycle envelope the instance can hold (default
         ``params.envelope_bins`` with ``cycle_envelope`` on, else 0).
     lib : path, optional
-        Shared library to use (default: compiled on first use).
+        Shared library to use (default: the package's).
 
     Raises
     ------

@@ -15,6 +15,7 @@ import signal
 import sys
 from importlib import metadata
 
+from vcs_fmu.native import NativeLibraryError
 from vcs_fmu.outputs import OutputError
 
 __all__ = [
@@ -43,8 +44,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario file (TOML)")
     p.add_argument("--sensor", choices=["python", "c", "fmu"], default=None,
                    help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy) "
-                        "(default: c when a C compiler is found, else python; the same "
-                        "results)")
+                        "(default: c, built with the package; the same results)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
@@ -215,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
             status = _run(args)
         except KeyboardInterrupt:
             status = None
-        except (ValueError, OutputError) as exc:   # ScenarioError is a ValueError
+        except (ValueError, OutputError, NativeLibraryError) as exc:
+            # ScenarioError is a ValueError; NativeLibraryError: a library missing or stale
             print(f"{name}: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         except OSError as exc:

@@ -16,10 +16,11 @@ the friction, whose SIMD implementation differs from the C library's ``tanh``
 in the last bit on this kind of machine (AVX-512), so the caller computes it
 with numpy into :attr:`DrivesKernel.tanh_v`.
 
-The library is compiled on first use with the flags of the sensor's C core
-(:data:`vcs_fmu.ccore.C_FLAGS`, ``core``: no FMA contraction, no fast-math)
-into the same cache folder (:func:`vcs_fmu.ccore.cache_dir`), keyed by a hash of
-the sources and flags.
+The library is built with the package, with the flags of the sensor's C core
+(:data:`vcs_fmu.native.C_FLAGS`, ``core``: no FMA contraction, no fast-math), and
+loaded from it (:mod:`vcs_fmu.native`); a missing or stale one is a
+:class:`~vcs_fmu.native.NativeLibraryError`. :func:`compile_drives` compiles a
+copy into a cache folder (tests of the build itself).
 """
 
 from __future__ import annotations
@@ -29,14 +30,22 @@ from pathlib import Path
 
 import numpy as np
 
-from vcs_fmu.ccore import C_FLAGS, compile_library, find_c_compiler
+from vcs_fmu.ccore import compile_library
+from vcs_fmu.native import (
+    C_FLAGS,
+    LIBRARIES,
+    find_c_compiler,
+    library_path,
+    load_library,
+    shared_library_suffix,
+)
 
 __all__ = ["CSRC", "DrivesKernel", "compile_drives", "load_drives"]
 
 #: Folder of the C sources.
-CSRC = Path(__file__).resolve().parent / "csrc"
-_SOURCES = ("vcs_drives.c",)
-_HEADERS = ("vcs_drives.h",)
+CSRC = LIBRARIES["vcs_drives"].src_dir
+_SOURCES = LIBRARIES["vcs_drives"].sources
+_HEADERS = LIBRARIES["vcs_drives"].headers
 
 #: ``mode`` of ``vcs_drives_update`` (vcs_drives.h).
 NORMAL, ENCODERS, REGULATE, OFF = 0, 1, 2, 3
@@ -80,7 +89,7 @@ def compile_drives(out_dir: str | Path | None = None, cc: str | None = None) -> 
     if cc is None:
         raise RuntimeError("the testbed's drives need a C compiler (drake_plant/plant/csrc): "
                            "set $CC or install cc, gcc or clang")
-    return compile_library(CSRC, _SOURCES, _HEADERS, "libvcs_drives.so", cc,
+    return compile_library(CSRC, _SOURCES, _HEADERS, "libvcs_drives" + shared_library_suffix(), cc,
                            list(C_FLAGS["core"]), out_dir, cache_prefix="drives-",
                            what="the drives' C code")
 
@@ -89,11 +98,17 @@ _LIBS: dict[str, ctypes.CDLL] = {}
 
 
 def load_drives(path: str | Path | None = None) -> ctypes.CDLL:
-    """Load (compiling if needed) the drives' library and declare its functions."""
-    path = str(path if path is not None else compile_drives())
+    """Load the drives' library (default: the package's) and declare its functions.
+
+    Raises
+    ------
+    NativeLibraryError
+        The package's library is missing, stale or does not load.
+    """
+    path = str(path if path is not None else library_path("vcs_drives"))
     if path in _LIBS:
         return _LIBS[path]
-    lib = ctypes.CDLL(path)
+    lib = load_library("vcs_drives", path)
     lib.vcs_drives_struct_size.restype = ctypes.c_int64
     lib.vcs_drives_struct_size.argtypes = []
     lib.vcs_drives_update.restype = ctypes.c_int
@@ -137,7 +152,7 @@ class DrivesKernel:
     state_size : int
         Size of the drives' discrete state (10 n + 6).
     lib : path, optional
-        Library to use (default: compiled on first use).
+        Library to use (default: the package's).
 
     Attributes
     ----------

@@ -79,7 +79,6 @@ The sensor sees ``measured_current`` and ``model_current`` only.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,9 +159,10 @@ class ArmDrivesAndController(LeafSystem):
     backend : {"auto", "c", "numpy"}
         Who does the per-step arithmetic: ``"numpy"`` the reference code of
         this class; ``"c"`` the same operations in C
-        (:mod:`drake_plant.plant.cdrives`, compiled on first use; equal to the
-        last bit); ``"auto"`` (default) C when a C compiler is found, else numpy
-        with a warning (slower, same results).
+        (:mod:`drake_plant.plant.cdrives`, the library built with the package;
+        equal to the last bit); ``"auto"`` (default) C, and a
+        :class:`~vcs_fmu.native.NativeLibraryError` if that library is missing or
+        stale.
     """
 
     def __init__(self, reference: ReferenceTable, i_dm_table: np.ndarray, model: InternalModel,
@@ -552,14 +552,10 @@ class ArmDrivesAndController(LeafSystem):
     def _choose_backend(backend: str) -> str:
         if backend != "auto":
             return backend
-        from vcs_fmu.ccore import find_c_compiler
+        from vcs_fmu.native import library_path
 
-        if find_c_compiler() is not None:
-            return "c"
-        warnings.warn("ArmDrivesAndController: no C compiler found ($CC, cc, gcc, clang): "
-                      "the drives run their numpy reference (same results, slower)",
-                      RuntimeWarning, stacklevel=3)
-        return "numpy"
+        library_path("vcs_drives")      # NativeLibraryError if missing or stale
+        return "c"
 
     def _bind_kernel(self) -> None:
         from drake_plant.plant import cdrives

@@ -1,0 +1,237 @@
+"""The package's native libraries: where they live, how they are built, how they load.
+
+Two plain shared libraries (not Python extension modules) are compiled when the
+package is built (``pip install .``, ``pip wheel .``, ``pip install -e .``, or
+``make native`` in a source checkout) and installed in ``vcs_fmu/_native/``:
+
+- ``vcs_core``: the sensor's C core (``vcs_fmu/csrc``), bound by :mod:`vcs_fmu.ccore`;
+- ``vcs_drives``: the testbed drives' per-step arithmetic
+  (``drake_plant/plant/csrc``), bound by :mod:`drake_plant.plant.cdrives`.
+
+Nothing is compiled at run time. Beside each library, ``<name>.sha256`` records the
+hash of the sources, headers and flags it was built from; :func:`library_path`
+compares it with the sources next to the code, so a library older than its sources
+(a source checkout after ``git pull``) is reported, not loaded. A missing or stale
+library is one policy everywhere: :class:`NativeLibraryError`, a one-line message
+naming the library, how to rebuild it, and the way to run without it
+(``--sensor python``, the Python reference). ``vcs`` prints it as
+``vcs <command>: error: ...`` and exits with status 2.
+
+This module imports only the standard library: the build backend (``setup.py``)
+loads it by path to compile the libraries before the package's dependencies exist.
+Run as ``python -m vcs_fmu.native`` it builds the libraries in place (what
+``make native`` does).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+__all__ = [
+    "C_FLAGS",
+    "CORE_HEADERS",
+    "CORE_SOURCES",
+    "LIBRARIES",
+    "NATIVE_DIR",
+    "NativeLibrary",
+    "NativeLibraryError",
+    "build_library",
+    "compile_command",
+    "find_c_compiler",
+    "glibc_compat_flags",
+    "library_path",
+    "load_library",
+    "shared_library_suffix",
+    "source_hash",
+]
+
+_PACKAGE = Path(__file__).resolve().parent
+_ROOT = _PACKAGE.parent
+#: Folder of the built libraries (inside the package).
+NATIVE_DIR = _PACKAGE / "_native"
+#: The C core's sources (in ``vcs_fmu/csrc``), one idea each: they are compiled together.
+CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_sensor.c", "vcs_adapt.c",
+                "vcs_envelope.c", "vcs_batch.c", "vcs_state.c")
+#: Its headers: the public interface and the private layout.
+CORE_HEADERS = ("vcs_core.h", "vcs_internal.h")
+#: Force-included on Linux: libm symbols no newer than glibc 2.28 (manylinux_2_28).
+GLIBC_COMPAT_HEADER = _ROOT / "fmu_build" / "csrc" / "vcs_glibc_compat.h"
+
+#: The C dialect and the arithmetic of the Python reference (no contraction into
+#: FMA, no fast-math): every compilation of the C sources starts with these.
+_ARITHMETIC_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
+_WARNING_FLAGS = ("-Wall", "-Wextra")
+#: The one place for the C compiler flags, by build: ``core`` the shared libraries
+#: of this module, ``fmu`` the FMU's binary (:mod:`fmu_build.build`),
+#: ``sanitize`` the C test programs under AddressSanitizer and UBSan.
+C_FLAGS = {
+    "core": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared"),
+    "fmu": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+            *_WARNING_FLAGS),
+    "sanitize": (*_ARITHMETIC_FLAGS, "-O1", "-g", "-fno-omit-frame-pointer", *_WARNING_FLAGS,
+                 "-Werror", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"),
+}
+
+
+class NativeLibraryError(RuntimeError):
+    """A native library of the package is missing, stale or does not load (one line)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class NativeLibrary:
+    """One shared library of the package: its name, sources and what it is for."""
+
+    name: str
+    src_dir: Path
+    sources: tuple[str, ...]
+    headers: tuple[str, ...]
+    what: str
+    without: str
+
+    @property
+    def file_name(self) -> str:
+        return f"lib{self.name}{shared_library_suffix()}"
+
+
+#: The package's native libraries, by name.
+LIBRARIES = {
+    "vcs_core": NativeLibrary(
+        "vcs_core", _PACKAGE / "csrc", CORE_SOURCES, CORE_HEADERS, "the C core",
+        "run the Python reference with --sensor python"),
+    "vcs_drives": NativeLibrary(
+        "vcs_drives", _ROOT / "drake_plant" / "plant" / "csrc", ("vcs_drives.c",),
+        ("vcs_drives.h",), "the testbed drives' C code",
+        "the drives' numpy reference runs with ArmDrivesAndController(backend='numpy')"),
+}
+
+
+def shared_library_suffix() -> str:
+    """``.dll`` on Windows, ``.dylib`` on macOS, ``.so`` elsewhere."""
+    return {"Windows": ".dll", "Darwin": ".dylib"}.get(platform.system(), ".so")
+
+
+def find_c_compiler() -> str | None:
+    """The C compiler to use: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on PATH."""
+    env = os.environ.get("CC")
+    if env:
+        found = shutil.which(env.split()[0])
+        return env if found else None
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return name
+    return None
+
+
+def glibc_compat_flags(header: str | Path = GLIBC_COMPAT_HEADER) -> tuple[str, ...]:
+    """``-include <header>`` on Linux (libm bound to glibc 2.28 versions), else nothing."""
+    return ("-include", str(header)) if platform.system() == "Linux" else ()
+
+
+def _flags() -> list[str]:
+    return [*C_FLAGS["core"], *glibc_compat_flags()]
+
+
+def source_hash(lib: NativeLibrary) -> str:
+    """SHA-256 of the library's sources, headers and compiler flags."""
+    digest = hashlib.sha256()
+    for name in (*lib.sources, *lib.headers):
+        digest.update(name.encode() + b"\0" + (lib.src_dir / name).read_bytes())
+    digest.update(" ".join(C_FLAGS["core"]).encode())
+    return digest.hexdigest()
+
+
+def _error(lib: NativeLibrary, path: Path, problem: str) -> NativeLibraryError:
+    return NativeLibraryError(
+        f"{lib.what} ({path}) {problem}: rebuild it with `pip install .` (a source "
+        f"checkout: `make native` or `make venv`), or {lib.without}")
+
+
+def library_path(name: str, directory: str | Path | None = None) -> Path:
+    """The built library ``name`` (a key of :data:`LIBRARIES`), checked to be current.
+
+    Raises
+    ------
+    NativeLibraryError
+        The library is missing, or was built from other sources than those beside
+        the code (a source checkout changed since the build).
+    """
+    lib = LIBRARIES[name]
+    folder = Path(directory) if directory is not None else NATIVE_DIR
+    path = folder / lib.file_name
+    if not path.is_file():
+        raise _error(lib, path, "is missing")
+    stamp = folder / f"{lib.name}.sha256"
+    sources_here = all((lib.src_dir / s).is_file() for s in (*lib.sources, *lib.headers))
+    if sources_here:
+        recorded = stamp.read_text().strip() if stamp.is_file() else ""
+        if recorded != source_hash(lib):
+            raise _error(lib, path, "is older than its sources")
+    return path
+
+
+def load_library(name: str, path: str | Path | None = None) -> ctypes.CDLL:
+    """``ctypes.CDLL`` of library ``name`` (default: :func:`library_path`), or a
+    :class:`NativeLibraryError` if it does not load."""
+    path = Path(path) if path is not None else library_path(name)
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise _error(LIBRARIES[name], path, f"does not load ({exc})") from None
+
+
+def compile_command(lib: NativeLibrary, cc: str, out: Path) -> list[str]:
+    """The compiler command that builds ``lib`` into ``out``."""
+    return [*cc.split(), *_flags(), "-I", str(lib.src_dir),
+            *(str(lib.src_dir / s) for s in lib.sources), "-o", str(out), "-lm"]
+
+
+def build_library(name: str, out: str | Path | None = None, cc: str | None = None) -> Path:
+    """Compile library ``name`` into ``out`` (default its place in :data:`NATIVE_DIR`)
+    and write its source hash beside it; return the library's path.
+
+    Raises
+    ------
+    NativeLibraryError
+        No C compiler, or the compilation failed (with the command and its output).
+    """
+    lib = LIBRARIES[name]
+    out = Path(out) if out is not None else NATIVE_DIR / lib.file_name
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise NativeLibraryError(f"building {lib.what} needs a C compiler: set $CC or "
+                                 "install cc, gcc or clang")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    cmd = compile_command(lib, cc, tmp)
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise NativeLibraryError(f"compiling {lib.what} failed:\n{' '.join(cmd)}\n"
+                                 f"{proc.stderr}")
+    os.replace(tmp, out)
+    (out.parent / f"{lib.name}.sha256").write_text(source_hash(lib) + "\n")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Build every library of :data:`LIBRARIES` in place (``make native``)."""
+    for name in LIBRARIES:
+        try:
+            path = build_library(name)
+        except NativeLibraryError as exc:
+            print(f"vcs_fmu.native: error: {exc}", file=sys.stderr)
+            return 1
+        print(f"built {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
