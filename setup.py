@@ -1,13 +1,15 @@
 """Build backend hook: compile the package's native libraries (``vcs_fmu/native.py``).
 
-The libraries are plain shared libraries loaded with ctypes, not Python extension
-modules; they are declared as extensions so setuptools builds a platform wheel and
-``pip install -e .`` builds them in place. The compile commands and flags are those
+The C core and the drives' library (plain shared libraries loaded with ctypes,
+not Python extension modules) and the FMU's FMI 2 and FMI 3 binaries are declared
+as extensions so setuptools builds a platform wheel and ``pip install -e .``
+builds them in place. The compile commands and flags are those
 of ``vcs_fmu/native.py`` (loaded by path: the package's dependencies are not
 installed at build time).
 """
 
 import importlib.util
+import sys
 from pathlib import Path
 
 from setuptools import Extension, setup
@@ -16,6 +18,7 @@ from setuptools.command.build_ext import build_ext
 HERE = Path(__file__).resolve().parent
 _spec = importlib.util.spec_from_file_location("_vcs_native", HERE / "vcs_fmu" / "native.py")
 native = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = native          # dataclasses look their module up there
 _spec.loader.exec_module(native)
 
 
@@ -24,33 +27,50 @@ class BuildNative(build_ext):
 
     def get_ext_filename(self, fullname):
         package, _, name = fullname.rpartition(".")
-        lib = native.LIBRARIES[name]
-        return str(Path(*package.split("."), lib.file_name))
+        if name in native.FMI_VERSIONS_BY_NAME:
+            path = native.fmu_binary_file(native.FMI_VERSIONS_BY_NAME[name], Path())
+        else:
+            path = Path(native.LIBRARIES[name].file_name)
+        return str(Path(*package.split(".")) / path)
 
     def build_extension(self, ext):
         name = ext.name.rpartition(".")[2]
         out = Path(self.get_ext_fullpath(ext.name))
-        native.build_library(name, out)
+        if name in native.FMI_VERSIONS_BY_NAME:
+            native.build_fmu_binary(native.FMI_VERSIONS_BY_NAME[name], out)
+            stamp = out.parent / "fmu.sha256"
+        else:
+            native.build_library(name, out)
+            stamp = out.parent / f"{name}.sha256"
         # the source hash beside the library, installed with it
-        self._stamps = getattr(self, "_stamps", []) + [out.parent / f"{name}.sha256"]
+        self._stamps = getattr(self, "_stamps", []) + [(stamp, out)]
 
     def copy_extensions_to_source(self):
         super().copy_extensions_to_source()
         build_py = self.get_finalized_command("build_py")
-        for stamp in getattr(self, "_stamps", []):
-            dest = Path(build_py.get_package_dir("vcs_fmu._native")) / stamp.name
-            if stamp.resolve() != dest.resolve():
-                self.copy_file(str(stamp), str(dest))
+        native_dir = Path(build_py.get_package_dir("vcs_fmu._native"))
+        build_dir = Path(self.build_lib) / "vcs_fmu" / "_native"
+        for stamp, _lib in getattr(self, "_stamps", []):
+            if not stamp.is_relative_to(build_dir):     # built in place already
+                continue
+            dest = native_dir / stamp.relative_to(build_dir)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            self.copy_file(str(stamp), str(dest))
 
     def get_outputs(self):
-        return [*super().get_outputs(), *(str(s) for s in getattr(self, "_stamps", []))]
+        return [*super().get_outputs(), *(str(s) for s, _ in getattr(self, "_stamps", []))]
 
 
 def _extension(name: str) -> Extension:
-    lib = native.LIBRARIES[name]
+    if name in native.FMI_VERSIONS_BY_NAME:
+        sources = [native.FMU_SRC / s for s in native.FMU_MODEL_SOURCES]
+    else:
+        lib = native.LIBRARIES[name]
+        sources = [lib.src_dir / s for s in lib.sources]
     return Extension(f"vcs_fmu._native.{name}",
-                     sources=[str((lib.src_dir / s).relative_to(HERE)) for s in lib.sources])
+                     sources=[str(s.relative_to(HERE)) for s in sources])
 
 
-setup(ext_modules=[_extension(name) for name in native.LIBRARIES],
+setup(ext_modules=[_extension(name) for name in (*native.LIBRARIES,
+                                                 *native.FMI_VERSIONS_BY_NAME)],
       cmdclass={"build_ext": BuildNative})

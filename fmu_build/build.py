@@ -1,4 +1,4 @@
-"""Build the sensor FMU: generate, compile, pack, validate.
+"""Build the sensor FMU: describe, pack the prebuilt binary and the sources, validate.
 
 :func:`build_fmu` does the whole job in one call::
 
@@ -7,21 +7,23 @@
 
 1. the variables are derived from :class:`vcs_fmu.SensorParams`
    (:mod:`fmu_build.variables`);
-2. ``modelDescription.xml``, ``sources/vcs_variables.h`` and (FMI 3)
-   ``sources/buildDescription.xml`` are written from them;
-3. the C sources (the core from ``vcs_fmu/csrc``, every file of
-   :data:`vcs_fmu.ccore.CORE_SOURCES`, the model and FMI wrappers from
-   ``fmu_build/csrc``) are compiled with the machine's C compiler against
-   the FMI headers that ship with fmpy, into ``binaries/<platform>/``;
-4. binary and sources are packed into the ``.fmu`` (so ``fmpy compile`` can
-   rebuild it), and ``fmpy.validation.validate_fmu`` checks the result.
+2. ``modelDescription.xml`` and the variable table the binary reads at
+   instantiation (``resources/vcs_variables.txt``) are written from them, with
+   the C sources (the core from ``vcs_fmu/csrc``, the model and FMI wrappers
+   from ``fmu_build/csrc``) and, for FMI 3, ``sources/buildDescription.xml``;
+3. the binary built with the package for this FMI version
+   (:func:`vcs_fmu.native.fmu_binary_path`; the same for any number of joints)
+   goes into ``binaries/<platform>/``: no compiler needed. With ``compile=True``
+   (``vcs build-fmu --compile``) the staged sources are compiled instead, with
+   the machine's C compiler against the FMI headers in ``fmu_build/csrc/fmi``;
+4. everything is packed into the ``.fmu`` (so ``fmpy compile`` can rebuild
+   it), and ``fmpy.validation.validate_fmu`` checks the result.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -31,7 +33,15 @@ from pathlib import Path
 
 from fmu_build import model_description as md
 from fmu_build.variables import build_variables, check_units_cover_params
-from vcs_fmu.ccore import C_FLAGS, CORE_HEADERS, CORE_SOURCES, cache_dir, find_c_compiler
+from vcs_fmu.ccore import cache_dir
+from vcs_fmu.native import (
+    FMI_HEADERS,
+    find_c_compiler,
+    fmu_binary_path,
+    fmu_compile_command,
+    shared_library_suffix,
+    stage_fmu_sources,
+)
 from vcs_fmu.outputs import OutputError, check_output_file
 from vcs_fmu.params import SensorParams
 
@@ -43,6 +53,7 @@ __all__ = [
     "build_fmu",
     "cli_build_fmu",
     "compile_binary",
+    "copy_binary",
     "find_c_compiler",
     "fmi_headers_dir",
     "joints_and_params",
@@ -55,13 +66,10 @@ __all__ = [
 
 HERE = Path(__file__).resolve().parent
 CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
-MODEL_SRC = HERE / "csrc"
 #: Joints of ``vcs build-fmu`` when neither --joints nor --params says.
 DEFAULT_JOINTS = 6
 #: FMI version of ``vcs build-fmu`` without --fmi-version.
 DEFAULT_FMI_VERSION = "2"
-#: Force-included into every FMU source on Linux (see :func:`_portability_flags`).
-GLIBC_COMPAT_HEADER = "vcs_glibc_compat.h"
 #: Capacity of the unsteady-state buffers of a built FMU (largest us_buffer_len).
 DEFAULT_BUFFER_CAPACITY = 20_000
 #: Bins of the cycle envelope a built FMU can hold (largest envelope_bins):
@@ -74,13 +82,8 @@ class BuildError(RuntimeError):
 
 
 def fmi_headers_dir() -> Path:
-    """The FMI 2 and FMI 3 headers shipped with fmpy."""
-    import fmpy
-
-    path = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (path / "fmi2Functions.h").exists() or not (path / "fmi3Functions.h").exists():
-        raise BuildError(f"the FMI headers are missing from fmpy ({path})")
-    return path
+    """The FMI 2 and FMI 3 headers the FMU is compiled against."""
+    return FMI_HEADERS
 
 
 def platform_dir(fmi_version: str) -> str:
@@ -88,10 +91,6 @@ def platform_dir(fmi_version: str) -> str:
     import fmpy
 
     return fmpy.platform if fmi_version == "2" else fmpy.platform_tuple
-
-
-def shared_library_suffix() -> str:
-    return {"Windows": ".dll", "Darwin": ".dylib"}.get(platform.system(), ".so")
 
 
 def stage_sources(stage: Path, n_joints: int, fmi_version: str,
@@ -113,21 +112,16 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
                          f"{envelope_capacity} of the FMU")
     variables = build_variables(n_joints, fmi_version, params, integer_enum_copies)
     sources = stage / "sources"
-    sources.mkdir(parents=True, exist_ok=True)
     blob = b""
-    for name in (*CORE_SOURCES, *CORE_HEADERS):
-        shutil.copyfile(CORE_SRC / name, sources / name)
-        blob += (CORE_SRC / name).read_bytes()
-    for name in ("vcs_model.c", "vcs_model.h", "fmi2_functions.c", "fmi3_functions.c",
-                 GLIBC_COMPAT_HEADER):
-        shutil.copyfile(MODEL_SRC / name, sources / name)
-        blob += (MODEL_SRC / name).read_bytes()
+    for name in stage_fmu_sources(sources, fmi_version):
+        blob += (sources / name).read_bytes()
     blob += str(buffer_capacity).encode()
     blob += b"/" + str(envelope_capacity).encode()
     token = md.instantiation_token(fmi_version, variables, blob)
-    (sources / "vcs_variables.h").write_text(
-        md.variables_header(variables, fmi_version, n_joints, token, buffer_capacity,
-                            envelope_capacity))
+    resources = stage / "resources"
+    resources.mkdir(exist_ok=True)
+    (resources / "vcs_variables.txt").write_text(
+        md.variables_table(variables, n_joints, token, buffer_capacity, envelope_capacity))
     if fmi_version == "2":
         xml = md.model_description_fmi2(variables, token, params.dt)
     else:
@@ -140,20 +134,6 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     return token, params.dt
 
 
-def _portability_flags() -> tuple[str, ...]:
-    """Flags that let the binary load beyond the build machine (Linux only).
-
-    - ``-include vcs_glibc_compat.h``: libm symbols bound to versions no newer than
-      glibc 2.28 (manylinux_2_28), see that header;
-    - ``-Wl,-rpath,$ORIGIN``: the binary's folder is searched for libraries it
-      needs (FMI 3.0, section 2.5), stored as DT_RPATH (``--disable-new-dtags``), which
-      also covers the libraries those load.
-    """
-    if platform.system() != "Linux":
-        return ()
-    return ("-include", GLIBC_COMPAT_HEADER, "-Wl,-rpath,$ORIGIN", "-Wl,--disable-new-dtags")
-
-
 def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
                    extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile ``stage/sources`` into ``stage/binaries/<platform>/<id><suffix>``."""
@@ -164,13 +144,21 @@ def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
     out_dir = stage / "binaries" / platform_dir(fmi_version)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / (md.MODEL_IDENTIFIER + shared_library_suffix())
-    src = stage / "sources"
-    cmd = [*cc.split(), *C_FLAGS["fmu"], *_portability_flags(), *extra_flags, "-I", str(src),
-           "-I", str(fmi_headers_dir()), *[str(src / s) for s in md.C_SOURCES], "-o", str(lib),
-           "-lm"]
+    cmd = fmu_compile_command(stage / "sources", cc, lib, extra_flags)
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise BuildError(f"compiling the FMU failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    return lib
+
+
+def copy_binary(stage: Path, fmi_version: str) -> Path:
+    """Put the prebuilt binary (:func:`vcs_fmu.native.fmu_binary_path`) into
+    ``stage/binaries/<platform>/``."""
+    prebuilt = fmu_binary_path(fmi_version)
+    out_dir = stage / "binaries" / platform_dir(fmi_version)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / prebuilt.name
+    shutil.copyfile(prebuilt, lib)
     return lib
 
 
@@ -197,7 +185,8 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
               fmi_version: str = DEFAULT_FMI_VERSION, params: SensorParams | None = None,
               buffer_capacity: int = DEFAULT_BUFFER_CAPACITY, cc: str | None = None,
               check: bool = True, integer_enum_copies: bool = False,
-              envelope_capacity: int = DEFAULT_ENVELOPE_CAPACITY) -> Path:
+              envelope_capacity: int = DEFAULT_ENVELOPE_CAPACITY,
+              compile: bool = False) -> Path:
     """Build the co-simulation FMU of the sensor.
 
     Parameters
@@ -213,7 +202,7 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         Largest ``us_buffer_len`` the FMU accepts (memory is allocated once, at
         instantiation: 16 bytes per joint and sample of capacity).
     cc : str, optional
-        C compiler command (default ``$CC``, cc, gcc or clang).
+        C compiler command with ``compile`` (default ``$CC``, cc, gcc or clang).
     check : bool
         Run fmpy's validation and raise :class:`BuildError` on any problem.
     integer_enum_copies : bool
@@ -223,6 +212,10 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         Largest ``envelope_bins`` the FMU accepts with ``cycle_envelope`` on
         (allocated at instantiation: 32 bytes per bin and joint plus 8 bytes
         per bin; 1.6 MB for 6 joints and the default 8192).
+    compile : bool
+        Compile the binary from the FMU's sources with the machine's C compiler,
+        instead of packing the binary built with the package (the same for every
+        number of joints, read from :func:`vcs_fmu.native.fmu_binary_path`).
 
     Returns
     -------
@@ -231,7 +224,9 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     Raises
     ------
     ValueError
-        Bad arguments, or no C compiler on the machine.
+        Bad arguments, or ``compile`` and no C compiler on the machine.
+    vcs_fmu.native.NativeLibraryError
+        The package's binary for this FMI version is missing or stale.
     OutputError
         ``out`` cannot be written (checked before building; a file is renamed into place
         only when complete and valid, so a failure leaves nothing behind).
@@ -252,7 +247,7 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     out = Path(out)
     if out.suffix.lower() != ".fmu":
         raise ValueError(f"out: an FMU file name ends in .fmu, got {str(out)!r}")
-    if (cc or find_c_compiler()) is None:
+    if compile and (cc or find_c_compiler()) is None:
         raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
                          "(e.g. apt-get install gcc) or set CC")
     check_output_file(out)
@@ -261,7 +256,10 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         stage.mkdir()
         stage_sources(stage, n_joints, fmi_version, params, buffer_capacity,
                       integer_enum_copies, envelope_capacity)
-        compile_binary(stage, fmi_version, cc)
+        if compile:
+            compile_binary(stage, fmi_version, cc)
+        else:
+            copy_binary(stage, fmi_version)
         packed = pack(stage, Path(tmp) / out.name)
         if check:
             problems = validate(packed)
@@ -329,14 +327,15 @@ def joints_and_params(joints: int | None, params_file: str | None,
 
 def cli_build_fmu(args) -> int:
     """``vcs build-fmu``: args.joints (None: from --params or 6), args.fmi_version ("2" or
-    "3"), args.out, args.params, args.integer_enum_copies."""
+    "3"), args.out, args.params, args.integer_enum_copies, args.compile."""
     n, params = joints_and_params(args.joints, getattr(args, "params", None))
     version = str(args.fmi_version)
     out = Path(args.out) if args.out else Path("VirtualCollisionSensor.fmu")
     copies = bool(getattr(args, "integer_enum_copies", False))
     try:
         path = build_fmu(out, n_joints=n, fmi_version=version, params=params,
-                         integer_enum_copies=copies)
+                         integer_enum_copies=copies,
+                         compile=bool(getattr(args, "compile", False)))
     except BuildError as exc:
         print(f"vcs build-fmu: error: {exc}", file=sys.stderr)
         return 1
@@ -364,7 +363,8 @@ vcs_fmu.SensorParams.</p>
 <p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
 dt; the inputs are held over the step and every internal sample is run. The outputs after a
 step are those of its last sample (sample-and-hold, no direct feedthrough).</p>
-<p>n_joints is a constant ({n_joints}): the FMU's arrays are sized for it when it is built.</p>
+<p>n_joints is a constant ({n_joints}): the FMU's arrays are sized for it when it is
+instantiated (resources/vcs_variables.txt).</p>
 {copies}
 </body></html>
 """

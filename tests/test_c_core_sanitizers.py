@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.build import find_c_compiler, fmi_headers_dir, stage_sources
+from fmu_build.model_description import C_SOURCES
 from vcs_fmu.ccore import C_FLAGS, CORE_SOURCES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,9 +25,10 @@ SAN = C_FLAGS["sanitize"]
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 
-def _compile_and_run(sources, includes, exe: Path) -> subprocess.CompletedProcess:
+def _compile_and_run(sources, includes, exe: Path, defines=()) -> subprocess.CompletedProcess:
     cc = find_c_compiler().split()
-    cmd = [*cc, *SAN, *[f"-I{i}" for i in includes], *map(str, sources), "-o", str(exe), "-lm"]
+    cmd = [*cc, *SAN, *defines, *[f"-I{i}" for i in includes], *map(str, sources), "-o",
+           str(exe), "-lm"]
     comp = subprocess.run(cmd, capture_output=True, text=True)
     assert comp.returncode == 0, comp.stderr
     env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0",
@@ -47,9 +49,9 @@ def test_fmi_api_misuse_never_crashes_under_sanitizers(tmp_path, fmi_version):
     stage.mkdir()
     stage_sources(stage, 3, fmi_version)
     src = stage / "sources"
-    sources = [src / n for n in (*CORE_SOURCES, "vcs_model.c", "fmi2_functions.c",
-                                 "fmi3_functions.c")]
+    sources = [src / n for n in C_SOURCES]
     sources.append(ROOT / "fmu_build" / "csrc" / "tests" / "test_fmi_api.c")
-    run = _compile_and_run(sources, [src, fmi_headers_dir()], tmp_path / "test_fmi_api")
+    run = _compile_and_run(sources, [src, fmi_headers_dir()], tmp_path / "test_fmi_api",
+                           defines=[f'-DVCS_TEST_RESOURCES="{stage / "resources"}"'])
     assert run.returncode == 0, run.stdout + run.stderr
     assert f"FMI {fmi_version} API tests passed" in run.stdout

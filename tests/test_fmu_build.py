@@ -146,9 +146,10 @@ def test_cli_build_fmu_writes_a_valid_fmu(tmp_path, capsys):
     assert {v.name: v for v in md.modelVariables}["residue"].shape == (2,)
 
 
-def test_cli_build_fmu_without_a_c_compiler_says_so_plainly(tmp_path, capsys, monkeypatch):
+def test_cli_build_fmu_compile_without_a_c_compiler_says_so_plainly(tmp_path, capsys,
+                                                                    monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-vcs")
-    code = main(["build-fmu", "--out", str(tmp_path / "x.fmu")])
+    code = main(["build-fmu", "--compile", "--out", str(tmp_path / "x.fmu")])
     err = capsys.readouterr().err
     assert code == 2
     assert "no C compiler found" in err and "\n" not in err.strip()

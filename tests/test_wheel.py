@@ -112,3 +112,20 @@ def test_replay_runs_the_c_core_without_a_compiler(fresh_venv, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     assert result["sensor"] == "c" and len(result["detections"]) == 1
+
+
+def test_build_fmu_packs_a_valid_fmu_without_a_compiler(fresh_venv, tmp_path):
+    for version, joints in (("2", "3"), ("3", "7")):
+        out = tmp_path / f"sensor{version}.fmu"
+        proc = _vcs(fresh_venv, "build-fmu", "--joints", joints, "--fmi-version", version,
+                    "--out", str(out), cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert "fmpy validation: no problems" in proc.stdout
+        check = subprocess.run(
+            [str(fresh_venv / "bin" / "python"), "-c",
+             "import sys; from fmpy import simulate_fmu; "
+             "r = simulate_fmu(sys.argv[1], stop_time=0.05, output=['collision_any']); "
+             "print(len(r), bool(r['collision_any'].any()))", str(out)],
+            capture_output=True, text=True, env=_no_compiler_env(fresh_venv), cwd=tmp_path)
+        assert check.returncode == 0, check.stderr[-2000:]
+        assert check.stdout.split() == ["51", "False"], check.stdout

@@ -71,6 +71,7 @@ def build(work: Path, fmi_version: str, n_joints: int) -> dict:
     variables = [dict(name=v.name, vr=v.valueReference, type=v.type, causality=v.causality,
                       variability=v.variability) for v in md.modelVariables]
     info = dict(lib=str(lib), token=token, dt=dt, fmi_version=fmi_version,
+                resources=str(stage / "resources"),
                 n_joints=n_joints, variables=variables)
     (work / f"fmu{fmi_version}.json").write_text(json.dumps(info))
     return info
@@ -264,14 +265,17 @@ class Runner:
         good = a["token"] == self.info["token"] and a["name"] not in (None, "") and \
             a["kind"] == 1
         if self.v == "2":
-            h = self.lib.fmi2Instantiate(enc(a["name"]), a["kind"], enc(a["token"]), None,
+            resources = Path(self.info["resources"]).as_uri()      # FMI 2: a URI
+            h = self.lib.fmi2Instantiate(enc(a["name"]), a["kind"], enc(a["token"]),
+                                         enc(resources),
                                          C.cast(C.pointer(self.cb), C.c_void_p), 0,
                                          1 if a["logging"] else 0)
         else:
             if a["kind"] != 1:
                 a = dict(a, token="{wrong}")        # FMI 3: another instantiate function
             h = self.lib.fmi3InstantiateCoSimulation(
-                enc(a["name"]), enc(a["token"]), None, False, a["logging"], False, False,
+                enc(a["name"]), enc(a["token"]), enc(self.info["resources"] + "/"), False,
+                a["logging"], False, False,
                 None, 0, None, self._log, None)
         if good and not h:
             raise Failure(f"instantiate {name}: a valid instantiation failed")

@@ -50,7 +50,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
     p.add_argument("--quiet", action="store_true", help="no progress display")
 
-    p = sub.add_parser("build-fmu", help="compile the sensor into an FMI co-simulation FMU")
+    p = sub.add_parser("build-fmu", help="package the sensor as an FMI co-simulation FMU")
     p.add_argument("--joints", type=int, default=None, metavar="N",
                    help="joints the FMU is built for (its n_joints, a constant of the FMU); "
                         "default: n_joints of --params if it sets it, else 6")
@@ -65,6 +65,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="also output joint_state_code and adapt_state_code, Integer copies of "
                         "the enumeration outputs joint_state and adapt_state, for importers "
                         "that drop enumerations (libcosim, ecos)")
+    p.add_argument("--compile", action="store_true",
+                   help="compile the FMU's binary from its sources with the machine's C "
+                        "compiler ($CC, cc, gcc, clang) instead of packing the one built "
+                        "with the package")
 
     p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV or Parquet)",
                        description="Run the sensor on a recorded log, streaming: result.json, "

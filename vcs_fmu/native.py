@@ -17,6 +17,11 @@ naming the library, how to rebuild it, and the way to run without it
 (``--sensor python``, the Python reference). ``vcs`` prints it as
 ``vcs <command>: error: ...`` and exits with status 2.
 
+The FMU's binaries are built with them, one for FMI 2 and one for FMI 3
+(``vcs_fmu/_native/fmi2/``, ``fmi3/``): generic in the number of joints (an FMU
+carries its variable table as a resource), so ``vcs build-fmu`` packs them with
+no compiler (:func:`fmu_binary_path`).
+
 This module imports only the standard library: the build backend (``setup.py``)
 loads it by path to compile the libraries before the package's dependencies exist.
 Run as ``python -m vcs_fmu.native`` it builds the libraries in place (what
@@ -43,9 +48,13 @@ __all__ = [
     "NATIVE_DIR",
     "NativeLibrary",
     "NativeLibraryError",
+    "build_fmu_binary",
     "build_library",
     "compile_command",
     "find_c_compiler",
+    "fmu_binary_path",
+    "fmu_compile_command",
+    "stage_fmu_sources",
     "glibc_compat_flags",
     "library_path",
     "load_library",
@@ -111,6 +120,137 @@ LIBRARIES = {
         ("vcs_drives.h",), "the testbed drives' C code",
         "the drives' numpy reference runs with ArmDrivesAndController(backend='numpy')"),
 }
+
+
+#: The FMU's model identifier (the binary's file name without suffix).
+FMU_IDENTIFIER = "VirtualCollisionSensor"
+#: Sources of the FMU's model and FMI wrappers (``fmu_build/csrc``), in build order.
+FMU_MODEL_SOURCES = ("vcs_model.c", "vcs_variables_file.c", "fmi2_functions.c",
+                     "fmi3_functions.c")
+FMU_MODEL_HEADERS = ("vcs_model.h", "vcs_glibc_compat.h")
+FMU_SRC = _ROOT / "fmu_build" / "csrc"
+#: The FMI 2.0 and 3.0 headers (2-Clause BSD, Modelica Association).
+FMI_HEADERS = FMU_SRC / "fmi"
+FMI_VERSIONS = ("2", "3")
+#: The FMU binaries as build targets (``setup.py``): name -> FMI version.
+FMI_VERSIONS_BY_NAME = {f"fmi{v}": v for v in FMI_VERSIONS}
+
+
+def fmu_variables_header(fmi_version: str) -> str:
+    """``vcs_variables.h`` of the FMU sources: the build switch, the same for any joints."""
+    return ("/* Written by fmu_build: the build switch (2 compiles fmi2_functions.c, 3\n"
+            " * fmi3_functions.c); the variables are read from resources/vcs_variables.txt. */\n"
+            "#ifndef VCS_VARIABLES_H\n#define VCS_VARIABLES_H\n"
+            f"#define FMI_VERSION {int(fmi_version)}\n"
+            f'#define VCS_MODEL_IDENTIFIER "{FMU_IDENTIFIER}"\n'
+            "#endif /* VCS_VARIABLES_H */\n")
+
+
+def stage_fmu_sources(sources: str | Path, fmi_version: str) -> list[str]:
+    """Copy the FMU's C sources into ``sources`` with their ``vcs_variables.h``; return
+    the names of the files (sources first, in build order)."""
+    sources = Path(sources)
+    sources.mkdir(parents=True, exist_ok=True)
+    core = LIBRARIES["vcs_core"]
+    names = []
+    for folder, files in ((core.src_dir, (*core.sources, *core.headers)),
+                          (FMU_SRC, (*FMU_MODEL_SOURCES, *FMU_MODEL_HEADERS))):
+        for name in files:
+            shutil.copyfile(folder / name, sources / name)
+            names.append(name)
+    (sources / "vcs_variables.h").write_text(fmu_variables_header(fmi_version))
+    return names
+
+
+def fmu_portability_flags() -> tuple[str, ...]:
+    """Flags that let an FMU binary load beyond the build machine (Linux only).
+
+    - ``-include vcs_glibc_compat.h``: libm symbols bound to versions no newer than
+      glibc 2.28 (manylinux_2_28), see that header;
+    - ``-Wl,-rpath,$ORIGIN``: the binary's folder is searched for libraries it
+      needs (FMI 3.0, section 2.5), stored as DT_RPATH (``--disable-new-dtags``), which
+      also covers the libraries those load.
+    """
+    if platform.system() != "Linux":
+        return ()
+    return ("-include", GLIBC_COMPAT_HEADER.name, "-Wl,-rpath,$ORIGIN",
+            "-Wl,--disable-new-dtags")
+
+
+def fmu_compile_command(sources: Path, cc: str, out: Path,
+                        extra_flags: tuple[str, ...] = ()) -> list[str]:
+    """The command that compiles staged FMU ``sources`` into the binary ``out``."""
+    files = (*LIBRARIES["vcs_core"].sources, *FMU_MODEL_SOURCES)
+    return [*cc.split(), *C_FLAGS["fmu"], *fmu_portability_flags(), *extra_flags,
+            "-I", str(sources), "-I", str(FMI_HEADERS), *(str(sources / f) for f in files),
+            "-o", str(out), "-lm"]
+
+
+def _fmu_hash(fmi_version: str) -> str:
+    digest = hashlib.sha256(f"fmi{fmi_version}".encode())
+    core = LIBRARIES["vcs_core"]
+    for folder, files in ((core.src_dir, (*core.sources, *core.headers)),
+                          (FMU_SRC, (*FMU_MODEL_SOURCES, *FMU_MODEL_HEADERS))):
+        for name in files:
+            digest.update(name.encode() + b"\0" + (folder / name).read_bytes())
+    for header in sorted(FMI_HEADERS.glob("*.h")):
+        digest.update(header.read_bytes())
+    digest.update(" ".join((*C_FLAGS["fmu"], *fmu_portability_flags())).encode())
+    return digest.hexdigest()
+
+
+def fmu_binary_file(fmi_version: str, folder: str | Path | None = None) -> Path:
+    """Where the prebuilt FMU binary for ``fmi_version`` lives (may not exist)."""
+    folder = Path(folder) if folder is not None else NATIVE_DIR
+    return folder / f"fmi{fmi_version}" / f"{FMU_IDENTIFIER}{shared_library_suffix()}"
+
+
+def fmu_binary_path(fmi_version: str, folder: str | Path | None = None) -> Path:
+    """The prebuilt FMU binary for ``fmi_version``, checked to be current.
+
+    Raises
+    ------
+    NativeLibraryError
+        Missing, or built from other sources than those beside the code.
+    """
+    path = fmu_binary_file(fmi_version, folder)
+    what = f"the FMI {fmi_version} binary of the FMU ({path})"
+    fix = ("rebuild it with `pip install .` (a source checkout: `make native`), or build "
+           "the FMU from its sources with `vcs build-fmu --compile`")
+    if not path.is_file():
+        raise NativeLibraryError(f"{what} is missing: {fix}")
+    stamp = path.parent / "fmu.sha256"
+    if (FMU_SRC / FMU_MODEL_SOURCES[0]).is_file():
+        recorded = stamp.read_text().strip() if stamp.is_file() else ""
+        if recorded != _fmu_hash(fmi_version):
+            raise NativeLibraryError(f"{what} is older than its sources: {fix}")
+    return path
+
+
+def build_fmu_binary(fmi_version: str, out: str | Path | None = None,
+                     cc: str | None = None) -> Path:
+    """Compile the generic FMU binary for ``fmi_version`` into ``out`` (default its place
+    in :data:`NATIVE_DIR`) and record its source hash; return its path."""
+    import tempfile
+
+    out = Path(out) if out is not None else fmu_binary_file(fmi_version)
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise NativeLibraryError("building the FMU's binary needs a C compiler: set $CC or "
+                                 "install cc, gcc or clang")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="vcs-fmu-binary-") as tmp:
+        stage_fmu_sources(Path(tmp), fmi_version)
+        part = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        cmd = fmu_compile_command(Path(tmp), cc, part)
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            part.unlink(missing_ok=True)
+            raise NativeLibraryError(f"compiling the FMU's binary failed:\n{' '.join(cmd)}\n"
+                                     f"{proc.stderr}")
+        os.replace(part, out)
+    (out.parent / "fmu.sha256").write_text(_fmu_hash(fmi_version) + "\n")
+    return out
 
 
 def shared_library_suffix() -> str:
@@ -222,10 +362,13 @@ def build_library(name: str, out: str | Path | None = None, cc: str | None = Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Build every library of :data:`LIBRARIES` in place (``make native``)."""
-    for name in LIBRARIES:
+    """Build every library of :data:`LIBRARIES` and the FMU binaries in place
+    (``make native``)."""
+    builds = [lambda name=name: build_library(name) for name in LIBRARIES]
+    builds += [lambda v=v: build_fmu_binary(v) for v in FMI_VERSIONS]
+    for build in builds:
         try:
-            path = build_library(name)
+            path = build()
         except NativeLibraryError as exc:
             print(f"vcs_fmu.native: error: {exc}", file=sys.stderr)
             return 1

@@ -52,7 +52,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn) {
     Fmi2Env *env;
     VcsModel *m;
-    (void)fmuResourceLocation;
     (void)visible;
     if (functions == NULL || functions->allocateMemory == NULL ||
         functions->freeMemory == NULL) {
@@ -71,7 +70,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     env = (Fmi2Env *)functions->allocateMemory(1, sizeof(Fmi2Env));
     if (env == NULL) return NULL;
     env->cb = *functions;
-    m = vcs_model_new(instanceName, fmuGUID, env_log, env, env_alloc, env_free, env, loggingOn);
+    m = vcs_model_new(instanceName, fmuGUID, fmuResourceLocation, env_log, env, env_alloc, env_free, env, loggingOn);
     if (m == NULL) {
         functions->freeMemory(env);
         return NULL;

@@ -90,7 +90,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
     Fmi3Env *env;
     VcsModel *m;
-    (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
+    (void)visible; (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables; (void)intermediateUpdate;
     if (eventModeUsed || nRequiredIntermediateVariables > 0) {
         if (logMessage != NULL)
@@ -103,7 +103,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
     if (env == NULL) return NULL;
     env->env = instanceEnvironment;
     env->log = logMessage;
-    m = vcs_model_new(instanceName, instantiationToken, env_log, env, mem_alloc, mem_free, NULL,
+    m = vcs_model_new(instanceName, instantiationToken, resourcePath, env_log, env, mem_alloc, mem_free, NULL,
                       loggingOn);
     if (m == NULL) {
         free(env);

@@ -10,10 +10,7 @@
 #include <string.h>
 
 #define VCS_MODEL_MAGIC 0x564d4f44u  /* "VMOD" */
-#define VCS_FMUSTATE_MAGIC 0x56535432u /* "VST2" */
-
-static const VcsVariableInfo VARIABLES[VCS_N_VARIABLES] = VCS_VARIABLE_TABLE;
-static const double START_VALUES[VCS_N_START] = VCS_START_TABLE;
+#define VCS_FMUSTATE_MAGIC 0x56535433u /* "VST3": the currents follow the header */
 
 /* ------------------------------------------------------------------------ */
 /* Logging                                                                  */
@@ -103,14 +100,14 @@ typedef enum {
     OUT_ADAPT_STATE
 } VcsOutputRef;
 
-static int bind_variable(const VcsVariableInfo *v, VcsBinding *b) {
+static int bind_variable(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b) {
     size_t i;
     b->count = v->count;
     b->start = v->start;
     b->first = v->first;
     b->ref = 0;
     b->offset = 0;
-    if (v->first < 0 || v->count < 1 || v->first + v->count > VCS_N_JOINTS) return -1;
+    if (v->first < 0 || v->count < 1 || v->first + v->count > n_joints) return -1;
     if (strcmp(v->base, "time") == 0) {
         b->type = VT_REAL; b->kind = VK_TIME;
         return 0;
@@ -241,11 +238,11 @@ static void write_int(VcsModel *m, const VcsBinding *b, int k, int32_t v) {
 
 static void apply_start_values(VcsModel *m) {
     int i, k;
-    for (i = 0; i < VCS_N_VARIABLES; i++) {
+    for (i = 0; i < m->table.n_vars; i++) {
         VcsBinding *b = &m->bind[i];
         if (b->start < 0 || (b->kind != VK_INPUT && b->kind != VK_PARAM)) continue;
         for (k = 0; k < b->count; k++) {
-            double v = START_VALUES[b->start + k];
+            double v = m->table.starts[b->start + k];
             if (b->type == VT_REAL)
                 write_real(m, b, k, v);
             else
@@ -256,11 +253,24 @@ static void apply_start_values(VcsModel *m) {
 
 static void *model_alloc(VcsModel *m, size_t size) { return m->alloc(m->mem_env, 1, size); }
 
-VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLogFn log,
-                        void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env,
-                        int logging_on) {
+/* Free what an instance owns, then the instance (m->core may be NULL). */
+static void model_release(VcsModel *m) {
+    VcsFreeFn free_fn = m->free;
+    void *env = m->mem_env;
+    if (m->core != NULL) vcs_sensor_free(m->core);
+    if (m->bind != NULL) free_fn(env, m->bind);
+    if (m->measured_current != NULL) free_fn(env, m->measured_current);
+    if (m->model_current != NULL) free_fn(env, m->model_current);
+    vcs_variables_free(&m->table, free_fn, env);
+    free_fn(env, m);
+}
+
+VcsModel *vcs_model_new(const char *instance_name, const char *token, const char *resources,
+                        VcsModelLogFn log, void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn,
+                        void *mem_env, int logging_on) {
     VcsModel tmp, *m;
-    int i;
+    char err[512];
+    int i, n;
     memset(&tmp, 0, sizeof tmp);
     tmp.log = log;
     tmp.log_env = log_env;
@@ -270,20 +280,27 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
         vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: missing instance name");
         return NULL;
     }
-    if (token == NULL || strcmp(token, VCS_INSTANTIATION_TOKEN) != 0) {
-        vcs_model_log(&tmp, VCS_ERROR, "logStatusError",
-                      "instantiate: token %s does not match this binary (%s): the model"
-                      " description and the binary come from different builds",
-                      token != NULL ? token : "(null)", VCS_INSTANTIATION_TOKEN);
-        return NULL;
-    }
     if (alloc == NULL || free_fn == NULL) {
         vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: no memory functions");
+        return NULL;
+    }
+    if (vcs_variables_read(resources, alloc, free_fn, mem_env, &tmp.table, err,
+                           sizeof err) != 0) {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: %s", err);
+        return NULL;
+    }
+    if (token == NULL || strcmp(token, tmp.table.token) != 0) {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError",
+                      "instantiate: token %s does not match this FMU's resources (%s): the"
+                      " model description and the resources come from different builds",
+                      token != NULL ? token : "(null)", tmp.table.token);
+        vcs_variables_free(&tmp.table, free_fn, mem_env);
         return NULL;
     }
     m = (VcsModel *)alloc(mem_env, 1, sizeof(VcsModel));
     if (m == NULL) {
         vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: out of memory");
+        vcs_variables_free(&tmp.table, free_fn, mem_env);
         return NULL;
     }
     memcpy(m, &tmp, sizeof tmp);
@@ -292,11 +309,15 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
     m->mem_env = mem_env;
     m->log_events = logging_on ? 1 : 0;
     m->log_calls = 0;
-    {
+    n = m->table.n_joints;
+    m->measured_current = (double *)alloc(mem_env, (size_t)n, sizeof(double));
+    m->model_current = (double *)alloc(mem_env, (size_t)n, sizeof(double));
+    m->bind = (VcsBinding *)alloc(mem_env, (size_t)m->table.n_vars, sizeof(VcsBinding));
+    if (m->measured_current != NULL && m->model_current != NULL && m->bind != NULL) {
         VcsCapacities caps;
-        caps.n_joints = VCS_N_JOINTS;
-        caps.max_buffer_len = VCS_US_BUFFER_CAPACITY;
-        caps.envelope_capacity = VCS_ENVELOPE_CAPACITY;
+        caps.n_joints = n;
+        caps.max_buffer_len = m->table.buffer_capacity;
+        caps.envelope_capacity = m->table.envelope_capacity;
         caps.alloc = alloc;
         caps.free = free_fn;
         caps.mem_env = mem_env;
@@ -306,17 +327,17 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLo
     m->param_n_joints = vcs_param_index("n_joints");
     if (m->core == NULL) {
         vcs_model_log(m, VCS_ERROR, "logStatusError", "instantiate: out of memory");
-        free_fn(mem_env, m);
+        model_release(m);
         return NULL;
     }
     vcs_sensor_set_logger(m->core, core_log, m);
-    for (i = 0; i < VCS_N_VARIABLES; i++) {
-        if (VARIABLES[i].vr != (uint32_t)i || bind_variable(&VARIABLES[i], &m->bind[i]) != 0) {
+    for (i = 0; i < m->table.n_vars; i++) {
+        const VcsVariableInfo *v = &m->table.vars[i];
+        if (v->vr != (uint32_t)i || bind_variable(v, n, &m->bind[i]) != 0) {
             vcs_model_log(m, VCS_ERROR, "logStatusError",
                           "instantiate: variable table entry %d (%s) does not fit the model", i,
-                          VARIABLES[i].base);
-            vcs_sensor_free(m->core);
-            free_fn(mem_env, m);
+                          v->base);
+            model_release(m);
             return NULL;
         }
     }
@@ -335,8 +356,7 @@ void vcs_model_free(VcsModel *m) {
         if (m->states[i] != NULL) m->free(m->mem_env, m->states[i]);
         m->states[i] = NULL;
     }
-    vcs_sensor_free(m->core);
-    m->free(m->mem_env, m);
+    model_release(m);
 }
 
 VcsStatus vcs_model_set_debug_logging(VcsModel *m, int on, size_t n, const char *const cats[]) {
@@ -403,11 +423,11 @@ VcsStatus vcs_model_exit_initialization(VcsModel *m) {
     int32_t n_joints = 0;
     if (not_allowed(m, "exitInitializationMode", VCS_MODE_INITIALIZATION)) return VCS_ERROR;
     (void)vcs_param_get_int(m->core, m->param_n_joints, 0, &n_joints);
-    if (n_joints != VCS_N_JOINTS) {
+    if (n_joints != m->table.n_joints) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "invalid parameter n_joints = %d: this FMU was built for %d joints"
                       " (vcs build-fmu --joints %d)", (int)n_joints,
-                      VCS_N_JOINTS, (int)n_joints);
+                      (int)m->table.n_joints, (int)n_joints);
         m->mode = VCS_MODE_ERROR;
         return VCS_ERROR;
     }
@@ -424,7 +444,7 @@ VcsStatus vcs_model_exit_initialization(VcsModel *m) {
     m->step_k0 = vcs_sensor_sample_count(m->core);
     m->mode = VCS_MODE_STEP;
     vcs_model_log(m, VCS_OK, "logCalls", "exitInitializationMode: %d joints, dt = %g s",
-                  VCS_N_JOINTS, core_dt(m));
+                  (int)m->table.n_joints, core_dt(m));
     return VCS_OK;
 }
 
@@ -513,7 +533,7 @@ static int check_refs(VcsModel *m, const char *fn, VcsValueKind kind, const uint
     }
     for (i = 0; i < n_vr; i++) {
         const VcsBinding *b;
-        if (vr[i] >= (uint32_t)VCS_N_VARIABLES) {
+        if (vr[i] >= (uint32_t)m->table.n_vars) {
             vcs_model_log(m, VCS_ERROR, "logStatusError", "%s: unknown value reference %u", fn,
                           (unsigned)vr[i]);
             return -1;
@@ -522,14 +542,14 @@ static int check_refs(VcsModel *m, const char *fn, VcsValueKind kind, const uint
         if (!kind_fits(kind, b->type)) {
             vcs_model_log(m, VCS_ERROR, "logStatusError",
                           "%s: variable %s (value reference %u) is not of type %s", fn,
-                          VARIABLES[vr[i]].base, (unsigned)vr[i], KIND_NAMES[kind]);
+                          m->table.vars[vr[i]].base, (unsigned)vr[i], KIND_NAMES[kind]);
             return -1;
         }
         if (setting) {
             if (b->kind == VK_OUTPUT || b->kind == VK_TIME || b->kind == VK_CONSTANT) {
                 vcs_model_log(m, VCS_ERROR, "logStatusError",
                               "%s: variable %s (value reference %u) is %s and cannot be set",
-                              fn, VARIABLES[vr[i]].base, (unsigned)vr[i],
+                              fn, m->table.vars[vr[i]].base, (unsigned)vr[i],
                               b->kind == VK_OUTPUT ? "an output"
                               : b->kind == VK_TIME ? "the independent variable"
                               : "a constant (the FMU is built for its joints: vcs build-fmu"
@@ -540,7 +560,7 @@ static int check_refs(VcsModel *m, const char *fn, VcsValueKind kind, const uint
                 !(m->mode & (VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION))) {
                 vcs_model_log(m, VCS_ERROR, "logStatusError",
                               "%s: parameter %s has variability fixed: set it before the end of"
-                              " initialization", fn, VARIABLES[vr[i]].base);
+                              " initialization", fn, m->table.vars[vr[i]].base);
                 return -1;
             }
         }
@@ -622,12 +642,13 @@ typedef struct {
     uint64_t size;       /* bytes of the whole state, header included */
     double start_time, time;
     int64_t step_k0;
-    double measured_current[VCS_N_JOINTS];
-    double model_current[VCS_N_JOINTS];
     int32_t adapt_request;
     int32_t pad;
     double supervision_scale;
 } ModelStateHeader;
+/* After the header: measured_current and model_current (n_joints doubles each), then the
+ * core's state. */
+#define CURRENTS_SIZE(m) (2 * (size_t)(m)->table.n_joints * sizeof(double))
 
 #define STATE_MODES (VCS_MODE_INSTANTIATED | VCS_MODE_INITIALIZATION | VCS_MODE_STEP | \
                      VCS_MODE_TERMINATED)
@@ -683,7 +704,7 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
         return VCS_ERROR;
     }
     core_size = vcs_sensor_state_size(m->core);
-    size = sizeof h + core_size;
+    size = sizeof h + CURRENTS_SIZE(m) + core_size;
     if (*state != NULL) { /* FMI: overwrite a state given back by the master */
         ModelStateHeader old;
         int slot = state_slot(m, *state);
@@ -698,17 +719,18 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     if (buf == NULL) return VCS_ERROR;
     memset(&h, 0, sizeof h);
     h.magic = VCS_FMUSTATE_MAGIC;
-    h.n_joints = VCS_N_JOINTS;
+    h.n_joints = (uint32_t)m->table.n_joints;
     h.size = size;
     h.start_time = m->start_time;
     h.time = m->time;
     h.step_k0 = m->step_k0;
-    memcpy(h.measured_current, m->measured_current, sizeof h.measured_current);
-    memcpy(h.model_current, m->model_current, sizeof h.model_current);
     h.adapt_request = m->adapt_request;
     h.supervision_scale = m->supervision_scale;
     memcpy(buf, &h, sizeof h);
-    if (vcs_sensor_state_get(m->core, buf + sizeof h, core_size) != core_size) {
+    memcpy(buf + sizeof h, m->measured_current, CURRENTS_SIZE(m) / 2);
+    memcpy(buf + sizeof h + CURRENTS_SIZE(m) / 2, m->model_current, CURRENTS_SIZE(m) / 2);
+    if (vcs_sensor_state_get(m->core, buf + sizeof h + CURRENTS_SIZE(m), core_size)
+        != core_size) {
         if (*state == NULL) drop_state(m, state_slot(m, buf));
         vcs_model_log(m, VCS_ERROR, "logStatusError", "getFMUState: core state failed");
         return VCS_ERROR;
@@ -717,11 +739,12 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     return VCS_OK;
 }
 
-static int state_header(const void *state, size_t limit, ModelStateHeader *h) {
+static int state_header(const VcsModel *m, const void *state, size_t limit,
+                        ModelStateHeader *h) {
     if (state == NULL || limit < sizeof *h) return -1;
     memcpy(h, state, sizeof *h);
-    if (h->magic != VCS_FMUSTATE_MAGIC || h->n_joints != VCS_N_JOINTS ||
-        h->size < sizeof *h || h->size > limit)
+    if (h->magic != VCS_FMUSTATE_MAGIC || h->n_joints != (uint32_t)m->table.n_joints ||
+        h->size < sizeof *h + CURRENTS_SIZE(m) || h->size > limit)
         return -1;
     return 0;
 }
@@ -731,8 +754,9 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
     const unsigned char *buf = (const unsigned char *)state;
     if (not_allowed(m, "setFMUState", STATE_MODES)) return VCS_ERROR;
     if (state_slot(m, state) < 0) return not_ours(m, "setFMUState");
-    if (state_header(state, (size_t)-1, &h) != 0 ||
-        vcs_sensor_state_set(m->core, buf + sizeof h, (size_t)h.size - sizeof h) != 0) {
+    if (state_header(m, state, (size_t)-1, &h) != 0 ||
+        vcs_sensor_state_set(m->core, buf + sizeof h + CURRENTS_SIZE(m),
+                             (size_t)h.size - sizeof h - CURRENTS_SIZE(m)) != 0) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "setFMUState: not a state of this FMU (or of another number of joints)");
         return VCS_ERROR;
@@ -740,8 +764,8 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
     m->start_time = h.start_time;
     m->time = h.time;
     m->step_k0 = h.step_k0;
-    memcpy(m->measured_current, h.measured_current, sizeof h.measured_current);
-    memcpy(m->model_current, h.model_current, sizeof h.model_current);
+    memcpy(m->measured_current, buf + sizeof h, CURRENTS_SIZE(m) / 2);
+    memcpy(m->model_current, buf + sizeof h + CURRENTS_SIZE(m) / 2, CURRENTS_SIZE(m) / 2);
     m->adapt_request = h.adapt_request;
     m->supervision_scale = h.supervision_scale;
     return VCS_OK;
@@ -760,7 +784,7 @@ VcsStatus vcs_model_free_state(VcsModel *m, void **state) {
 VcsStatus vcs_model_state_size(VcsModel *m, const void *state, size_t *size) {
     ModelStateHeader h;
     if (state_slot(m, state) < 0) return not_ours(m, "serializedFMUStateSize");
-    if (size == NULL || state_header(state, (size_t)-1, &h) != 0) {
+    if (size == NULL || state_header(m, state, (size_t)-1, &h) != 0) {
         vcs_model_log(m, VCS_ERROR, "logStatusError", "serializedFMUStateSize: bad state");
         return VCS_ERROR;
     }
@@ -771,7 +795,7 @@ VcsStatus vcs_model_state_size(VcsModel *m, const void *state, size_t *size) {
 VcsStatus vcs_model_serialize(VcsModel *m, const void *state, unsigned char *buf, size_t size) {
     ModelStateHeader h;
     if (state_slot(m, state) < 0) return not_ours(m, "serializeFMUState");
-    if (buf == NULL || state_header(state, (size_t)-1, &h) != 0 || size < h.size) {
+    if (buf == NULL || state_header(m, state, (size_t)-1, &h) != 0 || size < h.size) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "serializeFMUState: bad state or buffer too small");
         return VCS_ERROR;
@@ -784,7 +808,7 @@ VcsStatus vcs_model_deserialize(VcsModel *m, const unsigned char *buf, size_t si
                                 void **state) {
     ModelStateHeader h;
     void *copy;
-    if (state == NULL || state_header(buf, size, &h) != 0 || h.size != size) {
+    if (state == NULL || state_header(m, buf, size, &h) != 0 || h.size != size) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
                       "deserializeFMUState: not a serialised state of this FMU");
         return VCS_ERROR;

@@ -49,14 +49,29 @@ typedef enum {
 typedef void (*VcsModelLogFn)(void *env, const char *instance_name, VcsStatus status,
                               const char *category, const char *message);
 
-/* One row of the generated variable table. */
+/* One row of the variable table (read from resources/vcs_variables.txt). */
+#define VCS_MAX_NAME 64
 typedef struct {
     uint32_t vr;
-    const char *base;   /* signal or parameter name                  */
+    char base[VCS_MAX_NAME]; /* signal or parameter name             */
     int32_t first;      /* 0-based first joint                       */
     int32_t count;      /* elements: 1, or n for FMI 3 arrays        */
     int32_t start;      /* index into the start values, -1: none     */
 } VcsVariableInfo;
+
+/* The variable table of an FMU (vcs_variables_file.c). */
+typedef struct {
+    char token[64];
+    int32_t n_joints, buffer_capacity, envelope_capacity;
+    int32_t n_vars, n_starts;
+    VcsVariableInfo *vars;  /* n_vars rows, row i of value reference i */
+    double *starts;
+} VcsVariableTable;
+
+/* Read resources/vcs_variables.txt: 0, or -1 with the reason in err. */
+int vcs_variables_read(const char *resources, VcsAllocFn alloc, VcsFreeFn free_fn,
+                       void *mem_env, VcsVariableTable *table, char *err, size_t err_len);
+void vcs_variables_free(VcsVariableTable *table, VcsFreeFn free_fn, void *mem_env);
 
 /* FMU states one instance holds at once (getFMUState / deSerializeFMUState). */
 #define VCS_MAX_FMU_STATES 64
@@ -96,8 +111,9 @@ typedef struct {
     double start_time;
     double time;
     int64_t step_k0;    /* sample count at exit of initialization */
-    double measured_current[VCS_N_JOINTS];
-    double model_current[VCS_N_JOINTS];
+    VcsVariableTable table;     /* joints, variables, start values (resources) */
+    double *measured_current;   /* n_joints each, allocated at instantiation */
+    double *model_current;
     int32_t adapt_request;
     double supervision_scale;
     VcsSensor *core;
@@ -107,11 +123,14 @@ typedef struct {
     void *states[VCS_MAX_FMU_STATES];
     int param_dt;       /* index of dt in the core's parameter table       */
     int param_n_joints; /* index of n_joints                               */
-    VcsBinding bind[VCS_N_VARIABLES];
+    VcsBinding *bind;           /* table.n_vars, by value reference    */
 } VcsModel;
 
-/* Instantiate: NULL on failure (then reported through log if possible). */
-VcsModel *vcs_model_new(const char *instance_name, const char *token, VcsModelLogFn log,
+/* Instantiate: NULL on failure (then reported through log if possible).
+ * resources: the FMU's resources folder, a path or a file: URI (its variable table
+ * resources/vcs_variables.txt says the joints, the variables and their start values). */
+VcsModel *vcs_model_new(const char *instance_name, const char *token, const char *resources,
+                        VcsModelLogFn log,
                         void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env,
                         int logging_on);
 void vcs_model_free(VcsModel *m);

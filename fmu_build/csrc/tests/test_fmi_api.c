@@ -4,8 +4,9 @@
  * vcs_variables.h) and run under AddressSanitizer and UBSan by
  * tests/test_c_core_sanitizers.py.  Exit status 0: all checks passed.
  *
- * Value references are looked up by name in the generated table, so the
- * test does not depend on the layout.
+ * Value references are looked up by name in the FMU's variable table (read
+ * from VCS_TEST_RESOURCES, the staged resources folder, with the FMU's own
+ * reader), so the test does not depend on the layout.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -13,7 +14,11 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "vcs_variables.h"
+#include "vcs_model.h"
+
+#ifndef VCS_TEST_RESOURCES
+#error "VCS_TEST_RESOURCES: the staged FMU's resources folder (-D)"
+#endif
 
 #if FMI_VERSION == 2
 #include "fmi2Functions.h"
@@ -34,20 +39,24 @@ static int n_warnings = 0, n_errors = 0;
         }                                                                        \
     } while (0)
 
-typedef struct { unsigned vr; const char *base; int first, count, start; } Row;
-static const Row TABLE[VCS_N_VARIABLES] = VCS_VARIABLE_TABLE;
+static VcsVariableTable TABLE;
+#define VCS_INSTANTIATION_TOKEN (TABLE.token)
+
+static void *table_alloc(void *env, size_t n, size_t size) { (void)env; return calloc(n, size); }
+static void table_free(void *env, void *p) { (void)env; free(p); }
 
 /* value reference of a variable and joint (0-based); FMI 3 arrays: joint 0 */
 static unsigned vr_of(const char *base, int joint) {
     int i;
-    for (i = 0; i < VCS_N_VARIABLES; i++)
-        if (strcmp(TABLE[i].base, base) == 0 && (TABLE[i].count > 1 || TABLE[i].first == joint))
-            return TABLE[i].vr;
+    for (i = 0; i < TABLE.n_vars; i++)
+        if (strcmp(TABLE.vars[i].base, base) == 0 &&
+            (TABLE.vars[i].count > 1 || TABLE.vars[i].first == joint))
+            return TABLE.vars[i].vr;
     fprintf(stderr, "no variable %s[%d]\n", base, joint);
     exit(2);
 }
 
-#define N VCS_N_JOINTS
+#define N (TABLE.n_joints)
 
 #if FMI_VERSION == 2
 /* ------------------------------------------------------------------ FMI 2 */
@@ -71,7 +80,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 static const fmi2CallbackFunctions CALLBACKS = {logger, calloc, free, NULL, NULL};
 
 static Inst instantiate(const char *name) {
-    return fmi2Instantiate(name, fmi2CoSimulation, VCS_INSTANTIATION_TOKEN, "", &CALLBACKS,
+    return fmi2Instantiate(name, fmi2CoSimulation, VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, &CALLBACKS,
                            fmi2False, fmi2True);
 }
 static void free_instance(Inst c) { fmi2FreeInstance(c); }
@@ -127,9 +136,9 @@ static void version_specific(void) {
     fmi2Boolean b = 0;
     Inst c;
     /* wrong type of FMU, missing callbacks */
-    CHECK(fmi2Instantiate("x", fmi2ModelExchange, VCS_INSTANTIATION_TOKEN, "", &CALLBACKS, 0, 0)
+    CHECK(fmi2Instantiate("x", fmi2ModelExchange, VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, &CALLBACKS, 0, 0)
           == NULL);
-    CHECK(fmi2Instantiate("x", fmi2CoSimulation, VCS_INSTANTIATION_TOKEN, "", NULL, 0, 0) == NULL);
+    CHECK(fmi2Instantiate("x", fmi2CoSimulation, VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, NULL, 0, 0) == NULL);
     /* null instance everywhere */
     CHECK(fmi2SetupExperiment(NULL, 0, 0, 0, 0, 0) == fmi2Error);
     CHECK(fmi2GetReal(NULL, &vr, 1, &x) == fmi2Error);
@@ -185,7 +194,7 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
 }
 
 static Inst instantiate(const char *name) {
-    return fmi3InstantiateCoSimulation(name, VCS_INSTANTIATION_TOKEN, "", fmi3False, fmi3True,
+    return fmi3InstantiateCoSimulation(name, VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, fmi3False, fmi3True,
                                        fmi3False, fmi3False, NULL, 0, NULL, logger, NULL);
 }
 static void free_instance(Inst c) { fmi3FreeInstance(c); }
@@ -238,9 +247,9 @@ static void version_specific(void) {
     fmi3Boolean ev, term, early;
     fmi3Float64 last;
     Inst c;
-    CHECK(fmi3InstantiateModelExchange("x", VCS_INSTANTIATION_TOKEN, "", 0, 0, NULL, logger)
+    CHECK(fmi3InstantiateModelExchange("x", VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, 0, 0, NULL, logger)
           == NULL);
-    CHECK(fmi3InstantiateCoSimulation("x", VCS_INSTANTIATION_TOKEN, "", 0, 0, fmi3True, 0, NULL,
+    CHECK(fmi3InstantiateCoSimulation("x", VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, 0, 0, fmi3True, 0, NULL,
                                       0, NULL, logger, NULL) == NULL); /* no event mode */
     CHECK(fmi3GetFloat64(NULL, &vr, 1, x, N) == fmi3Error);
     CHECK(fmi3DoStep(NULL, 0, 0.001, 1, &ev, &term, &early, &last) == fmi3Error);
@@ -270,13 +279,13 @@ static void version_specific(void) {
 
 static void test_instantiation_checks(void) {
 #if FMI_VERSION == 2
-    CHECK(fmi2Instantiate("x", fmi2CoSimulation, "{wrong-token}", "", &CALLBACKS, 0, 0) == NULL);
-    CHECK(fmi2Instantiate(NULL, fmi2CoSimulation, VCS_INSTANTIATION_TOKEN, "", &CALLBACKS, 0, 0)
+    CHECK(fmi2Instantiate("x", fmi2CoSimulation, "{wrong-token}", VCS_TEST_RESOURCES, &CALLBACKS, 0, 0) == NULL);
+    CHECK(fmi2Instantiate(NULL, fmi2CoSimulation, VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, &CALLBACKS, 0, 0)
           == NULL);
 #else
-    CHECK(fmi3InstantiateCoSimulation("x", "{wrong-token}", "", 0, 0, 0, 0, NULL, 0, NULL, logger,
+    CHECK(fmi3InstantiateCoSimulation("x", "{wrong-token}", VCS_TEST_RESOURCES, 0, 0, 0, 0, NULL, 0, NULL, logger,
                                       NULL) == NULL);
-    CHECK(fmi3InstantiateCoSimulation(NULL, VCS_INSTANTIATION_TOKEN, "", 0, 0, 0, 0, NULL, 0,
+    CHECK(fmi3InstantiateCoSimulation(NULL, VCS_INSTANTIATION_TOKEN, VCS_TEST_RESOURCES, 0, 0, 0, 0, NULL, 0,
                                       NULL, logger, NULL) == NULL);
 #endif
     CHECK(strstr(last_message, "instance name") != NULL);
@@ -434,12 +443,19 @@ static void test_step_sizes_and_faults(void) {
 }
 
 int main(void) {
+    char err[512];
+    if (vcs_variables_read(VCS_TEST_RESOURCES, table_alloc, table_free, NULL, &TABLE, err,
+                           sizeof err) != 0) {
+        fprintf(stderr, "%s\n", err);
+        return 2;
+    }
     test_instantiation_checks();
     version_specific();
     test_calls_out_of_order();
     test_invalid_parameter_fails_initialization();
     test_steps_state_and_reset();
     test_step_sizes_and_faults();
+    vcs_variables_free(&TABLE, table_free, NULL);
     if (failures) {
         fprintf(stderr, "FMI %d: %d check(s) failed\n", FMI_VERSION, failures);
         return 1;
