@@ -241,14 +241,8 @@ def build_fmu_binary(fmi_version: str, out: str | Path | None = None,
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="vcs-fmu-binary-") as tmp:
         stage_fmu_sources(Path(tmp), fmi_version)
-        part = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        cmd = fmu_compile_command(Path(tmp), cc, part)
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            part.unlink(missing_ok=True)
-            raise NativeLibraryError(f"compiling the FMU's binary failed:\n{' '.join(cmd)}\n"
-                                     f"{proc.stderr}")
-        os.replace(part, out)
+        _compile(lambda part: fmu_compile_command(Path(tmp), cc, part), out,
+                 "the FMU's binary")
     (out.parent / "fmu.sha256").write_text(_fmu_hash(fmi_version) + "\n")
     return out
 
@@ -333,6 +327,18 @@ def compile_command(lib: NativeLibrary, cc: str, out: Path) -> list[str]:
             *(str(lib.src_dir / s) for s in lib.sources), "-o", str(out), "-lm"]
 
 
+def _compile(command, out: Path, what: str) -> None:
+    """Run ``command(part)`` (a compiler command writing ``part``), then rename the part
+    to ``out``: a failed or concurrent build never leaves a partial library."""
+    part = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    cmd = command(part)
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        part.unlink(missing_ok=True)
+        raise NativeLibraryError(f"compiling {what} failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    os.replace(part, out)
+
+
 def build_library(name: str, out: str | Path | None = None, cc: str | None = None) -> Path:
     """Compile library ``name`` into ``out`` (default its place in :data:`NATIVE_DIR`)
     and write its source hash beside it; return the library's path.
@@ -349,14 +355,7 @@ def build_library(name: str, out: str | Path | None = None, cc: str | None = Non
         raise NativeLibraryError(f"building {lib.what} needs a C compiler: set $CC or "
                                  "install cc, gcc or clang")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    cmd = compile_command(lib, cc, tmp)
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        raise NativeLibraryError(f"compiling {lib.what} failed:\n{' '.join(cmd)}\n"
-                                 f"{proc.stderr}")
-    os.replace(tmp, out)
+    _compile(lambda part: compile_command(lib, cc, part), out, lib.what)
     (out.parent / f"{lib.name}.sha256").write_text(source_hash(lib) + "\n")
     return out
 
