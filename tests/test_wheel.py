@@ -43,7 +43,8 @@ def wheel(tmp_path_factory) -> Path:
 
 
 def test_auditwheel_reports_manylinux_2_28_or_older(wheel):
-    auditwheel = shutil.which("auditwheel", path=str(Path(sys.executable).parent))
+    auditwheel = (shutil.which("auditwheel", path=str(Path(sys.executable).parent))
+                  or shutil.which("auditwheel"))
     if auditwheel is None:
         pytest.skip("auditwheel is not installed (pip install -e '.[dev]')")
     proc = subprocess.run([auditwheel, "show", str(wheel)], capture_output=True, text=True)
