@@ -15,6 +15,7 @@ import signal
 import sys
 from importlib import metadata
 
+from vcs_fmu.native import NativeLibraryError
 from vcs_fmu.outputs import OutputError
 
 __all__ = [
@@ -43,14 +44,13 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario file (TOML)")
     p.add_argument("--sensor", choices=["python", "c", "fmu"], default=None,
                    help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy) "
-                        "(default: c when a C compiler is found, else python; the same "
-                        "results)")
+                        "(default: c, built with the package; the same results)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
     p.add_argument("--quiet", action="store_true", help="no progress display")
 
-    p = sub.add_parser("build-fmu", help="compile the sensor into an FMI co-simulation FMU")
+    p = sub.add_parser("build-fmu", help="package the sensor as an FMI co-simulation FMU")
     p.add_argument("--joints", type=int, default=None, metavar="N",
                    help="joints the FMU is built for (its n_joints, a constant of the FMU); "
                         "default: n_joints of --params if it sets it, else 6")
@@ -65,6 +65,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="also output joint_state_code and adapt_state_code, Integer copies of "
                         "the enumeration outputs joint_state and adapt_state, for importers "
                         "that drop enumerations (libcosim, ecos)")
+    p.add_argument("--compile", action="store_true",
+                   help="compile the FMU's binary from its sources with the machine's C "
+                        "compiler ($CC, cc, gcc, clang) instead of packing the one built "
+                        "with the package")
 
     p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV or Parquet)",
                        description="Run the sensor on a recorded log, streaming: result.json, "
@@ -215,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
             status = _run(args)
         except KeyboardInterrupt:
             status = None
-        except (ValueError, OutputError) as exc:   # ScenarioError is a ValueError
+        except (ValueError, OutputError, NativeLibraryError) as exc:
+            # ScenarioError is a ValueError; NativeLibraryError: a library missing or stale
             print(f"{name}: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         except OSError as exc:
