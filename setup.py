@@ -45,10 +45,23 @@ class BuildNative(build_ext):
         # the source hash beside the library, installed with it
         self._stamps = getattr(self, "_stamps", []) + [(stamp, out)]
 
+    def _get_inplace_equivalent(self, build_py, ext):
+        # setuptools keeps only the file's base name in place; the FMU binaries of the two
+        # FMI versions share one name in their own folders (fmi2/, fmi3/)
+        fullname = self.get_ext_fullname(ext.name)
+        filename = self.get_ext_filename(fullname)
+        package = fullname.rpartition(".")[0]
+        package_dir = Path(build_py.get_package_dir(package))
+        inplace = package_dir / Path(filename).relative_to(Path(*package.split(".")))
+        return str(inplace), str(Path(self.build_lib) / filename)
+
     def copy_extensions_to_source(self):
-        super().copy_extensions_to_source()
         build_py = self.get_finalized_command("build_py")
         native_dir = Path(build_py.get_package_dir("vcs_fmu._native"))
+        for ext in self.extensions:          # a clean checkout has no vcs_fmu/_native yet
+            Path(self._get_inplace_equivalent(build_py, ext)[0]).parent.mkdir(
+                parents=True, exist_ok=True)
+        super().copy_extensions_to_source()
         build_dir = Path(self.build_lib) / "vcs_fmu" / "_native"
         for stamp, _lib in getattr(self, "_stamps", []):
             if not stamp.is_relative_to(build_dir):     # built in place already
