@@ -7,10 +7,11 @@ predicted by the controller's internal dynamic model, and nothing else; it
 flags a collision on joint i when the filtered residue leaves a threshold made
 of an on-line estimate of the model's error and a learned sensitivity.
 
-This module is the readable specification; the C core (``vcs_fmu/csrc``) is
-what the FMU ships. Both perform the same floating-point operations in the
-same order, and the back-to-back tests keep them equal to the bit. Any change
-here is made there in the same commit. The readings of the paper it takes,
+This module (with :mod:`vcs_fmu.sensor_model_error`, step 4, and
+:mod:`vcs_fmu.sensor_noise`) is the readable specification; the C core
+(``vcs_fmu/csrc``) is what the FMU ships. Both perform the same floating-point
+operations in the same order, and the back-to-back tests keep them equal to the
+bit. Any change here is made there in the same commit. The readings of the paper it takes,
 with their reasons and measurements: ``docs/design/paper-readings.md``.
 
 One sample (the order of the steps is part of the specification)
@@ -160,6 +161,13 @@ from vcs_fmu.lowpass import (
     residue_noise_ratio,
 )
 from vcs_fmu.params import SensorParams
+from vcs_fmu.sensor_model_error import (
+    model_error_steady,
+    model_error_unsafe,
+    model_error_unsteady,
+    unsteady_estimate,
+)
+from vcs_fmu.sensor_noise import noise_sigma, noise_statistics
 from vcs_fmu.sensor_outputs import (
     SensorSample,
     SensorTrace,
@@ -206,7 +214,9 @@ class VirtualCollisionSensor:
     Notes
     -----
     The algorithm, step by step with its equation numbers, is in the module
-    docstring; the methods after ``_update`` are its steps, in its order. Feed
+    docstring; the methods after ``_update`` are its steps, in its order, with
+    the model-error estimators of step 4 in :mod:`vcs_fmu.sensor_model_error`
+    and the noise statistics of steps 3 and 10 in :mod:`vcs_fmu.sensor_noise`. Feed
     one sample at a time with :meth:`step`, or whole arrays with :meth:`run`;
     both give the same results. :meth:`get_state` and :meth:`set_state` copy
     and restore the whole state (a co-simulation master may roll a step back).
@@ -451,7 +461,7 @@ class VirtualCollisionSensor:
         learn = scale == 1.0
 
         # 3. Motion FSM (Sections 3.2, 3.2.1, Figure 6).
-        sigma = self._noise_sigma(i, j)
+        sigma = noise_sigma(j, p.noise_floor[i])
         band = p.noise_k * sigma                 # the noise limits mu +/- band
         dev = (j.di - j.dm) - j.mu               # e - mu
         prev = j.state if j.init else None       # None: the first sample
@@ -460,16 +470,14 @@ class VirtualCollisionSensor:
         # 4. Model error: steady (eqs. 7, 8) or unsteady (eqs. 9-11).
         entering_unsteady = prev == STEADY or prev is None
         if state == STEADY:
-            m_err = self._model_error_steady(j, prev, r_abs, learn)
+            m_err = model_error_steady(j, prev, r_abs, learn, self._ts_samples)
         elif state == MOVING or entering_unsteady:
-            m_err = self._model_error_unsteady(j, r_abs, entering_unsteady,
-                                               flagged or not learn)
+            m_err = model_error_unsteady(p, j, r_abs, entering_unsteady,
+                                         flagged or not learn)
         else:
             # unsafe: that of the samples before, grown with I_DM's change since the
             # episode began (a model error scales the current the model predicts)
-            if prev not in UNSAFE_STATES:
-                j.u_ym0 = j.ym
-            m_err = j.m_us + p.unsafe_model_ratio * abs(j.ym - j.u_ym0)
+            m_err = model_error_unsafe(p, j, prev not in UNSAFE_STATES)
         j.m_err = m_err
 
         # 5. Sensitivity, eq. (14).
@@ -527,9 +535,10 @@ class VirtualCollisionSensor:
         if not (r_abs > thr or flagged):
             if state in UNSAFE_STATES:
                 if learn and not entering_unsteady:
-                    self._unsteady_estimate(j, r_abs, keep=True)
+                    unsteady_estimate(p, j, r_abs, keep=True)
             elif learn or self._state.k < self._hold_samples:
-                self._noise_statistics(j, dev, band, state == STEADY)
+                noise_statistics(j, dev, band, state == STEADY, self._noise_weight,
+                                 self._stat_start)
         return col
 
     def _sensitivity_fsm(self, req: bool) -> None:
@@ -606,12 +615,6 @@ class VirtualCollisionSensor:
         j.yi = y_i
         j.ym = y_m
 
-    def _noise_sigma(self, i: int, j: _Joint) -> float:
-        """Step 3: sigma of the derivative error, never below ``noise_floor`` (Section 3.2.1)."""
-        sigma = math.sqrt(j.var)
-        floor = self.params.noise_floor[i]
-        return floor if sigma < floor else sigma
-
     def _motion_fsm(self, i: int, j: _Joint, prev: JointState | None, sigma: float,
                          band: float, dev: float) -> JointState:
         """Step 3: the motion FSM (Section 3.2, Figures 6 and 8); the graph of the
@@ -655,76 +658,6 @@ class VirtualCollisionSensor:
         j.state = state
         return state
 
-    def _model_error_steady(self, j: _Joint, prev: JointState | None, r_abs: float,
-                            learn: bool) -> float:
-        """Step 4, steady: ERR_ss of eq. (7), held for T_s by eq. (8). Without
-        ``learn`` the estimate holds, and the next sample that learns starts eq. (7)
-        afresh, as the first sample of a sensor does (abs(R(t_ss)) its own)."""
-        if not learn:
-            j.ss_restart = True
-            return j.m_ss
-        if prev != STEADY or j.ss_restart:
-            # entering the steady state at t_ss
-            j.ss_rt = j.r_prev if j.init and not j.ss_restart else r_abs
-            j.ss_restart = False
-            j.ss_max = r_abs
-            j.ss_sum = 0.0
-            j.ss_n = 0
-        if r_abs > j.ss_max:
-            j.ss_max = r_abs
-        j.ss_sum += j.ss_max
-        j.ss_n += 1
-        err_ss = (j.ss_rt + j.ss_sum) / (j.ss_n + 1)             # eq. (7)
-        if (j.ss_n - 1) % self._ts_samples == 0:
-            j.m_ss = err_ss                                         # eq. (8)
-        return j.m_ss
-
-    def _model_error_unsteady(self, j: _Joint, r_abs: float, entering: bool,
-                              flagged: bool) -> float:
-        """Step 4, a moving sample or the first unsteady one: m_err of eq. (9) with
-        this sample. The estimator keeps the sample unless ``flagged`` (the envelope
-        flagged it, or the sample teaches nothing: supervision scale not 1)."""
-        if entering:
-            j.us_max = 0.0               # err_us restarts with the unsteady interval
-        err_us = r_abs if r_abs > j.us_max else j.us_max
-        est_err = self._unsteady_estimate(j, r_abs, keep=not flagged)
-        m_err = self.params.delta * est_err + (1.0 - self.params.delta) * err_us  # eq. (9)
-        if not flagged:
-            j.m_us = m_err
-        return m_err
-
-    def _unsteady_estimate(self, j: _Joint, r_abs: float, keep: bool) -> float:
-        """Eqs. (10), (11) with this sample's err_us in the ring buffers: est_err.
-        With ``keep`` the sample stays in err_us and the buffers."""
-        buf_len = self.params.us_buffer_len
-        err_us = r_abs if r_abs > j.us_max else j.us_max
-        pos = j.buf_pos
-        sum_err = j.sum_err
-        sum_dev = j.sum_dev
-        count = j.buf_n
-        if count == buf_len:
-            sum_err -= j.buf_err[pos]
-            sum_dev -= j.buf_dev[pos]
-        else:
-            count += 1
-        sum_err += err_us
-        big_err = sum_err / count                                   # eq. (11)
-        d = big_err - err_us
-        d2 = d * d
-        sum_dev += d2
-        if keep:
-            j.us_max = err_us
-            j.buf_err[pos] = err_us
-            j.buf_dev[pos] = d2
-            j.sum_err = sum_err
-            j.sum_dev = sum_dev
-            j.buf_n = count
-            j.buf_pos = pos + 1 if pos + 1 < buf_len else 0
-        mean_dev = sum_dev / count
-        if mean_dev < 0.0:
-            mean_dev = 0.0               # running-sum round-off
-        return big_err + 3.0 * math.sqrt(mean_dev)                  # eq. (10)
-
     def _coll_bias(self, j: _Joint, active: bool) -> float:
         """Step 5: Coll_bias of eq. (14); Coll_0 until an adaptation (Remark 3)."""
         if not active:
@@ -762,30 +695,6 @@ class VirtualCollisionSensor:
             j.c_target = max(j.c_ident, self._bias_floor(i, j))
             j.c0 = j.c_target if recurring else cb
             j.adapt_count = 0
-
-    def _noise_statistics(self, j: _Joint, dev: float, band: float, steady: bool) -> None:
-        """Step 10, a steady or moving sample: mu and sigma of Section 3.2.1 learn
-        e - mu clipped to the noise limits (Remark 2: a plain mean and variance of
-        the first ``stat_start_samples``, then the exponential weight); a steady
-        one also the residue noise of step 5."""
-        dv = dev if dev <= band else band
-        if dv < -band:
-            dv = -band
-        a_n = self._noise_weight
-        w = a_n
-        if j.n_stat < self._stat_start:
-            j.n_stat += 1
-            if 1.0 / j.n_stat > a_n:
-                w = 1.0 / j.n_stat
-        j.mu += w * dv
-        j.var += w * (dv * dv - j.var)
-        if steady:
-            w = a_n
-            if j.n_ss < self._stat_start:
-                j.n_ss += 1
-                if 1.0 / j.n_ss > a_n:
-                    w = 1.0 / j.n_ss
-            j.var_ss += w * (dv * dv - j.var_ss)
 
     def _bias_floor(self, i: int, j: _Joint) -> float:
         """Smallest Coll_bias the Set service or a new estimate applies on joint i:
