@@ -177,7 +177,16 @@ class Controller(_Section):
 
 @dataclass
 class Move(_Section):
-    """One move of the cyclic program (see ``[[program.moves]]``)."""
+    """One move of the cyclic program (see ``[[program.moves]]``).
+
+    ``supervision_scale`` (default 1) is the collision sensor's supervision
+    scale while this move and its ``dwell_s`` run, for a contact the program
+    means (gripping, pressing, a tool change): 1 normal supervision, above 1
+    less sensitive (both tests' thresholds times the scale), 0 muted; while it
+    is not 1 the sensor learns nothing. The testbed's drives output it with
+    the reference (``supervision_scale`` port), wired into the sensor's input
+    of that name.
+    """
 
     kind: str = _key("str")
     name: str | None = _key("str", None)
@@ -190,6 +199,7 @@ class Move(_Section):
     accel_m_s2: float = _key("float", 2.0)
     dwell_s: float = _key("float", 0.0)
     time_s: float | None = _key("float", None)
+    supervision_scale: float = _key("float", 1.0)
 
 
 @dataclass
@@ -660,6 +670,7 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
         _positive(w, mv, ("speed_m_s",), upper=3.0)
         _positive(w, mv, ("accel_m_s2",), upper=30.0)
         _positive(w, mv, ("dwell_s", "time_s"), upper=3600.0, allow_zero=True)
+        _positive(w, mv, ("supervision_scale",), upper=100.0, allow_zero=True)
         moves.append(mv)
     program = Program(home_deg=prog["home_deg"], moves=moves)
 

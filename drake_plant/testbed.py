@@ -4,12 +4,14 @@
 
     MultibodyPlant (arm + obstacles, discrete, 1 ms) --arm_state--> ArmDrivesAndController
     ArmDrivesAndController --joint_torque--> plant actuation
-    ArmDrivesAndController --measured_current, model_current, adapt_request--> sensor
+    ArmDrivesAndController --measured_current, model_current, adapt_request,
+                             supervision_scale--> sensor
     sensor --collision_any--> ArmDrivesAndController (reaction: none, stop, retract)
     plant --contact_results--> ContactForceMonitor (ground truth, not seen by the sensor)
 
 The sensor is passed in: any System with input ports ``measured_current``,
-``model_current``, ``adapt_request`` and output ports ``collision_any`` and the
+``model_current``, ``adapt_request`` (and ``supervision_scale``, wired when the
+sensor has it) and output ports ``collision_any`` and the
 other sensor signals (``vcs_fmu.drake.VirtualCollisionSensorSystem``, or an
 FMU wrapped as a System); ``None`` builds the testbed without a sensor.
 :func:`run_testbed` simulates it, places the obstacles at their times and
@@ -310,6 +312,9 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                         sensor_system.GetInputPort("model_current"))
         builder.Connect(drives_sys.GetOutputPort("adapt_request"),
                         sensor_system.GetInputPort("adapt_request"))
+        if sensor_system.HasInputPort("supervision_scale"):
+            builder.Connect(drives_sys.GetOutputPort("supervision_scale"),
+                            sensor_system.GetInputPort("supervision_scale"))
         builder.Connect(sensor_system.GetOutputPort("collision_any"),
                         drives_sys.GetInputPort("collision_any"))
         if sensor_system.HasOutputPort("signals"):

@@ -55,7 +55,11 @@ control period dt:
    NS12-class arm: 30 A limit cycles); a drive runs its velocity loop
    faster for that reason.
 
-The sensor sees ``measured_current`` and ``model_current`` only.
+The sensor sees ``measured_current`` and ``model_current`` only; with them
+come ``adapt_request`` and ``supervision_scale``, the program's signals to it:
+the scale is the ``supervision_scale`` of the move the reference sample
+belongs to (a contact the program means; 1 elsewhere), taken at the same path
+position as I_DM.
 
 .. pydrake_system::
 
@@ -69,6 +73,7 @@ The sensor sees ``measured_current`` and ``model_current`` only.
     - measured_current
     - model_current
     - adapt_request
+    - supervision_scale
     - command_current
     - motor_current
     - reference_position
@@ -232,6 +237,11 @@ class ArmDrivesAndController(LeafSystem):
             raise ValueError("[drives] quantization_a: must be > 0 on every joint or 0 on all")
         # Cache of the constant I_DM while holding (a pure function of s; not state).
         self._hold_cache = None
+        # The sensor's supervision scale per reference sample; its state group is
+        # written only by a program that changes it.
+        self._scale_table = reference.supervision_scale()
+        self._scale_varies = bool(np.any(self._scale_table != 1.0))
+        self._out_scale = self._scale_table[:1].copy()
 
         # The default state is already the start of the program (at rest on the
         # reference, motor current = I_DM(0)): a fresh context needs no set-up.
@@ -243,6 +253,7 @@ class ArmDrivesAndController(LeafSystem):
         self._meas_index = self.DeclareDiscreteState(meas)
         self._dm_index = self.DeclareDiscreteState(model)
         self._adapt_index = self.DeclareDiscreteState(adapt)
+        self._scale_index = self.DeclareDiscreteState(self._scale_table[:1].copy())
         self.arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
         self.collision_port = self.DeclareVectorInputPort("collision_any", 1)
         state_only = {self.discrete_state_ticket(self._state_index)}
@@ -257,6 +268,7 @@ class ArmDrivesAndController(LeafSystem):
         self.DeclareStateOutputPort("measured_current", self._meas_index)
         self.DeclareStateOutputPort("model_current", self._dm_index)
         self.DeclareStateOutputPort("adapt_request", self._adapt_index)
+        self.DeclareStateOutputPort("supervision_scale", self._scale_index)
         if self.elastic:
             m = self.rotor_index.size
             self.motor_state_port = self.DeclareVectorInputPort("motor_state", 2 * m)
@@ -315,6 +327,7 @@ class ArmDrivesAndController(LeafSystem):
         for index, value in zip((self._state_index, self._meas_index, self._dm_index,
                                  self._adapt_index), groups, strict=True):
             context.SetDiscreteState(index, value)
+        context.SetDiscreteState(self._scale_index, self._scale_table[:1].copy())
 
     def state_vector(self, context) -> np.ndarray:
         """The whole discrete state (group 0) of this system's ``context``."""
@@ -541,6 +554,9 @@ class ArmDrivesAndController(LeafSystem):
         discrete_state.get_mutable_vector(1).SetFromVector(meas)
         discrete_state.get_mutable_vector(2).SetFromVector(i_dm)
         discrete_state.get_mutable_vector(3).SetAtIndex(0, adapt)
+        if self._scale_varies:
+            discrete_state.get_mutable_vector(self._scale_index).SetAtIndex(
+                0, self._scale_table[int(round(s)) % self.ref.n_samples])
 
     # -- C backend ------------------------------------------------------------
     # The same step as _update and _calc_torque, with the per-joint arithmetic in C
@@ -616,6 +632,7 @@ class ArmDrivesAndController(LeafSystem):
             np.copyto(k.qv, self.arm_state_port.Eval(context))
         sc = self._sc
         t_react = x[sc + _T_REACT]
+        s = x[sc + _S]                  # the path position of this step's reference
         if self._reacts and t_react < 0 and self.collision_port.HasValue(context):
             if self.collision_port.Eval(context)[0] > 0.5:
                 t_react = int(x[sc + _STEP]) * self.dt
@@ -629,6 +646,9 @@ class ArmDrivesAndController(LeafSystem):
         discrete_state.set_value(1, self._out_meas)
         discrete_state.set_value(2, self._out_dm)
         discrete_state.set_value(3, self._out_adapt)
+        if self._scale_varies:
+            self._out_scale[0] = self._scale_table[int(round(s)) % self.ref.n_samples]
+            discrete_state.set_value(self._scale_index, self._out_scale)
 
     def _reaction_step_c(self, t_react: float) -> None:
         """A step of a reaction (stop, retract, hold): the reference as in _update,

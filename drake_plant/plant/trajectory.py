@@ -40,12 +40,14 @@ __all__ = ["ArmKinematics", "ReferenceTable", "Segment", "build_reference", "smo
 
 @dataclass
 class Segment:
-    """One move of the cycle: sample span [start, end) and description."""
+    """One move of the cycle: sample span [start, end), description and the
+    sensor's supervision scale while it runs (its move's ``supervision_scale``)."""
 
     name: str
     kind: str
     start: int
     end: int
+    supervision_scale: float = 1.0
 
 
 @dataclass
@@ -85,6 +87,14 @@ class ReferenceTable:
     def index(self, t_s: float) -> int:
         """Sample index in the cycle of time t (s) since the program start."""
         return int(round(t_s / self.dt)) % self.n_samples
+
+    def supervision_scale(self) -> np.ndarray:
+        """The sensor's supervision scale per sample of the cycle, shape (N,): the
+        ``supervision_scale`` of the segment the sample belongs to, 1 elsewhere."""
+        scale = np.ones(self.n_samples)
+        for seg in self.segments:
+            scale[seg.start:seg.end] = seg.supervision_scale
+        return scale
 
 
 def smooth_profile(distance: float, vmax: float, amax: float, dt: float):
@@ -227,11 +237,11 @@ def build_reference(moves: list[Move], home_rad: np.ndarray, drives: DriveData,
     q_cur = home_rad.copy()
     count = 0
 
-    def add(name, kind, arr):
+    def add(name, kind, arr, scale=1.0):
         nonlocal count, q_cur
         if len(arr) == 0:
             return
-        segments.append(Segment(name, kind, count, count + len(arr)))
+        segments.append(Segment(name, kind, count, count + len(arr), scale))
         chunks.append(arr)
         count += len(arr)
         q_cur = arr[-1].copy()
@@ -243,7 +253,8 @@ def build_reference(moves: list[Move], home_rad: np.ndarray, drives: DriveData,
         if mv.kind == "joint":
             target = np.radians(np.array(_n_values(w, mv.to_deg, n)))
             _check_limits(target, drives, f"{w} to_deg")
-            add(label, "joint", _joint_move(q_cur, target, mv.speed, mv.accel, drives, dt)[1:])
+            add(label, "joint", _joint_move(q_cur, target, mv.speed, mv.accel, drives, dt)[1:],
+                mv.supervision_scale)
         elif mv.kind == "linear":
             X0 = kin.pose(q_cur)
             p0 = X0.translation()
@@ -260,12 +271,14 @@ def build_reference(moves: list[Move], home_rad: np.ndarray, drives: DriveData,
                                         f"on the line to {np.round(p1, 3)} m (check to_m/by_m)")
                 qs[k] = q
             _check_limits_path(qs, drives, w)
-            add(label, "linear", qs[1:])
+            add(label, "linear", qs[1:], mv.supervision_scale)
         else:
-            add(label, "dwell", np.repeat(q_cur[None, :], int(round(mv.time_s / dt)), axis=0))
+            add(label, "dwell", np.repeat(q_cur[None, :], int(round(mv.time_s / dt)), axis=0),
+                mv.supervision_scale)
         if mv.dwell_s > 0:
             add(f"{label} dwell", "dwell",
-                np.repeat(q_cur[None, :], int(round(mv.dwell_s / dt)), axis=0))
+                np.repeat(q_cur[None, :], int(round(mv.dwell_s / dt)), axis=0),
+                mv.supervision_scale)
     if np.max(np.abs(q_cur - home_rad)) > 1e-9:
         add("return home", "joint", _joint_move(q_cur, home_rad, 0.5, 0.5, drives, dt)[1:])
     if count == 0:
