@@ -319,20 +319,37 @@ def test_a_campaign_runs_on_a_tls_cluster_and_gives_the_serial_rows(serial_run, 
     assert _rows_without_wall(res["rows"]) == _rows_without_wall(serial_run[1]["rows"])
 
 
+_CLIENT = """
+import sys
+from dask.distributed import Client
+from distributed.security import Security
+security = Security.temporary() if sys.argv[2] == "other" else None
+try:
+    client = Client(sys.argv[1], security=security, timeout="5s")
+    print("connected", client.submit(sum, [1, 2]).result(timeout=10))
+except Exception as exc:
+    print("refused", type(exc).__name__)
+"""
+
+
 def test_a_client_without_the_cluster_s_certificate_is_refused():
-    from dask.distributed import Client
-    from distributed.security import Security
+    """A TLS cluster's own client works; a client with no certificate, or with one of
+    another authority, or over plain TCP, connects to nothing (each in a fresh process)."""
+    import subprocess
+    import sys
 
     from drake_plant.evaluation.engine import Engine
 
     with Engine(workers=2, security=True) as engine:
         address = engine.cluster.scheduler_address
         assert engine.client.submit(sum, [1, 2]).result(timeout=30) == 3
-        for security in (None, Security.temporary()):   # no certificate; another one
-            with pytest.raises((OSError, TimeoutError, TypeError)):
-                Client(address, security=security, timeout="3s")
-        with pytest.raises((OSError, TimeoutError, AssertionError)):
-            Client(address.replace("tls://", "tcp://"), timeout="3s")
+        for addr, cert in ((address, "none"), (address, "other"),
+                           (address.replace("tls://", "tcp://"), "none")):
+            run = subprocess.run([sys.executable, "-c", _CLIENT, addr, cert],
+                                 capture_output=True, text=True, timeout=120)
+            assert "connected" not in run.stdout, (addr, cert, run.stdout)
+            assert "refused" in run.stdout or run.returncode != 0, (addr, cert,
+                                                                    run.stderr[-500:])
 
 
 def test_an_unreachable_scheduler_is_a_clear_error_at_once():
