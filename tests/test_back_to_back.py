@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fmu_traces import built_fmu, program_trace, run_fmu_per_sample, synthetic_trace
+from support.fmu_traces import built_fmu, program_trace, run_fmu_per_sample, synthetic_trace
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
@@ -185,7 +185,7 @@ def test_fmu_long_steps_hold_the_inputs_and_run_every_sample(tmp_path_factory, f
 def drake_trace():
     """Currents of the 4-axis testbed arm hitting a cardboard box after learning."""
     pytest.importorskip("pydrake")
-    from fmu_traces import Trace
+    from support.fmu_traces import Trace
 
     from drake_plant.scenario import load_scenario
     from drake_plant.testbed import build_testbed, run_testbed, sensor_params

@@ -6,8 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from fmu_traces import synthetic_trace
 from scipy import signal
+from support.fmu_traces import synthetic_trace
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import (

@@ -292,7 +292,7 @@ def test_the_fmu_state_carries_the_learned_envelope(tmp_path_factory, fmi_versio
     """FMU state get/set includes the envelope: an instance that never learned, given the
     state of one that did, flags the same mid-move collision at the same samples
     (``envelope_collision``) and reports ``envelope_standby`` as it does."""
-    from fmu_traces import built_fmu, program_trace
+    from support.fmu_traces import built_fmu, program_trace
 
     from fmu_build.variables import sensor_start_values
     from vcs_fmu.fmu_system import FmuCoSimulation
@@ -336,11 +336,11 @@ def test_both_drake_systems_output_the_envelope_as_the_reference(system_name):
     pytest.importorskip("pydrake")
     if system_name == "CoreCollisionSensorSystem" and find_c_compiler() is None:
         pytest.skip("no C compiler")
-    from fmu_traces import program_trace
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
+    from support.fmu_traces import program_trace
 
     import vcs_fmu.drake as drake_systems
     from vcs_fmu.signals import unpack_signals

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmu_traces import program_trace, run_fmu_per_sample
+from support.fmu_traces import program_trace, run_fmu_per_sample
 
 from fmu_build.build import find_c_compiler, validate
 from vcs_fmu import SensorParams, VirtualCollisionSensor

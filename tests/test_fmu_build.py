@@ -7,7 +7,7 @@ import zipfile
 
 import pytest
 from fmpy import read_model_description
-from fmu_traces import built_fmu
+from support.fmu_traces import built_fmu
 
 from fmu_build.build import build_fmu, find_c_compiler, validate
 from fmu_build.variables import PARAM_UNITS, check_units_cover_params, param_descriptions

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fmu_traces import built_fmu, synthetic_trace
+from support.fmu_traces import built_fmu, synthetic_trace
 
 from vcs_fmu import SensorParams
 from vcs_fmu.ccore import find_c_compiler

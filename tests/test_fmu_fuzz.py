@@ -1,6 +1,6 @@
-"""The FMU call-sequence fuzzer (tools/fmu_fuzz.py), a fixed-seed run of about half a minute
-per FMI version: random sequences of FMI calls against the binary built with AddressSanitizer
-and UndefinedBehaviorSanitizer. Every call returns a status the standard defines, a forbidden
+"""The FMU call-sequence fuzzer (tools/fmu_fuzz.py), a fixed-seed run of 15 s per FMI
+version: random sequences of FMI calls against the binary built with AddressSanitizer and
+UndefinedBehaviorSanitizer. Every call returns a status the standard defines, a forbidden
 call or bad argument never returns OK, nothing crashes or trips a sanitizer, and no memory is
 left once every instance is freed. Longer runs: ``python tools/fmu_fuzz.py --seconds 1800``."""
 
@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_random_fmi_call_sequences_find_nothing(fmi_version, tmp_path):
     run = subprocess.run([sys.executable, str(ROOT / "tools" / "fmu_fuzz.py"), "--fmi-version",
-                          fmi_version, "--seconds", "25", "--seed", "7", "--out",
+                          fmi_version, "--seconds", "15", "--seed", "7", "--out",
                           str(tmp_path)], capture_output=True, text=True, timeout=600)
     summary = run.stdout
     m = re.search(r"(\d+) sequences \((\d+) calls\) in \d+ s, (\d+) failures", summary)

@@ -6,7 +6,7 @@ import zipfile
 
 import pytest
 from fmpy import read_model_description
-from fmu_traces import program_trace, run_fmu_per_sample
+from support.fmu_traces import program_trace, run_fmu_per_sample
 from test_back_to_back import assert_same
 
 from fmu_build.build import build_fmu, validate

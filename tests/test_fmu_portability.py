@@ -1,7 +1,7 @@
 """The FMU beyond this machine: what its binary needs, exports and declares.
 
 - every glibc symbol at a version no newer than 2.28 (manylinux_2_28), read from the ELF
-  dynamic symbol table by :mod:`elf_symbols` (no binutils needed);
+  dynamic symbol table by :mod:`support.elf` (no binutils needed);
 - RPATH ``$ORIGIN`` (FMI 3.0 section 2.5);
 - the FMI 2 binary exports the Model Exchange functions, which return fmi2Error;
 - ``InitialUnknowns`` declare their dependencies: parameters only, never an input;
@@ -20,11 +20,11 @@ import zipfile
 
 import numpy as np
 import pytest
-from elf_symbols import read_elf
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from fmu_traces import built_fmu, synthetic_trace
+from support.elf import read_elf
+from support.fmu_traces import built_fmu, synthetic_trace
 
 from fmu_build.build import build_fmu, platform_dir
 from fmu_build.variables import ENUM_COPY_SUFFIX

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmu_traces import built_fmu, synthetic_trace
+from support.fmu_traces import built_fmu, synthetic_trace
 
 from fmu_build.variables import sensor_start_values
 from vcs_fmu import SensorParams, VirtualCollisionSensor
@@ -86,7 +86,7 @@ def test_simulation_detects_the_collision_at_the_python_sample(tmp_path_factory,
 def test_simulation_of_a_drake_trace_detects_at_the_python_sample(tmp_path_factory,
                                                                   fmi_version):
     pytest.importorskip("pydrake")
-    from fmu_traces import Trace
+    from support.fmu_traces import Trace
 
     from drake_plant.scenario import load_scenario
     from drake_plant.testbed import build_testbed, run_testbed, sensor_params

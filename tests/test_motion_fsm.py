@@ -2,7 +2,7 @@
 
 The rows of the transition table in the docstring of ``vcs_fmu/sensor.py`` are
 tested on crafted current patterns whose filtered derivatives are computed
-here (``tests/conftest.py``). The noise statistics are frozen
+here (``tests/support/reference.py``). The noise statistics are frozen
 (``noise_tau_s`` = 1e9 s) so that mu = 0 and sigma = ``noise_floor`` = 0.5 A/s:
 the noise limits are +/- 1.5 A/s and the impulse limits +/- 6 A/s. Each edge
 is reached from several previous states, and on every sample of every
@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import (
+from support.reference import (
     ROW_STATE,
     backward_derivatives,
     expected_residue,

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import piecewise_ramp
+from support.reference import piecewise_ramp
 
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import AdaptState, JointState, VirtualCollisionSensor
@@ -198,7 +198,7 @@ def test_a_contact_during_steady_does_not_widen_the_noise_limits():
 def test_set_waits_until_coll_ident_stopped_growing_for_the_stable_window():
     """A virtual collision at the end of the learning time raises Coll_Ident: Set
     waits learning_stable_s after it instead of applying at the end of the time."""
-    from conftest import bump
+    from support.reference import bump
 
     params = SensorParams(startup_hold_s=0.0,
                           n_joints=1, dt=DT, ts_steady_s=100.0, learning_time_s=0.2,

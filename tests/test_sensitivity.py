@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import bump, expected_residue
+from support.reference import bump, expected_residue
 
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import AdaptState, VirtualCollisionSensor

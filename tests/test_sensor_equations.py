@@ -2,7 +2,7 @@
 
 Eqs. (1), (3), (4), (7) to (13) and (17) of Indri et al. (2017), and the
 pre-processing low-pass (Section 3.2). The expected residue is computed with
-``scipy.signal.sosfilt`` on the sensor's design (``tests/conftest.py``); the
+``scipy.signal.sosfilt`` on the sensor's design (``tests/support/reference.py``); the
 equations on top of it are written out here, never taken from the sensor.
 Eq. (14) (the adaptation law) is in ``test_sensitivity.py``.
 """
@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import backward_derivatives, bump, expected_residue, lowpass, piecewise_ramp
 from scipy import signal
+from support.reference import backward_derivatives, bump, expected_residue, lowpass, piecewise_ramp
 
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import JointState, VirtualCollisionSensor, design_lowpass

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmu_traces import synthetic_trace
+from support.fmu_traces import synthetic_trace
 
 from vcs_fmu import SensorParams
 from vcs_fmu.ccore import CSensor, find_c_compiler

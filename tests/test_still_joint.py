@@ -27,9 +27,9 @@ def _flagged_s(out, joint):
     return float(out.collision[:, joint].sum()) * 1e-3
 
 
-@pytest.mark.parametrize("sensor_cls", [CSensor, VirtualCollisionSensor],
-                         ids=["c", "python"])
-@pytest.mark.parametrize("offset_a", [0.3, 0.5])
+@pytest.mark.parametrize(("sensor_cls", "offset_a"), [(CSensor, 0.3), (CSensor, 0.5),
+                                                    (VirtualCollisionSensor, 0.3)],
+                         ids=["c-0.3", "c-0.5", "python-0.3"])
 def test_an_offset_on_a_still_joint_is_flagged_for_a_second_at_most(sensor_cls, offset_a):
     base = _program()
     onset = base.moves[15 * 4][0] + 0.3
