@@ -15,7 +15,7 @@
    (:func:`vcs_fmu.native.fmu_binary_path`; the same for any number of joints)
    goes into ``binaries/<platform>/``: no compiler needed. With ``compile=True``
    (``vcs build-fmu --compile``) the staged sources are compiled instead, with
-   the machine's C compiler against the FMI headers in ``fmu_build/csrc/fmi``;
+   the machine's C compiler against the FMI headers that ship with fmpy;
 4. everything is packed into the ``.fmu`` (so ``fmpy compile`` can rebuild
    it), and ``fmpy.validation.validate_fmu`` checks the result.
 """

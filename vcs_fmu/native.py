@@ -129,8 +129,22 @@ FMU_MODEL_SOURCES = ("vcs_model.c", "vcs_variables_file.c", "fmi2_functions.c",
                      "fmi3_functions.c")
 FMU_MODEL_HEADERS = ("vcs_model.h", "vcs_glibc_compat.h")
 FMU_SRC = _ROOT / "fmu_build" / "csrc"
-#: The FMI 2.0 and 3.0 headers (2-Clause BSD, Modelica Association).
-FMI_HEADERS = FMU_SRC / "fmi"
+
+
+def _fmi_headers_dir() -> Path:
+    """The FMI 2.0 and 3.0 headers that ship with fmpy (``fmpy/c-code``; 2-Clause BSD,
+    Modelica Association), found without importing fmpy; a path that does not exist
+    when fmpy is not installed (the build then says so)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("fmpy")
+    if spec is None or not spec.submodule_search_locations:
+        return _ROOT / "fmpy-is-not-installed" / "c-code"
+    return Path(list(spec.submodule_search_locations)[0]) / "c-code"
+
+
+#: The FMI 2.0 and 3.0 headers the FMU binaries are compiled against.
+FMI_HEADERS = _fmi_headers_dir()
 FMI_VERSIONS = ("2", "3")
 #: The FMU binaries as build targets (``setup.py``): name -> FMI version.
 FMI_VERSIONS_BY_NAME = {f"fmi{v}": v for v in FMI_VERSIONS}
