@@ -34,14 +34,7 @@ Each value is applied to the raw dict and the result typed and validated by
 scenario file one would write by hand. A range of two integers draws
 integers (seeds).
 
-Each case is a pure function of the campaign file, its index and the seed
-(:func:`run_case`): the testbed records it once with no sensor in the loop
-and the reaction off, then every detector replays the recording
-(:data:`DETECTORS`). The results go to ``DIR/cases.parquet`` (one row per
-case and detector, columns in :data:`ROW_COLUMNS` plus one per factor) and
-``DIR/cases/<case>/result.json``, written by this process as cases finish;
-``--resume`` runs only the cases with no rows. ``DIR/report.md`` is
-:mod:`drake_plant.evaluation.campaign_report`.
+How the cases run, and where their results go: :mod:`drake_plant.evaluation.campaign`.
 """
 
 from __future__ import annotations
