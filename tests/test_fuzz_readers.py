@@ -83,14 +83,19 @@ def csv_logs(draw) -> bytes:
                        errors="replace")
 
 
-@FUZZ
-@given(data=csv_logs())
-def test_any_csv_log_replays_or_fails_in_one_line(data, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("csv")
-    path = folder / "log.csv"
+def _replay_bytes(data: bytes, name: str, tmp_path_factory) -> None:
+    """Replay a log file holding ``data``: a result or a one-line error naming it."""
+    folder = tmp_path_factory.mktemp("log")
+    path = folder / name
     path.write_bytes(data)
     status, err = _replay(path, folder / "out")
     _assert_result_or_one_line_error(status, err, path)
+
+
+@FUZZ
+@given(data=csv_logs())
+def test_any_csv_log_replays_or_fails_in_one_line(data, tmp_path_factory):
+    _replay_bytes(data, "log.csv", tmp_path_factory)
 
 
 @st.composite
@@ -132,11 +137,7 @@ def parquet_logs(draw) -> bytes:
 @FUZZ
 @given(data=parquet_logs())
 def test_any_parquet_log_replays_or_fails_in_one_line(data, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("pq")
-    path = folder / "log.parquet"
-    path.write_bytes(data)
-    status, err = _replay(path, folder / "out")
-    _assert_result_or_one_line_error(status, err, path)
+    _replay_bytes(data, "log.parquet", tmp_path_factory)
 
 
 # -- TOML loaders ------------------------------------------------------------------------
