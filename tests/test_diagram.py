@@ -210,6 +210,16 @@ def _held_arm(measure_controller: bool, **sensor_args):
     return builder, plant, arm, vcs, q0
 
 
+def _run_from(builder, plant, arm, q0, t_end_s: float):
+    """Build the diagram, start the arm at ``q0``, simulate to ``t_end_s``; the root
+    context."""
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), arm, q0)
+    simulator.AdvanceTo(t_end_s)
+    return context
+
+
 def test_add_collision_sensor_wires_a_held_arm_without_false_alarm():
     """The arm held still by its gravity torques from a perfect model: every input of the
     sensor connected, learning run, no flag, coll_bias learned near its floor. (The
@@ -217,11 +227,7 @@ def test_add_collision_sensor_wires_a_held_arm_without_false_alarm():
     builder, plant, arm, vcs, q0 = _held_arm(True, learning_time_s=1.0)
     flags = LogVectorOutput(vcs.get_collision_any_output_port(), builder, 1e-3)
     states = LogVectorOutput(vcs.sensor.GetOutputPort("adapt_state"), builder, 1e-3)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), arm, q0)
-    simulator.AdvanceTo(3.0)
+    context = _run_from(builder, plant, arm, q0, 3.0)
     sc = vcs.sensor.GetMyContextFromRoot(context)
     assert not flags.FindLog(context).data().any()
     seen = states.FindLog(context).data()[0]
@@ -272,12 +278,7 @@ def _first_dwell_thresholds(**sensor_fields):
     first dwell (1 s)."""
     builder, plant, arm, vcs, q0 = _held_arm(False, **sensor_fields)
     thr = LogVectorOutput(vcs.sensor.GetOutputPort("threshold"), builder, 1e-3)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), arm, q0)
-    simulator.AdvanceTo(1.0)
-    log = thr.FindLog(context)
+    log = thr.FindLog(_run_from(builder, plant, arm, q0, 1.0))
     return log.sample_times(), log.data()
 
 
