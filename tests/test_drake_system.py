@@ -144,3 +144,52 @@ def test_a_cloned_context_keeps_its_own_sensor_state(setup, system_class):
     ctx_a, ctx_b = sim_a.get_context(), sim_b.get_context()
     np.testing.assert_array_equal(logs["threshold"].FindLog(ctx_b).data()[:, -1],
                                   logs["threshold"].FindLog(ctx_a).data()[:, -1])
+
+
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_a_run_advanced_in_uneven_chunks_equals_one_run(setup, system_class):
+    """AdvanceTo in pieces that end between samples, on samples and right after one gives
+    the outputs of one AdvanceTo, to the last bit."""
+    params, trace = setup
+    diagram, logs = _diagram(trace, params, 0.5, system_class)
+    whole = Simulator(diagram)
+    whole.AdvanceTo(7.0)
+    pieces = Simulator(diagram)
+    for t in (0.0, 0.0005, 1.0, 1.0001, 2.3337, 4.0, 6.4005, 7.0):
+        pieces.AdvanceTo(t)
+    for k, log in logs.items():
+        np.testing.assert_array_equal(log.FindLog(pieces.get_context()).data(),
+                                      log.FindLog(whole.get_context()).data(), err_msg=k)
+
+
+def test_the_c_system_never_copies_its_core_in_the_loop_of_one_context(monkeypatch):
+    """With the cycle envelope on (a core state of more than a megabyte), a simulation of
+    one context makes one core instance of its own at its first update and none after
+    it; a clone of the context makes the next update copy the core, once, and the clone
+    keeps the state it had."""
+    from vcs_fmu import drake as vdrake
+
+    copies = []
+    original = vdrake._CoreState.copy
+
+    def counted(self):
+        copies.append(self)
+        return original(self)
+
+    monkeypatch.setattr(vdrake._CoreState, "copy", counted)
+    params = SensorParams(n_joints=2, cycle_envelope=True)
+    system = CoreCollisionSensorSystem(params)
+    sim = Simulator(system)
+    context = sim.get_mutable_context()
+    system.get_measured_current_input_port().FixValue(context, [1.0, 2.0])
+    system.get_model_current_input_port().FixValue(context, [1.0, 1.5])
+    sim.AdvanceTo(0.5 * params.dt)
+    assert len(copies) == 1         # off the system's model value, once
+    sim.AdvanceTo(300.5 * params.dt)
+    assert len(copies) == 1
+    assert system.get_core(context).sample_count == 301
+    kept = context.Clone()
+    sim.AdvanceTo(310.5 * params.dt)
+    assert len(copies) == 2
+    assert system.get_core(kept).sample_count == 301
+    assert system.get_core(context).sample_count == 311

@@ -301,6 +301,29 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         return _pack(last, holder.state, self._packed_size)
 
 
+class _CoreState:
+    """A C core instance (:class:`vcs_fmu.ccore.CSensor`) as the sensor state of a context,
+    stepped on its system's fixed buffers. ``copy`` makes an independent instance with the
+    same state (the serialisation of ``get_state`` / ``set_state``): what
+    :class:`_SharedState` calls when a cloned or rolled-back context is about to change a
+    state another context still holds, never in the loop of one context."""
+
+    __slots__ = ("core", "buffers", "stepper")
+
+    def __init__(self, core, buffers: tuple) -> None:
+        self.core = core
+        self.buffers = buffers          # (measured, model, packed outputs)
+        # (the stepper's room for a serialised state goes unused: copies use get_state)
+        self.stepper = core.bound_stepper(*buffers, np.zeros(-(-core.max_state_size // 8)))
+
+    def copy(self) -> _CoreState:
+        from vcs_fmu.ccore import CSensor
+
+        twin = CSensor(self.core.params)
+        twin.set_state(self.core.get_state())
+        return _CoreState(twin, self.buffers)
+
+
 class CoreCollisionSensorSystem(CollisionSensorSystem):
     """The sensor's C core (the code the FMU ships) as a Drake ``LeafSystem``.
 
@@ -308,19 +331,17 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     are those of :class:`VirtualCollisionSensorSystem` to the last bit (the
     back-to-back tests hold the C core to the Python reference); it runs the C
     implementation through ctypes, without FMI, for speed in long
-    simulations. Needs a C compiler on first use (the core is compiled into a
-    cache folder).
+    simulations.
 
-    The C core's serialised state lives in the context, in a third discrete
-    state group: element 0 a generation number, element 1 the size in bytes
-    of the state, the others the bytes of
-    :meth:`vcs_fmu.ccore.CSensor.get_state` (stored as float64 words, never
-    computed with, copied bit for bit; sized for the largest state). Each update writes the state it
-    leaves there under a new generation. The one C core of the system restores
-    a context's state only when the context holds another generation than the
-    one it last wrote (a cloned or rolled-back context, a new simulation):
-    contexts can be cloned, reset and simulated twice with the same result,
-    and the usual step pays no restore.
+    The sensor state is a C core instance held by the context (one abstract
+    state, copy-on-write as in :class:`VirtualCollisionSensorSystem`): Drake's
+    copies of the value share the instance, and an update advances it in
+    place unless another context (a clone, a state kept for a roll-back)
+    still holds it; then the update first makes its own instance with the
+    same state. The loop of one context never copies or serialises the
+    state, whatever its size (the cycle envelope's bins included); contexts
+    can be cloned, reset and simulated twice with the same result. The
+    system itself holds only the buffers a step reads and writes.
 
     Parameters
     ----------
@@ -333,37 +354,36 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
 
         super().__init__(params)
         n = self.params.n_joints
-        self._core = CSensor(self.params)
-        # Fixed buffers the C core reads and writes (addresses taken once).
+        core = CSensor(self.params)
+        # Fixed buffers every instance's stepper reads and writes (addresses taken once):
+        # the inputs of a step and its outputs.
         self._meas_buf = np.zeros(n)
         self._model_buf = np.zeros(n)
         self._packed = np.zeros(packed_size(n))
         self._packed_any = self._packed[self._any]      # a view: collision_any
-        words = -(-self._core.max_state_size // 8)
-        self._blob = np.zeros(2 + words)        # [generation, size in bytes, state...]
-        self._stepper = self._core.bound_stepper(self._meas_buf, self._model_buf,
-                                                 self._packed, self._blob[2:])
-        self._blob[1] = self._stepper.save()
-        self._generation = 0            # of the state the C core holds now
-        self._core_index = self.DeclareDiscreteState(self._blob.copy())
-        if int(self._core_index) != 2:
-            raise RuntimeError("CoreCollisionSensorSystem: core_state must be group 2")
+        buffers = (self._meas_buf, self._model_buf, self._packed)
+        initial = _SharedState(_CoreState(core, buffers))
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+
+    def get_core(self, context):
+        """The C core instance (:class:`vcs_fmu.ccore.CSensor`) holding the sensor state of
+        ``context`` (read only: its accessors, ``get_state``)."""
+        return context.get_abstract_state(self._state_index).get_value().state.core
 
     def _update(self, context, state) -> None:
         np.copyto(self._meas_buf, self._measured.Eval(context))
         np.copyto(self._model_buf, self._model.Eval(context))
         request, scale = self._optional_inputs(context)
-        held = context.get_discrete_state(2)
-        if held.GetAtIndex(0) != self._generation:  # not the state the C core holds
-            self._blob[:] = held.get_value()
-            self._stepper.load(int(self._blob[1]))
-        self._stepper.step(request, scale)
-        self._generation += 1
-        self._blob[0] = self._generation
-        self._blob[1] = self._stepper.save()
+        # `state` holds a copy of the context's holder: unshare, then advance.
+        value = state.get_mutable_abstract_state(self._state_index)
+        holder = value.get_mutable_value()
+        held = context.get_abstract_state(self._state_index).get_value()
+        if holder is held:
+            holder = copy.deepcopy(holder)      # never change the context's own
+            value.set_value(holder)
+        holder.mutable(replaced=held).stepper.step(request, scale)
         # DiscreteValues.set_value: one call per group (half the cost of
         # get_mutable_vector(i).SetFromVector)
         discrete = state.get_mutable_discrete_state()
         discrete.set_value(0, self._packed)
         discrete.set_value(1, self._packed_any)
-        discrete.set_value(2, self._blob)
