@@ -34,6 +34,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import statistics
@@ -48,7 +49,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 #: Goals of issue 13, simulated s per wall s (None: no goal, shown for comparison).
-GOALS = {"floor": None, "none": None, "python": 5.0, "c": 10.0, "fmu": None,
+GOALS = {"floor": None, "floor moving": None, "none": None, "python": 5.0, "c": 10.0, "fmu": None,
          "process c": 5.0, "process python": 5.0}
 #: The full testbed should be within this factor of the floor (wall time).
 FLOOR_FACTOR_GOAL = 1.5
@@ -95,6 +96,62 @@ def measure_floor(path: Path, cycles: float | None) -> tuple[float, float, float
     sel[:] = plant.GetVelocities(pc) > 0.5
     plant.SetVelocities(pc, cell.instance, np.zeros_like(v_arm))
     plant.get_actuation_input_port(cell.instance).FixValue(pc, -tau_g[sel])
+    simulator.Initialize()
+    t0, c0 = time.perf_counter(), time.process_time()
+    simulator.AdvanceTo(duration)
+    wall_s = time.perf_counter() - t0
+    return duration, wall_s, wall_s, time.process_time() - c0
+
+
+def measure_floor_moving(path: Path, cycles: float | None) -> tuple[float, float, float, float]:
+    """(simulated s, wall s, wall s, CPU s) of the same plant and scene graph moving along the
+    scenario's program, obstacles parked, driven by Drake's own C++ systems only: a
+    ``TrajectorySource`` of the cycle's reference, a ``PidController`` with the drives' gains
+    (in torque: K_I Kp, K_I Ki, K_I Kd) and the internal model's feedforward torque
+    (K_I I_DM). The plant's own cost of the motion, without any Python system: the floor of
+    the testbed's free phase."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.controllers import PidController
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from drake_plant.plant import obstacles as obs
+    from drake_plant.testbed import add_cell, build_testbed, load_arm, run_length
+
+    sc = _scenario(path, cycles)
+    dt = sc.run.time_step_s
+    arm = load_arm(sc)
+    bare = copy.copy(sc)
+    bare.obstacles = []         # (a shortened run may end before the placements)
+    tb = build_testbed(bare, None, arm=arm)       # the drives' gains and the reference
+    drives = tb.drives_system
+    ref = tb.reference
+    duration, _ = run_length(sc, ref.period_s, dt)
+    steps = int(round(duration / dt)) + 2
+    rows = np.arange(steps) % ref.n_samples
+    t = np.arange(steps) * dt
+    desired = np.hstack([ref.q[rows], ref.qd[rows]]).T
+    feedforward = (drives.k_i * tb.i_dm_table[rows]).T
+    builder = DiagramBuilder()
+    cell = add_cell(builder, sc, ref.period_s)
+    plant = cell.plant
+    k_i = drives.k_i
+    pid = builder.AddSystem(PidController(k_i * drives.kp, k_i * drives.ki, k_i * drives.kd))
+    src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, desired)))
+    ff = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, feedforward)))
+    add = builder.AddSystem(Adder(2, tb.n_joints))
+    builder.Connect(plant.get_state_output_port(cell.instance),
+                    pid.get_input_port_estimated_state())
+    builder.Connect(src.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(pid.get_output_port_control(), add.get_input_port(0))
+    builder.Connect(ff.get_output_port(), add.get_input_port(1))
+    builder.Connect(add.get_output_port(), plant.get_actuation_input_port(cell.instance))
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    pc = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(pc, cell.instance, ref.q[0])
+    obs.park_all(plant, pc, cell.placed)
     simulator.Initialize()
     t0, c0 = time.perf_counter(), time.process_time()
     simulator.AdvanceTo(duration)
@@ -213,6 +270,7 @@ def measure_in_child(fig: str, path: Path, cycles: float | None,
     if fig.startswith("process "):
         return measure_process(path, fig.split()[1], cycles, tree)
     call = ("measure_floor(path, cycles)" if fig == "floor"
+            else "measure_floor_moving(path, cycles)" if fig == "floor moving"
             else f"measure(path, {fig!r}, cycles)")
     code = (f"import sys, json; sys.path.insert(1, {str(Path(__file__).parent)!r}); "
             f"from pathlib import Path; import sim_speed as b; path = Path({str(path)!r}); "
@@ -247,7 +305,7 @@ def main() -> None:
     dt = _scenario(path, None).run.time_step_s
     trees = {"after": None} if args.before is None else {
         "before": Path(args.before).resolve(), "after": None}
-    figures = [("floor", "after")] + [(f, t) for f in [*sensors, *(f"process {s}" for s in procs)]
+    figures = [("floor", "after"), ("floor moving", "after")] + [(f, t) for f in [*sensors, *(f"process {s}" for s in procs)]
                                       for t in trees]
     print(f"scenario {args.scenario}; every figure in a fresh process; the floor: same plant "
           f"and scene graph, fixed actuation, no Python system")
