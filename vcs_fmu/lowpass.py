@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from vcs_fmu.params import SensorParams
 
@@ -34,6 +33,8 @@ def design_lowpass(params: SensorParams) -> np.ndarray:
         ``fs = 1/dt`` (bilinear transform with frequency pre-warping, so the
         -3 dB point is exactly at the cut-off).
     """
+    from scipy import signal  # here: scipy.signal takes a second to import
+
     return signal.butter(params.filter_order, params.filter_cutoff_hz,
                          btype="low", fs=1.0 / params.dt, output="sos")
 

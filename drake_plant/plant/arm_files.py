@@ -73,12 +73,16 @@ class PreparedArm:
     notes: list[str] = field(default_factory=list)
 
 
-def mesh_cache_dir() -> Path:
-    """Where converted meshes and prepared arm files go: ``$VCS_CACHE/arms``, else a folder
-    in the temporary directory."""
+def cache_root() -> Path:
+    """The testbed's cache folder: ``$VCS_CACHE``, else ``vcs-fmu-cache`` in the temporary
+    directory."""
     base = os.environ.get("VCS_CACHE")
-    root = Path(base) if base else Path(tempfile.gettempdir()) / "vcs-fmu-cache"
-    return root / "arms"
+    return Path(base) if base else Path(tempfile.gettempdir()) / "vcs-fmu-cache"
+
+
+def mesh_cache_dir() -> Path:
+    """Where converted meshes and prepared arm files go: ``cache_root() / "arms"``."""
+    return cache_root() / "arms"
 
 
 def _convert_mesh(src: Path, where: str) -> Path:

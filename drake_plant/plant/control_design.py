@@ -38,10 +38,15 @@ factor of about 2, which moves the crossover by up to sqrt(2) either way.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
+import os
 from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
 
-import control
 import numpy as np
 
 from drake_plant.scenario import per_joint
@@ -66,6 +71,8 @@ class JointDesign:
 
 def joint_loop(inertia, viscous, torque_constant, current_bw_hz, dt, kp, ki, kd):
     """Open-loop transfer function L(s) = C(s) G(s) of one joint."""
+    import control  # here: python-control takes about two seconds to import
+
     s = control.tf("s")
     tau_c = 1.0 / (2 * math.pi * current_bw_hz)
     num, den = control.pade(1.5 * dt, 1)
@@ -101,6 +108,8 @@ def design_joint(inertia, viscous, torque_constant, current_bw_hz, dt,
     kp = inertia * wn ** 2 / torque_constant if kp is None else kp
     kd = 2 * damping * inertia * wn / torque_constant if kd is None else kd
     ki = integral_ratio * wn * kp if ki is None else ki
+    import control
+
     L = joint_loop(inertia, viscous, torque_constant, current_bw_hz, dt, kp, ki, kd)
     _gm, pm, _wcg, wcp = control.margin(L)
     upper_db, lower_db = gain_margins_db(L)
@@ -125,6 +134,8 @@ def gain_margins_db(L) -> tuple[float, float]:
         The smallest gain decrease that does, at a phase crossover where abs(L) > 1
         (a conditionally stable loop), < 0 (``-inf`` if none).
     """
+    import control
+
     gms = np.atleast_1d(control.stability_margins(L, returnall=True)[0]).astype(float)
     gms = gms[np.isfinite(gms) & (gms > 0)]
     above, below = gms[gms > 1.0], gms[gms < 1.0]
@@ -135,13 +146,57 @@ def gain_margins_db(L) -> tuple[float, float]:
 
 def design_all(inertias, viscous, torque_constants, current_bw_hz, dt, controller,
                n: int, where: str) -> list[JointDesign]:
-    """Gains for every joint from the ``[controller]`` section."""
+    """Gains for every joint from the ``[controller]`` section.
+
+    The designs are kept in the testbed's cache (``designs/`` in
+    :func:`drake_plant.plant.arm_files.cache_root`), keyed by every input, the
+    python-control version and this module's source: the same arm and controller give
+    the stored designs, equal to the bit, without python-control being imported."""
     def opt(key):
         v = getattr(controller, key)
         return [None] * n if v is None else per_joint(f"{where} {key}", v, n)
 
     kps, kis, kds = opt("kp_a_rad"), opt("ki_a_rad_s"), opt("kd_a_s_rad")
-    return [design_joint(inertias[i], viscous[i], torque_constants[i], current_bw_hz, dt,
-                         controller.bandwidth_hz, controller.damping,
-                         controller.integral_ratio, kps[i], kis[i], kds[i])
+    args = [[float(inertias[i]), float(viscous[i]), float(torque_constants[i]),
+             float(current_bw_hz), float(dt), float(controller.bandwidth_hz),
+             float(controller.damping), float(controller.integral_ratio),
+             *(None if g is None else float(g) for g in (kps[i], kis[i], kds[i]))]
             for i in range(n)]
+    path = _design_cache_file(args)
+    cached = _read_designs(path, n)
+    if cached is not None:
+        return cached
+    designs = [design_joint(*a) for a in args]
+    _write_designs(path, designs)
+    return designs
+
+
+def _design_cache_file(args: list) -> Path:
+    from drake_plant.plant.arm_files import cache_root
+
+    key = json.dumps({"args": [[repr(v) for v in a] for a in args],
+                      "control": metadata.version("control"),
+                      "source": hashlib.sha256(Path(__file__).read_bytes()).hexdigest()})
+    return cache_root() / "designs" / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.json"
+
+
+def _read_designs(path: Path, n: int) -> list[JointDesign] | None:
+    """The designs stored at ``path``, None if absent or unreadable (then designed anew)."""
+    try:
+        rows = json.loads(path.read_text())
+        designs = [JointDesign(**row) for row in rows]
+    except (OSError, ValueError, TypeError):
+        return None
+    return designs if len(designs) == n else None
+
+
+def _write_designs(path: Path, designs: list[JointDesign]) -> None:
+    """Store ``designs`` (floats as their repr: read back to the bit); a cache that cannot
+    be written is skipped."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps([dataclasses.asdict(d) for d in designs]))
+        os.replace(tmp, path)
+    except OSError:
+        pass
