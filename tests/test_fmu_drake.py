@@ -126,7 +126,9 @@ def test_generic_fmu_system_with_chosen_ports_and_a_longer_period(tmp_path_facto
     sim = Simulator(sys_, ctx)
     sim.AdvanceTo(0.1)
     assert sys_.get_output_port(0).Eval(ctx)[0] == 0.0
-    assert sys_.fmu.time == pytest.approx(0.1)   # updates at 0, 0.005, ..., 0.095
+    assert sys_.get_fmu(ctx).time == pytest.approx(0.1)   # updates at 0, 0.005, ..., 0.095
+    assert sys_.fmu.time == 0.0       # the default context's instance is never advanced
+    assert sys_.get_fmu(sys_.CreateDefaultContext()) is sys_.fmu
     with pytest.raises(ValueError, match="not an input"):
         FmuSystem(path, inputs=["residue"], outputs=[], period=0.001)
 
@@ -150,9 +152,8 @@ def test_vcs_simulate_with_the_fmu_gives_the_python_result(tmp_path):
     assert results["python"]["collisions"][0]["detected"]
 
 
-def test_plain_simulation_never_serialises_and_a_clone_resumes_where_it_was(tmp_path_factory):
-    trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
-    sensor = FmuSensorSystem(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "2"))
+def _sensor_diagram(sensor, trace):
+    """The sensor fed by zero-order-hold sources of a trace, its ``signals`` logged."""
     b = DiagramBuilder()
     b.AddSystem(sensor)
     t = np.arange(trace.n_samples) * trace.dt
@@ -162,14 +163,23 @@ def test_plain_simulation_never_serialises_and_a_clone_resumes_where_it_was(tmp_
         b.Connect(src.get_output_port(), sensor.GetInputPort(name))
     req = b.AddSystem(ConstantVectorSource([0.0]))
     b.Connect(req.get_output_port(), sensor.GetInputPort("adapt_request"))
-    diagram = b.Build()
+    log = LogVectorOutput(sensor.GetOutputPort("signals"), b, trace.dt)
+    return b.Build(), log
+
+
+def test_plain_simulation_never_serialises_and_a_clone_resumes_where_it_was(tmp_path_factory):
+    trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
+    sensor = FmuSensorSystem(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "2"))
+    diagram, _ = _sensor_diagram(sensor, trace)
     sim = Simulator(diagram)
+    sim.AdvanceTo(0.0005)                       # the update at t = 0
+    assert sensor.snapshots_taken == 1          # the context's own instance, off the default
     sim.AdvanceTo(0.9)
-    assert sensor.snapshots_taken == 0          # 900 steps, no serialisation
+    assert sensor.snapshots_taken == 1          # 900 steps, no serialisation, no copy
     clone = sim.get_context().Clone()
     end = (trace.n_samples - 1) * trace.dt
-    sim.AdvanceTo(end)                          # the engine leaves the clone's state
-    assert sensor.snapshots_taken == 1          # ... so it was kept, once
+    sim.AdvanceTo(end)                          # the context leaves the state its clone holds
+    assert sensor.snapshots_taken == 2          # ... so it took its own copy, once
 
     def signals(ctx):
         return sensor.GetOutputPort("signals").Eval(sensor.GetMyContextFromRoot(ctx)).copy()
@@ -178,4 +188,84 @@ def test_plain_simulation_never_serialises_and_a_clone_resumes_where_it_was(tmp_
     assert np.abs(first[:6]).max() > 0.1        # residues after the collision: not a start
     sim2 = Simulator(diagram, clone)
     sim2.AdvanceTo(end)
+    assert sensor.snapshots_taken == 2          # the clone, alone with its instance: no copy
     np.testing.assert_array_equal(signals(clone), first)
+
+
+@pytest.fixture(scope="module")
+def fmu_run(tmp_path_factory):
+    """The FMU sensor system's diagram, its logger, and the log of one uninterrupted run."""
+    trace = synthetic_trace(duration_s=1.5, collision_time_s=1.0)
+    sensor = FmuSensorSystem(SensorParams(), fmu_path=built_fmu(tmp_path_factory, "3"))
+    diagram, log = _sensor_diagram(sensor, trace)
+    end = (trace.n_samples - 1) * trace.dt
+    sim = Simulator(diagram)
+    sim.AdvanceTo(end)
+    whole = log.FindLog(sim.get_context())
+    assert whole.data()[:6].any()               # residues: the run is not all zeros
+    return sensor, diagram, log, end, whole.sample_times().copy(), whole.data().copy()
+
+
+def _assert_log_equals(log, context, times, data):
+    np.testing.assert_array_equal(log.FindLog(context).sample_times(), times)
+    np.testing.assert_array_equal(log.FindLog(context).data(), data)
+
+
+def test_a_cloned_fmu_context_resumes_as_the_one_run(fmu_run):
+    sensor, diagram, log, end, times, data = fmu_run
+    sim = Simulator(diagram)
+    sim.AdvanceTo(0.7005)      # between samples: the clone's simulator starts on no event
+    clone = sim.get_context().Clone()
+    sim.AdvanceTo(end)
+    _assert_log_equals(log, sim.get_context(), times, data)
+    Simulator(diagram, clone).AdvanceTo(end)       # its log holds 0 .. 0.7 s, then goes on
+    _assert_log_equals(log, clone, times, data)
+
+
+def test_two_simulators_interleaved_on_a_context_and_its_clone_give_the_one_run(fmu_run):
+    """Each context advances its own FMU instance: stepping them in turn, in chunks,
+    changes neither's outputs."""
+    sensor, diagram, log, end, times, data = fmu_run
+    sim_a = Simulator(diagram)
+    sim_a.AdvanceTo(0.3005)
+    sim_b = Simulator(diagram, sim_a.get_context().Clone())
+    assert sensor.get_fmu(sensor.GetMyContextFromRoot(sim_b.get_context())) \
+        is sensor.get_fmu(sensor.GetMyContextFromRoot(sim_a.get_context()))
+    for t in np.arange(0.3505, end, 0.05):
+        sim_a.AdvanceTo(t)
+        sim_b.AdvanceTo(t - 0.02)
+    sim_a.AdvanceTo(end)
+    sim_b.AdvanceTo(end)
+    assert sensor.get_fmu(sensor.GetMyContextFromRoot(sim_b.get_context())) \
+        is not sensor.get_fmu(sensor.GetMyContextFromRoot(sim_a.get_context()))
+    _assert_log_equals(log, sim_a.get_context(), times, data)
+    _assert_log_equals(log, sim_b.get_context(), times, data)
+
+
+def test_an_fmu_run_advanced_in_uneven_chunks_equals_one_run(fmu_run):
+    """AdvanceTo in pieces that end between samples, on samples and right after one gives
+    the outputs of one AdvanceTo, to the last bit."""
+    sensor, diagram, log, end, times, data = fmu_run
+    pieces = Simulator(diagram)
+    for t in (0.0, 0.0005, 0.2, 0.2001, 0.4337, 0.9, 1.0005, end):
+        pieces.AdvanceTo(t)
+    _assert_log_equals(log, pieces.get_context(), times, data)
+
+
+def test_a_dropped_clone_frees_its_fmu_instance(fmu_run):
+    """The instance of a context is freed once nothing holds it (weakref.finalize)."""
+    import gc
+    import weakref
+
+    sensor, diagram, log, end, times, data = fmu_run
+    sim = Simulator(diagram)
+    sim.AdvanceTo(0.01)
+    clone = sim.get_context().Clone()
+    sim.AdvanceTo(0.02)                  # the context takes a copy; the clone keeps the first
+    fmu = weakref.ref(sensor.get_fmu(sensor.GetMyContextFromRoot(clone)).fmu)
+    assert fmu() is not None
+    del clone
+    gc.collect()
+    assert sensor.get_fmu(sensor.GetMyContextFromRoot(sim.get_context())).fmu is not None
+    sim.AdvanceTo(0.03)                  # the context's own instance still steps
+    assert fmu() is None

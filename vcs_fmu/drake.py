@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import itertools
-import weakref
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -21,6 +20,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from vcs_fmu.envelope import STANDBY
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
+from vcs_fmu.shared_state import SharedState as _SharedState
 from vcs_fmu.signals import (
     INPUTS,
     PACKED_OUTPUTS,
@@ -56,51 +56,6 @@ def _initial_packed(params: SensorParams) -> np.ndarray:
     packed[where["threshold"]] = params.alpha * cb
     packed.flags.writeable = False
     return packed
-
-
-class _SharedState:
-    """Copy-on-write holder of a :class:`SensorState` in a Drake context.
-
-    Drake copies abstract state (``copy.deepcopy``) into a scratch state
-    before each unrestricted update and back into the context after it. A
-    copy of this holder shares the sensor state, and the holders of one
-    sensor state are listed (``holders``, weak references: a holder Drake
-    dropped is gone from the count at once). The update changes the state
-    in place when its only other holder is the context being updated (which
-    Drake overwrites with the result right after): the usual case, no copy.
-    With any other holder (a cloned context, a state kept for a roll-back)
-    it copies first, so no context ever sees another's changes.
-
-    No code runs when a holder is freed (no ``__del__``): an interrupt
-    (Ctrl-C) arriving then would be raised inside it and swallowed by Python.
-    """
-
-    __slots__ = ("state", "holders", "__weakref__")
-
-    def __init__(self, state: SensorState, holders: list | None = None) -> None:
-        self.state = state
-        self.holders = holders if holders is not None else []
-        self.holders.append(weakref.ref(self))
-
-    def __deepcopy__(self, memo) -> _SharedState:
-        return _SharedState(self.state, self.holders)
-
-    def _live_holders(self) -> int:
-        """Holders of this sensor state still alive (the list is pruned)."""
-        self.holders[:] = [r for r in self.holders if r() is not None]
-        return len(self.holders)
-
-    def mutable(self, replaced: _SharedState | None = None) -> SensorState:
-        """The sensor state, private to this holder (and ``replaced``, the holder
-        this one's result will overwrite) from now on."""
-        owners = self._live_holders()
-        shared_with_replaced = (replaced is not None and replaced.state is self.state
-                                and owners == 2)
-        if owners > 1 and not shared_with_replaced:
-            self.holders[:] = [r for r in self.holders if r() is not self]
-            self.state = self.state.copy()
-            self.holders = [weakref.ref(self)]
-        return self.state
 
 
 def _pack(last, state: SensorState, size: int) -> np.ndarray:

@@ -10,6 +10,7 @@ chosen output, stepped every ``period``. Nothing here knows the sensor:
 
 from __future__ import annotations
 
+import copy
 import itertools
 import logging
 import shutil
@@ -21,6 +22,8 @@ from typing import Any
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
+
+from vcs_fmu.shared_state import SharedState
 
 __all__ = ["FmuCoSimulation", "FmuSystem"]
 
@@ -124,6 +127,12 @@ class FmuCoSimulation:
         Already extracted FMU (default: extracted into a temporary folder,
         removed by :meth:`free`).
     start_time : float
+    initialize : bool
+        Enter and exit initialization mode at once (default); otherwise call
+        :meth:`initialize` after setting more start values.
+    model_description : fmpy ModelDescription, optional
+        ``fmpy.read_model_description(filename)``, when the caller has it
+        already (several instances of one FMU); default: read from the file.
 
     Notes
     -----
@@ -135,11 +144,12 @@ class FmuCoSimulation:
                  start_values: Mapping[str, Any] | None = None,
                  log: Callable[[int, str, str], None] | None = None, logging_on: bool = False,
                  unzipdir: str | Path | None = None, start_time: float = 0.0,
-                 initialize: bool = True) -> None:
+                 initialize: bool = True, model_description: Any = None) -> None:
         from fmpy import extract, read_model_description
 
         self.filename = str(filename)
-        self.model_description = md = read_model_description(self.filename)
+        self.model_description = md = (model_description if model_description is not None
+                                       else read_model_description(self.filename))
         if md.coSimulation is None:
             raise ValueError(f"{filename}: not a co-simulation FMU")
         self.fmi3 = md.fmiVersion.startswith("3")
@@ -360,47 +370,62 @@ class FmuCoSimulation:
 # ---------------------------------------------------------------------------------
 
 
-class _FmuSnapshot:
-    """One FMU state of :class:`FmuSystem`: its time and, once taken, its serialisation.
 
-    Shared by every copy of the abstract-state value that holds this state
-    (:class:`_FmuStateValue`); ``values`` tracks those copies weakly, so the
-    system can tell whether anything besides the context it advances still
-    holds the state it is about to leave.
+
+class _FmuRecipe:
+    """What an FMU instance of :class:`FmuSystem` is made from: the FMU (its model
+    description read and its files extracted once, removed when the recipe and every
+    engine made from it are gone), the start values, and the variables a step sets
+    and reads. ``copies`` counts the engines made as copies of another's state."""
+
+    def __init__(self, filename: str | Path, start_values: Mapping[str, Any] | None,
+                 inputs: Sequence[str], outputs: Sequence[str]) -> None:
+        from fmpy import extract, read_model_description
+
+        self.filename = str(filename)
+        self.model_description = read_model_description(self.filename)
+        self.unzipdir = extract(self.filename)
+        weakref.finalize(self, shutil.rmtree, self.unzipdir, True)
+        self.start_values = dict(start_values or {})
+        self.inputs = tuple(inputs)
+        self.outputs = tuple(outputs)
+        self.copies = 0
+
+    def instantiate(self) -> FmuCoSimulation:
+        """A new instance, its start values set, initialized."""
+        return FmuCoSimulation(self.filename, instance_name="drake",
+                               start_values=self.start_values, unzipdir=self.unzipdir,
+                               model_description=self.model_description)
+
+
+class _FmuEngine:
+    """An FMU instance as the state of a context of :class:`FmuSystem`.
+
+    Held by a :class:`vcs_fmu.shared_state.SharedState` (copy-on-write): the
+    update advances it in place, and :meth:`copy` is what the holder calls when a
+    cloned or rolled-back context is about to change an instance another context
+    still holds, never in the loop of one context. The instance is freed
+    (``fmi2Terminate`` / ``fmi2FreeInstance``) by a ``weakref.finalize`` when the
+    engine's last holder is gone (not at interpreter exit: the process's end frees
+    it).
     """
 
-    __slots__ = ("blob", "time", "values", "__weakref__")
+    __slots__ = ("sim", "recipe", "inputs", "outputs", "__weakref__")
 
-    def __init__(self, blob: bytes | None, time: float) -> None:
-        self.blob = blob
-        self.time = time
-        self.values: weakref.WeakSet = weakref.WeakSet()
+    def __init__(self, sim: FmuCoSimulation, recipe: _FmuRecipe) -> None:
+        self.sim = sim
+        self.recipe = recipe                    # keeps the extracted files
+        self.inputs = sim.batch(recipe.inputs)
+        self.outputs = sim.batch(recipe.outputs)
+        weakref.finalize(self, sim.free).atexit = False
 
-
-class _FmuStateValue:
-    """Abstract state of :class:`FmuSystem`: a handle on an :class:`_FmuSnapshot`.
-
-    pydrake keeps a Python object in a ``Value[object]`` and copies it with
-    ``copy.deepcopy`` whenever Drake copies the value: when a context is
-    cloned, and also twice in every unrestricted update (the context's state
-    into the update's scratch state and back). A copy is therefore cheap: a
-    new handle on the same snapshot, registered in its ``values``. The FMU
-    state is serialised only when the engine is about to leave a state that
-    some other copy still holds (a cloned context), see
-    :meth:`FmuSystem._keep_live_state`.
-    """
-
-    __slots__ = ("snapshot", "__weakref__")
-
-    def __init__(self, snapshot: _FmuSnapshot) -> None:
-        self.snapshot = snapshot
-        snapshot.values.add(self)
-
-    def __deepcopy__(self, memo) -> _FmuStateValue:
-        return _FmuStateValue(self.snapshot)
-
-    def __copy__(self) -> _FmuStateValue:
-        return _FmuStateValue(self.snapshot)
+    def copy(self) -> _FmuEngine:
+        """A new instance of the same FMU, instantiated and initialized as the first,
+        then given this one's state (get, serialise, deserialise and set FMU state)."""
+        twin = _FmuEngine(self.recipe.instantiate(), self.recipe)
+        twin.sim.set_state(self.sim.get_state(), time=self.sim.time)
+        self.recipe.copies += 1
+        return twin
 
 
 class FmuSystem(LeafSystem):
@@ -421,15 +446,19 @@ class FmuSystem(LeafSystem):
 
     A periodic unrestricted update at t = k ``period`` (k = 0, 1, ...)
     sets the inputs, calls ``doStep(t, period)`` and stores the outputs.
-    The FMU's state lives in the context (a handle on the FMU state, as
-    abstract state; the outputs, as discrete state): a context can be
-    cloned, reset and simulated twice with the same result. The FMU
-    instance is only the engine: when the state to advance is not the one
-    it holds, the FMU state is restored from the context first. The state
-    is serialised (``fmi2GetFMUstate`` and ``fmi2SerializeFMUstate``) only
-    when it is needed later: before the engine leaves a state that a copy
-    of the context (``Clone``, a stored ``State``) still holds. A plain
-    simulation never serialises after the start.
+    The FMU's state lives in the context: an FMU instance (abstract state,
+    copy-on-write as in :class:`vcs_fmu.drake.CoreCollisionSensorSystem`)
+    and the outputs (discrete state). Drake's copies of the abstract value
+    share the instance, and an update advances it in place unless another
+    context (a clone, a stored ``State``) still holds it; then the update
+    first makes its own instance of the same FMU, instantiated and
+    initialized as the first, and gives it the state (``fmi2GetFMUstate``,
+    ``fmi2SerializeFMUstate`` and back). A context made by
+    ``CreateDefaultContext`` shares the system's default instance, so its
+    first update makes one such copy; after that, the loop of one context
+    never copies or serialises the FMU state. Contexts can be cloned,
+    reset and simulated twice, or side by side, with the same result. The
+    system itself holds only the buffers a step reads and writes.
 
     Parameters
     ----------
@@ -458,30 +487,32 @@ class FmuSystem(LeafSystem):
         if not period > 0:
             raise ValueError(f"period: must be positive, got {period!r}")
         self.period = float(period)
-        self._fmu = FmuCoSimulation(filename, instance_name="drake",
-                                    start_values=start_values)
-        self._in = [self._fmu.variable(n) for n in inputs]
-        self._out = [self._fmu.variable(n) for n in outputs]
-        for v in self._in:
-            if v.causality != "input":
-                raise ValueError(f"{v.name}: not an input of the FMU")
+        self._recipe = _FmuRecipe(filename, start_values, inputs, outputs)
+        sim = self._recipe.instantiate()
+        try:
+            self._in = [sim.variable(n) for n in inputs]
+            self._out = [sim.variable(n) for n in outputs]
+            for v in self._in:
+                if v.causality != "input":
+                    raise ValueError(f"{v.name}: not an input of the FMU")
+        except Exception:
+            sim.free()
+            raise
         sizes = [v.size for v in self._out]
         self._slices = []
         at = 0
         for s in sizes:
             self._slices.append(slice(at, at + s))
             at += s
-        self._in_batch = self._fmu.batch([v.name for v in self._in])
-        self._out_batch = self._fmu.batch([v.name for v in self._out])
-        self._u = np.zeros(self._in_batch.size)
-        self._y = np.zeros(self._out_batch.size)
-        initial_out = self._read_outputs()
-        self._live = _FmuSnapshot(self._fmu.get_state(), 0.0)   # the engine's state
-        self._model_value = _FmuStateValue(self._live)   # kept: the default of new contexts
-        self._fmu_state = self.DeclareAbstractState(AbstractValue.Make(self._model_value))
+        # The default context's instance (new contexts share it until their first update).
+        self._default_engine = engine = _FmuEngine(sim, self._recipe)
+        # Buffers every step reads and writes: the inputs set, the outputs got.
+        self._u = np.zeros(engine.inputs.size)
+        self._y = np.zeros(engine.outputs.size)
+        initial_out = engine.outputs.get_into(self._y).copy()
+        self._fmu_state = self.DeclareAbstractState(AbstractValue.Make(SharedState(engine)))
         self._out_state = self.DeclareDiscreteState(BasicVector(initial_out))
-        #: Serialisations taken in updates (for tests and benchmarks).
-        self.snapshots_taken = 0
+        self._out_group = int(self._out_state)
         self._in_ports = [self.DeclareVectorInputPort(v.name, v.size) for v in self._in]
         defaults = dict(input_defaults or {})
         unknown = sorted(set(defaults) - {v.name for v in self._in})
@@ -502,39 +533,23 @@ class FmuSystem(LeafSystem):
 
     @property
     def fmu(self) -> FmuCoSimulation:
-        """The engine instance (its state is the context's only after an update)."""
-        return self._fmu
+        """The FMU instance of the system's default context: the initialized state every
+        context made by ``CreateDefaultContext`` starts from (read only; a context's own
+        instance is :meth:`get_fmu`)."""
+        return self._default_engine.sim
 
-    def _read_outputs(self) -> np.ndarray:
-        return self._out_batch.get_into(self._y)
+    def get_fmu(self, context) -> FmuCoSimulation:
+        """The FMU instance holding the state of ``context`` (read only: ``get``, ``time``,
+        ``get_state``); a clone shares it with its original until either is updated."""
+        return context.get_abstract_state(self._fmu_state).get_value().state.sim
 
-    def _keep_live_state(self, exclude=()) -> None:
-        """Serialise the engine's state before leaving it, if anything else holds it.
-
-        ``exclude`` are the values that hold it only to be replaced by this
-        update (the context's and the update's scratch copy).
-        """
-        live = self._live
-        if live.blob is not None:
-            return
-        skip = {id(v) for v in exclude}
-        if any(id(v) not in skip for v in list(live.values)):
-            live.blob = self._fmu.get_state()
-            self.snapshots_taken += 1
+    @property
+    def snapshots_taken(self) -> int:
+        """FMU instances made as copies of another's state (each one FMU state got,
+        serialised, deserialised and set), for tests and benchmarks."""
+        return self._recipe.copies
 
     def _update(self, context, state) -> None:
-        held = context.get_abstract_state(self._fmu_state).get_value()
-        snap = held.snapshot
-        if snap is not self._live:
-            self._keep_live_state()
-            if snap.blob is None:
-                raise RuntimeError("FmuSystem: the FMU state of this context was not kept "
-                                   "(it was advanced by the engine and no copy was left)")
-            self._fmu.set_state(snap.blob, time=snap.time)
-            self._live = snap
-        else:
-            scratch = state.get_abstract_state(self._fmu_state).get_value()
-            self._keep_live_state(exclude=(held, scratch))
         at = 0
         for v, port, default in zip(self._in, self._in_ports, self._in_defaults, strict=True):
             if default is not None and not port.HasValue(context):
@@ -542,14 +557,18 @@ class FmuSystem(LeafSystem):
             else:
                 self._u[at:at + v.size] = port.Eval(context)
             at += v.size
-        self._in_batch.set_from(self._u)
-        t = context.get_time()
-        self._fmu.do_step(self.period, t=t)
-        self._live = _FmuSnapshot(None, t + self.period)
-        state.get_mutable_abstract_state(self._fmu_state).set_value(
-            _FmuStateValue(self._live))
-        state.get_mutable_discrete_state(self._out_state).SetFromVector(
-            self._read_outputs())
+        # `state` holds a copy of the context's holder: unshare, then advance.
+        value = state.get_mutable_abstract_state(self._fmu_state)
+        holder = value.get_mutable_value()
+        held = context.get_abstract_state(self._fmu_state).get_value()
+        if holder is held:
+            holder = copy.deepcopy(holder)      # never change the context's own
+            value.set_value(holder)
+        engine = holder.mutable(replaced=held)
+        engine.inputs.set_from(self._u)
+        engine.sim.do_step(self.period, t=context.get_time())
+        state.get_mutable_discrete_state().set_value(
+            self._out_group, engine.outputs.get_into(self._y))
 
     def _make_calc(self, sl: slice):
         def calc(context, output) -> None:
