@@ -303,6 +303,28 @@ def test_misuse_returns_an_error_status(tmp_path_factory, fmi_version):
 
 
 @pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_batched_access_reads_and_writes_as_get_and_set_and_raises_on_misuse(
+        tmp_path_factory, fmi_version):
+    """The batches a Drake system steps with call the library directly: values as
+    ``get``/``set`` give, and a failed call raises as fmpy's own methods do."""
+    with FmuCoSimulation(built_fmu(tmp_path_factory, fmi_version), initialize=False) as fmu:
+        outputs = fmu.batch(["residue", "collision", "joint_state"])
+        with pytest.raises(FMICallException):          # outputs before initialization
+            outputs.get_into(np.zeros(outputs.size))
+        fmu.initialize()
+        inputs = fmu.batch(["measured_current", "adapt_request"])
+        inputs.set_from(np.r_[np.full(6, 3.0), 1.0])
+        fmu.do_step(0.001)
+        np.testing.assert_array_equal(fmu.get("measured_current"), np.full(6, 3.0))
+        assert fmu.get("adapt_request")[0]
+        got = outputs.get_into(np.zeros(outputs.size))
+        np.testing.assert_array_equal(got, np.concatenate(
+            [fmu.get("residue"), fmu.get("collision"), fmu.get("joint_state")]))
+        with pytest.raises(FMICallException):          # an output cannot be set
+            outputs.set_from(got)
+
+
+@pytest.mark.parametrize("fmi_version", VERSIONS)
 def test_events_are_logged_in_the_log_events_category(tmp_path_factory, fmi_version):
     trace = synthetic_trace(duration_s=4.0, collision_time_s=3.1)
     with FmuCoSimulation(built_fmu(tmp_path_factory, fmi_version), logging_on=True) as fmu:

@@ -46,6 +46,27 @@ class _Var:
         self.variability = variability
 
 
+def _fmi_function(f, name: str):
+    """The FMI function ``name`` of an fmpy instance, for a host's inner loop.
+
+    The library's ctypes function itself (fmpy sets its argument types), without
+    fmpy's per-call Python layers; the caller checks the status it returns
+    (:func:`_check`). With fmpy's call logger on (``fmiCallLogger``), fmpy's own
+    method, which logs every call and raises on a failed one.
+    """
+    if getattr(f, "fmiCallLogger", None) is not None:
+        return getattr(f, name)
+    return getattr(f.dll, name)
+
+
+def _check(status: int, name: str) -> None:
+    """Raise fmpy's ``FMICallException`` for a status above Warning, as fmpy does."""
+    if status > 1:
+        from fmpy.fmi1 import FMICallException
+
+        raise FMICallException(function=name, status=status)
+
+
 _KIND = {"Real": "real", "Float64": "real", "Boolean": "bool", "Integer": "int",
          "Int32": "int", "Enumeration": "enum"}
 
@@ -88,22 +109,28 @@ class _Batch:
             values = (ctype[kind] * count)()
             view = np.ctypeslib.as_array(values)
             prefix = "fmi3" if fmi3 else "fmi2"
-            getter = getattr(f, f"{prefix}Get{names[kind]}")
-            setter = getattr(f, f"{prefix}Set{names[kind]}")
+            get_name = f"{prefix}Get{names[kind]}"
+            set_name = f"{prefix}Set{names[kind]}"
             args = (f.component, vr_arr, len(vrs), values) + ((count,) if fmi3 else ())
-            self._groups.append((kind, np.array(where), view, getter, setter, args))
+            self._groups.append((kind, np.array(where), view, args,
+                                 _fmi_function(f, get_name), get_name,
+                                 _fmi_function(f, set_name), set_name))
 
     def get_into(self, out: np.ndarray) -> np.ndarray:
-        for _kind, where, view, getter, _setter, args in self._groups:
-            getter(*args)
+        for _kind, where, view, args, getter, get_name, _s, _n in self._groups:
+            status = getter(*args)
+            if status:
+                _check(status, get_name)
             out[where] = view
         return out
 
     def set_from(self, u: np.ndarray) -> None:
-        for kind, where, view, _getter, setter, args in self._groups:
+        for kind, where, view, args, _g, _n, setter, set_name in self._groups:
             vals = u[where]
             view[:] = vals > 0.5 if kind == "bool" else vals
-            setter(*args)
+            status = setter(*args)
+            if status:
+                _check(status, set_name)
 
 
 class FmuCoSimulation:
@@ -198,6 +225,17 @@ class FmuCoSimulation:
             self.fmu.setupExperiment(startTime=start_time)
         self._start_time = start_time
         self._initialized = False
+        # doStep as one ctypes call (noSetFMUStatePriorToCurrentPoint true, as fmpy's);
+        # FMI 3's results go to fixed room, unread.
+        self._do_step_name = "fmi3DoStep" if self.fmi3 else "fmi2DoStep"
+        self._do_step = _fmi_function(self.fmu, self._do_step_name)
+        if self.fmi3:
+            from ctypes import c_bool, c_double, pointer
+
+            self._do_step_tail = (True, pointer(c_bool()), pointer(c_bool()),
+                                  pointer(c_bool()), pointer(c_double()))
+        else:
+            self._do_step_tail = (1,)
         if start_values:
             for name, value in start_values.items():
                 self.set(name, value)
@@ -308,7 +346,9 @@ class FmuCoSimulation:
     def do_step(self, h: float, t: float | None = None) -> None:
         """One communication step of size ``h`` from ``t`` (default: the current time)."""
         t = self.time if t is None else t
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        status = self._do_step(self.fmu.component, t, h, *self._do_step_tail)
+        if status:
+            _check(status, self._do_step_name)
         self.time = t + h
 
     def get_state(self) -> bytes:
