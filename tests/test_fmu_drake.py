@@ -25,7 +25,8 @@ from fmu_build.drake_system import SENSOR_OUTPUTS, FmuSensorSystem  # noqa: E402
 from vcs_fmu.drake import VirtualCollisionSensorSystem  # noqa: E402
 from vcs_fmu.fmu_system import FmuSystem  # noqa: E402
 
-LOGGED = ("residue", "threshold", "collision", "joint_state", "adapt_state", "collision_any")
+LOGGED = ("residue", "threshold", "collision", "joint_state", "adapt_state", "collision_any",
+          "signals")
 
 
 def run_diagram(sensor, trace, request_time=None, twice=False):

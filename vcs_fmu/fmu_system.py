@@ -567,9 +567,8 @@ class FmuSystem(LeafSystem):
         for v, sl in zip(self._out, self._slices, strict=True):
             self.DeclareVectorOutputPort(v.name, v.size, self._make_calc(sl),
                                          prerequisites_of_calc=ticket)
-        if packed_output is not None:
-            self.DeclareVectorOutputPort(packed_output, at, self._make_calc(slice(0, at)),
-                                         prerequisites_of_calc=ticket)
+        if packed_output is not None:   # the whole output state: Drake copies it, no Python
+            self.DeclareStateOutputPort(packed_output, self._out_state)
 
     @property
     def fmu(self) -> FmuCoSimulation:
