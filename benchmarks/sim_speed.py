@@ -8,6 +8,10 @@ Every figure is printed with its goal (issue 13) and beside the floor:
   torque at the start pose) and no Python system, in one ``AdvanceTo``. No
   testbed can be faster than this; the aim is the full testbed within
   1.5 x of it.
+- **floor moving**: the same plant and scene graph moving along the program
+  (obstacles parked), driven by Drake's own C++ systems (reference source, PID,
+  feedforward): the plant's cost of the motion with no Python system, the floor
+  of the testbed's free phase.
 - **testbed alone** (no sensor), **python / c / fmu sensor in the loop**:
   ``simulate_scenario`` without outputs, the loop only (``RunResult.wall_time_s``).
 - **whole process**: ``vcs simulate SCENARIO --sensor S`` as a user runs it,
@@ -305,10 +309,11 @@ def main() -> None:
     dt = _scenario(path, None).run.time_step_s
     trees = {"after": None} if args.before is None else {
         "before": Path(args.before).resolve(), "after": None}
-    figures = [("floor", "after"), ("floor moving", "after")] + [(f, t) for f in [*sensors, *(f"process {s}" for s in procs)]
-                                      for t in trees]
+    figures = [("floor", "after"), ("floor moving", "after")] + [
+        (f, t) for f in [*sensors, *(f"process {s}" for s in procs)] for t in trees]
     print(f"scenario {args.scenario}; every figure in a fresh process; the floor: same plant "
-          f"and scene graph, fixed actuation, no Python system")
+          f"and scene graph, fixed actuation, no Python system; the moving floor: the same "
+          f"along the program, driven by Drake's C++ systems only")
     for which, tree in trees.items():
         if tree is not None:
             print(f"  {which}: code and scenario of {tree} ({scenario_in(tree, path)})")
