@@ -46,6 +46,7 @@ import numpy as np
 __all__ = [
     "BLOCK_ROWS",
     "CONVENTIONS",
+    "CSV_READ_BYTES",
     "DT_ROWS",
     "LABEL_COLUMNS",
     "PARQUET_SUFFIXES",
@@ -69,7 +70,9 @@ CONVENTIONS = (
 )
 LABEL_COLUMNS = ("label", "collision_label")
 #: Rows per block of a streamed read (memory per block: a few MB per joint).
-BLOCK_ROWS = 65_536
+BLOCK_ROWS = 32_768
+#: Bytes of CSV text the fast reader parses at a time.
+CSV_READ_BYTES = 1 << 20
 #: The sampling period is the median step of this many first rows.
 DT_ROWS = 10_000
 PARQUET_SUFFIXES = (".parquet", ".pq")
@@ -216,16 +219,23 @@ def _count_lines(path: Path) -> int:
 
 def _csv_blocks_fast(path: Path, header: list[str], wanted: list[str],
                      block_rows: int) -> Iterator[tuple[int | None, np.ndarray]]:
+    """pyarrow's streaming reader, in blocks of ``block_rows`` rows (the last shorter).
+
+    It parses :data:`CSV_READ_BYTES` at a time: larger reads are no faster
+    and make the reader's memory grow with the length of the file.
+    """
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     if len(set(header)) != len(header):
         raise FastReaderGaveUp   # duplicate names: the csv reader takes the first
+    pending: list[np.ndarray] = []
+    have = 0
     try:
         reader = pacsv.open_csv(
             path,
             read_options=pacsv.ReadOptions(column_names=header, skip_rows=1,
-                                           block_size=1 << 22),
+                                           block_size=CSV_READ_BYTES),
             parse_options=pacsv.ParseOptions(newlines_in_values=False),
             convert_options=pacsv.ConvertOptions(
                 include_columns=wanted, column_types={c: pa.float64() for c in wanted}))
@@ -241,10 +251,17 @@ def _csv_blocks_fast(path: Path, header: list[str], wanted: list[str],
             block = np.column_stack(cols)
             if not np.isfinite(block).all():
                 raise FastReaderGaveUp
-            for a in range(0, block.shape[0], block_rows):
-                yield None, block[a:a + block_rows]
+            pending.append(block)
+            have += block.shape[0]
+            while have >= block_rows:
+                data = np.concatenate(pending) if len(pending) > 1 else pending[0]
+                yield None, data[:block_rows]
+                pending = [data[block_rows:]] if have > block_rows else []
+                have -= block_rows
     except pa.ArrowInvalid:
         raise FastReaderGaveUp from None
+    if have:
+        yield None, np.concatenate(pending) if len(pending) > 1 else pending[0]
 
 
 def _csv_blocks_exact(path: Path, header: list[str], wanted: list[str],

@@ -18,9 +18,11 @@ slowly).
 from __future__ import annotations
 
 import math
+import queue
 import re
 import sys
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -338,31 +340,74 @@ def _plot_centres(run: _Pass, k: int, tr, label) -> list[int]:
     return centres
 
 
+class _BufferPool:
+    """Trace buffers of the C core (:meth:`CSensor.trace_buffers`) that the blocks reuse:
+    at most ``size`` sets, each back in the pool once the trace writer is done with it,
+    so no block writes into fresh pages and memory stays flat."""
+
+    def __init__(self, n: int, rows: int, size: int) -> None:
+        self.n, self.rows, self.size = n, rows, size
+        self.made = 0
+        self.free: queue.SimpleQueue = queue.SimpleQueue()
+
+    def take(self, T: int) -> dict[str, np.ndarray]:
+        from vcs_fmu.ccore import CSensor
+
+        if self.made < self.size and self.free.empty():
+            self.made += 1
+            bufs = None
+        else:
+            bufs = self.free.get()         # waits for the writer to give one back
+        if bufs is None or bufs["residue"].shape[0] < T:
+            bufs = CSensor.trace_buffers(max(T, self.rows), self.n)
+        return bufs
+
+    def give(self, bufs: dict[str, np.ndarray]) -> None:
+        self.free.put(bufs)
+
+
+#: Blocks the reader thread reads ahead and the trace writer thread lags behind.
+PIPELINE_DEPTH = 1
+
+
 def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
+    """One pass over the log: the reader (a thread, :func:`vcs_fmu.pipeline.prefetch`),
+    the sensor (this thread) and the trace writer (a thread,
+    :class:`vcs_fmu.pipeline.BackgroundWriter`) work on consecutive blocks at once."""
+    from vcs_fmu.pipeline import BackgroundWriter, prefetch
+
     n = job.n_joints
     layout = job.layout
     run = _Pass(Clock(job.path, job.tolerance), _Flags(n),
                 _LabelEvents() if layout.label else None)
-    blocks = with_dt(log_blocks(job.path, job.header, layout, job.block_rows, fast),
-                     run.clock, job.path)
-    buffers = None
+    ahead = prefetch(log_blocks(job.path, job.header, layout, job.block_rows, fast),
+                     PIPELINE_DEPTH)
+    blocks = with_dt(ahead, run.clock, job.path)
+    pool = None
+    behind = None
     try:
         for rows, block in blocks:
             time = block[:, 0]
             run.clock.check(time, rows)
             if run.sensor is None:
                 _start(job, run)
+                if run.writer is not None:
+                    behind = BackgroundWriter(partial(_write_trace_block, run.writer, n),
+                                              PIPELINE_DEPTH)
+                # with a writer behind, a set per block in flight, one being filled
+                pool = _BufferPool(n, job.block_rows,
+                                   1 if behind is None else PIPELINE_DEPTH + 2)
             meas = np.ascontiguousarray(block[:, 1:1 + n])
             model = np.ascontiguousarray(block[:, 1 + n:1 + 2 * n])
             col = 1 + 2 * n
             adapt = block[:, col] > 0.5 if layout.adapt else None
             col += 1 if layout.adapt else 0
             label = block[:, col] if layout.label else None
+            buffers = None
             if job.sensor == "c":
-                # outputs into the same buffers block after block (no fresh pages);
-                # everything kept from a block below is a copy
-                if buffers is None or buffers["residue"].shape[0] < time.shape[0]:
-                    buffers = run.sensor.trace_buffers(max(time.shape[0], job.block_rows), n)
+                # outputs into buffers of the pool (no fresh pages); everything kept
+                # from a block below is a copy
+                buffers = pool.take(time.shape[0])
                 tr = run.sensor.run(meas, model, adapt, out=buffers)
             else:
                 tr = run.sensor.run(meas, model, adapt)
@@ -373,15 +418,27 @@ def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
             run.envelope.add(time, tr.envelope_standby, tr.envelope_collision)
             if run.labels is not None:
                 run.labels.add(time, label)
-            if run.writer is not None:
-                _write_trace_block(run.writer, n, time, meas, model, tr)
             if run.plot is not None:
                 run.plot.add(k, time, tr, _plot_centres(run, k, tr, label))
             run.last_coll_bias = tr.coll_bias[-1].copy()
             run.samples = k + time.shape[0]
+            if behind is not None:
+                behind.submit(time, meas, model, tr,
+                              done=None if buffers is None else partial(pool.give, buffers))
+            elif buffers is not None:
+                pool.give(buffers)
             if job.progress is not None:
                 job.progress(run.samples, max(run.samples, job.rows))
+        if behind is not None:
+            behind.close()
     finally:
+        blocks.close()
+        ahead.close()
+        if behind is not None:
+            try:
+                behind.close()
+            except Exception:  # noqa: BLE001 - the error in flight wins
+                pass
         if run.writer is not None:
             run.writer.close()
     return run
