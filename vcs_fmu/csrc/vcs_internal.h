@@ -92,13 +92,16 @@ typedef struct {
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
 
-/* What steps 8 to 10 of a sample take from its steps 1 to 7, per joint (the
- * list `later` of VirtualCollisionSensor._update): scratch of one sample, not
- * state.  t_*: the unsteady estimator as it was before a moving sample entered
- * it in step 4 (`taken`), restored if the envelope flags that sample. */
+/* What the later steps of a sample take from its earlier ones, per joint: steps
+ * 4 and 5 to 7 from steps 1 to 3 (r, r_abs, prev_state, state, dev, band; fault:
+ * a faulty input, the joint skips steps 1 to 10), and steps 8 to 10 from steps 1
+ * to 7 (the list `later` of VirtualCollisionSensor._update).  Scratch of one
+ * sample, not state.  t_*: the unsteady estimator as it was before a moving
+ * sample entered it in step 4 (`taken`), restored if the envelope flags that
+ * sample. */
 typedef struct {
-    double r_abs, m_err, cb, thr, thri, dev, band;
-    int32_t tested, push, state, taken;
+    double r, r_abs, m_err, cb, thr, thri, dev, band;
+    int32_t tested, push, state, prev_state, taken, fault;
     double t_us_max, t_sum_err, t_sum_dev, t_buf_err, t_buf_dev, t_m_us;
     int32_t t_buf_pos, t_buf_n;
 } VcsJointScratch;

@@ -3,8 +3,8 @@
  * step after step as the module docstring of vcs_fmu/sensor.py (the
  * specification) numbers them, with the paper's equation numbers.  One
  * sample: step 0 (the sensitivity FSM, vcs_adapt.c), steps 1 to 7 of every
- * joint, the cycle envelope (vcs_envelope.c), then steps 8 to 10 of every
- * joint.
+ * joint (in three passes over the joints: steps 1 to 3, 4, 5 to 7), the cycle
+ * envelope (vcs_envelope.c), then steps 8 to 10 of every joint.
  */
 #include "vcs_internal.h"
 
@@ -439,24 +439,27 @@ static double sensitivity(const VcsJoint *j, SampleContext *c) {
     return j->c0;
 }
 
-/* Steps 1 to 7 of joint i: filter, residue, motion FSM, model error,
- * sensitivity, thresholds and the collision test; what steps 8 to 10 need
- * goes into the joint's scratch.  Returns the collision flag. */
-static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, double x_m) {
+/* Steps 1 to 3 of joint i: filter, residue and motion FSM; what the later
+ * steps need goes into the joint's scratch.  Steps 1 to 3, 4 and 5 to 7 run
+ * as three passes over the joints (vcs_sensor_update): each pass has the
+ * same arithmetic as one joint after the other, but the long chains of
+ * divisions and square roots of different joints (the filters, sigma, eqs.
+ * 10 and 11) are independent within a pass, so the processor overlaps them. */
+static void steps_1_to_3(VcsSensor *s, int32_t i, const SampleContext *c, double x_i,
+                         double x_m) {
     VcsJoint *j = &s->joints[i];
     const VcsJointParams *jp = &s->jparams[i];
     VcsJointScratch *sc = &s->scratch[i];
-    double *buf_err = s->buf_err + (size_t)i * c->cap;
-    double *buf_dev = s->buf_dev + (size_t)i * c->cap;
-    double dd_m, r, r_abs, sigma, band, e, dev, m_err, cb, thr, thri;
-    int prev_state, state, tested, col, push;
+    double dd_m, r, sigma, band, e, dev;
+    int prev_state;
 
     /* 1. Pre-processing. */
     dd_m = preprocess(j, c, x_i, x_m);
 
     /* 2. Residue, eq. (1). */
     r = j->yi - j->ym;
-    r_abs = fabs(r);
+    sc->r = r;
+    sc->r_abs = fabs(r);
 
     /* 3. Motion FSM, on the noise band of dI/dt - dI_DM/dt. */
     sigma = sqrt(j->var);
@@ -466,16 +469,38 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
     dev = e - j->mu;
     prev_state = j->state;
     if (!j->init) prev_state = -1; /* first sample: enter whichever state */
-    state = motion_fsm(j, jp, c, prev_state, dd_m, sigma, band, dev);
+    sc->prev_state = prev_state;
+    sc->state = motion_fsm(j, jp, c, prev_state, dd_m, sigma, band, dev);
+    sc->dev = dev;
+    sc->band = band;
+}
 
-    /* 4. Model error estimate. */
-    push = 0;
-    if (state == VCS_STEADY)
-        m_err = model_error_steady(j, c, prev_state, r_abs);                 /* eqs. 7, 8 */
-    else
-        m_err = model_error_unsteady(j, sc, c, buf_err, buf_dev, state, prev_state, r_abs,
-                                     &push);                                /* eqs. 9-11 */
-    j->m_err = m_err;
+/* Step 4 of joint i: the model error estimate (eqs. 7-11). */
+static void step_4(VcsSensor *s, int32_t i, const SampleContext *c) {
+    VcsJoint *j = &s->joints[i];
+    VcsJointScratch *sc = &s->scratch[i];
+    int push = 0;
+    if (sc->state == VCS_STEADY) {
+        j->m_err = model_error_steady(j, c, sc->prev_state, sc->r_abs);      /* eqs. 7, 8 */
+    } else {
+        double *buf_err = s->buf_err + (size_t)i * c->cap;
+        double *buf_dev = s->buf_dev + (size_t)i * c->cap;
+        j->m_err = model_error_unsteady(j, sc, c, buf_err, buf_dev, sc->state,
+                                        sc->prev_state, sc->r_abs, &push);  /* eqs. 9-11 */
+    }
+    sc->push = push;
+    sc->m_err = j->m_err;
+}
+
+/* Steps 5 to 7 of joint i: sensitivity, thresholds and the collision test,
+ * and the joint's outputs.  Returns the collision flag. */
+static int steps_5_to_7(VcsSensor *s, int32_t i, SampleContext *c) {
+    VcsJoint *j = &s->joints[i];
+    VcsJointScratch *sc = &s->scratch[i];
+    const double r = sc->r, r_abs = sc->r_abs, m_err = sc->m_err;
+    const int state = sc->state;
+    double cb, thr, thri;
+    int tested, col;
 
     /* 5. Sensitivity, eq. (14). */
     cb = sensitivity(j, c);
@@ -520,16 +545,10 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
     j->out.collision = col;
     j->out.joint_state = state;
     j->out.input_fault = 0;
-    sc->r_abs = r_abs;
-    sc->m_err = m_err;
     sc->cb = cb;
     sc->thr = thr;
     sc->thri = thri;
-    sc->dev = dev;
-    sc->band = band;
     sc->tested = tested;
-    sc->push = push;
-    sc->state = state;
     return col;
 }
 
@@ -688,17 +707,25 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.active = s->adapt_active;
     c.learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
 
-    /* 1 to 7, joint after joint. */
+    /* 1 to 7: three passes over the joints (see steps_1_to_3).  A joint with a
+     * faulty input skips them; it is held in the third pass, in joint order. */
     for (i = 0; i < s->n_joints; i++) {
         const double x_i = meas[i], x_m = model[i];
-        s->scratch[i].taken = 0;
-        if (!(isfinite(x_i) && isfinite(x_m))) {
-            hold_on_input_fault(s, i, x_i, x_m);
+        VcsJointScratch *sc = &s->scratch[i];
+        sc->taken = 0;
+        sc->fault = !(isfinite(x_i) && isfinite(x_m));
+        if (!sc->fault) steps_1_to_3(s, i, &c, x_i, x_m);
+    }
+    for (i = 0; i < s->n_joints; i++)
+        if (!s->scratch[i].fault) step_4(s, i, &c);
+    for (i = 0; i < s->n_joints; i++) {
+        if (s->scratch[i].fault) {
+            hold_on_input_fault(s, i, meas[i], model[i]);
             any_col = 1;
             any_fault = 1;
             continue;
         }
-        any_col |= steps_1_to_7(s, i, &c, x_i, x_m);
+        any_col |= steps_5_to_7(s, i, &c);
     }
     /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
     any_col |= vcs_envelope_step(s);
