@@ -67,7 +67,7 @@ _ROOT = _PACKAGE.parent
 #: Folder of the built libraries (inside the package).
 NATIVE_DIR = _PACKAGE / "_native"
 #: The C core's sources (in ``vcs_fmu/csrc``), one idea each: they are compiled together.
-CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_sensor.c", "vcs_adapt.c",
+CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_life.c", "vcs_sensor.c", "vcs_adapt.c",
                 "vcs_envelope.c", "vcs_batch.c", "vcs_state.c")
 #: Its headers: the public interface and the private layout.
 CORE_HEADERS = ("vcs_core.h", "vcs_internal.h")

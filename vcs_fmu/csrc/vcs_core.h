@@ -17,7 +17,8 @@
  *   vcs_params.c    the parameter table (names, types, defaults), its access
  *                   and its validation
  *   vcs_lowpass.c   the Butterworth design and the residue's noise ratio
- *   vcs_sensor.c    life cycle and one sample: the paper's steps
+ *   vcs_life.c      life cycle: allocation, configuration, reset
+ *   vcs_sensor.c    one sample: the paper's steps
  *   vcs_adapt.c     its step 0, the sensitivity FSM and its services
  *   vcs_envelope.c  the cycle envelope, beyond the paper
  *   vcs_batch.c     many samples in one call, trace buffers, output access
@@ -170,7 +171,7 @@ void vcs_sensor_restore_defaults(VcsSensor *sensor);
 int vcs_design_lowpass(int32_t order, double cutoff_hz, double dt,
                        double sos[VCS_MAX_SECTIONS][5]);
 
-/* -- life cycle (vcs_sensor.c) ------------------------------------------------ */
+/* -- life cycle (vcs_life.c) -------------------------------------------------- */
 
 /* Bytes one instance needs (the single allocation of vcs_sensor_new), 0 for
  * capacities out of range. */
