@@ -1,203 +1,14 @@
 /*
- * The sensor: the life cycle of an instance and one sample of the algorithm,
- * step after step as the module docstring of vcs_fmu/sensor.py (the
+ * The sensor: one sample of the algorithm (vcs_life.c: the life cycle of an
+ * instance), step after step as the module docstring of vcs_fmu/sensor.py (the
  * specification) numbers them, with the paper's equation numbers.  One
  * sample: step 0 (the sensitivity FSM, vcs_adapt.c), steps 1 to 7 of every
- * joint, the cycle envelope (vcs_envelope.c), then steps 8 to 10 of every
- * joint.
+ * joint (in three passes over the joints: steps 1 to 3, 4, 5 to 7), the cycle
+ * envelope (vcs_envelope.c), then steps 8 to 10 of every joint.
  */
 #include "vcs_internal.h"
 
 #include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-/* ------------------------------------------------------------------------ */
-/* Life cycle                                                               */
-/* ------------------------------------------------------------------------ */
-
-static void *default_alloc(void *env, size_t count, size_t size) {
-    (void)env;
-    return calloc(count, size);
-}
-
-static void default_free(void *env, void *ptr) {
-    (void)env;
-    free(ptr);
-}
-
-static size_t align8(size_t n) { return (n + 7u) & ~(size_t)7u; }
-
-static int capacities_fit(const VcsCapacities *c) {
-    return c != NULL && c->n_joints >= 1 && c->n_joints <= 100000 && c->max_buffer_len >= 1 &&
-           c->max_buffer_len <= 1000000 && c->envelope_capacity >= 0 &&
-           c->envelope_capacity <= 1000000;
-}
-
-size_t vcs_sensor_memory_size(const VcsCapacities *caps) {
-    size_t n, c, ec;
-    if (!capacities_fit(caps)) return 0;
-    n = (size_t)caps->n_joints;
-    c = (size_t)caps->max_buffer_len;
-    ec = (size_t)caps->envelope_capacity;
-    return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
-           align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
-           2 * n * c * sizeof(double) +
-           /* the cycle envelope: yp, dp, vlo, vhi, off; rlo, rhi, lo, hi; seg_first, seg_nb */
-           5 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
-           align8(2 * ec * sizeof(int32_t));
-}
-
-VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
-    size_t size;
-    char *mem;
-    VcsSensor *s;
-    VcsAllocFn alloc;
-    VcsFreeFn free_fn;
-    int32_t n_joints, capacity, env_capacity;
-    if (!capacities_fit(caps)) return NULL;
-    n_joints = caps->n_joints;
-    capacity = caps->max_buffer_len;
-    env_capacity = caps->envelope_capacity;
-    alloc = caps->alloc;
-    free_fn = caps->free;
-    if (alloc == NULL || free_fn == NULL) {
-        alloc = default_alloc;
-        free_fn = default_free;
-    }
-    size = vcs_sensor_memory_size(caps);
-    mem = (char *)alloc(caps->mem_env, 1, size);
-    if (mem == NULL) return NULL;
-    memset(mem, 0, size);
-    s = (VcsSensor *)mem;
-    mem += align8(sizeof(VcsSensor));
-    s->jparams = (VcsJointParams *)mem;
-    mem += align8((size_t)n_joints * sizeof(VcsJointParams));
-    s->joints = (VcsJoint *)mem;
-    mem += align8((size_t)n_joints * sizeof(VcsJoint));
-    s->scratch = (VcsJointScratch *)mem;
-    mem += align8((size_t)n_joints * sizeof(VcsJointScratch));
-    s->buf_err = (double *)mem;
-    s->buf_dev = s->buf_err + (size_t)n_joints * (size_t)capacity;
-    s->env_yp = s->buf_dev + (size_t)n_joints * (size_t)capacity;
-    s->env_dp = s->env_yp + n_joints;
-    s->env_vlo = s->env_dp + n_joints;
-    s->env_vhi = s->env_vlo + n_joints;
-    s->env_off = s->env_vhi + n_joints;
-    s->env_rlo = s->env_off + n_joints;
-    s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
-    s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
-    s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
-    s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
-    s->env_seg_nb = s->env_seg_first + env_capacity;
-    s->envelope_capacity = env_capacity;
-    s->alloc = alloc;
-    s->free = free_fn;
-    s->mem_env = caps->mem_env;
-    s->n_joints = n_joints;
-    s->buffer_capacity = capacity;
-    vcs_params_default(&s->params, s->jparams, n_joints);
-    s->configured = 0;
-    s->set_sample = -1;
-    s->learn_end_sample = -1;
-    return s;
-}
-
-void vcs_sensor_free(VcsSensor *s) {
-    if (s == NULL) return;
-    s->free(s->mem_env, s);
-}
-
-void vcs_sensor_set_logger(VcsSensor *s, VcsLogFn log, void *log_env) {
-    if (s == NULL) return;
-    s->log = log;
-    s->log_env = log_env;
-}
-
-int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
-    VcsParamError local;
-    double sos[VCS_MAX_SECTIONS][5];
-    int ns;
-    if (e == NULL) e = &local;
-    if (s == NULL) return vcs_param_fail(e, "sensor", 0, "is a null pointer");
-    s->configured = 0;
-    if (s->params.n_joints != s->n_joints)
-        return vcs_param_fail(e, "n_joints", 0,
-                              "differs from the number of joints of this instance");
-    if (vcs_params_check(&s->params, s->jparams, s->buffer_capacity, e) != 0) return -1;
-    if (s->params.cycle_envelope && s->params.envelope_bins > s->envelope_capacity)
-        return vcs_param_fail(e, "envelope_bins", 0, "exceeds the envelope capacity this"
-                              " instance was created with");
-    memset(sos, 0, sizeof(sos));
-    ns = vcs_design_lowpass(s->params.filter_order, s->params.filter_cutoff_hz, s->params.dt,
-                            sos);
-    if (ns < 1) return vcs_param_fail(e, "filter_cutoff_hz", 0, "gives no valid low-pass filter");
-    s->n_sections = ns;
-    memcpy(s->sos, sos, sizeof(sos));
-    {
-        /* SensorParams.ts_steady_samples and .learning_samples: int(round(duration / dt))
-         * with round half to even as Python's round (nearbyint in the default rounding
-         * mode) */
-        double ts = nearbyint(s->params.ts_steady_s / s->params.dt);
-        double ls = nearbyint(vcs_learning_duration_s(&s->params) / s->params.dt);
-        double eb = nearbyint(s->params.envelope_bin_s / s->params.dt);
-        double eq = nearbyint(s->params.envelope_quiet_s / s->params.dt);
-        double dw = nearbyint(s->params.unsafe_min_dwell_s / s->params.dt);
-        double sw = nearbyint(vcs_stable_window_s(&s->params) / s->params.dt);
-        double lm = nearbyint(vcs_learning_max_s(&s->params) / s->params.dt);
-        double sh = nearbyint(s->params.startup_hold_s / s->params.dt);
-        double rb = nearbyint(s->params.steady_rebase_s / s->params.dt);
-        s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
-        s->learning_samples = (int64_t)ls;
-        s->envelope_bin_samples = eb < 1.0 ? 1 : (int64_t)eb;
-        s->envelope_quiet_samples = eq < 1.0 ? 1 : (int64_t)eq;
-        s->unsafe_dwell_samples = (int64_t)dw;
-        s->learning_stable_samples = sw < 1.0 ? 1 : (int64_t)sw;
-        s->learning_max_samples = (int64_t)lm < s->learning_samples ? s->learning_samples
-                                                                     : (int64_t)lm;
-        s->startup_hold_samples = (int64_t)sh;
-        s->steady_rebase_samples = rb < 1.0 ? 1 : (int64_t)rb;
-    }
-    s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
-                                             s->params.filter_cutoff_hz, s->params.dt);
-    s->configured = 1;
-    vcs_sensor_reset(s);
-    return 0;
-}
-
-void vcs_sensor_reset(VcsSensor *s) {
-    int32_t i;
-    if (s == NULL) return;
-    for (i = 0; i < s->n_joints; i++) {
-        VcsJoint *j = &s->joints[i];
-        double cb0 = s->jparams[i].coll_bias0;
-        memset(j, 0, sizeof(*j));
-        j->init = 0;
-        j->state = VCS_STEADY;
-        j->c0 = cb0;
-        j->c_target = cb0;
-        j->g_ref = s->jparams[i].coll_bias_min;
-        j->o_cb = cb0;
-        /* outputs before the first sample: as the FMU start values */
-        j->out.coll_bias = cb0;
-        j->out.threshold = s->params.alpha * cb0;
-        j->out.joint_state = VCS_STEADY;
-        /* the buffers are written before they are read: no need to clear */
-    }
-    s->adapt_state = VCS_IDLE;
-    s->req_prev = 0;
-    s->learn_count = 0;
-    s->adapt_active = 0;
-    s->k = 0;
-    s->set_sample = -1;
-    s->learn_end_sample = -1;
-    s->growth_sample = 0;
-    s->set_by_limit = 0;
-    s->supervision_scale = 1.0;
-    s->collision_any = 0;
-    s->input_fault_any = 0;
-    vcs_envelope_reset(s);
-}
 
 /* ------------------------------------------------------------------------ */
 /* Helpers of steps 4 and 5                                                 */
@@ -439,24 +250,27 @@ static double sensitivity(const VcsJoint *j, SampleContext *c) {
     return j->c0;
 }
 
-/* Steps 1 to 7 of joint i: filter, residue, motion FSM, model error,
- * sensitivity, thresholds and the collision test; what steps 8 to 10 need
- * goes into the joint's scratch.  Returns the collision flag. */
-static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, double x_m) {
+/* Steps 1 to 3 of joint i: filter, residue and motion FSM; what the later
+ * steps need goes into the joint's scratch.  Steps 1 to 3, 4 and 5 to 7 run
+ * as three passes over the joints (vcs_sensor_update): each pass has the
+ * same arithmetic as one joint after the other, but the long chains of
+ * divisions and square roots of different joints (the filters, sigma, eqs.
+ * 10 and 11) are independent within a pass, so the processor overlaps them. */
+static void steps_1_to_3(VcsSensor *s, int32_t i, const SampleContext *c, double x_i,
+                         double x_m) {
     VcsJoint *j = &s->joints[i];
     const VcsJointParams *jp = &s->jparams[i];
     VcsJointScratch *sc = &s->scratch[i];
-    double *buf_err = s->buf_err + (size_t)i * c->cap;
-    double *buf_dev = s->buf_dev + (size_t)i * c->cap;
-    double dd_m, r, r_abs, sigma, band, e, dev, m_err, cb, thr, thri;
-    int prev_state, state, tested, col, push;
+    double dd_m, r, sigma, band, e, dev;
+    int prev_state;
 
     /* 1. Pre-processing. */
     dd_m = preprocess(j, c, x_i, x_m);
 
     /* 2. Residue, eq. (1). */
     r = j->yi - j->ym;
-    r_abs = fabs(r);
+    sc->r = r;
+    sc->r_abs = fabs(r);
 
     /* 3. Motion FSM, on the noise band of dI/dt - dI_DM/dt. */
     sigma = sqrt(j->var);
@@ -466,16 +280,38 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
     dev = e - j->mu;
     prev_state = j->state;
     if (!j->init) prev_state = -1; /* first sample: enter whichever state */
-    state = motion_fsm(j, jp, c, prev_state, dd_m, sigma, band, dev);
+    sc->prev_state = prev_state;
+    sc->state = motion_fsm(j, jp, c, prev_state, dd_m, sigma, band, dev);
+    sc->dev = dev;
+    sc->band = band;
+}
 
-    /* 4. Model error estimate. */
-    push = 0;
-    if (state == VCS_STEADY)
-        m_err = model_error_steady(j, c, prev_state, r_abs);                 /* eqs. 7, 8 */
-    else
-        m_err = model_error_unsteady(j, sc, c, buf_err, buf_dev, state, prev_state, r_abs,
-                                     &push);                                /* eqs. 9-11 */
-    j->m_err = m_err;
+/* Step 4 of joint i: the model error estimate (eqs. 7-11). */
+static void step_4(VcsSensor *s, int32_t i, const SampleContext *c) {
+    VcsJoint *j = &s->joints[i];
+    VcsJointScratch *sc = &s->scratch[i];
+    int push = 0;
+    if (sc->state == VCS_STEADY) {
+        j->m_err = model_error_steady(j, c, sc->prev_state, sc->r_abs);      /* eqs. 7, 8 */
+    } else {
+        double *buf_err = s->buf_err + (size_t)i * c->cap;
+        double *buf_dev = s->buf_dev + (size_t)i * c->cap;
+        j->m_err = model_error_unsteady(j, sc, c, buf_err, buf_dev, sc->state,
+                                        sc->prev_state, sc->r_abs, &push);  /* eqs. 9-11 */
+    }
+    sc->push = push;
+    sc->m_err = j->m_err;
+}
+
+/* Steps 5 to 7 of joint i: sensitivity, thresholds and the collision test,
+ * and the joint's outputs.  Returns the collision flag. */
+static int steps_5_to_7(VcsSensor *s, int32_t i, SampleContext *c) {
+    VcsJoint *j = &s->joints[i];
+    VcsJointScratch *sc = &s->scratch[i];
+    const double r = sc->r, r_abs = sc->r_abs, m_err = sc->m_err;
+    const int state = sc->state;
+    double cb, thr, thri;
+    int tested, col;
 
     /* 5. Sensitivity, eq. (14). */
     cb = sensitivity(j, c);
@@ -520,16 +356,10 @@ static int steps_1_to_7(VcsSensor *s, int32_t i, SampleContext *c, double x_i, d
     j->out.collision = col;
     j->out.joint_state = state;
     j->out.input_fault = 0;
-    sc->r_abs = r_abs;
-    sc->m_err = m_err;
     sc->cb = cb;
     sc->thr = thr;
     sc->thri = thri;
-    sc->dev = dev;
-    sc->band = band;
     sc->tested = tested;
-    sc->push = push;
-    sc->state = state;
     return col;
 }
 
@@ -688,17 +518,25 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.active = s->adapt_active;
     c.learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
 
-    /* 1 to 7, joint after joint. */
+    /* 1 to 7: three passes over the joints (see steps_1_to_3).  A joint with a
+     * faulty input skips them; it is held in the third pass, in joint order. */
     for (i = 0; i < s->n_joints; i++) {
         const double x_i = meas[i], x_m = model[i];
-        s->scratch[i].taken = 0;
-        if (!(isfinite(x_i) && isfinite(x_m))) {
-            hold_on_input_fault(s, i, x_i, x_m);
+        VcsJointScratch *sc = &s->scratch[i];
+        sc->taken = 0;
+        sc->fault = !(isfinite(x_i) && isfinite(x_m));
+        if (!sc->fault) steps_1_to_3(s, i, &c, x_i, x_m);
+    }
+    for (i = 0; i < s->n_joints; i++)
+        if (!s->scratch[i].fault) step_4(s, i, &c);
+    for (i = 0; i < s->n_joints; i++) {
+        if (s->scratch[i].fault) {
+            hold_on_input_fault(s, i, meas[i], model[i]);
             any_col = 1;
             any_fault = 1;
             continue;
         }
-        any_col |= steps_1_to_7(s, i, &c, x_i, x_m);
+        any_col |= steps_5_to_7(s, i, &c);
     }
     /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
     any_col |= vcs_envelope_step(s);
