@@ -33,13 +33,14 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_plant.plant import obstacles as obs
+from drake_plant.plant import reference_cache
 from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and_offset
 from drake_plant.plant.control_design import design_all
 from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
 from drake_plant.plant.elastic import add_rotors
 from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.plant.internal_model import InternalModel
-from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable, build_reference
+from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from drake_plant.schedule import RunSchedule
 from vcs_fmu.sensor import AdaptState
@@ -122,12 +123,13 @@ def load_arm(scenario: Scenario) -> ArmModel:
 
 
 def cycle_reference(scenario: Scenario, arm: ArmModel, dt: float) -> ReferenceTable:
-    """The reference table of one cycle of the scenario's program."""
+    """The reference table of one cycle of the scenario's program (solved once per process
+    for the same program, drives and kinematics: :mod:`drake_plant.plant.reference_cache`)."""
     n = arm.plant.num_velocities()
     home = np.radians(per_joint(f"{scenario.path}: [program] home_deg",
                                 scenario.program.home_deg, n))
-    return build_reference(scenario.moves, home, arm.drives, arm.kinematics, dt,
-                           str(scenario.path) + ":")
+    return reference_cache.reference(scenario.moves, home, arm.drives, arm.kinematics, dt,
+                                     str(scenario.path) + ":")
 
 
 def sensor_params(scenario: Scenario, n_joints: int, dt: float, cycle_period_s: float):
