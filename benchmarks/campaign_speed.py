@@ -208,6 +208,7 @@ def child(campaign_path: str, out: str, workers: int) -> dict:
             out = super().__enter__()
             cluster["start_s"] = time.perf_counter() - t0
             cluster["ready"] = time.time()
+            cluster["warm_up_s"] = max(getattr(self, "warm_up_s", {}).values(), default=None)
             return out
 
         def close(self):
@@ -230,11 +231,13 @@ def child(campaign_path: str, out: str, workers: int) -> dict:
             report_s.append(time.perf_counter() - t0)
 
     R.write_report = write_report
+    t_run = time.perf_counter()
     res = C.run_campaign(campaign_path, out, workers=workers, quiet=True)
+    run_s = time.perf_counter() - t_run
     rows_ok = sum(r["status"] == "ok" for r in res["rows"])
     errors = [r["error"] for r in res["rows"] if r["status"] != "ok"]
     return {"first_error": errors[0] if errors else None, "workers": workers,
-            "campaign_wall_s": res["wall_s"], "rows": len(res["rows"]),
+            "campaign_wall_s": res["wall_s"], "run_s": run_s, "rows": len(res["rows"]),
             "rows_ok": rows_ok, "import_s": t_import, "cluster": cluster,
             "report_s": sum(report_s), "client": client,
             "child_s": time.perf_counter() - t_child}
@@ -311,9 +314,11 @@ def summarise(d: dict) -> dict:
     c = d["client"]
     return {"first_error": d.get("first_error"), "workers": d["workers"],
             "process_s": d["process_s"],
-            "campaign_wall_s": d["campaign_wall_s"], "rows_ok": d["rows_ok"],
+            "campaign_wall_s": d["campaign_wall_s"], "run_s": d["run_s"],
+            "rows_ok": d["rows_ok"],
             "rows": d["rows"], "cluster_start_s": d["cluster"].get("start_s"),
-            "cluster_close_s": d["cluster"].get("close_s"), "import_s": d["import_s"],
+            "cluster_close_s": d["cluster"].get("close_s"),
+            "warm_up_s": d["cluster"].get("warm_up_s"), "import_s": d["import_s"],
             "case_s": case_s, "split": split, "workers_seen": workers,
             "busy_share": sum(w["busy_s"] for w in workers.values())
             / (span * max(1, len(workers))) if span > 0 else None,
@@ -332,9 +337,11 @@ def print_run(tag: str, s: dict) -> None:
     print(f"\n== {tag}, {s['workers']} worker(s): {s['rows_ok']}/{s['rows']} rows ok")
     if s["first_error"]:
         print(f"  first error: {s['first_error']}")
-    print(f"  child process {s['process_s']:.2f} s; run_campaign {s['campaign_wall_s']:.2f} s; "
-          f"imports in the client {s['import_s']:.2f} s")
-    print(f"  cluster start {_fmt(s['cluster_start_s'], '.2f')} s, close "
+    print(f"  child process {s['process_s']:.2f} s; run_campaign call {s['run_s']:.2f} s "
+          f"(its wall_s {s['campaign_wall_s']:.2f} s); imports in the client "
+          f"{s['import_s']:.2f} s")
+    print(f"  cluster start {_fmt(s['cluster_start_s'], '.2f')} s (of it the workers' "
+          f"warm-up imports {_fmt(s['warm_up_s'], '.2f')} s), close "
           f"{_fmt(s['cluster_close_s'], '.2f')} s")
     for pid, w in sorted(s["workers_seen"].items()):
         print(f"  worker {pid}: {w['cases']} cases, busy {w['busy_s']:.2f} s, process start "
@@ -386,28 +393,29 @@ def main(argv=None) -> int:
                 for w in args.workers:
                     s = summarise(run_child(code, campaign, w, tmp, tag))
                     best = results.setdefault(tag, {}).get(w)
-                    if best is None or s["campaign_wall_s"] < best["campaign_wall_s"]:
+                    if best is None or s["process_s"] < best["process_s"]:
                         results[tag][w] = s
         for tag, code in codes:
             print(f"\n#### {tag}: {code}; cold import of drake_plant.evaluation.runs "
                   f"{imports[tag]:.2f} s")
             for s in results[tag].values():
                 print_run(tag, s)
-        print("\n#### wall time (run_campaign / child process), s")
+        print("\n#### wall time (run_campaign call, report and cluster close included / "
+              "child process), s")
         for tag, _ in codes:
             ws = results[tag]
-            line = ", ".join(f"{w} workers {s['campaign_wall_s']:.2f} / {s['process_s']:.2f}"
+            line = ", ".join(f"{w} workers {s['run_s']:.2f} / {s['process_s']:.2f}"
                              for w, s in ws.items())
             print(f"  {tag}: {line}")
             if 1 in ws and 2 in ws:
                 print(f"  {tag}: speed-up 1 -> 2 workers "
-                      f"{ws[1]['campaign_wall_s'] / ws[2]['campaign_wall_s']:.2f} x "
+                      f"{ws[1]['run_s'] / ws[2]['run_s']:.2f} x "
                       f"(child processes {ws[1]['process_s'] / ws[2]['process_s']:.2f} x)")
         if args.before:
             for w in args.workers:
                 b, a = results["before"][w], results["this"][w]
                 print(f"  {w} workers: before / this "
-                      f"{b['campaign_wall_s'] / a['campaign_wall_s']:.2f} x (child processes "
+                      f"{b['run_s'] / a['run_s']:.2f} x (child processes "
                       f"{b['process_s'] / a['process_s']:.2f} x)")
         if args.json:
             Path(args.json).write_text(json.dumps({"imports": imports, "results": results},

@@ -310,6 +310,33 @@ def test_a_local_cluster_listens_on_this_machine_only():
         assert bound and set(bound) == {"127.0.0.1"}
 
 
+def _imported(name):
+    import sys
+
+    return name in sys.modules
+
+
+def test_every_worker_imports_the_testbed_before_the_first_task_and_closes_in_the_background():
+    from drake_plant.evaluation.engine import Engine
+
+    engine = Engine(workers=2, warm_up=C.WORKER_MODULES)
+    with engine:
+        assert len(engine.warm_up_s) == 2
+        assert all(engine.client.run(_imported, "pydrake.systems.analysis").values())
+        cluster = engine.cluster
+        engine.close(wait=False)
+    engine.wait_closed()
+    assert engine.client is None and engine.cluster is None and cluster.status.name == "closed"
+
+
+def test_workers_that_cannot_import_the_project_stop_the_campaign_at_the_start():
+    from drake_plant.evaluation.engine import Engine
+
+    with pytest.raises(RuntimeError, match="workers cannot import no_such_module_of_ours"):
+        with Engine(workers=2, warm_up=("no_such_module_of_ours",)):
+            pass
+
+
 def test_a_campaign_runs_on_a_tls_cluster_and_gives_the_serial_rows(serial_run, tmp_path):
     seen = []
     res = C.run_campaign(TINY, tmp_path, workers=2, quiet=True, report=False, security=True,

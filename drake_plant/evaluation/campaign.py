@@ -131,6 +131,11 @@ def run_case(campaign: Campaign, k: int) -> dict[str, Any]:
 
 
 # -- the whole campaign ----------------------------------------------------------------------
+#: What a worker imports to run a case: imported by every worker at the cluster's start.
+WORKER_MODULES = ("drake_plant.evaluation.campaign", "drake_plant.evaluation.runs",
+                  "drake_plant.evaluation.tasks")
+
+
 def _case_task(campaign: Campaign, k: int) -> dict[str, Any]:
     return run_case(campaign, k)
 
@@ -181,7 +186,8 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
     t0 = wall.perf_counter()
     failed = 0
     with Engine(workers=workers, scheduler=scheduler, serial=serial or not todo,
-                security=security, dashboard_address=dashboard_address) as engine:
+                security=security, dashboard_address=dashboard_address,
+                warm_up=WORKER_MODULES) as engine:
         if not quiet:
             log(f"vcs campaign {campaign.name}: {campaign.n_cases} cases x "
                 f"{len(campaign.sensors)} sensors ({', '.join(campaign.sensors)}), "
@@ -221,6 +227,7 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
             except OSError as exc:
                 if sys.exc_info()[0] is None:        # no error in flight: this is the one
                     raise _cannot_write(out, None, exc, len(store.done_cases())) from None
+        engine.close(wait=False)             # the workers end while the report is written
     rows = store.read_rows()
     summary = {"ran": len(todo), "skipped": len(done), "failed": failed, "rows": rows,
                "wall_s": wall.perf_counter() - t0, "out": out}
@@ -229,6 +236,7 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
 
         summary["report"] = campaign_report.write_report(campaign, rows, out,
                                                          wall_s=summary["wall_s"])
+    engine.wait_closed()
     return summary
 
 

@@ -27,11 +27,23 @@ import itertools
 import logging
 import os
 import sys
+import threading
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 __all__ = ["Engine", "default_workers", "log", "tls_security"]
+
+
+def _import_modules(names: list[str]) -> float:
+    """Import ``names`` in this (worker) process; returns the wall time it took, s."""
+    import importlib
+    import time
+
+    t0 = time.perf_counter()
+    for name in names:
+        importlib.import_module(name)
+    return time.perf_counter() - t0
 
 
 def log(msg: str) -> None:
@@ -118,15 +130,21 @@ class Engine:
     dashboard_address : str
         Where a local cluster serves the Dask dashboard: this machine only unless
         told (``":8787"`` serves every interface).
+    warm_up : sequence of str
+        Modules every worker imports at the start, all workers at once, before any
+        task runs (the tasks' first import of pydrake and the testbed: seconds per
+        process). :attr:`warm_up_s` holds each worker's time for it. A worker that
+        cannot import them is an error at the start.
 
-    Use as a context manager: the cluster starts on entry and stops on exit. A local
-    cluster listens on 127.0.0.1 only: nobody else on the network reaches its scheduler,
-    workers or dashboard.
+    Use as a context manager: the cluster starts on entry and stops on exit (or, after
+    :meth:`close` with ``wait=False``, in the background until :meth:`wait_closed`). A
+    local cluster listens on 127.0.0.1 only: nobody else on the network reaches its
+    scheduler, workers or dashboard.
     """
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None,
                  serial: bool = False, security=None,
-                 dashboard_address: str = "127.0.0.1:0"):
+                 dashboard_address: str = "127.0.0.1:0", warm_up: Sequence[str] = ()):
         if workers is not None and workers < 1:
             raise ValueError(f"--workers: must be at least 1, got {workers}")
         self.workers = workers or default_workers()
@@ -140,6 +158,9 @@ class Engine:
         self._queue: list[tuple[int, int, str, Callable, tuple]] = []
         self._futures: dict[Any, str] = {}
         self._ac = None
+        self.warm_up = tuple(warm_up)
+        self.warm_up_s: dict[str, float] = {}
+        self._closing: threading.Thread | None = None
         # Dask keys are shared by every client of a scheduler: ours carry a token.
         self._token = uuid.uuid4().hex[:8]
 
@@ -164,13 +185,39 @@ class Engine:
                                         dashboard_address=self.dashboard_address,
                                         security=self.security, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
+        if self.warm_up:
+            try:
+                self.warm_up_s = self.client.run(_import_modules, list(self.warm_up))
+            except Exception as exc:
+                self.close()
+                raise RuntimeError(f"the Dask workers cannot import {', '.join(self.warm_up)}"
+                                   f": {type(exc).__name__}: {exc} (is the project installed "
+                                   f"where they run?)") from None
         return self
 
     def __exit__(self, *exc) -> None:
-        self.close()
+        if self._closing is None:
+            self.close()
 
-    def close(self) -> None:
-        """Cancel what is left and stop the cluster (if this engine started it)."""
+    def close(self, wait: bool = True) -> None:
+        """Cancel what is left and stop the cluster (if this engine started it).
+
+        ``wait=False``: stop it in a background thread (the workers' processes take a
+        second or two to end) while this process goes on; :meth:`wait_closed` waits."""
+        if not wait and not self.serial and self._closing is None:
+            self._closing = threading.Thread(target=self._close, name="engine-close",
+                                             daemon=True)
+            self._closing.start()
+            return
+        self.wait_closed()
+        self._close()
+
+    def wait_closed(self) -> None:
+        """Wait for a :meth:`close` with ``wait=False`` to finish."""
+        if self._closing is not None:
+            self._closing.join()
+
+    def _close(self) -> None:
         if self.client is not None:
             try:
                 if self._futures:
