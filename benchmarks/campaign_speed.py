@@ -211,10 +211,19 @@ def child(campaign_path: str, out: str, workers: int) -> dict:
             cluster["warm_up_s"] = max(getattr(self, "warm_up_s", {}).values(), default=None)
             return out
 
-        def close(self):
+        def close(self, *args, **kwargs):
+            if hasattr(C.Engine, "_close"):       # the work is in _close (maybe a thread)
+                return super().close(*args, **kwargs)
             t0 = time.perf_counter()
             try:
-                return super().close()
+                return super().close(*args, **kwargs)
+            finally:
+                cluster["close_s"] = cluster.get("close_s", 0.0) + time.perf_counter() - t0
+
+        def _close(self):
+            t0 = time.perf_counter()
+            try:
+                return super()._close()
             finally:
                 cluster["close_s"] = cluster.get("close_s", 0.0) + time.perf_counter() - t0
 
