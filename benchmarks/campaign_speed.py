@@ -26,6 +26,10 @@ with another checkout's code (``PYTHONPATH=DIR``) first, in the same run, and
 prints the ratios. Threads: ``OPENBLAS_NUM_THREADS=1`` and
 ``OMP_NUM_THREADS=1`` in the children, as for every benchmark here.
 
+The CPU time of each child and the workers it reaped is printed too: on a shared
+machine the wall times swing with the other load, the CPU times much less; twice the
+1-worker CPU over the 2-worker CPU bounds the speed-up two free cores could give.
+
 Usage::
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python benchmarks/campaign_speed.py \\
@@ -42,6 +46,7 @@ import argparse
 import json
 import os
 import pickle
+import resource
 import subprocess
 import sys
 import tempfile
@@ -276,13 +281,18 @@ def run_child(code: Path, campaign: Path, workers: int, tmp: Path, tag: str) -> 
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(campaign),
            "--out", str(out), "--workers", str(workers), "--json", str(result)]
     t0 = time.perf_counter()
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(cmd, env=_env(code), capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         sys.stderr.write(proc.stderr)
         raise SystemExit(f"campaign_speed: the {tag} run with {workers} workers failed")
     data = json.loads(result.read_text())
     data["process_s"] = wall
+    # CPU of the child and every process it reaped (the workers): what a loaded machine
+    # does not change much, unlike the wall time
+    data["cpu_s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     data["code"] = str(code)
     return data
 
@@ -322,7 +332,7 @@ def summarise(d: dict) -> dict:
     span = max(ends) - span0
     c = d["client"]
     return {"first_error": d.get("first_error"), "workers": d["workers"],
-            "process_s": d["process_s"],
+            "process_s": d["process_s"], "cpu_s": d["cpu_s"],
             "campaign_wall_s": d["campaign_wall_s"], "run_s": d["run_s"],
             "rows_ok": d["rows_ok"],
             "rows": d["rows"], "cluster_start_s": d["cluster"].get("start_s"),
@@ -346,6 +356,7 @@ def print_run(tag: str, s: dict) -> None:
     print(f"\n== {tag}, {s['workers']} worker(s): {s['rows_ok']}/{s['rows']} rows ok")
     if s["first_error"]:
         print(f"  first error: {s['first_error']}")
+    print(f"  CPU of the child and its workers {s['cpu_s']:.2f} s")
     print(f"  child process {s['process_s']:.2f} s; run_campaign call {s['run_s']:.2f} s "
           f"(its wall_s {s['campaign_wall_s']:.2f} s); imports in the client "
           f"{s['import_s']:.2f} s")
@@ -419,13 +430,16 @@ def main(argv=None) -> int:
             if 1 in ws and 2 in ws:
                 print(f"  {tag}: speed-up 1 -> 2 workers "
                       f"{ws[1]['run_s'] / ws[2]['run_s']:.2f} x "
-                      f"(child processes {ws[1]['process_s'] / ws[2]['process_s']:.2f} x)")
+                      f"(child processes {ws[1]['process_s'] / ws[2]['process_s']:.2f} x); "
+                      f"CPU 1 worker {ws[1]['cpu_s']:.1f} s, 2 workers {ws[2]['cpu_s']:.1f} s: "
+                      f"at most {2 * ws[1]['cpu_s'] / ws[2]['cpu_s']:.2f} x on 2 free cores")
         if args.before:
             for w in args.workers:
                 b, a = results["before"][w], results["this"][w]
                 print(f"  {w} workers: before / this "
                       f"{b['run_s'] / a['run_s']:.2f} x (child processes "
-                      f"{b['process_s'] / a['process_s']:.2f} x)")
+                      f"{b['process_s'] / a['process_s']:.2f} x; "
+                      f"CPU {b['cpu_s'] / a['cpu_s']:.2f} x)")
         if args.json:
             Path(args.json).write_text(json.dumps({"imports": imports, "results": results},
                                                   indent=1, default=str))

@@ -231,12 +231,14 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
     rows = store.read_rows()
     summary = {"ran": len(todo), "skipped": len(done), "failed": failed, "rows": rows,
                "wall_s": wall.perf_counter() - t0, "out": out}
-    if report and cases is None:
-        from drake_plant.evaluation import campaign_report
+    try:
+        if report and cases is None:
+            from drake_plant.evaluation import campaign_report
 
-        summary["report"] = campaign_report.write_report(campaign, rows, out,
-                                                         wall_s=summary["wall_s"])
-    engine.wait_closed()
+            summary["report"] = campaign_report.write_report(campaign, rows, out,
+                                                             wall_s=summary["wall_s"])
+    finally:
+        engine.wait_closed()
     return summary
 
 
