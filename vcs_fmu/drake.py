@@ -10,7 +10,6 @@ are :class:`CollisionSensorSystem`, which declares the ports (from
 
 from __future__ import annotations
 
-import copy
 import itertools
 
 import numpy as np
@@ -21,6 +20,7 @@ from vcs_fmu.envelope import STANDBY
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
 from vcs_fmu.shared_state import SharedState as _SharedState
+from vcs_fmu.shared_state import advanced_state
 from vcs_fmu.signals import (
     INPUTS,
     PACKED_OUTPUTS,
@@ -244,16 +244,10 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         return context.get_abstract_state(self._state_index).get_value().state
 
     def _advance(self, context, state, measured, model, request, scale) -> np.ndarray:
-        # `state` holds a copy of the context's holder: unshare, then advance.
-        value = state.get_mutable_abstract_state(self._state_index)
-        holder = value.get_mutable_value()
-        held = context.get_abstract_state(self._state_index).get_value()
-        if holder is held:
-            holder = copy.deepcopy(holder)      # never change the context's own
-            value.set_value(holder)
-        last = self._engine.advance(holder.mutable(replaced=held), measured.tolist(),
-                                    model.tolist(), request, scale)
-        return _pack(last, holder.state, self._packed_size)
+        sensor_state = advanced_state(context, state, self._state_index)
+        last = self._engine.advance(sensor_state, measured.tolist(), model.tolist(), request,
+                                    scale)
+        return _pack(last, sensor_state, self._packed_size)
 
 
 class _CoreState:
@@ -329,14 +323,7 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         np.copyto(self._meas_buf, self._measured.Eval(context))
         np.copyto(self._model_buf, self._model.Eval(context))
         request, scale = self._optional_inputs(context)
-        # `state` holds a copy of the context's holder: unshare, then advance.
-        value = state.get_mutable_abstract_state(self._state_index)
-        holder = value.get_mutable_value()
-        held = context.get_abstract_state(self._state_index).get_value()
-        if holder is held:
-            holder = copy.deepcopy(holder)      # never change the context's own
-            value.set_value(holder)
-        holder.mutable(replaced=held).stepper.step(request, scale)
+        advanced_state(context, state, self._state_index).stepper.step(request, scale)
         # DiscreteValues.set_value: one call per group (half the cost of
         # get_mutable_vector(i).SetFromVector)
         discrete = state.get_mutable_discrete_state()

@@ -10,7 +10,6 @@ chosen output, stepped every ``period``. Nothing here knows the sensor:
 
 from __future__ import annotations
 
-import copy
 import itertools
 import logging
 import shutil
@@ -23,7 +22,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from vcs_fmu.shared_state import SharedState
+from vcs_fmu.shared_state import SharedState, advanced_state
 
 __all__ = ["FmuCoSimulation", "FmuSystem"]
 
@@ -596,14 +595,7 @@ class FmuSystem(LeafSystem):
             else:
                 self._u[at:at + v.size] = port.Eval(context)
             at += v.size
-        # `state` holds a copy of the context's holder: unshare, then advance.
-        value = state.get_mutable_abstract_state(self._fmu_state)
-        holder = value.get_mutable_value()
-        held = context.get_abstract_state(self._fmu_state).get_value()
-        if holder is held:
-            holder = copy.deepcopy(holder)      # never change the context's own
-            value.set_value(holder)
-        engine = holder.mutable(replaced=held)
+        engine = advanced_state(context, state, self._fmu_state)
         engine.inputs.set_from(self._u)
         engine.sim.do_step(self.period, t=context.get_time())
         state.get_mutable_discrete_state().set_value(

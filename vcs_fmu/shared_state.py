@@ -8,10 +8,11 @@ only when two contexts would otherwise share it.
 
 from __future__ import annotations
 
+import copy
 import weakref
 from typing import Any
 
-__all__ = ["SharedState"]
+__all__ = ["SharedState", "advanced_state"]
 
 
 class SharedState:
@@ -58,3 +59,19 @@ class SharedState:
             self.state = self.state.copy()
             self.holders = [weakref.ref(self)]
         return self.state
+
+
+def advanced_state(context, state, index) -> Any:
+    """The engine state of abstract state ``index`` that an unrestricted update may advance.
+
+    ``state`` is the update's scratch state, which Drake fills with a copy of the
+    context's holder. Its holder is unshared from the context's (a fresh copy if Drake
+    handed the context's own) and its state made private (:meth:`SharedState.mutable`,
+    the context's holder being the one the result replaces)."""
+    value = state.get_mutable_abstract_state(index)
+    holder = value.get_mutable_value()
+    held = context.get_abstract_state(index).get_value()
+    if holder is held:
+        holder = copy.deepcopy(holder)      # never change the context's own
+        value.set_value(holder)
+    return holder.mutable(replaced=held)
