@@ -422,7 +422,7 @@ class CSensor:
         lib.vcs_sensor_outputs_packed(self._h, out.ctypes.data)
 
     def bound_stepper(self, measured_current: np.ndarray, model_current: np.ndarray,
-                      out: np.ndarray, state: np.ndarray) -> BoundStepper:
+                      out: np.ndarray) -> BoundStepper:
         """A stepper on fixed buffers, for a host's inner loop (the Drake system).
 
         Each call of the returned object's methods is one ctypes call on addresses
@@ -435,11 +435,8 @@ class CSensor:
             Inputs of :meth:`BoundStepper.step`.
         out : ndarray of float64, shape (9 n + 3,)
             Outputs in the layout of ``signals`` (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
-        state : ndarray, C-contiguous, at least :attr:`max_state_size` bytes
-            The serialised state (:meth:`get_state`) of :meth:`BoundStepper.save` and
-            :meth:`BoundStepper.load`.
         """
-        return BoundStepper(self, measured_current, model_current, out, state)
+        return BoundStepper(self, measured_current, model_current, out)
 
     @property
     def max_state_size(self) -> int:
@@ -520,33 +517,25 @@ class CSensor:
 
 
 class BoundStepper:
-    """:meth:`CSensor.step_packed`, :meth:`CSensor.get_state` and
-    :meth:`CSensor.set_state` on buffers fixed at creation
+    """:meth:`CSensor.step_packed` on buffers fixed at creation
     (:meth:`CSensor.bound_stepper`)."""
 
-    __slots__ = ("_sensor", "_arrays", "_step", "_packed", "_get", "_set", "_h", "_args",
-                 "_out", "_state", "_size")
+    __slots__ = ("_sensor", "_arrays", "_step", "_packed", "_h", "_args", "_out")
 
     def __init__(self, sensor: CSensor, measured: np.ndarray, model: np.ndarray,
-                 out: np.ndarray, state: np.ndarray) -> None:
+                 out: np.ndarray) -> None:
         n = sensor.params.n_joints
-        size = sensor.max_state_size
         for name, a, count in (("measured_current", measured, n), ("model_current", model, n),
                                ("out", out, packed_size(n))):
             if a.dtype != np.float64 or a.shape != (count,) or not a.flags.c_contiguous:
                 raise ValueError(f"{name}: expected a C-contiguous float64 array of {count}")
-        if not state.flags.c_contiguous or state.nbytes < size:
-            raise ValueError(f"state: expected a C-contiguous array of at least {size} bytes")
         self._sensor = sensor               # keeps the handle alive
-        self._arrays = (measured, model, out, state)
+        self._arrays = (measured, model, out)
         lib = sensor._lib
         self._h = sensor._h
         self._step, self._packed = lib.vcs_sensor_step, lib.vcs_sensor_outputs_packed
-        self._get, self._set = lib.vcs_sensor_state_get, lib.vcs_sensor_state_set
         self._args = (measured.ctypes.data, model.ctypes.data)
         self._out = out.ctypes.data
-        self._state = state.ctypes.data
-        self._size = state.nbytes
 
     def step(self, adapt_request: bool, supervision_scale: float = 1.0) -> None:
         """One sample from the bound inputs; every output written into ``out``."""
@@ -554,17 +543,3 @@ class BoundStepper:
                       supervision_scale) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         self._packed(self._h, self._out)
-
-    def save(self) -> int:
-        """Serialise the sensor's state into the bound ``state`` buffer; returns its size
-        in bytes (the rest of the buffer is left as it was)."""
-        size = self._get(self._h, self._state, self._size)
-        if size == 0:
-            raise RuntimeError("vcs_sensor_state_get failed")
-        return size
-
-    def load(self, size: int) -> None:
-        """Restore the sensor's state from the first ``size`` bytes of the bound ``state``
-        buffer (a size :meth:`save` returned)."""
-        if size > self._size or self._set(self._h, self._state, size) != 0:
-            raise ValueError("state: does not fit this sensor")

@@ -262,8 +262,7 @@ class _CoreState:
     def __init__(self, core, buffers: tuple) -> None:
         self.core = core
         self.buffers = buffers          # (measured, model, packed outputs)
-        # (the stepper's room for a serialised state goes unused: copies use get_state)
-        self.stepper = core.bound_stepper(*buffers, np.zeros(-(-core.max_state_size // 8)))
+        self.stepper = core.bound_stepper(*buffers)
 
     def copy(self) -> _CoreState:
         from vcs_fmu.ccore import CSensor
