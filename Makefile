@@ -14,7 +14,8 @@ C_SOURCES := $(wildcard vcs_fmu/csrc/*.[ch] drake_plant/plant/csrc/*.[ch] fmu_bu
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml setup.py vcs_fmu/native.py $(C_SOURCES)
+$(STAMP): pyproject.toml setup.py vcs_fmu/native.py fmu_build/native_binary.py \
+		drake_plant/plant/native_library.py $(C_SOURCES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,docs]'
@@ -22,6 +23,8 @@ $(STAMP): pyproject.toml setup.py vcs_fmu/native.py $(C_SOURCES)
 
 native: $(STAMP)
 	$(PY) -m vcs_fmu.native
+	$(PY) -m drake_plant.plant.native_library
+	$(PY) -m fmu_build.native_binary
 
 demo: $(STAMP)
 	$(VENV)/bin/vcs simulate scenarios/default.toml --out out/demo

@@ -16,10 +16,23 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
-_spec = importlib.util.spec_from_file_location("_vcs_native", HERE / "vcs_fmu" / "native.py")
-native = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = native          # dataclasses look their module up there
-_spec.loader.exec_module(native)
+
+
+def _load(name: str, path: Path):
+    """A module of ours by path, under its own name (the package's dependencies are not
+    installed at build time; these modules import only the standard library and the
+    build module)."""
+    spec = importlib.util.spec_from_file_location(name, HERE / path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module          # dataclasses and `from vcs_fmu.native import`
+    spec.loader.exec_module(module)     # look their module up there
+    return module
+
+
+# The one build module, then each package's declaration of its native code.
+native = _load("vcs_fmu.native", Path("vcs_fmu", "native.py"))
+_load("drake_plant.plant.native_library", Path("drake_plant", "plant", "native_library.py"))
+fmu_binary = _load("fmu_build.native_binary", Path("fmu_build", "native_binary.py"))
 
 
 class BuildNative(build_ext):
@@ -27,8 +40,8 @@ class BuildNative(build_ext):
 
     def get_ext_filename(self, fullname):
         package, _, name = fullname.rpartition(".")
-        if name in native.FMI_VERSIONS_BY_NAME:
-            path = native.fmu_binary_file(native.FMI_VERSIONS_BY_NAME[name], Path())
+        if name in fmu_binary.FMI_VERSIONS_BY_NAME:
+            path = fmu_binary.fmu_binary_file(fmu_binary.FMI_VERSIONS_BY_NAME[name], Path())
         else:
             path = Path(native.LIBRARIES[name].file_name)
         return str(Path(*package.split(".")) / path)
@@ -36,8 +49,8 @@ class BuildNative(build_ext):
     def build_extension(self, ext):
         name = ext.name.rpartition(".")[2]
         out = Path(self.get_ext_fullpath(ext.name))
-        if name in native.FMI_VERSIONS_BY_NAME:
-            native.build_fmu_binary(native.FMI_VERSIONS_BY_NAME[name], out)
+        if name in fmu_binary.FMI_VERSIONS_BY_NAME:
+            fmu_binary.build_fmu_binary(fmu_binary.FMI_VERSIONS_BY_NAME[name], out)
             stamp = out.parent / "fmu.sha256"
         else:
             native.build_library(name, out)
@@ -75,8 +88,8 @@ class BuildNative(build_ext):
 
 
 def _extension(name: str) -> Extension:
-    if name in native.FMI_VERSIONS_BY_NAME:
-        sources = [native.FMU_SRC / s for s in native.FMU_MODEL_SOURCES]
+    if name in fmu_binary.FMI_VERSIONS_BY_NAME:
+        sources = [fmu_binary.FMU_SRC / s for s in fmu_binary.FMU_MODEL_SOURCES]
     else:
         lib = native.LIBRARIES[name]
         sources = [lib.src_dir / s for s in lib.sources]
@@ -85,5 +98,5 @@ def _extension(name: str) -> Extension:
 
 
 setup(ext_modules=[_extension(name) for name in (*native.LIBRARIES,
-                                                 *native.FMI_VERSIONS_BY_NAME)],
+                                                 *fmu_binary.FMI_VERSIONS_BY_NAME)],
       cmdclass={"build_ext": BuildNative})

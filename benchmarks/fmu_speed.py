@@ -40,11 +40,10 @@ from pathlib import Path
 import numpy as np
 
 from fmu_build.build import build_fmu
-from fmu_build.variables import sensor_start_values
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
-from vcs_fmu.fmu_system import FmuCoSimulation
-from vcs_fmu.signals import FMU_OUTPUTS
+from vcs_fmu.fmu_instance import FmuCoSimulation
+from vcs_fmu.signals import FMU_OUTPUTS, sensor_start_values
 from vcs_fmu.synthetic import cyclic_currents
 
 HERE = Path(__file__).resolve().parent

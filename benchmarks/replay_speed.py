@@ -82,7 +82,7 @@ def _rss_mb(pid: int) -> float | None:
 def run_replay(log: Path, out: Path, args) -> tuple[float, float, int, list[float]]:
     """Wall time (s), peak RSS (MB), exit status of one ``vcs replay`` child, and its
     resident memory sampled every 0.1 s while it ran (MB)."""
-    cmd = [sys.executable, "-m", "vcs_fmu.cli", "replay", str(log), "--out", str(out)]
+    cmd = [sys.executable, "-m", "vcs_cli", "replay", str(log), "--out", str(out)]
     if args.sensor:
         cmd += ["--sensor", args.sensor]
     if args.trace:

@@ -224,8 +224,8 @@ def measure(path: Path, sensor: str, cycles: float | None) -> tuple[float, ...]:
 def measure_process(path: Path, sensor: str, cycles: float | None,
                     tree: Path | None = None) -> tuple[float, float, float, float]:
     """(simulated s, wall s, wall s, CPU s) of a whole ``vcs simulate`` child process
-    (``python -m vcs_fmu.cli``, as the ``vcs`` script runs it) with its outputs; with
-    ``tree``, the code of that checkout."""
+    (``python -m vcs_cli``, as the ``vcs`` script runs it; ``vcs_fmu.cli`` in a checkout
+    that has no ``vcs_cli``) with its outputs; with ``tree``, the code of that checkout."""
     import json
     import resource
 
@@ -237,7 +237,8 @@ def measure_process(path: Path, sensor: str, cycles: float | None,
         out = Path(tmp) / "out"
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "simulate", str(sc_path),
+        entry = "vcs_cli" if ((tree or ROOT) / "vcs_cli").is_dir() else "vcs_fmu.cli"
+        subprocess.run([sys.executable, "-m", entry, "simulate", str(sc_path),
                         "--sensor", sensor, "--out", str(out), "--quiet"], check=True,
                        stdout=subprocess.DEVNULL, env=_env(tree), cwd=tree or ROOT)
         wall_s = time.perf_counter() - t0

@@ -8,11 +8,11 @@ Layers, each importing only those below it:
   obstacles and ground truth;
 - :mod:`drake_plant.testbed`: :func:`~drake_plant.testbed.build_testbed` and
   :func:`~drake_plant.testbed.run_testbed`;
-- :mod:`drake_plant.sensors`: :func:`~drake_plant.sensors.make_sensor_system`,
-  the sensor system of a name;
+- :mod:`drake_plant.sensors`: the sensor modes the evaluation and campaigns compare
+  (``basic``, ``adaptive``, ...);
 - :mod:`drake_plant.simulate`: ``vcs simulate``;
-- :mod:`drake_plant.diagram`: the sensor in a user's own Drake diagram
-  (:func:`~drake_plant.diagram.add_collision_sensor`, model and measured currents,
-  the adaptation request, the ground-truth contact monitor);
 - :mod:`drake_plant.evaluation`: ``vcs evaluate``, the paper's experiments.
+
+The sensor systems and the helpers of a user's own Drake diagram belong to the sensor
+package (:mod:`vcs_fmu.drake`); the testbed builds its sensor with them.
 """

@@ -14,7 +14,7 @@ of summed float times):
   holding brakes lock every joint of the arm and of its rotors and the drives go off
   (``[reaction] brakes``); an obstacle that then sleeps against the braked arm keeps
   its contact force in the ground truth
-  (:meth:`~drake_plant.plant.ground_truth.ContactForceMonitor.hold`);
+  (:meth:`~vcs_fmu.drake.contact.ContactForceMonitor.hold`);
 - a progress report every ``chunk_s`` of simulated time and at the end.
 """
 

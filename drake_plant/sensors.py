@@ -1,20 +1,18 @@
-"""The sensor systems the testbed can put in the loop, chosen by name.
+"""The sensor modes the testbed compares, and the sensor it runs unless told.
 
-``vcs simulate --sensor`` and the evaluation's in-loop runs pick one of (``vcs simulate``
-without ``--sensor``: :func:`default_sensor_kind`, the C core):
-``"python"`` (the reference, :class:`vcs_fmu.drake.VirtualCollisionSensorSystem`),
-``"c"`` (the C core through ctypes, :class:`vcs_fmu.drake.CoreCollisionSensorSystem`),
-``"fmu"`` (the FMU through fmpy, :class:`fmu_build.drake_system.FmuSensorSystem`)
-or ``"none"``. Each is imported when asked for, so a run of one does not load
-the others' dependencies.
+The implementations in the loop (``"python"``, ``"c"``, ``"fmu"``) are the sensor
+package's (:func:`vcs_fmu.drake.make_sensor_system`); here are the *modes* the
+evaluation replays on every recording and campaigns name (:data:`SENSOR_MODES`), and
+the choice of ``vcs simulate`` without ``--sensor`` (:func:`default_sensor_kind`).
 """
 
 from __future__ import annotations
 
+from vcs_fmu.drake.factory import SENSOR_KINDS
 from vcs_fmu.params import BASIC_SENSOR
 
 __all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "REPLAY_KINDS", "SENSOR_KINDS", "SENSOR_MODES",
-           "default_sensor_kind", "make_sensor_system", "replay_kind"]
+           "default_sensor_kind", "replay_kind"]
 
 #: What makes the sensor the *envelope* one (beyond the paper): the adaptive sensor's
 #: parameters and adaptation request, plus the cycle envelope.
@@ -27,10 +25,6 @@ SENSOR_MODES: dict[str, tuple[bool, dict]] = {
     "adaptive": (True, {}),
     "envelope": (True, ENVELOPE_SENSOR),
 }
-
-#: The names :func:`make_sensor_system` accepts besides ``"none"``: the implementation
-#: in the loop.
-SENSOR_KINDS = ("python", "c", "fmu")
 
 #: The implementations a recording is replayed through: the reference and the C core (the
 #: FMU's code, without fmpy's per-sample calls: the same numbers).
@@ -45,10 +39,9 @@ def replay_kind(kind: str) -> str:
     return "python" if kind == "python" else "c"
 
 
-def default_sensor_kind() -> tuple[str, str | None]:
+def default_sensor_kind() -> str:
     """The sensor ``vcs simulate`` runs unless told: ``"c"``, the C core (the fast path in
     the loop, what the FMU ships; the back-to-back tests hold it equal to the reference).
-    Returns the kind and a note (always None).
 
     Raises
     ------
@@ -59,34 +52,4 @@ def default_sensor_kind() -> tuple[str, str | None]:
     from vcs_fmu.native import library_path
 
     library_path("vcs_core")
-    return "c", None
-
-
-def make_sensor_system(kind: str, params):
-    """The sensor of name ``kind`` as a Drake System (``None`` for ``"none"``).
-
-    Parameters
-    ----------
-    kind : {"python", "c", "fmu", "none"}
-    params : vcs_fmu.SensorParams
-
-    Raises
-    ------
-    ValueError
-        An unknown name.
-    """
-    if kind == "python":
-        from vcs_fmu.drake import VirtualCollisionSensorSystem
-
-        return VirtualCollisionSensorSystem(params)
-    if kind == "c":
-        from vcs_fmu.drake import CoreCollisionSensorSystem
-
-        return CoreCollisionSensorSystem(params)
-    if kind == "fmu":
-        from fmu_build.drake_system import FmuSensorSystem
-
-        return FmuSensorSystem(params)
-    if kind == "none":
-        return None
-    raise ValueError(f"--sensor: unknown sensor {kind!r} ({', '.join(SENSOR_KINDS)})")
+    return "c"

@@ -34,7 +34,7 @@ import numpy as np
 
 from drake_plant.plant.arm import ArmFileNote
 from drake_plant.scenario import Scenario, load_scenario
-from drake_plant.sensors import default_sensor_kind, make_sensor_system
+from drake_plant.sensors import default_sensor_kind
 from drake_plant.testbed import (
     RunResult,
     Testbed,
@@ -45,6 +45,7 @@ from drake_plant.testbed import (
     run_testbed,
     sensor_params,
 )
+from vcs_fmu.drake.factory import make_sensor_system
 from vcs_fmu.outputs import OutputError, atomic_output_dir
 from vcs_fmu.progress import SimulatedTimeProgress
 
@@ -63,7 +64,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None
     scenario : path or Scenario
         The scenario file (or an already loaded one).
     sensor : {"c", "python", "fmu", "none"}, optional
-        Which sensor implementation runs in the loop (:data:`~drake_plant.sensors.SENSOR_KINDS`);
+        Which sensor implementation runs in the loop (:data:`~vcs_fmu.drake.SENSOR_KINDS`);
         default :func:`~drake_plant.sensors.default_sensor_kind`, the C core.
     out_dir : path, optional
         Output folder (default ``out/<scenario name>``); None with
@@ -87,7 +88,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if sensor is None:
-        sensor, _note = default_sensor_kind()
+        sensor = default_sensor_kind()
     for section, values in (overrides or {}).items():
         getattr(sc, section).update(values)
     if out_dir is None and (plots or write_trace or html):
@@ -341,14 +342,12 @@ def _show_notes(caught: list) -> None:
 
 
 def cli_simulate(args) -> int:
-    """Entry of ``vcs simulate`` (see :mod:`vcs_fmu.cli`); returns the exit code."""
+    """Entry of ``vcs simulate`` (registered by :mod:`drake_plant.cli`); returns the exit code."""
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("out") / sc.name
     sensor = getattr(args, "sensor", None)
     if sensor is None:
-        sensor, note = default_sensor_kind()
-        if note is not None:
-            print(f"vcs simulate: {note}", file=sys.stderr)
+        sensor = default_sensor_kind()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ArmFileNote)

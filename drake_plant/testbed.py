@@ -38,11 +38,12 @@ from drake_plant.plant.arm import add_arm, arm_joints, drive_data, tcp_frame_and
 from drake_plant.plant.control_design import design_all
 from drake_plant.plant.drives import ArmDrivesAndController, DriveSettings
 from drake_plant.plant.elastic import add_rotors
-from drake_plant.plant.ground_truth import ContactForceMonitor, contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.plant.trajectory import ArmKinematics, ReferenceTable
 from drake_plant.scenario import Scenario, ScenarioError, per_joint
 from drake_plant.schedule import RunSchedule
+from vcs_fmu.drake.contact import ContactForceMonitor, contact_events
+from vcs_fmu.drake.diagram import connect_sensor
 from vcs_fmu.sensor import AdaptState
 from vcs_fmu.signals import OUTPUTS, names
 
@@ -307,16 +308,13 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     loggers["contact_force"] = LogVectorOutput(monitor.GetOutputPort("contact_force"), builder,
                                                dt)
     if sensor_system is not None:
-        builder.AddSystem(sensor_system)
-        builder.Connect(drives_sys.GetOutputPort("measured_current"),
-                        sensor_system.GetInputPort("measured_current"))
-        builder.Connect(drives_sys.GetOutputPort("model_current"),
-                        sensor_system.GetInputPort("model_current"))
-        builder.Connect(drives_sys.GetOutputPort("adapt_request"),
-                        sensor_system.GetInputPort("adapt_request"))
-        if sensor_system.HasInputPort("supervision_scale"):
-            builder.Connect(drives_sys.GetOutputPort("supervision_scale"),
-                            sensor_system.GetInputPort("supervision_scale"))
+        connect_sensor(
+            builder, sensor_system,
+            measured_current=drives_sys.GetOutputPort("measured_current"),
+            model_current=drives_sys.GetOutputPort("model_current"),
+            adapt_request=drives_sys.GetOutputPort("adapt_request"),
+            supervision_scale=(drives_sys.GetOutputPort("supervision_scale")
+                               if sensor_system.HasInputPort("supervision_scale") else None))
         builder.Connect(sensor_system.GetOutputPort("collision_any"),
                         drives_sys.GetInputPort("collision_any"))
         if sensor_system.HasOutputPort("signals"):

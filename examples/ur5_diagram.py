@@ -35,10 +35,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_plant.diagram import add_collision_sensor, add_contact_monitor, internal_model_context
 from drake_plant.packages import package_folders
 from drake_plant.plant.arm_files import prepare_arm_file
 from vcs_fmu import SensorParams
+from vcs_fmu.drake import add_collision_sensor, add_contact_monitor, internal_model_context
 
 TIME_STEP_S = 1e-3
 #: Joint-side torque constants, N m/A: estimates for a UR5-sized harmonic-drive arm

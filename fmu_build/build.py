@@ -12,7 +12,7 @@
    the C sources (the core from ``vcs_fmu/csrc``, the model and FMI wrappers
    from ``fmu_build/csrc``) and, for FMI 3, ``sources/buildDescription.xml``;
 3. the binary built with the package for this FMI version
-   (:func:`vcs_fmu.native.fmu_binary_path`; the same for any number of joints)
+   (:func:`fmu_build.native_binary.fmu_binary_path`; the same for any number of joints)
    goes into ``binaries/<platform>/``: no compiler needed. With ``compile=True``
    (``vcs build-fmu --compile``) the staged sources are compiled instead, with
    the machine's C compiler against the FMI headers that ship with fmpy;
@@ -25,22 +25,26 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import zipfile
 from pathlib import Path
 
 from fmu_build import model_description as md
-from fmu_build.variables import build_variables, check_units_cover_params
-from vcs_fmu.ccore import cache_dir
-from vcs_fmu.native import (
+from fmu_build.native_binary import (
     FMI_HEADERS,
-    find_c_compiler,
     fmu_binary_path,
     fmu_compile_command,
-    shared_library_suffix,
     stage_fmu_sources,
+)
+from fmu_build.variables import build_variables, check_units_cover_params
+from vcs_fmu.native import (
+    CORE,
+    cache_dir,
+    compile_to,
+    find_c_compiler,
+    require_c_compiler,
+    shared_library_suffix,
 )
 from vcs_fmu.outputs import OutputError, check_output_file
 from vcs_fmu.params import SensorParams
@@ -65,7 +69,6 @@ __all__ = [
 ]
 
 HERE = Path(__file__).resolve().parent
-CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
 #: Joints of ``vcs build-fmu`` when neither --joints nor --params says.
 DEFAULT_JOINTS = 6
 #: FMI version of ``vcs build-fmu`` without --fmi-version.
@@ -137,22 +140,17 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
 def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
                    extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile ``stage/sources`` into ``stage/binaries/<platform>/<id><suffix>``."""
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
-                         "(e.g. apt-get install gcc) or set CC")
+    cc = require_c_compiler("the FMU from its sources", cc)
     out_dir = stage / "binaries" / platform_dir(fmi_version)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / (md.MODEL_IDENTIFIER + shared_library_suffix())
-    cmd = fmu_compile_command(stage / "sources", cc, lib, extra_flags)
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise BuildError(f"compiling the FMU failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    compile_to(lambda part: fmu_compile_command(stage / "sources", cc, part, extra_flags), lib,
+               "the FMU")
     return lib
 
 
 def copy_binary(stage: Path, fmi_version: str) -> Path:
-    """Put the prebuilt binary (:func:`vcs_fmu.native.fmu_binary_path`) into
+    """Put the prebuilt binary (:func:`fmu_build.native_binary.fmu_binary_path`) into
     ``stage/binaries/<platform>/``."""
     prebuilt = fmu_binary_path(fmi_version)
     out_dir = stage / "binaries" / platform_dir(fmi_version)
@@ -215,7 +213,7 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     compile : bool
         Compile the binary from the FMU's sources with the machine's C compiler,
         instead of packing the binary built with the package (the same for every
-        number of joints, read from :func:`vcs_fmu.native.fmu_binary_path`).
+        number of joints, read from :func:`fmu_build.native_binary.fmu_binary_path`).
 
     Returns
     -------
@@ -247,9 +245,8 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     out = Path(out)
     if out.suffix.lower() != ".fmu":
         raise ValueError(f"out: an FMU file name ends in .fmu, got {str(out)!r}")
-    if compile and (cc or find_c_compiler()) is None:
-        raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
-                         "(e.g. apt-get install gcc) or set CC")
+    if compile:
+        cc = require_c_compiler("the FMU from its sources", cc)
     check_output_file(out)
     with tempfile.TemporaryDirectory(prefix="vcs-fmu-") as tmp:
         stage = Path(tmp) / "fmu"
@@ -291,8 +288,9 @@ def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
     sources, this package, and the parameters and signals of ``vcs_fmu``.
     """
     digest = hashlib.sha256()
-    files = (sorted(CORE_SRC.glob("*.[ch]")) + sorted(HERE.rglob("*.[chp]*"))
-             + [CORE_SRC.parent / "params.py", CORE_SRC.parent / "signals.py"])
+    core = CORE.src_dir
+    files = (sorted(core.glob("*.[ch]")) + sorted(HERE.rglob("*.[chp]*"))
+             + [core.parent / "params.py", core.parent / "signals.py"])
     for p in files:
         if p.is_file() and p.suffix in (".c", ".h", ".py"):
             digest.update(p.read_bytes())

@@ -13,8 +13,9 @@ import hashlib
 import time
 import xml.etree.ElementTree as ET
 
+from fmu_build.native_binary import FMU_IDENTIFIER, FMU_MODEL_SOURCES
 from fmu_build.variables import ENUMERATIONS, UNIT_DEFINITIONS, Variable
-from vcs_fmu.native import CORE_SOURCES, FMU_IDENTIFIER, FMU_MODEL_SOURCES
+from vcs_fmu.native import CORE_SOURCES
 
 __all__ = [
     "C_SOURCES",

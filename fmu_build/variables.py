@@ -28,7 +28,6 @@ __all__ = [
     "build_variables",
     "check_units_cover_params",
     "param_descriptions",
-    "sensor_start_values",
 ]
 
 #: Unit of every parameter ("" for dimensionless or integer).
@@ -271,13 +270,3 @@ def check_units_cover_params() -> None:
     if missing:
         raise KeyError(f"{missing[0]}: SensorParams field without a unit in "
                        "fmu_build.variables.PARAM_UNITS")
-
-
-def sensor_start_values(params: SensorParams) -> dict:
-    """Every SensorParams field as an FMU start value (per-joint fields as vectors).
-
-    ``n_joints`` is left out: it is the FMU's constant, fixed when it is built.
-    """
-    values = params.to_dict()
-    del values["n_joints"]
-    return values

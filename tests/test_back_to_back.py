@@ -147,8 +147,8 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case):
-    from fmu_build.variables import sensor_start_values
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
+    from vcs_fmu.signals import sensor_start_values
 
     tkw, pkw = CASES[case]
     trace = make_trace(tkw)
@@ -162,7 +162,7 @@ def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case)
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_long_steps_hold_the_inputs_and_run_every_sample(tmp_path_factory, fmi_version):
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
 
     trace = synthetic_trace(duration_s=2.0, collision_time_s=1.5)
     m = 5                                       # samples per communication step
@@ -203,8 +203,8 @@ def drake_trace():
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, fmi_version):
-    from fmu_build.variables import sensor_start_values
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
+    from vcs_fmu.signals import sensor_start_values
 
     trace, params = drake_trace
     ref = reference(trace, params)

@@ -85,7 +85,6 @@ def test_brakes_off_keeps_the_servo_holding():
 @pytest.mark.slow
 def test_brakes_engage_at_the_same_step_whatever_the_loop_chunks():
     from drake_plant.scenario import load_scenario
-    from drake_plant.sensors import make_sensor_system
     from drake_plant.testbed import (
         build_testbed,
         cycle_reference,
@@ -93,6 +92,7 @@ def test_brakes_engage_at_the_same_step_whatever_the_loop_chunks():
         run_testbed,
         sensor_params,
     )
+    from vcs_fmu.drake import make_sensor_system
 
     sc = load_scenario(SCEN / "default.toml")
     sc.run.sleep_resting_obstacles = False      # the loop then steps in chunks only

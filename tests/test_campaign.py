@@ -108,7 +108,7 @@ def test_bad_campaign_file_gets_a_one_line_error_naming_file_section_and_key(
 
 
 def test_cli_prints_a_bad_campaign_file_as_one_line_with_status_2(tmp_path, capsys):
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     path = _write(tmp_path, 'method = "latin"\n')
     assert main(["campaign", str(path), "--out", str(tmp_path / "o")]) == 2
@@ -278,7 +278,7 @@ def test_the_envelope_detector_gives_rows_and_results_on_the_tiny_campaign(tmp_p
 def test_case_k_reruns_one_case_alone_with_the_same_rows(serial_run, tmp_path, capsys):
     import shutil
 
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     out = tmp_path / "copy"
     shutil.copytree(serial_run[0], out)

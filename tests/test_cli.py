@@ -7,7 +7,7 @@ import sys
 
 import fmpy
 
-from vcs_fmu.cli import main
+from vcs_cli import main
 
 
 def test_build_fmu_takes_start_values_from_a_parameter_file(tmp_path):
@@ -24,7 +24,7 @@ def test_build_fmu_takes_start_values_from_a_parameter_file(tmp_path):
 def test_bad_parameter_file_is_reported_by_name(tmp_path):
     params = tmp_path / "p.toml"
     params.write_text("alpha = 0.9\n")
-    proc = subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "build-fmu", "--params",
+    proc = subprocess.run([sys.executable, "-m", "vcs_cli", "build-fmu", "--params",
                            str(params), "--out", str(tmp_path / "x.fmu")],
                           capture_output=True, text=True)
     assert proc.returncode == 2

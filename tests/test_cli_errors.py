@@ -17,10 +17,11 @@ from pathlib import Path
 import fmpy
 import pytest
 
+import vcs_cli
 from drake_plant.scenario import load_scenario
+from vcs_cli import main
 from vcs_fmu import cli
 from vcs_fmu.ccore import find_c_compiler
-from vcs_fmu.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "scenarios"
@@ -28,7 +29,7 @@ needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 
 def _vcs(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "vcs_fmu.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "vcs_cli", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd)
 
 
@@ -231,6 +232,7 @@ def test_an_interrupt_inside_a_finalizer_is_not_swallowed(tmp_path):
     script = tmp_path / "run.py"
     script.write_text(textwrap.dedent("""
         import os, signal, sys, time
+        import vcs_cli
         from vcs_fmu import cli
 
         class Holder:
@@ -246,7 +248,7 @@ def test_an_interrupt_inside_a_finalizer_is_not_swallowed(tmp_path):
 
         cli._run = command
         start = time.monotonic()
-        status = cli.main(["evaluate", "x"])
+        status = vcs_cli.main(["evaluate", "x"])
         print(f"status {status} after {time.monotonic() - start:.1f} s")
         sys.exit(status)
     """))
@@ -262,7 +264,7 @@ def test_an_interrupt_inside_a_finalizer_is_not_swallowed(tmp_path):
 
 # -- help, version, README -----------------------------------------------------------------
 def test_every_option_of_every_subcommand_has_a_help_text():
-    parser = cli._build_parser()
+    parser = vcs_cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     for name, p in sub.choices.items():
         if name == "replay":          # its options are documented with its own work (s13a)
@@ -272,7 +274,7 @@ def test_every_option_of_every_subcommand_has_a_help_text():
 
 
 def test_help_states_the_defaults_of_build_fmu():
-    text = cli._build_parser()._subparsers._group_actions[0].choices["build-fmu"].format_help()
+    text = vcs_cli.build_parser()._subparsers._group_actions[0].choices["build-fmu"].format_help()
     text = " ".join(text.split())
     assert "(default: 2)" in text
     assert "else 6" in text
@@ -290,7 +292,7 @@ def test_readme_fmu_example_agrees_with_the_build_fmu_default():
 
     from fmu_build.build import DEFAULT_FMI_VERSION, build_fmu
 
-    parser = cli._build_parser()
+    parser = vcs_cli.build_parser()
     build = parser._subparsers._group_actions[0].choices["build-fmu"]
     default = next(a.default for a in build._actions if a.dest == "fmi_version")
     assert default == DEFAULT_FMI_VERSION

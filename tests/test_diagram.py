@@ -20,7 +20,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from drake_plant.diagram import (
+from vcs_fmu import AdaptState, SensorParams
+from vcs_fmu.drake import (
     AdaptRequestSource,
     MeasuredCurrentSystem,
     ModelCurrentSystem,
@@ -28,7 +29,6 @@ from drake_plant.diagram import (
     add_contact_monitor,
     internal_model_context,
 )
-from vcs_fmu import AdaptState, SensorParams
 
 ARM = Path(__file__).resolve().parents[1] / "drake_plant" / "plant" / "models" / \
     "test_arm_4dof.urdf"

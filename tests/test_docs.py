@@ -150,7 +150,7 @@ def test_every_campaign_key_is_in_the_generated_key_reference(site):
 
 @pytest.mark.slow
 def test_the_cli_reference_lists_every_sub_command_and_option(site):
-    from vcs_fmu.cli import _build_parser
+    from vcs_cli import build_parser as _build_parser
 
     _, out = site
     text = _text(out / "reference" / "cli.html")

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import copy
 
-from vcs_fmu.drake import _SharedState
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import VirtualCollisionSensor
+from vcs_fmu.shared_state import SharedState as _SharedState
 
 
 def _holder():

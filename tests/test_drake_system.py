@@ -167,7 +167,7 @@ def test_the_c_system_never_copies_its_core_in_the_loop_of_one_context(monkeypat
     one context makes one core instance of its own at its first update and none after
     it; a clone of the context makes the next update copy the core, once, and the clone
     keeps the state it had."""
-    from vcs_fmu import drake as vdrake
+    from vcs_fmu.drake import systems as vdrake
 
     copies = []
     original = vdrake._CoreState.copy

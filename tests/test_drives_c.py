@@ -177,8 +177,10 @@ def test_the_drives_backend_is_checked():
 
 
 def test_no_c_compiler_is_a_one_line_error(monkeypatch, tmp_path):
-    monkeypatch.setattr(cdrives, "find_c_compiler", lambda: None)
-    with pytest.raises(RuntimeError, match="need a C compiler") as info:
+    from vcs_fmu import native
+
+    monkeypatch.setattr(native, "find_c_compiler", lambda: None)
+    with pytest.raises(RuntimeError, match="needs a C compiler") as info:
         cdrives.compile_drives(out_dir=tmp_path)
     assert "\n" not in str(info.value)
 

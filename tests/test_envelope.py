@@ -294,8 +294,8 @@ def test_the_fmu_state_carries_the_learned_envelope(tmp_path_factory, fmi_versio
     (``envelope_collision``) and reports ``envelope_standby`` as it does."""
     from support.fmu_traces import built_fmu, program_trace
 
-    from fmu_build.variables import sensor_start_values
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
+    from vcs_fmu.signals import sensor_start_values
 
     trace = program_trace(collision_after_s=8.0)
     params = SensorParams(cycle_envelope=True, learning_time_s=4.5)

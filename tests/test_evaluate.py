@@ -124,7 +124,7 @@ def test_folder_without_plan_makes_every_scenario_a_test(tmp_path):
 
 
 def test_cli_reports_a_bad_folder_with_status_2(tmp_path, capsys):
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     assert main(["evaluate", str(tmp_path / "missing")]) == 2
     assert "not a folder" in capsys.readouterr().err

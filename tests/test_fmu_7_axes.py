@@ -9,8 +9,8 @@ from fmpy import read_model_description
 from support.fmu_traces import program_trace, run_fmu_per_sample
 
 from fmu_build.build import find_c_compiler, validate
+from vcs_cli import main
 from vcs_fmu import SensorParams, VirtualCollisionSensor
-from vcs_fmu.cli import main
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 N = 7
@@ -59,8 +59,8 @@ CASES = {
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_a_7_joint_fmu_equals_the_python_reference_sample_by_sample(tmp_path_factory,
                                                                    fmi_version, case):
-    from fmu_build.variables import sensor_start_values
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
+    from vcs_fmu.signals import sensor_start_values
 
     trace_kw, params_kw = CASES[case]
     trace = program_trace(n_joints=N, collision_after_s=8.0, **trace_kw)

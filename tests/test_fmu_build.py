@@ -11,8 +11,8 @@ from support.fmu_traces import built_fmu
 
 from fmu_build.build import build_fmu, find_c_compiler, validate
 from fmu_build.variables import PARAM_UNITS, check_units_cover_params, param_descriptions
+from vcs_cli import main
 from vcs_fmu import SensorParams
-from vcs_fmu.cli import main
 from vcs_fmu.params import PER_JOINT_FIELDS
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
@@ -172,7 +172,7 @@ def test_build_fmu_with_other_parameter_start_values(tmp_path):
     by_name = {v.name: v for v in read_model_description(str(path)).modelVariables}
     assert float(by_name["alpha"].start) == 1.3
     assert float(by_name["coll_bias0[2]"].start) == 3.0
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
 
     with FmuCoSimulation(path) as fmu:       # the binary applies the same start values
         assert fmu.get("alpha")[0] == 1.3

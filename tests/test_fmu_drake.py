@@ -21,9 +21,8 @@ from pydrake.systems.primitives import (  # noqa: E402
 )
 from pydrake.trajectories import PiecewisePolynomial  # noqa: E402
 
-from fmu_build.drake_system import SENSOR_OUTPUTS, FmuSensorSystem  # noqa: E402
-from vcs_fmu.drake import VirtualCollisionSensorSystem  # noqa: E402
-from vcs_fmu.fmu_system import FmuSystem  # noqa: E402
+from vcs_fmu.drake import FmuSystem, VirtualCollisionSensorSystem  # noqa: E402
+from vcs_fmu.drake.fmu_sensor import SENSOR_OUTPUTS, FmuSensorSystem  # noqa: E402
 
 LOGGED = ("residue", "threshold", "collision", "joint_state", "adapt_state", "collision_any",
           "signals")

@@ -9,12 +9,13 @@ from fmpy import read_model_description
 from support.fmu_traces import program_trace, run_fmu_per_sample
 from test_back_to_back import assert_same
 
+from fmu_build import native_binary
 from fmu_build.build import build_fmu, validate
-from fmu_build.variables import sensor_start_values
+from vcs_cli import main
 from vcs_fmu import SensorParams, native
-from vcs_fmu.cli import main
-from vcs_fmu.fmu_system import FmuCoSimulation
+from vcs_fmu.fmu_instance import FmuCoSimulation
 from vcs_fmu.sensor import VirtualCollisionSensor
+from vcs_fmu.signals import sensor_start_values
 
 
 @pytest.fixture
@@ -42,7 +43,7 @@ def test_build_fmu_without_a_compiler_equals_the_reference_for_any_joints(
                  "--out", str(out)]) == 0
     assert "no problems" in capsys.readouterr().out
     # the package's binary, the same bytes for every number of joints
-    assert _binary(out) == native.fmu_binary_path(fmi_version).read_bytes()
+    assert _binary(out) == native_binary.fmu_binary_path(fmi_version).read_bytes()
     md = read_model_description(str(out))
     names = {v.name for v in md.modelVariables}
     assert (f"residue[{n_joints}]" in names) == (fmi_version == "2")

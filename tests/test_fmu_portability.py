@@ -29,7 +29,7 @@ from support.fmu_traces import built_fmu, synthetic_trace
 from fmu_build.build import build_fmu, platform_dir
 from fmu_build.variables import ENUM_COPY_SUFFIX
 from vcs_fmu.ccore import find_c_compiler
-from vcs_fmu.fmu_system import FmuCoSimulation
+from vcs_fmu.fmu_instance import FmuCoSimulation
 
 pytestmark = [
     pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler"),

@@ -13,10 +13,10 @@ from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 from support.fmu_traces import built_fmu, synthetic_trace
 
-from fmu_build.variables import sensor_start_values
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import find_c_compiler
-from vcs_fmu.fmu_system import FmuCoSimulation
+from vcs_fmu.fmu_instance import FmuCoSimulation
+from vcs_fmu.signals import sensor_start_values
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 VERSIONS = ["2", "3"]

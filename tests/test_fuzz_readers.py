@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 
 from drake_plant.evaluation.campaign_file import load_campaign
 from drake_plant.scenario import load_scenario
+from vcs_cli import main
 from vcs_fmu import SensorParams
-from vcs_fmu.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 N = int(os.environ.get("VCS_FUZZ_EXAMPLES", "40"))

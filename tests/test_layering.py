@@ -1,8 +1,9 @@
 """The packages import one way: vcs_fmu <- fmu_build <- drake_plant, and no module closes a circle.
 
 The import graph is read from the source (every ``import`` statement, lazy ones inside functions
-included), so a test run sees what a reader sees. ``vcs_fmu/cli.py`` is the one composition root
-allowed to import upward.
+included), so a test run sees what a reader sees. ``vcs_cli`` (the ``vcs`` entry point) is the one
+composition root, the only module that imports every package; the sensor package, its Drake
+systems included, imports nothing else of ours and names no other package's source folder.
 """
 
 from __future__ import annotations
@@ -13,18 +14,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("vcs_fmu", "fmu_build", "drake_plant")
-COMPOSITION_ROOTS = {"vcs_fmu.cli"}
+PACKAGES = ("vcs_fmu", "fmu_build", "drake_plant", "vcs_cli")
+COMPOSITION_ROOTS = {"vcs_cli", "vcs_cli.__main__"}
 # What each package may import of ours, besides itself.
 ALLOWED = {
     "vcs_fmu": set(),
     "fmu_build": {"vcs_fmu"},
     "drake_plant": {"vcs_fmu", "fmu_build"},
+    "vcs_cli": {"vcs_fmu", "fmu_build", "drake_plant"},
 }
 # Inside the testbed the physics knows nothing of the runner or the evaluation built on it.
 PLANT = "drake_plant.plant"
 ABOVE_PLANT = ("drake_plant.testbed", "drake_plant.schedule", "drake_plant.simulate",
-               "drake_plant.sensors", "drake_plant.evaluation")
+               "drake_plant.sensors", "drake_plant.evaluation", "drake_plant.cli")
 
 
 def module_name(path: Path) -> str:
@@ -94,6 +96,37 @@ def test_packages_import_one_way():
             if other != own and other not in ALLOWED[own]:
                 wrong.append(f"{module} imports {target}")
     assert not wrong, "imports against the layering:\n" + "\n".join(sorted(wrong))
+
+
+def test_only_the_composition_root_imports_every_package():
+    graph = import_graph()
+    reach = {m: {package_of(t) for t in targets} | {package_of(m)}
+             for m, targets in graph.items()}
+    everything = {m for m, packages in reach.items()
+                  if {"vcs_fmu", "fmu_build", "drake_plant"} <= packages}
+    assert everything == {"vcs_cli"}, sorted(everything)
+
+
+def test_the_sensors_drake_face_lives_in_the_sensor_package():
+    graph = import_graph()
+    for name in ("vcs_fmu.drake.systems", "vcs_fmu.drake.fmu_sensor", "vcs_fmu.drake.diagram",
+                 "vcs_fmu.drake.contact", "vcs_fmu.drake.fmu_system"):
+        assert name in graph, f"{name} is missing"
+    # the testbed builds its sensor with the users' helper, not by hand
+    assert "vcs_fmu.drake.diagram" in graph["drake_plant.testbed"]
+    for gone in ("drake_plant.diagram", "fmu_build.drake_system", "vcs_fmu.fmu_system"):
+        assert gone not in graph, f"{gone} is back"
+
+
+def test_the_sensor_package_names_no_other_packages_folder():
+    """Paths into ``fmu_build/`` or ``drake_plant/`` written in the sensor package would make
+    it reach up without an import statement."""
+    wrong = []
+    for path in sorted((ROOT / "vcs_fmu").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value in ("fmu_build", "drake_plant"):
+                wrong.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value!r}")
+    assert not wrong, "\n".join(wrong)
 
 
 def test_plant_knows_nothing_above_it():

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
+import drake_plant.plant.native_library  # noqa: F401 - declares the drives' library
+from vcs_cli import main
 from vcs_fmu import native
-from vcs_fmu.cli import main
 from vcs_fmu.synthetic import cyclic_currents, inject_collision
 from vcs_fmu.tracefile import write_signals_csv
 

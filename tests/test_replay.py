@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
+from vcs_cli import main
 from vcs_fmu import SensorParams
-from vcs_fmu.cli import main
 from vcs_fmu.logs import read_trace
 from vcs_fmu.synthetic import cyclic_currents, inject_collision
 from vcs_fmu.tracefile import write_signals_csv
@@ -122,12 +122,12 @@ def test_empty_file_and_joint_count_mismatch(tmp_path):
 
 def test_command_line_bad_input_exits_nonzero_without_traceback(tmp_path):
     path = _write(tmp_path / "bad.csv", GOOD, [[0, 1, 1], [0.001, "nan", 1]])
-    proc = subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "replay", str(path),
+    proc = subprocess.run([sys.executable, "-m", "vcs_cli", "replay", str(path),
                            "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "row 3, column 'measured_current_1'" in proc.stderr
     assert "Traceback" not in proc.stderr
-    missing = subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "replay",
+    missing = subprocess.run([sys.executable, "-m", "vcs_cli", "replay",
                               str(tmp_path / "nope.csv")], capture_output=True, text=True)
     assert missing.returncode == 2 and "no such file" in missing.stderr
     assert "Traceback" not in missing.stderr
@@ -135,7 +135,7 @@ def test_command_line_bad_input_exits_nonzero_without_traceback(tmp_path):
 
 # -- streaming replay and its rough edges ---------------------------------------------------
 
-from vcs_fmu.cli import _build_parser  # noqa: E402
+from vcs_cli import build_parser as _build_parser  # noqa: E402
 from vcs_fmu.replay import replay  # noqa: E402
 
 
@@ -238,7 +238,7 @@ def test_replay_into_an_earlier_replay_leaves_no_stale_plots(long_csv, tmp_path)
 
 
 def _vcs(*args):
-    return subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "replay", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "vcs_cli", "replay", *map(str, args)],
                           capture_output=True, text=True)
 
 

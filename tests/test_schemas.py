@@ -20,7 +20,7 @@ import pytest
 
 jsonschema = pytest.importorskip("jsonschema")
 
-from vcs_fmu.cli import main  # noqa: E402
+from vcs_cli import main  # noqa: E402
 from vcs_fmu.params import SensorParams  # noqa: E402
 from vcs_fmu.synthetic import cyclic_currents, inject_collision  # noqa: E402
 from vcs_fmu.tracefile import write_signals_csv  # noqa: E402

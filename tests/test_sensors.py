@@ -1,10 +1,10 @@
-"""The sensor system chooser of the testbed (drake_plant.sensors)."""
+"""The sensor system of a name (vcs_fmu.drake.make_sensor_system)."""
 
 from __future__ import annotations
 
 import pytest
 
-from drake_plant.sensors import make_sensor_system
+from vcs_fmu.drake import make_sensor_system
 from vcs_fmu.params import SensorParams
 
 

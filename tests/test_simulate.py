@@ -29,13 +29,13 @@ def _short(name: str, **run):
 
 
 def test_vcs_simulate_runs_the_c_core_by_default():
-    assert default_sensor_kind() == ("c", None)
+    assert default_sensor_kind() == "c"
 
 
 @pytest.mark.slow
 def test_default_scenario_detects_its_collision_and_writes_every_output(tmp_path):
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "simulate",
+    proc = subprocess.run([sys.executable, "-m", "vcs_cli", "simulate",
                            str(SCEN / "default.toml"), "--out", str(out), "--quiet"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
@@ -45,7 +45,7 @@ def test_default_scenario_detects_its_collision_and_writes_every_output(tmp_path
                 "adaptation"):
         assert key in result
     # without --sensor: the C core when it can be compiled, else the reference
-    assert result["sensor"] == default_sensor_kind()[0] and result["dt"] == 0.001
+    assert result["sensor"] == default_sensor_kind() and result["dt"] == 0.001
     (col,) = result["collisions"]
     assert col["obstacle"] == "cardboard_box" and col["detected"]
     assert 0.0 <= col["detection_delay"] < 0.1

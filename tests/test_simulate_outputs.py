@@ -179,7 +179,7 @@ def test_an_interrupt_while_writing_leaves_the_earlier_result_untouched(tmp_path
 
 
 def test_the_command_reports_an_interrupt_and_leaves_nothing(tmp_path, monkeypatch, capsys):
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     _interrupt_inside_plots(monkeypatch)
     path = tmp_path / "tiny.toml"
@@ -192,7 +192,7 @@ def test_the_command_reports_an_interrupt_and_leaves_nothing(tmp_path, monkeypat
 
 
 def test_an_unusable_output_folder_is_one_error_before_the_run(tmp_path, capsys):
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     (tmp_path / "file").write_text("x")
     code = main(["simulate", str(SCEN / "default.toml"), "--out", str(tmp_path / "file" / "o"),

@@ -124,7 +124,7 @@ def test_arm_file_without_drive_data_needs_it_in_the_scenario(tmp_path):
 
 def test_cli_bad_scenario_exits_nonzero_with_one_line_and_no_traceback(tmp_path):
     p = _write(tmp_path, _base().replace("[run]", "[run]\nspeed = 1"))
-    proc = subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "simulate", str(p),
+    proc = subprocess.run([sys.executable, "-m", "vcs_cli", "simulate", str(p),
                            "--out", str(tmp_path / "out")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
@@ -133,7 +133,7 @@ def test_cli_bad_scenario_exits_nonzero_with_one_line_and_no_traceback(tmp_path)
 
 
 def test_cli_missing_scenario_file_names_it(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "vcs_fmu.cli", "simulate",
+    proc = subprocess.run([sys.executable, "-m", "vcs_cli", "simulate",
                            str(tmp_path / "absent.toml")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "absent.toml" in proc.stderr and "Traceback" not in proc.stderr

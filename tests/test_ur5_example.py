@@ -48,15 +48,15 @@ def _hand_wired(example):
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from drake_plant.diagram import (
+    from vcs_fmu import SensorParams
+    from vcs_fmu.drake import (
         AdaptRequestSource,
+        CoreCollisionSensorSystem,
         MeasuredCurrentSystem,
         ModelCurrentSystem,
         add_contact_monitor,
         internal_model_context,
     )
-    from vcs_fmu import SensorParams
-    from vcs_fmu.drake import CoreCollisionSensorSystem
 
     builder = DiagramBuilder()
     plant, ur5, controller_plant, (x_ref, vd_ref) = example.build_cell(builder,

@@ -176,7 +176,7 @@ def test_a_bad_arm_joint_name_is_refused_with_the_file_s_joints(tmp_path):
 def test_published_arms_run_unmodified_and_detect_the_box(name, n_joints, tmp_path):
     """The example-robot-data UR5 and Panda through vcs simulate with default sensor
     parameters: the box hit is detected, no false alarm."""
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     out = tmp_path / name
     with warnings.catch_warnings():

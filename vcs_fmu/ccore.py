@@ -20,23 +20,20 @@ Examples
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from vcs_fmu.native import (
     C_FLAGS,
+    CORE,
     CORE_HEADERS,
     CORE_SOURCES,
     NativeLibraryError,
+    compile_cached,
     find_c_compiler,
     library_path,
     load_library,
-    shared_library_suffix,
 )
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
 from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs, set_record
@@ -49,9 +46,7 @@ __all__ = [
     "CSRC",
     "C_FLAGS",
     "CSensor",
-    "cache_dir",
     "compile_core",
-    "compile_library",
     "design_lowpass",
     "find_c_compiler",
     "load_core",
@@ -66,23 +61,16 @@ CSRC = Path(__file__).resolve().parent / "csrc"
 _MAX_SECTIONS = 4
 
 
-def cache_dir() -> Path:
-    """Folder of compiled artefacts: ``$VCS_CCORE_CACHE``, else one in the temp dir."""
-    base = os.environ.get("VCS_CCORE_CACHE")
-    if base:
-        return Path(base)
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    return Path(tempfile.gettempdir()) / f"vcs_fmu-ccore-{uid}"
-
-
 def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
                  extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile the C core (:data:`CORE_SOURCES`) into a shared library and return its path.
+    """Compile the C core (:data:`CORE_SOURCES`) with more flags (sanitizers, say) into a
+    shared library cached by the hash of what it is made from, and return its path
+    (:func:`vcs_fmu.native.compile_cached`).
 
     Parameters
     ----------
     out_dir : path, optional
-        Where to put the library (default: a cache folder in the temp dir).
+        Where to put the library (default: a cache folder, :func:`vcs_fmu.native.cache_dir`).
     cc : str, optional
         C compiler command (default :func:`find_c_compiler`).
     extra_flags : tuple of str
@@ -90,51 +78,10 @@ def compile_core(out_dir: str | Path | None = None, cc: str | None = None,
 
     Raises
     ------
-    RuntimeError
+    NativeLibraryError
         No C compiler, or the compilation failed.
     """
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise RuntimeError("no C compiler found: set $CC or install cc, gcc or clang")
-    return compile_library(CSRC, CORE_SOURCES, CORE_HEADERS,
-                           "libvcs_core" + shared_library_suffix(),
-                           cc, list(C_FLAGS["core"]) + list(extra_flags), out_dir,
-                           what="the C core")
-
-
-def compile_library(src_dir: Path, sources, headers, lib_name: str, cc: str, flags: list[str],
-                    out_dir: str | Path | None = None, cache_prefix: str = "",
-                    what: str = "the C code") -> Path:
-    """Compile ``sources`` of ``src_dir`` into the shared library ``lib_name`` and return
-    its path: by default in a cache folder named from the hash of the sources, headers,
-    compiler and flags (``cache_prefix`` + 16 hex digits), reused when it exists; written
-    under a temporary name and renamed into place (concurrent builds are safe).
-
-    Raises
-    ------
-    RuntimeError
-        The compilation failed (the command and the compiler's output).
-    """
-    src_dir = Path(src_dir)
-    digest = hashlib.sha256()
-    for name in (*sources, *headers):
-        digest.update((src_dir / name).read_bytes())
-    digest.update(" ".join([cc, *flags]).encode())
-    out_dir = (Path(out_dir) if out_dir is not None
-               else cache_dir() / f"{cache_prefix}{digest.hexdigest()[:16]}")
-    lib = out_dir / lib_name
-    if lib.exists():
-        return lib
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stem, suffix = os.path.splitext(lib_name)
-    tmp = out_dir / f"{stem}.{os.getpid()}.tmp{suffix}"
-    cmd = [*cc.split(), *flags, "-I", str(src_dir), *(str(src_dir / s) for s in sources),
-           "-o", str(tmp), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"compiling {what} failed:\n{' '.join(cmd)}\n{proc.stderr}")
-    os.replace(tmp, lib)
-    return lib
+    return compile_cached(CORE, cc, extra_flags, out_dir)
 
 
 class _ParamError(ctypes.Structure):

@@ -1,7 +1,10 @@
-"""The ``vcs`` command line: one entry point, one sub-command per job.
+"""The ``vcs`` command line's machinery, and the sensor package's own sub-command.
 
-Each sub-command lives next to the code it drives and is imported only when
-used, so ``vcs replay`` does not pay for loading Drake.
+Each package registers its sub-commands (:func:`register` here: ``vcs replay``;
+:func:`fmu_build.cli.register`: ``vcs build-fmu``; :mod:`drake_plant.cli`: ``vcs
+simulate``, ``vcs evaluate``, ``vcs campaign``); the ``vcs`` entry point,
+:mod:`vcs_cli`, is the one place that knows them all. A sub-command's code is imported
+only when it runs, so ``vcs replay`` does not pay for loading Drake.
 
 Errors a user can fix (a bad file, a bad key, an output that cannot be written)
 end a command with one line on stderr, ``vcs COMMAND: error: ...``, and exit
@@ -11,16 +14,24 @@ status 2; an interrupt (Ctrl-C) with ``vcs COMMAND: interrupted`` and 130.
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
+from collections.abc import Callable, Sequence
 from importlib import metadata
 
 from vcs_fmu.native import NativeLibraryError
 from vcs_fmu.outputs import OutputError
 
 __all__ = [
+    "build_parser",
+    "lazy_command",
     "main",
+    "register",
 ]
+
+#: A package's registrar: adds its sub-commands to the ``vcs`` sub-parsers.
+Registrar = Callable[[argparse._SubParsersAction], None]
 
 #: Exit status of an interrupted command (128 + SIGINT, as shells report it).
 EXIT_INTERRUPTED = 130
@@ -35,41 +46,16 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vcs", description="Virtual collision sensor tools.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
-    sub = parser.add_subparsers(dest="command", required=True)
+def lazy_command(module: str, function: str) -> Callable[[argparse.Namespace], int]:
+    """The runner of a sub-command: ``module.function(args)``, imported when it runs."""
+    def run(args: argparse.Namespace) -> int:
+        return getattr(importlib.import_module(module), function)(args)
+    run.__qualname__ = f"{module}.{function}"
+    return run
 
-    p = sub.add_parser("simulate", help="simulate a scenario with the sensor in the loop")
-    p.add_argument("scenario", help="scenario file (TOML)")
-    p.add_argument("--sensor", choices=["python", "c", "fmu"], default=None,
-                   help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy) "
-                        "(default: c, built with the package; the same results)")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="output folder (default out/<scenario name>)")
-    p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
 
-    p = sub.add_parser("build-fmu", help="package the sensor as an FMI co-simulation FMU")
-    p.add_argument("--joints", type=int, default=None, metavar="N",
-                   help="joints the FMU is built for (its n_joints, a constant of the FMU); "
-                        "default: n_joints of --params if it sets it, else 6")
-    p.add_argument("--fmi-version", choices=["2", "3"], default="2",
-                   help="FMI standard of the FMU: 2 (FMI 2.0) or 3 (FMI 3.0) "
-                        "(default: %(default)s)")
-    p.add_argument("--out", default=None, metavar="FILE",
-                   help="FMU file to write (default VirtualCollisionSensor.fmu)")
-    p.add_argument("--params", default=None, metavar="PARAMS.toml",
-                   help="sensor parameters (TOML) used as the FMU's start values")
-    p.add_argument("--integer-enum-copies", action="store_true",
-                   help="also output joint_state_code and adapt_state_code, Integer copies of "
-                        "the enumeration outputs joint_state and adapt_state, for importers "
-                        "that drop enumerations (libcosim, ecos)")
-    p.add_argument("--compile", action="store_true",
-                   help="compile the FMU's binary from its sources with the machine's C "
-                        "compiler ($CC, cc, gcc, clang) instead of packing the one built "
-                        "with the package")
-
+def register(sub) -> None:
+    """Add ``vcs replay`` (the sensor on a recorded log) to the ``vcs`` sub-parsers."""
     p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV or Parquet)",
                        description="Run the sensor on a recorded log, streaming: result.json, "
                        "the trace and one plot per joint in the output folder.")
@@ -102,68 +88,22 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="adaptation request column, 0/1; its rising edge starts Init and "
                    "Learning (default: adapt_request if present)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots (faster)")
+    p.set_defaults(run=lazy_command("vcs_fmu.replay", "cli_replay"))
 
-    p = sub.add_parser("evaluate", help="run a folder of scenarios and write a report")
-    p.add_argument("folder", help="folder of scenario files (the paper's: scenarios/paper)")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="output folder: one result per run, report.md (default out/report)")
-    p.add_argument("--sensor", choices=["python", "c", "fmu"], default="python",
-                   help="sensor of the in-loop runs: python, the reference; c, the C core; "
-                        "fmu, the FMU (fmpy); replays run the reference for python, else "
-                        "the C core (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the local Dask cluster (default: one per core)")
-    p.add_argument("--scheduler", default=None,
-                   help="address of a running Dask scheduler (tcp://host:8786)")
 
-    p = sub.add_parser("campaign", help="run many variants of a scenario on Dask and score them")
-    p.add_argument("campaign", help="campaign file (TOML)")
-    p.add_argument("--out", default=None, help="output folder (default out/<campaign name>)")
-    p.add_argument("--scheduler", default=None,
-                   help="address of a running Dask scheduler (default: a local cluster)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the local cluster (default: one per core)")
-    p.add_argument("--resume", action="store_true",
-                   help="run only the cases the output folder has no results for")
-    p.add_argument("--case", type=int, default=None,
-                   help="run case K alone, in this process (rerun a worst case)")
-    p.add_argument("--tls", action="store_true",
-                   help="local cluster: encrypt and authenticate every connection with "
-                        "temporary certificates only this process holds")
-    p.add_argument("--tls-ca-file", default=None, metavar="FILE",
-                   help="TLS: the certificate authority of a tls:// scheduler")
-    p.add_argument("--tls-cert", default=None, metavar="FILE",
-                   help="TLS: this client's certificate (or certificate and key)")
-    p.add_argument("--tls-key", default=None, metavar="FILE", help="TLS: this client's key")
-    p.add_argument("--dashboard", default="127.0.0.1:0", metavar="ADDRESS",
-                   help="local cluster: where the Dask dashboard listens (default: this "
-                        "machine only, a free port; ':8787' serves every interface)")
+def build_parser(registrars: Sequence[Registrar]) -> argparse.ArgumentParser:
+    """The ``vcs`` parser with the sub-commands of ``registrars``, in their order."""
+    parser = argparse.ArgumentParser(prog="vcs", description="Virtual collision sensor tools.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in registrars:
+        add(sub)
     return parser
 
 
 def _run(args: argparse.Namespace) -> int:
     """Run the sub-command ``args.command``; returns its exit status."""
-    if args.command == "replay":
-        from vcs_fmu.replay import cli_replay
-
-        return cli_replay(args)
-    if args.command == "simulate":
-        from drake_plant.simulate import cli_simulate
-
-        return cli_simulate(args)
-    if args.command == "build-fmu":
-        from fmu_build.build import cli_build_fmu
-
-        return cli_build_fmu(args)
-    if args.command == "evaluate":
-        from drake_plant.evaluation.evaluate import cli_evaluate
-
-        return cli_evaluate(args)
-    if args.command == "campaign":
-        from drake_plant.evaluation.campaign import cli_campaign
-
-        return cli_campaign(args)
-    raise AssertionError(f"unhandled command {args.command}")
+    return args.run(args)
 
 
 class _Interrupts:
@@ -210,9 +150,19 @@ class _Interrupts:
             signal.signal(signum, old)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``vcs`` console script."""
-    args = _build_parser().parse_args(argv)
+def main(argv: list[str] | None = None,
+         registrars: Sequence[Registrar] | None = None) -> int:
+    """Parse ``argv`` and run the sub-command; returns the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Default ``sys.argv[1:]``.
+    registrars : sequence of callables, optional
+        The packages' sub-commands (default: this package's alone; the ``vcs`` console
+        script passes every package's, :func:`vcs_cli.main`).
+    """
+    args = build_parser(registrars if registrars is not None else (register,)).parse_args(argv)
     name = f"vcs {args.command}"
     with _Interrupts() as interrupts:
         try:
@@ -231,7 +181,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     return status
-
-
-if __name__ == "__main__":
-    sys.exit(main())

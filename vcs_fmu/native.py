@@ -1,31 +1,27 @@
-"""The package's native libraries: where they live, how they are built, how they load.
+"""The one build module of the project's native code: compile, hash, cache, load.
 
-Two plain shared libraries (not Python extension modules) are compiled when the
-package is built (``pip install .``, ``pip wheel .``, ``pip install -e .``, or
-``make native`` in a source checkout) and installed in ``vcs_fmu/_native/``:
-
-- ``vcs_core``: the sensor's C core (``vcs_fmu/csrc``), bound by :mod:`vcs_fmu.ccore`;
-- ``vcs_drives``: the testbed drives' per-step arithmetic
-  (``drake_plant/plant/csrc``), bound by :mod:`drake_plant.plant.cdrives`.
+Every package owns its native code and declares it here as a :class:`NativeLibrary`
+(:func:`register_library`): this package the sensor's C core (``vcs_core``,
+``vcs_fmu/csrc``, bound by :mod:`vcs_fmu.ccore`); the testbed its drives
+(:mod:`drake_plant.plant.native_library`); the FMU builder its FMI binaries
+(:mod:`fmu_build.native_binary`, with the helpers of this module). Plain shared
+libraries, not Python extension modules, compiled when the package is built (``pip
+install .``, ``pip wheel .``, ``pip install -e .``, or ``make native`` in a source
+checkout) and installed in ``vcs_fmu/_native/``.
 
 Nothing is compiled at run time. Beside each library, ``<name>.sha256`` records the
 hash of the sources, headers and flags it was built from; :func:`library_path`
 compares it with the sources next to the code, so a library older than its sources
-(a source checkout after ``git pull``) is reported, not loaded. A missing or stale
-library is one policy everywhere: :class:`NativeLibraryError`, a one-line message
-naming the library, how to rebuild it, and the way to run without it
-(``--sensor python``, the Python reference). ``vcs`` prints it as
-``vcs <command>: error: ...`` and exits with status 2.
-
-The FMU's binaries are built with them, one for FMI 2 and one for FMI 3
-(``vcs_fmu/_native/fmi2/``, ``fmi3/``): generic in the number of joints (an FMU
-carries its variable table as a resource), so ``vcs build-fmu`` packs them with
-no compiler (:func:`fmu_binary_path`).
+(a source checkout after ``git pull``) is reported, not loaded. Every failure of
+native code is one error type, :class:`NativeLibraryError`, with a one-line message
+naming the library, how to rebuild it, and the way to run without it (``--sensor
+python``, the Python reference). ``vcs`` prints it as ``vcs <command>: error: ...``
+and exits with status 2. Variants (other flags, sanitizers) compile into a cache
+folder keyed by the hash of what they are made from (:func:`compile_cached`).
 
 This module imports only the standard library: the build backend (``setup.py``)
 loads it by path to compile the libraries before the package's dependencies exist.
-Run as ``python -m vcs_fmu.native`` it builds the libraries in place (what
-``make native`` does).
+Run as ``python -m vcs_fmu.native`` it builds this package's libraries in place.
 """
 
 from __future__ import annotations
@@ -44,26 +40,27 @@ __all__ = [
     "C_FLAGS",
     "CORE_HEADERS",
     "CORE_SOURCES",
+    "GLIBC_COMPAT_HEADER",
     "LIBRARIES",
     "NATIVE_DIR",
     "NativeLibrary",
     "NativeLibraryError",
-    "build_fmu_binary",
     "build_library",
+    "cache_dir",
+    "compile_cached",
     "compile_command",
+    "compile_to",
     "find_c_compiler",
-    "fmu_binary_path",
-    "fmu_compile_command",
-    "stage_fmu_sources",
     "glibc_compat_flags",
     "library_path",
     "load_library",
+    "register_library",
+    "require_c_compiler",
     "shared_library_suffix",
     "source_hash",
 ]
 
 _PACKAGE = Path(__file__).resolve().parent
-_ROOT = _PACKAGE.parent
 #: Folder of the built libraries (inside the package).
 NATIVE_DIR = _PACKAGE / "_native"
 #: The C core's sources (in ``vcs_fmu/csrc``), one idea each: they are compiled together.
@@ -71,15 +68,16 @@ CORE_SOURCES = ("vcs_params.c", "vcs_lowpass.c", "vcs_life.c", "vcs_sensor.c", "
                 "vcs_envelope.c", "vcs_batch.c", "vcs_state.c")
 #: Its headers: the public interface and the private layout.
 CORE_HEADERS = ("vcs_core.h", "vcs_internal.h")
-#: Force-included on Linux: libm symbols no newer than glibc 2.28 (manylinux_2_28).
-GLIBC_COMPAT_HEADER = _ROOT / "fmu_build" / "csrc" / "vcs_glibc_compat.h"
+#: Force-included on Linux in every build of the C code: libm symbols no newer than
+#: glibc 2.28 (manylinux_2_28).
+GLIBC_COMPAT_HEADER = _PACKAGE / "csrc" / "vcs_glibc_compat.h"
 
 #: The C dialect and the arithmetic of the Python reference (no contraction into
 #: FMA, no fast-math): every compilation of the C sources starts with these.
 _ARITHMETIC_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
 _WARNING_FLAGS = ("-Wall", "-Wextra")
 #: The one place for the C compiler flags, by build: ``core`` the shared libraries
-#: of this module, ``fmu`` the FMU's binary (:mod:`fmu_build.build`),
+#: of this module, ``fmu`` the FMU's binary (:mod:`fmu_build.native_binary`),
 #: ``sanitize`` the C test programs under AddressSanitizer and UBSan.
 C_FLAGS = {
     "core": (*_ARITHMETIC_FLAGS, "-O2", "-fPIC", "-shared"),
@@ -110,155 +108,43 @@ class NativeLibrary:
         return f"lib{self.name}{shared_library_suffix()}"
 
 
-#: The package's native libraries, by name.
-LIBRARIES = {
-    "vcs_core": NativeLibrary(
-        "vcs_core", _PACKAGE / "csrc", CORE_SOURCES, CORE_HEADERS, "the C core",
-        "run the Python reference with --sensor python"),
-    "vcs_drives": NativeLibrary(
-        "vcs_drives", _ROOT / "drake_plant" / "plant" / "csrc", ("vcs_drives.c",),
-        ("vcs_drives.h",), "the testbed drives' C code",
-        "the drives' numpy reference runs with ArmDrivesAndController(backend='numpy')"),
-}
+#: The project's native libraries, by name: each package registers its own
+#: (:func:`register_library`).
+LIBRARIES: dict[str, NativeLibrary] = {}
 
 
-#: The FMU's model identifier (the binary's file name without suffix).
-FMU_IDENTIFIER = "VirtualCollisionSensor"
-#: Sources of the FMU's model and FMI wrappers (``fmu_build/csrc``), in build order.
-FMU_MODEL_SOURCES = ("vcs_model.c", "vcs_variables_file.c", "fmi2_functions.c",
-                     "fmi3_functions.c")
-FMU_MODEL_HEADERS = ("vcs_model.h", "vcs_glibc_compat.h")
-FMU_SRC = _ROOT / "fmu_build" / "csrc"
-
-
-def _fmi_headers_dir() -> Path:
-    """The FMI 2.0 and 3.0 headers that ship with fmpy (``fmpy/c-code``; 2-Clause BSD,
-    Modelica Association), found without importing fmpy; a path that does not exist
-    when fmpy is not installed (the build then says so)."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("fmpy")
-    if spec is None or not spec.submodule_search_locations:
-        return _ROOT / "fmpy-is-not-installed" / "c-code"
-    return Path(list(spec.submodule_search_locations)[0]) / "c-code"
-
-
-#: The FMI 2.0 and 3.0 headers the FMU binaries are compiled against.
-FMI_HEADERS = _fmi_headers_dir()
-FMI_VERSIONS = ("2", "3")
-#: The FMU binaries as build targets (``setup.py``): name -> FMI version.
-FMI_VERSIONS_BY_NAME = {f"fmi{v}": v for v in FMI_VERSIONS}
-
-
-def fmu_variables_header(fmi_version: str) -> str:
-    """``vcs_variables.h`` of the FMU sources: the build switch, the same for any joints."""
-    return ("/* Written by fmu_build: the build switch (2 compiles fmi2_functions.c, 3\n"
-            " * fmi3_functions.c); the variables are read from resources/vcs_variables.txt. */\n"
-            "#ifndef VCS_VARIABLES_H\n#define VCS_VARIABLES_H\n"
-            f"#define FMI_VERSION {int(fmi_version)}\n"
-            f'#define VCS_MODEL_IDENTIFIER "{FMU_IDENTIFIER}"\n'
-            "#endif /* VCS_VARIABLES_H */\n")
-
-
-def stage_fmu_sources(sources: str | Path, fmi_version: str) -> list[str]:
-    """Copy the FMU's C sources into ``sources`` with their ``vcs_variables.h``; return
-    the names of the files (sources first, in build order)."""
-    sources = Path(sources)
-    sources.mkdir(parents=True, exist_ok=True)
-    core = LIBRARIES["vcs_core"]
-    names = []
-    for folder, files in ((core.src_dir, (*core.sources, *core.headers)),
-                          (FMU_SRC, (*FMU_MODEL_SOURCES, *FMU_MODEL_HEADERS))):
-        for name in files:
-            shutil.copyfile(folder / name, sources / name)
-            names.append(name)
-    (sources / "vcs_variables.h").write_text(fmu_variables_header(fmi_version))
-    return names
-
-
-def fmu_portability_flags() -> tuple[str, ...]:
-    """Flags that let an FMU binary load beyond the build machine (Linux only).
-
-    - ``-include vcs_glibc_compat.h``: libm symbols bound to versions no newer than
-      glibc 2.28 (manylinux_2_28), see that header;
-    - ``-Wl,-rpath,$ORIGIN``: the binary's folder is searched for libraries it
-      needs (FMI 3.0, section 2.5), stored as DT_RPATH (``--disable-new-dtags``), which
-      also covers the libraries those load.
-    """
-    if platform.system() != "Linux":
-        return ()
-    return ("-include", GLIBC_COMPAT_HEADER.name, "-Wl,-rpath,$ORIGIN",
-            "-Wl,--disable-new-dtags")
-
-
-def fmu_compile_command(sources: Path, cc: str, out: Path,
-                        extra_flags: tuple[str, ...] = ()) -> list[str]:
-    """The command that compiles staged FMU ``sources`` into the binary ``out``."""
-    files = (*LIBRARIES["vcs_core"].sources, *FMU_MODEL_SOURCES)
-    return [*cc.split(), *C_FLAGS["fmu"], *fmu_portability_flags(), *extra_flags,
-            "-I", str(sources), "-I", str(FMI_HEADERS), *(str(sources / f) for f in files),
-            "-o", str(out), "-lm"]
-
-
-def _fmu_hash(fmi_version: str) -> str:
-    digest = hashlib.sha256(f"fmi{fmi_version}".encode())
-    core = LIBRARIES["vcs_core"]
-    for folder, files in ((core.src_dir, (*core.sources, *core.headers)),
-                          (FMU_SRC, (*FMU_MODEL_SOURCES, *FMU_MODEL_HEADERS))):
-        for name in files:
-            digest.update(name.encode() + b"\0" + (folder / name).read_bytes())
-    for header in sorted(FMI_HEADERS.glob("*.h")):
-        digest.update(header.read_bytes())
-    digest.update(" ".join((*C_FLAGS["fmu"], *fmu_portability_flags())).encode())
-    return digest.hexdigest()
-
-
-def fmu_binary_file(fmi_version: str, folder: str | Path | None = None) -> Path:
-    """Where the prebuilt FMU binary for ``fmi_version`` lives (may not exist)."""
-    folder = Path(folder) if folder is not None else NATIVE_DIR
-    return folder / f"fmi{fmi_version}" / f"{FMU_IDENTIFIER}{shared_library_suffix()}"
-
-
-def fmu_binary_path(fmi_version: str, folder: str | Path | None = None) -> Path:
-    """The prebuilt FMU binary for ``fmi_version``, checked to be current.
+def register_library(lib: NativeLibrary) -> NativeLibrary:
+    """Declare a package's native library (by the module that owns its sources); return it.
 
     Raises
     ------
-    NativeLibraryError
-        Missing, or built from other sources than those beside the code.
+    ValueError
+        Another library of the same name, from other sources, is declared already.
     """
-    path = fmu_binary_file(fmi_version, folder)
-    what = f"the FMI {fmi_version} binary of the FMU ({path})"
-    fix = ("rebuild it with `pip install .` (a source checkout: `make native`), or build "
-           "the FMU from its sources with `vcs build-fmu --compile`")
-    if not path.is_file():
-        raise NativeLibraryError(f"{what} is missing: {fix}")
-    stamp = path.parent / "fmu.sha256"
-    if (FMU_SRC / FMU_MODEL_SOURCES[0]).is_file():
-        recorded = stamp.read_text().strip() if stamp.is_file() else ""
-        if recorded != _fmu_hash(fmi_version):
-            raise NativeLibraryError(f"{what} is older than its sources: {fix}")
-    return path
+    known = LIBRARIES.get(lib.name)
+    if known is not None and known != lib:
+        raise ValueError(f"native library {lib.name!r}: declared twice ({known.src_dir}, "
+                         f"{lib.src_dir})")
+    LIBRARIES[lib.name] = lib
+    return lib
 
 
-def build_fmu_binary(fmi_version: str, out: str | Path | None = None,
-                     cc: str | None = None) -> Path:
-    """Compile the generic FMU binary for ``fmi_version`` into ``out`` (default its place
-    in :data:`NATIVE_DIR`) and record its source hash; return its path."""
+#: The sensor's C core.
+CORE = register_library(NativeLibrary(
+    "vcs_core", _PACKAGE / "csrc", CORE_SOURCES, CORE_HEADERS, "the C core",
+    "run the Python reference with --sensor python"))
+
+
+def cache_dir() -> Path:
+    """Folder of compiled variants and other build artefacts: ``$VCS_CCORE_CACHE``, else
+    one in the temporary directory."""
     import tempfile
 
-    out = Path(out) if out is not None else fmu_binary_file(fmi_version)
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise NativeLibraryError("building the FMU's binary needs a C compiler: set $CC or "
-                                 "install cc, gcc or clang")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="vcs-fmu-binary-") as tmp:
-        stage_fmu_sources(Path(tmp), fmi_version)
-        _compile(lambda part: fmu_compile_command(Path(tmp), cc, part), out,
-                 "the FMU's binary")
-    (out.parent / "fmu.sha256").write_text(_fmu_hash(fmi_version) + "\n")
-    return out
+    base = os.environ.get("VCS_CCORE_CACHE")
+    if base:
+        return Path(base)
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    return Path(tempfile.gettempdir()) / f"vcs_fmu-ccore-{uid}"
 
 
 def shared_library_suffix() -> str:
@@ -276,6 +162,22 @@ def find_c_compiler() -> str | None:
         if shutil.which(name):
             return name
     return None
+
+
+def require_c_compiler(what: str, cc: str | None = None) -> str:
+    """``cc``, else :func:`find_c_compiler`; without one, the one error of a missing compiler.
+
+    Raises
+    ------
+    NativeLibraryError
+        ``building <what> needs a C compiler: ...`` (one line).
+    """
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise NativeLibraryError(f"building {what} needs a C compiler: no C compiler found "
+                                 "(looked for $CC, cc, gcc, clang); install one (e.g. "
+                                 "apt-get install gcc) or set CC")
+    return cc
 
 
 def glibc_compat_flags(header: str | Path = GLIBC_COMPAT_HEADER) -> tuple[str, ...]:
@@ -341,7 +243,7 @@ def compile_command(lib: NativeLibrary, cc: str, out: Path) -> list[str]:
             *(str(lib.src_dir / s) for s in lib.sources), "-o", str(out), "-lm"]
 
 
-def _compile(command, out: Path, what: str) -> None:
+def compile_to(command, out: Path, what: str) -> None:
     """Run ``command(part)`` (a compiler command writing ``part``), then rename the part
     to ``out``: a failed or concurrent build never leaves a partial library."""
     part = out.with_name(f".{out.name}.{os.getpid()}.tmp")
@@ -351,6 +253,34 @@ def _compile(command, out: Path, what: str) -> None:
         part.unlink(missing_ok=True)
         raise NativeLibraryError(f"compiling {what} failed:\n{' '.join(cmd)}\n{proc.stderr}")
     os.replace(part, out)
+
+
+def compile_cached(lib: NativeLibrary, cc: str | None = None, extra_flags: tuple[str, ...] = (),
+                   out_dir: str | Path | None = None) -> Path:
+    """A variant of ``lib`` (more flags: sanitizers, say) compiled into a cache folder and
+    its path: the folder is named from the hash of the sources, headers, compiler and
+    flags, and reused when it holds the library already.
+
+    Raises
+    ------
+    NativeLibraryError
+        No C compiler, or the compilation failed (the command and its output).
+    """
+    cc = require_c_compiler(lib.what, cc)
+    flags = (*C_FLAGS["core"], *extra_flags)
+    digest = hashlib.sha256()
+    for name in (*lib.sources, *lib.headers):
+        digest.update((lib.src_dir / name).read_bytes())
+    digest.update(" ".join([cc, *flags]).encode())
+    folder = (Path(out_dir) if out_dir is not None
+              else cache_dir() / f"{lib.name}-{digest.hexdigest()[:16]}")
+    out = folder / lib.file_name
+    if not out.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        compile_to(lambda part: [*cc.split(), *flags, "-I", str(lib.src_dir),
+                                 *(str(lib.src_dir / s) for s in lib.sources),
+                                 "-o", str(part), "-lm"], out, lib.what)
+    return out
 
 
 def build_library(name: str, out: str | Path | None = None, cc: str | None = None) -> Path:
@@ -364,29 +294,29 @@ def build_library(name: str, out: str | Path | None = None, cc: str | None = Non
     """
     lib = LIBRARIES[name]
     out = Path(out) if out is not None else NATIVE_DIR / lib.file_name
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise NativeLibraryError(f"building {lib.what} needs a C compiler: set $CC or "
-                                 "install cc, gcc or clang")
+    cc = require_c_compiler(lib.what, cc)
     out.parent.mkdir(parents=True, exist_ok=True)
-    _compile(lambda part: compile_command(lib, cc, part), out, lib.what)
+    compile_to(lambda part: compile_command(lib, cc, part), out, lib.what)
     (out.parent / f"{lib.name}.sha256").write_text(source_hash(lib) + "\n")
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Build every library of :data:`LIBRARIES` and the FMU binaries in place
-    (``make native``)."""
-    builds = [lambda name=name: build_library(name) for name in LIBRARIES]
-    builds += [lambda v=v: build_fmu_binary(v) for v in FMI_VERSIONS]
+def build_in_place(builds, prog: str) -> int:
+    """Run each of ``builds`` (callables returning a path), printing what was built; the
+    first failure prints one error line and returns 1 (``make native``)."""
     for build in builds:
         try:
             path = build()
         except NativeLibraryError as exc:
-            print(f"vcs_fmu.native: error: {exc}", file=sys.stderr)
+            print(f"{prog}: error: {exc}", file=sys.stderr)
             return 1
         print(f"built {path}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Build this package's libraries in place."""
+    return build_in_place([lambda: build_library(CORE.name)], "vcs_fmu.native")
 
 
 if __name__ == "__main__":

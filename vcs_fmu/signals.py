@@ -39,6 +39,7 @@ __all__ = [
     "names",
     "packed_size",
     "packed_slices",
+    "sensor_start_values",
     "unpack_signals",
 ]
 
@@ -170,3 +171,14 @@ def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
         sl = slices[s.name]
         out[s.name] = data[:, sl] if s.per_joint else data[:, sl.start]
     return out
+
+
+def sensor_start_values(params) -> dict:
+    """Every ``SensorParams`` field of ``params`` as an FMU start value, by variable name
+    (per-joint fields as vectors): the FMU's parameters are named as the fields.
+
+    ``n_joints`` is left out: it is the FMU's constant, fixed when it is built.
+    """
+    values = params.to_dict()
+    del values["n_joints"]
+    return values

@@ -37,10 +37,9 @@ from pydrake.systems.framework import EventStatus
 
 from drake_plant.plant import obstacles as obs
 from drake_plant.plant.arm import tcp_frame_and_offset
-from drake_plant.plant.ground_truth import contact_events
 from drake_plant.plant.internal_model import InternalModel
 from drake_plant.scenario import Scenario
-from drake_plant.sensors import BASIC_SENSOR, ENVELOPE_SENSOR, make_sensor_system
+from drake_plant.sensors import BASIC_SENSOR, ENVELOPE_SENSOR
 from drake_plant.testbed import (
     Testbed,
     advance,
@@ -49,6 +48,8 @@ from drake_plant.testbed import (
     load_arm,
     sensor_params,
 )
+from vcs_fmu.drake.contact import contact_events
+from vcs_fmu.drake.factory import make_sensor_system
 
 __all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode",
            "internal_model_of", "record", "scaled_speed", "scenario_copy"]

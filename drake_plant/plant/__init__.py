@@ -15,7 +15,8 @@ the runner or the evaluation above it):
 - :mod:`~drake_plant.plant.materials`, :mod:`~drake_plant.plant.obstacles`: the
   material table (``data/materials.toml``) and the obstacles;
 - :mod:`~drake_plant.plant.resting`: resting free obstacles locked until
-  something comes near;
-- :mod:`~drake_plant.plant.ground_truth`: contact forces from Drake's contact results
-  (the testbed's per obstacle; per body pair for a user's diagram).
+  something comes near.
+
+The ground truth (contact forces from Drake's contact results) is the sensor package's
+:mod:`vcs_fmu.drake.contact`, shared with users' own verification diagrams.
 """

@@ -30,22 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from vcs_fmu.ccore import compile_library
-from vcs_fmu.native import (
-    C_FLAGS,
-    LIBRARIES,
-    find_c_compiler,
-    library_path,
-    load_library,
-    shared_library_suffix,
-)
+from drake_plant.plant.native_library import DRIVES
+from vcs_fmu.native import compile_cached, library_path, load_library
 
 __all__ = ["CSRC", "DrivesKernel", "compile_drives", "load_drives"]
 
 #: Folder of the C sources.
-CSRC = LIBRARIES["vcs_drives"].src_dir
-_SOURCES = LIBRARIES["vcs_drives"].sources
-_HEADERS = LIBRARIES["vcs_drives"].headers
+CSRC = DRIVES.src_dir
 
 #: ``mode`` of ``vcs_drives_update`` (vcs_drives.h).
 NORMAL, ENCODERS, REGULATE, OFF = 0, 1, 2, 3
@@ -82,16 +73,10 @@ def compile_drives(out_dir: str | Path | None = None, cc: str | None = None) -> 
 
     Raises
     ------
-    RuntimeError
+    vcs_fmu.native.NativeLibraryError
         No C compiler (one line), or the compilation failed.
     """
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise RuntimeError("the testbed's drives need a C compiler (drake_plant/plant/csrc): "
-                           "set $CC or install cc, gcc or clang")
-    return compile_library(CSRC, _SOURCES, _HEADERS, "libvcs_drives" + shared_library_suffix(), cc,
-                           list(C_FLAGS["core"]), out_dir, cache_prefix="drives-",
-                           what="the drives' C code")
+    return compile_cached(DRIVES, cc, out_dir=out_dir)
 
 
 _LIBS: dict[str, ctypes.CDLL] = {}

@@ -568,9 +568,10 @@ class ArmDrivesAndController(LeafSystem):
     def _choose_backend(backend: str) -> str:
         if backend != "auto":
             return backend
+        from drake_plant.plant.native_library import DRIVES
         from vcs_fmu.native import library_path
 
-        library_path("vcs_drives")      # NativeLibraryError if missing or stale
+        library_path(DRIVES.name)       # NativeLibraryError if missing or stale
         return "c"
 
     def _bind_kernel(self) -> None:

@@ -34,7 +34,7 @@ its friction limit on the table: 1.0e-4 m/s and 7e-5 rad/s, steady). Nothing
 drives a real slide there (the push of a locked arm falls as the body moves
 away), so the creep is the solver's, and locking the body is the static answer
 (the ground truth holds its contact force,
-:meth:`drake_plant.plant.ground_truth.ContactForceMonitor.hold`).
+:meth:`vcs_fmu.drake.contact.ContactForceMonitor.hold`).
 
 The scenario key ``[run] sleep_resting_obstacles = false`` turns it off (a
 test runs the default scenario both ways and compares the results).

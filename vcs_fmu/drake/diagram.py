@@ -15,7 +15,7 @@ sensor needs around it and wires it:
   ``"fmu"``, the FMU), returned with the others in a :class:`CollisionSensor`.
 
 :func:`add_contact_monitor` adds the ground truth for a user's own verification
-tests (:class:`drake_plant.plant.ground_truth.ContactMonitor`).
+tests (:class:`vcs_fmu.drake.ContactMonitor`).
 
 Current convention
 ------------------
@@ -44,13 +44,13 @@ from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import TrajectorySource
 
-from drake_plant.plant.ground_truth import ContactMonitor
-from drake_plant.sensors import SENSOR_KINDS, make_sensor_system
+from vcs_fmu.drake.contact import ContactMonitor
+from vcs_fmu.drake.factory import SENSOR_KINDS, make_sensor_system
 from vcs_fmu.params import SensorParams
 
 __all__ = ["AdaptRequestSource", "CollisionSensor", "MeasuredCurrentSystem",
            "ModelCurrentSystem", "add_collision_sensor", "add_contact_monitor",
-           "internal_model_context", "torque_per_ampere"]
+           "connect_sensor", "internal_model_context", "torque_per_ampere"]
 
 
 def torque_per_ampere(n: int, torque_constant_nm_a, gear_ratio=None) -> np.ndarray:
@@ -448,29 +448,68 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
         torque_constant_nm_a, gear_ratio, n_joints=n, noise_rms_a=noise_rms_a,
         quantization_a=quantization_a, seed=noise_seed, dt=params.dt))
     request = builder.AddSystem(AdaptRequestSource(adapt_request_time_s))
-    system = builder.AddSystem(make_sensor_system(sensor, params))
-    out = CollisionSensor(system, model, measured, request)
     if isinstance(reference, tuple):
         x_ref, vd_ref = reference
+        reference_state = reference_acceleration = None
     else:
-        out.reference_state = builder.AddNamedSystem(
+        reference_state = builder.AddNamedSystem(
             "reference_state", TrajectorySource(reference, output_derivative_order=1))
-        out.reference_acceleration = builder.AddNamedSystem(
+        reference_acceleration = builder.AddNamedSystem(
             "reference_acceleration", TrajectorySource(reference.MakeDerivative(2)))
-        x_ref = out.reference_state.get_output_port()
-        vd_ref = out.reference_acceleration.get_output_port()
+        x_ref = reference_state.get_output_port()
+        vd_ref = reference_acceleration.get_output_port()
     builder.Connect(x_ref, model.get_x_ref_input_port())
     builder.Connect(vd_ref, model.get_vd_ref_input_port())
     builder.Connect(actuation if actuation is not None
                     else plant.get_net_actuation_output_port(model_instance),
                     measured.get_actuation_input_port())
-    builder.Connect(measured.get_measured_current_output_port(),
-                    system.GetInputPort("measured_current"))
-    builder.Connect(model.get_model_current_output_port(), system.GetInputPort("model_current"))
-    builder.Connect(request.get_adapt_request_output_port(), system.GetInputPort("adapt_request"))
-    if supervision_scale is not None:
-        builder.Connect(supervision_scale, system.GetInputPort("supervision_scale"))
-    return out
+    system = connect_sensor(
+        builder, make_sensor_system(sensor, params),
+        measured_current=measured.get_measured_current_output_port(),
+        model_current=model.get_model_current_output_port(),
+        adapt_request=request.get_adapt_request_output_port(),
+        supervision_scale=supervision_scale)
+    return CollisionSensor(system, model, measured, request, reference_state,
+                           reference_acceleration)
+
+
+def connect_sensor(builder: DiagramBuilder, system, *, measured_current, model_current,
+                   adapt_request=None, supervision_scale=None, **optional_inputs):
+    """Add a sensor system to ``builder`` and connect it to currents the diagram has.
+
+    What :func:`add_collision_sensor` does once it has made the two currents, for a
+    diagram that computes them itself (drives that model the current sensor, a
+    controller that outputs its model's currents: the testbed is one).
+
+    Parameters
+    ----------
+    builder : DiagramBuilder
+    system : CollisionSensorSystem or FmuSensorSystem
+        The sensor (:func:`make_sensor_system`); not yet in ``builder``.
+    measured_current, model_current : OutputPort
+        Per joint, A.
+    adapt_request, supervision_scale : OutputPort, optional
+        Left unconnected when not given: no adaptation request, and a scale of 1.
+    **optional_inputs : OutputPort or None
+        Any other input of the sensor, by port name (an input the system does not
+        have raises ``ValueError``); None leaves it unconnected.
+
+    Returns
+    -------
+    The system, added.
+    """
+    inputs = {"measured_current": measured_current, "model_current": model_current,
+              "adapt_request": adapt_request, "supervision_scale": supervision_scale,
+              **optional_inputs}
+    unknown = sorted(name for name, port in inputs.items()
+                     if port is not None and not system.HasInputPort(name))
+    if unknown:
+        raise ValueError(f"connect_sensor: the sensor has no input {unknown[0]!r}")
+    builder.AddSystem(system)
+    for name, port in inputs.items():
+        if port is not None:
+            builder.Connect(port, system.GetInputPort(name))
+    return system
 
 
 def add_contact_monitor(builder: DiagramBuilder, plant, model_instance, other_bodies=None, *,

@@ -1,0 +1,7 @@
+"""``python -m vcs_cli``: the ``vcs`` command."""
+
+import sys
+
+from vcs_cli import main
+
+sys.exit(main())
