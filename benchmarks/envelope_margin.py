@@ -31,6 +31,7 @@ import numpy as np
 from drake_plant.evaluation import tasks as T
 from drake_plant.scenario import load_scenario
 from drake_plant.testbed import sensor_params
+from vcs_fmu.interface import make_sensor
 from vcs_fmu.params import SensorParams
 from vcs_fmu.results import score_detections
 
@@ -84,10 +85,10 @@ def electrode_rows(path: Path, margins, kind):
         return f"{ms} ms, {n:.0f} N", len(fas)
 
     out = {"observer": first(np.abs(d["observer"]) > np.asarray(OBSERVER_THRESHOLD_NM))}
-    ad = T.make_sensor(T.replay_params(base, "adaptive"), kind)
+    ad = make_sensor(kind, T.replay_params(base, "adaptive"))
     out["adaptive"] = first(ad.run(d["measured"], d["model"], d["request"]).collision)
     for m in margins:
-        s = T.make_sensor(T.replay_params(base, "envelope").replace(envelope_margin=m), kind)
+        s = make_sensor(kind, T.replay_params(base, "envelope").replace(envelope_margin=m))
         out[m] = first(s.run(d["measured"], d["model"], d["request"]).collision)
     return out
 
@@ -95,7 +96,7 @@ def electrode_rows(path: Path, margins, kind):
 def soak_drift(meas, model, req, params, kind, period_s, dt):
     """D (T, n): the residue's drift since the learning cycles, per point of the cycle (R
     averaged over 5 cycles around each cycle, minus R of the first 3 cycles)."""
-    s = T.make_sensor(params, kind)
+    s = make_sensor(kind, params)
     R = np.zeros(meas.shape)
     for a in range(0, len(meas), CHUNK):
         b = min(len(meas), a + CHUNK)
@@ -162,11 +163,11 @@ def main() -> None:
         p = soak_base.replace(envelope_margin=m)
         for f in [1.0, *args.drift]:
             mm = meas if f == 1.0 else meas + (f - 1.0) * D
-            coll, _ = run_chunked(T.make_sensor(p, args.sensor), mm, model, req)
+            coll, _ = run_chunked(make_sensor(args.sensor, p), mm, model, req)
             _, fas = score_detections(tm, coll, [], window_s=0.5)
             row.append(str(len(fas)))
         if cell is not None:
-            s = T.make_sensor(cell_base.replace(envelope_margin=m), args.sensor)
+            s = make_sensor(args.sensor, cell_base.replace(envelope_margin=m))
             coll, _ = run_chunked(s, cell.measured_current, cell.model_current, cell_req)
             _, fas = score_detections(cell.time, coll, [], window_s=0.5)
             row.append(str(len(fas)))

@@ -9,6 +9,7 @@ the choice of ``vcs simulate`` without ``--sensor`` (:func:`default_sensor_kind`
 from __future__ import annotations
 
 from vcs_fmu.drake.factory import SENSOR_KINDS
+from vcs_fmu.interface import SENSOR_IMPLEMENTATIONS
 from vcs_fmu.params import BASIC_SENSOR
 
 __all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "REPLAY_KINDS", "SENSOR_KINDS", "SENSOR_MODES",
@@ -28,7 +29,7 @@ SENSOR_MODES: dict[str, tuple[bool, dict]] = {
 
 #: The implementations a recording is replayed through: the reference and the C core (the
 #: FMU's code, without fmpy's per-sample calls: the same numbers).
-REPLAY_KINDS = ("c", "python")
+REPLAY_KINDS = SENSOR_IMPLEMENTATIONS
 
 
 def replay_kind(kind: str) -> str:

@@ -193,3 +193,38 @@ def test_the_c_system_never_copies_its_core_in_the_loop_of_one_context(monkeypat
     assert len(copies) == 2
     assert system.get_core(kept).sample_count == 301
     assert system.get_core(context).sample_count == 311
+
+
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_two_contexts_stepped_in_turn_each_see_their_own_inputs(setup, system_class):
+    """Two independent contexts of one system, advanced sample by sample in turn, one fed
+    a collision the other is not: each gives what it gives alone (no step buffer or
+    other mutable data is shared through the system)."""
+    params, trace = setup
+    calm = cyclic_currents(cycles=4, seed=3)
+    builder = DiagramBuilder()
+    sensor = builder.AddSystem(system_class(params))
+    diagram = builder.Build()
+
+    def run(sources):
+        sims = [Simulator(diagram, diagram.CreateDefaultContext()) for _ in sources]
+        flags = [[] for _ in sources]
+        for k in range(int(7.0 / params.dt)):
+            for sim, tr, out in zip(sims, sources, flags, strict=True):
+                ctx = sensor.GetMyContextFromRoot(sim.get_context())
+                sensor.GetInputPort("measured_current").FixValue(ctx, tr.measured_current[k])
+                sensor.GetInputPort("model_current").FixValue(ctx, tr.model_current[k])
+                sensor.GetInputPort("adapt_request").FixValue(ctx, [float(k >= 500)])
+                sim.AdvanceTo(k * params.dt)
+                out.append(sensor.GetOutputPort("collision").Eval(ctx).copy())
+        return [np.array(f) for f in flags]
+
+    buffers = [name for name, value in vars(sensor).items()
+                if isinstance(value, np.ndarray) and value.flags.writeable]
+    assert not buffers, f"mutable arrays held by the system: {buffers}"
+    (alone,) = run([trace])
+    hit, quiet = run([trace, calm])
+    (quiet_alone,) = run([calm])
+    assert alone.any() and not quiet_alone.any()
+    np.testing.assert_array_equal(hit, alone)
+    np.testing.assert_array_equal(quiet, quiet_alone)

@@ -29,3 +29,28 @@ def test_none_means_no_sensor():
 def test_unknown_name_is_refused_naming_it_and_the_choices():
     with pytest.raises(ValueError, match=r"unknown sensor 'matlab' \(python, c, fmu\)"):
         make_sensor_system("matlab", _params())
+
+
+@pytest.mark.parametrize("kind, cls", [("python", "VirtualCollisionSensor"), ("c", "CSensor")])
+def test_both_implementations_satisfy_the_one_sensor_interface(kind, cls):
+    from vcs_fmu import CollisionSensor, make_sensor
+    from vcs_fmu.envelope import EnvelopeMode
+    from vcs_fmu.sensor_state import AdaptState
+
+    sensor = make_sensor(kind, _params())
+    assert type(sensor).__name__ == cls
+    assert isinstance(sensor, CollisionSensor)
+    sensor.step([0.1, 0.2], [0.1, 0.2], adapt_request=True)
+    assert type(sensor.adapt_state) is AdaptState and sensor.adapt_state == AdaptState.INIT
+    assert type(sensor.envelope_mode) is EnvelopeMode
+    snapshot = sensor.get_state()
+    sensor.step([5.0, 5.0], [0.0, 0.0])
+    sensor.set_state(snapshot)
+    assert sensor.adapt_state == AdaptState.INIT
+
+
+def test_an_unknown_implementation_is_refused_naming_the_choices():
+    from vcs_fmu import make_sensor
+
+    with pytest.raises(ValueError, match=r"one of c, python, got 'fmu'"):
+        make_sensor("fmu", _params())

@@ -6,13 +6,16 @@ signals per joint: the measured motor current and the current predicted by
 the controller's internal dynamic model.
 """
 
+from vcs_fmu.interface import CollisionSensor, make_sensor
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import AdaptState, JointState, SensorTrace, VirtualCollisionSensor
 
 __all__ = [
     "AdaptState",
+    "CollisionSensor",
     "JointState",
     "SensorParams",
     "SensorTrace",
     "VirtualCollisionSensor",
+    "make_sensor",
 ]

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vcs_fmu.envelope import EnvelopeMode
 from vcs_fmu.native import (
     C_FLAGS,
     CORE,
@@ -36,7 +37,13 @@ from vcs_fmu.native import (
     load_library,
 )
 from vcs_fmu.params import PER_JOINT_FIELDS, SensorParams
-from vcs_fmu.sensor import SensorSample, SensorTrace, check_run_inputs, set_record
+from vcs_fmu.sensor import (
+    AdaptState,
+    SensorSample,
+    SensorTrace,
+    check_run_inputs,
+    set_record,
+)
 from vcs_fmu.signals import OUTPUTS, PER_JOINT_OUTPUTS, TRACE_DTYPES, packed_size
 
 __all__ = [
@@ -216,7 +223,9 @@ def _ptr(a: np.ndarray | None) -> int | None:
 
 
 class CSensor:
-    """The C core with the interface of :class:`~vcs_fmu.sensor.VirtualCollisionSensor`.
+    """The C core with the interface of :class:`~vcs_fmu.sensor.VirtualCollisionSensor`
+    (both satisfy :class:`vcs_fmu.interface.CollisionSensor`; the state snapshot of
+    :meth:`get_state` is the core's serialisation, bytes).
 
     Parameters
     ----------
@@ -297,9 +306,9 @@ class CSensor:
             raise ValueError("state: does not fit this sensor")
 
     @property
-    def adapt_state(self) -> int:
-        """Current state of the sensitivity FSM (an ``AdaptState`` value)."""
-        return self._lib.vcs_sensor_adapt_state(self._h)
+    def adapt_state(self) -> AdaptState:
+        """Current state of the sensitivity FSM."""
+        return AdaptState(self._lib.vcs_sensor_adapt_state(self._h))
 
     @property
     def coll_ident(self) -> np.ndarray:
@@ -314,9 +323,9 @@ class CSensor:
         return None if k < 0 else k * self.params.dt
 
     @property
-    def envelope_mode(self) -> int:
+    def envelope_mode(self) -> EnvelopeMode:
         """Mode of the cycle envelope (``vcs_fmu.envelope.OFF`` ... ``STANDBY``)."""
-        return self._lib.vcs_sensor_envelope_mode(self._h)
+        return EnvelopeMode(self._lib.vcs_sensor_envelope_mode(self._h))
 
     @property
     def set_record(self) -> dict:

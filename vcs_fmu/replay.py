@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from vcs_fmu.interface import make_sensor
 from vcs_fmu.logs import (
     BLOCK_ROWS,
     Clock,
@@ -215,18 +216,6 @@ def _write_trace_block(writer, n: int, time, meas, model, trace) -> None:
 # -------------------------------------------------------------------------------------
 
 
-def _make_sensor(params: SensorParams, kind: str):
-    if kind == "python":
-        from vcs_fmu.sensor import VirtualCollisionSensor
-
-        return VirtualCollisionSensor(params)
-    if kind == "c":
-        from vcs_fmu.ccore import CSensor
-
-        return CSensor(params)
-    raise ValueError(f"--sensor: must be c or python, got {kind!r}")
-
-
 def _resolve_trace_kind(trace: str | None, rows: int) -> str:
     if trace is None:
         return "parquet" if rows > PARQUET_ABOVE_ROWS else "csv"
@@ -318,7 +307,7 @@ def _start(job: ReplayJob, run: _Pass) -> None:
         raise ValueError(f"{job.path}: sampled every {dt:g} s ({1.0 / dt:g} Hz), which the "
                          f"sensor's parameters do not allow: {exc}") from None
     run.params = params
-    run.sensor = _make_sensor(params, job.sensor)
+    run.sensor = make_sensor(job.sensor, params)
     if job.out_dir is not None and job.trace_kind != "none":
         name = "trace.parquet" if job.trace_kind == "parquet" else "trace.csv"
         run.writer = _trace_writer(Path(job.out_dir) / name, job.trace_kind, job.n_joints)

@@ -72,11 +72,12 @@ def sensor_detector(name: str, adaptive: bool, description: str = "",
     """
 
     def score(sc: Scenario, rec, campaign: Any) -> dict:
-        from drake_plant.evaluation.tasks import envelope_standby, force_at, make_sensor
+        from drake_plant.evaluation.tasks import envelope_standby, force_at
+        from vcs_fmu.interface import make_sensor
         from vcs_fmu.results import score_detections
 
         params = rec.params.replace(**param_changes) if param_changes else rec.params
-        sensor = make_sensor(params, campaign.replay)
+        sensor = make_sensor(campaign.replay, params)
         trace = sensor.run(rec.measured_current, rec.model_current,
                            rec.adapt_request if adaptive else None)
         cols, fas = score_detections(rec.time, trace.collision, rec.events,

@@ -32,8 +32,9 @@ from drake_plant.evaluation.runs import (
     scaled_speed,
 )
 from drake_plant.scenario import load_scenario
-from drake_plant.sensors import REPLAY_KINDS, SENSOR_MODES, replay_kind
+from drake_plant.sensors import SENSOR_MODES, replay_kind
 from drake_plant.testbed import cycle_reference, load_arm, sensor_params
+from vcs_fmu.interface import make_sensor
 from vcs_fmu.results import score_detections, write_result
 
 __all__ = ["SENSOR_MODES", "envelope_standby", "force_at", "force_until", "make_sensor",
@@ -46,20 +47,6 @@ SOAK_CHUNK = 100_000
 
 
 # -- replays ----------------------------------------------------------------------
-def make_sensor(params, kind: str):
-    """The sensor for replays (:data:`drake_plant.sensors.REPLAY_KINDS`): ``"python"``,
-    the reference, or ``"c"``, the C core the FMU ships."""
-    if kind == "python":
-        from vcs_fmu import VirtualCollisionSensor
-
-        return VirtualCollisionSensor(params)
-    if kind == "c":
-        from vcs_fmu.ccore import CSensor
-
-        return CSensor(params)
-    raise ValueError(f"replay: unknown sensor {kind!r} ({', '.join(REPLAY_KINDS)})")
-
-
 def replay_params(params, mode: str):
     """The parameters of a replay in sensor mode ``mode`` (a key of ``SENSOR_MODES``)."""
     changes = SENSOR_MODES[mode][1]
@@ -68,7 +55,7 @@ def replay_params(params, mode: str):
 
 def replay(rec, mode: str, kind: str):
     """Replay a recording through the sensor of mode ``mode``; returns (trace, set_time_s)."""
-    sensor = make_sensor(replay_params(rec.params, mode), kind)
+    sensor = make_sensor(kind, replay_params(rec.params, mode))
     req = rec.adapt_request if SENSOR_MODES[mode][0] else None
     trace = sensor.run(rec.measured_current, rec.model_current, req)
     return trace, sensor.set_time
@@ -358,7 +345,7 @@ def task_soak_sensor(path: str, npz: str, sensor: str, mode: str) -> dict:
     dt = sc.run.time_step_s
     adaptive = SENSOR_MODES[mode][0]
     params = replay_params(sensor_params(sc, meas.shape[1], dt, period), mode)
-    s = make_sensor(params, replay_kind(sensor))
+    s = make_sensor(replay_kind(sensor), params)
     T = len(time)
     coll = np.zeros((T, meas.shape[1]), bool)
     ratio_max = []

@@ -42,8 +42,15 @@ __all__ = [
 
 #: Index of ``collision`` in ``SensorState.last`` (for ``collision_any``).
 _COLLISION = names(PER_JOINT_OUTPUTS).index("collision")
-if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state", "envelope_standby"):
-    raise ImportError("vcs_fmu.drake: _pack does not know the scalar outputs")  # it appends them
+
+#: Each scalar output of the Python system from the last sample and the sensor state.
+_SCALAR_VALUES = {
+    "collision_any": lambda last, state: 1.0 if any(last[_COLLISION]) else 0.0,
+    "adapt_state": lambda last, state: float(state.adapt_state),
+    "envelope_standby": lambda last, state: 1.0 if state.envelope.mode == STANDBY else 0.0,
+}
+#: ... in the order of the signal table.
+_SCALARS = tuple(_SCALAR_VALUES[name] for name in names(SCALAR_OUTPUTS))
 
 
 def _initial_packed(params: SensorParams) -> np.ndarray:
@@ -59,11 +66,10 @@ def _initial_packed(params: SensorParams) -> np.ndarray:
 
 
 def _pack(last, state: SensorState, size: int) -> np.ndarray:
-    """``SensorState.last``, the sensitivity state and the cycle envelope's standby flag
-    in the layout of ``signals`` (``size`` values)."""
-    return np.fromiter(itertools.chain(
-        *last, (1.0 if any(last[_COLLISION]) else 0.0, float(state.adapt_state),
-                1.0 if state.envelope.mode == STANDBY else 0.0)), float, size)
+    """``SensorState.last`` (the per-joint outputs) and the scalar outputs of
+    :data:`vcs_fmu.signals.SCALAR_OUTPUTS` in the layout of ``signals`` (``size`` values)."""
+    return np.fromiter(itertools.chain(*last, (value(last, state) for value in _SCALARS)),
+                       float, size)
 
 
 def _pydrake_system_block(name: str) -> str:
@@ -252,24 +258,30 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
 
 class _CoreState:
     """A C core instance (:class:`vcs_fmu.ccore.CSensor`) as the sensor state of a context,
-    stepped on its system's fixed buffers. ``copy`` makes an independent instance with the
-    same state (the serialisation of ``get_state`` / ``set_state``): what
-    :class:`_SharedState` calls when a cloned or rolled-back context is about to change a
-    state another context still holds, never in the loop of one context."""
+    with the buffers its steps read and write (the inputs of a step, the packed outputs):
+    each context's own, their addresses bound once. ``copy`` makes an independent
+    instance with the same state (the serialisation of ``get_state`` / ``set_state``):
+    what :class:`_SharedState` calls when a cloned or rolled-back context is about to
+    change a state another context still holds, never in the loop of one context."""
 
-    __slots__ = ("core", "buffers", "stepper")
+    __slots__ = ("core", "measured", "model", "packed", "packed_any", "stepper", "_any")
 
-    def __init__(self, core, buffers: tuple) -> None:
+    def __init__(self, core, any_slice: slice) -> None:
+        n = core.params.n_joints
         self.core = core
-        self.buffers = buffers          # (measured, model, packed outputs)
-        self.stepper = core.bound_stepper(*buffers)
+        self.measured = np.zeros(n)
+        self.model = np.zeros(n)
+        self.packed = np.zeros(packed_size(n))
+        self._any = any_slice
+        self.packed_any = self.packed[any_slice]        # a view: collision_any
+        self.stepper = core.bound_stepper(self.measured, self.model, self.packed)
 
     def copy(self) -> _CoreState:
         from vcs_fmu.ccore import CSensor
 
         twin = CSensor(self.core.params)
         twin.set_state(self.core.get_state())
-        return _CoreState(twin, self.buffers)
+        return _CoreState(twin, self._any)
 
 
 class CoreCollisionSensorSystem(CollisionSensorSystem):
@@ -282,14 +294,14 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     simulations.
 
     The sensor state is a C core instance held by the context (one abstract
-    state, copy-on-write as in :class:`VirtualCollisionSensorSystem`): Drake's
-    copies of the value share the instance, and an update advances it in
-    place unless another context (a clone, a state kept for a roll-back)
-    still holds it; then the update first makes its own instance with the
-    same state. The loop of one context never copies or serialises the
-    state, whatever its size (the cycle envelope's bins included); contexts
-    can be cloned, reset and simulated twice with the same result. The
-    system itself holds only the buffers a step reads and writes.
+    state, copy-on-write as in :class:`VirtualCollisionSensorSystem`), with the
+    buffers a step reads and writes: Drake's copies of the value share the
+    instance, and an update advances it in place unless another context (a
+    clone, a state kept for a roll-back) still holds it; then the update first
+    makes its own instance with the same state. The loop of one context never
+    copies or serialises the state, whatever its size (the cycle envelope's bins
+    included); contexts can be cloned, reset and simulated twice, or side by
+    side, with the same result. The system itself holds no mutable data.
 
     Parameters
     ----------
@@ -301,16 +313,7 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         from vcs_fmu.ccore import CSensor
 
         super().__init__(params)
-        n = self.params.n_joints
-        core = CSensor(self.params)
-        # Fixed buffers every instance's stepper reads and writes (addresses taken once):
-        # the inputs of a step and its outputs.
-        self._meas_buf = np.zeros(n)
-        self._model_buf = np.zeros(n)
-        self._packed = np.zeros(packed_size(n))
-        self._packed_any = self._packed[self._any]      # a view: collision_any
-        buffers = (self._meas_buf, self._model_buf, self._packed)
-        initial = _SharedState(_CoreState(core, buffers))
+        initial = _SharedState(_CoreState(CSensor(self.params), self._any))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
 
     def get_core(self, context):
@@ -319,12 +322,13 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
         return context.get_abstract_state(self._state_index).get_value().state.core
 
     def _update(self, context, state) -> None:
-        np.copyto(self._meas_buf, self._measured.Eval(context))
-        np.copyto(self._model_buf, self._model.Eval(context))
+        core = advanced_state(context, state, self._state_index)
+        np.copyto(core.measured, self._measured.Eval(context))
+        np.copyto(core.model, self._model.Eval(context))
         request, scale = self._optional_inputs(context)
-        advanced_state(context, state, self._state_index).stepper.step(request, scale)
+        core.stepper.step(request, scale)
         # DiscreteValues.set_value: one call per group (half the cost of
         # get_mutable_vector(i).SetFromVector)
         discrete = state.get_mutable_discrete_state()
-        discrete.set_value(0, self._packed)
-        discrete.set_value(1, self._packed_any)
+        discrete.set_value(0, core.packed)
+        discrete.set_value(1, core.packed_any)
