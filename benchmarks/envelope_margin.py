@@ -8,7 +8,7 @@ the evaluation's thresholds), the false alarms of the hour soak (friction
 falling 30 %, payload declared 11.4 kg for 12 kg), the same soak with its
 drift made larger (``--drift``: the residue's drift since the learning cycles,
 times the factor, added to the measured current), and an hour of the synthetic
-work cell of ``vcs_fmu.synthetic`` (another robot and program, random waits).
+work cell of ``vcs_fmu.testing.synthetic`` (another robot and program, random waits).
 
 The recordings are made once if missing (no sensor in the loop, as ``vcs
 evaluate`` records): the electrode in about a minute; the soak is an hour of
@@ -145,7 +145,7 @@ def main() -> None:
     D = soak_drift(meas, model, req, soak_base, args.sensor, period, dt) if args.drift else None
     cell = None
     if not args.no_work_cell:
-        from vcs_fmu.synthetic import work_cell_currents
+        from vcs_fmu.testing.synthetic import work_cell_currents
 
         cell = work_cell_currents(duration_s=3600.0, seed=7)
         cell_base = SensorParams(n_joints=6, learning_cycles=3, cycle_envelope=True,

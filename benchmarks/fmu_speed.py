@@ -44,7 +44,7 @@ from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
 from vcs_fmu.fmu_instance import FmuCoSimulation
 from vcs_fmu.signals import FMU_OUTPUTS, sensor_start_values
-from vcs_fmu.synthetic import cyclic_currents
+from vcs_fmu.testing.synthetic import cyclic_currents
 
 HERE = Path(__file__).resolve().parent
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from vcs_fmu.replay import trace_columns  # noqa: F401 - fails early outside the venv
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 
 BLOCK_S = 60.0
 

@@ -24,7 +24,7 @@ import time
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor
-from vcs_fmu.synthetic import cyclic_currents
+from vcs_fmu.testing.synthetic import cyclic_currents
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """An hour of a synthetic work cell through the C core: false alarms, margins, detection.
 
-The trace is :func:`vcs_fmu.synthetic.work_cell_currents` (6 joints, 1 kHz,
+The trace is :func:`vcs_fmu.testing.synthetic.work_cell_currents` (6 joints, 1 kHz,
 50 mA noise, random waits; ``--seed`` picks another cell). For the basic
 sensor (alpha = 1, no adaptation request) and the adaptive one (request at the
 start, three learning cycles) it prints the false alarms, the largest
@@ -20,7 +20,7 @@ import numpy as np
 
 from vcs_fmu.ccore import CSensor
 from vcs_fmu.params import SensorParams
-from vcs_fmu.synthetic import inject_collision, work_cell_currents
+from vcs_fmu.testing.synthetic import inject_collision, work_cell_currents
 
 
 def main() -> None:

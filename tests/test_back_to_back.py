@@ -221,7 +221,7 @@ def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, 
 def test_c_core_equals_python_on_a_minute_of_the_work_cell_soak():
     """The soak of ``test_soak.py`` runs on the C core; here the two agree on its first
     minute: unsafe states, the Set wait, the noise floor of Coll_bias and a collision."""
-    from vcs_fmu.synthetic import inject_collision, work_cell_currents
+    from vcs_fmu.testing.synthetic import inject_collision, work_cell_currents
 
     trace = work_cell_currents(duration_s=60.0, seed=7)
     hit = inject_collision(trace, float(trace.move_starts_s[4, 3]) + 0.4, joints=(1, 2),

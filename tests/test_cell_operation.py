@@ -1,7 +1,7 @@
 """The paper's sensor left on in a cell: hits after Set, learning that ends, move starts,
 intended contact.
 
-Programs as cells run them (:func:`vcs_fmu.synthetic.program_currents`: random
+Programs as cells run them (:func:`vcs_fmu.testing.synthetic.program_currents`: random
 waits between cycles, sensor noise, a model error, a friction drift), default
 sensor parameters unless a test says why not. The long runs use the C core
 (the back-to-back test at the end holds it to the Python reference on the same
@@ -16,7 +16,7 @@ import pytest
 from vcs_fmu.ccore import CSensor
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import AdaptState, VirtualCollisionSensor
-from vcs_fmu.synthetic import inject_collision, program_currents
+from vcs_fmu.testing.synthetic import inject_collision, program_currents
 
 MOVES = 4                      # moves per cycle of program_currents (its default)
 

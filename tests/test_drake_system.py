@@ -11,7 +11,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.drake import CoreCollisionSensorSystem, VirtualCollisionSensorSystem
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 
 PORTS_IN = ["measured_current", "model_current", "adapt_request", "supervision_scale"]
 PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",

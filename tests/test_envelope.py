@@ -1,6 +1,6 @@
 """The cycle envelope (beyond the paper): what it catches, and when it keeps quiet.
 
-The traces are a cyclic 6-joint program of our own (``vcs_fmu.synthetic.program_currents``):
+The traces are a cyclic 6-joint program of our own (``vcs_fmu.testing.synthetic.program_currents``):
 four joint moves per cycle with dwells, a random wait between cycles (the robot waits for
 parts), a model with a gain error on inertia and gravity, a lagging current loop and 30 mA
 rms sensor noise. The adaptation is requested at 0.5 s; the learning time is 15 s (three
@@ -23,7 +23,7 @@ import pytest
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
 from vcs_fmu.envelope import ARMED, OFF, STANDBY, StandbyReason
-from vcs_fmu.synthetic import inject_collision, program_currents
+from vcs_fmu.testing.synthetic import inject_collision, program_currents
 
 needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 

@@ -1,6 +1,6 @@
 """The cycle envelope through the ordinary changes of a cell, with default parameters.
 
-Programs of our own (``vcs_fmu.synthetic.program_currents``: four joint moves per cycle with
+Programs of our own (``vcs_fmu.testing.synthetic.program_currents``: four joint moves per cycle with
 dwells, a model with a gain error, a lagging current loop, 30 mA rms noise), run by the C
 core (``tests/test_back_to_back.py`` holds it equal to the Python reference), the
 adaptation requested at 0.5 s, ``cycle_envelope=True`` and every other parameter the
@@ -15,7 +15,7 @@ import pytest
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
 from vcs_fmu.envelope import ARMED
-from vcs_fmu.synthetic import add_offset, inject_collision, program_currents
+from vcs_fmu.testing.synthetic import add_offset, inject_collision, program_currents
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 

@@ -11,7 +11,7 @@ import pytest
 import drake_plant.plant.native_library  # noqa: F401 - declares the drives' library
 from vcs_cli import main
 from vcs_fmu import native
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 from vcs_fmu.tracefile import write_signals_csv
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ import pytest
 from vcs_cli import main
 from vcs_fmu import SensorParams
 from vcs_fmu.logs import read_trace
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 from vcs_fmu.tracefile import write_signals_csv
 
 ONSET = 14.4

@@ -14,7 +14,7 @@ from vcs_fmu import SensorParams
 from vcs_fmu.logs import open_log
 from vcs_fmu.pipeline import BackgroundWriter, prefetch
 from vcs_fmu.replay import replay
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 from vcs_fmu.tracefile import write_signals_csv
 
 PARAMS = SensorParams(learning_cycles=3, cycle_period_s=2.0)

@@ -22,7 +22,7 @@ jsonschema = pytest.importorskip("jsonschema")
 
 from vcs_cli import main  # noqa: E402
 from vcs_fmu.params import SensorParams  # noqa: E402
-from vcs_fmu.synthetic import cyclic_currents, inject_collision  # noqa: E402
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision  # noqa: E402
 from vcs_fmu.tracefile import write_signals_csv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,7 +8,7 @@ import numpy as np
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.sensor_state import _Joint
-from vcs_fmu.synthetic import cyclic_currents
+from vcs_fmu.testing.synthetic import cyclic_currents
 
 
 def _run_some(sensor, trace, a, b):

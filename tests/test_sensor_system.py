@@ -1,6 +1,6 @@
 """The sensor as a whole: synthetic cyclic robot, input faults and the Python API.
 
-The synthetic traces (``vcs_fmu.synthetic``) are a 6-joint point-to-point
+The synthetic traces (``vcs_fmu.testing.synthetic``) are a 6-joint point-to-point
 program with a 2 s period: per move an acceleration ramp, a constant-velocity
 cruise and a deceleration ramp, then a dwell. Learning takes three cycles
 (``learning_cycles=3``, Section 6); collisions are injected after it, where the
@@ -24,7 +24,7 @@ from vcs_fmu.sensor import (
     VirtualCollisionSensor,
 )
 from vcs_fmu.signals import FLOAT_SIGNALS
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 
 PERIOD_S = 2.0
 DT = 0.001

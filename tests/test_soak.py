@@ -1,7 +1,7 @@
 """An hour of a work cell at 1 kHz: no false alarm, and the same
 detection at minute 60 as at minute 2.
 
-The trace is :func:`vcs_fmu.synthetic.work_cell_currents`: six joints, random
+The trace is :func:`vcs_fmu.testing.synthetic.work_cell_currents`: six joints, random
 waits for the part, six moves with dwells and reversals per cycle, 50 mA of
 sensor noise, a model that is 4-15 % wrong and a friction that warms up. It
 runs through the C core (:class:`vcs_fmu.ccore.CSensor`), which equals the
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from vcs_fmu.params import SensorParams
-from vcs_fmu.synthetic import inject_collision, work_cell_currents
+from vcs_fmu.testing.synthetic import inject_collision, work_cell_currents
 
 pytestmark = pytest.mark.slow
 

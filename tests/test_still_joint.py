@@ -10,7 +10,7 @@ import pytest
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor
-from vcs_fmu.synthetic import add_offset, inject_collision, program_currents
+from vcs_fmu.testing.synthetic import add_offset, inject_collision, program_currents
 
 PROGRAM = dict(n_joints=6, moves=4, move_s=(0.5, 1.2), dwell_s=0.3, noise_rms_a=0.03,
                gain_error=0.05, seed=1)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 from vcs_fmu.tracefile import write_signals_csv
 
 pytestmark = pytest.mark.slow

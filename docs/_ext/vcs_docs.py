@@ -31,7 +31,7 @@ from docutils import nodes
 from docutils.parsers.rst import Directive, directives
 
 #: The packages whose modules make the API reference.
-API_PACKAGES = ("vcs_fmu", "fmu_build", "drake_plant")
+API_PACKAGES = ("vcs_fmu", "fmu_build", "drake_plant", "vcs_cli")
 #: Folder (inside the documentation's source folder) of the generated API pages.
 API_DIR = "api"
 
@@ -43,7 +43,8 @@ def api_modules() -> list[str]:
     for pkg in API_PACKAGES:
         mod = importlib.import_module(pkg)
         names.append(pkg)
-        names += [m.name for m in pkgutil.walk_packages(mod.__path__, pkg + ".")]
+        names += [m.name for m in pkgutil.walk_packages(mod.__path__, pkg + ".")
+                  if not m.name.endswith(".__main__")]     # runs the command on import
     return names
 
 

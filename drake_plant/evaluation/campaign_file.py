@@ -274,7 +274,8 @@ def _default_vector(f: Factor) -> list:
                 else fd.default)
 
 
-def _number(v: Any) -> bool:
+def is_finite_number(v: Any) -> bool:
+    """True for an int or float (not a bool) that is finite: a numeric factor value."""
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -306,7 +307,7 @@ def _read_factor(path: Path, i: int, item: Any, method: str, base: RawScenario) 
         if method == "grid":
             raise CampaignError(f"{where} range: a grid takes values (range is for random "
                                 f"and sobol)")
-        if not isinstance(rng, list) or len(rng) != 2 or not all(map(_number, rng)) \
+        if not isinstance(rng, list) or len(rng) != 2 or not all(map(is_finite_number, rng)) \
                 or not rng[0] < rng[1]:
             raise CampaignError(f"{where} range: must be [low, high] with low < high, "
                                 f"got {rng!r}")
@@ -417,7 +418,7 @@ def load_campaign(path: str | Path) -> Campaign:
     if not isinstance(name, str) or not name:
         raise CampaignError(f"{w} name: must be a string, got {name!r}")
     timeout = c.get("case_timeout_s")
-    if timeout is not None and not (_number(timeout) and math.isfinite(timeout)
+    if timeout is not None and not (is_finite_number(timeout) and math.isfinite(timeout)
                                     and timeout > 0):
         raise CampaignError(f"{w} case_timeout_s: must be a positive number of seconds, "
                             f"got {timeout!r}")
@@ -427,13 +428,13 @@ def load_campaign(path: str | Path) -> Campaign:
         raise CampaignError(f"{path}: [observer]: must be a table")
     _refuse_unknown_keys(f"{path}: [observer]", observer, _OBSERVER_KEYS)
     for key in ("gain_1_s", "margin"):
-        if key in observer and not (_number(observer[key]) and observer[key] > 0):
+        if key in observer and not (is_finite_number(observer[key]) and observer[key] > 0):
             raise CampaignError(f"{path}: [observer] {key}: must be a positive number, "
                                 f"got {observer[key]!r}")
     if "threshold_nm" in observer:
         t = observer["threshold_nm"]
         vals = t if isinstance(t, list) else [t]
-        if not vals or not all(_number(v) and v > 0 for v in vals):
+        if not vals or not all(is_finite_number(v) and v > 0 for v in vals):
             raise CampaignError(f"{path}: [observer] threshold_nm: positive numbers (Nm), "
                                 f"one or one per joint, got {t!r}")
 

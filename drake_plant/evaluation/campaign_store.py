@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from drake_plant.evaluation.campaign_file import Campaign, _number
+from drake_plant.evaluation.campaign_file import Campaign, is_finite_number
 from drake_plant.evaluation.campaign_report import rerun_command
 from drake_plant.scenario import resolve_arm_file
 from vcs_fmu.results import json_default
@@ -39,7 +39,7 @@ def _arrow_schema(campaign: Campaign):
             t = pa.bool_()
         elif all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
             t = pa.int64()
-        elif all(_number(v) for v in vals):
+        elif all(is_finite_number(v) for v in vals):
             t = pa.float64()
         else:
             t = pa.string()

@@ -95,11 +95,12 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
 def program_trace(n_joints: int = 6, cycles: int = 7, adapt_request_time_s: float = 0.1,
                   collision_after_s: float | None = None, nan_samples: tuple[int, ...] = (),
                   **program) -> Trace:
-    """A cyclic program with dwells and random waits (``vcs_fmu.synthetic.program_currents``),
+    """A cyclic program with dwells and random waits
+    (``vcs_fmu.testing.synthetic.program_currents``),
     short moves by default; optionally a held collision (2.5 A reached in 80 ms on joints 1
     and 2, 0-based) from the middle of the first move that starts after
     ``collision_after_s``, and NaN samples on joint 0."""
-    from vcs_fmu.synthetic import inject_collision, program_currents
+    from vcs_fmu.testing.synthetic import inject_collision, program_currents
 
     kw = dict(moves=3, move_s=(0.25, 0.4), dwell_s=0.12, wait_s=(0.0, 0.3), seed=2)
     kw.update(program)
