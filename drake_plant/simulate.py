@@ -64,7 +64,7 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None
     scenario : path or Scenario
         The scenario file (or an already loaded one).
     sensor : {"c", "python", "fmu", "none"}, optional
-        Which sensor implementation runs in the loop (:data:`~vcs_fmu.drake.SENSOR_KINDS`);
+        Which sensor implementation runs in the loop (:data:`~vcs_fmu.drake.factory.SENSOR_KINDS`);
         default :func:`~drake_plant.sensors.default_sensor_kind`, the C core.
     out_dir : path, optional
         Output folder (default ``out/<scenario name>``); None with

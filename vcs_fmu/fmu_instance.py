@@ -9,6 +9,8 @@ or the sensor: :class:`vcs_fmu.drake.FmuSystem` is the Drake system on top of it
 
 from __future__ import annotations
 
+import ctypes
+import dataclasses
 import itertools
 import logging
 import shutil
@@ -40,17 +42,36 @@ class _Var:
         self.variability = variability
 
 
-def _fmi_function(f, name: str):
-    """The FMI function ``name`` of an fmpy instance, for a host's inner loop.
+@dataclasses.dataclass(frozen=True)
+class _FmiType:
+    """One FMI value type: the stem of its functions' names and its C type, in FMI 2 and in
+    FMI 3, and the numpy type a value is returned as."""
 
-    The library's ctypes function itself (fmpy sets its argument types), without
-    fmpy's per-call Python layers; the caller checks the status it returns
-    (:func:`_check`). With fmpy's call logger on (``fmiCallLogger``), fmpy's own
-    method, which logs every call and raises on a failed one.
-    """
-    if getattr(f, "fmiCallLogger", None) is not None:
-        return getattr(f, name)
-    return getattr(f.dll, name)
+    fmi2: tuple[str, type]
+    fmi3: tuple[str, type]
+    dtype: type
+
+    def stem(self, fmi3: bool) -> str:
+        return (self.fmi3 if fmi3 else self.fmi2)[0]
+
+    def ctype(self, fmi3: bool) -> type:
+        return (self.fmi3 if fmi3 else self.fmi2)[1]
+
+
+_REAL = _FmiType(("Real", ctypes.c_double), ("Float64", ctypes.c_double), float)
+_BOOL = _FmiType(("Boolean", ctypes.c_int), ("Boolean", ctypes.c_bool), bool)
+_INT = _FmiType(("Integer", ctypes.c_int), ("Int32", ctypes.c_int32), np.int64)
+_ENUM = _FmiType(("Integer", ctypes.c_int), ("Int64", ctypes.c_int64), np.int64)
+#: The one table of FMI types: the model description's type name -> its FMI type.
+_FMI_TYPES = {"Real": _REAL, "Float64": _REAL, "Boolean": _BOOL, "Integer": _INT,
+              "Int32": _INT, "Enumeration": _ENUM}
+
+
+def _fmi_type(v: _Var) -> _FmiType:
+    t = _FMI_TYPES.get(v.type)
+    if t is None:
+        raise TypeError(f"{v.name}: type {v.type} not supported")
+    return t
 
 
 def _check(status: int, name: str) -> None:
@@ -61,8 +82,61 @@ def _check(status: int, name: str) -> None:
         raise FMICallException(function=name, status=status)
 
 
-_KIND = {"Real": "real", "Float64": "real", "Boolean": "bool", "Integer": "int",
-         "Int32": "int", "Enumeration": "enum"}
+class _RawFmi:
+    """The FMI functions of an FMU's library, the standard's raw level, for a host's inner
+    loop: the library loaded by its path (the one fmpy loaded: one shared object, which
+    stays loaded as long as this handle lives) and each function given its C signature.
+    The caller checks the status each returns (:func:`_check`). With fmpy's call logger
+    on (``fmiCallLogger``), fmpy's own method, which logs every call and raises on a
+    failed one, stands in for it."""
+
+    def __init__(self, library_path: str, fmu, fmi3: bool) -> None:
+        self._lib = ctypes.CDLL(library_path)
+        self._fmu = fmu
+        self.fmi3 = fmi3
+        self.prefix = "fmi3" if fmi3 else "fmi2"
+
+    def function(self, name: str, argtypes: list):
+        if getattr(self._fmu, "fmiCallLogger", None) is not None:
+            return getattr(self._fmu, name)
+        f = getattr(self._lib, name)
+        f.argtypes = argtypes
+        f.restype = ctypes.c_int
+        return f
+
+    def get_set(self, t: _FmiType):
+        """``fmi2Get<T>`` / ``fmi2Set<T>`` (or FMI 3's), and their names."""
+        vrs = ctypes.POINTER(ctypes.c_uint32 if self.fmi3 else ctypes.c_uint)
+        values = ctypes.POINTER(t.ctype(self.fmi3))
+        args = [ctypes.c_void_p, vrs, ctypes.c_size_t, values]
+        if self.fmi3:
+            args.append(ctypes.c_size_t)
+        names = (f"{self.prefix}Get{t.stem(self.fmi3)}", f"{self.prefix}Set{t.stem(self.fmi3)}")
+        return self.function(names[0], args), self.function(names[1], args), names
+
+    def do_step(self):
+        """``fmi2DoStep`` / ``fmi3DoStep`` and its name."""
+        name = f"{self.prefix}DoStep"
+        d = ctypes.c_double
+        if self.fmi3:
+            b = ctypes.POINTER(ctypes.c_bool)
+            args = [ctypes.c_void_p, d, d, ctypes.c_bool, b, b, b, ctypes.POINTER(d)]
+        else:
+            args = [ctypes.c_void_p, d, d, ctypes.c_int]
+        return self.function(name, args), name
+
+
+def _c_memory():
+    """The C library's ``calloc`` and ``free`` (the FMI 2 memory callbacks), with their
+    signatures."""
+    import ctypes.util
+    import sys
+
+    libc = ctypes.CDLL("msvcrt" if sys.platform == "win32" else ctypes.util.find_library("c"))
+    calloc, free = libc.calloc, libc.free
+    calloc.argtypes, calloc.restype = [ctypes.c_size_t, ctypes.c_size_t], ctypes.c_void_p
+    free.argtypes, free.restype = [ctypes.c_void_p], None
+    return calloc, free
 
 
 class _Batch:
@@ -75,43 +149,28 @@ class _Batch:
     """
 
     def __init__(self, sim: FmuCoSimulation, variables: Sequence[_Var]) -> None:
-        import ctypes
-
         self._groups = []
-        f = sim.fmu
         fmi3 = sim.fmi3
         at = 0
-        by_kind: dict[str, tuple[list[int], list[int], int]] = {}
+        by_type: dict[_FmiType, tuple[list[int], list[int]]] = {}
         for v in variables:
-            kind = _KIND.get(v.type)
-            if kind is None:
-                raise TypeError(f"{v.name}: type {v.type} not supported")
-            vrs, where, count = by_kind.setdefault(kind, ([], [], 0))
+            vrs, where = by_type.setdefault(_fmi_type(v), ([], []))
             vrs.extend(v.vrs)
             where.extend(range(at, at + v.size))
-            by_kind[kind] = (vrs, where, count + v.size)
             at += v.size
         self.size = at
-        ctype = {"real": ctypes.c_double,
-                 "bool": ctypes.c_bool if fmi3 else ctypes.c_int,
-                 "int": ctypes.c_int32 if fmi3 else ctypes.c_int,
-                 "enum": ctypes.c_int64 if fmi3 else ctypes.c_int}
-        names = {"real": "Float64" if fmi3 else "Real", "bool": "Boolean",
-                 "int": "Int32" if fmi3 else "Integer", "enum": "Int64" if fmi3 else "Integer"}
-        for kind, (vrs, where, count) in by_kind.items():
-            vr_arr = (ctypes.c_uint32 * len(vrs))(*vrs)
-            values = (ctype[kind] * count)()
+        for t, (vrs, where) in by_type.items():
+            count = len(where)
+            vr_arr = ((ctypes.c_uint32 if fmi3 else ctypes.c_uint) * len(vrs))(*vrs)
+            values = (t.ctype(fmi3) * count)()
             view = np.ctypeslib.as_array(values)
-            prefix = "fmi3" if fmi3 else "fmi2"
-            get_name = f"{prefix}Get{names[kind]}"
-            set_name = f"{prefix}Set{names[kind]}"
-            args = (f.component, vr_arr, len(vrs), values) + ((count,) if fmi3 else ())
-            self._groups.append((kind, np.array(where), view, args,
-                                 _fmi_function(f, get_name), get_name,
-                                 _fmi_function(f, set_name), set_name))
+            args = (sim.fmu.component, vr_arr, len(vrs), values) + ((count,) if fmi3 else ())
+            getter, setter, (get_name, set_name) = sim.raw.get_set(t)
+            self._groups.append((t is _BOOL, np.array(where), view, args,
+                                 getter, get_name, setter, set_name))
 
     def get_into(self, out: np.ndarray) -> np.ndarray:
-        for _kind, where, view, args, getter, get_name, _s, _n in self._groups:
+        for _bool, where, view, args, getter, get_name, _s, _n in self._groups:
             status = getter(*args)
             if status:
                 _check(status, get_name)
@@ -119,9 +178,9 @@ class _Batch:
         return out
 
     def set_from(self, u: np.ndarray) -> None:
-        for kind, where, view, args, _g, _n, setter, set_name in self._groups:
+        for is_bool, where, view, args, _g, _n, setter, set_name in self._groups:
             vals = u[where]
-            view[:] = vals > 0.5 if kind == "bool" else vals
+            view[:] = vals > 0.5 if is_bool else vals
             status = setter(*args)
             if status:
                 _check(status, set_name)
@@ -183,8 +242,14 @@ class FmuCoSimulation:
         self._vars = {v.name: v for v in md.modelVariables}
         self._cache: dict[str, _Var] = {}
         self.time = start_time
-        kwargs = dict(guid=md.guid, unzipDirectory=self.unzipdir,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+        import fmpy
+
+        identifier = md.coSimulation.modelIdentifier
+        library = str(Path(self.unzipdir, "binaries",
+                           fmpy.platform_tuple if self.fmi3 else fmpy.platform,
+                           identifier + fmpy.sharedLibraryExtension))
+        kwargs = dict(guid=md.guid, unzipDirectory=self.unzipdir, modelIdentifier=identifier,
+                      instanceName=instance_name, libraryPath=library)
         if self.fmi3:
             from fmpy.fmi3 import FMU3Slave
 
@@ -198,13 +263,12 @@ class FmuCoSimulation:
                 fmi2CallbackFunctions,
                 fmi2CallbackLoggerTYPE,
             )
-            from fmpy.fmi2 import calloc as _calloc
-            from fmpy.fmi2 import free as _free
 
+            calloc, free = _c_memory()
             cb = fmi2CallbackFunctions()
             cb.logger = fmi2CallbackLoggerTYPE(self._log2)
-            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc)
-            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(_free)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
             try:    # a native proxy formats the variadic message before Python sees it
                 from ctypes import byref
 
@@ -219,15 +283,15 @@ class FmuCoSimulation:
             self.fmu.setupExperiment(startTime=start_time)
         self._start_time = start_time
         self._initialized = False
+        #: The library's own FMI functions, for the inner loop (:class:`_RawFmi`).
+        self.raw = _RawFmi(library, self.fmu, self.fmi3)
         # doStep as one ctypes call (noSetFMUStatePriorToCurrentPoint true, as fmpy's);
         # FMI 3's results go to fixed room, unread.
-        self._do_step_name = "fmi3DoStep" if self.fmi3 else "fmi2DoStep"
-        self._do_step = _fmi_function(self.fmu, self._do_step_name)
+        self._do_step, self._do_step_name = self.raw.do_step()
         if self.fmi3:
-            from ctypes import c_bool, c_double, pointer
-
-            self._do_step_tail = (True, pointer(c_bool()), pointer(c_bool()),
-                                  pointer(c_bool()), pointer(c_double()))
+            b, d = ctypes.c_bool, ctypes.c_double
+            self._do_step_tail = (True, ctypes.pointer(b()), ctypes.pointer(b()),
+                                  ctypes.pointer(b()), ctypes.pointer(d()))
         else:
             self._do_step_tail = (1,)
         if start_values:
@@ -282,49 +346,27 @@ class FmuCoSimulation:
         """Variables read and written together, one FMI call per type (see ``_Batch``)."""
         return _Batch(self, [self.variable(n) for n in names])
 
+    def _one(self, name: str) -> tuple[_Var, _Batch]:
+        return self.variable(name), self.batch([name])
+
     def get(self, name: str) -> np.ndarray:
         """Values of a variable, as a 1-D array (float, int or bool)."""
-        v = self.variable(name)
-        f = self.fmu
-        t = v.type
-        if t in ("Real", "Float64"):
-            vals = f.getReal(v.vrs) if not self.fmi3 else f.getFloat64(v.vrs, v.size)
-            return np.array(vals, dtype=float)
-        if t == "Boolean":
-            vals = f.getBoolean(v.vrs) if not self.fmi3 else f.getBoolean(v.vrs, v.size)
-            return np.array(vals, dtype=bool)
-        if t in ("Integer", "Int32"):
-            vals = f.getInteger(v.vrs) if not self.fmi3 else f.getInt32(v.vrs, v.size)
-            return np.array(vals, dtype=np.int64)
-        if t == "Enumeration":
-            vals = f.getInteger(v.vrs) if not self.fmi3 else f.getInt64(v.vrs, v.size)
-            return np.array(vals, dtype=np.int64)
-        raise TypeError(f"{name}: type {t} not supported")
+        v, batch = self._one(name)
+        values = batch.get_into(np.empty(v.size))
+        return values.astype(_fmi_type(v).dtype)
 
     def set(self, name: str, value) -> None:
-        """Set a variable from a scalar or a sequence of its size."""
-        v = self.variable(name)
+        """Set a variable from a scalar or a sequence of its size (a Boolean is true when
+        the value is)."""
+        v, batch = self._one(name)
         vals = np.atleast_1d(np.asarray(value)).ravel()
         if vals.size == 1 and v.size > 1:
             vals = np.repeat(vals, v.size)
         if vals.size != v.size:
             raise ValueError(f"{name}: expected {v.size} values, got {vals.size}")
-        f = self.fmu
-        t = v.type
-        if t in ("Real", "Float64"):
-            data = [float(x) for x in vals]
-            f.setReal(v.vrs, data) if not self.fmi3 else f.setFloat64(v.vrs, data)
-        elif t == "Boolean":
-            data = [bool(x) for x in vals]
-            f.setBoolean(v.vrs, data)
-        elif t in ("Integer", "Int32"):
-            data = [int(x) for x in vals]
-            f.setInteger(v.vrs, data) if not self.fmi3 else f.setInt32(v.vrs, data)
-        elif t == "Enumeration":
-            data = [int(x) for x in vals]
-            f.setInteger(v.vrs, data) if not self.fmi3 else f.setInt64(v.vrs, data)
-        else:
-            raise TypeError(f"{name}: type {t} not supported")
+        if _fmi_type(v) is _BOOL:
+            vals = vals.astype(bool)
+        batch.set_from(vals.astype(float))
 
     # -- life cycle --------------------------------------------------------------
     def initialize(self) -> None:

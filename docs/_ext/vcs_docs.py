@@ -81,8 +81,14 @@ def _module_page(module: str) -> str:
     foreign = [f"``{external_origin(mod, n)}``" for n in exported if external_origin(mod, n)]
     if foreign:
         lines[3:3] = [f"Also exports, from other libraries: {', '.join(foreign)}.", ""]
-    if hasattr(mod, "__path__"):            # a package: its own text, the modules, re-exports
-        lines += ["   :no-members:", ""]
+    lines += ["   :no-members:", ""]
+    for n in own:                           # one by one, in __all__ order (data included,
+        obj = getattr(mod, n)               # which autodoc skips when it has no docstring)
+        kind = ("autoexception" if inspect.isclass(obj) and issubclass(obj, BaseException)
+                else "autoclass" if inspect.isclass(obj)
+                else "autofunction" if callable(obj) else "autodata")
+        lines += [f".. {kind}:: {module}.{n}", ""]
+    if hasattr(mod, "__path__"):            # a package: the modules and the re-exports
         again = [n for n in exported if n not in own]
         if again:
             lines += ["Names it exports, documented where they are defined:", ""]
@@ -94,14 +100,6 @@ def _module_page(module: str) -> str:
                     if m.startswith(module + ".") and "." not in m[len(module) + 1:]]
         lines += [".. toctree::", "   :maxdepth: 1", ""]
         lines += [f"   {m}" for m in children]
-    else:
-        lines += ["   :no-members:", ""]
-        for n in own:                       # one by one, in __all__ order (data included,
-            obj = getattr(mod, n)           # which autodoc skips when it has no docstring)
-            kind = ("autoexception" if inspect.isclass(obj) and issubclass(obj, BaseException)
-                    else "autoclass" if inspect.isclass(obj)
-                    else "autofunction" if callable(obj) else "autodata")
-            lines += [f".. {kind}:: {module}.{n}", ""]
     return "\n".join(lines) + "\n"
 
 

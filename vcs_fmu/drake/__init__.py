@@ -24,7 +24,7 @@ from vcs_fmu.drake.diagram import (
     internal_model_context,
     torque_per_ampere,
 )
-from vcs_fmu.drake.factory import SENSOR_KINDS, make_sensor_system
+from vcs_fmu.drake.factory import make_sensor_system
 from vcs_fmu.drake.fmu_sensor import FmuSensorSystem
 from vcs_fmu.drake.fmu_system import FmuSystem
 from vcs_fmu.drake.systems import (
@@ -45,7 +45,6 @@ __all__ = [
     "FmuSystem",
     "MeasuredCurrentSystem",
     "ModelCurrentSystem",
-    "SENSOR_KINDS",
     "VirtualCollisionSensorSystem",
     "add_collision_sensor",
     "add_contact_monitor",
