@@ -62,7 +62,9 @@ class RunSchedule:
         todo.sort()
         self.todo = todo
         self.in_cell = {ob.spec.name for ob in tb.placed if ob.place_time_s <= 0}
-        resting = RestingObstacles(tb) if tb.scenario.run.sleep_resting_obstacles else None
+        resting = (RestingObstacles(tb.plant, tb.scene_graph, tb.arm_instance,
+                                   tb.arm_geometry_ids, tb.placed)
+                   if tb.scenario.run.sleep_resting_obstacles else None)
         self.resting = resting if resting is not None and resting.active else None
         self.end_k = int(round(tb.duration_s / dt))
         self.report_k = max(1, int(round(chunk_s / dt)))

@@ -1,5 +1,5 @@
-"""The per-process cache of cycle references: a hit is the reference solved afresh, and
-whatever the reference depends on is in its key."""
+"""The cache of cycle references (per process, and on disk for every process): a hit is the
+reference solved afresh, and whatever the reference depends on is in its key."""
 
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ TINY = ROOT / "scenarios" / "campaigns" / "tiny.toml"
 
 
 @pytest.fixture
-def fresh_cache():
+def fresh_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("VCS_CACHE", str(tmp_path / "cache"))     # an empty disk cache
     reference_cache.clear()
     before = reference_cache.enabled(True)
     yield
@@ -48,8 +49,27 @@ def test_a_cached_reference_is_the_reference_solved_afresh(fresh_cache):
     first = cycle_reference(sc, arm, sc.run.time_step_s)
     first.q[:] = 0.0                          # a caller's change stays the caller's
     second = cycle_reference(sc, load_arm(sc), sc.run.time_step_s)
-    assert reference_cache.stats() == {"hits": 1, "misses": 1, "entries": 1}
+    assert reference_cache.stats() == {"hits": 1, "disk_hits": 0, "misses": 1, "entries": 1}
     assert _same(second, _solved_afresh(sc, arm))
+
+
+def test_another_process_reads_the_reference_one_solved_from_the_disk(fresh_cache):
+    """A reference solved once is read back by the next process (here: the process cache
+    emptied) from the disk, equal to the bit, without solving it again; a file that cannot
+    be read is solved again."""
+    sc = load_scenario(QUICK_BOX)
+    arm = load_arm(sc)
+    cycle_reference(sc, arm, sc.run.time_step_s)
+    reference_cache.clear()                   # a new worker: nothing in its memory
+    again = cycle_reference(sc, load_arm(sc), sc.run.time_step_s)
+    assert reference_cache.stats() == {"hits": 0, "disk_hits": 1, "misses": 0, "entries": 1}
+    assert _same(again, _solved_afresh(sc, arm))
+    (stored,) = (Path(reference_cache.disk_file("x")).parent).glob("*.pickle")
+    stored.write_bytes(b"not a reference")    # a damaged file
+    reference_cache.clear()
+    third = cycle_reference(sc, load_arm(sc), sc.run.time_step_s)
+    assert reference_cache.stats()["misses"] == 1
+    assert _same(third, _solved_afresh(sc, arm))
 
 
 @pytest.mark.parametrize("section,values", [

@@ -80,7 +80,8 @@ def test_box_placed_on_its_table_comes_to_rest():
 
 def test_parked_obstacles_are_never_managed():
     tb = build_testbed(_default_in_cycle_1())
-    resting = RestingObstacles(tb)
+    resting = RestingObstacles(tb.plant, tb.scene_graph, tb.arm_instance,
+                                tb.arm_geometry_ids, tb.placed)
     context = tb.diagram.CreateDefaultContext()
     pc = tb.plant.GetMyMutableContextFromRoot(context)
     obs.park_all(tb.plant, pc, tb.placed)
@@ -137,7 +138,8 @@ def test_box_knocked_off_its_table_lands_on_the_floor():
 @pytest.mark.parametrize("name", ["default.toml", "test_arm.toml"])
 def test_arm_speed_bound_holds_for_every_point_of_the_arm(name):
     tb = build_testbed(load_scenario(SCEN / name))
-    resting = RestingObstacles(tb)
+    resting = RestingObstacles(tb.plant, tb.scene_graph, tb.arm_instance,
+                                tb.arm_geometry_ids, tb.placed)
     assert resting.lever is not None          # both arms are revolute chains
     context = tb.diagram.CreateDefaultContext()
     pc = tb.plant.GetMyMutableContextFromRoot(context)

@@ -22,6 +22,15 @@ A hit returns a deep copy (callers may change their reference). A build that rai
 not stored. The cache holds the :data:`MAX_ENTRIES` most recently used references of
 the process (a Dask worker keeps it from one case to the next); :func:`clear` empties
 it and :func:`enabled` switches it off and on.
+
+Behind it, the testbed's disk cache (``references/`` in
+:func:`drake_plant.plant.arm_files.cache_root`, beside the regulator designs) shares
+what one process solved with every other: the workers of a campaign, the next ``vcs
+simulate`` of the same program. Its files are keyed as the process cache is, and by
+the source of the modules that build a reference (a change of the code solves anew);
+a file is written whole under a temporary name and renamed into place, so workers
+that solve the same reference at once never read half of one, and a file that
+cannot be read or written is solved again, never an error.
 """
 
 from __future__ import annotations
@@ -29,8 +38,11 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import os
+import pickle
 from collections import OrderedDict
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -42,7 +54,9 @@ __all__ = ["MAX_ENTRIES", "clear", "enabled", "key_of", "reference", "stats"]
 MAX_ENTRIES = 16
 
 _CACHE: OrderedDict[str, ReferenceTable] = OrderedDict()
-_STATE = {"enabled": True, "hits": 0, "misses": 0}
+_STATE = {"enabled": True, "hits": 0, "misses": 0, "disk_hits": 0}
+#: The code a reference is solved by: its source is part of a disk entry's name.
+_SOURCES = ("trajectory.py", "reference_cache.py")
 
 
 def _pose_bytes(pose) -> bytes:
@@ -107,19 +121,61 @@ def reference(moves: Sequence, home_rad: np.ndarray, drives, kin: ArmKinematics,
         _CACHE.move_to_end(key)
         _STATE["hits"] += 1
         return copy.deepcopy(_CACHE[key])
-    ref = build_reference(moves, home_rad, drives, kin, dt, where)
+    ref = _read(key) if key is not None else None
+    if ref is not None:
+        _STATE["disk_hits"] += 1
+    else:
+        ref = build_reference(moves, home_rad, drives, kin, dt, where)
+        if key is not None:
+            _STATE["misses"] += 1
+            _write(key, ref)
     if key is not None:
-        _STATE["misses"] += 1
         _CACHE[key] = copy.deepcopy(ref)
         while len(_CACHE) > MAX_ENTRIES:
             _CACHE.popitem(last=False)
     return ref
 
 
+def disk_file(key: str) -> Path:
+    """The disk cache's file of a reference of key ``key`` (it may not exist)."""
+    from drake_plant.plant.arm_files import cache_root
+
+    code = hashlib.sha256()
+    for name in _SOURCES:
+        code.update((Path(__file__).parent / name).read_bytes())
+    name = hashlib.sha256(f"{key}:{code.hexdigest()}".encode()).hexdigest()[:24]
+    return cache_root() / "references" / f"{name}.pickle"
+
+
+def _read(key: str) -> ReferenceTable | None:
+    """The reference stored under ``key``, None if absent or unreadable."""
+    try:
+        with open(disk_file(key), "rb") as f:
+            ref = pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError):
+        return None
+    return ref if isinstance(ref, ReferenceTable) else None
+
+
+def _write(key: str, ref: ReferenceTable) -> None:
+    """Store ``ref`` (floats as their bytes: read back to the bit); a cache that cannot be
+    written is skipped."""
+    path = disk_file(key)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(ref, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
 def clear() -> None:
-    """Forget every cached reference and reset the counts."""
+    """Forget every reference this process holds and reset the counts (the disk cache
+    stays: remove its folder to empty it)."""
     _CACHE.clear()
-    _STATE.update(hits=0, misses=0)
+    _STATE.update(hits=0, misses=0, disk_hits=0)
 
 
 def enabled(on: bool | None = None) -> bool:
@@ -132,5 +188,7 @@ def enabled(on: bool | None = None) -> bool:
 
 
 def stats() -> dict[str, int]:
-    """``hits``, ``misses`` and ``entries`` of this process's cache."""
-    return {"hits": _STATE["hits"], "misses": _STATE["misses"], "entries": len(_CACHE)}
+    """``hits`` (of this process's cache), ``disk_hits`` (of the disk cache), ``misses``
+    (solved here) and ``entries`` of this process's cache."""
+    return {"hits": _STATE["hits"], "disk_hits": _STATE["disk_hits"],
+            "misses": _STATE["misses"], "entries": len(_CACHE)}

@@ -96,28 +96,35 @@ class RestingObstacles:
 
     Parameters
     ----------
-    tb : Testbed
-        A built testbed; its free obstacles are managed.
+    plant, scene_graph : MultibodyPlant, SceneGraph
+        Of the built diagram.
+    arm_instance : ModelInstanceIndex
+        The arm.
+    arm_geometry_ids : iterable of GeometryId
+        The arm's collision geometries.
+    placed : sequence of PlacedObstacle
+        The obstacles of the cell; the free ones are managed.
     check_s : float
         Interval at which :meth:`update` is called, in s.
     """
 
-    def __init__(self, tb, check_s: float = CHECK_S):
-        self.plant = tb.plant
-        self.scene_graph = tb.scene_graph
+    def __init__(self, plant, scene_graph, arm_instance, arm_geometry_ids, placed,
+                 check_s: float = CHECK_S):
+        self.plant = plant
+        self.scene_graph = scene_graph
         self.check_s = check_s
-        inspector = tb.scene_graph.model_inspector()
+        inspector = scene_graph.model_inspector()
         self.arm = []                       # (body, its geometry radius about the origin)
-        self.arm_geometry = set(tb.arm_geometry_ids)
-        for b in self.plant.GetBodyIndices(tb.arm_instance):
+        self.arm_geometry = set(arm_geometry_ids)
+        for b in self.plant.GetBodyIndices(arm_instance):
             body = self.plant.get_body(b)
             gids = self.plant.GetCollisionGeometriesForBody(body)
             if gids:
                 self.arm.append((body, max(_geometry_reach(inspector, g) for g in gids)))
-        self.instance = tb.arm_instance
-        self.lever = _revolute_levers(self.plant, tb.arm_instance, self.arm)
+        self.instance = arm_instance
+        self.lever = _revolute_levers(self.plant, arm_instance, self.arm)
         self.bodies = []
-        for ob in tb.placed:
+        for ob in placed:
             if not ob.spec.is_free:
                 continue
             gids = self.plant.GetCollisionGeometriesForBody(ob.body)
