@@ -329,6 +329,22 @@ def test_every_worker_imports_the_testbed_before_the_first_task_and_closes_in_th
     assert engine.client is None and engine.cluster is None and cluster.status.name == "closed"
 
 
+@pytest.mark.skipif("forkserver" not in __import__("multiprocessing").get_all_start_methods(),
+                    reason="no fork server on this platform")
+def test_local_workers_are_forked_from_a_server_that_imported_the_testbed():
+    """The workers' parent is the fork server (not this process, which spawns otherwise),
+    and the server imported the warm-up modules: forked workers start with them."""
+    import multiprocessing
+    import os
+
+    from drake_plant.evaluation.engine import Engine
+
+    with Engine(workers=2, warm_up=C.WORKER_MODULES) as engine:
+        parents = set(engine.client.run(os.getppid).values())
+    assert os.getpid() not in parents and len(parents) == 1
+    assert set(multiprocessing.forkserver._forkserver._preload_modules) >= set(C.WORKER_MODULES)
+
+
 def test_workers_that_cannot_import_the_project_stop_the_campaign_at_the_start():
     from drake_plant.evaluation.engine import Engine
 

@@ -4,7 +4,10 @@
 
 - a :class:`dask.distributed.LocalCluster` (the default): one worker process
   per core, each single-threaded (Drake and the sensor are single-threaded;
-  one process per core keeps them from sharing an interpreter lock);
+  one process per core keeps them from sharing an interpreter lock). Where the
+  platform has it, the workers are forked from a server process that imported the
+  warm-up modules once (``forkserver`` with them preloaded): a worker starts with
+  pydrake and the testbed imported instead of importing them itself;
 - any running Dask scheduler (``scheduler="tcp://host:8786"``): the workers
   need only the project installed (``pip install vcs-fmu``); tasks are plain
   functions of plain values, results come back to this process, which alone
@@ -44,6 +47,19 @@ def _import_modules(names: list[str]) -> float:
     for name in names:
         importlib.import_module(name)
     return time.perf_counter() - t0
+
+
+def _worker_start_method(warm_up: Sequence[str]) -> str:
+    """How a local cluster starts its worker processes: ``forkserver`` with the
+    ``warm_up`` modules preloaded where the platform has it (the server imports them once,
+    each worker is forked with them), else ``spawn``. The preload takes effect when this
+    process's fork server starts (its first worker); later clusters share that server."""
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    multiprocessing.set_forkserver_preload(list(warm_up))
+    return "forkserver"
 
 
 def log(msg: str) -> None:
@@ -179,11 +195,16 @@ class Engine:
                 raise ValueError(f"--scheduler: cannot reach {self.scheduler}: "
                                  f"{' '.join(str(exc).split())}") from None
         else:
+            import dask
+
             protocol = "tls://" if self.security is not None else "tcp://"
-            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                        processes=True, host=f"{protocol}127.0.0.1",
-                                        dashboard_address=self.dashboard_address,
-                                        security=self.security, silence_logs=logging.ERROR)
+            method = _worker_start_method(self.warm_up)
+            with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+                self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                            processes=True, host=f"{protocol}127.0.0.1",
+                                            dashboard_address=self.dashboard_address,
+                                            security=self.security,
+                                            silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         if self.warm_up:
             try:
