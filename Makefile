@@ -29,12 +29,14 @@ native: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/vcs simulate scenarios/default.toml --out out/demo
 
+# The suite runs over every core (pytest-xdist), one test file per worker at a time:
+# a file's module fixtures (a built testbed, the site) are made once.
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -n auto --dist loadfile -m "not slow"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
