@@ -13,6 +13,7 @@ from fmu_build.build import build_fmu, find_c_compiler, validate
 from fmu_build.variables import PARAM_UNITS, check_units_cover_params, param_descriptions
 from vcs_fmu import SensorParams
 from vcs_fmu.cli import main
+from vcs_fmu.native import FMU_MODEL_HEADERS, FMU_MODEL_SOURCES
 from vcs_fmu.params import PER_JOINT_FIELDS
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
@@ -103,10 +104,10 @@ def test_fmu_packs_binary_and_sources(tmp_path_factory, fmi_version):
         listing = zf.read("sources/buildDescription.xml" if fmi_version == "3"
                           else "modelDescription.xml").decode()
     assert "modelDescription.xml" in names
-    for src in (*CORE_SOURCES, *CORE_HEADERS, "vcs_model.c", "vcs_model.h", "vcs_variables.h",
-                "fmi2_functions.c", "fmi3_functions.c"):
+    for src in (*CORE_SOURCES, *CORE_HEADERS, *FMU_MODEL_SOURCES, *FMU_MODEL_HEADERS,
+                "vcs_variables.h"):
         assert f"sources/{src}" in names
-    for src in (*CORE_SOURCES, "vcs_model.c", "fmi2_functions.c", "fmi3_functions.c"):
+    for src in (*CORE_SOURCES, *FMU_MODEL_SOURCES):
         assert f'name="{src}"' in listing, src      # what fmpy compile builds
     assert any(n.startswith("binaries/") and n.endswith(".so") for n in names)
     assert ("sources/buildDescription.xml" in names) == (fmi_version == "3")

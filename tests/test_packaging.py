@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
 #: Data files the installed code needs, relative to the repository.
 NEEDED = (*(f"vcs_fmu/csrc/{name}" for name in (*CORE_SOURCES, *CORE_HEADERS)),
-          "fmu_build/csrc/vcs_model.c",
+          "fmu_build/csrc/vcs_model_modes.c",
           "fmu_build/csrc/vcs_glibc_compat.h", "drake_plant/plant/csrc/vcs_drives.c",
           "drake_plant/plant/csrc/vcs_drives.h", "drake_plant/plant/models/ns12_like.urdf",
           "drake_plant/plant/data/materials.toml")

@@ -30,13 +30,13 @@ from vcs_fmu.signals import (
 ROOT = Path(__file__).resolve().parents[1]
 CORE_H = (ROOT / "vcs_fmu" / "csrc" / "vcs_core.h").read_text()
 CORE_C = "".join(p.read_text() for p in sorted((ROOT / "vcs_fmu" / "csrc").glob("*.c")))
-MODEL_C = (ROOT / "fmu_build" / "csrc" / "vcs_model.c").read_text()
+MODEL_C = (ROOT / "fmu_build" / "csrc" / "vcs_model_variables.c").read_text()
 
 #: C element type of a per-joint output in VcsJointOutput, by kind.
 JOINT_C_TYPES = {"float": "double", "bool": "int32_t", "enum": "int32_t"}
 #: C element type of a trace buffer in VcsTraceBuffers, by kind.
 BUFFER_C_TYPES = {"float": "double", "bool": "uint8_t", "enum": "int8_t"}
-#: Binding type of a variable in vcs_model.c, by kind.
+#: Binding type of a variable in vcs_model_variables.c, by kind.
 MODEL_C_TYPES = {"float": "VT_REAL", "bool": "VT_BOOL", "enum": "VT_ENUM"}
 
 
@@ -111,7 +111,7 @@ def test_fmu_model_binds_every_output_with_its_type():
     table = re.search(r"JOINT_OUTPUTS\[\] = \{(.*?)\};", MODEL_C, flags=re.S).group(1)
     rows = re.findall(r'\{"(\w+)", (VT_\w+), offsetof\(VcsJointOutput, (\w+)\)\}', table)
     assert rows == [(s.name, MODEL_C_TYPES[s.kind], s.name) for s in PER_JOINT_OUTPUTS]
-    bind = _function_body(MODEL_C, "static int bind_variable")
+    bind = _function_body(MODEL_C, "int vcs_model_bind")
     for s in FMU_OUTPUTS:
         if not s.per_joint:
             m = re.search(r'strcmp\(v->base, "' + s.name + r'"\) == 0\) \{\s*b->type = (VT_\w+);'

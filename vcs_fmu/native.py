@@ -125,9 +125,10 @@ LIBRARIES = {
 #: The FMU's model identifier (the binary's file name without suffix).
 FMU_IDENTIFIER = "VirtualCollisionSensor"
 #: Sources of the FMU's model and FMI wrappers (``fmu_build/csrc``), in build order.
-FMU_MODEL_SOURCES = ("vcs_model.c", "vcs_variables_file.c", "fmi2_functions.c",
+FMU_MODEL_SOURCES = ("vcs_model_log.c", "vcs_model_variables.c", "vcs_model_modes.c",
+                     "vcs_model_fmu_state.c", "vcs_variables_file.c", "fmi2_functions.c",
                      "fmi3_functions.c")
-FMU_MODEL_HEADERS = ("vcs_model.h", "vcs_glibc_compat.h")
+FMU_MODEL_HEADERS = ("vcs_model.h", "vcs_model_internal.h", "vcs_glibc_compat.h")
 FMU_SRC = _ROOT / "fmu_build" / "csrc"
 
 

@@ -7,7 +7,7 @@ vector (:mod:`vcs_fmu.drake`), the ctypes structures of the C core binding
 (:mod:`vcs_fmu.ccore`), the FMU's variables (:mod:`fmu_build.variables`).
 The C tables that repeat the order (``VcsJointOutput``, ``VcsTraceBuffers``
 and ``vcs_sensor_outputs_packed`` in ``vcs_core``, ``JOINT_OUTPUTS`` in
-``vcs_model.c``) are checked against it by ``tests/test_signals.py``.
+``vcs_model_variables.c``) are checked against it by ``tests/test_signals.py``.
 
 Orders
 ------
