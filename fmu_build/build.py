@@ -32,6 +32,7 @@ import zipfile
 from pathlib import Path
 
 from fmu_build import model_description as md
+from fmu_build.documentation import documentation_html
 from fmu_build.variables import build_variables, check_units_cover_params
 from vcs_fmu.ccore import cache_dir
 from vcs_fmu.native import (
@@ -117,11 +118,12 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
         blob += (sources / name).read_bytes()
     blob += str(buffer_capacity).encode()
     blob += b"/" + str(envelope_capacity).encode()
-    token = md.instantiation_token(fmi_version, variables, blob)
+    body = md.variables_table_body(variables, n_joints, buffer_capacity, envelope_capacity)
+    token = md.instantiation_token(fmi_version, variables, blob, body)
     resources = stage / "resources"
     resources.mkdir(exist_ok=True)
-    (resources / "vcs_variables.txt").write_text(
-        md.variables_table(variables, n_joints, token, buffer_capacity, envelope_capacity))
+    (resources / "vcs_variables.txt").write_text(md.variables_table(token, body),
+                                                  encoding="utf-8", newline="\n")
     if fmi_version == "2":
         xml = md.model_description_fmi2(variables, token, params.dt)
     else:
@@ -130,7 +132,9 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     (stage / "modelDescription.xml").write_bytes(xml)
     doc = stage / "documentation"
     doc.mkdir(exist_ok=True)
-    (doc / "index.html").write_text(_documentation(n_joints, fmi_version, integer_enum_copies))
+    (doc / "index.html").write_text(
+        documentation_html(variables, n_joints, fmi_version, params.dt, md.DESCRIPTION,
+                           integer_enum_copies), encoding="utf-8")
     return token, params.dt
 
 
@@ -340,31 +344,7 @@ def cli_build_fmu(args) -> int:
         print(f"vcs build-fmu: error: {exc}", file=sys.stderr)
         return 1
     extra = ", Integer copies of the enumeration outputs" if copies else ""
-    print(f"{path}: FMI {version}.0 co-simulation FMU, {n} joints{extra}, "
+    joints = "1 joint" if n == 1 else f"{n} joints"
+    print(f"{path}: FMI {version}.0 co-simulation FMU, {joints}{extra}, "
           f"binary for {platform_dir(version)}, sources included; fmpy validation: no problems")
     return 0
-
-
-def _documentation(n_joints: int, fmi_version: str, integer_enum_copies: bool = False) -> str:
-    copies = ("<p>joint_state_code and adapt_state_code: Integer copies of the enumeration "
-              "outputs joint_state and adapt_state, for importers that drop enumerations.</p>"
-              if integer_enum_copies else "")
-    return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>VirtualCollisionSensor</title></head>
-<body>
-<h1>Virtual collision sensor (FMI {fmi_version}.0 co-simulation, {n_joints} joints)</h1>
-<p>{md.DESCRIPTION}</p>
-<p>Inputs per joint: measured_current, model_current (A); adapt_request (its rising edge
-starts Init, Learning, Set and Adapt). Outputs: residue, model_error, coll_bias, threshold,
-threshold_ident (A), collision, joint_state, input_fault, envelope_collision per joint;
-collision_any, adapt_state, envelope_standby, input_fault_any (envelope_*: the optional cycle
-envelope beyond the paper, parameter cycle_envelope). Parameters: the fields of
-vcs_fmu.SensorParams.</p>
-<p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
-dt; the inputs are held over the step and every internal sample is run. The outputs after a
-step are those of its last sample (sample-and-hold, no direct feedthrough).</p>
-<p>n_joints is a constant ({n_joints}): the FMU's arrays are sized for it when it is
-instantiated (resources/vcs_variables.txt).</p>
-{copies}
-</body></html>
-"""

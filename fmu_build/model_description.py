@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import time
 import xml.etree.ElementTree as ET
+from importlib import metadata
 
 from fmu_build.variables import ENUMERATIONS, UNIT_DEFINITIONS, Variable
 from vcs_fmu.native import CORE_SOURCES, FMU_IDENTIFIER, FMU_MODEL_SOURCES
@@ -27,7 +28,9 @@ __all__ = [
     "instantiation_token",
     "model_description_fmi2",
     "model_description_fmi3",
+    "table_digest",
     "variables_table",
+    "variables_table_body",
 ]
 
 MODEL_NAME = "VirtualCollisionSensor"
@@ -35,7 +38,17 @@ MODEL_IDENTIFIER = FMU_IDENTIFIER
 DESCRIPTION = ("Virtual collision sensor for industrial robots (Indri, Trapani, Lazzero, "
                "Sensors 2017, 17, 1148): detects collisions from the measured motor currents "
                "and the currents of the controller's internal dynamic model.")
-GENERATION_TOOL = "vcs-fmu fmu_build"
+
+
+def _package_version() -> str:
+    try:
+        return metadata.version("vcs-fmu")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+#: ``generationTool`` of the model description: the package and its version.
+GENERATION_TOOL = f"vcs-fmu {_package_version()} (fmu_build)"
 
 #: Log categories (FMI LogCategories) the C model uses.
 LOG_CATEGORIES = (
@@ -50,15 +63,31 @@ LOG_CATEGORIES = (
 C_SOURCES = (*CORE_SOURCES, *FMU_MODEL_SOURCES)
 
 
-def instantiation_token(fmi_version: str, variables: list[Variable], sources: bytes) -> str:
-    """A GUID-shaped token from everything that defines the binary's interface."""
+def table_digest(body: str) -> int:
+    """FNV-1a (64 bits) of the variable table after its token line (its UTF-8 bytes).
+
+    The binary computes the same at instantiation (``vcs_variables_file.c``) and compares
+    its low 48 bits with the token's last group: a table changed after the build (one
+    joint more, a start value) no longer matches the model description and is refused.
+    """
+    h = 0xCBF29CE484222325
+    for byte in body.encode():
+        h = ((h ^ byte) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def instantiation_token(fmi_version: str, variables: list[Variable], sources: bytes,
+                        table_body: str) -> str:
+    """A GUID-shaped token from everything that defines the binary's interface; its last
+    group is the low 48 bits of :func:`table_digest` of the variable table's body."""
     h = hashlib.sha256()
     h.update(fmi_version.encode())
     for v in variables:
         h.update(repr(dataclasses.astuple(v)).encode())
     h.update(sources)
     d = h.hexdigest()
-    return "{" + f"{d[0:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}" + "}"
+    tail = table_digest(table_body) & 0xFFFFFFFFFFFF
+    return "{" + f"{d[0:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{tail:012x}" + "}"
 
 
 def _fmt(value, typ: str) -> str:
@@ -110,6 +139,7 @@ def model_description_fmi2(variables: list[Variable], token: str, dt: float) -> 
     })
     cs = ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": MODEL_IDENTIFIER,
+        # any step > 0: doStep runs the samples of the dt clock the step covers
         "canHandleVariableCommunicationStepSize": "true",
         "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
     })
@@ -179,7 +209,9 @@ def model_description_fmi3(variables: list[Variable], token: str, dt: float) -> 
     })
     ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": MODEL_IDENTIFIER,
+        # any step > 0: doStep runs the samples of the dt clock the step covers
         "canHandleVariableCommunicationStepSize": "true",
+        "fixedInternalStepSize": repr(float(dt)),
         "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
         "hasEventMode": "false", "providesIntermediateUpdate": "false",
     })
@@ -226,11 +258,9 @@ def build_description_fmi3() -> bytes:
     return _xml_to_string(root)
 
 
-def variables_table(variables: list[Variable], n_joints: int, token: str,
-                    buffer_capacity: int, envelope_capacity: int = 0) -> str:
-    """``resources/vcs_variables.txt``: what the binary reads at instantiation (format in
-    ``fmu_build/csrc/vcs_variables_file.c``): the joints, the capacities, the token, one
-    row per value reference and the start values of the inputs and parameters."""
+def variables_table_body(variables: list[Variable], n_joints: int, buffer_capacity: int,
+                         envelope_capacity: int = 0) -> str:
+    """The variable table after its token line (see :func:`variables_table`)."""
     starts: list[float] = []
     rows = []
     for v in variables:
@@ -240,11 +270,19 @@ def variables_table(variables: list[Variable], n_joints: int, token: str,
         else:
             first = -1
         rows.append(f"{v.vr} {v.base} {v.first_joint} {v.count} {first}")
-    lines = ["vcs-fmu-variables 1", f"token {token}", f"n_joints {n_joints}",
+    lines = [f"n_joints {n_joints}",
              f"buffer_capacity {buffer_capacity}", f"envelope_capacity {envelope_capacity}",
              f"variables {len(variables)}", *rows, f"starts {len(starts)}",
              *(repr(s) for s in starts), ""]
     return "\n".join(lines)
+
+
+def variables_table(token: str, body: str) -> str:
+    """``resources/vcs_variables.txt``: what the binary reads at instantiation (format in
+    ``fmu_build/csrc/vcs_variables_file.c``): the token, then the body of
+    :func:`variables_table_body`: the joints, the capacities, one row per value reference
+    and the start values of the inputs and parameters."""
+    return f"vcs-fmu-variables 1\ntoken {token}\n{body}"
 
 
 def _now() -> str:

@@ -232,9 +232,12 @@ def build_variables(n_joints: int, fmi_version: str,
     for sig in INPUTS:
         typ = FMI_TYPES[sig.kind]
         zero = bool(sig.default) if typ == "Boolean" else float(sig.default)
-        # Real inputs are continuous-time signals the FMU samples at the communication
-        # points (fmpy 0.3.32 cannot feed array inputs declared discrete)
-        variability = "continuous" if typ == "Real" else "discrete"
+        # the currents are continuous-time signals the FMU samples at the communication
+        # points (fmpy 0.3.32 cannot feed array inputs declared discrete); a scalar input
+        # is a mode held between changes (supervision_scale: 1, 0 or a scale per move):
+        # discrete (fmpy 0.3.32 cannot feed FMI 3 arrays and a scalar of one type as
+        # continuous inputs together)
+        variability = "continuous" if typ == "Real" and sig.per_joint else "discrete"
         add(sig.name, typ, sig.per_joint, "input", variability, None,
             [zero] * sig.size(n), sig.unit, sig.enum, sig.description)
     for sig in FMU_OUTPUTS:

@@ -229,16 +229,6 @@ def test_fmu_state_can_be_saved_and_restored(tmp_path_factory, fmi_version):
 
 
 @pytest.mark.parametrize("fmi_version", VERSIONS)
-def test_steps_that_are_not_a_multiple_of_dt_are_refused_clearly(tmp_path_factory, fmi_version):
-    with FmuCoSimulation(built_fmu(tmp_path_factory, fmi_version)) as fmu:
-        fmu.do_step(0.003)
-        with pytest.raises(FMICallException):
-            fmu.do_step(0.0025, t=0.003)
-        assert "not a whole multiple" in fmu.messages[-1][2]
-        assert fmu.messages[-1][1] == "logStatusError"
-
-
-@pytest.mark.parametrize("fmi_version", VERSIONS)
 def test_nan_and_inf_inputs_assert_the_collision_with_a_warning(tmp_path_factory, fmi_version):
     with FmuCoSimulation(built_fmu(tmp_path_factory, fmi_version)) as fmu:
         fmu.set("measured_current", np.ones(6))

@@ -2,14 +2,14 @@
 binary built with AddressSanitizer and UndefinedBehaviorSanitizer, through ctypes.
 
 Each sequence is a pure function of (seed, index): instances instantiated with odd
-arguments; setup and initialisation in any order; ``doStep`` with step sizes of 0,
-negative, NaN, not a multiple of ``dt``, or huge; get and set with value references in
-and out of range and values NaN, Inf, 1e308; FMU states got, set, serialised,
-deserialised (whole, cut short, random bytes) and freed, including freed states and
-other instances' states; terminate, reset and free in any order; every function with a
-null instance. Each call must return a status the standard defines, a call the state
-machine forbids (or with bad arguments) must not return OK, nothing may crash or trip a
-sanitizer, and once every instance of a sequence is freed the FMU holds no memory (a
+arguments; setup and initialisation in any order; ``doStep`` from the time the instance
+reached or another, with step sizes of 0, negative, NaN, not a multiple of ``dt``, or huge;
+get and set with value references in and out of range and values NaN, Inf, 1e308; FMU states
+got, set, serialised, deserialised (whole, cut short, random bytes) and freed, including
+freed states and other instances' states; terminate, reset and free in any order; every
+function with a null instance. Each call must return a status the standard defines, a call
+the state machine forbids (or with bad arguments) must not return OK, nothing may crash or
+trip a sanitizer, and once every instance of a sequence is freed the FMU holds no memory (a
 counting allocator is linked into the fuzz binary, ``tools/fuzz_alloc.c``).
 
 Calls on an instance after ``freeInstance`` are not made: the standard leaves them
@@ -133,7 +133,9 @@ def sequence(seed: int, index: int, info: dict, length: int = 60) -> list[list]:
         elif r < 0.48:
             h = rng.choice([dt, dt, 5 * dt, 20 * dt, 0.0, -dt, math.nan, math.inf, 1.5 * dt,
                             1e9, 1e12, 1e308, 5e-324, dt * (1 + 1e-3)])
-            calls.append(["do_step", inst(), rng.choice([0.0, 1.0, math.nan]), h])
+            # "now": the time the runner saw the instance reach (a master's next point)
+            t = rng.choice(["now", "now", "now", 0.0, 1.0, math.nan])
+            calls.append(["do_step", inst(), t, h])
         elif r < 0.58:
             calls.append(["get", inst(), some_vrs(), rng.choice(["float", "int", "bool"])])
         elif r < 0.68:
@@ -235,6 +237,8 @@ class Runner:
         self.states: dict[str, tuple[str, C.c_void_p]] = {}   # name -> (owner, pointer)
         self.freed_states: dict[str, C.c_void_p] = {}
         self.blobs: dict[str, bytes] = {}
+        self.time: dict[str, float] = {}        # instance -> the time it reached
+        self.state_time: dict[str, float] = {}  # state or blob -> the time it holds
         made = 0
         for call in calls:
             getattr(self, f"_{call[0]}")(*call[1:])
@@ -283,25 +287,31 @@ class Runner:
             raise Failure(f"instantiate {name}: accepted the token {a['token']!r}")
         self.inst[name] = h or None
         self.mode[name] = INSTANTIATED
+        self.time[name] = 0.0
 
     def _setup(self, name, start, stop):
         if self.v == "3":                     # no setup in FMI 3: enter_init carries it
-            return self._enter_init(name, start)
+            return self._enter_init(name, start, stop)
         h = self._handle(name)
         ok = self._live(name) and self.mode[name] == INSTANTIATED and math.isfinite(start)
         st = self.fn("SetupExperiment")(C.c_void_p(h), 0, C.c_double(0.0), C.c_double(start),
                                         1, C.c_double(stop))
         self._check(f"setupExperiment({name})", st, ok or (self._live(name) and st == OK))
+        if st == OK:
+            self.time[name] = start
 
-    def _enter_init(self, name, start):
+    def _enter_init(self, name, start, stop=None):
         h = self._handle(name)
         ok = self._live(name) and self.mode[name] == INSTANTIATED
         if self.v == "2":
             st = self.fn("EnterInitializationMode")(C.c_void_p(h))
         else:
             st = self.fn("EnterInitializationMode")(C.c_void_p(h), False, C.c_double(0.0),
-                                                    C.c_double(start), False, C.c_double(0.0))
+                                                    C.c_double(start), stop is not None,
+                                                    C.c_double(stop or 0.0))
             ok = ok and math.isfinite(start)
+            if st == OK:
+                self.time[name] = start
         self._check(f"enterInitializationMode({name})", st, ok)
         if st == OK:
             self.mode[name] = INIT
@@ -317,9 +327,14 @@ class Runner:
     def _do_step(self, name, t, h_step):
         h = self._handle(name)
         dt = self.info["dt"]
+        if t == "now":
+            t = self.time.get(name, 0.0)
         n = h_step / dt if math.isfinite(h_step) else math.nan
+        # any step > 0 (it runs the samples it covers), at most 1e8 samples; a step from
+        # another point than the one reached, or past the stop time, is refused: OK only
+        # where these hold (the runner's time is a guess after some calls)
         fits = (math.isfinite(h_step) and h_step > 0 and math.isfinite(t) and math.isfinite(n)
-                and abs(n - round(n)) < 1e-6 and 1 <= round(n) <= 1e8)
+                and n <= 1e8 + 1)
         ok = self._live(name) and self.mode[name] == STEP and fits
         if self.v == "2":
             st = self.fn("DoStep")(C.c_void_p(h), C.c_double(t), C.c_double(h_step), 1)
@@ -329,6 +344,8 @@ class Runner:
             st = self.fn("DoStep")(C.c_void_p(h), C.c_double(t), C.c_double(h_step), True,
                                    *(C.byref(f) for f in flags), C.byref(last))
         self._check(f"doStep({name}, t={t}, h={h_step})", st, ok)
+        if st in (OK, 1):
+            self.time[name] = t + h_step
 
     def _types(self, kind: str):
         if kind == "float":
@@ -412,6 +429,7 @@ class Runner:
             if target in self.states and target != "new":
                 del self.states[target]              # given back, overwritten (maybe moved)
             self.states[new] = (name, C.c_void_p(box.value))
+            self.state_time[new] = self.time.get(name, 0.0)
 
     def _set_state(self, name, sname):
         h = self._handle(name)
@@ -419,6 +437,8 @@ class Runner:
         st = self.fn("SetFMUstate" if self.v == "2" else "SetFMUState")(C.c_void_p(h), ptr)
         self._check(f"setFMUstate({name}, {sname})", st,
                     self._live(name) and owner == name and self.mode[name] != BROKEN)
+        if st == OK:
+            self.time[name] = self.state_time.get(sname, self.time.get(name, 0.0))
 
     def _free_state(self, name, sname):
         h = self._handle(name)
@@ -449,6 +469,7 @@ class Runner:
                     ours and n >= size.value)
         if st == OK:
             self.blobs[bname] = bytes(buf)[:n]
+            self.state_time[bname] = self.state_time.get(sname, 0.0)
 
     def _deserialize(self, name, bname, new):
         h = self._handle(name)
@@ -469,6 +490,7 @@ class Runner:
         self._check(f"deSerializeFMUstate({name}, {bname})", st, self._live(name) and good)
         if st == OK and box.value:
             self.states[new] = (name, C.c_void_p(box.value))
+            self.state_time[new] = self.state_time.get(bname, 0.0)
 
     def _terminate(self, name):
         h = self._handle(name)
@@ -484,6 +506,7 @@ class Runner:
         self._check(f"reset({name})", st, self._live(name))
         if st == OK:
             self.mode[name] = INSTANTIATED
+            self.time[name] = 0.0
 
     def _other(self, name, k):
         """Functions a co-simulation FMU refuses or answers trivially, with a live or null

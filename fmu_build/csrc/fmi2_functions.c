@@ -70,7 +70,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     env = (Fmi2Env *)functions->allocateMemory(1, sizeof(Fmi2Env));
     if (env == NULL) return NULL;
     env->cb = *functions;
-    m = vcs_model_new(instanceName, fmuGUID, fmuResourceLocation, env_log, env, env_alloc, env_free, env, loggingOn);
+    m = vcs_model_new(instanceName, fmuGUID, fmuResourceLocation, 1, env_log, env,
+                      env_alloc, env_free, env, loggingOn);
     if (m == NULL) {
         functions->freeMemory(env);
         return NULL;
@@ -89,20 +90,11 @@ void fmi2FreeInstance(fmi2Component c) {
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Real tolerance, fmi2Real startTime,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    VcsModel *m = MODEL(c);
     (void)toleranceDefined;
     (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
     CHECK(c);
-    if (m->mode != VCS_MODE_INSTANTIATED) {
-        vcs_model_log(m, VCS_ERROR, "logStatusError",
-                      "fmi2SetupExperiment: only allowed after instantiation");
-        return fmi2Error;
-    }
-    m->start_time = startTime;
-    m->time = startTime;
-    return fmi2OK;
+    return (fmi2Status)vcs_model_setup_experiment(MODEL(c), startTime, stopTimeDefined,
+                                                  stopTime);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {

@@ -103,8 +103,8 @@ fmi3Instance fmi3InstantiateCoSimulation(
     if (env == NULL) return NULL;
     env->env = instanceEnvironment;
     env->log = logMessage;
-    m = vcs_model_new(instanceName, instantiationToken, resourcePath, env_log, env, mem_alloc, mem_free, NULL,
-                      loggingOn);
+    m = vcs_model_new(instanceName, instantiationToken, resourcePath, 0, env_log, env,
+                      mem_alloc, mem_free, NULL, loggingOn);
     if (m == NULL) {
         free(env);
         return NULL;
@@ -136,8 +136,11 @@ void fmi3FreeInstance(fmi3Instance c) {
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined,
                                        fmi3Float64 tolerance, fmi3Float64 startTime,
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    VcsStatus status;
+    (void)toleranceDefined; (void)tolerance;
     CHECK(c);
+    status = vcs_model_setup_experiment(MODEL(c), startTime, stopTimeDefined, stopTime);
+    if (status != VCS_OK) return (fmi3Status)status;
     return (fmi3Status)vcs_model_enter_initialization(MODEL(c), startTime);
 }
 

@@ -62,14 +62,18 @@ typedef struct {
 /* The variable table of an FMU (vcs_variables_file.c). */
 typedef struct {
     char token[64];
+    uint64_t digest;        /* FNV-1a of the table after its token line (the token's
+                               last group carries its low 48 bits)            */
     int32_t n_joints, buffer_capacity, envelope_capacity;
     int32_t n_vars, n_starts;
     VcsVariableInfo *vars;  /* n_vars rows, row i of value reference i */
     double *starts;
 } VcsVariableTable;
 
-/* Read resources/vcs_variables.txt: 0, or -1 with the reason in err. */
-int vcs_variables_read(const char *resources, VcsAllocFn alloc, VcsFreeFn free_fn,
+/* Read resources/vcs_variables.txt: 0, or -1 with the reason in err.  resources: the
+ * resources folder as a file: URI (FMI 2 fmuResourceLocation, percent escapes decoded)
+ * when is_uri, else a native path taken as it is (FMI 3 resourcePath). */
+int vcs_variables_read(const char *resources, int is_uri, VcsAllocFn alloc, VcsFreeFn free_fn,
                        void *mem_env, VcsVariableTable *table, char *err, size_t err_len);
 void vcs_variables_free(VcsVariableTable *table, VcsFreeFn free_fn, void *mem_env);
 
@@ -95,6 +99,7 @@ typedef struct {
     int32_t first;      /* 0-based first joint                                       */
     int32_t count;
     int32_t start;
+    int32_t per_joint;  /* 1: one element per joint (all rows of the name: n in all)  */
 } VcsBinding;
 
 typedef struct {
@@ -109,7 +114,9 @@ typedef struct {
     int log_calls;      /* category logCalls enabled   */
     VcsMode mode;
     double start_time;
-    double time;
+    double time;        /* the communication point the FMU reached     */
+    int stop_time_defined;
+    double stop_time;   /* the experiment's stop time, if defined      */
     int64_t step_k0;    /* sample count at exit of initialization */
     VcsVariableTable table;     /* joints, variables, start values (resources) */
     double *measured_current;   /* n_joints each, allocated at instantiation */
@@ -127,17 +134,25 @@ typedef struct {
 } VcsModel;
 
 /* Instantiate: NULL on failure (then reported through log if possible).
- * resources: the FMU's resources folder, a path or a file: URI (its variable table
- * resources/vcs_variables.txt says the joints, the variables and their start values). */
+ * resources: the FMU's resources folder, a file: URI when resources_is_uri (FMI 2), else
+ * a native path (FMI 3); its variable table resources/vcs_variables.txt says the joints,
+ * the variables and their start values, and must be the one the model description (the
+ * token) was built with. */
 VcsModel *vcs_model_new(const char *instance_name, const char *token, const char *resources,
-                        VcsModelLogFn log,
+                        int resources_is_uri, VcsModelLogFn log,
                         void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env,
                         int logging_on);
 void vcs_model_free(VcsModel *m);
 
 VcsStatus vcs_model_set_debug_logging(VcsModel *m, int logging_on, size_t n_categories,
                                       const char *const categories[]);
+/* The experiment (FMI 2 setupExperiment, FMI 3 enterInitializationMode's arguments):
+ * its start time and, when stop_defined, the stop time no step may pass. */
+VcsStatus vcs_model_setup_experiment(VcsModel *m, double start_time, int stop_defined,
+                                     double stop_time);
 VcsStatus vcs_model_enter_initialization(VcsModel *m, double start_time);
+/* One communication step from t (the time the FMU reached) to t + h: runs every sample
+ * of the sample clock start + k dt that lies in [t, t + h), inputs held. */
 VcsStatus vcs_model_exit_initialization(VcsModel *m);
 VcsStatus vcs_model_do_step(VcsModel *m, double t, double h);
 VcsStatus vcs_model_terminate(VcsModel *m);

@@ -24,6 +24,9 @@ int vcs_model_not_allowed(VcsModel *m, const char *fn, int mask);
 /* Bind a row of the variable table: 0, or -1 if the row names no variable of the
  * model or does not fit the joints. */
 int vcs_model_bind(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b);
+/* The table as a whole: every variable's rows hold each of its elements once, in
+ * order (n_joints for a per-joint variable, 1 otherwise): 0, or -1 with why in err. */
+int vcs_model_check_table(const VcsModel *m, char *err, size_t err_len);
 /* Write the table's start values into the inputs and the parameters. */
 void vcs_model_apply_starts(VcsModel *m);
 

@@ -4,6 +4,7 @@
  */
 #include "vcs_model_internal.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -24,9 +25,26 @@ static void model_release(VcsModel *m) {
     free_fn(env, m);
 }
 
+/* The low 48 bits of the table's digest, as the token's last group carries them
+ * ("{xxxxxxxx-xxxx-xxxx-xxxx-xxxxxxxxxxxx}"); -1 if the token is not of that shape. */
+static int token_digest(const char *token, uint64_t *out) {
+    size_t len = strlen(token), i;
+    uint64_t v = 0;
+    if (len < 14 || token[len - 1] != '}' || token[len - 14] != '-') return -1;
+    for (i = len - 13; i < len - 1; i++) {
+        int c = (unsigned char)token[i];
+        int d = c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : -1;
+        if (d < 0) return -1;
+        v = v << 4 | (uint64_t)d;
+    }
+    *out = v;
+    return 0;
+}
+
 VcsModel *vcs_model_new(const char *instance_name, const char *token, const char *resources,
-                        VcsModelLogFn log, void *log_env, VcsAllocFn alloc, VcsFreeFn free_fn,
-                        void *mem_env, int logging_on) {
+                        int resources_is_uri, VcsModelLogFn log, void *log_env,
+                        VcsAllocFn alloc, VcsFreeFn free_fn, void *mem_env, int logging_on) {
+    uint64_t digest = 0;
     VcsModel tmp, *m;
     char err[512];
     int i, n;
@@ -43,7 +61,7 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, const char
         vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: no memory functions");
         return NULL;
     }
-    if (vcs_variables_read(resources, alloc, free_fn, mem_env, &tmp.table, err,
+    if (vcs_variables_read(resources, resources_is_uri, alloc, free_fn, mem_env, &tmp.table, err,
                            sizeof err) != 0) {
         vcs_model_log(&tmp, VCS_ERROR, "logStatusError", "instantiate: %s", err);
         return NULL;
@@ -53,6 +71,15 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, const char
                       "instantiate: token %s does not match this FMU's resources (%s): the"
                       " model description and the resources come from different builds",
                       token != NULL ? token : "(null)", tmp.table.token);
+        vcs_variables_free(&tmp.table, free_fn, mem_env);
+        return NULL;
+    }
+    if (token_digest(token, &digest) != 0 ||
+        digest != (tmp.table.digest & 0xffffffffffffULL)) {
+        vcs_model_log(&tmp, VCS_ERROR, "logStatusError",
+                      "instantiate: resources/vcs_variables.txt is not the variable table this"
+                      " FMU's model description was built with (the file was changed after"
+                      " the build: build the FMU again, vcs build-fmu)");
         vcs_variables_free(&tmp.table, free_fn, mem_env);
         return NULL;
     }
@@ -100,6 +127,13 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, const char
             return NULL;
         }
     }
+    if (vcs_model_check_table(m, err, sizeof err) != 0) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "instantiate: resources/vcs_variables.txt does not fit the model: %s",
+                      err);
+        model_release(m);
+        return NULL;
+    }
     vcs_model_apply_starts(m);
     vcs_sensor_reset(m->core);
     m->mode = VCS_MODE_INSTANTIATED;
@@ -121,6 +155,31 @@ void vcs_model_free(VcsModel *m) {
 /* ------------------------------------------------------------------------ */
 /* Modes                                                                    */
 /* ------------------------------------------------------------------------ */
+
+VcsStatus vcs_model_setup_experiment(VcsModel *m, double start_time, int stop_defined,
+                                     double stop_time) {
+#if FMI_VERSION == 2
+    const char *fn = "fmi2SetupExperiment";
+#else
+    const char *fn = "fmi3EnterInitializationMode";
+#endif
+    if (vcs_model_not_allowed(m, fn, VCS_MODE_INSTANTIATED)) return VCS_ERROR;
+    if (!isfinite(start_time)) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError", "%s: start time is not finite", fn);
+        return VCS_ERROR;
+    }
+    if (stop_defined && !(stop_time >= start_time)) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "%s: stop time %.17g s is not at or after the start time %.17g s", fn,
+                      stop_time, start_time);
+        return VCS_ERROR;
+    }
+    m->start_time = start_time;
+    m->time = start_time;
+    m->stop_time_defined = stop_defined ? 1 : 0;
+    m->stop_time = stop_defined ? stop_time : 0.0;
+    return VCS_OK;
+}
 
 VcsStatus vcs_model_enter_initialization(VcsModel *m, double start_time) {
     if (vcs_model_not_allowed(m, "enterInitializationMode", VCS_MODE_INSTANTIATED)) return VCS_ERROR;
@@ -173,9 +232,14 @@ VcsStatus vcs_model_exit_initialization(VcsModel *m) {
     return VCS_OK;
 }
 
+/* How far a communication point may lie from the time the FMU reached, and a step's
+ * end from a sample or the stop time: 1e-6 dt (the round-off of a master's t + h and
+ * of start + k dt), and a few units of the last place of t for long runs. */
+static double time_tolerance(double dt, double t) { return 1e-6 * dt + 4 * DBL_EPSILON * fabs(t); }
+
 VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
-    double dt, ratio, n;
-    int64_t samples;
+    double dt, tol, end, target;
+    int64_t done;
     if (vcs_model_not_allowed(m, "doStep", VCS_MODE_STEP)) return VCS_ERROR;
     dt = core_dt(m);
     if (!(isfinite(t) && isfinite(h) && h > 0)) {
@@ -183,25 +247,34 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
                       "doStep: communication step size %g s must be positive and finite", h);
         return VCS_ERROR;
     }
-    ratio = h / dt;
-    n = nearbyint(ratio);
-    if (n > VCS_MAX_STEP_SAMPLES && fabs(h - n * dt) <= 1e-6 * dt) {
+    tol = time_tolerance(dt, m->time);
+    if (fabs(t - m->time) > tol) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
-                      "doStep: communication step size %.17g s is %.3g samples, more than the"
-                      " %.3g one step runs; use shorter steps", h, n, VCS_MAX_STEP_SAMPLES);
+                      "doStep: currentCommunicationPoint is %.17g s, expected %.17g s (the time"
+                      " the FMU reached; setFMUState returns to a saved time)", t, m->time);
         return VCS_ERROR;
     }
-    if (!(n >= 1 && n <= VCS_MAX_STEP_SAMPLES) || fabs(h - n * dt) > 1e-6 * dt) {
+    if (m->stop_time_defined && t + h > m->stop_time + time_tolerance(dt, m->stop_time)) {
         vcs_model_log(m, VCS_ERROR, "logStatusError",
-                      "doStep: communication step size %.17g s is not a whole multiple of the"
-                      " sample period dt = %.17g s (h/dt = %.9g); use a step of k*dt", h, dt,
-                      ratio);
+                      "doStep: a step of %.17g s from %.17g s ends at %.17g s, past the stop"
+                      " time %.17g s", h, t, t + h, m->stop_time);
         return VCS_ERROR;
     }
-    samples = (int64_t)n;
-    vcs_sensor_run(m->core, samples, m->measured_current, m->model_current,
-                   m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
-                   &m->supervision_scale, 1, NULL);
+    /* the samples start + k dt before t + h (within the tolerance) have all run */
+    end = (t + h - m->start_time) / dt;
+    target = ceil(end - 1e-6);
+    done = vcs_sensor_sample_count(m->core) - m->step_k0;
+    if (!(target - (double)done <= VCS_MAX_STEP_SAMPLES)) {
+        vcs_model_log(m, VCS_ERROR, "logStatusError",
+                      "doStep: communication step size %.17g s is %.3g samples of dt = %.17g s,"
+                      " more than the %.3g one step runs; use shorter steps", h,
+                      target - (double)done, dt, VCS_MAX_STEP_SAMPLES);
+        return VCS_ERROR;
+    }
+    if (target > (double)done)
+        vcs_sensor_run(m->core, (int64_t)target - done, m->measured_current, m->model_current,
+                       m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
+                       &m->supervision_scale, 1, NULL);
     m->time = t + h;
     return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;
 }
@@ -219,6 +292,8 @@ VcsStatus vcs_model_reset(VcsModel *m) {
     vcs_sensor_reset(m->core);
     m->time = 0.0;
     m->start_time = 0.0;
+    m->stop_time_defined = 0;
+    m->stop_time = 0.0;
     m->step_k0 = 0;
     m->mode = VCS_MODE_INSTANTIATED;
     return VCS_OK;

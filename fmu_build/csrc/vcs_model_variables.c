@@ -5,6 +5,7 @@
  */
 #include "vcs_model_internal.h"
 
+#include <stdio.h>
 #include <string.h>
 
 /* ------------------------------------------------------------------------ */
@@ -47,13 +48,14 @@ int vcs_model_bind(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b) {
     b->first = v->first;
     b->ref = 0;
     b->offset = 0;
+    b->per_joint = 0;
     if (v->first < 0 || v->count < 1 || v->first + v->count > n_joints) return -1;
     if (strcmp(v->base, "time") == 0) {
         b->type = VT_REAL; b->kind = VK_TIME;
         return 0;
     }
     if (strcmp(v->base, "measured_current") == 0 || strcmp(v->base, "model_current") == 0) {
-        b->type = VT_REAL; b->kind = VK_INPUT;
+        b->type = VT_REAL; b->kind = VK_INPUT; b->per_joint = 1;
         b->ref = v->base[1] == 'e' ? IN_MEASURED : IN_MODEL;
         return 0;
     }
@@ -68,14 +70,14 @@ int vcs_model_bind(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b) {
     }
     for (i = 0; i < sizeof JOINT_OUTPUTS / sizeof JOINT_OUTPUTS[0]; i++) {
         if (strcmp(v->base, JOINT_OUTPUTS[i].name) == 0) {
-            b->type = JOINT_OUTPUTS[i].type; b->kind = VK_OUTPUT;
+            b->type = JOINT_OUTPUTS[i].type; b->kind = VK_OUTPUT; b->per_joint = 1;
             b->ref = OUT_JOINT; b->offset = JOINT_OUTPUTS[i].offset;
             return 0;
         }
     }
     /* vcs build-fmu --integer-enum-copies: Integer copies of the enumeration outputs */
     if (strcmp(v->base, "joint_state_code") == 0) {
-        b->type = VT_INT; b->kind = VK_OUTPUT;
+        b->type = VT_INT; b->kind = VK_OUTPUT; b->per_joint = 1;
         b->ref = OUT_JOINT; b->offset = offsetof(VcsJointOutput, joint_state);
         return 0;
     }
@@ -107,9 +109,35 @@ int vcs_model_bind(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b) {
                   : info->type == VCS_PARAM_BOOL ? VT_BOOL : VT_INT;
         b->kind = strcmp(v->base, "n_joints") == 0 ? VK_CONSTANT : VK_PARAM;
         b->ref = idx;
+        b->per_joint = info->per_joint ? 1 : 0;
         if (!info->per_joint && v->count != 1) return -1;
         return 0;
     }
+}
+
+int vcs_model_check_table(const VcsModel *m, char *err, size_t err_len) {
+    int32_t i, j;
+    const VcsVariableTable *t = &m->table;
+    for (i = 0; i < t->n_vars; i++) {
+        const char *name = t->vars[i].base;
+        int32_t want = m->bind[i].per_joint ? t->n_joints : 1, next = 0;
+        for (j = 0; j < i && strcmp(t->vars[j].base, name) != 0; j++) {}
+        if (j < i) continue;                  /* the name's rows were checked at row j */
+        for (j = i; j < t->n_vars; j++) {
+            if (strcmp(t->vars[j].base, name) != 0) continue;
+            if (t->vars[j].first != next) {
+                snprintf(err, err_len, "the rows of %s repeat or skip an element", name);
+                return -1;
+            }
+            next += t->vars[j].count;
+        }
+        if (next != want) {
+            snprintf(err, err_len, "%s has %d element(s), the table's n_joints is %d", name,
+                     (int)next, (int)t->n_joints);
+            return -1;
+        }
+    }
+    return 0;
 }
 
 /* Element k of a Real variable. */

@@ -25,11 +25,16 @@
 #define FORMAT_VERSION 1
 #define MAX_VARIABLES 1000000
 
-/* The path of the table from a resources folder: a path or a file: URI (%XX decoded). */
-static int table_path(const char *resources, char *out, size_t size) {
+/* The path of the table from a resources folder.  FMI 2 passes a URI: "file:" with an
+ * empty or "localhost" authority, its percent escapes decoded (a location that is not a
+ * file: URI is taken as a path).  FMI 3 passes a native path: taken as it is, so a folder
+ * named "a%20b" stays that. */
+static int table_path(const char *resources, int is_uri, char *out, size_t size) {
     const char *s = resources;
+    int decode = 0;
     size_t n = 0;
-    if (strncmp(s, "file:", 5) == 0) {
+    if (is_uri && strncmp(s, "file:", 5) == 0) {
+        decode = 1;
         s += 5;
         if (strncmp(s, "//", 2) == 0) {
             s += 2;
@@ -39,7 +44,8 @@ static int table_path(const char *resources, char *out, size_t size) {
     }
     for (; *s != '\0'; s++) {
         int c = (unsigned char)*s;
-        if (c == '%' && isxdigit((unsigned char)s[1]) && isxdigit((unsigned char)s[2])) {
+        if (decode && c == '%' && isxdigit((unsigned char)s[1]) &&
+            isxdigit((unsigned char)s[2])) {
             char hex[3] = {s[1], s[2], '\0'};
             c = (int)strtol(hex, NULL, 16);
             s += 2;
@@ -56,18 +62,36 @@ static int table_path(const char *resources, char *out, size_t size) {
     return 0;
 }
 
+/* FNV-1a (64 bits) of the file's bytes after its second line (the token line): what
+ * fmu_build.model_description.table_digest computes, its low 48 bits the token's last
+ * group, so a table edited after the build no longer matches its model description. */
+static uint64_t table_digest(FILE *f) {
+    uint64_t h = 0xcbf29ce484222325ULL;
+    int c, lines = 0;
+    while ((c = fgetc(f)) != EOF) {
+        if (lines >= 2) {
+            h ^= (uint64_t)(unsigned char)c;
+            h *= 0x100000001b3ULL;
+        } else if (c == '\n') {
+            lines++;
+        }
+    }
+    rewind(f);
+    return h;
+}
+
 static int expect_key(FILE *f, const char *key, long *value) {
     char word[64];
     return fscanf(f, "%63s %ld", word, value) == 2 && strcmp(word, key) == 0 ? 0 : -1;
 }
 
-int vcs_variables_read(const char *resources, VcsAllocFn alloc, VcsFreeFn free_fn,
+int vcs_variables_read(const char *resources, int is_uri, VcsAllocFn alloc, VcsFreeFn free_fn,
                        void *mem_env, VcsVariableTable *t, char *err, size_t err_len) {
     char path[4096], word[64];
     long version = 0, n_joints, buffer, envelope, n_vars, n_starts, i;
     FILE *f;
     memset(t, 0, sizeof *t);
-    if (resources == NULL || table_path(resources, path, sizeof path) != 0) {
+    if (resources == NULL || table_path(resources, is_uri, path, sizeof path) != 0) {
         snprintf(err, err_len, "no usable resource location (%s)",
                  resources != NULL ? resources : "null");
         return -1;
@@ -77,6 +101,7 @@ int vcs_variables_read(const char *resources, VcsAllocFn alloc, VcsFreeFn free_f
         snprintf(err, err_len, "cannot read %s", path);
         return -1;
     }
+    t->digest = table_digest(f);
     if (fscanf(f, "%63s %ld", word, &version) != 2 || strcmp(word, FORMAT_LINE) != 0 ||
         version != FORMAT_VERSION ||
         fscanf(f, "%63s %63s", word, t->token) != 2 || strcmp(word, "token") != 0 ||

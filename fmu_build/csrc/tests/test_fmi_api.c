@@ -88,6 +88,10 @@ static Status enter_init(Inst c) {
     fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
     return fmi2EnterInitializationMode(c);
 }
+static Status enter_init_until(Inst c, double stop) {
+    Status s = fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, stop);
+    return s != fmi2OK ? s : fmi2EnterInitializationMode(c);
+}
 static Status exit_init(Inst c) { return fmi2ExitInitializationMode(c); }
 static Status do_step(Inst c, double t, double h) { return fmi2DoStep(c, t, h, fmi2True); }
 static Status set_reals(Inst c, const char *base, const double *v) {
@@ -200,6 +204,9 @@ static Inst instantiate(const char *name) {
 static void free_instance(Inst c) { fmi3FreeInstance(c); }
 static Status enter_init(Inst c) {
     return fmi3EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0);
+}
+static Status enter_init_until(Inst c, double stop) {
+    return fmi3EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3True, stop);
 }
 static Status exit_init(Inst c) { return fmi3ExitInitializationMode(c); }
 static Status do_step(Inst c, double t, double h) {
@@ -420,31 +427,66 @@ static void test_step_sizes_and_faults(void) {
     CHECK(set_reals(c, "measured_current", meas) == S_OK);
     CHECK(set_reals(c, "model_current", model) == S_OK);
     CHECK(do_step(c, 0.0, 0.005) == S_OK);               /* 5 samples */
-    CHECK(do_step(c, 0.005, 0.0015) == S_ERROR);          /* not a multiple of dt */
-    CHECK(strstr(last_message, "multiple") != NULL);
-    CHECK(do_step(c, 0.005, 0.0) == S_ERROR);
-    CHECK(do_step(c, 0.005, -0.001) == S_ERROR);
-    CHECK(do_step(c, 0.005, NAN) == S_ERROR);
-    CHECK(do_step(c, 0.005, 0.001 * (1 + 1e-12)) == S_OK); /* round-off is fine */
+    CHECK(do_step(c, 0.005, 0.0015) == S_OK);             /* samples 5 and 6: not a multiple */
+    CHECK(do_step(c, 0.0065, 0.0005) == S_OK);            /* up to sample 7: none to run */
+    CHECK(do_step(c, 0.007, 0.0) == S_ERROR);
+    CHECK(do_step(c, 0.007, -0.001) == S_ERROR);
+    CHECK(do_step(c, 0.007, NAN) == S_ERROR);
+    CHECK(do_step(c, 0.007, 0.001 * (1 + 1e-12)) == S_OK); /* round-off is fine */
     w0 = n_warnings;
     meas[0] = NAN;
     CHECK(set_reals(c, "measured_current", meas) == S_OK);
-    CHECK(do_step(c, 0.006, 0.003) == S_WARNING);         /* a warning, not fatal */
+    CHECK(do_step(c, 0.008, 0.003) == S_WARNING);         /* a warning, not fatal */
     CHECK(n_warnings == w0 + 1);
     CHECK(strstr(last_message, "not finite") != NULL);
     CHECK(get_bools(c, "input_fault", fault) == S_OK && fault[0] == 1);
     CHECK(get_bools(c, "collision", col) == S_OK && col[0] == 1);
     meas[0] = 1.0;
     CHECK(set_reals(c, "measured_current", meas) == S_OK);
-    CHECK(do_step(c, 0.009, 0.001) == S_OK);
+    CHECK(do_step(c, 0.011, 0.001) == S_OK);
     CHECK(get_bools(c, "input_fault", fault) == S_OK && fault[0] == 0);
     CHECK(get_reals(c, "residue", v) == S_OK && isfinite(v[0]));
     free_instance(c);
 }
 
+/* doStep from the time the FMU reached only (setFMUState goes back), never past the stop
+ * time, as the Reference-FMUs: an error naming the expected time. */
+static void test_communication_points_and_stop_time(void) {
+    void *st = NULL;
+    Inst c = instantiate("points");
+    CHECK(enter_init(c) == S_OK && exit_init(c) == S_OK);
+    CHECK(do_step(c, 0.5, 0.001) == S_ERROR);             /* not where the FMU is */
+    CHECK(strstr(last_message, "expected 0 s") != NULL);
+    CHECK(do_step(c, 0.0, 0.001) == S_OK);
+    CHECK(do_step(c, 0.0, 0.001) == S_ERROR);             /* the same point twice */
+    CHECK(strstr(last_message, "expected 0.001") != NULL);
+    CHECK(get_state(c, &st) == S_OK);
+    CHECK(do_step(c, 0.001, 0.002) == S_OK);
+    CHECK(set_state(c, st) == S_OK);                      /* back to 0.001 s */
+    CHECK(do_step(c, 0.001, 0.002) == S_OK);              /* ... so 0.001 s again */
+    CHECK(do_step(c, 0.003 + 1e-12, 0.001) == S_OK);      /* a master's round-off */
+    CHECK(free_state(c, &st) == S_OK);
+    free_instance(c);
+    c = instantiate("stop");
+    CHECK(enter_init_until(c, 0.003) == S_OK && exit_init(c) == S_OK);
+    CHECK(do_step(c, 0.0, 0.002) == S_OK);
+    CHECK(do_step(c, 0.002, 0.0015) == S_ERROR);          /* ends past the stop time */
+    CHECK(strstr(last_message, "stop time 0.003") != NULL);
+    CHECK(do_step(c, 0.002, 0.001) == S_OK);              /* up to it is fine */
+    CHECK(do_step(c, 0.003, 0.001) == S_ERROR);
+    CHECK(reset(c) == S_OK);                              /* reset forgets the experiment */
+    CHECK(enter_init(c) == S_OK && exit_init(c) == S_OK);
+    CHECK(do_step(c, 0.0, 0.005) == S_OK);
+    free_instance(c);
+    c = instantiate("stop2");
+    CHECK(enter_init_until(c, -1.0) == S_ERROR);          /* stop before start */
+    CHECK(strstr(last_message, "stop time") != NULL);
+    free_instance(c);
+}
+
 int main(void) {
     char err[512];
-    if (vcs_variables_read(VCS_TEST_RESOURCES, table_alloc, table_free, NULL, &TABLE, err,
+    if (vcs_variables_read(VCS_TEST_RESOURCES, 0, table_alloc, table_free, NULL, &TABLE, err,
                            sizeof err) != 0) {
         fprintf(stderr, "%s\n", err);
         return 2;
@@ -455,6 +497,7 @@ int main(void) {
     test_invalid_parameter_fails_initialization();
     test_steps_state_and_reset();
     test_step_sizes_and_faults();
+    test_communication_points_and_stop_time();
     vcs_variables_free(&TABLE, table_free, NULL);
     if (failures) {
         fprintf(stderr, "FMI %d: %d check(s) failed\n", FMI_VERSION, failures);
