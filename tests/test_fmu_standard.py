@@ -20,9 +20,9 @@ from fmpy.fmi1 import FMICallException
 from support.fmu_traces import built_fmu, synthetic_trace
 
 from fmu_build.build import build_fmu, find_c_compiler
+from vcs_cli import main
 from vcs_fmu import SensorParams, VirtualCollisionSensor
-from vcs_fmu.cli import main
-from vcs_fmu.fmu_system import FmuCoSimulation
+from vcs_fmu.fmu_instance import FmuCoSimulation
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 VERSIONS = ["2", "3"]
