@@ -128,6 +128,35 @@ def test_do_step_refuses_a_step_past_the_stop_time(tmp_path_factory, fmi_version
             fmu.do_step(0.001)
 
 
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_the_drake_fmu_system_steps_from_the_time_the_fmu_reached(fmi_version):
+    """A Drake context that starts at 1 s steps the FMU (initialized at 0) one period per
+    update from the FMU's own time: the same outputs as a context that starts at 0."""
+    pytest.importorskip("pydrake")
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from vcs_fmu.drake import FmuSensorSystem
+
+    builder = DiagramBuilder()
+    sensor = builder.AddSystem(FmuSensorSystem(SensorParams(n_joints=2), fmi_version=fmi_version))
+    measured = builder.AddSystem(ConstantVectorSource([1.0, 30.0]))
+    model = builder.AddSystem(ConstantVectorSource([1.0, 1.0]))
+    builder.Connect(measured.get_output_port(), sensor.get_input_port(0))
+    builder.Connect(model.get_output_port(), sensor.get_input_port(1))
+    diagram = builder.Build()
+    residues = []
+    for t0 in (0.0, 1.0):
+        simulator = Simulator(diagram)
+        simulator.get_mutable_context().SetTime(t0)
+        simulator.AdvanceTo(t0 + 0.05)
+        context = sensor.GetMyContextFromRoot(simulator.get_context())
+        residues.append(sensor.get_residue_output_port().Eval(context))
+    np.testing.assert_array_equal(residues[0], residues[1])
+    assert abs(residues[0][1]) > 1.0
+
+
 # -- step sizes ----------------------------------------------------------------------------
 
 

@@ -210,7 +210,9 @@ class FmuSystem(LeafSystem):
             at += v.size
         engine = advanced_state(context, state, self._fmu_state)
         engine.inputs.set_from(self._u)
-        engine.sim.do_step(self.period, t=context.get_time())
+        # from the time the FMU reached (a strict FMU refuses any other point): one period
+        # per update, whatever time the context started at
+        engine.sim.do_step(self.period)
         state.get_mutable_discrete_state().set_value(
             self._out_group, engine.outputs.get_into(self._y))
 
