@@ -14,15 +14,17 @@ k_t), and the sensor learning its sensitivity over the first three cycles.
 
 Run it::
 
-    python examples/ur5_diagram.py [--sensor c|python|fmu]
+    python examples/ur5_diagram.py [--sensor c|python|fmu] [--out DIR]
 
 It prints the first contact (from Drake's contact results), the sensor's
-detection and the sensitivity it learned.
+detection and the sensitivity it learned, and draws the residue against the
+threshold of the axis that detected the hit (``DIR/ur5_collision.png``).
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Box
@@ -39,6 +41,7 @@ from drake_plant.packages import package_folders
 from drake_plant.plant.arm_files import prepare_arm_file
 from vcs_fmu import SensorParams
 from vcs_fmu.drake import add_collision_sensor, add_contact_monitor, internal_model_context
+from vcs_fmu.plots import subplots
 
 TIME_STEP_S = 1e-3
 #: Joint-side torque constants, N m/A: estimates for a UR5-sized harmonic-drive arm
@@ -142,9 +145,30 @@ def summary(context, sensor, collision_log, monitor) -> dict:
             "coll_bias_a": np.asarray(coll_bias).tolist()}
 
 
+def plot_detection(context, logs, result, path: Path) -> None:
+    """|R| against the threshold on the axis that detected the hit, around the contact."""
+    residue, threshold, collision = (log.FindLog(context) for log in logs)
+    time = residue.sample_times()
+    axis = result["axes"][0] - 1 if result["axes"] else 0
+    onset = result["first_contact_s"] or time[-1]
+    k = (time >= onset - 1.5) & (time <= onset + 0.3)
+    fig, ax = subplots(figsize=(8, 3.2), layout="constrained")
+    ax.plot(time[k], np.abs(residue.data()[axis, k]), lw=0.8, label="|residue|")
+    ax.plot(time[k], threshold.data()[axis, k], lw=1.2, label="threshold")
+    ax.fill_between(time[k], 0, 1, where=collision.data()[axis, k] > 0.5,
+                    transform=ax.get_xaxis_transform(), color="tab:red", alpha=0.25, lw=0,
+                    label="collision flagged")
+    ax.axvline(onset, color="k", ls=":", lw=1, label="first contact (Drake)")
+    ax.set(xlabel="time (s)", ylabel="A", title=f"UR5 axis {axis + 1}: the wrist hits the box")
+    ax.legend(loc="upper left", fontsize="small")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sensor", choices=("c", "python", "fmu"), default="c")
+    parser.add_argument("--out", default="out/examples/ur5_diagram", help="folder of the figure")
     args = parser.parse_args(argv)
 
     builder = DiagramBuilder()
@@ -159,6 +183,8 @@ def main(argv=None) -> dict:
         params=SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=PERIOD_S))
     collision_log = LogVectorOutput(vcs.get_collision_output_port(), builder, TIME_STEP_S)
     # --- end of the sensor glue ---
+    signal_logs = [LogVectorOutput(vcs.sensor.GetOutputPort(name), builder, TIME_STEP_S)
+                   for name in ("residue", "threshold")] + [collision_log]
     monitor = add_contact_monitor(builder, plant, ur5)       # the ground truth
     diagram = builder.Build()
     context = simulate(diagram, plant, ur5, vcs.sensor, CYCLES * PERIOD_S)
@@ -177,6 +203,7 @@ def main(argv=None) -> dict:
               f"on axes {result['axes']}")
     print(f"false alarm samples before the contact: {result['false_alarm_samples']}")
     print("learned coll_bias (A): " + ", ".join(f"{v:.3f}" for v in result["coll_bias_a"]))
+    plot_detection(context, signal_logs, result, Path(args.out) / "ur5_collision.png")
     return result
 
 
