@@ -204,6 +204,26 @@ def test_steps_of_any_size_run_the_samples_they_cover_as_the_reference(
             np.testing.assert_array_equal(fmu.get("joint_state"), ref.joint_state[last - 1])
 
 
+@pytest.mark.parametrize("fmi_version", VERSIONS)
+def test_long_runs_of_equal_steps_keep_every_sample_in_its_step(tmp_path_factory,
+                                                                 fmi_version):
+    """Our own master counts time as t0 + k h, never as a sum of steps: far from t = 0
+    (a start time of 1e5 s, where a sum of 1 ms steps drifts by microseconds of a sample
+    within a second) every step still runs exactly its one sample, as the reference."""
+    trace = synthetic_trace(duration_s=1.5, collision_time_s=1.1, collision_joints=(0,))
+    ref = VirtualCollisionSensor(SensorParams()).run(trace.measured_current,
+                                                     trace.model_current)
+    assert ref.collision.any()
+    with FmuCoSimulation(built_fmu(tmp_path_factory, fmi_version), start_time=1e5) as fmu:
+        for k in range(trace.n_samples):
+            fmu.set("measured_current", trace.measured_current[k])
+            fmu.set("model_current", trace.model_current[k])
+            fmu.do_step(trace.dt)
+            np.testing.assert_array_equal(fmu.get("collision"), ref.collision[k])
+        np.testing.assert_allclose(fmu.get("residue"), ref.residue[-1], rtol=0, atol=1e-9)
+        assert fmu.time == 1e5 + trace.n_samples * trace.dt
+
+
 @pytest.mark.parametrize("n_joints", JOINTS)
 @pytest.mark.parametrize("fmi_version", VERSIONS)
 def test_model_description_declares_the_step_sizes_it_accepts(tmp_path, fmi_version,

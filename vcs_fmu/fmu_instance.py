@@ -282,6 +282,7 @@ class FmuCoSimulation:
             self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
             self.fmu.setupExperiment(startTime=start_time)
         self._start_time = start_time
+        self._run = [start_time, None, 0]       # (t0, h, k): a run of steps of one size
         self._initialized = False
         #: The library's own FMI functions, for the inner loop (:class:`_RawFmi`).
         self.raw = _RawFmi(library, self.fmu, self.fmi3)
@@ -378,14 +379,25 @@ class FmuCoSimulation:
         self.fmu.exitInitializationMode()
         self._initialized = True
         self.time = self._start_time
+        self._run = [self.time, None, 0]
 
     def do_step(self, h: float, t: float | None = None) -> None:
-        """One communication step of size ``h`` from ``t`` (default: the current time)."""
+        """One communication step of size ``h`` from ``t`` (default: the current time).
+
+        Steps of one size in a row reach ``t0 + k h`` (``t0`` where they began), as fmpy
+        and libcosim count time, never a sum of steps: summed, 1 ms steps drift by
+        a quarter of a microsecond in an hour, enough for an FMU to place a sample in
+        the wrong step.
+        """
         t = self.time if t is None else t
         status = self._do_step(self.fmu.component, t, h, *self._do_step_tail)
         if status:
             _check(status, self._do_step_name)
-        self.time = t + h
+        if t == self.time and h == self._run[1]:
+            self._run[2] += 1                   # one more step of the same size
+        else:
+            self._run = [t, h, 1]
+        self.time = self._run[0] + self._run[2] * h
 
     def get_state(self) -> bytes:
         """The serialised FMU state."""
@@ -406,6 +418,7 @@ class FmuCoSimulation:
             f.freeFMUState(st)
         if time is not None:
             self.time = time
+            self._run = [time, None, 0]
 
     def reset(self, start_values: Mapping[str, Any] | None = None,
               initialize: bool = True) -> None:
