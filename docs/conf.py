@@ -62,7 +62,6 @@ numpydoc_xref_param_type = False
 # build has no network). Debian's python3-doc ships Python's; none ships Drake's or
 # numpy's.
 intersphinx_mapping = {}
-intersphinx_disabled_reftypes = ["*"]
 for _inv in sorted(Path("/usr/share/doc").glob("python3.*/html/objects.inv")):
     intersphinx_mapping["python"] = ("https://docs.python.org/3", str(_inv))
 intersphinx_timeout = 1

@@ -78,16 +78,16 @@ def prefetch(items: Iterable, depth: int = 2) -> Iterator:
 class BackgroundWriter:
     """Calls of ``write(*args)`` in a thread, in the order submitted.
 
+    After a call of ``write`` failed, the later ones are skipped (their
+    ``done`` still runs) and the next :meth:`submit` or :meth:`close` raises
+    its exception.
+
     Parameters
     ----------
     write : callable
         Called with the arguments of each :meth:`submit`.
     depth : int
         Submitted calls waiting at most; :meth:`submit` blocks beyond.
-
-    After a call of ``write`` failed, the later ones are skipped (their
-    ``done`` still runs) and the next :meth:`submit` or :meth:`close` raises
-    its exception.
     """
 
     def __init__(self, write: Callable[..., Any], depth: int = 2) -> None:

@@ -78,6 +78,9 @@ class SimulatedTimeProgress(_Line):
 class CasesProgress(_Line):
     """``update(failed)`` after each case of a campaign.
 
+    A line reads ``[elapsed s] done/total cases done, r running, f failed, elapsed
+    min, ETA min``; :meth:`line` returns it.
+
     Parameters
     ----------
     total : int
@@ -90,9 +93,6 @@ class CasesProgress(_Line):
         No output.
     every_s : float
         A line at most this often (and always after the last case), s.
-
-    A line reads ``[elapsed s] done/total cases done, r running, f failed, elapsed
-    min, ETA min``; :meth:`line` returns it.
     """
 
     def __init__(self, total: int, already: int = 0, running: Callable[[], int] | None = None,

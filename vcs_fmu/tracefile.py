@@ -137,7 +137,7 @@ def write_csv(path: str | Path, names: Sequence[str], data: np.ndarray,
 
 def signal_columns(time, signals: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
     """Names and data of ``time`` and ``signals`` as columns: a per-joint signal
-    (T, n) becomes ``name_1 .. name_n``, a (T,) one a single column."""
+    (T, n) becomes ``name_1`` to ``name_n``, a (T,) one a single column."""
     cols = [np.asarray(time, dtype=float)[:, None]]
     names = ["time"]
     for name, arr in signals.items():

@@ -22,10 +22,13 @@ import dataclasses
 import importlib
 import inspect
 import json
+import os
 import pkgutil
 import re
+import sys
+import tempfile
 import typing
-from pathlib import Path
+from pathlib import Path, PurePath
 
 from docutils import nodes
 from docutils.parsers.rst import Directive, directives
@@ -72,35 +75,130 @@ def external_origin(module, name: str) -> str | None:
     return f"{origin}.{obj.__qualname__}"
 
 
+#: The modules a user calls (the rest is the packages' inside: the "internals" of the
+#: API index), in the order the index lists them.
+USER_MODULES = (
+    "vcs_fmu", "vcs_fmu.params", "vcs_fmu.sensor", "vcs_fmu.ccore", "vcs_fmu.interface",
+    "vcs_fmu.drake", "vcs_fmu.fmu_instance", "vcs_fmu.replay", "vcs_fmu.logs",
+    "vcs_fmu.signals", "vcs_fmu.results", "vcs_fmu.testing.synthetic",
+    "fmu_build.build",
+    "drake_plant.simulate", "drake_plant.scenario", "drake_plant.testbed",
+    "drake_plant.evaluation.campaign", "drake_plant.evaluation.campaign_file",
+    "drake_plant.evaluation.evaluate",
+    "vcs_cli",
+)
+
+
+#: Folders of the machine that builds the site: no page may show them.
+_MACHINE_FOLDERS = tuple(sorted({str(Path(__file__).resolve().parents[2]), sys.prefix,
+                                 sys.base_prefix, tempfile.gettempdir()}, key=len,
+                                reverse=True))
+
+
+def portable_path(path) -> str | None:
+    """``path`` as a reader's machine would have it: inside the package (relative to the
+    checkout), inside the environment (``<site-packages>/...``); None if neither."""
+    text = str(path)
+    checkout = str(Path(__file__).resolve().parents[2])
+    if text.startswith(checkout + os.sep):
+        return text[len(checkout) + 1:]
+    if "site-packages" + os.sep in text:
+        return "<site-packages>/" + text.split("site-packages" + os.sep, 1)[1]
+    return None
+
+
+def shows_machine_path(obj) -> bool:
+    """Whether the ``repr`` of ``obj`` (a default value, a constant) names a folder of the
+    building machine."""
+    text = repr(obj)
+    return any(folder in text for folder in _MACHINE_FOLDERS)
+
+
+def describe_data(app, what, name, obj, options, lines) -> None:
+    """A constant without a doc comment: not its type's docstring; a path: where it is."""
+    if what not in ("data", "attribute"):
+        return
+    type_doc = inspect.getdoc(type(obj)) or ""
+    if type_doc and "\n".join(lines).strip() == type_doc.strip():
+        lines[:] = []
+    if isinstance(obj, PurePath):
+        shown = portable_path(obj)
+        if shown:
+            lines += ["", f"The path ``{shown}``."]
+
+
+def _kind(obj) -> str:
+    if inspect.isclass(obj):
+        return "autoexception" if issubclass(obj, BaseException) else "autoclass"
+    return "autofunction" if callable(obj) else "autodata"
+
+
+def _summary_table(module: str, names: list[str], caption: str) -> list[str]:
+    """An autosummary table (name, first line of its docstring) of ``names``."""
+    if not names:
+        return []
+    lines = [caption, "-" * len(caption), "", ".. autosummary::", "   :nosignatures:", ""]
+    lines += [f"   {n}" for n in names]
+    return lines + [""]
+
+
+def _module_table(modules: list[str]) -> list[str]:
+    """A two-column table: a module (linked) and the first line of its docstring."""
+    lines = [".. list-table::", "   :widths: 2 5", ""]
+    for m in modules:
+        lines += [f"   * - :mod:`{m}`", f"     - {_first_line(m) or ' '}"]
+    return lines + [""]
+
+
 def _module_page(module: str) -> str:
+    """The page of one module: its docstring, summary tables, then every name."""
     mod = importlib.import_module(module)
     title = f"``{module}``"
-    lines = [title, "=" * len(title), "", f".. automodule:: {module}"]
+    lines = [title, "=" * len(title), "", f".. automodule:: {module}", "   :no-members:", ""]
     exported = list(getattr(mod, "__all__", []))
     own = [n for n in exported if defined_here(mod, n)]
     foreign = [f"``{external_origin(mod, n)}``" for n in exported if external_origin(mod, n)]
     if foreign:
-        lines[3:3] = [f"Also exports, from other libraries: {', '.join(foreign)}.", ""]
-    lines += ["   :no-members:", ""]
-    for n in own:                           # one by one, in __all__ order (data included,
-        obj = getattr(mod, n)               # which autodoc skips when it has no docstring)
-        kind = ("autoexception" if inspect.isclass(obj) and issubclass(obj, BaseException)
-                else "autoclass" if inspect.isclass(obj)
-                else "autofunction" if callable(obj) else "autodata")
-        lines += [f".. {kind}:: {module}.{n}", ""]
-    if hasattr(mod, "__path__"):            # a package: the modules and the re-exports
-        again = [n for n in exported if n not in own]
+        lines += [f"Also exports, from other libraries: {', '.join(foreign)}.", ""]
+    if module not in USER_MODULES:
+        lines += [".. note::", "   An internal module: its names serve the project's own "
+                  "modules and may change", "   between versions. The user-facing API is "
+                  "listed in :doc:`index`.", ""]
+    objs = {n: getattr(mod, n) for n in own}
+    classes = [n for n in own if inspect.isclass(objs[n])
+               and not issubclass(objs[n], BaseException)]
+    functions = [n for n in own if not inspect.isclass(objs[n]) and callable(objs[n])]
+    errors = [n for n in own if inspect.isclass(objs[n]) and issubclass(objs[n], BaseException)]
+    data = [n for n in own if n not in classes + functions + errors]
+    lines += _summary_table(module, classes, "Classes")
+    lines += _summary_table(module, functions, "Functions")
+    lines += _summary_table(module, errors, "Exceptions")
+    lines += _summary_table(module, data, "Constants")
+    if hasattr(mod, "__path__"):            # a package: the re-exports and the modules
+        again = [n for n in exported if n not in own and not external_origin(mod, n)]
         if again:
-            lines += ["Names it exports, documented where they are defined:", ""]
-            for n in (n for n in again if not external_origin(mod, n)):
-                target = f"{getattr(mod, n).__module__}.{getattr(mod, n).__qualname__}"
-                lines.append(f"- :py:obj:`{module}.{n} <{target}>`")
+            lines += ["Names it exports", "----------------", "",
+                      "Documented where they are defined:", "",
+                      ".. list-table::", "   :widths: 2 5", ""]
+            for n in again:
+                obj = getattr(mod, n)
+                target = f"{obj.__module__}.{obj.__qualname__}"
+                doc = (inspect.getdoc(obj) or "").strip().split("\n")[0]
+                lines += [f"   * - :py:obj:`{module}.{n} <{target}>`",
+                          f"     - {doc or ' '}"]
             lines.append("")
         children = [m for m in api_modules()
                     if m.startswith(module + ".") and "." not in m[len(module) + 1:]]
-        lines += [".. toctree::", "   :maxdepth: 1", ""]
-        lines += [f"   {m}" for m in children]
-    return "\n".join(lines) + "\n"
+        if children:
+            lines += ["Modules", "-------", ""] + _module_table(children)
+    if own:
+        lines += ["Reference", "---------", ""]
+        for n in own:                       # one by one, in __all__ order (data included,
+            lines += [f".. {_kind(objs[n])}:: {module}.{n}"]       # which autodoc skips
+            if _kind(objs[n]) == "autodata" and shows_machine_path(objs[n]):
+                lines.append("   :no-value:")
+            lines.append("")
+    return "\n".join(lines) + "\n"        # when it has no docstring)
 
 
 def write_api_pages(app) -> None:
@@ -108,14 +206,28 @@ def write_api_pages(app) -> None:
     out = Path(app.srcdir) / API_DIR
     out.mkdir(exist_ok=True)
     wanted = {}
-    for module in api_modules():
+    modules = api_modules()
+    for module in modules:
         wanted[f"{module}.rst"] = _module_page(module)
     index = ["API reference", "=============", "",
-             "Every public name (a module's ``__all__``) of the three packages: the sensor",
-             "(``vcs_fmu``), the FMU builder (``fmu_build``) and the Drake testbed",
-             "(``drake_plant``). The docstrings follow numpydoc; units are in the names or",
-             "the text.", "", ".. toctree::", "   :maxdepth: 2", ""]
-    index += [f"   {pkg}" for pkg in API_PACKAGES]
+             "The Python API of the three packages: the sensor (``vcs_fmu``), the FMU",
+             "builder (``fmu_build``) and the Drake testbed (``drake_plant``), and the",
+             "command line's entry point (``vcs_cli``). Each module documents the names",
+             "of its ``__all__``; docstrings follow numpydoc, units are in the names or",
+             "the text. The examples of :doc:`../examples/index` call it as a user does.",
+             "", "The user-facing API", "-------------------", ""]
+    index += _module_table([m for m in USER_MODULES if m in modules])
+    index += ["Internals", "---------", "",
+              "The modules the user-facing ones are built from: documented for those",
+              "who change the project; their names may change between versions.", ""]
+    for pkg in API_PACKAGES:
+        inside = [m for m in modules if (m == pkg or m.startswith(pkg + "."))
+                  and m not in USER_MODULES]
+        if inside:
+            index += [f"``{pkg}``", "~" * (len(pkg) + 4), ""] + _module_table(inside)
+    index += [".. toctree::", "   :hidden:", ""]
+    index += [f"   {m}" for m in USER_MODULES if m in modules]
+    index += [f"   {m}" for m in modules if m not in USER_MODULES]
     wanted["index.rst"] = "\n".join(index) + "\n"
     for name, text in wanted.items():       # rewrite only what changed (incremental builds)
         path = out / name
@@ -368,6 +480,7 @@ def escape_absolute_values(app, what, name, obj, options, lines) -> None:
 def setup(app):
     app.connect("builder-inited", write_api_pages)
     app.connect("autodoc-process-docstring", escape_absolute_values)
+    app.connect("autodoc-process-docstring", describe_data)
     app.add_directive("pydrake_system", PydrakeSystem)
     app.add_directive("scenario-keys", ScenarioKeys)
     app.add_directive("sensor-keys", SensorKeys)

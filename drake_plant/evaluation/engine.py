@@ -128,6 +128,11 @@ def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
 class Engine:
     """A batch of keyed tasks on Dask (or in this process).
 
+    Use as a context manager: the cluster starts on entry and stops on exit (or, after
+    :meth:`close` with ``wait=False``, in the background until :meth:`wait_closed`). A
+    local cluster listens on 127.0.0.1 only: nobody else on the network reaches its
+    scheduler, workers or dashboard.
+
     Parameters
     ----------
     workers : int, optional
@@ -151,11 +156,6 @@ class Engine:
         task runs (the tasks' first import of pydrake and the testbed: seconds per
         process). :attr:`warm_up_s` holds each worker's time for it. A worker that
         cannot import them is an error at the start.
-
-    Use as a context manager: the cluster starts on entry and stops on exit (or, after
-    :meth:`close` with ``wait=False``, in the background until :meth:`wait_closed`). A
-    local cluster listens on 127.0.0.1 only: nobody else on the network reaches its
-    scheduler, workers or dashboard.
     """
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None,

@@ -13,7 +13,7 @@ them) often hold what Drake refuses or what the testbed must not simulate:
   converted once to OBJ in a cache keyed by the mesh's content
   (:func:`mesh_cache_dir`); **visual meshes** Drake cannot show are dropped, with one
   note;
-- **a base already welded to ``world``** by the file: the weld is removed, and the
+- **a base already welded** to ``world`` by the file: the weld is removed, and the
   scenario's base pose (``[arm] base_xyz_m``) welds that link instead;
 - **a material defined twice** (ROS tools take the first): later definitions dropped,
   with a note;
