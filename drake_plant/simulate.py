@@ -85,6 +85,16 @@ def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None
         The content of ``result.json``.
     run : RunResult
     testbed : Testbed
+
+    Examples
+    --------
+    >>> from drake_plant.simulate import simulate_scenario
+    >>> result, run, testbed = simulate_scenario("scenarios/quick_box.toml", plots=False,
+    ...                                          write_trace=False)
+    >>> [(c["obstacle"], c["detected"], c["axes_detected"]) for c in result["collisions"]]
+    [('cardboard_box', True, [1, 2, 3])]
+
+    ``examples/first_simulation.py`` writes the outputs too (the site's examples gallery).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if sensor is None:

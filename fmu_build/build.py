@@ -234,6 +234,21 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
         only when complete and valid, so a failure leaves nothing behind).
     BuildError
         Compilation or validation failed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fmu_build.build import build_fmu
+    >>> from vcs_fmu import SensorParams
+    >>> out = Path(tempfile.mkdtemp()) / "VirtualCollisionSensor3.fmu"
+    >>> fmu = build_fmu(out, n_joints=6, fmi_version="3",
+    ...                 params=SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=8.0))
+    >>> fmu.name
+    'VirtualCollisionSensor3.fmu'
+
+    The FMU in fmpy, fed a robot's currents: ``examples/fmu_fmpy.py`` (the site's examples
+    gallery).
     """
     fmi_version = str(fmi_version)
     if fmi_version not in ("2", "3"):

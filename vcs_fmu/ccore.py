@@ -243,6 +243,26 @@ class CSensor:
     ------
     ValueError
         The C core rejected a parameter (the message names it).
+
+    Examples
+    --------
+    The C core gives the reference's flags, on the currents of a synthetic robot with a
+    collision on joint 2 at 6.4 s:
+
+    >>> import numpy as np
+    >>> from vcs_fmu import SensorParams, VirtualCollisionSensor
+    >>> from vcs_fmu.ccore import CSensor
+    >>> from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
+    >>> trace = inject_collision(cyclic_currents(n_joints=2, cycles=4, seed=1), 6.4, joints=(1,))
+    >>> params = SensorParams(n_joints=2, learning_cycles=2, cycle_period_s=2.0)
+    >>> request = trace.time >= 0.5
+    >>> c = CSensor(params).run(trace.measured_current, trace.model_current, request)
+    >>> py = VirtualCollisionSensor(params).run(trace.measured_current, trace.model_current,
+    ...                                         request)
+    >>> bool(np.array_equal(c.collision, py.collision))
+    True
+    >>> float(trace.time[c.collision_any.argmax()])        # the first flag, s
+    6.412
     """
 
     def __init__(self, params: SensorParams | None = None, buffer_capacity: int | None = None,

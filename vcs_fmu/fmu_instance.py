@@ -218,6 +218,20 @@ class FmuCoSimulation:
     -----
     Every message of the FMU is also kept in :attr:`messages` as
     ``(status, category, message)`` tuples.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fmu_build.build import build_fmu
+    >>> from vcs_fmu.fmu_instance import FmuCoSimulation
+    >>> fmu = build_fmu(Path(tempfile.mkdtemp()) / "VirtualCollisionSensor.fmu", n_joints=2)
+    >>> with FmuCoSimulation(fmu) as instance:
+    ...     instance.set("measured_current", [1.0, 2.0])
+    ...     instance.set("model_current", [1.0, 2.0])
+    ...     instance.do_step(0.01)                           # ten samples of 1 ms
+    ...     instance.get("collision_any")
+    array([False])
     """
 
     def __init__(self, filename: str | Path, instance_name: str = "instance",

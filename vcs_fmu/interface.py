@@ -94,6 +94,14 @@ def make_sensor(kind: str, params: SensorParams | None = None) -> CollisionSenso
         An unknown name.
     vcs_fmu.native.NativeLibraryError
         ``"c"`` and the package's C core is missing or stale.
+
+    Examples
+    --------
+    >>> from vcs_fmu import SensorParams, make_sensor
+    >>> sensor = make_sensor("c", SensorParams(n_joints=2))
+    >>> out = sensor.step([1.0, 2.0], [1.0, 2.0])          # measured, model current, A
+    >>> bool(out.collision_any), out.residue.shape
+    (False, (2,))
     """
     if kind == "python":
         from vcs_fmu.sensor import VirtualCollisionSensor

@@ -325,6 +325,18 @@ class SensorParams:
         long wait (the frozen bin of a dwell is one visit) does not speed it
         up. A visit in which a sample was flagged as a collision (either
         test, any joint) never moves it. At least dt (a step above 1 is 1).
+
+    Examples
+    --------
+    >>> from vcs_fmu import SensorParams
+    >>> p = SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=8.0)
+    >>> p.learning_duration_s
+    24.0
+    >>> p.basic().alpha                  # the paper's basic sensor (Remark 4)
+    1.0
+    >>> SensorParams(n_joints=2, filter_cutoff_hz=900.0)
+    Traceback (most recent call last):
+    ValueError: filter_cutoff_hz: ...
     """
 
     n_joints: int = 6

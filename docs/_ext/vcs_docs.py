@@ -118,8 +118,9 @@ def describe_data(app, what, name, obj, options, lines) -> None:
     """A constant without a doc comment: not its type's docstring; a path: where it is."""
     if what not in ("data", "attribute"):
         return
-    type_doc = inspect.getdoc(type(obj)) or ""
-    if type_doc and "\n".join(lines).strip() == type_doc.strip():
+    type_doc = (inspect.getdoc(type(obj)) or "").strip()
+    text = [line.strip() for line in lines if line.strip()]
+    if type_doc and text and text[0] == type_doc.splitlines()[0].strip():
         lines[:] = []
     if isinstance(obj, PurePath):
         shown = portable_path(obj)

@@ -171,6 +171,20 @@ def run_campaign(campaign: Campaign | str | Path, out: str | Path, workers: int 
     dict
         ``ran`` (cases run now), ``skipped`` (already done), ``failed``,
         ``rows`` (all rows on disk), ``wall_s``.
+
+    Examples
+    --------
+    One case of ``scenarios/campaigns/tiny.toml`` (of four), in this process:
+
+    >>> import tempfile
+    >>> from drake_plant.evaluation.campaign import run_campaign
+    >>> done = run_campaign("scenarios/campaigns/tiny.toml", tempfile.mkdtemp(), serial=True,
+    ...                     cases=[0], quiet=True)
+    >>> done["ran"], done["failed"]
+    (1, 0)
+
+    The whole campaign with its report: ``examples/small_campaign.py`` (the site's
+    examples gallery).
     """
     if not isinstance(campaign, Campaign):
         campaign = load_campaign(campaign)

@@ -417,6 +417,22 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
     ValueError
         Sizes that do not match the arm, a sensor ``dt`` that is not a whole number
         of plant steps, an unknown ``sensor``.
+
+    Examples
+    --------
+    The glue of ``examples/ur5_diagram.py`` (the whole diagram, run, with its output:
+    the site's examples gallery), where ``plant``, ``ur5``, ``controller_plant`` (the
+    controller's model of the arm) and ``reference`` (the output ports of the reference
+    [q; v] and vd) are the user's diagram's::
+
+        wrong_model = internal_model_context(controller_plant, mass_frac=0.05)
+        vcs = add_collision_sensor(
+            builder, plant, ur5, torque_constant_nm_a=[13.5, 13.5, 13.5, 9.5, 9.5, 9.5],
+            reference=reference, internal_model=controller_plant,
+            internal_model_context=wrong_model, sensor="c", noise_rms_a=0.02,
+            quantization_a=0.005,
+            params=SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=3.2))
+        collision_log = LogVectorOutput(vcs.get_collision_output_port(), builder, 1e-3)
     """
     if sensor not in SENSOR_KINDS:
         raise ValueError(f"sensor: one of {', '.join(SENSOR_KINDS)}, got {sensor!r}")
@@ -497,6 +513,27 @@ def connect_sensor(builder: DiagramBuilder, system, *, measured_current, model_c
     Returns
     -------
     The system, added.
+
+    Examples
+    --------
+    The sensor on two currents a diagram already has (here constant sources):
+
+    >>> from pydrake.systems.analysis import Simulator
+    >>> from pydrake.systems.framework import DiagramBuilder
+    >>> from pydrake.systems.primitives import ConstantVectorSource
+    >>> from vcs_fmu import SensorParams
+    >>> from vcs_fmu.drake import CoreCollisionSensorSystem, connect_sensor
+    >>> builder = DiagramBuilder()
+    >>> measured = builder.AddSystem(ConstantVectorSource([1.0, 2.0]))
+    >>> model = builder.AddSystem(ConstantVectorSource([1.0, 2.0]))
+    >>> sensor = connect_sensor(builder, CoreCollisionSensorSystem(SensorParams(n_joints=2)),
+    ...                         measured_current=measured.get_output_port(),
+    ...                         model_current=model.get_output_port())
+    >>> simulator = Simulator(builder.Build())
+    >>> _ = simulator.AdvanceTo(0.5)
+    >>> context = sensor.GetMyContextFromRoot(simulator.get_context())
+    >>> sensor.get_collision_any_output_port().Eval(context)
+    array([0.])
     """
     inputs = {"measured_current": measured_current, "model_current": model_current,
               "adapt_request": adapt_request, "supervision_scale": supervision_scale,

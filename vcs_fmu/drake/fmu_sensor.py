@@ -78,6 +78,14 @@ class FmuSensorSystem(FmuSystem):
     fmu_path : path, optional
         A sensor FMU built by ``vcs build-fmu`` for ``params.n_joints``
         joints, used instead of building one.
+
+    Examples
+    --------
+    >>> from vcs_fmu import SensorParams
+    >>> from vcs_fmu.drake import FmuSensorSystem
+    >>> sensor = FmuSensorSystem(SensorParams(n_joints=2))     # builds (once) a 2-joint FMU
+    >>> sensor.get_collision_output_port().size()
+    2
     """
 
     def __init__(self, params: SensorParams | None = None, fmi_version: str | None = None,

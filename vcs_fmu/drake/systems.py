@@ -307,6 +307,22 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     ----------
     params : SensorParams, optional
         Sensor parameters (default ``SensorParams()``).
+
+    Examples
+    --------
+    >>> from pydrake.systems.analysis import Simulator
+    >>> from vcs_fmu import SensorParams
+    >>> from vcs_fmu.drake import CoreCollisionSensorSystem
+    >>> sensor = CoreCollisionSensorSystem(SensorParams(n_joints=2))
+    >>> context = sensor.CreateDefaultContext()
+    >>> sensor.get_measured_current_input_port().FixValue(context, [1.0, 2.0])  # doctest: +ELLIPSIS
+    <...>
+    >>> sensor.get_model_current_input_port().FixValue(context, [1.0, 2.5])  # doctest: +ELLIPSIS
+    <...>
+    >>> simulator = Simulator(sensor, context)
+    >>> _ = simulator.AdvanceTo(1.0)
+    >>> sensor.get_residue_output_port().Eval(context).round(3)     # I - I_DM, filtered
+    array([ 0. , -0.5])
     """
 
     def __init__(self, params: SensorParams | None = None) -> None:

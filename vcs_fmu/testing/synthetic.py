@@ -89,7 +89,15 @@ def inject_collision(trace: SyntheticTrace, onset_s: float, joints=(1,),
     """Add a collision: from ``onset_s`` the measured current of ``joints``
     rises at ``rise_a_per_s`` up to ``peak_a`` (a compliant obstacle being
     pushed), the model current unchanged; with ``duration_s`` it is cleared
-    then, falling at the same rate (the obstacle removed). Returns a new trace."""
+    then, falling at the same rate (the obstacle removed). Returns a new trace.
+
+    Examples
+    --------
+    >>> from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
+    >>> trace = inject_collision(cyclic_currents(n_joints=2, cycles=4, seed=1), 6.4, joints=(1,))
+    >>> trace.measured_current.shape, trace.collision_onset_s, trace.collision_joints
+    ((8000, 2), 6.4, (1,))
+    """
     meas = trace.measured_current.copy()
     dt_rel = np.clip(trace.time - onset_s, 0.0, None)
     bump = np.minimum(rise_a_per_s * dt_rel, peak_a)
