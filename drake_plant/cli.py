@@ -3,14 +3,18 @@
 
 from __future__ import annotations
 
-from vcs_fmu.cli import lazy_command
+from vcs_fmu.cli import SUBCOMMAND_FORMATTER, examples_epilog, lazy_command
 
 __all__ = ["register_evaluation", "register_simulate"]
 
 
 def register_simulate(sub) -> None:
     """Add ``vcs simulate`` to the ``vcs`` sub-parsers."""
-    p = sub.add_parser("simulate", help="simulate a scenario with the sensor in the loop")
+    p = sub.add_parser("simulate", help="simulate a scenario with the sensor in the loop",
+                       formatter_class=SUBCOMMAND_FORMATTER, epilog=examples_epilog(
+                           "vcs simulate scenarios/default.toml --out out/demo",
+                           "vcs simulate scenarios/quick_box.toml --sensor fmu --out out/qb_fmu",
+                           "vcs simulate scenarios/ur5.toml --html"))
     p.add_argument("scenario", help="scenario file (TOML)")
     p.add_argument("--sensor", choices=["python", "c", "fmu"], default=None,
                    help="python: the reference; c: the C core (ctypes); fmu: the FMU (fmpy) "
@@ -24,7 +28,10 @@ def register_simulate(sub) -> None:
 
 def register_evaluation(sub) -> None:
     """Add ``vcs evaluate`` and ``vcs campaign`` to the ``vcs`` sub-parsers."""
-    p = sub.add_parser("evaluate", help="run a folder of scenarios and write a report")
+    p = sub.add_parser("evaluate", help="run a folder of scenarios and write a report",
+                       formatter_class=SUBCOMMAND_FORMATTER, epilog=examples_epilog(
+                           "vcs evaluate scenarios/paper --out out/report",
+                           "vcs evaluate scenarios/paper --sensor c --workers 2"))
     p.add_argument("folder", help="folder of scenario files (the paper's: scenarios/paper)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder: one result per run, report.md (default out/report)")
@@ -38,7 +45,12 @@ def register_evaluation(sub) -> None:
                    help="address of a running Dask scheduler (tcp://host:8786)")
     p.set_defaults(run=lazy_command("drake_plant.evaluation.evaluate", "cli_evaluate"))
 
-    p = sub.add_parser("campaign", help="run many variants of a scenario on Dask and score them")
+    p = sub.add_parser("campaign", help="run many variants of a scenario on Dask and score them",
+                       formatter_class=SUBCOMMAND_FORMATTER, epilog=examples_epilog(
+                           "vcs campaign scenarios/campaigns/tiny.toml --out out/tiny --workers 2",
+                           "vcs campaign scenarios/campaigns/box_spread.toml --out out/bs --resume",
+                           "vcs campaign scenarios/campaigns/box_spread.toml --case 17",
+                           "vcs campaign my.toml --scheduler tcp://HOST:8786"))
     p.add_argument("campaign", help="campaign file (TOML)")
     p.add_argument("--out", default=None, help="output folder (default out/<campaign name>)")
     p.add_argument("--scheduler", default=None,

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
-from vcs_fmu.cli import lazy_command
+from vcs_fmu.cli import SUBCOMMAND_FORMATTER, examples_epilog, lazy_command
 
 __all__ = ["register"]
 
 
 def register(sub) -> None:
     """Add ``vcs build-fmu`` to the ``vcs`` sub-parsers."""
-    p = sub.add_parser("build-fmu", help="package the sensor as an FMI co-simulation FMU")
+    p = sub.add_parser("build-fmu", help="package the sensor as an FMI co-simulation FMU",
+                       formatter_class=SUBCOMMAND_FORMATTER, epilog=examples_epilog(
+                           "vcs build-fmu --joints 6 --out VirtualCollisionSensor.fmu",
+                           "vcs build-fmu --joints 6 --fmi-version 3 "
+                           "--out VirtualCollisionSensor3.fmu",
+                           "vcs build-fmu --params params.toml --integer-enum-copies"))
     p.add_argument("--joints", type=int, default=None, metavar="N",
                    help="joints the FMU is built for (its n_joints, a constant of the FMU); "
                         "default: n_joints of --params if it sets it, else 6")

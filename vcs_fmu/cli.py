@@ -25,6 +25,7 @@ from vcs_fmu.outputs import OutputError
 
 __all__ = [
     "build_parser",
+    "examples_epilog",
     "lazy_command",
     "main",
     "register",
@@ -46,6 +47,16 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def examples_epilog(*commands: str) -> str:
+    """The epilog of a sub-command's parser: its usage examples, one command a line (shown
+    by ``--help`` as written, and by the command-line reference as a code block)."""
+    return "examples::\n\n" + "\n".join("  " + c for c in commands)
+
+
+#: The formatter of every sub-command: the examples of its epilog keep their lines.
+SUBCOMMAND_FORMATTER = argparse.RawDescriptionHelpFormatter
+
+
 def lazy_command(module: str, function: str) -> Callable[[argparse.Namespace], int]:
     """The runner of a sub-command: ``module.function(args)``, imported when it runs."""
     def run(args: argparse.Namespace) -> int:
@@ -58,7 +69,12 @@ def register(sub) -> None:
     """Add ``vcs replay`` (the sensor on a recorded log) to the ``vcs`` sub-parsers."""
     p = sub.add_parser("replay", help="run the sensor on recorded currents (CSV or Parquet)",
                        description="Run the sensor on a recorded log, streaming: result.json, "
-                       "the trace and one plot per joint in the output folder.")
+                       "the trace and one plot per joint in the output folder.",
+                       formatter_class=SUBCOMMAND_FORMATTER, epilog=examples_epilog(
+                           "vcs replay run.csv --params params.toml --out out/run",
+                           "vcs replay run.parquet --sensor python --trace none",
+                           "vcs replay rtde.csv --measured-prefix actual_current_ "
+                           "--model-prefix target_current_ --time-column timestamp"))
     p.add_argument("trace", metavar="LOG",
                    help="CSV (header row) or Parquet (.parquet) log with a time column and "
                    "per-joint measured and model currents")

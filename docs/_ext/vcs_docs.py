@@ -381,26 +381,50 @@ class CampaignKeys(Directive):
 
 
 # -- JSON Schemas ---------------------------------------------------------------------------
-def _schema_rows(schema: dict, prefix: str = "") -> list[list[str]]:
+def _schema_type(prop: dict, root: dict) -> str:
+    """A property's type as a reader says it: its ``type``, or the types of its
+    ``$ref`` / ``anyOf`` / ``oneOf``, with the allowed values of an ``enum``."""
+    if "$ref" in prop and prop["$ref"].startswith("#/"):
+        target = root
+        for part in prop["$ref"][2:].split("/"):
+            target = target.get(part, {})
+        return _schema_type({**target, **{k: v for k, v in prop.items() if k != "$ref"}},
+                            root)
+    kind = prop.get("type", "")
+    kind = " or ".join(kind) if isinstance(kind, list) else kind
+    if not kind:
+        alternatives = prop.get("anyOf") or prop.get("oneOf") or []
+        kind = " or ".join(dict.fromkeys(filter(None, (_schema_type(a, root)
+                                                       for a in alternatives))))
+    if kind == "array" and isinstance(prop.get("items"), dict):
+        inner = _schema_type(prop["items"], root)
+        if inner and inner != "object":
+            kind = f"array of {inner}"
+    if "enum" in prop:
+        kind += (" " if kind else "") + "(" + ", ".join(json.dumps(v) for v in prop["enum"]) + ")"
+    if "const" in prop:
+        kind += (" " if kind else "") + json.dumps(prop["const"])
+    return kind or "any"
+
+
+def _schema_rows(schema: dict, prefix: str = "", root: dict | None = None) -> list[list[str]]:
+    root = schema if root is None else root
     rows = []
     required = set(schema.get("required", []))
     for name, prop in schema.get("properties", {}).items():
-        kind = prop.get("type", "")
-        kind = " or ".join(kind) if isinstance(kind, list) else kind
-        if "enum" in prop:
-            kind += " (" + ", ".join(json.dumps(v) for v in prop["enum"]) + ")"
         need = "required" if name in required else "optional"
-        rows.append([prefix + name, kind, need, prop.get("description", "")])
+        rows.append([prefix + name, _schema_type(prop, root), need,
+                     prop.get("description", "")])
         if prop.get("type") == "object" or "properties" in prop:
-            rows += _schema_rows(prop, prefix + name + ".")
+            rows += _schema_rows(prop, prefix + name + ".", root)
         items = prop.get("items")
         if isinstance(items, dict) and "properties" in items:
-            rows += _schema_rows(items, prefix + name + "[].")
+            rows += _schema_rows(items, prefix + name + "[].", root)
     return rows
 
 
 class JsonSchema(Directive):
-    """A JSON Schema file (path relative to the checkout) as a table, then in full."""
+    """A JSON Schema file (path relative to the checkout) as a table, then in full, folded."""
 
     required_arguments = 1
     option_spec = {"no-source": directives.flag}
@@ -413,13 +437,16 @@ class JsonSchema(Directive):
         out = []
         if schema.get("description"):
             out.append(nodes.paragraph(text=schema["description"]))
-        out.append(_table(["field", "type", "", "meaning"], _schema_rows(schema),
+        out.append(_table(["field", "type", "presence", "meaning"], _schema_rows(schema),
                           [3, 2, 1, 6]))
         if "no-source" not in self.options:
             text = json.dumps(schema, indent=2)
             block = nodes.literal_block(text, text, language="json")
-            out.append(nodes.paragraph(text=f"The schema ({self.arguments[0]}):"))
+            out.append(nodes.raw("", f'<details class="vcs-fold"><summary>The schema '
+                                     f'({self.arguments[0]}, {len(text.splitlines())} '
+                                     f'lines)</summary>', format="html"))
             out.append(block)
+            out.append(nodes.raw("", "</details>", format="html"))
         return out
 
 
@@ -478,10 +505,22 @@ def escape_absolute_values(app, what, name, obj, options, lines) -> None:
                            for p in parts)
 
 
+#: URL schemes that name a network address, not a page: shown as code, never as a link.
+_NOT_LINKS = ("tcp://", "tls://", "ws://", "inproc://", "ucx://")
+
+
+def unlink_addresses(app, doctree, docname) -> None:
+    """A ``tcp://host:8786`` in the text (docutils makes it a link): code, not a dead link."""
+    for ref in list(doctree.findall(nodes.reference)):
+        if ref.get("refuri", "").startswith(_NOT_LINKS):
+            ref.replace_self(nodes.literal(text=ref.astext()))
+
+
 def setup(app):
     app.connect("builder-inited", write_api_pages)
     app.connect("autodoc-process-docstring", escape_absolute_values)
     app.connect("autodoc-process-docstring", describe_data)
+    app.connect("doctree-resolved", unlink_addresses)
     app.add_directive("pydrake_system", PydrakeSystem)
     app.add_directive("scenario-keys", ScenarioKeys)
     app.add_directive("sensor-keys", SensorKeys)
