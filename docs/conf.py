@@ -41,6 +41,40 @@ exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
 myst_enable_extensions = ["colon_fence", "deflist", "dollarmath", "amsmath"]
 myst_heading_anchors = 3
 
+# Equations: MathJax from the package jupyter-server-mathjax when installed (the docs
+# extra), copied into the site, so a page read offline renders them too; else from the
+# web (Sphinx's default).
+try:
+    import jupyter_server_mathjax
+
+    MATHJAX_DIR = Path(jupyter_server_mathjax.__file__).parent / "static"
+    mathjax_path = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full"
+    # MathJax 2 reads the math Sphinx marks (class "math"), nothing else of the page
+    mathjax2_config = {"tex2jax": {"inlineMath": [["\\(", "\\)"]],
+                                   "displayMath": [["\\[", "\\]"]],
+                                   "processEscapes": False, "processClass": "math",
+                                   "ignoreClass": "tex2jax_ignore"}}
+    myst_update_mathjax = False         # MyST's settings are MathJax 3's
+except ImportError:
+    MATHJAX_DIR = None
+
+
+def _copy_mathjax(app, exception) -> None:
+    """MathJax 2 into ``_static/mathjax`` (its scripts, fonts and extensions: no
+    translations, no SVG output)."""
+    import shutil
+
+    if exception is None and MATHJAX_DIR is not None and app.builder.format == "html":
+        target = Path(app.outdir) / "_static" / "mathjax"
+        if not (target / "MathJax.js").exists():
+            shutil.copytree(MATHJAX_DIR, target, dirs_exist_ok=True,
+                            ignore=shutil.ignore_patterns("localization", "SVG", "*.txt"))
+
+
+def setup(app):
+    app.connect("build-finished", _copy_mathjax)
+
+
 # Options and code as typed: no curly quotes, no en dash for "--" (a pasted
 # ``--params`` must work).
 smartquotes = False

@@ -1,18 +1,23 @@
 """The documentation site: it builds without a warning, and its generated pages cover the code.
 
-The site is built once (``sphinx-build -W``, as ``make docs``) into a temporary folder; the
-tests read its ``objects.inv`` (every documented Python object) and its HTML.
+The site is built once (``sphinx-build -W``, as ``make docs``, the examples gallery run)
+into a temporary folder; the tests read its ``objects.inv`` (every documented Python object)
+and its HTML as a reader gets it: examples that ran, figures, rendered markup, no path of the
+machine that built it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import doctest
 import html
 import importlib
 import inspect
+import json
 import re
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -174,3 +179,189 @@ def test_the_readme_fits_one_screen_and_its_links_exist():
     assert len(local) >= 5
     for link in local:
         assert (ROOT / link).exists(), link
+
+
+#: Reference roles and reST literals that a page must never show as text.
+UNRENDERED = re.compile(r":(?:meth|class|func|mod|attr|data|obj|exc|doc|ref):`|``")
+
+
+def _conf():
+    """The gallery's configuration of docs/conf.py (without running Sphinx)."""
+    namespace: dict = {"__file__": str(ROOT / "docs" / "conf.py")}
+    exec(compile((ROOT / "docs" / "conf.py").read_text(), "conf.py", "exec"), namespace)
+    return namespace
+
+
+def _visible_text(raw: str) -> str:
+    """A page's text as a reader sees it, code blocks and scripts left out."""
+    raw = re.sub(r"<(script|style)\b.*?</\1>", " ", raw, flags=re.S)
+    raw = re.sub(r"<pre\b.*?</pre>", " ", raw, flags=re.S)
+    raw = re.sub(r"<code\b.*?</code>", " ", raw, flags=re.S)
+    return " ".join(html.unescape(re.sub(r"<[^>]+>", " ", raw)).split())
+
+
+def _pages(out: Path) -> list[Path]:
+    """Every page of the site but the highlighted sources (``_modules``, code)."""
+    return [p for p in out.rglob("*.html") if "_modules" not in p.parts]
+
+
+@pytest.mark.slow
+def test_every_gallery_example_ran_and_its_page_shows_its_output_and_figures(site):
+    run, out = site
+    assert run.returncode == 0, run.stderr[-4000:]
+    conf = _conf()
+    names = conf["vcs_gallery_examples"]
+    assert {"sensor_python", "replay_log", "fmu_fmpy", "ur5_diagram",
+            "small_campaign"} <= set(names)
+    for name in names:
+        record = json.loads((out / "_gallery" / name / "run.json").read_text())
+        assert record["returncode"] == 0, (name, record["stderr"])
+        assert record["figures"], name
+        page = (out / "examples" / f"{name}.html").read_text()
+        assert 'class="highlight-text notranslate vcs-example-output' in page \
+            or "vcs-example-output" in page, name
+        printed = record["stdout"].strip().splitlines()
+        assert printed and html.escape(printed[0]) in page, name     # what it printed
+        images = re.findall(r'<img [^>]*src="([^"]+)"', page)
+        assert images, name
+        for src in images:                                            # each figure is there
+            assert (out / "examples" / src).resolve().is_file(), (name, src)
+    gallery = (out / "examples" / "index.html").read_text()
+    for name in names:
+        assert f'href="{name}.html"' in gallery, name
+
+
+@pytest.mark.slow
+def test_the_front_page_shows_install_quick_starts_and_the_sensor_s_picture(site):
+    _, out = site
+    page = (out / "index.html").read_text()
+    text = _text(out / "index.html")
+    for words in ("make venv", "pip install", "pip wheel", "Python 3.11",
+                  "Quick start: Python", "Quick start: a Drake diagram", "Quick start: the FMU"):
+        assert words in text, words
+    assert "add_collision_sensor" in text                      # the UR5 glue, included
+    image = re.search(r'<img [^>]*src="(_images/[^"]+)"', page)
+    assert image and (out / image.group(1)).is_file()
+    assert "toctree-wrapper" not in page.split('<article', 1)[1]   # no contents tree in the body
+    assert 'href="getting-started.html"' in page
+
+
+@pytest.mark.slow
+def test_no_page_holds_a_path_of_the_machine_that_built_it(site):
+    _, out = site
+    folders = {str(ROOT), str(out.parent), str(out), tempfile.gettempdir() + "/",
+               sys.prefix}
+    found = []
+    for page in _pages(out) + list(out.rglob("*.txt")):
+        text = page.read_text(errors="replace")
+        for folder in folders:
+            if folder in text:
+                found.append((str(page.relative_to(out)), folder))
+    assert found == []
+    committed = [p for p in (ROOT / "docs").rglob("*")
+                 if p.is_file() and p.suffix in (".md", ".json", ".rst", ".py", ".toml")
+                 and "api" not in p.relative_to(ROOT / "docs").parts[:1]
+                 and "examples" not in p.relative_to(ROOT / "docs").parts[:1]]
+    assert any(p.name == "summary.json" for p in committed)
+    for p in committed:                       # committed outputs: no developer's folder
+        text = p.read_text(errors="replace")
+        assert not re.search(r"(?<![\w.])/(?:work|tmp|home|root|Users)/\S", text), p
+
+
+@pytest.mark.slow
+def test_no_page_shows_a_rest_role_or_literal_unrendered(site):
+    _, out = site
+    bad = []
+    for page in _pages(out):
+        text = _visible_text(page.read_text())
+        for m in UNRENDERED.finditer(text):
+            bad.append((str(page.relative_to(out)), text[max(0, m.start() - 60):m.end() + 40]))
+    assert bad == []
+    for page in _pages(out):                  # numpydoc's misparse: text as empty terms
+        assert "</strong></dt><dd></dd>" not in page.read_text(), page
+
+
+@pytest.mark.slow
+def test_the_sensor_guide_s_equations_are_rendered_by_mathjax(site):
+    _, out = site
+    page = (out / "guide" / "sensor.html").read_text()
+    assert "mathjax" in page.lower()                          # the script is loaded
+    display = re.findall(r'<div class="math[^"]*">\s*\\\[(.*?)\\\]', page, flags=re.S)
+    inline = re.findall(r'<span class="math[^"]*">\\\((.*?)\\\)</span>', page)
+    assert any("S_{coll" in d and "\\alpha" in d for d in display), display
+    assert any("I_{DM" in i for i in inline)
+    assert "S_coll = alpha" not in _visible_text(page)        # no equation left as text
+
+
+@pytest.mark.slow
+def test_the_api_pages_have_summary_tables_return_types_and_no_undocumented_lists(site):
+    _, out = site
+    index = (out / "api" / "index.html").read_text()
+    assert "The user-facing API" in index and "Internals" in index
+    user = index.split("Internals", 1)[0]
+    assert "vcs_fmu.drake" in user and "vcs_fmu.lowpass" not in user
+    params = (out / "api" / "vcs_fmu.params.html").read_text()
+    assert 'class="autosummary' in params or "autosummary" in params
+    assert params.count('id="vcs_fmu.params.SensorParams.filter_cutoff_hz"') == 0  # once: in
+    assert params.count("filter_cutoff_hz") >= 1                                 # Parameters
+    ccore = _visible_text((out / "api" / "vcs_fmu.ccore.html").read_text())
+    assert "→" in ccore                                       # a return type in a signature
+    for module in ("vcs_fmu.ccore", "vcs_fmu.drake.diagram", "fmu_build.build",
+                   "drake_plant.simulate", "drake_plant.evaluation.campaign"):
+        assert "Examples" in (out / "api" / f"{module}.html").read_text(), module
+
+
+@pytest.mark.slow
+def test_the_cli_reference_shows_examples_plain_options_and_no_address_link(site):
+    _, out = site
+    page = (out / "reference" / "cli.html").read_text()
+    assert "\u2013params" not in page and "--params" in html.unescape(page)
+    assert 'href="tcp:' not in page
+    assert page.count("examples:") >= 5                     # one per sub-command
+    assert "Default:" not in page                            # the help says each default once
+
+
+@pytest.mark.slow
+def test_the_site_shows_its_version_and_a_changelog(site):
+    from importlib import metadata
+
+    _, out = site
+    version = metadata.version("vcs-fmu")
+    assert version in (out / "index.html").read_text()
+    assert (out / "changelog.html").is_file()
+    schemas = (out / "reference" / "schemas.html").read_text()
+    assert "<details" in schemas                              # the JSON Schemas folded
+
+
+def _api_doctests():
+    finder = doctest.DocTestFinder()
+    tests = []
+    for name in vcs_docs.api_modules():
+        for test in finder.find(importlib.import_module(name)):
+            if test.examples:
+                tests.append(test)
+    return tests
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(vcs_docs is None, reason="docutils is not installed")
+def test_the_examples_of_the_api_reference_run(monkeypatch):
+    monkeypatch.chdir(ROOT)               # examples name the checkout's scenario files
+    tests = _api_doctests()
+    names = {t.name for t in tests}
+    for needed in ("vcs_fmu.params.SensorParams", "vcs_fmu.ccore.CSensor",
+                   "vcs_fmu.interface.make_sensor", "vcs_fmu.drake.diagram.connect_sensor",
+                   "vcs_fmu.drake.fmu_sensor.FmuSensorSystem",
+                   "vcs_fmu.fmu_instance.FmuCoSimulation", "fmu_build.build.build_fmu",
+                   "drake_plant.simulate.simulate_scenario",
+                   "drake_plant.evaluation.campaign.run_campaign"):
+        assert needed in names, needed
+    flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE | doctest.IGNORE_EXCEPTION_DETAIL
+    failed = []
+    for test in tests:
+        runner = doctest.DocTestRunner(optionflags=flags, verbose=False)
+        report = []
+        runner.run(test, out=report.append)
+        if runner.failures:
+            failed.append((test.name, "".join(report)[-2000:]))
+    assert failed == []

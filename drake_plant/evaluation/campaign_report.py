@@ -108,9 +108,19 @@ def _levels(campaign, rows: list[dict]) -> list[tuple[str, str, list[dict]]]:
     return out
 
 
+def _as_given(path) -> str:
+    """A campaign file's path relative to the working folder when it is inside it (what a
+    user typed, and no folder of this machine in a report that is shared)."""
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def summarize(campaign, rows: list[dict]) -> dict[str, Any]:
     """The numbers of the report, JSON-able."""
-    out: dict[str, Any] = {"campaign": campaign.name, "file": str(campaign.path),
+    out: dict[str, Any] = {"campaign": campaign.name, "file": _as_given(campaign.path),
                            "n_cases": campaign.n_cases, "sensors": {}, "confidence": CONFIDENCE}
     cases_with_rows = {r["case"] for r in rows}
     out["cases_done"] = len(cases_with_rows)
