@@ -132,9 +132,11 @@ def test_every_scenario_key_is_in_the_generated_key_reference(site):
         for f in dataclasses.fields(cls):
             assert f'<span class="pre">{f.name}</span>' in text, (table_name, f.name)
     sensor = _text(page).split("[sensor]", 1)[1]
+    meanings = vcs_docs.sensor_meanings()
     for f in dataclasses.fields(SensorParams):
         if f.name not in ("n_joints", "dt"):
             assert f" {f.name} " in sensor, f.name
+            assert meanings[f.name] and meanings[f.name][:40] in sensor, f.name
 
 
 @pytest.mark.slow
@@ -151,6 +153,7 @@ def test_every_campaign_key_is_in_the_generated_key_reference(site):
         text = _section(page, "campaign-" + vcs_docs.nodes.make_id(table_name))
         for k in ks:
             assert f'<span class="pre">{k}</span>' in text, (table_name, k)
+            assert campaign_file.KEY_MEANINGS[k] in html.unescape(text), k  # its meaning
 
 
 @pytest.mark.slow
@@ -200,6 +203,11 @@ def _visible_text(raw: str) -> str:
     return " ".join(html.unescape(re.sub(r"<[^>]+>", " ", raw)).split())
 
 
+def _article(raw: str) -> str:
+    """The page's own content (the theme's navigation left out)."""
+    return raw.split("<article", 1)[1].split("</article>", 1)[0]
+
+
 def _pages(out: Path) -> list[Path]:
     """Every page of the site but the highlighted sources (``_modules``, code)."""
     return [p for p in out.rglob("*.html") if "_modules" not in p.parts]
@@ -242,7 +250,7 @@ def test_the_front_page_shows_install_quick_starts_and_the_sensor_s_picture(site
     assert "add_collision_sensor" in text                      # the UR5 glue, included
     image = re.search(r'<img [^>]*src="(_images/[^"]+)"', page)
     assert image and (out / image.group(1)).is_file()
-    assert "toctree-wrapper" not in page.split('<article', 1)[1]   # no contents tree in the body
+    assert "toctree-l1" not in _article(page)                  # no contents tree in the body
     assert 'href="getting-started.html"' in page
 
 
@@ -296,9 +304,9 @@ def test_the_sensor_guide_s_equations_are_rendered_by_mathjax(site):
 @pytest.mark.slow
 def test_the_api_pages_have_summary_tables_return_types_and_no_undocumented_lists(site):
     _, out = site
-    index = (out / "api" / "index.html").read_text()
+    index = _article((out / "api" / "index.html").read_text())
     assert "The user-facing API" in index and "Internals" in index
-    user = index.split("Internals", 1)[0]
+    user = index.split('id="internals"', 1)[0]
     assert "vcs_fmu.drake" in user and "vcs_fmu.lowpass" not in user
     params = (out / "api" / "vcs_fmu.params.html").read_text()
     assert 'class="autosummary' in params or "autosummary" in params

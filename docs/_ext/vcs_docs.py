@@ -308,9 +308,11 @@ def scenario_sections() -> list[tuple[str, type]]:
 
 
 def _field_rows(cls) -> list[list[str]]:
+    """key, kind, type, default, meaning (the field's description, where it has one)."""
     hints = typing.get_type_hints(cls)
     return [[f.name, f.metadata.get("kind", ""), _type_text(hints.get(f.name, f.type)),
-             _default_text(f)] for f in dataclasses.fields(cls)]
+             _default_text(f), f.metadata.get("description", "")]
+            for f in dataclasses.fields(cls)]
 
 
 class ScenarioKeys(Directive):
@@ -321,20 +323,35 @@ class ScenarioKeys(Directive):
         for table_name, cls in scenario_sections():
             ident = "scenario-" + nodes.make_id(table_name)
             out.append(_section(table_name, ident, _doc_summary(cls),
-                                _table(["key", "kind", "type", "default"], _field_rows(cls),
-                                       [3, 1, 4, 3])))
+                                _table(["key", "kind", "type", "default", "meaning"],
+                                       _field_rows(cls), [3, 1, 3, 2, 5])))
         return out
 
 
+def sensor_meanings() -> dict[str, str]:
+    """Each SensorParams field's description (its numpydoc Parameters entry), as text."""
+    from numpydoc.docscrape import ClassDoc
+
+    from vcs_fmu.params import SensorParams
+
+    meanings = {}
+    for param in ClassDoc(SensorParams, config={"show_class_members": False})["Parameters"]:
+        text = " ".join(" ".join(param.desc).split()).replace("``", "").replace("`", "")
+        for name in param.name.split(","):
+            meanings[name.strip()] = text
+    return meanings
+
+
 class SensorKeys(Directive):
-    """The ``[sensor]`` keys: the fields of SensorParams with their defaults."""
+    """The ``[sensor]`` keys: the fields of SensorParams, their defaults and meanings."""
 
     def run(self):
         from vcs_fmu.params import SensorParams
 
-        rows = [[f.name, _default_text(f)] for f in dataclasses.fields(SensorParams)
-                if f.name not in ("n_joints", "dt")]
-        return [_table(["key", "default"], rows, [1, 1])]
+        meanings = sensor_meanings()
+        rows = [[f.name, _default_text(f), meanings.get(f.name, "")]
+                for f in dataclasses.fields(SensorParams) if f.name not in ("n_joints", "dt")]
+        return [_table(["key", "default", "meaning"], rows, [2, 1, 6])]
 
 
 #: A campaign-file key held under another field name once loaded.
@@ -360,9 +377,11 @@ def campaign_tables() -> list[tuple[str, list[str], type | None]]:
 
 
 class CampaignKeys(Directive):
-    """The keys of a campaign file, with the type the loaded campaign holds them as."""
+    """The keys of a campaign file: meaning and the type the loaded campaign holds them as."""
 
     def run(self):
+        from drake_plant.evaluation.campaign_file import KEY_MEANINGS
+
         out = []
         for table_name, keys, cls in campaign_tables():
             hints = typing.get_type_hints(cls) if cls else {}
@@ -370,13 +389,14 @@ class CampaignKeys(Directive):
             for k in keys:
                 held = _CAMPAIGN_FIELD.get(k, k)
                 if held in hints:
-                    rows.append([k, _type_text(hints[held]) + (
-                        f" (field {held})" if held != k else "")])
+                    kind = _type_text(hints[held]) + (f" (field {held})" if held != k else "")
                 else:
-                    rows.append([k, "dict entry: a number, or one per joint"])
+                    kind = "a number, or one per joint"
+                rows.append([k, KEY_MEANINGS.get(k, ""), kind])
             out.append(_section(table_name, "campaign-" + nodes.make_id(table_name),
                                 _CAMPAIGN_INTRO[table_name],
-                                _table(["key", "type when loaded"], rows, [1, 2])))
+                                _table(["key", "meaning", "type when loaded"], rows,
+                                       [2, 5, 2])))
         return out
 
 

@@ -74,6 +74,30 @@ _CAMPAIGN_KEYS = {"name", "scenario", "sensors", "method", "samples", "seed", "r
 _FACTOR_KEYS = {"key", "values", "range"}
 _OBSERVER_KEYS = {"gain_1_s", "margin", "threshold_nm"}
 _METHODS = ("grid", "random", "sobol")
+#: What each key of a campaign file means (the campaign-keys reference shows it).
+KEY_MEANINGS: dict[str, str] = {
+    "name": "name of the campaign, in its report and progress lines (default: the file's "
+            "name without .toml)",
+    "scenario": "the base scenario file, relative to this file (required)",
+    "sensors": "the detectors every case is scored for: adaptive, basic, observer and any "
+               "registered (default [\"adaptive\", \"basic\"])",
+    "method": "how cases are drawn: grid (every combination of the factors' values), random "
+              "or sobol (samples points of the factors' ranges) (default grid)",
+    "samples": "number of cases of a random or sobol campaign (required there; not for grid)",
+    "seed": "seed of the random and sobol draws and of each case's own seed (default 1)",
+    "replay": "implementation of the sensor the recordings are replayed through: c (the C "
+              "core the FMU ships) or python (the reference) (default c)",
+    "case_timeout_s": "wall-clock limit of one case, s; a case over it is an error row "
+                      "(default: none)",
+    "key": "the scenario key varied: section.key, array-of-tables entries by their name "
+           "(obstacles.NAME.key), [k] for element k of a vector, sensor.FIELD",
+    "values": "the values of a grid factor (a list), or the choices of a random or sobol one",
+    "range": "[low, high] of a random or sobol factor (numbers)",
+    "gain_1_s": "gain of the generalized-momentum observer, 1/s (default 50)",
+    "margin": "the observer's threshold: this factor times its largest residual before the "
+              "first obstacle is placed (default 1.1)",
+    "threshold_nm": "the observer's threshold, N m, one or one per joint (instead of margin)",
+}
 
 
 class CampaignError(ValueError):
