@@ -3,12 +3,14 @@
 A scenario names the arm, its drives, the errors of the controller's internal
 model, the controller, the cyclic program, the obstacles, the sensor
 parameters, the reaction to a detected collision and how long to run. Every
-key is checked: an unknown key, a wrong type or a value out of its physical
-range raises ``ValueError`` naming the file, the section and the key; a
-missing arm file raises ``FileNotFoundError`` naming it.
+key is checked by a pydantic model of its section: an unknown key, a wrong
+type or a value out of its physical range raises ``ValueError`` naming the
+file, the section and the key, and every such problem of a file is in the one
+message (one line each); a missing arm file raises ``FileNotFoundError``
+naming it.
 
-Sections (all optional except ``[program]``), one dataclass each; a key's
-default is the default of its field, written nowhere else::
+Sections (all optional except ``[program]``), one model each; a key's default
+is the default of its field, written nowhere else::
 
     [scenario]     name, description                          (ScenarioInfo)
     [arm]          file, base_xyz_m, tcp_link, tcp_offset_m,  (Arm)
@@ -25,6 +27,10 @@ default is the default of its field, written nowhere else::
     [run]          cycles or duration_s, adapt request,       (Run)
                    ground-truth settings
 
+The whole file is :class:`ScenarioFile`; :func:`scenario_json_schema` is its
+JSON Schema (shipped as ``drake_plant/schemas/scenario.schema.json``), which
+editors use to complete and check keys while a file is written.
+
 ``extends = "other.toml"`` (a path relative to the file) makes a scenario the
 other one with this file's keys on top (:func:`merge`): tables merge key by
 key, ``[[obstacles]]`` entries merge by their ``name`` (new names are
@@ -39,24 +45,34 @@ from) and :func:`scenario_from_raw` (typed and validated);
 :func:`load_scenario` does both.
 """
 
-from __future__ import annotations
-
 import copy
-import dataclasses
 import math
 import os
 import tomllib
-from dataclasses import MISSING, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, NoReturn
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    ValidationError,
+    WithJsonSchema,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from drake_plant.packages import ArmFileError, package_folders, resolve_uri
 
 __all__ = [
     "ALTERNATIVES", "MERGED_BY_NAME", "MODELS_DIR", "SECTIONS", "Arm", "Controller", "Drives",
     "ModelError", "Move", "Obstacle", "Program", "RawScenario", "Reaction", "Run", "Scenario",
-    "ScenarioError", "ScenarioInfo", "Support", "load_raw", "load_scenario", "merge",
-    "per_joint", "resolve_arm_file", "scenario_from_raw",
+    "ScenarioError", "ScenarioFile", "ScenarioInfo", "Support", "key_kind", "load_raw",
+    "load_scenario", "merge", "per_joint", "resolve_arm_file", "scenario_from_raw",
+    "scenario_json_schema",
 ]
 
 #: The arm model files shipped with the plant (looked up last by ``[arm] file``).
@@ -69,113 +85,272 @@ MERGED_BY_NAME = ("obstacles",)
 ALTERNATIVES: dict[tuple, tuple[tuple[str, ...], ...]] = {
     ("run",): (("cycles", "duration_s"), ("adapt_request_s", "adapt_request_cycle")),
 }
+#: Top-level keys that are no section: the file a scenario extends, and the JSON Schema
+#: an editor checks it against (``"$schema" = "..."``, as taplo reads it).
+FILE_KEYS = ("extends", "$schema")
 
 
 class ScenarioError(ValueError):
     """A scenario file is invalid; the message names the file and the key."""
 
 
-def _key(kind: str, default: Any = MISSING) -> Any:
-    """A scenario key: its kind and its default (none: the key is required).
+# -- key types: a kind, a physical range, a message per problem -----------------------------
+class _Kind:
+    """The kind of a key as the key tables show it: float, int, bool, str, vec, vec3,
+    list, table (vec: a number or a list of numbers, one per joint)."""
 
-    Kinds: "float", "int", "bool", "str", "vec" (a number or a list of
-    numbers), "vec3" (exactly three numbers), "list", "table".
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+
+    def __repr__(self) -> str:
+        return f"_Kind({self.kind!r})"
+
+
+def _fail(text: str, key: str | None = None) -> NoReturn:
+    """A problem of a key: the text after "KEY: " in the message."""
+    raise PydanticCustomError("scenario", "{text}", {"text": text, "key": key})
+
+
+def _shown(value: Any) -> str:
+    """``repr`` for a message, numpy scalars and arrays as plain numbers."""
+    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:
+        value = value.item()
+    elif hasattr(value, "tolist"):
+        value = value.tolist()
+    return repr(value)
+
+
+def _converted(kind: str, value: Any) -> Any:
+    """``value`` as a key of ``kind`` holds it, or a problem ("must be ..., got ...")."""
+    def bad(what: str) -> NoReturn:
+        _fail(f"{what}, got {_shown(value)}")
+
+    def num(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            bad("must be a number")
+        if not math.isfinite(v):
+            bad("must be finite")
+        return float(v)
+
+    if kind == "float":
+        return num(value)
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            bad("must be an integer")
+        return int(value)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            bad("must be true or false")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            bad("must be a string")
+        return value
+    if kind == "vec":
+        if isinstance(value, list):
+            if not value:
+                bad("must not be empty")
+            return [num(v) for v in value]
+        return num(value)
+    if kind == "vec3":
+        if not isinstance(value, list) or len(value) != 3:
+            bad("must be a list of three numbers")
+        return [num(v) for v in value]
+    if kind == "names":
+        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+            bad("must be a list of joint names")
+        return list(value)
+    if kind == "list":
+        if not isinstance(value, list):
+            bad("must be a list")
+        return value
+    if kind == "table":
+        if not isinstance(value, dict):
+            bad("must be a table")
+        return value
+    raise AssertionError(kind)
+
+
+_NUMBER = {"type": "number"}
+_SCHEMA = {
+    "float": _NUMBER, "int": {"type": "integer"}, "bool": {"type": "boolean"},
+    "str": {"type": "string"},
+    "vec": {"anyOf": [_NUMBER, {"type": "array", "items": _NUMBER, "minItems": 1}]},
+    "vec3": {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3},
+    "names": {"type": "array", "items": {"type": "string", "minLength": 1}},
+    "list": {"type": "array"},
+    "table": {"type": "object", "additionalProperties": {"type": "string"}},
+}
+
+
+def _number_schema(kind: str, bounds: dict) -> dict:
+    if kind in ("float", "int"):
+        return {**_SCHEMA[kind], **bounds}
+    if kind == "vec":
+        return {"anyOf": [{**_NUMBER, **bounds},
+                          {"type": "array", "items": {**_NUMBER, **bounds}, "minItems": 1}]}
+    if kind == "vec3":
+        return {**_SCHEMA[kind], "items": {**_NUMBER, **bounds}}
+    return dict(_SCHEMA[kind])
+
+
+def _key(kind: str, *, lo: str | None = None, upper: float | None = None,
+         fraction: bool = False, choices: tuple[str, ...] | None = None,
+         count_from_1: bool = False, description: str | None = None) -> Any:
+    """The type of a scenario key: its kind, its range and the messages of its problems.
+
+    ``lo``: "gt" (> 0) or "ge" (>= 0) for every number of the value; ``upper``: the largest
+    plausible number (a larger one is most likely another unit); ``fraction``: a model
+    error in (-1, 2]; ``choices``: the strings allowed; ``count_from_1``: a cycle number.
     """
-    meta = {"kind": kind}
-    if isinstance(default, list):
-        return field(default_factory=lambda: list(default), metadata=meta)
-    return field(default=default, metadata=meta)
+    def validate(value: Any) -> Any:
+        if value is None:
+            return None          # TOML has no null: a default of None, or set in code
+        out = _converted(kind, value)
+        numbers = out if isinstance(out, list) else [out]
+        if kind in ("float", "int", "vec", "vec3"):
+            for x in numbers:
+                if lo is not None and (x < 0 or (x == 0 and lo == "gt")):
+                    _fail(f"must be {'>= 0' if lo == 'ge' else '> 0'}, got {_shown(out)}")
+                if upper is not None and x > upper:
+                    _fail(f"{x!r} is implausibly large (limit {upper:g}; check the unit in "
+                          f"the key name)")
+                if fraction and (x <= -1.0 or x > 2.0):
+                    _fail(f"fractions must be in (-1, 2] (0.05 means 5 %), got {_shown(out)}")
+                if count_from_1 and x < 1:
+                    _fail(f"cycles count from 1, got {_shown(out)}")
+        if choices is not None and out not in choices:
+            say = ", ".join(repr(c) for c in choices[:-1]) + f" or {choices[-1]!r}"
+            _fail(f"must be {say}, got {_shown(out)}")
+        return out
+
+    bounds: dict[str, Any] = {}
+    if lo == "gt":
+        bounds["exclusiveMinimum"] = 0
+    elif lo == "ge" or count_from_1:
+        bounds["minimum"] = 1 if count_from_1 else 0
+    if fraction:
+        bounds.update(exclusiveMinimum=-1, maximum=2)
+    if upper is not None:
+        bounds["maximum"] = upper
+    schema = _number_schema(kind, bounds)
+    if choices is not None:
+        schema = {"type": "string", "enum": list(choices)}
+    if description:
+        schema["description"] = description
+    return Annotated[Any, PlainValidator(validate, json_schema_input_type=Any),
+                     WithJsonSchema(schema), _Kind(kind)]
 
 
-class _Section:
+def key_kind(cls: type, name: str) -> str:
+    """The kind of key ``name`` of section model ``cls`` (``"vec"``, ``"float"``, ...)."""
+    for m in cls.model_fields[name].metadata:
+        if isinstance(m, _Kind):
+            return m.kind
+    return "table"
+
+
+def _convert(where: str, key: str, kind: str, value: Any) -> Any:
+    """``value`` typed as a key of ``kind``; a :class:`ScenarioError` "WHERE KEY: ..."."""
+    try:
+        return _converted(kind, value)
+    except PydanticCustomError as exc:
+        raise ScenarioError(f"{where} {key}: {exc.context['text']}") from None
+
+
+def _cross(problems: list[tuple[str, str]]) -> None:
+    """Raise the first problem (key, text) found between the keys of one table."""
+    if problems:
+        key, text = problems[0]
+        _fail(text, key)
+
+
+class _Section(BaseModel):
     """A section's keys as attributes; ``update`` sets several (like ``dict.update``)."""
+
+    model_config = ConfigDict(extra="forbid", validate_default=False)
 
     def update(self, values: dict[str, Any] | None = None, /, **more: Any) -> None:
         """Set keys by name (no validation: for programmatic variations)."""
-        names = {f.name for f in dataclasses.fields(self)}
+        names = set(type(self).model_fields)
         for key, value in {**(values or {}), **more}.items():
             if key not in names:
                 raise AttributeError(f"{type(self).__name__} has no key {key!r}")
             setattr(self, key, value)
 
 
-@dataclass
 class ScenarioInfo(_Section):
     """``[scenario]``: the name (default: the file's stem) and a description."""
 
-    name: str | None = _key("str", None)
-    description: str = _key("str", "")
+    name: _key("str") = None
+    description: _key("str") = ""
 
 
-@dataclass
 class Arm(_Section):
     """``[arm]``: the model file, where its base is welded, the TCP and the payload link."""
 
-    file: str = _key("str", "ns12_like.urdf")
-    base_xyz_m: list[float] = _key("vec3", [0.0, 0.0, 0.0])
-    tcp_link: str | None = _key("str", None)
-    tcp_offset_m: list[float] = _key("vec3", [0.0, 0.0, 0.0])
-    payload_link: str | None = _key("str", None)
-    cartesian_task: str | None = _key("str", None)
-    packages: dict[str, str] | None = _key("table", None)
-    joints: list[str] | None = _key("list", None)
-    locked_joints: list[str] | None = _key("list", None)
-    locked_positions_deg: float | list[float] | None = _key("vec", None)
+    file: _key("str", description="URDF/SDFormat file: a path, a package:// URI or a "
+                                  "file of drake_plant/plant/models") = "ns12_like.urdf"
+    base_xyz_m: _key("vec3") = [0.0, 0.0, 0.0]
+    tcp_link: _key("str") = None
+    tcp_offset_m: _key("vec3") = [0.0, 0.0, 0.0]
+    payload_link: _key("str") = None
+    cartesian_task: _key("str") = None
+    packages: _key("table", description="package name -> folder (absolute, relative to "
+                                        "the file, or dist:DISTRIBUTION/PATH)") = None
+    joints: _key("names") = None
+    locked_joints: _key("names") = None
+    locked_positions_deg: _key("vec") = None
 
 
-@dataclass
 class Drives(_Section):
     """``[drives]``: per-joint drive data (None: from the arm file) and shared properties."""
 
-    torque_constant_nm_a: float | list[float] | None = _key("vec", None)
-    current_limit_a: float | list[float] | None = _key("vec", None)
-    coulomb_nm: float | list[float] | None = _key("vec", None)
-    viscous_nm_s: float | list[float] | None = _key("vec", None)
-    max_accel_deg_s2: float | list[float] | None = _key("vec", None)
-    gear_ratio: float | list[float] | None = _key("vec", None)
-    rotor_inertia_kg_m2: float | list[float] | None = _key("vec", None)
-    gear_stiffness_nm_rad: float | list[float] | None = _key("vec", None)
-    gear_damping_nm_s_rad: float | list[float] | None = _key("vec", None)
-    encoder_counts_per_rev: float | list[float] = _key("vec", 1048576.0)
-    velocity_filter_hz: float = _key("float", 200.0)
-    current_loop_bandwidth_hz: float = _key("float", 300.0)
-    noise_rms_a: float | list[float] = _key("vec", 0.02)
-    quantization_a: float | list[float] = _key("vec", 0.005)
-    friction_smoothing_rad_s: float = _key("float", 0.05)
-    warmup_factor_start: float = _key("float", 1.2)
-    warmup_tau_s: float = _key("float", 1200.0)
-    drift_per_hour: float = _key("float", 0.0)
-    seed: int = _key("int", 1)
+    torque_constant_nm_a: _key("vec", lo="gt", upper=2000.0) = None
+    current_limit_a: _key("vec", lo="gt", upper=500.0) = None
+    coulomb_nm: _key("vec", lo="ge", upper=5000.0) = None
+    viscous_nm_s: _key("vec", lo="ge", upper=5000.0) = None
+    max_accel_deg_s2: _key("vec", lo="gt", upper=1e5) = None
+    gear_ratio: _key("vec", lo="gt", upper=1e4) = None
+    rotor_inertia_kg_m2: _key("vec", lo="ge", upper=1.0) = None
+    gear_stiffness_nm_rad: _key("vec", lo="ge", upper=1e9) = None
+    gear_damping_nm_s_rad: _key("vec", lo="ge", upper=1e6) = None
+    encoder_counts_per_rev: _key("vec", lo="ge", upper=2.0 ** 32) = 1048576.0
+    velocity_filter_hz: _key("float", lo="gt", upper=1e5) = 200.0
+    current_loop_bandwidth_hz: _key("float", lo="gt", upper=5000.0) = 300.0
+    noise_rms_a: _key("vec", lo="ge", upper=1.0) = 0.02
+    quantization_a: _key("vec", lo="ge", upper=1.0) = 0.005
+    friction_smoothing_rad_s: _key("float", lo="gt", upper=1.0) = 0.05
+    warmup_factor_start: _key("float", lo="gt", upper=5.0) = 1.2
+    warmup_tau_s: _key("float", lo="gt") = 1200.0
+    drift_per_hour: _key("float") = 0.0
+    seed: _key("int") = 1
 
 
-@dataclass
 class ModelError(_Section):
     """``[model_error]``: the internal model's errors as fractions (0.05 = 5 % too high)."""
 
-    mass_frac: float | list[float] = _key("vec", [0.05, -0.04, 0.06, -0.03, 0.08, -0.05, 0.04])
-    inertia_frac: float | list[float] = _key("vec",
-                                             [0.10, -0.12, 0.15, -0.10, 0.12, -0.15, 0.10])
-    coulomb_frac: float | list[float] = _key("vec", -0.10)
-    viscous_frac: float | list[float] = _key("vec", 0.15)
-    rotor_inertia_frac: float | list[float] = _key("vec", 0.05)
-    torque_constant_frac: float | list[float] = _key("vec", 0.02)
-    payload_declared_kg: float | None = _key("float", None)
+    mass_frac: _key("vec", fraction=True) = [0.05, -0.04, 0.06, -0.03, 0.08, -0.05, 0.04]
+    inertia_frac: _key("vec", fraction=True) = [0.10, -0.12, 0.15, -0.10, 0.12, -0.15, 0.10]
+    coulomb_frac: _key("vec", fraction=True) = -0.10
+    viscous_frac: _key("vec", fraction=True) = 0.15
+    rotor_inertia_frac: _key("vec", fraction=True) = 0.05
+    torque_constant_frac: _key("vec", fraction=True) = 0.02
+    payload_declared_kg: _key("float", lo="ge", upper=1000.0) = None
 
 
-@dataclass
 class Controller(_Section):
     """``[controller]``: PID design targets, or explicit gains, and anti-windup."""
 
-    bandwidth_hz: float = _key("float", 8.0)
-    damping: float = _key("float", 0.9)
-    integral_ratio: float = _key("float", 0.2)
-    kp_a_rad: float | list[float] | None = _key("vec", None)
-    ki_a_rad_s: float | list[float] | None = _key("vec", None)
-    kd_a_s_rad: float | list[float] | None = _key("vec", None)
-    anti_windup: bool = _key("bool", True)
+    bandwidth_hz: _key("float", lo="gt", upper=100.0) = 8.0
+    damping: _key("float", lo="gt", upper=5.0) = 0.9
+    integral_ratio: _key("float", lo="ge", upper=2.0) = 0.2
+    kp_a_rad: _key("vec", lo="ge") = None
+    ki_a_rad_s: _key("vec", lo="ge") = None
+    kd_a_s_rad: _key("vec", lo="ge") = None
+    anti_windup: _key("bool") = True
 
 
-@dataclass
 class Move(_Section):
     """One move of the cyclic program (see ``[[program.moves]]``).
 
@@ -188,54 +363,95 @@ class Move(_Section):
     of that name.
     """
 
-    kind: str = _key("str")
-    name: str | None = _key("str", None)
-    to_deg: float | list[float] | None = _key("vec", None)
-    to_m: list[float] | None = _key("vec3", None)
-    by_m: list[float] | None = _key("vec3", None)
-    speed: float = _key("float", 0.5)
-    accel: float = _key("float", 0.5)
-    speed_m_s: float = _key("float", 0.5)
-    accel_m_s2: float = _key("float", 2.0)
-    dwell_s: float = _key("float", 0.0)
-    time_s: float | None = _key("float", None)
-    supervision_scale: float = _key("float", 1.0)
+    kind: _key("str", choices=("joint", "linear", "dwell"))
+    name: _key("str") = None
+    to_deg: _key("vec") = None
+    to_m: _key("vec3") = None
+    by_m: _key("vec3") = None
+    speed: _key("float") = 0.5
+    accel: _key("float") = 0.5
+    speed_m_s: _key("float", lo="gt", upper=3.0) = 0.5
+    accel_m_s2: _key("float", lo="gt", upper=30.0) = 2.0
+    dwell_s: _key("float", lo="ge", upper=3600.0) = 0.0
+    time_s: _key("float", lo="ge", upper=3600.0) = None
+    supervision_scale: _key("float", lo="ge", upper=100.0) = 1.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Move":
+        _cross([
+            *([("to_deg", "a joint move needs its target in deg")]
+              if self.kind == "joint" and self.to_deg is None else []),
+            *([("to_m", "a linear move needs exactly one of to_m, by_m")]
+              if self.kind == "linear" and (self.to_m is None) == (self.by_m is None) else []),
+            *([("time_s", "a dwell needs its time in s")]
+              if self.kind == "dwell" and self.time_s is None else []),
+            *([("speed", f"joint-move speed and accel are fractions of the joint limits in "
+                         f"(0, 1], got {self.speed!r}, {self.accel!r}")]
+              if not 0 < self.speed <= 1 or not 0 < self.accel <= 1 else []),
+        ])
+        return self
 
 
-@dataclass
 class Program(_Section):
     """``[program]``: the home position (start and end of each cycle) and the moves."""
 
-    home_deg: float | list[float] = _key("vec")
-    moves: list[Move] = _key("list")
+    home_deg: _key("vec")
+    moves: list[Move]
+
+    @field_validator("moves", mode="before")
+    @classmethod
+    def _some_moves(cls, value: Any) -> Any:
+        if isinstance(value, list) and not value:
+            _fail("needs at least one move")
+        if not isinstance(value, list):
+            _fail(f"must be a list of moves [[program.moves]], got {_shown(value)}")
+        return value
 
 
-@dataclass
 class Support(_Section):
     """A fixed table under a free obstacle (its top carries the obstacle)."""
 
-    size_m: list[float] = _key("vec3")
-    material: str = _key("str", "wood")
+    size_m: _key("vec3", lo="gt", upper=10.0)
+    material: _key("str") = "wood"
 
 
-@dataclass
 class Obstacle(_Section):
     """An obstacle: a fixed or free body of a material, placed at a time."""
 
-    name: str = _key("str")
-    position_m: list[float] = _key("vec3")
-    material: str = _key("str")
-    shape: str = _key("str", "box")
-    size_m: list[float] | None = _key("vec3", None)
-    radius_m: float | None = _key("float", None)
-    length_m: float | None = _key("float", None)
-    rpy_deg: list[float] = _key("vec3", [0.0, 0.0, 0.0])
-    mass_kg: float | None = _key("float", None)
-    fixed: bool | None = _key("bool", None)
-    contact: str = _key("str", "hydroelastic")
-    support: Support | None = _key("table", None)
-    place_cycle: int | None = _key("int", None)
-    place_time_s: float = _key("float", 0.0)
+    name: _key("str")
+    position_m: _key("vec3")
+    material: _key("str")
+    shape: _key("str", choices=("box", "cylinder", "sphere")) = "box"
+    size_m: _key("vec3", lo="gt", upper=10.0) = None
+    radius_m: _key("float", lo="gt", upper=10.0) = None
+    length_m: _key("float", lo="gt", upper=10.0) = None
+    rpy_deg: _key("vec3") = [0.0, 0.0, 0.0]
+    mass_kg: _key("float", lo="gt", upper=10000.0) = None
+    fixed: _key("bool") = None
+    contact: _key("str", choices=("hydroelastic", "point")) = "hydroelastic"
+    support: Support | None = None
+    place_cycle: _key("int", count_from_1=True) = None
+    place_time_s: _key("float", lo="ge") = 0.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Obstacle":
+        s = self.shape
+        _cross([
+            *([("size_m", "a box needs size_m = [x, y, z] in m")]
+              if s == "box" and self.size_m is None else []),
+            *([("radius_m", f"a {s} needs radius_m")]
+              if s in ("cylinder", "sphere") and self.radius_m is None else []),
+            *([("length_m", "a cylinder needs length_m")]
+              if s == "cylinder" and self.length_m is None else []),
+            *([("mass_kg", "a fixed obstacle (fixed = true) has no mass; remove mass_kg, or "
+                           "set fixed = false for a free body")]
+              if self.fixed and self.mass_kg is not None else []),
+            *([("mass_kg", "a free obstacle (fixed = false) needs its mass")]
+              if self.fixed is False and self.mass_kg is None else []),
+        ])
+        if self.fixed is None:
+            self.fixed = self.mass_kg is None
+        return self
 
     @property
     def is_free(self) -> bool:
@@ -243,32 +459,36 @@ class Obstacle(_Section):
         return not self.fixed
 
 
-@dataclass
 class Reaction(_Section):
     """``[reaction]``: what the controller does on a detected collision."""
 
-    mode: str = _key("str", "stop")
-    stop_time_s: float = _key("float", 0.05)
-    retract_time_s: float = _key("float", 0.3)
-    brakes: bool = _key("bool", True)
-    brake_delay_s: float = _key("float", 0.2)
+    mode: _key("str", choices=("none", "stop", "retract")) = "stop"
+    stop_time_s: _key("float", lo="gt", upper=10.0) = 0.05
+    retract_time_s: _key("float", lo="gt", upper=10.0) = 0.3
+    brakes: _key("bool") = True
+    brake_delay_s: _key("float", lo="gt", upper=10.0) = 0.2
 
 
-@dataclass
 class Run(_Section):
     """``[run]``: how long (default 5 cycles), the adaptation request, ground truth, solver."""
 
-    cycles: float | None = _key("float", None)
-    duration_s: float | None = _key("float", None)
-    adapt_request_s: float | None = _key("float", None)
-    adapt_request_cycle: int | None = _key("int", None)
-    contact_threshold_n: float = _key("float", 1.0)
-    detection_window_s: float = _key("float", 0.5)
-    contact_gap_s: float = _key("float", 1.0)
-    min_collision_force_n: float = _key("float", 20.0)
-    time_step_s: float = _key("float", 0.001)
-    contact_approximation: str = _key("str", "lagged")
-    sleep_resting_obstacles: bool = _key("bool", True)
+    cycles: _key("float", lo="gt", upper=1e5) = None
+    duration_s: _key("float", lo="gt", upper=1e6) = None
+    adapt_request_s: _key("float", lo="ge") = None
+    adapt_request_cycle: _key("int", count_from_1=True) = None
+    contact_threshold_n: _key("float", lo="gt") = 1.0
+    detection_window_s: _key("float", lo="gt") = 0.5
+    contact_gap_s: _key("float", lo="gt") = 1.0
+    min_collision_force_n: _key("float", lo="ge") = 20.0
+    time_step_s: _key("float", lo="gt", upper=0.01) = 0.001
+    contact_approximation: _key("str", choices=("lagged", "sap", "similar", "tamsi")) = "lagged"
+    sleep_resting_obstacles: _key("bool") = True
+
+    @model_validator(mode="after")
+    def _default_length(self) -> "Run":
+        if self.cycles is None and self.duration_s is None:
+            self.cycles = 5.0
+        return self
 
 
 #: The sections that are one table, by name.
@@ -276,6 +496,93 @@ SECTIONS: dict[str, type] = {
     "scenario": ScenarioInfo, "arm": Arm, "drives": Drives, "model_error": ModelError,
     "controller": Controller, "program": Program, "reaction": Reaction, "run": Run,
 }
+
+
+def _sensor_schema() -> dict:
+    """``[sensor]``: the fields of :class:`vcs_fmu.SensorParams` (n_joints, dt left out)."""
+    import dataclasses
+
+    from vcs_fmu.params import SensorParams
+
+    props = {}
+    for f in dataclasses.fields(SensorParams):
+        if f.name in ("n_joints", "dt"):
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        if isinstance(default, bool):
+            props[f.name] = {"type": "boolean"}
+        elif isinstance(default, int):
+            props[f.name] = {"type": "integer"}
+        elif isinstance(default, float):
+            props[f.name] = _SCHEMA["vec"]
+        elif isinstance(default, str):
+            props[f.name] = {"type": "string"}
+        else:
+            props[f.name] = {}
+        if isinstance(default, (bool, int, float, str)):
+            props[f.name] = {**props[f.name], "default": default}
+    return {"type": "object", "properties": props, "additionalProperties": False,
+            "description": "Fields of vcs_fmu.SensorParams (n_joints and dt are set by the "
+                           "testbed)."}
+
+
+class ScenarioFile(BaseModel):
+    """A whole scenario file after ``extends`` is merged: its sections."""
+
+    model_config = ConfigDict(extra="forbid", title="vcs scenario file",
+                              json_schema_extra={"description": (
+                                  "A scenario of the vcs-fmu testbed (TOML). "
+                                  "Docs: reference/scenario-keys.")})
+
+    extends: str | None = Field(None, description="a scenario file this one completes "
+                                                  "(relative to this file)")
+    schema_uri: str | None = Field(None, alias="$schema", description="the JSON Schema an "
+                                   "editor checks the file against")
+    scenario: ScenarioInfo = Field(default_factory=ScenarioInfo)
+    arm: Arm = Field(default_factory=Arm)
+    drives: Drives = Field(default_factory=Drives)
+    model_error: ModelError = Field(default_factory=ModelError)
+    controller: Controller = Field(default_factory=Controller)
+    program: Program
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    sensor: Annotated[dict[str, Any], WithJsonSchema(_sensor_schema())] = Field(
+        default_factory=dict)
+    reaction: Reaction = Field(default_factory=Reaction)
+    run: Run = Field(default_factory=Run)
+
+    @field_validator("sensor", mode="before")
+    @classmethod
+    def _sensor_keys(cls, value: Any) -> Any:
+        if not isinstance(value, dict):
+            _fail("must be a table")
+        for key in ("n_joints", "dt"):
+            if key in value:
+                _fail("set by the testbed (arm joints, [run] time_step_s); remove it", key)
+        return value
+
+
+def _without_nulls(node: Any) -> Any:
+    """A schema without ``null`` (TOML has none): no default None, no null alternative."""
+    if isinstance(node, list):
+        return [_without_nulls(v) for v in node]
+    if not isinstance(node, dict):
+        return node
+    out = {k: _without_nulls(v) for k, v in node.items()
+           if not (k == "default" and v is None)}
+    alts = out.get("anyOf")
+    if isinstance(alts, list) and {"type": "null"} in alts:
+        rest = [a for a in alts if a != {"type": "null"}]
+        out.pop("anyOf")
+        out.update(rest[0] if len(rest) == 1 else {"anyOf": rest})
+    return out
+
+
+def scenario_json_schema() -> dict:
+    """The JSON Schema of a scenario file (draft 2020-12), from :class:`ScenarioFile`."""
+    schema = _without_nulls(ScenarioFile.model_json_schema(by_alias=True))
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": "https://vcs-fmu.example.org/schemas/scenario.schema.json", **schema}
 
 
 @dataclass
@@ -447,6 +754,8 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawScenario:
     origin = _origins(data, path)
     parent = data.pop("extends", None)
     origin.pop(("extends",), None)
+    data.pop("$schema", None)
+    origin.pop(("$schema",), None)
     if parent is None:
         return RawScenario(path, data, origin)
     if not isinstance(parent, str):
@@ -466,111 +775,72 @@ def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawScenario:
 
 
 # -- typing and validating ------------------------------------------------------------------
-def _convert(where: str, key: str, kind: str, value: Any) -> Any:
-    def bad(what: str) -> ScenarioError:
-        return ScenarioError(f"{where} {key}: {what}, got {_shown(value)}")
-
-    def num(v: Any) -> float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise bad("must be a number")
-        if not math.isfinite(v):
-            raise bad("must be finite")
-        return float(v)
-
-    if kind == "float":
-        return num(value)
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad("must be an integer")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise bad("must be true or false")
-        return value
-    if kind == "str":
-        if not isinstance(value, str):
-            raise bad("must be a string")
-        return value
-    if kind == "vec":
-        if isinstance(value, list):
-            if not value:
-                raise bad("must not be empty")
-            return [num(v) for v in value]
-        return num(value)
-    if kind == "vec3":
-        if not isinstance(value, list) or len(value) != 3:
-            raise bad("must be a list of three numbers")
-        return [num(v) for v in value]
-    if kind == "list":
-        if not isinstance(value, list):
-            raise bad("must be a list")
-        return value
-    if kind == "table":
-        if not isinstance(value, dict):
-            raise bad("must be a table")
-        return value
-    raise AssertionError(kind)
+def _label(raw: RawScenario, loc: tuple) -> tuple[str, tuple, type | None, tuple]:
+    """Where a problem of pydantic location ``loc`` is: the label a message shows, the
+    address of its table in the merged TOML, the table's model and the rest of ``loc``."""
+    section = loc[0]
+    data = raw.data
+    if section == "obstacles" and len(loc) > 1 and isinstance(loc[1], int):
+        entries = data.get("obstacles")
+        entry = entries[loc[1]] if isinstance(entries, list) and loc[1] < len(entries) else {}
+        name = _named(entry)
+        label = f"[[obstacles]] {name!r}" if name is not None else f"[[obstacles]] #{loc[1] + 1}"
+        address, cls, rest = ("obstacles", name), Obstacle, loc[2:]
+        if rest and rest[0] == "support":
+            label, address, cls, rest = label + " support", address + ("support",), Support, \
+                rest[1:]
+        return label, address, cls, rest
+    if loc[:2] == ("program", "moves") and len(loc) > 2 and isinstance(loc[2], int):
+        return f"[[program.moves]] #{loc[2] + 1}", ("program", "moves"), Move, loc[3:]
+    if section in SECTIONS:
+        return f"[{section}]", (section,), SECTIONS[section], loc[1:]
+    return f"[{section}]", (section,), None, loc[1:]
 
 
-def _shown(value: Any) -> str:
-    """``repr`` for a message, numpy scalars and arrays as plain numbers."""
-    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:
-        value = value.item()
-    elif hasattr(value, "tolist"):
-        value = value.tolist()
-    return repr(value)
+def _problem(raw: RawScenario, err: dict) -> str:
+    """One line of a validation error: "FILE: [SECTION] KEY: what is wrong"."""
+    loc, kind, ctx = tuple(err["loc"]), err["type"], err.get("ctx") or {}
+    value = err.get("input")
+    section = loc[0] if loc else None
+    known = [k for k in ScenarioFile.model_fields if k not in ("extends", "schema_uri")]
+    if len(loc) == 1 and section not in known:
+        return (f"{raw.file_of(section)}: [{section}]: unknown section "
+                f"(known: {', '.join(sorted(known))})")
+    if len(loc) == 1 and kind == "missing":
+        return f"{raw.path}: [{section}]: required section missing"
+    if loc == ("obstacles",) and kind == "list_type":
+        return f"{raw.file_of('obstacles')}: obstacles: must be an array of tables [[obstacles]]"
+    label, address, cls, rest = _label(raw, loc)
+    key = rest[0] if rest and isinstance(rest[0], str) else ctx.get("key")
+    if kind == "extra_forbidden":
+        text = f"unknown key (known: {', '.join(sorted(cls.model_fields))})" if cls else \
+            "unknown key"
+    elif kind == "missing":
+        text = "required key missing"
+    elif kind == "scenario":
+        text = ctx["text"]
+    elif kind in ("model_type", "model_attributes_type", "dict_type"):
+        text = f"must be a table, got {_shown(value)}"
+    elif kind == "list_type":
+        text = f"must be a list, got {_shown(value)}"
+    else:
+        text = f"{err['msg']}, got {_shown(value)}"
+    at = raw.file_of(*address, *([key] if key is not None else []))
+    return f"{at}: {label}{'' if key is None else ' ' + str(key)}: {text}"
 
 
-def _where(raw: RawScenario, address: tuple, label: str):
-    """The error prefix of a table's keys: ``where(key)`` is "FILE: LABEL", FILE the one
-    that set the key (``where(None)``: the table)."""
-    def where(key: str | None) -> str:
-        return f"{raw.file_of(*address, *([key] if key is not None else []))}: {label}"
-    return where
-
-
-def _read_table(where, data: Any, cls: type) -> dict[str, Any]:
-    """The keys of ``cls`` from a TOML table, converted; ``where(key)`` prefixes errors."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{where(None)}: must be a table, got {data!r}")
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ScenarioError(f"{where(unknown[0])} {unknown[0]}: unknown key "
-                            f"(known: {', '.join(sorted(fields))})")
-    out: dict[str, Any] = {}
-    for key, f in fields.items():
-        if key in data:
-            out[key] = _convert(where(key), key, f.metadata["kind"], data[key])
-        elif f.default is MISSING and f.default_factory is MISSING:
-            raise ScenarioError(f"{where(None)} {key}: required key missing")
-    return out
-
-
-def _positive(where, obj: Any, keys: tuple[str, ...], upper: float | None = None,
-              allow_zero: bool = False) -> None:
-    for key in keys:
-        v = getattr(obj, key)
-        if v is None:
-            continue
-        values = v if isinstance(v, list) else [v]
-        for x in values:
-            if x < 0 or (x == 0 and not allow_zero):
-                raise ScenarioError(f"{where(key)} {key}: must be {'>= 0' if allow_zero else '> 0'}"
-                                    f", got {v!r}")
-            if upper is not None and x > upper:
-                raise ScenarioError(f"{where(key)} {key}: {x!r} is implausibly large (limit "
-                                    f"{upper:g}; check the unit in the key name)")
-
-
-def _one_of(where, obj: Any, key: str, allowed: tuple[str, ...], say: str) -> None:
-    value = getattr(obj, key)
-    if value not in allowed:
-        raise ScenarioError(f"{where(key)} {key}: must be {say}, got {value!r}")
+def problems_message(path: Path, problems: list[str]) -> str:
+    """One problem as its line; several as a first line that counts them, one line each."""
+    if len(problems) == 1:
+        return problems[0]
+    return f"{path}: {len(problems)} problems:\n" + "\n".join("  " + p for p in problems)
 
 
 def scenario_from_raw(raw: RawScenario) -> Scenario:
     """Type and validate a merged scenario (from :func:`load_raw`, possibly changed).
+
+    Every problem pydantic finds in the file's keys is in the one error: one line each,
+    naming the file that set the key, the section and the key.
 
     Raises
     ------
@@ -582,110 +852,24 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
         section and the key.
     """
     data, path = raw.data, raw.path
+    try:
+        model = ScenarioFile.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(problems_message(
+            path, [_problem(raw, e) for e in exc.errors(include_url=False)])) from None
 
-    known = set(SECTIONS) | {"obstacles", "sensor"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ScenarioError(f"{raw.file_of(unknown[0])}: [{unknown[0]}]: unknown section "
-                            f"(known: {', '.join(sorted(known))})")
-    if "program" not in data:
-        raise ScenarioError(f"{path}: [program]: required section missing")
-    where = {name: _where(raw, (name,), f"[{name}]") for name in SECTIONS}
-    sec = {name: _read_table(where[name], data.get(name, {}), cls)
-           for name, cls in SECTIONS.items() if name != "program"}
-    sec = {name: SECTIONS[name](**values) for name, values in sec.items()}
+    problems = []
+    names: set[str] = set()
+    for ob in model.obstacles:
+        label = f"{raw.file_of('obstacles', ob.name, 'name')}: [[obstacles]] {ob.name!r}"
+        if ob.name in names:
+            problems.append(f"{label} name: used twice")
+        names.add(ob.name)
+        problems += _placed_before_the_end(raw, model.run, ob)
+    if problems:
+        raise ScenarioError(problems_message(path, problems))
 
-    d, w = sec["drives"], where["drives"]
-    _positive(w, d, ("torque_constant_nm_a",), upper=2000.0)
-    _positive(w, d, ("current_limit_a",), upper=500.0)
-    _positive(w, d, ("coulomb_nm", "viscous_nm_s"), upper=5000.0, allow_zero=True)
-    _positive(w, d, ("max_accel_deg_s2",), upper=1e5)
-    _positive(w, d, ("gear_ratio",), upper=1e4)
-    _positive(w, d, ("rotor_inertia_kg_m2",), upper=1.0, allow_zero=True)
-    _positive(w, d, ("gear_stiffness_nm_rad",), upper=1e9, allow_zero=True)
-    _positive(w, d, ("gear_damping_nm_s_rad",), upper=1e6, allow_zero=True)
-    _positive(w, d, ("encoder_counts_per_rev",), upper=2.0 ** 32, allow_zero=True)
-    _positive(w, d, ("velocity_filter_hz",), upper=1e5)
-    _positive(w, d, ("current_loop_bandwidth_hz",), upper=5000.0)
-    _positive(w, d, ("noise_rms_a", "quantization_a"), upper=1.0, allow_zero=True)
-    _positive(w, d, ("friction_smoothing_rad_s",), upper=1.0)
-    _positive(w, d, ("warmup_factor_start",), upper=5.0)
-    _positive(w, d, ("warmup_tau_s",))
-
-    me, w = sec["model_error"], where["model_error"]
-    for key in ("mass_frac", "inertia_frac", "coulomb_frac", "viscous_frac",
-                "rotor_inertia_frac", "torque_constant_frac"):
-        value = getattr(me, key)
-        vals = value if isinstance(value, list) else [value]
-        if any(v <= -1.0 or v > 2.0 for v in vals):
-            raise ScenarioError(f"{w(key)} {key}: fractions must be in (-1, 2] "
-                                f"(0.05 means 5 %), got {value!r}")
-    _positive(w, me, ("payload_declared_kg",), upper=1000.0, allow_zero=True)
-
-    c, w = sec["controller"], where["controller"]
-    _positive(w, c, ("bandwidth_hz",), upper=100.0)
-    _positive(w, c, ("damping",), upper=5.0)
-    _positive(w, c, ("integral_ratio",), upper=2.0, allow_zero=True)
-    _positive(w, c, ("kp_a_rad", "ki_a_rad_s", "kd_a_s_rad"), allow_zero=True)
-
-    r, w = sec["reaction"], where["reaction"]
-    _one_of(w, r, "mode", ("none", "stop", "retract"), "'none', 'stop' or 'retract'")
-    _positive(w, r, ("stop_time_s", "retract_time_s", "brake_delay_s"), upper=10.0)
-
-    run, w = sec["run"], where["run"]
-    if run.cycles is None and run.duration_s is None:
-        run.cycles = 5.0
-    _positive(w, run, ("cycles",), upper=1e5)
-    _positive(w, run, ("duration_s",), upper=1e6)
-    _positive(w, run, ("adapt_request_s",), allow_zero=True)
-    _positive(w, run, ("contact_threshold_n", "detection_window_s", "contact_gap_s"))
-    _positive(w, run, ("min_collision_force_n",), allow_zero=True)
-    if run.time_step_s != 0.001:
-        _positive(w, run, ("time_step_s",), upper=0.01)
-    _one_of(w, run, "contact_approximation", ("lagged", "sap", "tamsi", "similar"),
-            "lagged, sap, similar or tamsi")
-    if run.adapt_request_cycle is not None and run.adapt_request_cycle < 1:
-        raise ScenarioError(f"{w('adapt_request_cycle')} adapt_request_cycle: cycles count "
-                            f"from 1, got {run.adapt_request_cycle!r}")
-
-    prog = _read_table(where["program"], data["program"], Program)
-    moves = []
-    if not prog["moves"]:
-        raise ScenarioError(f"{where['program']('moves')} moves: needs at least one move")
-    for i, m in enumerate(prog["moves"]):
-        w = _where(raw, ("program", "moves"), f"[[program.moves]] #{i + 1}")
-        mv = Move(**_read_table(w, m, Move))
-        _one_of(w, mv, "kind", ("joint", "linear", "dwell"), "'joint', 'linear' or 'dwell'")
-        if mv.kind == "joint" and mv.to_deg is None:
-            raise ScenarioError(f"{w('to_deg')} to_deg: a joint move needs its target in deg")
-        if mv.kind == "linear" and (mv.to_m is None) == (mv.by_m is None):
-            raise ScenarioError(f"{w('to_m')} to_m: a linear move needs exactly one of to_m, "
-                                f"by_m")
-        if mv.kind == "dwell" and mv.time_s is None:
-            raise ScenarioError(f"{w('time_s')} time_s: a dwell needs its time in s")
-        if not 0 < mv.speed <= 1 or not 0 < mv.accel <= 1:
-            raise ScenarioError(f"{w('speed')} speed: joint-move speed and accel are fractions "
-                                f"of the joint limits in (0, 1], got {mv.speed!r}, "
-                                f"{mv.accel!r}")
-        _positive(w, mv, ("speed_m_s",), upper=3.0)
-        _positive(w, mv, ("accel_m_s2",), upper=30.0)
-        _positive(w, mv, ("dwell_s", "time_s"), upper=3600.0, allow_zero=True)
-        _positive(w, mv, ("supervision_scale",), upper=100.0, allow_zero=True)
-        moves.append(mv)
-    program = Program(home_deg=prog["home_deg"], moves=moves)
-
-    obstacles = _read_obstacles(raw)
-
-    sensor = data.get("sensor", {})
-    if not isinstance(sensor, dict):
-        raise ScenarioError(f"{raw.file_of('sensor')}: [sensor]: must be a table")
-    for key in ("n_joints", "dt"):
-        if key in sensor:
-            raise ScenarioError(f"{raw.file_of('sensor', key)}: [sensor] {key}: set by the "
-                                f"testbed (arm joints, [run] time_step_s); remove it")
-
-    meta = sec["scenario"]
-    arm = sec["arm"]
+    arm = model.arm
     if arm.packages is not None:
         # folders relative to the file that named them, made absolute once
         where = raw.file_of("arm", "packages")
@@ -696,80 +880,32 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
         arm.packages = {name: str(folder) for name, folder in folders.items()}
     resolve_arm_file(arm.file, path, package_folders(arm.packages))
     return Scenario(
-        path=path, name=meta.name or path.stem, description=meta.description,
-        arm=sec["arm"], drives=sec["drives"], model_error=sec["model_error"],
-        controller=sec["controller"], program=program, obstacles=obstacles,
-        sensor=dict(sensor), reaction=sec["reaction"], run=sec["run"],
-        given={k: set(v) for k, v in data.items() if isinstance(v, dict)})
+        path=path, name=model.scenario.name or path.stem,
+        description=model.scenario.description, arm=arm, drives=model.drives,
+        model_error=model.model_error, controller=model.controller, program=model.program,
+        obstacles=model.obstacles, sensor=dict(model.sensor), reaction=model.reaction,
+        run=model.run, given={k: set(v) for k, v in data.items() if isinstance(v, dict)})
 
 
-def _read_obstacles(raw: RawScenario) -> list[Obstacle]:
-    raw_obs = raw.data.get("obstacles", [])
-    if not isinstance(raw_obs, list):
-        raise ScenarioError(f"{raw.file_of('obstacles')}: obstacles: must be an array of "
-                            f"tables [[obstacles]]")
-    obstacles = []
-    names = set()
-    for i, o in enumerate(raw_obs):
-        here = ("obstacles", _named(o))
-        t = _read_table(_where(raw, here, f"[[obstacles]] #{i + 1}"), o, Obstacle)
-        w = _where(raw, here, f"[[obstacles]] {t['name']!r}")
-        if t["name"] in names:
-            raise ScenarioError(f"{w('name')} name: used twice")
-        names.add(t["name"])
-        if t.get("support") is not None:
-            ws = _where(raw, here + ("support",), f"[[obstacles]] {t['name']!r} support")
-            t["support"] = Support(**_read_table(ws, t["support"], Support))
-        ob = Obstacle(**t)
-        _one_of(w, ob, "shape", ("box", "cylinder", "sphere"), "box, cylinder or sphere")
-        if ob.shape == "box" and ob.size_m is None:
-            raise ScenarioError(f"{w('size_m')} size_m: a box needs size_m = [x, y, z] in m")
-        if ob.shape in ("cylinder", "sphere") and ob.radius_m is None:
-            raise ScenarioError(f"{w('radius_m')} radius_m: a {ob.shape} needs radius_m")
-        if ob.shape == "cylinder" and ob.length_m is None:
-            raise ScenarioError(f"{w('length_m')} length_m: a cylinder needs length_m")
-        _positive(w, ob, ("size_m",), upper=10.0)
-        _positive(w, ob, ("radius_m", "length_m"), upper=10.0)
-        _positive(w, ob, ("mass_kg",), upper=10000.0)
-        if ob.fixed and ob.mass_kg is not None:
-            raise ScenarioError(f"{w('mass_kg')} mass_kg: a fixed obstacle (fixed = true) has "
-                                f"no mass; remove mass_kg, or set fixed = false for a free body")
-        if ob.fixed is None:
-            ob.fixed = ob.mass_kg is None
-        if not ob.fixed and ob.mass_kg is None:
-            raise ScenarioError(f"{w('mass_kg')} mass_kg: a free obstacle (fixed = false) needs "
-                                f"its mass")
-        _one_of(w, ob, "contact", ("hydroelastic", "point"), "'hydroelastic' or 'point'")
-        if ob.place_cycle is not None and ob.place_cycle < 1:
-            raise ScenarioError(f"{w('place_cycle')} place_cycle: cycles count from 1, "
-                                f"got {ob.place_cycle}")
-        _positive(w, ob, ("place_time_s",), allow_zero=True)
-        _check_placed_before_the_end(raw, w, ob)
-        obstacles.append(ob)
-    return obstacles
-
-
-def _check_placed_before_the_end(raw: RawScenario, where, ob: Obstacle) -> None:
+def _placed_before_the_end(raw: RawScenario, run: Run, ob: Obstacle) -> list[str]:
     """Refuse an obstacle placed when the run is over (it would never appear).
 
     Decided here when ``[run]`` counts cycles (place_cycle) or gives a duration
     (place_time_s without place_cycle); the other combinations need the cycle period,
     and :func:`drake_plant.testbed.check_placements` checks them.
     """
-    run = raw.data.get("run", {})
-    cycles, duration = run.get("cycles"), run.get("duration_s")
-    if cycles is None and duration is None:
-        cycles = 5.0
-    if ob.place_cycle is not None and isinstance(cycles, (int, float)) \
-            and ob.place_cycle - 1 >= cycles:
-        raise ScenarioError(f"{where('place_cycle')} place_cycle: {ob.place_cycle} comes after "
-                            f"the end of the run ([run] cycles = {cycles:g}); the obstacle "
-                            f"would never be placed")
-    if ob.place_cycle is None and isinstance(duration, (int, float)) \
-            and ob.place_time_s >= duration:
-        raise ScenarioError(f"{where('place_time_s')} place_time_s: {ob.place_time_s:g} s is "
-                            f"not before the end of the run ([run] duration_s = "
-                            f"{duration:g}); the obstacle would never be placed")
+    def where(key: str) -> str:
+        return f"{raw.file_of('obstacles', ob.name, key)}: [[obstacles]] {ob.name!r}"
+
+    cycles, duration = run.cycles, run.duration_s
+    if ob.place_cycle is not None and cycles is not None and ob.place_cycle - 1 >= cycles:
+        return [f"{where('place_cycle')} place_cycle: {ob.place_cycle} comes after the end "
+                f"of the run ([run] cycles = {cycles:g}); the obstacle would never be placed"]
+    if ob.place_cycle is None and duration is not None and ob.place_time_s >= duration:
+        return [f"{where('place_time_s')} place_time_s: {ob.place_time_s:g} s is not before "
+                f"the end of the run ([run] duration_s = {duration:g}); the obstacle would "
+                f"never be placed"]
+    return []
 
 
 def load_scenario(path: str | Path) -> Scenario:

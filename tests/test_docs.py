@@ -124,8 +124,8 @@ def test_every_scenario_key_is_in_the_generated_key_reference(site):
     assert len(tables) >= 11
     for table_name, cls in tables:
         text = _section(page, "scenario-" + vcs_docs.nodes.make_id(table_name))
-        for f in dataclasses.fields(cls):
-            assert f'<span class="pre">{f.name}</span>' in text, (table_name, f.name)
+        for name in cls.model_fields:
+            assert f'<span class="pre">{name}</span>' in text, (table_name, name)
     sensor = _text(page).split("[sensor]", 1)[1]
     for f in dataclasses.fields(SensorParams):
         if f.name not in ("n_joints", "dt"):

@@ -129,8 +129,8 @@ def test_c_drives_equal_numpy_bit_for_bit_through_a_stop_hold_and_brakes(parts):
 
 def test_c_drives_equal_numpy_bit_for_bit_through_a_retract(parts):
     sc, tb = parts
-    reaction = dataclasses.replace(sc.reaction, mode="retract", stop_time_s=0.04,
-                                   retract_time_s=0.05)
+    reaction = sc.reaction.model_copy(update=dict(mode="retract", stop_time_s=0.04,
+                                                  retract_time_s=0.05))
     states, _ = _assert_same(tb, dict(reaction=reaction), steps=300)
     rate = states[:, 10 * tb.n_joints + 1]
     assert rate.min() == -0.5 and rate[-1] == 0.0      # ran backwards, then held
@@ -141,7 +141,7 @@ def test_c_drives_equal_numpy_bit_for_bit_in_saturation_without_encoders_or_quan
     n = tb.n_joints
     settings = dataclasses.replace(tb.drives_system.settings, quantization_a=np.zeros(n),
                                    encoder_counts_per_rev=np.zeros(n), velocity_filter_hz=0.0)
-    no_reaction = dataclasses.replace(sc.reaction, mode="none")
+    no_reaction = sc.reaction.model_copy(update=dict(mode="none"))
     states, _ = _assert_same(tb, dict(settings=settings, reaction=no_reaction,
                                       adapt_request_s=None), offset_rad=0.2)
     i_cmd = states[:, 4 * n:5 * n]

@@ -154,13 +154,21 @@ def _toml_value(v) -> str:
     return tomli_w.dumps({"v": v})[4:].strip()
 
 
-def _loads_or_one_line_error(load, path: Path):
+def _loads_or_one_line_error(load, path: Path, several: bool = False):
+    """Loaded, or an error of one line naming the file; ``several``: or of one line per
+    problem under a first line that counts them, each naming the file."""
     try:
         return load(path)
     except (ValueError, FileNotFoundError) as exc:       # ScenarioError, CampaignError
         msg = str(exc)
-        assert "\n" not in msg.strip(), msg
-        assert path.name in msg or str(path) in msg, msg
+        lines = msg.strip().splitlines()
+        if several and len(lines) > 1:
+            assert lines[0] == f"{path}: {len(lines) - 1} problems:", msg
+            lines = lines[1:]
+        else:
+            assert "\n" not in msg.strip(), msg
+        for line in lines:
+            assert path.name in line or str(path) in line, msg
         return None
 
 
@@ -195,10 +203,10 @@ def scenario_texts(draw) -> str:
 
 @FUZZ
 @given(text=scenario_texts())
-def test_any_scenario_file_loads_or_fails_in_one_line(text, tmp_path_factory):
+def test_any_scenario_file_loads_or_fails_in_one_line_per_problem(text, tmp_path_factory):
     path = tmp_path_factory.mktemp("sc") / "fuzz.toml"
     path.write_text(text)
-    _loads_or_one_line_error(load_scenario, path)
+    _loads_or_one_line_error(load_scenario, path, several=True)
 
 
 @st.composite

@@ -75,7 +75,7 @@ def test_a_move_s_speed_and_the_drives_limits_are_in_the_key():
     args = (home, arm.drives, arm.kinematics, 0.001, "x:")
     key = reference_cache.key_of(sc.moves, *args)
     assert key == reference_cache.key_of(sc.moves, *args)
-    faster = [dataclasses.replace(m) for m in sc.moves]
+    faster = [m.model_copy() for m in sc.moves]
     faster[1].speed_m_s *= 1.0 + 1e-12
     assert reference_cache.key_of(faster, *args) != key
     slower_joint = dataclasses.replace(arm.drives, max_vel_rad_s=arm.drives.max_vel_rad_s * 0.9)

@@ -25,10 +25,18 @@ PAPER = SCEN / "paper"
 PAPER_SCENARIOS = sorted(p for p in PAPER.glob("*.toml") if p.name != PLAN_FILE)
 
 
+def _plain(value):
+    """Section models as dicts (``model_dump``), recursively, for comparing scenarios."""
+    if hasattr(value, "model_dump"):
+        return value.model_dump()
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value
+
+
 def _fields(sc) -> dict:
-    out = dataclasses.asdict(sc)
-    out.pop("path")
-    return out
+    return {f.name: _plain(getattr(sc, f.name)) for f in dataclasses.fields(sc)
+            if f.name != "path"}
 
 
 def _child(tmp_path: Path, text: str, base: str = "tb_nr.toml", name: str = "child.toml") -> Path:

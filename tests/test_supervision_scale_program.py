@@ -9,7 +9,6 @@ flags the hit. The drives' two backends output the same scale.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +114,7 @@ def test_both_drive_backends_output_the_scale_of_the_reference_sample(tmp_path):
     for backend in ("numpy", "c"):
         ds = tb.drives_system
         system = ArmDrivesAndController(ref, tb.i_dm_table, tb.model, ds.drives, ds.settings,
-                                        tb.designs, dataclasses.replace(sc.reaction), 0.0,
+                                        tb.designs, sc.reaction.model_copy(), 0.0,
                                         steps, backend=backend)
         context = system.CreateDefaultContext()
         system.set_initial_state(context, ref.q[0])

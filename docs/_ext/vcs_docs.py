@@ -3,7 +3,7 @@
 - The API reference: one page per module of ``vcs_fmu``, ``fmu_build`` and
   ``drake_plant`` (``api/<module>.rst``, written when the build starts), each
   documenting the names in the module's ``__all__``.
-- ``{scenario-keys}``: a table per scenario section, from the dataclasses of
+- ``{scenario-keys}``: a table per scenario section, from the pydantic models of
   :mod:`drake_plant.scenario` (key, kind, type, default).
 - ``{campaign-keys}``: the keys of a campaign file, from
   :mod:`drake_plant.evaluation.campaign_file`.
@@ -184,7 +184,7 @@ def _doc_summary(cls) -> str:
 
 
 def scenario_sections() -> list[tuple[str, type]]:
-    """(table name as written in a file, dataclass) of every scenario table."""
+    """(table name as written in a file, section model) of every scenario table."""
     from drake_plant import scenario as sc
 
     tables = [(f"[{name}]", cls) for name, cls in sc.SECTIONS.items()]
@@ -195,14 +195,43 @@ def scenario_sections() -> list[tuple[str, type]]:
     return tables
 
 
+#: What a value of each kind of scenario key is.
+_KIND_TYPE = {"float": "number", "int": "integer", "bool": "true or false", "str": "string",
+              "vec": "number, or one per joint", "vec3": "three numbers",
+              "names": "list of joint names", "list": "list", "table": "table"}
+
+
+def _model_default_text(fi) -> str:
+    if fi.is_required():
+        return "required"
+    value = fi.get_default(call_default_factory=True)
+    return "(none)" if value is None else repr(value)
+
+
 def _field_rows(cls) -> list[list[str]]:
-    hints = typing.get_type_hints(cls)
-    return [[f.name, f.metadata.get("kind", ""), _type_text(hints.get(f.name, f.type)),
-             _default_text(f)] for f in dataclasses.fields(cls)]
+    """key, kind, type, default of every key of a section model."""
+    from drake_plant.scenario import key_kind
+
+    rows = []
+    for name, fi in cls.model_fields.items():
+        kind = key_kind(cls, name)
+        if kind == "table" and name == "support":
+            kind, text = "table", "table: [[obstacles]] support = {...}"
+        elif name == "moves":
+            kind, text = "list", "array of tables: [[program.moves]]"
+        else:
+            text = _KIND_TYPE[kind]
+            enum = next((m.json_schema.get("enum") for m in fi.metadata
+                         if hasattr(m, "json_schema") and isinstance(m.json_schema, dict)),
+                        None)
+            if enum:
+                text = "one of " + ", ".join(repr(v) for v in enum)
+        rows.append([name, kind, text, _model_default_text(fi)])
+    return rows
 
 
 class ScenarioKeys(Directive):
-    """Every key of a scenario file, one table per section, from the dataclasses."""
+    """Every key of a scenario file, one table per section, from the section models."""
 
     def run(self):
         out = []

@@ -49,9 +49,10 @@ import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from drake_plant.evaluation.detectors import DETECTORS
 from drake_plant.scenario import (
@@ -67,7 +68,8 @@ from drake_plant.scenario import (
 )
 from drake_plant.sensors import REPLAY_KINDS
 
-__all__ = ["Campaign", "CampaignError", "Factor", "load_campaign"]
+__all__ = ["Campaign", "CampaignError", "CampaignFile", "Factor", "campaign_json_schema",
+           "load_campaign"]
 
 _CAMPAIGN_KEYS = {"name", "scenario", "sensors", "method", "samples", "seed", "replay",
                   "case_timeout_s"}
@@ -78,6 +80,61 @@ _METHODS = ("grid", "random", "sobol")
 
 class CampaignError(ValueError):
     """A campaign file is invalid; the message names the file, the section and the key."""
+
+
+# -- the campaign file's JSON Schema -----------------------------------------------------------
+class _CampaignTable(BaseModel):
+    """``[campaign]``: the base scenario, the detectors scored and how cases are drawn."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str | None = Field(None, description="default: the file's stem")
+    scenario: str = Field(description="the base scenario file, relative to this file")
+    sensors: list[str] = Field(["adaptive", "basic"], min_length=1,
+                               description="detectors scored on every case")
+    method: Literal["grid", "random", "sobol"] = "grid"
+    samples: int | None = Field(None, ge=1, description="random and sobol only")
+    seed: int = Field(1, ge=0)
+    replay: Literal["c", "python"] = "c"
+    case_timeout_s: float | None = Field(None, gt=0, description="wall time a case may take")
+
+
+class _FactorTable(BaseModel):
+    """``[[factors]]``: one varied scenario key and its values or range."""
+
+    model_config = ConfigDict(extra="forbid")
+    key: str = Field(description="section.key; entries of [[obstacles]] and [[program.moves]] "
+                                 "by name; [k]: element k (0-based) of a vector")
+    values: list[Any] | None = Field(None, min_length=1, description="a grid, or a choice")
+    range: list[float] | None = Field(None, min_length=2, max_length=2,
+                                      description="[low, high] (random and sobol)")
+
+
+class _ObserverTable(BaseModel):
+    """``[observer]``: the generalized-momentum observer baseline's settings."""
+
+    model_config = ConfigDict(extra="forbid")
+    gain_1_s: float | None = Field(None, gt=0)
+    margin: float | None = Field(None, gt=0)
+    threshold_nm: float | list[float] | None = Field(None, description="one, or one per joint")
+
+
+class CampaignFile(BaseModel):
+    """A campaign file (TOML): its three tables, the schema editors check it against."""
+
+    model_config = ConfigDict(extra="forbid", title="vcs campaign file")
+    schema_uri: str | None = Field(None, alias="$schema")
+    campaign: _CampaignTable
+    factors: list[_FactorTable] = []
+    observer: _ObserverTable | None = None
+
+
+def campaign_json_schema() -> dict:
+    """The JSON Schema of a campaign file (draft 2020-12), from :class:`CampaignFile`."""
+    from drake_plant.scenario import _without_nulls
+
+    schema = _without_nulls(CampaignFile.model_json_schema(by_alias=True))
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": "https://vcs-fmu.example.org/schemas/campaign.schema.json", **schema}
 
 
 # -- the campaign file -----------------------------------------------------------------------
@@ -146,8 +203,17 @@ class Campaign:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _schema_of(cls: type) -> dict[str, dataclasses.Field]:
-    return {f.name: f for f in dataclasses.fields(cls)}
+def _schema_of(cls: type) -> dict[str, Any]:
+    """The keys of a scenario section model (pydantic fields by name)."""
+    return dict(cls.model_fields)
+
+
+def _default_of(fd: Any) -> Any:
+    """The default of a section key (pydantic field) or of a SensorParams field."""
+    if isinstance(fd, dataclasses.Field):
+        return fd.default_factory() if fd.default_factory is not dataclasses.MISSING \
+            else fd.default
+    return fd.get_default(call_default_factory=True)
 
 
 def _sensor_fields() -> dict[str, Any]:
@@ -212,9 +278,7 @@ def _parse_key(where: str, key: Any, base: RawScenario) -> tuple[tuple[str, ...]
     if index is not None:
         current = node.get(name) if isinstance(node, dict) else None
         if current is None:
-            f = schema[name]
-            current = f.default_factory() if f.default_factory is not dataclasses.MISSING \
-                else f.default
+            current = _default_of(schema[name])
         if not isinstance(current, (list, tuple)):
             raise CampaignError(f"{where} key: {key!r}: [{label}] {name} is one value "
                                 f"({current!r}), not a vector; set the whole vector in the "
@@ -269,9 +333,7 @@ def _default_vector(f: Factor) -> list:
               _schema_of(Obstacle) if section == "obstacles" else
               _schema_of(Move) if "moves" in f.address else
               _schema_of(Support) if "support" in f.address else _schema_of(SECTIONS[section]))
-    fd = schema[f.address[-1]]
-    return list(fd.default_factory() if fd.default_factory is not dataclasses.MISSING
-                else fd.default)
+    return list(_default_of(schema[f.address[-1]]))
 
 
 def _number(v: Any) -> bool:
@@ -369,6 +431,7 @@ def load_campaign(path: str | Path) -> Campaign:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{path}: not valid TOML: {exc}") from None
+    data.pop("$schema", None)
     known = {"campaign", "factors", "observer"}
     bad = sorted(set(data) - known)
     if bad:
