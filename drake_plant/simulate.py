@@ -8,8 +8,9 @@ renamed into place at the end, :func:`vcs_fmu.outputs.atomic_output_dir`, so
 an interrupt leaves nothing or the earlier result):
 
 - ``result.json`` (scenario, sensor, dt, duration, collisions,
-  false_alarms, adaptation; plus a ``testbed`` record: arm, controller design,
-  reaction, simulation speed);
+  false_alarms, adaptation, ``validity``: whether the run did what its scenario
+  says, :mod:`drake_plant.validity`; plus a ``testbed`` record: arm, controller
+  design, reaction, simulation speed);
 - ``trace.csv``: time and, per joint, every current (measured, model,
   command, motor), position and reference, every sensor signal, and the
   contact force per obstacle (readable by ``vcs replay``);
@@ -48,8 +49,11 @@ from drake_plant.testbed import (
 from vcs_fmu.outputs import OutputError, atomic_output_dir
 from vcs_fmu.progress import SimulatedTimeProgress
 
-__all__ = ["cli_simulate", "make_result", "simulate_scenario", "summary", "trace_columns",
-           "write_outputs", "write_plots", "write_trace_csv"]
+#: Exit code of ``vcs simulate --strict`` for a run that is not valid.
+EXIT_INVALID = 3
+
+__all__ = ["EXIT_INVALID", "cli_simulate", "make_result", "run_validity", "simulate_scenario",
+           "summary", "trace_columns", "write_outputs", "write_plots", "write_trace_csv"]
 
 
 def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None,
@@ -180,9 +184,33 @@ def _envelope_record(sig: dict, params) -> dict | None:
     return log.record()
 
 
-def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
-    """The ``result.json`` dict of a run (the common fields and a ``testbed`` record)."""
+def run_validity(tb: Testbed, res: RunResult, adaptation: dict) -> dict:
+    """The ``validity`` record of a run (:mod:`drake_plant.validity`)."""
+    from drake_plant.validity import (
+        learning_check,
+        planned_contacts,
+        testbed_checks,
+        validity_record,
+    )
+
     sig = res.signals
+    contacts = list(res.collisions) + list(res.extra.get("touches", []))
+    checks = testbed_checks(tb, sig["time"], sig, contacts, planned_contacts(tb),
+                            res.collisions, res.false_alarms)
+    settings = tb.drives_system.settings
+    checks.append(learning_check(
+        adaptation.get("requested", False), adaptation.get("set_time"),
+        adaptation.get("coll_bias"), sig.get("measured_current"),
+        np.asarray(settings.noise_rms_a) + np.asarray(settings.quantization_a),
+        tb.joint_names))
+    return validity_record(checks)
+
+
+def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
+    """The ``result.json`` dict of a run (the common fields, ``validity`` and a ``testbed``
+    record)."""
+    sig = res.signals
+    adaptation = _adaptation_with_reason(tb, res, params)
     peak = {name: float(np.max(sig["contact_force"][:, i])) if len(sig["time"]) else 0.0
             for i, name in enumerate(res.obstacle_names)}
     first_det = None
@@ -197,7 +225,8 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "duration": tb.duration_s,
         "collisions": res.collisions,
         "false_alarms": res.false_alarms,
-        "adaptation": _adaptation_with_reason(tb, res, params),
+        "adaptation": adaptation,
+        "validity": run_validity(tb, res, adaptation),
         "envelope": _envelope_record(sig, params),
         "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
@@ -292,6 +321,8 @@ def summary(result: dict) -> list[str]:
     from vcs_fmu.results import summary_lines
 
     lines = summary_lines(result, action="simulated")
+    if result.get("validity"):
+        lines.insert(0, f"validity: {result['validity']['verdict']}")
     tbr = result["testbed"]
     peaks = ", ".join(f"{k} {v:.0f} N" for k, v in tbr["peak_contact_force_by_obstacle"].items())
     for t in tbr.get("touches_below_min_collision_force", []):
@@ -364,4 +395,8 @@ def cli_simulate(args) -> int:
         print(line)
     print(f"  outputs in {out}/ (result.json, trace.csv, *.png"
           f"{', replay.html' if getattr(args, 'html', False) else ''})")
+    if getattr(args, "strict", False) and not result["validity"]["valid"]:
+        print(f"vcs simulate: error: the run is invalid (--strict): "
+              f"{result['validity']['verdict']}", file=sys.stderr)
+        return EXIT_INVALID
     return 0

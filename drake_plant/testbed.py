@@ -47,8 +47,9 @@ from vcs_fmu.sensor import AdaptState
 from vcs_fmu.signals import OUTPUTS, names
 
 __all__ = ["SENSOR_SIGNALS", "ArmModel", "Cell", "RunResult", "Testbed", "adaptation_summary",
-           "add_cell", "advance", "build_testbed", "check_placements", "collect", "cycle_reference",
-           "load_arm", "run_length", "run_testbed", "score_contacts", "sensor_params"]
+           "add_cell", "advance", "build_testbed", "check_drives_deliver", "check_placements",
+           "collect", "cycle_reference", "load_arm", "run_length", "run_testbed",
+           "score_contacts", "sensor_params"]
 
 SENSOR_SIGNALS = names(OUTPUTS)
 
@@ -252,6 +253,7 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     ref = reference if reference is not None else cycle_reference(scenario, arm, dt)
     model = InternalModel(arm.plant, arm.instance, arm.drives, scenario)
     i_dm = model.table(ref.q, ref.qd, ref.qdd)
+    check_drives_deliver(scenario, arm, i_dm, dt)
     duration, adapt_s = run_length(scenario, ref.period_s, dt)
     n_steps = int(round(duration / dt))
 
@@ -344,6 +346,29 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                  n_joints=n, meshcat=meshcat, visualizer=visualizer, rotors=rotors)
     check_placements(tb)
     return tb
+
+
+def check_drives_deliver(scenario: Scenario, arm: ArmModel, i_dm: np.ndarray, dt: float) -> None:
+    """Refuse a program whose feedforward current (the internal model's, eq. 2) exceeds a
+    drive's current limit: the arm cannot run it, and the run would look like one that
+    did. The message names the joint, the torque needed and the key to set."""
+    d = arm.drives
+    peak = np.max(np.abs(i_dm), axis=0)
+    over = np.flatnonzero(peak > d.current_limit_a)
+    if not over.size:
+        return
+    j = int(over[np.argmax(peak[over] / d.current_limit_a[over])])
+    k = int(np.argmax(np.abs(i_dm[:, j])))
+    k_t = d.torque_constant_nm_a[j]
+    others = f" (and {', '.join(arm.joint_names[i] for i in over if i != j)})" \
+        if over.size > 1 else ""
+    raise ScenarioError(
+        f"{scenario.path}: [drives] current_limit_a: joint {arm.joint_names[j]!r}{others} "
+        f"needs {peak[j] * k_t:.3g} N m at {k * dt:.3f} s of the cycle (the internal model: "
+        f"{peak[j]:.3g} A at {k_t:g} N m/A), more than its drive delivers (current_limit_a "
+        f"{d.current_limit_a[j]:g} A x torque_constant_nm_a {k_t:g} = "
+        f"{d.current_limit_a[j] * k_t:.3g} N m); set current_limit_a >= "
+        f"{1.2 * peak[j]:.3g} for it, or a larger torque_constant_nm_a, or slower moves")
 
 
 def _arm_q_at(tb: Testbed, t: float) -> np.ndarray:

@@ -49,6 +49,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when the run is invalid (it did not do what its "
+                        "scenario says: result.json validity)")
 
     p = sub.add_parser("build-fmu", help="package the sensor as an FMI co-simulation FMU")
     p.add_argument("--joints", type=int, default=None, metavar="N",

@@ -32,8 +32,8 @@ from vcs_fmu.outputs import OutputError
 from vcs_fmu.progress import CasesProgress
 
 __all__ = ["DETECTORS", "ROW_COLUMNS", "Campaign", "CampaignError", "Detector", "Factor",
-           "ResultStore", "cli_campaign", "load_campaign", "register_detector", "run_campaign",
-           "run_case", "sensor_detector"]
+           "ResultStore", "case_validity", "cli_campaign", "load_campaign", "register_detector",
+           "run_campaign", "run_case", "sensor_detector"]
 
 
 # -- one case ------------------------------------------------------------------------------
@@ -45,8 +45,25 @@ def _row(campaign: Campaign, k: int, sensor: str, **values: Any) -> dict[str, An
     return row
 
 
+def case_validity(rec, out: dict) -> dict[str, Any]:
+    """The ``validity`` record of one detector's replay of a recording: the recording's
+    testbed checks and this detector's learning check (:mod:`drake_plant.validity`)."""
+    from drake_plant.validity import learning_check, validity_record
+
+    checks = list(rec.meta.get("validity_checks", []))
+    ad = out.get("adaptation") or {}
+    checks.append(learning_check(ad.get("requested", False), ad.get("set_time"),
+                                 ad.get("coll_bias"), rec.measured_current,
+                                 rec.meta.get("current_noise_a", 0.0),
+                                 rec.meta.get("joint_names") or [
+                                     f"joint {i + 1}" for i in range(rec.measured_current
+                                                                     .shape[1])]))
+    return validity_record(checks)
+
+
 def _outcome_row(campaign, k, sensor, out, rec, wall_s) -> dict[str, Any]:
     cols = out["collisions"]
+    validity = out.get("validity") or case_validity(rec, out)
     delays = [c["detection_delay"] for c in cols if c["detected"]]
     forces = [c["force_at_detection_n"] for c in cols
               if c.get("force_at_detection_n") is not None]
@@ -55,7 +72,7 @@ def _outcome_row(campaign, k, sensor, out, rec, wall_s) -> dict[str, Any]:
                 detection_delay=max(delays) if delays else None,
                 force_at_detection=max(forces) if forces else None,
                 false_alarms=len(out["false_alarms"]), simulated_s=rec.duration_s,
-                wall_s=wall_s)
+                wall_s=wall_s, valid=validity["valid"], validity=validity["verdict"])
 
 
 def _error(exc: BaseException) -> str:
@@ -124,6 +141,7 @@ def run_case(campaign: Campaign, k: int) -> dict[str, Any]:
                              simulated_s=rec.duration_s, wall_s=wall_s))
             result["sensors"][s] = {"status": "error", "error": _error(out)}
         else:
+            out = {**out, "validity": case_validity(rec, out)}
             rows.append(_outcome_row(campaign, k, s, out, rec, wall_s))
             result["sensors"][s] = {"status": "ok", **out}
     result["wall_s"] = wall_s

@@ -67,9 +67,15 @@ def poisson_upper(k: int, confidence: float = CONFIDENCE) -> float:
     return float(chi2.ppf(confidence, 2 * k + 2) / 2.0)
 
 
+def _counted(r: dict) -> bool:
+    """A row the statistics count: it ran, and its case did what its scenario says."""
+    return r["status"] == "ok" and r.get("valid") is not False
+
+
 def detection_stats(rows: list[dict]) -> dict[str, Any]:
-    """Probability of detection of ok rows with collisions: k, n, p, one-sided lower bound."""
-    hit = [r for r in rows if r["status"] == "ok" and (r["n_collisions"] or 0) > 0]
+    """Probability of detection of valid ok rows with collisions: k, n, p, one-sided lower
+    bound (an invalid case is counted apart, never here)."""
+    hit = [r for r in rows if _counted(r) and (r["n_collisions"] or 0) > 0]
     n = len(hit)
     k = sum(bool(r["detected"]) for r in hit)
     if n == 0:
@@ -78,8 +84,8 @@ def detection_stats(rows: list[dict]) -> dict[str, Any]:
 
 
 def false_alarm_stats(rows: list[dict]) -> dict[str, Any]:
-    """False alarms per hour of ok rows: count, hours, rate, one-sided upper bound."""
-    ok = [r for r in rows if r["status"] == "ok"]
+    """False alarms per hour of valid ok rows: count, hours, rate, one-sided upper bound."""
+    ok = [r for r in rows if _counted(r)]
     k = int(sum(r["false_alarms"] or 0 for r in ok))
     hours = sum(r["simulated_s"] or 0.0 for r in ok) / 3600.0
     if hours <= 0:
@@ -122,6 +128,7 @@ def summarize(campaign, rows: list[dict]) -> dict[str, Any]:
                   and r["force_at_detection"] is not None]
         out["sensors"][s] = {
             "rows": len(rs), "errors": sum(r["status"] != "ok" for r in rs),
+            "invalid": sum(r["status"] == "ok" and r.get("valid") is False for r in rs),
             "no_collision": sum(r["status"] == "ok" and not r["n_collisions"] for r in rs),
             "detection": detection_stats(rs), "false_alarms": false_alarm_stats(rs),
             "delay_s": _quantiles(delays), "force_n": _quantiles(forces),
@@ -160,7 +167,7 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
         lines.append(f"  {s:>9}: detected {d['k']}/{d['n']} = {_pct(d['p'])} "
                      f"(>= {_pct(d['low'])} at 95 %), false alarms {fa['k']} in "
                      f"{fa['hours']:.2f} h (<= {_rate(fa['high'])}/h at 95 %), "
-                     f"{st['errors']} errors")
+                     f"{st['errors']} errors, {st['invalid']} invalid")
     return lines
 
 
@@ -243,14 +250,21 @@ def write_report(campaign, rows: list[dict], out: str | Path,
          "of the false-alarm rate (`chi2.ppf(0.95, 2k+2)/2/T`).", "",
          "## Probability of detection and false alarms", "",
          "| detector | cases with a collision | detected | P(detect) | >= (95 %) | "
-         "false alarms | hours | per hour | <= per hour (95 %) | errors |",
-         "|---|---|---|---|---|---|---|---|---|---|"]
+         "false alarms | hours | per hour | <= per hour (95 %) | errors | invalid |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s, st in summary["sensors"].items():
         d, fa = st["detection"], st["false_alarms"]
         L.append(f"| {s} | {d['n']} | {d['k']} | {_pct(d['p'])} | {_pct(d['low'])} | "
                  f"{fa['k']} | {fa['hours']:.3f} | {_rate(fa['rate'])} | {_rate(fa['high'])} | "
-                 f"{st['errors']} |")
+                 f"{st['errors']} | {st['invalid']} |")
     L += ["", "![detection](detection.png)", ""]
+    invalid = [r for r in rows if r["status"] == "ok" and r.get("valid") is False]
+    if invalid:
+        L += [f"Invalid cases (the case did not do what its scenario says; counted apart, "
+              f"never in P(detect) or the false-alarm rate): {len(invalid)} rows.", "",
+              "| case | detector | verdict |", "|---|---|---|"]
+        L += [f"| {r['case']} | {r['sensor']} | {r['validity']} |" for r in invalid[:20]]
+        L.append("")
     none = {s: st["no_collision"] for s, st in summary["sensors"].items() if st["no_collision"]}
     if none:
         L += [f"Cases without a collision (not counted in P(detect)): {none}.", ""]

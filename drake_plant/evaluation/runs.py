@@ -56,7 +56,7 @@ __all__ = ["KEPT_SIGNALS", "PayloadChange", "Recording", "StuckElectrode",
 #: Signals kept from every run (after splitting the drives' log, as in testbed.collect).
 KEPT_SIGNALS = ("measured_current", "model_current", "adapt_request", "arm_state",
                 "contact_force", "path_rate", "collision", "encoder_position",
-                "encoder_velocity")
+                "encoder_velocity", "reference_position", "command_current", "motor_current")
 
 
 @dataclass
@@ -326,6 +326,11 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
                            obstacle=f"payload +{payload.added_kg:g} kg",
                            peak_contact_force=None))
         events.sort(key=lambda e: e["onset_time"])
+    meta["validity_checks"] = _testbed_checks(tb, time, sig, all_events)
+    settings = tb.drives_system.settings
+    meta["current_noise_a"] = (np.asarray(settings.noise_rms_a)
+                               + np.asarray(settings.quantization_a)).tolist()
+    meta["joint_names"] = list(tb.joint_names)
     meta["payload_declared_kg"] = tb.model.payload_declared_kg
     meta["sleep_wake"] = sleep_log
     meta["brakes"] = brakes
@@ -341,6 +346,23 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
         window_s=run.detection_window_s, wall_s=wall_s,
         collision=(sig["collision"][:, :n] > 0.5) if "collision" in sig else None,
         path_rate=sig["path_rate"][:, 0] if "path_rate" in sig else None, meta=meta)
+
+
+def _testbed_checks(tb: Testbed, time, sig: dict, events) -> list[dict]:
+    """The recording's checks of :mod:`drake_plant.validity` that need no sensor."""
+    from drake_plant.validity import planned_contacts, testbed_checks
+
+    n = tb.n_joints
+    state = sig["arm_state"]
+    names = [p.spec.name for p in tb.placed]
+    parts = {"position": state[:, :n], "velocity": state[:, n:2 * n],
+             "reference_position": sig["reference_position"],
+             "command_current": sig["command_current"], "motor_current": sig["motor_current"],
+             "path_rate": sig["path_rate"][:, 0],
+             "contact_force": (sig["contact_force"][:, : len(names)] if names
+                               else np.zeros((len(time), 0)))}
+    contacts = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle) for ev in events]
+    return testbed_checks(tb, time, parts, contacts, planned_contacts(tb))
 
 
 def internal_model_of(sc: Scenario):

@@ -268,7 +268,64 @@ def add_arm(plant: MultibodyPlant, scenario: Scenario):
     plant.WeldFrames(plant.world_frame(), base.body_frame(), X)
     _add_missing_actuators(plant, instance, prepared.effort)
     _set_gear_data(plant, instance, scenario)
+    _drive_limits_win(plant, instance, scenario, prepared.source.name)
     return instance
+
+
+def _drive_values(scenario: Scenario, joints: list[str]) -> dict[str, np.ndarray] | None:
+    """Torque constant, current limit and friction per joint from ``[drives]`` and the
+    file's ``<vcs:drive>`` (None when a value is missing: :func:`drive_data` says which)."""
+    file_drives = read_drive_elements(scenario.arm_path)
+    d = scenario.drives
+    out = {}
+    for key in ("torque_constant_nm_a", "current_limit_a", "coulomb_nm", "viscous_nm_s"):
+        given = getattr(d, key)
+        if given is not None:
+            if isinstance(given, list) and len(given) != len(joints):
+                return None
+            out[key] = np.array(per_joint("", given, len(joints)))
+            continue
+        col = [file_drives.get(j, {}).get(key) for j in joints]
+        if any(v is None for v in col):
+            return None
+        out[key] = np.array(col, float)
+    return out
+
+
+def _drive_limits_win(plant: MultibodyPlant, instance, scenario: Scenario, file_name: str) -> None:
+    """The drives' limits (current limit x torque constant) are the arm's: an effort limit
+    of the file that Drake would clamp the drives' torque at is lifted, with a note when it
+    is below what the scenario's drives deliver (Drake clamps actuation silently)."""
+    joints = _joints_in_chain_order(plant, instance)
+    names = [j.name() for j in joints]
+    values = _drive_values(scenario, names)
+    if values is None:
+        return
+    acts = {}
+    for a in plant.GetJointActuatorIndices():      # (no-argument overload before Finalize)
+        act = plant.get_joint_actuator(a)
+        if act.model_instance() == instance:
+            acts[act.joint().name()] = act
+    w = max(1.0, scenario.drives.warmup_factor_start)
+    lifted = []
+    for i, j in enumerate(joints):
+        act = acts.get(j.name())
+        if act is None:
+            continue
+        drive = values["torque_constant_nm_a"][i] * values["current_limit_a"][i]
+        vmax = j.velocity_upper_limits()[0] if math.isfinite(
+            j.velocity_upper_limits()[0]) else 10.0
+        bound = drive + w * (values["coulomb_nm"][i] + values["viscous_nm_s"][i] * abs(vmax))
+        limit = act.effort_limit()
+        if limit < bound:
+            act.set_effort_limit(math.inf)
+            if limit < drive:
+                lifted.append(f"{j.name()} {limit:g} < {drive:.3g}")
+    if lifted:
+        warnings.warn(f"{file_name}: effort limits below what the scenario's drives deliver "
+                      f"([drives] current_limit_a x torque_constant_nm_a, N m): "
+                      f"{', '.join(lifted)}; the drives' limits apply", ArmFileNote,
+                      stacklevel=3)
 
 
 def _add_missing_actuators(plant: MultibodyPlant, instance, effort: dict[str, float]) -> None:
