@@ -177,9 +177,12 @@ def _joints_in_chain_order(plant: MultibodyPlant, instance) -> list:
     return sorted(one_dof, key=lambda j: depth(j.child_body().index()))
 
 
-def _set_gear_data(plant: MultibodyPlant, instance, scenario: Scenario) -> None:
+def _set_gear_data(plant: MultibodyPlant, instance, scenario: Scenario,
+                   file_gear: dict[str, dict[str, float]] | None = None) -> None:
     """Gear ratios and rotor inertias of the arm's actuators before Finalize:
-    ``[drives]`` first, then the file's ``drake:`` tags, then ``mechanicalReduction``."""
+    ``[drives]`` first, then the file's ``drake:`` tags (``file_gear``: those of
+    transmissions the prepared copy no longer holds), then ``mechanicalReduction``."""
+    file_gear = file_gear or {}
     path = scenario.arm_path
     joints = _joints_in_chain_order(plant, instance)
     acts = {}
@@ -198,12 +201,17 @@ def _set_gear_data(plant: MultibodyPlant, instance, scenario: Scenario) -> None:
         act = acts.get(j.name())
         if act is None:
             continue
+        kept = file_gear.get(j.name(), {})
         if ratios is not None:
             act.set_default_gear_ratio(ratios[i])
+        elif "gear_ratio" in kept:
+            act.set_default_gear_ratio(kept["gear_ratio"])
         elif act.default_gear_ratio() == 1.0 and j.name() in reductions:
             act.set_default_gear_ratio(reductions[j.name()])
         if rotors is not None:
             act.set_default_rotor_inertia(rotors[i])
+        elif "rotor_inertia" in kept:
+            act.set_default_rotor_inertia(kept["rotor_inertia"])
 
 
 class ArmFileNote(UserWarning):
@@ -267,7 +275,7 @@ def add_arm(plant: MultibodyPlant, scenario: Scenario):
     X = RigidTransform(np.array(scenario.arm.base_xyz_m))
     plant.WeldFrames(plant.world_frame(), base.body_frame(), X)
     _add_missing_actuators(plant, instance, prepared.effort)
-    _set_gear_data(plant, instance, scenario)
+    _set_gear_data(plant, instance, scenario, prepared.gear)
     _drive_limits_win(plant, instance, scenario, prepared.source.name)
     return instance
 
@@ -361,19 +369,18 @@ def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData
     d = scenario.drives
     where = f"{scenario.path}: [drives]"
     values = {}
+    missing: dict[str, list[str]] = {}
     for key in _DRIVE_ATTRS.values():
         if getattr(d, key) is not None:
             values[key] = np.array(per_joint(f"{where} {key}", getattr(d, key), n))
             continue
-        col = []
-        for j in joints:
-            v = file_drives.get(j.name(), {}).get(key)
-            if v is None:
-                raise ScenarioError(
-                    f"{where} {key}: the arm file {scenario.arm_path.name} gives no {key} for "
-                    f"joint {j.name()!r}; set it in the scenario (one value per joint)")
-            col.append(v)
+        col = [file_drives.get(j.name(), {}).get(key) for j in joints]
+        if any(v is None for v in col):
+            missing[key] = [j.name() for j, v in zip(joints, col, strict=True) if v is None]
+            continue
         values[key] = np.array(col)
+    if missing:
+        raise ScenarioError(_missing_drive_data(scenario, plant, instance, joints, missing))
     for key in _OPTIONAL_ATTRS.values():
         if getattr(d, key) is not None:
             values[key] = np.array(per_joint(f"{where} {key}", getattr(d, key), n))
@@ -405,18 +412,79 @@ def drive_data(plant: MultibodyPlant, instance, scenario: Scenario) -> DriveData
     )
 
 
+#: What each drive key is, for the block a missing-data message offers.
+_DRIVE_HELP = {
+    "torque_constant_nm_a": "K_I, joint side: motor Kt x gear ratio, N m/A",
+    "current_limit_a": "peak current of the drive, A",
+    "coulomb_nm": "Coulomb friction at the joint, N m",
+    "viscous_nm_s": "viscous friction at the joint, N m s/rad",
+    "max_accel_deg_s2": "planner's acceleration limit, deg/s^2",
+}
+
+
+def _missing_drive_data(scenario: Scenario, plant: MultibodyPlant, instance, joints: list,
+                        missing: dict[str, list[str]]) -> str:
+    """One message for every drive key the scenario and the file leave out, with a
+    ``[drives]`` block to paste: placeholders scaled from the file's effort and velocity
+    limits (a drive of 10 A that delivers the effort limit, friction 2 % and 1 % of it,
+    the acceleration that reaches the speed limit in 0.25 s), to replace with the
+    drives' data."""
+    names = [j.name() for j in joints]
+    limits = {plant.get_joint_actuator(a).joint().name(): plant.get_joint_actuator(a)
+              .effort_limit() for a in plant.GetJointActuatorIndices(instance)}
+    effort = np.array([limits.get(n, math.inf) for n in names])
+    effort = np.where(np.isfinite(effort) & (effort > 0), effort, 100.0)
+    vel = np.array([j.velocity_upper_limits()[0] for j in joints])
+    vel = np.where(np.isfinite(vel) & (vel > 0), vel, math.pi)
+    guess = {"current_limit_a": np.full(len(joints), 10.0),
+             "torque_constant_nm_a": effort / 10.0,
+             "coulomb_nm": 0.02 * effort, "viscous_nm_s": 0.01 * effort,
+             "max_accel_deg_s2": np.degrees(vel) / 0.25}
+
+    def fmt(v: np.ndarray) -> str:
+        return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
+
+    lines = [f"{key} = {fmt(guess[key])}   # {_DRIVE_HELP[key]}" for key in _DRIVE_ATTRS.values()
+             if key in missing]
+    what = "; ".join(f"{key} ({'every joint' if len(js) == len(names) else ', '.join(js)})"
+                     for key, js in missing.items())
+    return (f"{scenario.path}: [drives]: the arm file {scenario.arm_path.name} gives no "
+            f"drive data for {what}: give them in the scenario, one value per joint "
+            f"({', '.join(names)}); a block to paste, placeholders from the file's effort "
+            f"and velocity limits, to replace with the drives' data:\n[drives]\n"
+            + "\n".join(lines))
+
+
 def tcp_frame_and_offset(plant: MultibodyPlant, instance, scenario: Scenario):
-    """The tool frame (a body frame of the arm) and the TCP offset in it, in m."""
+    """The tool frame (a body frame of the arm) and the TCP offset in it, in m.
+
+    Without ``[arm] tcp_link``: the link the last arm joint moves, and on from it the
+    links welded one after the other (a flange, a tool frame) while there is only one."""
     name = scenario.arm.tcp_link
     if name is None:
-        bodies = plant.GetBodyIndices(instance)
-        body = plant.get_body(bodies[-1])
+        body = _end_of_chain(plant, instance)
     else:
         if not plant.HasBodyNamed(name, instance):
             raise ScenarioError(f"{scenario.path}: [arm] tcp_link: no link {name!r} in "
                                 f"{scenario.arm_path.name}")
         body = plant.GetBodyByName(name, instance)
     return body.body_frame(), np.array(scenario.arm.tcp_offset_m)
+
+
+def _end_of_chain(plant: MultibodyPlant, instance):
+    """The link at the end of the arm's chain (see :func:`tcp_frame_and_offset`)."""
+    joints = [plant.get_joint(JointIndex(int(ji))) for ji in plant.GetJointIndices(instance)]
+    arm = arm_joints(plant, instance)
+    if not arm:
+        return plant.get_body(plant.GetBodyIndices(instance)[-1])
+    body = arm[-1].child_body()
+    for _ in range(len(joints)):
+        welded = [j for j in joints if j.parent_body().index() == body.index()
+                  and j.num_velocities() == 0]
+        if len(welded) != 1:
+            break
+        body = welded[0].child_body()
+    return body
 
 
 def deg(values) -> np.ndarray:

@@ -22,7 +22,15 @@ them) often hold what Drake refuses or what the testbed must not simulate:
   (``[arm] tcp_link``, else the end of the longest revolute chain); every other movable
   joint is made fixed at ``[arm] locked_positions_deg`` of ``[arm] locked_joints``
   (degrees for a revolute joint, metres for a prismatic one), else at 0, and its
-  ``<mimic>`` and ``<transmission>`` go with it.
+  ``<mimic>`` and ``<transmission>`` go with it. An automatic chain leaves out, with a
+  note, the joints at its ends that are named as a torso, head, base or wheel (at the
+  start) or a gripper, hand or finger (at the end) are (:data:`NOT_ARM_WORDS`);
+- **actuators** in any order, or none: Drake makes one actuator per simple
+  ``<transmission>``, in the file's order, and none for a transmission it does not
+  model (a differential: ``WristTransmission``, ``DifferentialTransmission``). When the
+  arm's joints do not each have one in joint order, their transmissions are removed
+  (their gear ratio and rotor inertia kept, :attr:`PreparedArm.gear`) and the loader
+  creates one actuator per arm joint in joint order, with a note naming them.
 
 A file that needs none of this is parsed as it is; otherwise a prepared copy is
 written to the cache (keyed by the file's content and these settings) and parsed
@@ -49,9 +57,13 @@ COLLISION_EXTENSIONS = (".obj", ".vtk", ".gltf")
 #: Mesh files Drake's visualisers show.
 VISUAL_EXTENSIONS = (".obj", ".gltf", ".glb")
 _MOVABLE = ("revolute", "continuous", "prismatic", "floating", "planar")
+#: Words in a joint's name that say it is not the arm's (an automatic chain leaves such
+#: joints out at its start and its end): (start, end).
+NOT_ARM_WORDS = (("torso", "head", "neck", "base", "wheel", "caster", "waist"),
+                 ("gripper", "finger", "hand", "thumb", "palm", "jaw", "grip", "claw"))
 _REVOLUTE = ("revolute", "continuous")
 #: Bump when the prepared copy's content changes for the same input.
-_PREPARE_VERSION = 1
+_PREPARE_VERSION = 2
 
 
 @dataclass
@@ -71,6 +83,9 @@ class PreparedArm:
     effort: dict[str, float]
     #: One line per change made to the file.
     notes: list[str] = field(default_factory=list)
+    #: Gear data of transmissions the prepared copy no longer holds: joint name ->
+    #: {"gear_ratio": N, "rotor_inertia": J_r} (either may be missing).
+    gear: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 def cache_root() -> Path:
@@ -161,8 +176,24 @@ def _chain_to(tool: str, parent_joint: dict[str, ET.Element]) -> list[ET.Element
     return out[::-1]
 
 
+def _not_arm(name: str, end: int) -> bool:
+    """A joint named as not the arm's at the chain's start (0) or end (1)."""
+    low = name.lower()
+    return any(w in low for w in NOT_ARM_WORDS[end])
+
+
+def _trimmed(chain: list[str]) -> tuple[list[str], list[str]]:
+    """The chain without its torso-like start and gripper-like end; (kept, left out)."""
+    a, b = 0, len(chain)
+    while a < b and _not_arm(chain[a], 0):
+        a += 1
+    while b > a and _not_arm(chain[b - 1], 1):
+        b -= 1
+    return chain[a:b], chain[:a] + chain[b:]
+
+
 def _choose_arm(joints: list[ET.Element], tool: str | None, explicit: list[str] | None,
-                where: str) -> list[str]:
+                where: str, notes: list[str] | None = None) -> list[str]:
     by_name = {j.get("name"): j for j in joints}
     if explicit is not None:
         for name in explicit:
@@ -177,15 +208,79 @@ def _choose_arm(joints: list[ET.Element], tool: str | None, explicit: list[str] 
     parent_joint = {j.find("child").get("link"): j for j in joints
                     if j.find("child") is not None and j.find("parent") is not None}
     if tool is None:
-        best: list[ET.Element] = []
+        best: list[str] = []
+        left_out: list[str] = []
         for link in parent_joint:
-            chain = [j for j in _chain_to(link, parent_joint) if j.get("type") in _REVOLUTE]
-            if len(chain) > len(best):
-                best = chain
-        return [j.get("name") for j in best]
+            chain = [j.get("name") for j in _chain_to(link, parent_joint)
+                     if j.get("type") in _REVOLUTE]
+            kept, dropped = _trimmed(chain)
+            if len(kept) > len(best):
+                best, left_out = kept, dropped
+        if left_out and notes is not None:
+            notes.append(f"the arm's chain (no [arm] tcp_link): {', '.join(best)}; left out "
+                         f"as not the arm's by their names: {', '.join(left_out)} ([arm] "
+                         f"tcp_link or joints choose)")
+        return best
     if tool not in parent_joint:
         return []
     return [j.get("name") for j in _chain_to(tool, parent_joint) if j.get("type") in _REVOLUTE]
+
+
+def _transmission_joints(tr: ET.Element) -> list[str]:
+    """The joints a ``<transmission>`` names (``<joint>``, ``<flexJoint>``, ...)."""
+    return [el.get("name") for el in tr if isinstance(el.tag, str)
+            and el.tag.lower().endswith("joint") and el.get("name")]
+
+
+def _transmission_type(tr: ET.Element) -> str:
+    return (tr.findtext("type") or tr.get("type") or "").strip()
+
+
+def _local(tag: str) -> str:
+    return tag.rsplit("}", 1)[-1].rsplit(":", 1)[-1]
+
+
+def _gear_of(tr: ET.Element) -> dict[str, float]:
+    """``drake:gear_ratio`` / ``drake:rotor_inertia`` (or ``mechanicalReduction``) of a
+    simple transmission."""
+    out: dict[str, float] = {}
+    for el in tr.iter():
+        if not isinstance(el.tag, str):
+            continue
+        name = _local(el.tag)
+        try:
+            if name == "gear_ratio" and el.get("value"):
+                out["gear_ratio"] = float(el.get("value"))
+            elif name == "rotor_inertia" and el.get("value"):
+                out["rotor_inertia"] = float(el.get("value"))
+        except ValueError:
+            continue
+    return out
+
+
+def _arm_transmissions(root: ET.Element, arm: list[str]):
+    """Remove the arm's transmissions unless Drake makes one actuator per arm joint from
+    them in joint order. Returns (gear data of the removed ones, or None when kept as
+    they are; descriptions of transmissions Drake does not model)."""
+    simple, ignored, trs = [], [], []
+    for tr in root.findall("transmission"):
+        names = [n for n in _transmission_joints(tr) if n in arm]
+        if not names:
+            continue
+        trs.append(tr)
+        kind = _transmission_type(tr)
+        if len(_transmission_joints(tr)) == 1 and (not kind or kind.endswith(
+                "SimpleTransmission")):
+            simple.append((names[0], tr))
+        else:
+            ignored.append(f"{tr.get('name') or '?'} ({kind or 'no type'}: "
+                           f"{', '.join(names)})")
+    if [n for n, _ in simple] == arm:
+        return None, ignored
+    gear = {n: _gear_of(tr) for n, tr in simple}
+    for tr in trs:
+        root.remove(tr)
+    return {n: g for n, g in gear.items() if g}, ignored
 
 
 def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, *,
@@ -264,7 +359,7 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
 
     # joints: the arm's, and the locked rest
     all_joints = root.findall("joint")
-    arm = _choose_arm(all_joints, tool_link, joints, where)
+    arm = _choose_arm(all_joints, tool_link, joints, where, notes)
     if not arm:
         raise ArmFileError(f"{path}: no revolute joint chain "
                            + (f"to the tool link {tool_link!r}" if tool_link else "found")
@@ -300,6 +395,19 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
         names = {el.get("name") for el in tr.findall("joint")}
         if names & set(lock):
             root.remove(tr)
+
+    # actuators: one per arm joint, in joint order
+    gear, ignored = _arm_transmissions(root, arm)
+    if gear is not None:
+        changed = True
+        notes.append(f"actuators made in joint order for {', '.join(arm)} (the file "
+                     f"declares them in another order, or not for every arm joint)")
+    else:
+        gear = {}
+    if ignored:
+        notes.append("transmissions Drake does not model, left out: " + "; ".join(ignored)
+                     + ": each of their joints gets an actuator of its own ([drives] "
+                       "gear_ratio and rotor_inertia_kg_m2 give its gear data)")
 
     # ROS-only joint elements Drake warns about and ignores
     for j in root.findall("joint"):
@@ -354,7 +462,7 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
         e = float(lim.get("effort")) if lim is not None and lim.get("effort") else math.inf
         effort[name] = e if e > 0 else math.inf
     if not changed:
-        return PreparedArm(path, path, pkgs, arm, lock, effort, notes)
+        return PreparedArm(path, path, pkgs, arm, lock, effort, notes, gear)
     # the file's folder is part of the key: relative mesh paths become absolute ones
     key = json.dumps({"v": _PREPARE_VERSION, "source": str(path),
                       "file": hashlib.sha256(path.read_bytes()).hexdigest(),
@@ -367,4 +475,4 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
         tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
         tree.write(tmp, encoding="utf-8", xml_declaration=True)
         os.replace(tmp, out)
-    return PreparedArm(out, path, pkgs, arm, lock, effort, notes)
+    return PreparedArm(out, path, pkgs, arm, lock, effort, notes, gear)
