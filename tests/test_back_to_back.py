@@ -147,8 +147,8 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case):
-    from fmu_build.variables import sensor_start_values
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
+    from vcs_fmu.signals import sensor_start_values
 
     tkw, pkw = CASES[case]
     trace = make_trace(tkw)
@@ -162,7 +162,7 @@ def test_fmu_equals_python_sample_by_sample(tmp_path_factory, fmi_version, case)
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_long_steps_hold_the_inputs_and_run_every_sample(tmp_path_factory, fmi_version):
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
 
     trace = synthetic_trace(duration_s=2.0, collision_time_s=1.5)
     m = 5                                       # samples per communication step
@@ -203,8 +203,8 @@ def drake_trace():
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
 def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, fmi_version):
-    from fmu_build.variables import sensor_start_values
-    from vcs_fmu.fmu_system import FmuCoSimulation
+    from vcs_fmu.fmu_instance import FmuCoSimulation
+    from vcs_fmu.signals import sensor_start_values
 
     trace, params = drake_trace
     ref = reference(trace, params)
@@ -221,7 +221,7 @@ def test_fmu_and_c_equal_python_on_a_drake_trace(tmp_path_factory, drake_trace, 
 def test_c_core_equals_python_on_a_minute_of_the_work_cell_soak():
     """The soak of ``test_soak.py`` runs on the C core; here the two agree on its first
     minute: unsafe states, the Set wait, the noise floor of Coll_bias and a collision."""
-    from vcs_fmu.synthetic import inject_collision, work_cell_currents
+    from vcs_fmu.testing.synthetic import inject_collision, work_cell_currents
 
     trace = work_cell_currents(duration_s=60.0, seed=7)
     hit = inject_collision(trace, float(trace.move_starts_s[4, 3]) + 0.4, joints=(1, 2),

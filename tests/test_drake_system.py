@@ -11,7 +11,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.drake import CoreCollisionSensorSystem, VirtualCollisionSensorSystem
-from vcs_fmu.synthetic import cyclic_currents, inject_collision
+from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 
 PORTS_IN = ["measured_current", "model_current", "adapt_request", "supervision_scale"]
 PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
@@ -167,7 +167,7 @@ def test_the_c_system_never_copies_its_core_in_the_loop_of_one_context(monkeypat
     one context makes one core instance of its own at its first update and none after
     it; a clone of the context makes the next update copy the core, once, and the clone
     keeps the state it had."""
-    from vcs_fmu import drake as vdrake
+    from vcs_fmu.drake import systems as vdrake
 
     copies = []
     original = vdrake._CoreState.copy
@@ -193,3 +193,38 @@ def test_the_c_system_never_copies_its_core_in_the_loop_of_one_context(monkeypat
     assert len(copies) == 2
     assert system.get_core(kept).sample_count == 301
     assert system.get_core(context).sample_count == 311
+
+
+@pytest.mark.parametrize("system_class", SYSTEMS)
+def test_two_contexts_stepped_in_turn_each_see_their_own_inputs(setup, system_class):
+    """Two independent contexts of one system, advanced sample by sample in turn, one fed
+    a collision the other is not: each gives what it gives alone (no step buffer or
+    other mutable data is shared through the system)."""
+    params, trace = setup
+    calm = cyclic_currents(cycles=4, seed=3)
+    builder = DiagramBuilder()
+    sensor = builder.AddSystem(system_class(params))
+    diagram = builder.Build()
+
+    def run(sources):
+        sims = [Simulator(diagram, diagram.CreateDefaultContext()) for _ in sources]
+        flags = [[] for _ in sources]
+        for k in range(int(7.0 / params.dt)):
+            for sim, tr, out in zip(sims, sources, flags, strict=True):
+                ctx = sensor.GetMyContextFromRoot(sim.get_context())
+                sensor.GetInputPort("measured_current").FixValue(ctx, tr.measured_current[k])
+                sensor.GetInputPort("model_current").FixValue(ctx, tr.model_current[k])
+                sensor.GetInputPort("adapt_request").FixValue(ctx, [float(k >= 500)])
+                sim.AdvanceTo(k * params.dt)
+                out.append(sensor.GetOutputPort("collision").Eval(ctx).copy())
+        return [np.array(f) for f in flags]
+
+    buffers = [name for name, value in vars(sensor).items()
+                if isinstance(value, np.ndarray) and value.flags.writeable]
+    assert not buffers, f"mutable arrays held by the system: {buffers}"
+    (alone,) = run([trace])
+    hit, quiet = run([trace, calm])
+    (quiet_alone,) = run([calm])
+    assert alone.any() and not quiet_alone.any()
+    np.testing.assert_array_equal(hit, alone)
+    np.testing.assert_array_equal(quiet, quiet_alone)
