@@ -188,15 +188,15 @@ def _envelope_record(sig: dict, params) -> dict | None:
 def run_validity(tb: Testbed, res: RunResult, adaptation: dict) -> dict:
     """The ``validity`` record of a run (:mod:`drake_plant.validity`)."""
     from drake_plant.validity import (
+        check_testbed_run,
         learning_check,
         planned_contacts,
-        testbed_checks,
         validity_record,
     )
 
     sig = res.signals
     contacts = list(res.collisions) + list(res.extra.get("touches", []))
-    checks = testbed_checks(tb, sig["time"], sig, contacts, planned_contacts(tb),
+    checks = check_testbed_run(tb, sig["time"], sig, contacts, planned_contacts(tb),
                             res.collisions, res.false_alarms)
     settings = tb.drives_system.settings
     checks.append(learning_check(

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["NOISE_FLOOR", "SATURATION_LIMIT_S", "SENSITIVITY_LIMIT", "TRACKING_LIMIT_RAD",
-           "check", "learning_check", "planned_contacts", "testbed_checks",
+           "check", "check_testbed_run", "learning_check", "planned_contacts",
            "validity_record", "verdict_line"]
 
 #: Largest tracking error of a run that follows its program, rad (1 deg; m for a
@@ -86,7 +86,7 @@ def _normal(time: np.ndarray, path_rate: np.ndarray, contact: np.ndarray,
     return rate_ok & ~near & ~stopped
 
 
-def testbed_checks(tb, time: np.ndarray, sig: dict[str, np.ndarray], events: list,
+def check_testbed_run(tb, time: np.ndarray, sig: dict[str, np.ndarray], events: list,
                    planned: dict[str, float | None], detections: list | None = None,
                    false_alarms: list | None = None) -> list[dict[str, Any]]:
     """The checks of a run that do not depend on the sensor (see the module docstring).

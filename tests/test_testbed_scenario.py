@@ -118,8 +118,29 @@ def test_arm_file_without_drive_data_needs_it_in_the_scenario(tmp_path):
     text = (SCEN / "test_arm.toml").read_text().replace(
         "coulomb_nm = [15.0, 15.0, 8.0, 1.5]\n", "")
     sc = load_scenario(_write(tmp_path, text))
-    with pytest.raises(ValueError, match=r"\[drives\] coulomb_nm: the arm file"):
+    with pytest.raises(ValueError, match=r"\[drives\]: the arm file test_arm_4dof.urdf gives no "
+                                         r"drive data for coulomb_nm \(every joint\)"):
         load_arm(sc)
+
+
+def test_every_missing_drive_key_is_in_one_message_with_a_block_to_paste(tmp_path):
+    import tomllib
+
+    from drake_plant.testbed import load_arm
+
+    text = (SCEN / "test_arm.toml").read_text()
+    for key in ("current_limit_a", "coulomb_nm", "viscous_nm_s", "max_accel_deg_s2"):
+        text = "\n".join(line for line in text.splitlines() if not line.startswith(key))
+    sc = load_scenario(_write(tmp_path, text + "\n"))
+    with pytest.raises(ValueError) as err:
+        load_arm(sc)
+    head, _, block = str(err.value).partition("\n[drives]\n")
+    for key in ("current_limit_a", "coulomb_nm", "viscous_nm_s", "max_accel_deg_s2"):
+        assert key in head
+    pasted = tomllib.loads("[drives]\n" + block)["drives"]     # ready to paste: valid TOML
+    assert sorted(pasted) == ["coulomb_nm", "current_limit_a", "max_accel_deg_s2",
+                              "viscous_nm_s"]
+    assert all(len(v) == 4 and min(v) > 0 for v in pasted.values())
 
 
 def test_cli_bad_scenario_exits_nonzero_with_one_line_and_no_traceback(tmp_path):

@@ -351,7 +351,7 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
 
 def _testbed_checks(tb: Testbed, time, sig: dict, events) -> list[dict]:
     """The recording's checks of :mod:`drake_plant.validity` that need no sensor."""
-    from drake_plant.validity import planned_contacts, testbed_checks
+    from drake_plant.validity import check_testbed_run, planned_contacts
 
     n = tb.n_joints
     state = sig["arm_state"]
@@ -363,7 +363,7 @@ def _testbed_checks(tb: Testbed, time, sig: dict, events) -> list[dict]:
              "contact_force": (sig["contact_force"][:, : len(names)] if names
                                else np.zeros((len(time), 0)))}
     contacts = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle) for ev in events]
-    return testbed_checks(tb, time, parts, contacts, planned_contacts(tb))
+    return check_testbed_run(tb, time, parts, contacts, planned_contacts(tb))
 
 
 def internal_model_of(sc: Scenario):

@@ -275,8 +275,16 @@ def _arm_transmissions(root: ET.Element, arm: list[str]):
         else:
             ignored.append(f"{tr.get('name') or '?'} ({kind or 'no type'}: "
                            f"{', '.join(names)})")
-    if [n for n, _ in simple] == arm:
+    declared = [n for n, _ in simple]
+    if declared == arm:
         return None, ignored
+    if not declared:
+        why = "the file declares none"
+    elif sorted(declared) == sorted(arm):
+        why = f"the file declares them in another order: {', '.join(declared)}"
+    else:
+        why = f"the file declares them only for {', '.join(declared)}"
+    ignored.insert(0, why)
     gear = {n: _gear_of(tr) for n, tr in simple}
     for tr in trs:
         root.remove(tr)
@@ -400,8 +408,7 @@ def prepare_arm_file(path: str | Path, packages: dict[str, Path] | None = None, 
     gear, ignored = _arm_transmissions(root, arm)
     if gear is not None:
         changed = True
-        notes.append(f"actuators made in joint order for {', '.join(arm)} (the file "
-                     f"declares them in another order, or not for every arm joint)")
+        notes.append(f"actuators made in joint order for {', '.join(arm)} ({ignored.pop(0)})")
     else:
         gear = {}
     if ignored:

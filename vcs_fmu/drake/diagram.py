@@ -42,7 +42,7 @@ import numpy as np
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import TrajectorySource
+from pydrake.systems.primitives import MatrixGain, TrajectorySource
 
 from vcs_fmu.drake.contact import ContactMonitor
 from vcs_fmu.drake.factory import SENSOR_KINDS, make_sensor_system
@@ -342,13 +342,46 @@ class CollisionSensor:
         return self.sensor.GetOutputPort("coll_bias")
 
 
-def _actuators_in_velocity_order(plant, model_instance, where: str) -> int:
+def _floating_base(plant, model_instance) -> str | None:
+    """The name of the instance's base body when Drake gave it a free joint (it was welded
+    to nothing), else None."""
+    for b in plant.GetBodyIndices(model_instance):
+        body = plant.get_body(b)
+        if body.is_floating_base_body():
+            return body.name()
+    return None
+
+
+def _arm_actuation(plant, model_instance, where: str) -> tuple[int, np.ndarray | None]:
+    """The number of the arm's actuated joints and, when its actuators are not declared
+    in joint order, the matrix P taking the actuation (actuator order) to joint torques
+    (joint order); refuses an arm the sensor cannot be right on, naming the cause."""
+    name = plant.GetModelInstanceName(model_instance)
+    base = _floating_base(plant, model_instance)
+    if base is not None:
+        raise ValueError(f"{where}: model instance {name!r} has a floating base ({base!r} is "
+                         "welded to nothing, so Drake gave it 6 free degrees of freedom): the "
+                         "internal model of a fixed-base arm cannot be right for it; weld the "
+                         "base before Finalize: plant.WeldFrames(plant.world_frame(), "
+                         f"plant.GetFrameByName({base!r}, instance))")
     acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(model_instance)]
-    starts = [a.joint().velocity_start() for a in acts]
-    if any(a.joint().num_velocities() != 1 for a in acts) or starts != sorted(starts):
-        raise ValueError(f"{where}: the actuators of the model instance must drive one-dof "
-                         "joints, declared in joint order")
-    return len(acts)
+    if not acts:
+        raise ValueError(f"{where}: model instance {name!r} has no actuators (its file "
+                         "declares none, or only transmissions Drake ignores): add one per "
+                         "arm joint in joint order before Finalize (plant.AddJointActuator, "
+                         "or drake_plant.arms.add_published_arm)")
+    bad = [a for a in acts if a.joint().num_velocities() != 1]
+    if bad:
+        raise ValueError(f"{where}: actuator {bad[0].name()!r} drives joint "
+                         f"{bad[0].joint().name()!r} of {bad[0].joint().num_velocities()} "
+                         "velocities; the sensor takes one-dof joints")
+    starts = np.array([a.joint().velocity_start() for a in acts])
+    order = np.argsort(starts, kind="stable")
+    if np.array_equal(order, np.arange(len(acts))):
+        return len(acts), None
+    perm = np.zeros((len(acts), len(acts)))
+    perm[np.arange(len(acts)), order] = 1.0
+    return len(acts), perm
 
 
 def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
@@ -375,7 +408,8 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
     plant : MultibodyPlant
         The finalized plant.
     model_instance : ModelInstanceIndex
-        The arm; its actuators drive its joints in joint order.
+        The arm, its base welded; one actuator per one-dof joint, declared in any order
+        (the measured actuation is put in joint order).
     torque_constant_nm_a : float or sequence of float
         Per joint, N m/A (joint side; motor side with ``gear_ratio``).
     reference : Trajectory or (OutputPort, OutputPort)
@@ -415,12 +449,14 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
     Raises
     ------
     ValueError
-        Sizes that do not match the arm, a sensor ``dt`` that is not a whole number
-        of plant steps, an unknown ``sensor``.
+        A plant the sensor cannot be right on, with the cause named: a floating base (the
+        internal model is fixed-base), an instance with no actuators, an actuator of a
+        joint that is not one-dof; sizes that do not match the arm, a sensor ``dt`` that
+        is not a whole number of plant steps, an unknown ``sensor``.
     """
     if sensor not in SENSOR_KINDS:
         raise ValueError(f"sensor: one of {', '.join(SENSOR_KINDS)}, got {sensor!r}")
-    n = _actuators_in_velocity_order(plant, model_instance, "add_collision_sensor")
+    n, perm = _arm_actuation(plant, model_instance, "add_collision_sensor")
     if internal_model is None:
         if plant.num_velocities() != n:
             raise ValueError(f"add_collision_sensor: the plant has {plant.num_velocities()} "
@@ -460,9 +496,13 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
         vd_ref = reference_acceleration.get_output_port()
     builder.Connect(x_ref, model.get_x_ref_input_port())
     builder.Connect(vd_ref, model.get_vd_ref_input_port())
-    builder.Connect(actuation if actuation is not None
-                    else plant.get_net_actuation_output_port(model_instance),
-                    measured.get_actuation_input_port())
+    if actuation is None:
+        actuation = plant.get_net_actuation_output_port(model_instance)
+        if perm is not None:        # actuators declared out of joint order: reorder
+            reorder = builder.AddNamedSystem("actuation_in_joint_order", MatrixGain(perm))
+            builder.Connect(actuation, reorder.get_input_port())
+            actuation = reorder.get_output_port()
+    builder.Connect(actuation, measured.get_actuation_input_port())
     system = connect_sensor(
         builder, make_sensor_system(sensor, params),
         measured_current=measured.get_measured_current_output_port(),
