@@ -150,3 +150,37 @@ def test_a_sensitivity_far_above_the_currents_seen_is_invalid():
     assert still["status"] == "ok"
     assert learning_check(True, None, None, measured, [0.0, 0.0], NAMES)["status"] == "note"
     assert math.isfinite(max(ok["ratio"]))
+
+
+def test_vcs_simulate_strict_exits_non_zero_on_an_invalid_run_and_says_why(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    scenario = tmp_path / "slow.toml"          # a regulator too slow to follow the program
+    scenario.write_text(f'extends = "{root / "scenarios" / "quick_box.toml"}"\n'
+                        "[controller]\nbandwidth_hz = 0.5\n")
+    run = subprocess.run([sys.executable, "-m", "vcs_cli", "simulate", str(scenario), "--out",
+                          str(tmp_path / "out"), "--quiet", "--strict"],
+                         capture_output=True, text=True, cwd=root)
+    assert run.returncode == 3, run.stderr
+    first = run.stdout.splitlines()[0]
+    assert first.startswith("validity: INVALID: the arm did not follow the program")
+    assert "the run is invalid (--strict)" in run.stderr
+    validity = json.loads((tmp_path / "out" / "result.json").read_text())["validity"]
+    assert validity["valid"] is False
+    assert {c["name"]: c["status"] for c in validity["checks"]}["tracking"] == "failed"
+
+
+def test_invalid_campaign_cases_are_counted_apart_never_in_the_statistics():
+    from drake_plant.evaluation.campaign_report import detection_stats, false_alarm_stats
+
+    def row(detected, valid, fa=0):
+        return {"status": "ok", "n_collisions": 1, "detected": detected, "valid": valid,
+                "false_alarms": fa, "simulated_s": 3600.0}
+
+    rows = [row(True, True), row(True, True), row(False, False, fa=7)]
+    assert detection_stats(rows)["n"] == 2 and detection_stats(rows)["p"] == 1.0
+    assert false_alarm_stats(rows)["k"] == 0 and false_alarm_stats(rows)["hours"] == 2.0

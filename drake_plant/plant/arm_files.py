@@ -214,7 +214,7 @@ def _choose_arm(joints: list[ET.Element], tool: str | None, explicit: list[str] 
             chain = [j.get("name") for j in _chain_to(link, parent_joint)
                      if j.get("type") in _REVOLUTE]
             kept, dropped = _trimmed(chain)
-            if len(kept) > len(best):
+            if (len(kept), len(dropped)) > (len(best), len(left_out)):
                 best, left_out = kept, dropped
         if left_out and notes is not None:
             notes.append(f"the arm's chain (no [arm] tcp_link): {', '.join(best)}; left out "
@@ -223,7 +223,15 @@ def _choose_arm(joints: list[ET.Element], tool: str | None, explicit: list[str] 
         return best
     if tool not in parent_joint:
         return []
-    return [j.get("name") for j in _chain_to(tool, parent_joint) if j.get("type") in _REVOLUTE]
+    chain = [j.get("name") for j in _chain_to(tool, parent_joint) if j.get("type") in _REVOLUTE]
+    a = 0
+    while a < len(chain) - 1 and _not_arm(chain[a], 0):
+        a += 1
+    if a and notes is not None:
+        notes.append(f"the arm's chain to {tool!r}: {', '.join(chain[a:])}; left out as not "
+                     f"the arm's by their names: {', '.join(chain[:a])} ([arm] joints "
+                     f"chooses)")
+    return chain[a:]
 
 
 def _transmission_joints(tr: ET.Element) -> list[str]:
