@@ -21,7 +21,7 @@ def test_the_example_s_sensor_glue_is_at_most_about_10_lines_and_the_arm_one_cal
     end = next(i for i, s in enumerate(lines) if "--- end of the sensor glue ---" in s)
     glue = [s for s in lines[start + 1:end] if s.strip() and not s.strip().startswith("#")]
     assert 0 < len(glue) <= 10, glue
-    assert text.count("add_published_arm(") == 1 and "Parser(" not in text
+    assert text.count("add_published_arm(") == 1 and "AddModels(" not in text
 
 
 @pytest.mark.slow
