@@ -190,20 +190,26 @@ def run_validity(tb: Testbed, res: RunResult, adaptation: dict) -> dict:
     from drake_plant.validity import (
         check_testbed_run,
         learning_check,
+        normal_running,
         planned_contacts,
+        scale_check,
         validity_record,
     )
 
     sig = res.signals
     contacts = list(res.collisions) + list(res.extra.get("touches", []))
     checks = check_testbed_run(tb, sig["time"], sig, contacts, planned_contacts(tb),
-                            res.collisions, res.false_alarms)
+                               res.collisions, res.false_alarms)
     settings = tb.drives_system.settings
+    noise = np.asarray(settings.noise_rms_a) + np.asarray(settings.quantization_a)
+    n = tb.n_joints
+    stop = next(c for c in checks if c["name"] == "cycles")["stopped_at_s"]
+    checks.append(scale_check(sig["measured_current"][:, :n], sig["model_current"][:, :n],
+                              noise, tb.joint_names, normal_running(tb, sig)))
     checks.append(learning_check(
         adaptation.get("requested", False), adaptation.get("set_time"),
-        adaptation.get("coll_bias"), sig.get("measured_current"),
-        np.asarray(settings.noise_rms_a) + np.asarray(settings.quantization_a),
-        tb.joint_names))
+        adaptation.get("coll_bias"), sig["measured_current"][:, :n], noise, tb.joint_names,
+        model_current=sig["model_current"][:, :n], program_stop_s=stop))
     return validity_record(checks)
 
 

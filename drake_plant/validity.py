@@ -24,10 +24,15 @@ one verdict (the first line of the ``vcs simulate`` summary, a column of campaig
 ``learning``
     With adaptation requested, the sensor finished learning, and its learned sensitivity
     ``coll_bias`` is in proportion to the currents it sees: at most
-    :data:`SENSITIVITY_LIMIT` times the larger of the joint's 99th-percentile
-    measured current and :data:`NOISE_FLOOR` times its current sensor's noise. A larger
-    one means a collision must more than double the currents to be seen (measured
-    current in another unit, a torque constant without its gear ratio).
+    :data:`SENSITIVITY_LIMIT` times the smaller of the joint's 99th-percentile measured
+    and model currents (each at least :data:`NOISE_FLOOR` times its current sensor's
+    noise). A larger one means a collision must more than double the currents to be seen
+    (measured current in another unit, a torque constant without its gear ratio). A
+    sensitivity learned after the program stopped (a reaction) is said, not judged.
+``scale``
+    Measured and model currents of one scale: their rms in normal running within a
+    factor :data:`SCALE_LIMIT` on every joint whose model current stands above the noise
+    (another unit, N m for A, or a gear ratio on one side only, is a factor of 10-100).
 
 Every limit is a property of the check, not of a robot: a joint regulator that tracks
 a program does so to a small fraction of a degree; one that lags a degree does not
@@ -42,9 +47,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["NOISE_FLOOR", "SATURATION_LIMIT_S", "SENSITIVITY_LIMIT", "TRACKING_LIMIT_RAD",
-           "check", "check_testbed_run", "learning_check", "planned_contacts",
-           "validity_record", "verdict_line"]
+__all__ = ["NOISE_FLOOR", "SATURATION_LIMIT_S", "SCALE_LIMIT", "SENSITIVITY_LIMIT",
+           "TRACKING_LIMIT_RAD", "check", "check_testbed_run", "learning_check",
+           "normal_running", "planned_contacts", "scale_check", "validity_record", "verdict_line"]
 
 #: Largest tracking error of a run that follows its program, rad (1 deg; m for a
 #: prismatic joint). A joint regulator with feedforward tracks to hundredths of a degree.
@@ -58,6 +63,9 @@ SENSITIVITY_LIMIT = 1.0
 #: Multiple of the current sensor's noise (rms + resolution) below which a joint's
 #: current is taken as noise when judging its sensitivity.
 NOISE_FLOOR = 5.0
+#: Largest ratio of the rms measured current to the rms model current (or its inverse) of
+#: a correctly wired sensor: model errors of tens of percent, not a factor of 3.
+SCALE_LIMIT = 3.0
 #: Penetration (m) from which the reference is taken to pass through an obstacle.
 _PLANNED_DEPTH_M = 0.003
 #: Step of the sweep along the reference, s.
@@ -84,6 +92,16 @@ def _normal(time: np.ndarray, path_rate: np.ndarray, contact: np.ndarray,
     near = np.convolve(contact.astype(float), np.ones(2 * k + 1), mode="same") > 0
     stopped = np.cumsum(~rate_ok) > 0          # from the first reaction sample on
     return rate_ok & ~near & ~stopped
+
+
+def normal_running(tb, sig: dict[str, np.ndarray]) -> np.ndarray:
+    """Samples of normal running of a run's signals: the program at full rate, before any
+    reaction, no contact within 0.1 s."""
+    force = sig["contact_force"]
+    time = sig["time"] if "time" in sig else np.arange(len(force)) * tb.dt
+    contact = (force.max(axis=1) > tb.scenario.run.contact_threshold_n if force.size
+               else np.zeros(len(time), bool))
+    return _normal(time, np.asarray(sig["path_rate"]).reshape(-1), contact, 0.1, tb.dt)
 
 
 def check_testbed_run(tb, time: np.ndarray, sig: dict[str, np.ndarray], events: list,
@@ -253,20 +271,35 @@ def check_testbed_run(tb, time: np.ndarray, sig: dict[str, np.ndarray], events: 
     return out
 
 
+def _scale(currents, noise_a) -> np.ndarray:
+    """The current a joint sees: the 99th percentile of its magnitude, at least
+    :data:`NOISE_FLOOR` times its current sensor's noise."""
+    seen = np.percentile(np.abs(np.asarray(currents, float)), 99, axis=0)
+    return np.maximum(seen, NOISE_FLOOR * np.asarray(noise_a, float))
+
+
 def learning_check(requested: bool, set_time: float | None, coll_bias, measured_current,
-                   noise_a, joint_names: list[str]) -> dict[str, Any]:
+                   noise_a, joint_names: list[str], model_current=None,
+                   program_stop_s: float | None = None) -> dict[str, Any]:
     """The ``learning`` check: learning ended, and the learned sensitivity is in
-    proportion to the measured currents (see the module docstring)."""
+    proportion to the currents (see the module docstring): at most
+    :data:`SENSITIVITY_LIMIT` times the smaller of the measured and the model current's
+    scale. A sensitivity learned after the program stopped (a reaction) is not judged."""
     if not requested:
         return check("learning", "ok", "no adaptation requested", ended=None, ratio=None)
     if set_time is None:
         return check("learning", "note", "learning had not ended when the run ended",
                      ended=False, ratio=None)
+    if program_stop_s is not None and set_time > program_stop_s:
+        return check("learning", "note", f"learning ended at {set_time:.3f} s, after the "
+                     f"program stopped at {program_stop_s:.3f} s: what it learned from the "
+                     f"stopped arm is not judged", ended=True, ratio=None)
     if coll_bias is None or measured_current is None or len(measured_current) == 0:
         return check("learning", "ok", f"learned sensitivity applied at {set_time:.3f} s",
                      ended=True, ratio=None)
-    seen = np.percentile(np.abs(np.asarray(measured_current)), 99, axis=0)
-    scale = np.maximum(seen, NOISE_FLOOR * np.asarray(noise_a, float))
+    scale = _scale(measured_current, noise_a)
+    if model_current is not None and len(model_current):
+        scale = np.minimum(scale, _scale(model_current, noise_a))
     ratio = np.asarray(coll_bias, float) / np.where(scale > 0, scale, np.inf)
     j = int(np.argmax(ratio))
     text = (f"learned sensitivity applied at {set_time:.3f} s; largest against the currents "
@@ -275,10 +308,41 @@ def learning_check(requested: bool, set_time: float | None, coll_bias, measured_
     if ratio[j] > SENSITIVITY_LIMIT:
         status = "failed"
         text = (f"the sensor cannot see on {joint_names[j]}: it learned a sensitivity of "
-                f"{coll_bias[j]:.3g} A against currents of {seen[j]:.3g} A "
+                f"{coll_bias[j]:.3g} A against currents of {scale[j]:.3g} A "
                 f"({ratio[j]:.3g} x; limit {SENSITIVITY_LIMIT:g} x): check the current's "
                 f"unit (A) and the torque constants' side (joint or motor, gear ratio)")
     return check("learning", status, text, ended=True, ratio=ratio.tolist(),
+                 worst_joint=joint_names[j])
+
+
+def scale_check(measured_current, model_current, noise_a, joint_names: list[str],
+                mask=None) -> dict[str, Any]:
+    """The ``scale`` check: measured and model currents of one scale (their rms over the
+    samples of ``mask``, normal running without contact, within a factor
+    :data:`SCALE_LIMIT`), judged on the joints whose model current stands above the
+    noise; another scale is another unit (N m for A) or a gear ratio on one side only."""
+    meas = np.asarray(measured_current, float)
+    model = np.asarray(model_current, float)
+    if mask is not None:
+        meas, model = meas[mask], model[mask]
+    if len(meas) == 0:
+        return check("scale", "note", "no sample to judge the currents' scale",
+                     scale_ratio=None)
+    rms_meas = np.sqrt(np.mean(meas ** 2, axis=0))
+    rms_model = np.sqrt(np.mean(model ** 2, axis=0))
+    floor = NOISE_FLOOR * np.asarray(noise_a, float) * np.ones(meas.shape[1])
+    judged = rms_model > floor
+    ratio = np.where(judged, rms_meas / np.where(judged, rms_model, 1.0), 1.0)
+    off = np.abs(np.log(ratio))
+    j = int(np.argmax(off))
+    if judged.any() and (ratio[j] > SCALE_LIMIT or ratio[j] < 1.0 / SCALE_LIMIT):
+        return check("scale", "failed",
+                     f"measured and model currents of another scale on {joint_names[j]}: rms "
+                     f"{rms_meas[j]:.3g} against {rms_model[j]:.3g} ({ratio[j]:.3g} x): one "
+                     f"of them in another unit (N m for A) or with a gear ratio the other "
+                     f"lacks", scale_ratio=ratio.tolist(), worst_joint=joint_names[j])
+    return check("scale", "ok", f"measured and model currents of one scale (largest ratio "
+                 f"{ratio[j]:.3g} x on {joint_names[j]})", scale_ratio=ratio.tolist(),
                  worst_joint=joint_names[j])
 
 

@@ -152,6 +152,39 @@ def test_a_sensitivity_far_above_the_currents_seen_is_invalid():
     assert math.isfinite(max(ok["ratio"]))
 
 
+def test_a_sensitivity_learned_on_a_model_current_of_another_unit_is_invalid():
+    rng = np.random.default_rng(2)
+    model = rng.normal(0.0, 0.5, (5000, 2))                     # A
+    measured = 20.0 * model                                     # N m: k_t = 20 N m/A
+    c = learning_check(True, 3.0, [0.4, 6.0], measured, [0.025, 0.025], NAMES,
+                       model_current=model)
+    assert c["status"] == "failed" and "cannot see on j2" in c["text"]
+
+
+def test_a_sensitivity_learned_after_the_program_stopped_is_said_not_judged():
+    measured = np.full((100, 2), 0.3)
+    c = learning_check(True, 36.1, [0.05, 60.0], measured, [0.025, 0.025], NAMES,
+                       program_stop_s=28.0)
+    assert c["status"] == "note" and "after the program stopped at 28.000 s" in c["text"]
+
+
+def test_measured_and_model_currents_of_another_scale_are_invalid():
+    from drake_plant.validity import scale_check
+
+    rng = np.random.default_rng(3)
+    model = rng.normal(0.0, 1.0, (4000, 2))
+    noise = [0.02, 0.02]
+    right = model * np.array([1.1, 0.9]) + rng.normal(0.0, 0.02, model.shape)
+    assert scale_check(right, model, noise, NAMES)["status"] == "ok"
+    wrong = right * np.array([1.0, 12.0])                       # j2 in N m
+    c = scale_check(wrong, model, noise, NAMES)
+    assert c["status"] == "failed" and "another scale on j2" in c["text"]
+    # a joint standing still (model current under the noise) is not judged
+    still = np.column_stack([right[:, 0], rng.normal(0.0, 0.02, 4000)])
+    quiet = np.column_stack([model[:, 0], np.zeros(4000)])
+    assert scale_check(still, quiet, noise, NAMES)["status"] == "ok"
+
+
 def test_vcs_simulate_strict_exits_non_zero_on_an_invalid_run_and_says_why(tmp_path):
     import json
     import subprocess

@@ -52,12 +52,12 @@ def case_validity(rec, out: dict) -> dict[str, Any]:
 
     checks = list(rec.meta.get("validity_checks", []))
     ad = out.get("adaptation") or {}
+    names = rec.meta.get("joint_names") or [f"joint {i + 1}"
+                                            for i in range(rec.measured_current.shape[1])]
     checks.append(learning_check(ad.get("requested", False), ad.get("set_time"),
                                  ad.get("coll_bias"), rec.measured_current,
-                                 rec.meta.get("current_noise_a", 0.0),
-                                 rec.meta.get("joint_names") or [
-                                     f"joint {i + 1}" for i in range(rec.measured_current
-                                                                     .shape[1])]))
+                                 rec.meta.get("current_noise_a", 0.0), names,
+                                 model_current=rec.model_current))
     return validity_record(checks)
 
 

@@ -351,7 +351,12 @@ def _simulate(tb: Testbed, params, electrode, payload, progress, chunk_s) -> Rec
 
 def _testbed_checks(tb: Testbed, time, sig: dict, events) -> list[dict]:
     """The recording's checks of :mod:`drake_plant.validity` that need no sensor."""
-    from drake_plant.validity import check_testbed_run, planned_contacts
+    from drake_plant.validity import (
+        check_testbed_run,
+        normal_running,
+        planned_contacts,
+        scale_check,
+    )
 
     n = tb.n_joints
     state = sig["arm_state"]
@@ -363,7 +368,13 @@ def _testbed_checks(tb: Testbed, time, sig: dict, events) -> list[dict]:
              "contact_force": (sig["contact_force"][:, : len(names)] if names
                                else np.zeros((len(time), 0)))}
     contacts = [dict(onset_time=ev.onset_time, obstacle=ev.obstacle) for ev in events]
-    return check_testbed_run(tb, time, parts, contacts, planned_contacts(tb))
+    checks = check_testbed_run(tb, time, parts, contacts, planned_contacts(tb))
+    settings = tb.drives_system.settings
+    noise = np.asarray(settings.noise_rms_a) + np.asarray(settings.quantization_a)
+    checks.append(scale_check(sig["measured_current"][:, :n], sig["model_current"][:, :n],
+                              noise, tb.joint_names,
+                              normal_running(tb, {**parts, "time": time})))
+    return checks
 
 
 def internal_model_of(sc: Scenario):
