@@ -213,6 +213,17 @@ def run_validity(tb: Testbed, res: RunResult, adaptation: dict) -> dict:
     return validity_record(checks)
 
 
+def _cannot_see_record(sig: dict) -> dict:
+    """``cannot_see`` of ``result.json``: the joints whose sensor said it cannot see, and
+    from when (:class:`vcs_fmu.results.CannotSeeLog`)."""
+    from vcs_fmu.results import CannotSeeLog
+
+    log = CannotSeeLog()
+    if "cannot_see" in sig:
+        log.add(sig["time"], sig["cannot_see"] > 0.5)
+    return log.record()
+
+
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
     """The ``result.json`` dict of a run (the common fields, ``validity`` and a ``testbed``
     record)."""
@@ -235,6 +246,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "adaptation": adaptation,
         "validity": run_validity(tb, res, adaptation),
         "envelope": _envelope_record(sig, params),
+        "cannot_see": _cannot_see_record(sig),
         "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),

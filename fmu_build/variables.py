@@ -71,6 +71,10 @@ PARAM_UNITS = {
     "envelope_match_tol": "A",
     "envelope_margin": "1",
     "envelope_tau_s": "s",
+    "blind_check_s": "s",
+    "blind_scale_limit": "1",
+    "blind_floor_a": "A",
+    "blind_sensitivity_limit": "1",
 }
 
 #: Units known to the model description: name -> SI base-unit exponents.

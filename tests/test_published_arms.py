@@ -177,6 +177,16 @@ def _diagram_plant(urdf: Path, weld: bool = True, actuators: bool = True, order=
     return builder, plant, arm
 
 
+def _controller(urdf: Path):
+    controller = MultibodyPlant(1e-3)
+    (c_arm,) = Parser(controller).AddModels(str(urdf))
+    controller.WeldFrames(controller.world_frame(), controller.GetFrameByName("base", c_arm))
+    for name in ["torso_joint", "j1", "j2", "j3", "gripper_finger_joint"]:
+        controller.AddJointActuator(f"a_{name}", controller.GetJointByName(name, c_arm), 100.0)
+    controller.Finalize()
+    return controller
+
+
 def _add_sensor(builder, plant, arm, urdf: Path):
     from pydrake.systems.primitives import ConstantVectorSource
 
@@ -185,15 +195,9 @@ def _add_sensor(builder, plant, arm, urdf: Path):
     n = 5
     x = builder.AddSystem(ConstantVectorSource(np.zeros(2 * n)))
     vd = builder.AddSystem(ConstantVectorSource(np.zeros(n)))
-    controller = MultibodyPlant(1e-3)
-    (c_arm,) = Parser(controller).AddModels(str(urdf))
-    controller.WeldFrames(controller.world_frame(), controller.GetFrameByName("base", c_arm))
-    for name in ["torso_joint", "j1", "j2", "j3", "gripper_finger_joint"]:
-        controller.AddJointActuator(f"a_{name}", controller.GetJointByName(name, c_arm), 100.0)
-    controller.Finalize()
     return add_collision_sensor(builder, plant, arm, torque_constant_nm_a=2.0,
                                 reference=(x.get_output_port(), vd.get_output_port()),
-                                internal_model=controller, sensor="python")
+                                internal_model=_controller(urdf), sensor="python")
 
 
 @pytest.fixture
@@ -257,3 +261,28 @@ def test_add_published_arm_prepares_the_panda_in_one_call_with_a_self_collision_
     inspector = scene_graph.get_query_output_port().Eval(ctx).inspector()
     assert inspector.GetCollisionCandidates() == set()     # the arm alone: no pair to collide
     assert any("self-collision filter" in n for n in arm.notes)
+
+
+def test_a_motor_side_torque_constant_without_gear_ratio_is_warned_in_one_line(urdf):
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from vcs_fmu.drake import SensorWiringWarning, add_collision_sensor
+
+    builder, plant, arm = _diagram_plant(urdf)
+    n = 5
+    x = builder.AddSystem(ConstantVectorSource(np.zeros(2 * n)))
+    vd = builder.AddSystem(ConstantVectorSource(np.zeros(n)))
+    with pytest.warns(SensorWiringWarning, match=r"effort limit 100 N m is 1e\+03 A.*"
+                                                 r"needs gear_ratio") as caught:
+        add_collision_sensor(builder, plant, arm, torque_constant_nm_a=0.1,   # a motor's k_t
+                             reference=(x.get_output_port(), vd.get_output_port()),
+                             internal_model=_controller(urdf), sensor="python")
+    assert len(caught) == 1 and "\n" not in str(caught[0].message)
+    builder, plant, arm = _diagram_plant(urdf)
+    x = builder.AddSystem(ConstantVectorSource(np.zeros(2 * n)))
+    vd = builder.AddSystem(ConstantVectorSource(np.zeros(n)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SensorWiringWarning)
+        add_collision_sensor(builder, plant, arm, torque_constant_nm_a=0.1, gear_ratio=100.0,
+                             reference=(x.get_output_port(), vd.get_output_port()),
+                             internal_model=_controller(urdf), sensor="python")

@@ -367,7 +367,7 @@ class CSensor:
         """One sample, every output written into ``out`` in the layout of ``signals``.
 
         For a host's inner loop (the Drake system): no checks; the currents are
-        C-contiguous float64 arrays of n values, ``out`` one of 9 n + 3
+        C-contiguous float64 arrays of n values, ``out`` one of 10 n + 3
         (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
         """
         lib = self._lib
@@ -389,7 +389,7 @@ class CSensor:
         ----------
         measured_current, model_current : ndarray of float64, shape (n,)
             Inputs of :meth:`BoundStepper.step`.
-        out : ndarray of float64, shape (9 n + 3,)
+        out : ndarray of float64, shape (10 n + 3,)
             Outputs in the layout of ``signals`` (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
         """
         return BoundStepper(self, measured_current, model_current, out)

@@ -325,6 +325,34 @@ class SensorParams:
         long wait (the frozen bin of a dwell is one visit) does not speed it
         up. A visit in which a sample was flagged as a collision (either
         test, any joint) never moves it. At least dt (a step above 1 is 1).
+    blind_check_s : float
+        Beyond the paper: the ``cannot_see`` output says, per joint, that the
+        sensor cannot see there. It judges the filtered currents of the
+        learning phase (from an adaptation request to the Set service, at
+        supervision scale 1: the samples the paper asks to be collision-free)
+        once there are `blind_check_s` of them, in s (default 1.0: the rms of a
+        second of a program is its scale to a few percent, long before a
+        learning phase of cycles ends), and holds the verdict after Set. A
+        joint flagged in more of those samples than not cannot see either. A
+        sensor never asked to adapt is not judged. At least dt.
+    blind_scale_limit : float
+        ``cannot_see`` is raised when the measured and the model current of a
+        joint are of another scale: the rms of one above `blind_scale_limit`
+        times that of the other (or `blind_floor_a`, the larger), default 3.0:
+        a model that errs by tens of percent is a factor of 1.1-1.5; the
+        current in N m instead of A, or a gear ratio on one side only, is a
+        factor of 10-100. Above 1.
+    blind_floor_a : float
+        Currents whose rms is below it are taken as noise when the scales are
+        compared, in A (default 0.1: five times the 20 mA rms of a drive's
+        current sensor; a joint the program holds still is not judged). Positive.
+    blind_sensitivity_limit : float
+        ``cannot_see`` is also raised, once an adaptation set the learned
+        sensitivity, when Coll_bias of a joint exceeds `blind_sensitivity_limit`
+        times the rms of its currents (the larger of the measured and model
+        current, at least `blind_floor_a`): a collision would have to change
+        the current by ten times its usual size to be seen (default 10.0).
+        Positive.
     """
 
     n_joints: int = 6
@@ -366,6 +394,10 @@ class SensorParams:
     envelope_match_tol: Any = 0.05
     envelope_margin: float = 0.2
     envelope_tau_s: float = 0.2
+    blind_check_s: float = 1.0
+    blind_scale_limit: float = 3.0
+    blind_floor_a: float = 0.1
+    blind_sensitivity_limit: float = 10.0
 
     def __post_init__(self) -> None:
         n = self.n_joints
@@ -450,8 +482,18 @@ class SensorParams:
              "must be positive (the learned band alone flags every new noise peak)")
         need(self.envelope_tau_s >= self.dt, "envelope_tau_s",
              "must be at least dt (s; the step of a visit, bin_s / tau, is capped at 1)")
+        need(self.blind_check_s >= self.dt, "blind_check_s", "must be at least dt (s)")
+        need(self.blind_scale_limit > 1, "blind_scale_limit",
+             "must be above 1 (currents of one scale have a ratio of 1)")
+        need(self.blind_floor_a > 0, "blind_floor_a", "must be positive (A)")
+        need(self.blind_sensitivity_limit > 0, "blind_sensitivity_limit", "must be positive")
 
     # -- derived quantities -------------------------------------------------
+    @property
+    def blind_check_samples(self) -> int:
+        """`blind_check_s` in samples, at least 1."""
+        return max(1, int(round(self.blind_check_s / self.dt)))
+
     @property
     def learning_duration_s(self) -> float:
         """Learning time in s: cycles times period, or `learning_time_s`."""

@@ -41,6 +41,7 @@ from vcs_fmu.logs import (
 )
 from vcs_fmu.params import SensorParams
 from vcs_fmu.results import (
+    CannotSeeLog,
     EnvelopeLog,
     envelope_lines,
     score_flagged,
@@ -121,6 +122,7 @@ class _Pass:
     plot: Any = None
     writer: Any = None
     envelope: Any = None             # EnvelopeLog, once the parameters are known
+    blind: Any = None                # CannotSeeLog
     #: the last sample of the previous block: a detection flagged, a label on
     centres_state: dict = field(default_factory=lambda: {"any": False, "on": False})
 
@@ -405,6 +407,9 @@ def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
             if run.envelope is None:
                 run.envelope = EnvelopeLog(run.params.cycle_envelope)
             run.envelope.add(time, tr.envelope_standby, tr.envelope_collision)
+            if run.blind is None:
+                run.blind = CannotSeeLog()
+            run.blind.add(time, tr.cannot_see)
             if run.labels is not None:
                 run.labels.add(time, label)
             if run.plot is not None:
@@ -467,6 +472,7 @@ def _result(job: ReplayJob, run: _Pass) -> dict:
             "coll_bias": np.asarray(run.last_coll_bias).tolist(),
         },
         "envelope": None if run.envelope is None else run.envelope.record(),
+        "cannot_see": (CannotSeeLog() if run.blind is None else run.blind).record(),
         "columns": {"measured": layout.measured, "model": layout.model},
         "sensor_params": params.to_dict(),
     }

@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "CannotSeeLog",
+    "cannot_see_line",
     "episodes",
     "events_from_labels",
     "json_default",
@@ -339,6 +341,40 @@ def envelope_lines(result: dict[str, Any]) -> list[str]:
     return lines
 
 
+class CannotSeeLog:
+    """The first time each joint's ``cannot_see`` output rose, over blocks of a run."""
+
+    def __init__(self) -> None:
+        self.first: dict[int, float] = {}
+
+    def add(self, time, cannot_see) -> None:
+        """One block: ``time`` (T,), ``cannot_see`` (T, n)."""
+        flags = np.asarray(cannot_see, dtype=bool)
+        if flags.size == 0 or not flags.any():
+            return
+        for j in np.flatnonzero(flags.any(axis=0)):
+            if int(j) + 1 not in self.first:
+                self.first[int(j) + 1] = float(time[int(np.argmax(flags[:, j]))])
+
+    def record(self) -> dict[str, Any]:
+        """``cannot_see`` of result.json: ``joints`` (1-based) and ``first_time`` per joint."""
+        joints = sorted(self.first)
+        return {"joints": joints, "first_time": [self.first[j] for j in joints]}
+
+
+def cannot_see_line(result: dict[str, Any]) -> str | None:
+    """The one-line warning of a result whose sensor said it cannot see (None: it did not)."""
+    rec = result.get("cannot_see") or {}
+    if not rec.get("joints"):
+        return None
+    where = ", ".join(f"joint {j} from {t:.3f} s" for j, t in zip(rec["joints"],
+                                                                   rec["first_time"],
+                                                                   strict=True))
+    return (f"warning: the sensor cannot see (cannot_see) on {where}: measured and model "
+            f"currents of another scale (a unit, N m for A? a gear ratio on one side?), or a "
+            f"learned sensitivity large against the currents")
+
+
 def summary_lines(result: dict[str, Any], action: str | None = None) -> list[str]:
     """A short human summary of a ``result.json`` dict.
 
@@ -374,4 +410,7 @@ def summary_lines(result: dict[str, Any], action: str | None = None) -> list[str
                                          if st is not None else "requested, not yet applied"))
         if ad.get("set_reason"):
             lines.append(f"    ({ad['set_reason']})")
+    warning = cannot_see_line(result)
+    if warning:
+        lines.insert(1, "  " + warning)
     return lines

@@ -253,6 +253,10 @@ class VirtualCollisionSensor:
         self._stat_start = p.stat_start_samples
         # I_DM tolerance of "the same point of the program" (step 8), per joint
         self._rep_tol = [p.recurrence_match * c for c in p.coll_bias0]
+        self._blind_samples = p.blind_check_samples
+        self._blind_floor2 = p.blind_floor_a * p.blind_floor_a
+        self._blind_scale2 = p.blind_scale_limit * p.blind_scale_limit
+        self._blind_sens2 = p.blind_sensitivity_limit * p.blind_sensitivity_limit
         # the steady limits of row 1 times steady_entry_ratio: the entry hysteresis
         self._rate_entry = [p.steady_entry_ratio * v for v in p.steady_rate_limit]
         self._accel_entry = [p.steady_entry_ratio * v for v in p.steady_accel_limit]
@@ -444,11 +448,52 @@ class VirtualCollisionSensor:
                 collision[i] = self._joint_steps(i, joints[i], flagged[i], learning, scale) \
                     or flagged[i]
         envelope_learn(env, self.params, ym, residue, collision, fault, S.supervision_scale)
+        for i in range(n):
+            if not fault[i]:
+                self._can_see(joints[i], scale == 1.0 and learning,      # step 11
+                              S.adapt_active, collision[i])
         S.k += 1
         S.last = (residue, [j.m_err for j in joints], [j.o_cb for j in joints],
                   [j.o_thr for j in joints], [j.o_thri for j in joints], collision,
-                  [j.state for j in joints], fault, flagged)
+                  [j.state for j in joints], fault, flagged, [j.o_blind for j in joints])
         return S.last
+
+    def _can_see(self, j: _Joint, learn: bool, active: bool, flagged: bool) -> None:
+        """Step 11, beyond the paper: ``cannot_see`` of a joint (SensorParams.blind_*).
+
+        Judged on the samples an adaptation learns from (``learn``: Init and Learning,
+        supervision scale 1), which the paper asks to be collision-free, and held
+        after the Set service: the joint flagged (``flagged``: either test) in more of
+        them than not; or, from the sums
+        of the squared filtered currents of the samples not flagged, the measured and
+        model currents of another scale (rms ratio over ``blind_scale_limit``, each at
+        least ``blind_floor_a``), or after the Set service a Coll_bias over
+        ``blind_sensitivity_limit`` times the rms of the currents. A collision is left
+        out of the sums; a sensor flagging most of the time is itself one that cannot
+        see. Compared as sums (no square root: the same in C to the bit)."""
+        if learn:
+            if flagged:
+                j.bl_f += 1
+            else:
+                j.bl_n += 1
+                j.bl_mm += j.yi * j.yi
+                j.bl_dm += j.ym * j.ym
+        n = j.bl_n
+        if n + j.bl_f < self._blind_samples:
+            j.o_blind = False
+            return
+        if j.bl_f > n:
+            j.o_blind = True
+            return
+        a = j.bl_mm
+        b = j.bl_dm
+        fl = self._blind_floor2 * n
+        big = a if a > b else b
+        if big < fl:
+            big = fl
+        lim = self._blind_scale2
+        j.o_blind = (a > lim * (b if b > fl else fl) or b > lim * (a if a > fl else fl)
+                     or (active and (j.o_cb * j.o_cb) * n > self._blind_sens2 * big))
 
     def _joint_steps(self, i: int, j: _Joint, flagged: bool, learning: bool,
                      scale: float) -> bool:
@@ -563,6 +608,10 @@ class VirtualCollisionSensor:
                 j.c0 = j.o_cb            # continue from the applied sensitivity
                 j.ep = False
                 j.rep_n = 0
+                j.bl_n = 0               # step 11 judges the currents afresh
+                j.bl_f = 0
+                j.bl_mm = 0.0
+                j.bl_dm = 0.0
             S.growth_k = S.k
             S.learn_end_k = -1
             S.set_k = -1

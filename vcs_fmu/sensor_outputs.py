@@ -41,6 +41,9 @@ class SensorSample:
     envelope_standby : the cycle envelope stands down: the program no longer
         matches the learned one (or did not repeat during learning), until
         the next adaptation request.
+    cannot_see : the sensor cannot see on joint i: measured and model currents
+        of another scale, or a learned sensitivity large against the currents
+        (``SensorParams.blind_*``).
     """
 
     residue: np.ndarray
@@ -55,6 +58,7 @@ class SensorSample:
     input_fault: np.ndarray
     envelope_collision: np.ndarray
     envelope_standby: bool
+    cannot_see: np.ndarray
 
 
 @dataclasses.dataclass
@@ -65,7 +69,7 @@ class SensorTrace:
     are bool (T, n); ``joint_state`` int (T, n); ``collision_any`` bool (T,);
     ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt;
     ``envelope_collision`` bool (T, n) and ``envelope_standby`` bool (T,) (the
-    cycle envelope, see :class:`SensorSample`).
+    cycle envelope, see :class:`SensorSample`); ``cannot_see`` bool (T, n).
     """
 
     time: np.ndarray
@@ -81,6 +85,7 @@ class SensorTrace:
     input_fault: np.ndarray
     envelope_collision: np.ndarray
     envelope_standby: np.ndarray
+    cannot_see: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """Every signal by name (``time`` first)."""

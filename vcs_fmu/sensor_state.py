@@ -127,6 +127,12 @@ class _Joint:
     rep_n: int = 0                   # consecutive episodes at the same point of the program
     rep_ym: float = 0.0              # filtered I_DM at the start of the latest episode
     rep_away: bool = False           # I_DM left that point since (the program went on)
+    # 11. beyond the paper: can the sensor see? (SensorParams.blind_*)
+    bl_n: int = 0                    # samples summed since the last request
+    bl_f: int = 0                    # samples flagged since (not summed)
+    bl_mm: float = 0.0               # sum of the filtered I squared
+    bl_dm: float = 0.0               # sum of the filtered I_DM squared
+    o_blind: bool = False            # cannot_see of the latest finite sample
 
     @classmethod
     def initial(cls, n_sections: int, buffer_len: int, coll_bias0: float,

@@ -15,7 +15,7 @@ Orders
     That of a sample and a trace (and of the C trace buffers).
 :data:`PACKED_OUTPUTS`
     The per-joint outputs (blocks of n, in the order of :data:`OUTPUTS`),
-    then the scalar ones: the layout of the ``signals`` port (9 n + 3
+    then the scalar ones: the layout of the ``signals`` port (10 n + 3
     values), of the C core's packed outputs, and the order of the Drake
     systems' output ports.
 """
@@ -114,6 +114,10 @@ OUTPUTS = (
     Signal("envelope_standby", False, "bool", "",
            "beyond the paper: the cycle envelope stands down (the model current no longer"
            " matches the learned program) until the next adaptation request"),
+    Signal("cannot_see", True, "bool", "",
+           "beyond the paper: the sensor cannot see on this joint: measured and model"
+           " currents of another scale (units, gear ratio), or a learned sensitivity large"
+           " against the currents"),
 )
 
 #: The outputs of the FMU: those of the sensor, then one FMU-only flag.
@@ -150,12 +154,12 @@ def packed_slices(n_joints: int) -> dict[str, slice]:
 
 
 def packed_size(n_joints: int) -> int:
-    """Length of the packed ``signals`` vector (9 n + 3)."""
+    """Length of the packed ``signals`` vector (10 n + 3)."""
     return sum(s.size(n_joints) for s in PACKED_OUTPUTS)
 
 
 def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
-    """Split logged ``signals`` (T, 9 n + 3) into arrays by output name.
+    """Split logged ``signals`` (T, 10 n + 3) into arrays by output name.
 
     Per-joint signals come back as (T, n), ``collision_any``, ``adapt_state``
     and ``envelope_standby`` as (T,); flags stay 0.0 / 1.0 floats, as on the

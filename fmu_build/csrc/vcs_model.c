@@ -88,6 +88,7 @@ static const OutputField JOINT_OUTPUTS[] = {
     {"joint_state", VT_ENUM, offsetof(VcsJointOutput, joint_state)},
     {"input_fault", VT_BOOL, offsetof(VcsJointOutput, input_fault)},
     {"envelope_collision", VT_BOOL, offsetof(VcsJointOutput, envelope_collision)},
+    {"cannot_see", VT_BOOL, offsetof(VcsJointOutput, cannot_see)},
 };
 
 /* What an input or an output variable is (VcsBinding.ref). */
@@ -308,6 +309,7 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, const char
     m->free = free_fn;
     m->mem_env = mem_env;
     m->log_events = logging_on ? 1 : 0;
+    m->blind_logged = 0;
     m->log_calls = 0;
     n = m->table.n_joints;
     m->measured_current = (double *)alloc(mem_env, (size_t)n, sizeof(double));
@@ -418,6 +420,8 @@ static double core_dt(const VcsModel *m) {
     return dt;
 }
 
+static void log_cannot_see(VcsModel *m);
+
 VcsStatus vcs_model_exit_initialization(VcsModel *m) {
     VcsParamError e;
     int32_t n_joints = 0;
@@ -478,7 +482,24 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
                    m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
                    &m->supervision_scale, 1, NULL);
     m->time = t + h;
+    log_cannot_see(m);
     return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;
+}
+
+/* One warning per joint the first time its cannot_see output rises (until a reset). */
+static void log_cannot_see(VcsModel *m) {
+    int32_t i;
+    for (i = 0; i < m->table.n_joints && i < 64; i++) {
+        const VcsJointOutput *o = vcs_sensor_output(m->core, i);
+        if (o != NULL && o->cannot_see && !((m->blind_logged >> i) & 1u)) {
+            m->blind_logged |= (uint64_t)1 << i;
+            vcs_model_log(m, VCS_WARNING, "logStatusWarning",
+                          "t = %.3f s: joint %d: the sensor cannot see (cannot_see): measured "
+                          "and model currents of another scale (a unit, a gear ratio?), or a "
+                          "learned sensitivity large against the currents", m->time,
+                          (int)i + 1);
+        }
+    }
 }
 
 VcsStatus vcs_model_terminate(VcsModel *m) {
@@ -492,6 +513,7 @@ VcsStatus vcs_model_reset(VcsModel *m) {
     vcs_sensor_restore_defaults(m->core);
     apply_start_values(m);
     vcs_sensor_reset(m->core);
+    m->blind_logged = 0;
     m->time = 0.0;
     m->start_time = 0.0;
     m->step_k0 = 0;

@@ -124,6 +124,7 @@ typedef struct {
     int param_dt;       /* index of dt in the core's parameter table       */
     int param_n_joints; /* index of n_joints                               */
     VcsBinding *bind;           /* table.n_vars, by value reference    */
+    uint64_t blind_logged;      /* joints (the first 64) whose cannot_see was logged */
 } VcsModel;
 
 /* Instantiate: NULL on failure (then reported through log if possible).

@@ -44,6 +44,10 @@ void vcs_adapt_fsm(VcsSensor *s, int req) {
             s->joints[i].c0 = s->joints[i].o_cb; /* continue from the applied sensitivity */
             s->joints[i].ep = 0;
             s->joints[i].rep_n = 0;
+            s->joints[i].bl_n = 0;          /* step 11 judges the currents afresh */
+            s->joints[i].bl_f = 0;
+            s->joints[i].bl_mm = 0.0;
+            s->joints[i].bl_dm = 0.0;
         }
         s->growth_sample = s->k;
         s->learn_end_sample = -1;

@@ -21,6 +21,7 @@ static void store(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
         if (o->input_fault) o->input_fault[row + i] = (uint8_t)jo->input_fault;
         if (o->envelope_collision)
             o->envelope_collision[row + i] = (uint8_t)jo->envelope_collision;
+        if (o->cannot_see) o->cannot_see[row + i] = (uint8_t)jo->cannot_see;
     }
     if (o->collision_any) o->collision_any[t] = (uint8_t)s->collision_any;
     if (o->adapt_state) o->adapt_state[t] = (int8_t)s->adapt_state;
@@ -36,7 +37,7 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
     double *restrict cb = o->coll_bias + row, *restrict thr = o->threshold + row;
     double *restrict thri = o->threshold_ident + row;
     uint8_t *restrict col = o->collision + row, *restrict flt = o->input_fault + row;
-    uint8_t *restrict ecol = o->envelope_collision + row;
+    uint8_t *restrict ecol = o->envelope_collision + row, *restrict blind = o->cannot_see + row;
     int8_t *restrict st = o->joint_state + row;
     size_t i;
     for (i = 0; i < n; i++) {
@@ -50,6 +51,7 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
         st[i] = (int8_t)jo->joint_state;
         flt[i] = (uint8_t)jo->input_fault;
         ecol[i] = (uint8_t)jo->envelope_collision;
+        blind[i] = (uint8_t)jo->cannot_see;
     }
     o->collision_any[t] = (uint8_t)s->collision_any;
     o->adapt_state[t] = (int8_t)s->adapt_state;
@@ -59,7 +61,8 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
 static int stores_all(const VcsTraceBuffers *o) {
     return o->residue && o->model_error && o->coll_bias && o->threshold &&
            o->threshold_ident && o->collision && o->collision_any && o->joint_state &&
-           o->adapt_state && o->input_fault && o->envelope_collision && o->envelope_standby;
+           o->adapt_state && o->input_fault && o->envelope_collision && o->envelope_standby &&
+           o->cannot_see;
 }
 
 int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *model,
@@ -108,10 +111,11 @@ int vcs_sensor_outputs_packed(const VcsSensor *s, double *out) {
         out[6 * n + i] = (double)jo->joint_state;
         out[7 * n + i] = jo->input_fault ? 1.0 : 0.0;
         out[8 * n + i] = jo->envelope_collision ? 1.0 : 0.0;
+        out[9 * n + i] = jo->cannot_see ? 1.0 : 0.0;
     }
-    out[9 * n] = s->collision_any ? 1.0 : 0.0;
-    out[9 * n + 1] = (double)s->adapt_state;
-    out[9 * n + 2] = s->envelope_standby ? 1.0 : 0.0;
+    out[10 * n] = s->collision_any ? 1.0 : 0.0;
+    out[10 * n + 1] = (double)s->adapt_state;
+    out[10 * n + 2] = s->envelope_standby ? 1.0 : 0.0;
     return 0;
 }
 

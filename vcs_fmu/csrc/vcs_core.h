@@ -35,7 +35,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 5
+#define VCS_CORE_VERSION 6
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -113,6 +113,7 @@ typedef struct {
     int32_t joint_state;    /* VcsJointState                */
     int32_t input_fault;    /* NaN or Inf in this sample    */
     int32_t envelope_collision; /* the cycle envelope's test fired */
+    int32_t cannot_see;     /* currents of another scale, or a sensitivity out of scale */
 } VcsJointOutput;
 
 /* Pointers to caller-owned arrays that vcs_sensor_run() fills, sample after
@@ -132,6 +133,7 @@ typedef struct {
     uint8_t *input_fault;
     uint8_t *envelope_collision;
     uint8_t *envelope_standby;
+    uint8_t *cannot_see;
 } VcsTraceBuffers;
 
 /* -- parameters (vcs_params.c): one table, names as SensorParams ------------- */
@@ -216,10 +218,10 @@ int vcs_sensor_run(VcsSensor *sensor, int64_t T, const double *measured_current,
 
 /* Outputs of the last sample. */
 const VcsJointOutput *vcs_sensor_output(const VcsSensor *sensor, int32_t joint);
-/* Every output of the last sample as 9 n + 3 doubles: per joint (blocks of n)
+/* Every output of the last sample as 10 n + 3 doubles: per joint (blocks of n)
  * residue, model_error, coll_bias, threshold, threshold_ident, collision,
- * joint_state, input_fault, envelope_collision; then collision_any, adapt_state
- * and envelope_standby (flags 0 / 1).
+ * joint_state, input_fault, envelope_collision, cannot_see; then collision_any,
+ * adapt_state and envelope_standby (flags 0 / 1).
  * The layout of the Drake systems' `signals` port, vcs_fmu.signals.PACKED_OUTPUTS
  * (checked by tests/test_signals.py).  Returns 0 or -1. */
 int vcs_sensor_outputs_packed(const VcsSensor *sensor, double *out);

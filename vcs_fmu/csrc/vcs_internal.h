@@ -56,6 +56,11 @@ typedef struct {
     double envelope_quiet_s;   /* s  */
     double envelope_margin;    /* fraction of coll_bias0 */
     double envelope_tau_s;     /* s  */
+    /* can the sensor see? beyond the paper (step 11, vcs_fmu/sensor.py _can_see) */
+    double blind_check_s;      /* s  */
+    double blind_scale_limit;
+    double blind_floor_a;      /* A  */
+    double blind_sensitivity_limit;
 } VcsParams;
 
 /* State of one joint: the fields of _Joint in sensor.py, same names. */
@@ -89,6 +94,9 @@ typedef struct {
     int32_t rep_away, ss_restart;
     int64_t ss_flagged_n;           /* steady samples flagged without a break */
     int64_t ep_quiet;
+    /* step 11, beyond the paper: sums of the squared filtered currents since the request */
+    int64_t bl_n, bl_f;             /* samples summed; samples flagged (not summed) */
+    double bl_mm, bl_dm;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
 
@@ -158,6 +166,7 @@ struct VcsSensor {
     int64_t learning_max_samples;   /* upper bound of LEARNING (learning_max_s) */
     int64_t startup_hold_samples;
     int64_t steady_rebase_samples;
+    int64_t blind_check_samples;
     double noise_ratio;         /* sigma_R / sigma_dR/dt of the low-pass, s */
     /* state of the sensitivity FSM and the clock */
     int32_t adapt_state;

@@ -139,6 +139,7 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         double lm = nearbyint(vcs_learning_max_s(&s->params) / s->params.dt);
         double sh = nearbyint(s->params.startup_hold_s / s->params.dt);
         double rb = nearbyint(s->params.steady_rebase_s / s->params.dt);
+        double bc = nearbyint(s->params.blind_check_s / s->params.dt);
         s->ts_steady_samples = ts < 1.0 ? 1 : (int64_t)ts;
         s->learning_samples = (int64_t)ls;
         s->envelope_bin_samples = eb < 1.0 ? 1 : (int64_t)eb;
@@ -149,6 +150,7 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
                                                                      : (int64_t)lm;
         s->startup_hold_samples = (int64_t)sh;
         s->steady_rebase_samples = rb < 1.0 ? 1 : (int64_t)rb;
+        s->blind_check_samples = bc < 1.0 ? 1 : (int64_t)bc;
     }
     s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
                                              s->params.filter_cutoff_hz, s->params.dt);

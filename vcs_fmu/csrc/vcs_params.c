@@ -60,6 +60,10 @@ static const ParamEntry PARAM_TABLE[] = {
     P_JOINT(envelope_match_tol, 0.05),
     P_SCALAR(envelope_margin, VCS_PARAM_REAL, 0.2),
     P_SCALAR(envelope_tau_s, VCS_PARAM_REAL, 0.2),
+    P_SCALAR(blind_check_s, VCS_PARAM_REAL, 1.0),
+    P_SCALAR(blind_scale_limit, VCS_PARAM_REAL, 3.0),
+    P_SCALAR(blind_floor_a, VCS_PARAM_REAL, 0.1),
+    P_SCALAR(blind_sensitivity_limit, VCS_PARAM_REAL, 10.0),
 };
 
 #define N_PARAMS ((int)(sizeof(PARAM_TABLE) / sizeof(PARAM_TABLE[0])))
@@ -289,6 +293,14 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
     if (!(p->envelope_tau_s >= p->dt))
         return fail(e, "envelope_tau_s", 0, "must be at least dt (s; the step of a visit,"
                     " bin_s / tau, is capped at 1)");
+    if (!(p->blind_check_s >= p->dt))
+        return fail(e, "blind_check_s", 0, "must be at least dt (s)");
+    if (!(p->blind_scale_limit > 1))
+        return fail(e, "blind_scale_limit", 0,
+                    "must be above 1 (currents of one scale have a ratio of 1)");
+    if (!(p->blind_floor_a > 0)) return fail(e, "blind_floor_a", 0, "must be positive (A)");
+    if (!(p->blind_sensitivity_limit > 0))
+        return fail(e, "blind_sensitivity_limit", 0, "must be positive");
     /* limits of the C implementation (Python integers are unbounded) */
     if (!(vcs_learning_duration_s(p) / p->dt < VCS_MAX_SAMPLES))
         return fail(e, p->learning_cycles > 0 ? "cycle_period_s" : "learning_time_s", 0,
@@ -307,6 +319,8 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "envelope_bin_s", 0, "gives more than 4e18 samples");
     if (!(p->envelope_quiet_s / p->dt < VCS_MAX_SAMPLES))
         return fail(e, "envelope_quiet_s", 0, "gives more than 4e18 samples");
+    if (!(p->blind_check_s / p->dt < VCS_MAX_SAMPLES))
+        return fail(e, "blind_check_s", 0, "gives more than 4e18 samples");
     return 0;
 }
 

@@ -477,6 +477,47 @@ static void learn_after_test(VcsSensor *s, int32_t i, const SampleContext *c, in
 /* One sample                                                               */
 /* ------------------------------------------------------------------------ */
 
+/* Step 11, beyond the paper: cannot_see of joint i (SensorParams.blind_*; sensor.py
+ * _can_see).  From the learning phase's samples at supervision scale 1: a
+ * joint flagged in more of them than not; or, from the sums of the squared filtered
+ * currents of the samples not flagged, the measured and model currents of another
+ * scale (rms ratio over blind_scale_limit, each at least blind_floor_a), or after
+ * the Set service a Coll_bias over blind_sensitivity_limit times the rms of the
+ * currents.  Compared as sums, no square root: the reference's operations, to the bit. */
+static void can_see(VcsSensor *s, int32_t i, int learn, int active) {
+    VcsJoint *j = &s->joints[i];
+    const VcsParams *p = &s->params;
+    double a, b, fl, big, lim, n;
+    if (learn) {
+        if (j->out.collision) {
+            j->bl_f += 1;
+        } else {
+            j->bl_n += 1;
+            j->bl_mm += j->yi * j->yi;
+            j->bl_dm += j->ym * j->ym;
+        }
+    }
+    if (j->bl_n + j->bl_f < s->blind_check_samples) {
+        j->out.cannot_see = 0;
+        return;
+    }
+    if (j->bl_f > j->bl_n) {
+        j->out.cannot_see = 1;
+        return;
+    }
+    n = (double)j->bl_n;
+    a = j->bl_mm;
+    b = j->bl_dm;
+    fl = (p->blind_floor_a * p->blind_floor_a) * n;
+    big = a > b ? a : b;
+    if (big < fl) big = fl;
+    lim = p->blind_scale_limit * p->blind_scale_limit;
+    j->out.cannot_see = a > lim * (b > fl ? b : fl) || b > lim * (a > fl ? a : fl) ||
+                        (active && (j->o_cb * j->o_cb) * n >
+                                       (p->blind_sensitivity_limit * p->blind_sensitivity_limit)
+                                       * big);
+}
+
 void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, int req,
                        double scale) {
     const VcsParams *p = &s->params;
@@ -552,6 +593,7 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
          * (it is 0 on the sample of the Set service or of a new estimate). */
         if (c.active) s->joints[i].adapt_count += 1;
         learn_after_test(s, i, &c, env);
+        can_see(s, i, c.learn && c.learning, c.active);             /* step 11 */
     }
     s->k += 1;
     s->collision_any = any_col;

@@ -36,6 +36,7 @@ that matches the arm gives a residue of zero; the sensor sees only the two curre
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,9 +49,10 @@ from vcs_fmu.drake.contact import ContactMonitor
 from vcs_fmu.drake.factory import SENSOR_KINDS, make_sensor_system
 from vcs_fmu.params import SensorParams
 
-__all__ = ["AdaptRequestSource", "CollisionSensor", "MeasuredCurrentSystem",
-           "ModelCurrentSystem", "add_collision_sensor", "add_contact_monitor",
-           "connect_sensor", "internal_model_context", "torque_per_ampere"]
+__all__ = ["IMPLAUSIBLE_CURRENT_A", "AdaptRequestSource", "CollisionSensor",
+           "MeasuredCurrentSystem", "ModelCurrentSystem", "SensorWiringWarning",
+           "add_collision_sensor", "add_contact_monitor", "connect_sensor",
+           "internal_model_context", "torque_per_ampere"]
 
 
 def torque_per_ampere(n: int, torque_constant_nm_a, gear_ratio=None) -> np.ndarray:
@@ -342,6 +344,33 @@ class CollisionSensor:
         return self.sensor.GetOutputPort("coll_bias")
 
 
+#: A current no drive of a robot arm carries at its joint's effort limit, A: above it the
+#: torque constant is most likely a motor-side one given without its gear ratio.
+IMPLAUSIBLE_CURRENT_A = 300.0
+
+
+class SensorWiringWarning(UserWarning):
+    """The sensor's wiring in a user's diagram looks wrong (a unit, a gear ratio)."""
+
+
+def _check_current_scale(plant, model_instance, per_amp: np.ndarray) -> None:
+    """Warn when a joint's effort limit is an implausible current (see
+    :data:`IMPLAUSIBLE_CURRENT_A`): a motor-side torque constant without ``gear_ratio``."""
+    acts = sorted((plant.get_joint_actuator(a) for a in
+                   plant.GetJointActuatorIndices(model_instance)),
+                  key=lambda a: a.joint().velocity_start())
+    for i, act in enumerate(acts):
+        amps = act.effort_limit() / per_amp[i]
+        if math.isfinite(amps) and amps > IMPLAUSIBLE_CURRENT_A:
+            warnings.warn(f"add_collision_sensor: joint {act.joint().name()!r}: its effort "
+                          f"limit {act.effort_limit():g} N m is {amps:.3g} A at "
+                          f"{per_amp[i]:g} N m/A, a current no arm's drive carries: a "
+                          "motor-side torque constant needs gear_ratio (else every current "
+                          "is the gear ratio times too large)", SensorWiringWarning,
+                          stacklevel=3)
+            return
+
+
 def _floating_base(plant, model_instance) -> str | None:
     """The name of the instance's base body when Drake gave it a free joint (it was welded
     to nothing), else None."""
@@ -457,6 +486,8 @@ def add_collision_sensor(builder: DiagramBuilder, plant, model_instance, *,
     if sensor not in SENSOR_KINDS:
         raise ValueError(f"sensor: one of {', '.join(SENSOR_KINDS)}, got {sensor!r}")
     n, perm = _arm_actuation(plant, model_instance, "add_collision_sensor")
+    _check_current_scale(plant, model_instance,
+                         torque_per_ampere(n, torque_constant_nm_a, gear_ratio))
     if internal_model is None:
         if plant.num_velocities() != n:
             raise ValueError(f"add_collision_sensor: the plant has {plant.num_velocities()} "

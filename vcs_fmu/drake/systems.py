@@ -102,7 +102,7 @@ class CollisionSensorSystem(LeafSystem):
     ``adapt_request`` is never raised and ``supervision_scale`` is 1. Boolean outputs are 0.0 / 1.0;
     ``joint_state`` and ``adapt_state`` carry the integer codes of
     :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
-    packs every other output in one vector of size 9 n + 3 (in the order of
+    packs every other output in one vector of size 10 n + 3 (in the order of
     the ports, :data:`vcs_fmu.signals.PACKED_OUTPUTS`): one logger on it
     records a whole run at a fraction of the cost of ten;
     :func:`unpack_signals` splits it. Every port has its accessor in Drake's

@@ -319,7 +319,7 @@ static void test_null_and_bad_arguments(void) {
         CHECK(vcs_param_info(ib)->default_value == 200.0);
     }
     CHECK(vcs_param_index("nope") == -1 && vcs_param_index(NULL) == -1);
-    CHECK(vcs_param_count() == 39);
+    CHECK(vcs_param_count() == 43);
     CHECK(vcs_design_lowpass(0, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(9, 10.0, 0.001, sos) == -1);
     CHECK(vcs_design_lowpass(2, 500.0, 0.001, sos) == -1);
