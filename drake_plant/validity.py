@@ -359,7 +359,15 @@ def verdict_line(checks: list[dict[str, Any]]) -> str:
         more = f" (+{len(failed) - 1} more in result.json validity)" if len(failed) > 1 else ""
         return f"INVALID: {failed[0]['text']}{more}"
     notes = [c["text"] for c in checks if c["status"] == "note"]
+    by = {c["name"]: c for c in checks}
+    facts = []
+    if by.get("tracking", {}).get("error_rad") is not None:
+        facts.append(f"tracking within {math.degrees(by['tracking']['error_rad']):.2g} deg")
+    met = [f"{r['obstacle']} met at {r['met_s']:.3f} s"
+           for r in by.get("obstacles", {}).get("obstacles", []) if r["status"] == "met"]
+    facts += met
     return "valid: the run did what its scenario says" + (
+        f" ({', '.join(facts)})" if facts else "") + (
         f"; note: {'; '.join(notes)}" if notes else "")
 
 
