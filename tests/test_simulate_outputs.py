@@ -206,7 +206,8 @@ def test_summary_says_what_happened(default_run):
     from vcs_fmu.results import summary_lines
 
     result, _res, _tb = default_run
-    first = sim.summary(result)[0]
+    verdict, first = sim.summary(result)[:2]
+    assert verdict.startswith("validity: valid: the run did what its scenario says")
     assert "simulated on the testbed with the c sensor in the loop" in first
     assert "replayed" not in first
     replayed = {k: v for k, v in result.items() if k != "testbed"}
