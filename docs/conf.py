@@ -107,6 +107,7 @@ vcs_gallery_examples = [
     "replay_log",
     "fmu_fmpy",
     "ur5_diagram",
+    "panda_diagram",
     "first_simulation",
     "small_campaign",
 ]

@@ -23,6 +23,9 @@ def register_simulate(sub) -> None:
                    help="output folder (default out/<scenario name>)")
     p.add_argument("--html", action="store_true", help="also write a Meshcat replay page")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when the run is invalid (it did not do what its "
+                        "scenario says: result.json validity)")
     p.set_defaults(run=lazy_command("drake_plant.simulate", "cli_simulate"))
 
 

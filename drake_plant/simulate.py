@@ -8,8 +8,9 @@ renamed into place at the end, :func:`vcs_fmu.outputs.atomic_output_dir`, so
 an interrupt leaves nothing or the earlier result):
 
 - ``result.json`` (scenario, sensor, dt, duration, collisions,
-  false_alarms, adaptation; plus a ``testbed`` record: arm, controller design,
-  reaction, simulation speed);
+  false_alarms, adaptation, ``validity``: whether the run did what its scenario
+  says, :mod:`drake_plant.validity`; plus a ``testbed`` record: arm, controller
+  design, reaction, simulation speed);
 - ``trace.csv``: time and, per joint, every current (measured, model,
   command, motor), position and reference, every sensor signal, and the
   contact force per obstacle (readable by ``vcs replay``);
@@ -49,8 +50,11 @@ from vcs_fmu.drake.factory import make_sensor_system
 from vcs_fmu.outputs import OutputError, atomic_output_dir
 from vcs_fmu.progress import SimulatedTimeProgress
 
-__all__ = ["cli_simulate", "make_result", "simulate_scenario", "summary", "trace_columns",
-           "write_outputs", "write_plots", "write_trace_csv"]
+#: Exit code of ``vcs simulate --strict`` for a run that is not valid.
+EXIT_INVALID = 3
+
+__all__ = ["EXIT_INVALID", "cli_simulate", "make_result", "run_validity", "simulate_scenario",
+           "summary", "trace_columns", "write_outputs", "write_plots", "write_trace_csv"]
 
 
 def simulate_scenario(scenario: str | Path | Scenario, sensor: str | None = None,
@@ -191,9 +195,50 @@ def _envelope_record(sig: dict, params) -> dict | None:
     return log.record()
 
 
-def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
-    """The ``result.json`` dict of a run (the common fields and a ``testbed`` record)."""
+def run_validity(tb: Testbed, res: RunResult, adaptation: dict) -> dict:
+    """The ``validity`` record of a run (:mod:`drake_plant.validity`)."""
+    from drake_plant.validity import (
+        check_testbed_run,
+        learning_check,
+        normal_running,
+        planned_contacts,
+        scale_check,
+        validity_record,
+    )
+
     sig = res.signals
+    contacts = list(res.collisions) + list(res.extra.get("touches", []))
+    checks = check_testbed_run(tb, sig["time"], sig, contacts, planned_contacts(tb),
+                               res.collisions, res.false_alarms)
+    settings = tb.drives_system.settings
+    noise = np.asarray(settings.noise_rms_a) + np.asarray(settings.quantization_a)
+    n = tb.n_joints
+    stop = next(c for c in checks if c["name"] == "cycles")["stopped_at_s"]
+    checks.append(scale_check(sig["measured_current"][:, :n], sig["model_current"][:, :n],
+                              noise, tb.joint_names, normal_running(tb, sig)))
+    checks.append(learning_check(
+        adaptation.get("requested", False), adaptation.get("set_time"),
+        adaptation.get("coll_bias"), sig["measured_current"][:, :n], noise, tb.joint_names,
+        model_current=sig["model_current"][:, :n], program_stop_s=stop))
+    return validity_record(checks)
+
+
+def _cannot_see_record(sig: dict) -> dict:
+    """``cannot_see`` of ``result.json``: the joints whose sensor said it cannot see, and
+    from when (:class:`vcs_fmu.results.CannotSeeLog`)."""
+    from vcs_fmu.results import CannotSeeLog
+
+    log = CannotSeeLog()
+    if "cannot_see" in sig:
+        log.add(sig["time"], sig["cannot_see"] > 0.5)
+    return log.record()
+
+
+def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
+    """The ``result.json`` dict of a run (the common fields, ``validity`` and a ``testbed``
+    record)."""
+    sig = res.signals
+    adaptation = _adaptation_with_reason(tb, res, params)
     peak = {name: float(np.max(sig["contact_force"][:, i])) if len(sig["time"]) else 0.0
             for i, name in enumerate(res.obstacle_names)}
     first_det = None
@@ -208,8 +253,10 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "duration": tb.duration_s,
         "collisions": res.collisions,
         "false_alarms": res.false_alarms,
-        "adaptation": _adaptation_with_reason(tb, res, params),
+        "adaptation": adaptation,
+        "validity": run_validity(tb, res, adaptation),
         "envelope": _envelope_record(sig, params),
+        "cannot_see": _cannot_see_record(sig),
         "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),
@@ -303,6 +350,8 @@ def summary(result: dict) -> list[str]:
     from vcs_fmu.results import summary_lines
 
     lines = summary_lines(result, action="simulated")
+    if result.get("validity"):
+        lines.insert(0, f"validity: {result['validity']['verdict']}")
     tbr = result["testbed"]
     peaks = ", ".join(f"{k} {v:.0f} N" for k, v in tbr["peak_contact_force_by_obstacle"].items())
     for t in tbr.get("touches_below_min_collision_force", []):
@@ -373,4 +422,8 @@ def cli_simulate(args) -> int:
         print(line)
     print(f"  outputs in {out}/ (result.json, trace.csv, *.png"
           f"{', replay.html' if getattr(args, 'html', False) else ''})")
+    if getattr(args, "strict", False) and not result["validity"]["valid"]:
+        print(f"vcs simulate: error: the run is invalid (--strict): "
+              f"{result['validity']['verdict']}", file=sys.stderr)
+        return EXIT_INVALID
     return 0

@@ -129,8 +129,8 @@ def test_every_scenario_key_is_in_the_generated_key_reference(site):
     assert len(tables) >= 11
     for table_name, cls in tables:
         text = _section(page, "scenario-" + vcs_docs.nodes.make_id(table_name))
-        for f in dataclasses.fields(cls):
-            assert f'<span class="pre">{f.name}</span>' in text, (table_name, f.name)
+        for name in cls.model_fields:
+            assert f'<span class="pre">{name}</span>' in text, (table_name, name)
     sensor = _text(page).split("[sensor]", 1)[1]
     meanings = vcs_docs.sensor_meanings()
     for f in dataclasses.fields(SensorParams):
@@ -219,7 +219,7 @@ def test_every_gallery_example_ran_and_its_page_shows_its_output_and_figures(sit
     assert run.returncode == 0, run.stderr[-4000:]
     conf = _conf()
     names = conf["vcs_gallery_examples"]
-    assert {"sensor_python", "replay_log", "fmu_fmpy", "ur5_diagram",
+    assert {"sensor_python", "replay_log", "fmu_fmpy", "ur5_diagram", "panda_diagram",
             "small_campaign"} <= set(names)
     for name in names:
         record = json.loads((out / "_gallery" / name / "run.json").read_text())

@@ -11,6 +11,22 @@
 
 int vcs_model_valid(const VcsModel *m) { return m != NULL && m->magic == VCS_MODEL_MAGIC; }
 
+/* One warning per joint the first time its cannot_see output rises (until a reset). */
+static void log_cannot_see(VcsModel *m) {
+    int32_t i;
+    for (i = 0; i < m->table.n_joints && i < 64; i++) {
+        const VcsJointOutput *o = vcs_sensor_output(m->core, i);
+        if (o != NULL && o->cannot_see && !((m->blind_logged >> i) & 1u)) {
+            m->blind_logged |= (uint64_t)1 << i;
+            vcs_model_log(m, VCS_WARNING, "logStatusWarning",
+                          "t = %.3f s: joint %d: the sensor cannot see (cannot_see): measured "
+                          "and model currents of another scale (a unit, a gear ratio?), or a "
+                          "learned sensitivity large against the currents", m->time,
+                          (int)i + 1);
+        }
+    }
+}
+
 void *vcs_model_alloc(VcsModel *m, size_t size) { return m->alloc(m->mem_env, 1, size); }
 
 /* Free what an instance owns, then the instance (m->core may be NULL). */
@@ -94,6 +110,7 @@ VcsModel *vcs_model_new(const char *instance_name, const char *token, const char
     m->free = free_fn;
     m->mem_env = mem_env;
     m->log_events = logging_on ? 1 : 0;
+    m->blind_logged = 0;
     m->log_calls = 0;
     n = m->table.n_joints;
     m->measured_current = (double *)alloc(mem_env, (size_t)n, sizeof(double));
@@ -276,6 +293,7 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
                        m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
                        &m->supervision_scale, 1, NULL);
     m->time = t + h;
+    log_cannot_see(m);
     return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;
 }
 
@@ -290,6 +308,7 @@ VcsStatus vcs_model_reset(VcsModel *m) {
     vcs_sensor_restore_defaults(m->core);
     vcs_model_apply_starts(m);
     vcs_sensor_reset(m->core);
+    m->blind_logged = 0;
     m->time = 0.0;
     m->start_time = 0.0;
     m->stop_time_defined = 0;

@@ -29,6 +29,7 @@ static const OutputField JOINT_OUTPUTS[] = {
     {"joint_state", VT_ENUM, offsetof(VcsJointOutput, joint_state)},
     {"input_fault", VT_BOOL, offsetof(VcsJointOutput, input_fault)},
     {"envelope_collision", VT_BOOL, offsetof(VcsJointOutput, envelope_collision)},
+    {"cannot_see", VT_BOOL, offsetof(VcsJointOutput, cannot_see)},
 };
 
 /* What an input or an output variable is (VcsBinding.ref). */
