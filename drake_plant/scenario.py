@@ -268,7 +268,9 @@ def _cross(problems: list[tuple[str, str]]) -> None:
 class _Section(BaseModel):
     """A section's keys as attributes; ``update`` sets several (like ``dict.update``)."""
 
-    model_config = ConfigDict(extra="forbid", validate_default=False)
+    # a field's docstring is its description: the key tables and the JSON Schema show it
+    model_config = ConfigDict(extra="forbid", validate_default=False,
+                              use_attribute_docstrings=True)
 
     def update(self, values: dict[str, Any] | None = None, /, **more: Any) -> None:
         """Set keys by name (no validation: for programmatic variations)."""
@@ -283,7 +285,9 @@ class ScenarioInfo(_Section):
     """``[scenario]``: the name (default: the file's stem) and a description."""
 
     name: _key("str") = None
+    """Name of the run, in result.json and the summary (default: the file's name)."""
     description: _key("str") = ""
+    """One line saying what the scenario does."""
 
 
 class Arm(_Section):
@@ -292,63 +296,105 @@ class Arm(_Section):
     file: _key("str", description="URDF/SDFormat file: a path, a package:// URI or a "
                                   "file of drake_plant/plant/models") = "ns12_like.urdf"
     base_xyz_m: _key("vec3") = [0.0, 0.0, 0.0]
+    """Position of the arm's base in the world, m."""
     tcp_link: _key("str") = None
+    """Link whose frame carries the tool centre point of linear moves (default: the last link)."""
     tcp_offset_m: _key("vec3") = [0.0, 0.0, 0.0]
+    """Tool centre point in the frame of tcp_link, m."""
     payload_link: _key("str") = None
+    """Link that is the payload: its mass is what [model_error] payload_declared_kg declares."""
     cartesian_task: _key("str") = None
+    """What linear moves control: 'pose' (position and orientation) or 'position' (default: pose
+    for 6 or more joints)."""
     packages: _key("table", description="package name -> folder (absolute, relative to "
                                         "the file, or dist:DISTRIBUTION/PATH)") = None
     joints: _key("names") = None
+    """The arm's joints, when the file holds others (default: the revolute chain of the file)."""
     locked_joints: _key("names") = None
+    """Movable joints held fixed (a gripper's fingers, a torso lift)."""
     locked_positions_deg: _key("vec") = None
+    """Positions of locked_joints, deg or m (default 0)."""
 
 
 class Drives(_Section):
     """``[drives]``: per-joint drive data (None: from the arm file) and shared properties."""
 
     torque_constant_nm_a: _key("vec", lo="gt", upper=2000.0) = None
+    """Torque constant per joint, joint side, N m/A (default: the arm file's)."""
     current_limit_a: _key("vec", lo="gt", upper=500.0) = None
+    """Current limit of each drive, A (default: the arm file's)."""
     coulomb_nm: _key("vec", lo="ge", upper=5000.0) = None
+    """Coulomb friction per joint, N m (default: the arm file's)."""
     viscous_nm_s: _key("vec", lo="ge", upper=5000.0) = None
+    """Viscous friction per joint, N m s/rad (default: the arm file's)."""
     max_accel_deg_s2: _key("vec", lo="gt", upper=1e5) = None
+    """Largest acceleration of joint moves at accel = 1, deg/s^2 (default: the arm file's)."""
     gear_ratio: _key("vec", lo="gt", upper=1e4) = None
+    """Gear ratio N per joint (default: the arm file's drake:gear_ratio)."""
     rotor_inertia_kg_m2: _key("vec", lo="ge", upper=1.0) = None
+    """Rotor inertia per joint, kg m^2 (reflected as N^2 I_r; default: the arm file's)."""
     gear_stiffness_nm_rad: _key("vec", lo="ge", upper=1e9) = None
+    """Stiffness of an elastic joint's gear, N m/rad (default: rigid joints)."""
     gear_damping_nm_s_rad: _key("vec", lo="ge", upper=1e6) = None
+    """Damping of an elastic joint's gear, N m s/rad."""
     encoder_counts_per_rev: _key("vec", lo="ge", upper=2.0 ** 32) = 1048576.0
+    """Encoder resolution, counts per revolution of the joint (0: exact positions)."""
     velocity_filter_hz: _key("float", lo="gt", upper=1e5) = 200.0
+    """Cut-off of the filter that makes joint velocities from the encoders, Hz."""
     current_loop_bandwidth_hz: _key("float", lo="gt", upper=5000.0) = 300.0
+    """Bandwidth of the drives' current loop (a first-order lag), Hz."""
     noise_rms_a: _key("vec", lo="ge", upper=1.0) = 0.02
+    """Current-sensor noise per joint, A rms."""
     quantization_a: _key("vec", lo="ge", upper=1.0) = 0.005
+    """Current-sensor resolution per joint, A."""
     friction_smoothing_rad_s: _key("float", lo="gt", upper=1.0) = 0.05
+    """Speed below which Coulomb friction is smoothed (tanh), rad/s."""
     warmup_factor_start: _key("float", lo="gt", upper=5.0) = 1.2
+    """Friction at the start of the run relative to warm friction (1.2: 20 % higher, cold)."""
     warmup_tau_s: _key("float", lo="gt") = 1200.0
+    """Time constant of the friction's warm-up, s."""
     drift_per_hour: _key("float") = 0.0
+    """Slow change of the friction, fraction per hour."""
     seed: _key("int") = 1
+    """Seed of the current-sensor noise."""
 
 
 class ModelError(_Section):
     """``[model_error]``: the internal model's errors as fractions (0.05 = 5 % too high)."""
 
     mass_frac: _key("vec", fraction=True) = [0.05, -0.04, 0.06, -0.03, 0.08, -0.05, 0.04]
+    """Error of each link's mass in the internal model, fraction (0.05: 5 % too high)."""
     inertia_frac: _key("vec", fraction=True) = [0.10, -0.12, 0.15, -0.10, 0.12, -0.15, 0.10]
+    """Error of each link's rotational inertia in the internal model, fraction."""
     coulomb_frac: _key("vec", fraction=True) = -0.10
+    """Error of the Coulomb friction in the internal model, fraction."""
     viscous_frac: _key("vec", fraction=True) = 0.15
+    """Error of the viscous friction in the internal model, fraction."""
     rotor_inertia_frac: _key("vec", fraction=True) = 0.05
+    """Error of the rotor inertia in the internal model, fraction."""
     torque_constant_frac: _key("vec", fraction=True) = 0.02
+    """Error of the torque constant the controller divides by, fraction."""
     payload_declared_kg: _key("float", lo="ge", upper=1000.0) = None
+    """Payload mass the controller is told, kg (default: the true one)."""
 
 
 class Controller(_Section):
     """``[controller]``: PID design targets, or explicit gains, and anti-windup."""
 
     bandwidth_hz: _key("float", lo="gt", upper=100.0) = 8.0
+    """Closed-loop bandwidth the PID is designed for, Hz."""
     damping: _key("float", lo="gt", upper=5.0) = 0.9
+    """Damping ratio the PID is designed for."""
     integral_ratio: _key("float", lo="ge", upper=2.0) = 0.2
+    """Integral gain as a fraction of the design: Ki = integral_ratio w_n Kp."""
     kp_a_rad: _key("vec", lo="ge") = None
+    """Proportional gain per joint, A/rad (instead of the design)."""
     ki_a_rad_s: _key("vec", lo="ge") = None
+    """Integral gain per joint, A/(rad s) (instead of the design)."""
     kd_a_s_rad: _key("vec", lo="ge") = None
+    """Derivative gain per joint, A s/rad (instead of the design)."""
     anti_windup: _key("bool") = True
+    """Stop integrating while the drive's current is at its limit."""
 
 
 class Move(_Section):
@@ -364,17 +410,31 @@ class Move(_Section):
     """
 
     kind: _key("str", choices=("joint", "linear", "dwell"))
+    """Joint (to_deg), linear (to_m or by_m, a straight line of the tool centre point) or dwell
+    (time_s)."""
     name: _key("str") = None
+    """Name of the move, in plots and messages."""
     to_deg: _key("vec") = None
+    """Joint move: the joint positions it ends at, deg."""
     to_m: _key("vec3") = None
+    """Linear move: the tool centre point it ends at, in the world, m."""
     by_m: _key("vec3") = None
+    """Linear move: the displacement of the tool centre point, m."""
     speed: _key("float") = 0.5
+    """Joint move: speed as a fraction of each joint's largest speed."""
     accel: _key("float") = 0.5
+    """Joint move: acceleration as a fraction of each joint's largest acceleration."""
     speed_m_s: _key("float", lo="gt", upper=3.0) = 0.5
+    """Linear move: speed of the tool centre point, m/s."""
     accel_m_s2: _key("float", lo="gt", upper=30.0) = 2.0
+    """Linear move: acceleration of the tool centre point, m/s^2."""
     dwell_s: _key("float", lo="ge", upper=3600.0) = 0.0
+    """A wait after the move, s."""
     time_s: _key("float", lo="ge", upper=3600.0) = None
+    """Dwell: how long, s."""
     supervision_scale: _key("float", lo="ge", upper=100.0) = 1.0
+    """The sensor's supervision during the move: 1 normal, above 1 less sensitive, 0 muted
+    (gripping, pressing)."""
 
     @model_validator(mode="after")
     def _consistent(self) -> "Move":
@@ -396,7 +456,9 @@ class Program(_Section):
     """``[program]``: the home position (start and end of each cycle) and the moves."""
 
     home_deg: _key("vec")
+    """Joint positions the program starts and ends each cycle at, deg."""
     moves: list[Move]
+    """The moves of one cycle, in order."""
 
     @field_validator("moves", mode="before")
     @classmethod
@@ -412,26 +474,42 @@ class Support(_Section):
     """A fixed table under a free obstacle (its top carries the obstacle)."""
 
     size_m: _key("vec3", lo="gt", upper=10.0)
+    """The table's three edge lengths, m (its top carries the obstacle)."""
     material: _key("str") = "wood"
+    """The table's material."""
 
 
 class Obstacle(_Section):
     """An obstacle: a fixed or free body of a material, placed at a time."""
 
     name: _key("str")
+    """Name of the obstacle, in result.json and factor keys (obstacles.NAME.key)."""
     position_m: _key("vec3")
+    """Centre of the obstacle in the world, m."""
     material: _key("str")
+    """A material of the material table (stiffness, dissipation, friction)."""
     shape: _key("str", choices=("box", "cylinder", "sphere")) = "box"
+    """Box, sphere or cylinder."""
     size_m: _key("vec3", lo="gt", upper=10.0) = None
+    """Box: its three edge lengths, m."""
     radius_m: _key("float", lo="gt", upper=10.0) = None
+    """Sphere or cylinder: its radius, m."""
     length_m: _key("float", lo="gt", upper=10.0) = None
+    """Cylinder: its length, m."""
     rpy_deg: _key("vec3") = [0.0, 0.0, 0.0]
+    """Orientation: roll, pitch, yaw, deg."""
     mass_kg: _key("float", lo="gt", upper=10000.0) = None
+    """Mass of a free obstacle, kg (none: fixed)."""
     fixed: _key("bool") = None
+    """Welded to the world (default: fixed when it has no mass)."""
     contact: _key("str", choices=("hydroelastic", "point")) = "hydroelastic"
+    """Contact model: hydroelastic (compliant, from the material) or point."""
     support: Support | None = None
+    """A fixed table under a free obstacle."""
     place_cycle: _key("int", count_from_1=True) = None
+    """The cycle it is placed in, counted from 1 (default: from the start)."""
     place_time_s: _key("float", lo="ge") = 0.0
+    """When it is placed, s after the start of place_cycle (or of the run)."""
 
     @model_validator(mode="after")
     def _consistent(self) -> "Obstacle":
@@ -463,26 +541,42 @@ class Reaction(_Section):
     """``[reaction]``: what the controller does on a detected collision."""
 
     mode: _key("str", choices=("none", "stop", "retract")) = "stop"
+    """What the controller does on a detected collision: none, stop, or retract."""
     stop_time_s: _key("float", lo="gt", upper=10.0) = 0.05
+    """Time to stop the arm after a detection, s."""
     retract_time_s: _key("float", lo="gt", upper=10.0) = 0.3
+    """Retract: time to move back along the path, s."""
     brakes: _key("bool") = True
+    """Close the holding brakes once stopped (a category 1 stop)."""
     brake_delay_s: _key("float", lo="gt", upper=10.0) = 0.2
+    """Time from the stop to the brakes holding, s."""
 
 
 class Run(_Section):
     """``[run]``: how long (default 5 cycles), the adaptation request, ground truth, solver."""
 
     cycles: _key("float", lo="gt", upper=1e5) = None
+    """How many program cycles to run (or duration_s; default 5)."""
     duration_s: _key("float", lo="gt", upper=1e6) = None
+    """How long to run, s (instead of cycles)."""
     adapt_request_s: _key("float", lo="ge") = None
+    """Time of the sensor's adaptation request, s (or adapt_request_cycle; none: never)."""
     adapt_request_cycle: _key("int", count_from_1=True) = None
+    """The cycle at whose start the adaptation is requested, from 1."""
     contact_threshold_n: _key("float", lo="gt") = 1.0
+    """Contact force above which the ground truth counts a contact, N."""
     detection_window_s: _key("float", lo="gt") = 0.5
+    """How long after a collision's onset a flag counts as its detection, s."""
     contact_gap_s: _key("float", lo="gt") = 1.0
+    """A gap in contact shorter than this joins two contacts into one collision, s."""
     min_collision_force_n: _key("float", lo="ge") = 20.0
+    """Peak force a contact needs to be scored as a collision, N."""
     time_step_s: _key("float", lo="gt", upper=0.01) = 0.001
+    """Time step of the plant and the sensor's dt, s."""
     contact_approximation: _key("str", choices=("lagged", "sap", "similar", "tamsi")) = "lagged"
+    """Drake's discrete contact approximation: lagged, sap, similar or tamsi."""
     sleep_resting_obstacles: _key("bool") = True
+    """Put obstacles that rest still to sleep (faster; woken by a contact)."""
 
     @model_validator(mode="after")
     def _default_length(self) -> "Run":

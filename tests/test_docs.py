@@ -129,8 +129,11 @@ def test_every_scenario_key_is_in_the_generated_key_reference(site):
     assert len(tables) >= 11
     for table_name, cls in tables:
         text = _section(page, "scenario-" + vcs_docs.nodes.make_id(table_name))
-        for name in cls.model_fields:
+        for name, field in cls.model_fields.items():
             assert f'<span class="pre">{name}</span>' in text, (table_name, name)
+            meaning = vcs_docs.key_description(field)       # each key says what it means
+            assert meaning and html.escape(meaning, quote=False) in " ".join(text.split()), \
+                (table_name, name)
     sensor = _text(page).split("[sensor]", 1)[1]
     meanings = vcs_docs.sensor_meanings()
     for f in dataclasses.fields(SensorParams):

@@ -320,6 +320,17 @@ def _model_default_text(fi) -> str:
     return "(none)" if value is None else repr(value)
 
 
+def key_description(fi) -> str:
+    """What a scenario key means: its field's description (given to the key's JSON Schema)."""
+    if fi.description:
+        return " ".join(fi.description.split())
+    for m in fi.metadata:
+        schema = getattr(m, "json_schema", None)
+        if isinstance(schema, dict) and schema.get("description"):
+            return " ".join(schema["description"].split())
+    return ""
+
+
 def _field_rows(cls) -> list[list[str]]:
     """key, kind, type, default and meaning (the field's description) of every key of a
     section model."""
@@ -339,7 +350,7 @@ def _field_rows(cls) -> list[list[str]]:
                         None)
             if enum:
                 text = "one of " + ", ".join(repr(v) for v in enum)
-        rows.append([name, kind, text, _model_default_text(fi), fi.description or ""])
+        rows.append([name, kind, text, _model_default_text(fi), key_description(fi)])
     return rows
 
 
