@@ -45,225 +45,46 @@ from) and :func:`scenario_from_raw` (typed and validated);
 :func:`load_scenario` does both.
 """
 
-import copy
-import math
-import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, NoReturn
+from typing import Annotated, Any
 
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    PlainValidator,
     ValidationError,
     WithJsonSchema,
     field_validator,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
 
 from drake_plant.packages import ArmFileError, package_folders, resolve_uri
+from drake_plant.scenario_files import (
+    ALTERNATIVES,
+    MERGED_BY_NAME,
+    RawScenario,
+    ScenarioError,
+    entry_name,
+    load_raw,
+    merge,
+)
+from drake_plant.scenario_keys import KIND_SCHEMAS, key_kind
+from drake_plant.scenario_keys import cross_check as _cross
+from drake_plant.scenario_keys import fail as _fail
+from drake_plant.scenario_keys import key as _key
+from drake_plant.scenario_keys import shown as _shown
 
 __all__ = [
     "ALTERNATIVES", "MERGED_BY_NAME", "MODELS_DIR", "SECTIONS", "Arm", "Controller", "Drives",
     "ModelError", "Move", "Obstacle", "Program", "RawScenario", "Reaction", "Run", "Scenario",
     "ScenarioError", "ScenarioFile", "ScenarioInfo", "Support", "key_kind", "load_raw",
     "load_scenario", "merge", "per_joint", "resolve_arm_file", "scenario_from_raw",
-    "scenario_json_schema",
+    "scenario_json_schema", "without_nulls",
 ]
 
 #: The arm model files shipped with the plant (looked up last by ``[arm] file``).
 MODELS_DIR = Path(__file__).resolve().parent / "plant" / "models"
-
-#: Arrays of tables merged entry by entry (matched by ``name``) under ``extends``.
-MERGED_BY_NAME = ("obstacles",)
-#: Keys that are alternatives, per table: under ``extends`` a file that sets one of a
-#: group drops the others set by the file it extends.
-ALTERNATIVES: dict[tuple, tuple[tuple[str, ...], ...]] = {
-    ("run",): (("cycles", "duration_s"), ("adapt_request_s", "adapt_request_cycle")),
-}
-#: Top-level keys that are no section: the file a scenario extends, and the JSON Schema
-#: an editor checks it against (``"$schema" = "..."``, as taplo reads it).
-FILE_KEYS = ("extends", "$schema")
-
-
-class ScenarioError(ValueError):
-    """A scenario file is invalid; the message names the file and the key."""
-
-
-# -- key types: a kind, a physical range, a message per problem -----------------------------
-class _Kind:
-    """The kind of a key as the key tables show it: float, int, bool, str, vec, vec3,
-    list, table (vec: a number or a list of numbers, one per joint)."""
-
-    def __init__(self, kind: str) -> None:
-        self.kind = kind
-
-    def __repr__(self) -> str:
-        return f"_Kind({self.kind!r})"
-
-
-def _fail(text: str, key: str | None = None) -> NoReturn:
-    """A problem of a key: the text after "KEY: " in the message."""
-    raise PydanticCustomError("scenario", "{text}", {"text": text, "key": key})
-
-
-def _shown(value: Any) -> str:
-    """``repr`` for a message, numpy scalars and arrays as plain numbers."""
-    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:
-        value = value.item()
-    elif hasattr(value, "tolist"):
-        value = value.tolist()
-    return repr(value)
-
-
-def _converted(kind: str, value: Any) -> Any:
-    """``value`` as a key of ``kind`` holds it, or a problem ("must be ..., got ...")."""
-    def bad(what: str) -> NoReturn:
-        _fail(f"{what}, got {_shown(value)}")
-
-    def num(v: Any) -> float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            bad("must be a number")
-        if not math.isfinite(v):
-            bad("must be finite")
-        return float(v)
-
-    if kind == "float":
-        return num(value)
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            bad("must be an integer")
-        return int(value)
-    if kind == "bool":
-        if not isinstance(value, bool):
-            bad("must be true or false")
-        return value
-    if kind == "str":
-        if not isinstance(value, str):
-            bad("must be a string")
-        return value
-    if kind == "vec":
-        if isinstance(value, list):
-            if not value:
-                bad("must not be empty")
-            return [num(v) for v in value]
-        return num(value)
-    if kind == "vec3":
-        if not isinstance(value, list) or len(value) != 3:
-            bad("must be a list of three numbers")
-        return [num(v) for v in value]
-    if kind == "names":
-        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
-            bad("must be a list of joint names")
-        return list(value)
-    if kind == "list":
-        if not isinstance(value, list):
-            bad("must be a list")
-        return value
-    if kind == "table":
-        if not isinstance(value, dict):
-            bad("must be a table")
-        return value
-    raise AssertionError(kind)
-
-
-_NUMBER = {"type": "number"}
-_SCHEMA = {
-    "float": _NUMBER, "int": {"type": "integer"}, "bool": {"type": "boolean"},
-    "str": {"type": "string"},
-    "vec": {"anyOf": [_NUMBER, {"type": "array", "items": _NUMBER, "minItems": 1}]},
-    "vec3": {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3},
-    "names": {"type": "array", "items": {"type": "string", "minLength": 1}},
-    "list": {"type": "array"},
-    "table": {"type": "object", "additionalProperties": {"type": "string"}},
-}
-
-
-def _number_schema(kind: str, bounds: dict) -> dict:
-    if kind in ("float", "int"):
-        return {**_SCHEMA[kind], **bounds}
-    if kind == "vec":
-        return {"anyOf": [{**_NUMBER, **bounds},
-                          {"type": "array", "items": {**_NUMBER, **bounds}, "minItems": 1}]}
-    if kind == "vec3":
-        return {**_SCHEMA[kind], "items": {**_NUMBER, **bounds}}
-    return dict(_SCHEMA[kind])
-
-
-def _key(kind: str, *, lo: str | None = None, upper: float | None = None,
-         fraction: bool = False, choices: tuple[str, ...] | None = None,
-         count_from_1: bool = False, description: str | None = None) -> Any:
-    """The type of a scenario key: its kind, its range and the messages of its problems.
-
-    ``lo``: "gt" (> 0) or "ge" (>= 0) for every number of the value; ``upper``: the largest
-    plausible number (a larger one is most likely another unit); ``fraction``: a model
-    error in (-1, 2]; ``choices``: the strings allowed; ``count_from_1``: a cycle number.
-    """
-    def validate(value: Any) -> Any:
-        if value is None:
-            return None          # TOML has no null: a default of None, or set in code
-        out = _converted(kind, value)
-        numbers = out if isinstance(out, list) else [out]
-        if kind in ("float", "int", "vec", "vec3"):
-            for x in numbers:
-                if lo is not None and (x < 0 or (x == 0 and lo == "gt")):
-                    _fail(f"must be {'>= 0' if lo == 'ge' else '> 0'}, got {_shown(out)}")
-                if upper is not None and x > upper:
-                    _fail(f"{x!r} is implausibly large (limit {upper:g}; check the unit in "
-                          f"the key name)")
-                if fraction and (x <= -1.0 or x > 2.0):
-                    _fail(f"fractions must be in (-1, 2] (0.05 means 5 %), got {_shown(out)}")
-                if count_from_1 and x < 1:
-                    _fail(f"cycles count from 1, got {_shown(out)}")
-        if choices is not None and out not in choices:
-            say = ", ".join(repr(c) for c in choices[:-1]) + f" or {choices[-1]!r}"
-            _fail(f"must be {say}, got {_shown(out)}")
-        return out
-
-    bounds: dict[str, Any] = {}
-    if lo == "gt":
-        bounds["exclusiveMinimum"] = 0
-    elif lo == "ge" or count_from_1:
-        bounds["minimum"] = 1 if count_from_1 else 0
-    if fraction:
-        bounds.update(exclusiveMinimum=-1, maximum=2)
-    if upper is not None:
-        bounds["maximum"] = upper
-    schema = _number_schema(kind, bounds)
-    if choices is not None:
-        schema = {"type": "string", "enum": list(choices)}
-    if description:
-        schema["description"] = description
-    return Annotated[Any, PlainValidator(validate, json_schema_input_type=Any),
-                     WithJsonSchema(schema), _Kind(kind)]
-
-
-def key_kind(cls: type, name: str) -> str:
-    """The kind of key ``name`` of section model ``cls`` (``"vec"``, ``"float"``, ...)."""
-    for m in cls.model_fields[name].metadata:
-        if isinstance(m, _Kind):
-            return m.kind
-    return "table"
-
-
-def _convert(where: str, key: str, kind: str, value: Any) -> Any:
-    """``value`` typed as a key of ``kind``; a :class:`ScenarioError` "WHERE KEY: ..."."""
-    try:
-        return _converted(kind, value)
-    except PydanticCustomError as exc:
-        raise ScenarioError(f"{where} {key}: {exc.context['text']}") from None
-
-
-def _cross(problems: list[tuple[str, str]]) -> None:
-    """Raise the first problem (key, text) found between the keys of one table."""
-    if problems:
-        key, text = problems[0]
-        _fail(text, key)
-
 
 class _Section(BaseModel):
     """A section's keys as attributes; ``update`` sets several (like ``dict.update``)."""
@@ -515,7 +336,7 @@ def _sensor_schema() -> dict:
         elif isinstance(default, int):
             props[f.name] = {"type": "integer"}
         elif isinstance(default, float):
-            props[f.name] = _SCHEMA["vec"]
+            props[f.name] = KIND_SCHEMAS["vec"]
         elif isinstance(default, str):
             props[f.name] = {"type": "string"}
         else:
@@ -562,13 +383,13 @@ class ScenarioFile(BaseModel):
         return value
 
 
-def _without_nulls(node: Any) -> Any:
+def without_nulls(node: Any) -> Any:
     """A schema without ``null`` (TOML has none): no default None, no null alternative."""
     if isinstance(node, list):
-        return [_without_nulls(v) for v in node]
+        return [without_nulls(v) for v in node]
     if not isinstance(node, dict):
         return node
-    out = {k: _without_nulls(v) for k, v in node.items()
+    out = {k: without_nulls(v) for k, v in node.items()
            if not (k == "default" and v is None)}
     alts = out.get("anyOf")
     if isinstance(alts, list) and {"type": "null"} in alts:
@@ -580,7 +401,7 @@ def _without_nulls(node: Any) -> Any:
 
 def scenario_json_schema() -> dict:
     """The JSON Schema of a scenario file (draft 2020-12), from :class:`ScenarioFile`."""
-    schema = _without_nulls(ScenarioFile.model_json_schema(by_alias=True))
+    schema = without_nulls(ScenarioFile.model_json_schema(by_alias=True))
     return {"$schema": "https://json-schema.org/draft/2020-12/schema",
             "$id": "https://vcs-fmu.example.org/schemas/scenario.schema.json", **schema}
 
@@ -649,131 +470,6 @@ def resolve_arm_file(name: str, scenario_path: Path,
         f"(looked in {scenario_path.parent} and {MODELS_DIR})")
 
 
-# -- reading the files: extends and merge -------------------------------------------------
-@dataclass
-class RawScenario:
-    """The merged TOML of a scenario before typing, and where each key came from.
-
-    ``origin`` maps a key's address (``("drives", "seed")``,
-    ``("obstacles", "cardboard_box", "mass_kg")``) to the file that set it;
-    an error about a key names that file.
-    """
-
-    path: Path
-    data: dict[str, Any]
-    origin: dict[tuple, Path] = field(default_factory=dict)
-
-    def file_of(self, *address: Any) -> Path:
-        """The file that set ``address`` or the nearest table above it (else :attr:`path`)."""
-        for k in range(len(address), 0, -1):
-            if address[:k] in self.origin:
-                return self.origin[address[:k]]
-        return self.path
-
-
-def _read_toml(path: Path) -> dict[str, Any]:
-    if path.is_dir():
-        raise ScenarioError(f"{path}: is a directory, expected a scenario file (TOML)")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: scenario file not found")
-    try:
-        return tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-
-
-def _named(entry: Any) -> str | None:
-    """The ``name`` of an array-of-tables entry merged by name (None: not one)."""
-    name = entry.get("name") if isinstance(entry, dict) else None
-    return name if isinstance(name, str) else None
-
-
-def _origins(data: dict[str, Any], path: Path, address: tuple = ()) -> dict[tuple, Path]:
-    """Every key address of one file's TOML, all set by ``path``."""
-    out = {}
-    for key, value in data.items():
-        here = address + (key,)
-        out[here] = path
-        if isinstance(value, dict):
-            out.update(_origins(value, path, here))
-        elif not address and key in MERGED_BY_NAME and isinstance(value, list):
-            for entry in value:
-                if _named(entry) is not None:
-                    out.update(_origins(entry, path, here + (_named(entry),)))
-    return out
-
-
-def merge(base: dict[str, Any], over: dict[str, Any], _at: tuple = ()) -> dict[str, Any]:
-    """``base`` with ``over`` on top (``extends``): a new dict, neither argument changed.
-
-    - Tables merge key by key, recursively.
-    - The arrays of tables in :data:`MERGED_BY_NAME` (``[[obstacles]]``)
-      merge entry by entry, matched by ``name``; new names are appended in
-      their order; an empty array (``obstacles = []``) removes them all.
-    - Keys that are alternatives (:data:`ALTERNATIVES`: ``[run] cycles`` or
-      ``duration_s``, ``adapt_request_s`` or ``adapt_request_cycle``): setting
-      one drops the others ``base`` set.
-    - Every other value, arrays included (``[[program.moves]]``), is replaced.
-    """
-    out = copy.deepcopy(base)
-    for group in ALTERNATIVES.get(_at, ()):
-        if any(key in over for key in group):
-            for key in group:
-                out.pop(key, None)
-    for key, value in over.items():
-        old = out.get(key)
-        if isinstance(old, dict) and isinstance(value, dict):
-            out[key] = merge(old, value, _at + (key,))
-        elif not _at and key in MERGED_BY_NAME and isinstance(old, list) \
-                and isinstance(value, list) and value:
-            by_name = {_named(e): i for i, e in enumerate(old) if _named(e) is not None}
-            for entry in value:
-                i = by_name.get(_named(entry))
-                if i is None:
-                    out[key].append(copy.deepcopy(entry))
-                else:
-                    out[key][i] = merge(old[i], entry, (key, _named(entry)))
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
-
-
-def load_raw(path: str | Path, _chain: tuple[Path, ...] = ()) -> RawScenario:
-    """Read a scenario file and the files it ``extends``, merged (not yet typed).
-
-    Raises
-    ------
-    FileNotFoundError
-        The file or a file it extends does not exist.
-    ValueError
-        (:class:`ScenarioError`) Not valid TOML (naming the file); ``extends``
-        not a string, or a cycle of ``extends``.
-    """
-    path = Path(path)
-    data = _read_toml(path)
-    origin = _origins(data, path)
-    parent = data.pop("extends", None)
-    origin.pop(("extends",), None)
-    data.pop("$schema", None)
-    origin.pop(("$schema",), None)
-    if parent is None:
-        return RawScenario(path, data, origin)
-    if not isinstance(parent, str):
-        raise ScenarioError(f"{path}: extends: must be a file name (a string), got {parent!r}")
-    target = Path(os.path.normpath(path.parent / parent))
-    chain = _chain + (path.resolve(),)
-    if target.resolve() in chain:
-        names = " -> ".join(str(p) for p in chain + (target.resolve(),))
-        raise ScenarioError(f"{path}: extends: a cycle of extends ({names})")
-    if target.is_dir():
-        raise ScenarioError(f"{path}: extends: {str(target)!r} is a directory, expected a "
-                            f"scenario file")
-    if not target.is_file():
-        raise FileNotFoundError(f"{path}: extends: scenario file {str(target)!r} not found")
-    base = load_raw(target, chain)
-    return RawScenario(path, merge(base.data, data), {**base.origin, **origin})
-
-
 # -- typing and validating ------------------------------------------------------------------
 def _label(raw: RawScenario, loc: tuple) -> tuple[str, tuple, type | None, tuple]:
     """Where a problem of pydantic location ``loc`` is: the label a message shows, the
@@ -783,7 +479,7 @@ def _label(raw: RawScenario, loc: tuple) -> tuple[str, tuple, type | None, tuple
     if section == "obstacles" and len(loc) > 1 and isinstance(loc[1], int):
         entries = data.get("obstacles")
         entry = entries[loc[1]] if isinstance(entries, list) and loc[1] < len(entries) else {}
-        name = _named(entry)
+        name = entry_name(entry)
         label = f"[[obstacles]] {name!r}" if name is not None else f"[[obstacles]] #{loc[1] + 1}"
         address, cls, rest = ("obstacles", name), Obstacle, loc[2:]
         if rest and rest[0] == "support":

@@ -195,7 +195,7 @@ def test_obstacle_both_fixed_and_with_a_mass_is_refused(tmp_path):
 def test_scenario_messages_show_numpy_values_as_plain_numbers(tmp_path):
     import numpy as np
 
-    from drake_plant.scenario import _convert
+    from drake_plant.scenario_keys import convert as _convert
 
     with pytest.raises(ValueError) as err:
         _convert("s.toml: [drives]", "seed", "int", np.float64(1.198))   # campaign values

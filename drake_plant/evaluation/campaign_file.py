@@ -130,9 +130,9 @@ class CampaignFile(BaseModel):
 
 def campaign_json_schema() -> dict:
     """The JSON Schema of a campaign file (draft 2020-12), from :class:`CampaignFile`."""
-    from drake_plant.scenario import _without_nulls
+    from drake_plant.scenario import without_nulls
 
-    schema = _without_nulls(CampaignFile.model_json_schema(by_alias=True))
+    schema = without_nulls(CampaignFile.model_json_schema(by_alias=True))
     return {"$schema": "https://json-schema.org/draft/2020-12/schema",
             "$id": "https://vcs-fmu.example.org/schemas/campaign.schema.json", **schema}
 
