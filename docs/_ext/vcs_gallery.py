@@ -8,8 +8,8 @@ pages. A script that fails, or writes no figure, fails the build.
 
 - ``examples/<name>`` pages are written at the build's start (``examples/index.rst`` is
   the gallery: one card per script, its first figure as the picture);
-- ``{example-run} NAME``: the script's docstring, its source, what it printed and every
-  figure it wrote (PNG, in the order of their names);
+- ``{example-run} NAME``: the script's docstring, what it printed, every figure it wrote
+  (PNG, in the order of their names; ``vcs_gallery_figures`` chooses some) and its source;
 - ``{example-figure} NAME FILE``: one figure of a script, with the rest of the
   directive's content as its caption, anywhere on the site.
 
@@ -208,13 +208,6 @@ class ExampleRun(Directive):
             holder = nodes.container(classes=["vcs-example-doc"])
             self.state.nested_parse(StringList(doc.splitlines(), str(script)), 0, holder)
             out += holder.children
-        source = script.read_text()
-        out.append(nodes.rubric(text="The script"))
-        out.append(nodes.paragraph(text=f"examples/{name}.py (run it from the checkout: "
-                                        f"python examples/{name}.py):"))
-        block = nodes.literal_block(source, source, language="python",
-                                    classes=["vcs-example-source"])
-        out.append(block)
         out.append(nodes.rubric(text="What it prints"))
         text = record["stdout"].rstrip() or "(nothing)"
         out.append(nodes.literal_block(text, text, language="text",
@@ -228,6 +221,12 @@ class ExampleRun(Directive):
             fig += _image(self, name, figure, alt=f"{name}: {figure}")
             fig += nodes.caption(text=Path(figure).name)
             out.append(fig)
+        source = script.read_text()
+        out.append(nodes.rubric(text="The script"))
+        out.append(nodes.paragraph(text=f"examples/{name}.py (run it from the checkout: "
+                                        f"python examples/{name}.py):"))
+        out.append(nodes.literal_block(source, source, language="python",
+                                       classes=["vcs-example-source"]))
         return out
 
 
