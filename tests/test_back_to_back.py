@@ -16,6 +16,7 @@ import pytest
 from support.fmu_traces import built_fmu, program_trace, run_fmu_per_sample, synthetic_trace
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
+from vcs_fmu.params import PAPER_SENSOR
 from vcs_fmu.ccore import CSensor, find_c_compiler
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
@@ -52,6 +53,16 @@ CASES.update({
         ("program", dict(collision_after_s=8.0, nan_samples=(5330, 5331))), ENVELOPE),
     "envelope_program_change": (
         ("program", dict(changed_program_seed=7, change_after_cycles=5)), ENVELOPE),
+    # an offset that appears in a dwell (taken in there) and a false alarm that recurs
+    # at the same point of every cycle (taught to the band)
+    "envelope_dwell_offset_and_recurrence": (
+        ("program", dict(cycles=14, dwell_s=0.3, bump_from_cycle=8,
+                         dwell_offset_after_s=6.0)), ENVELOPE),
+    # the paper's sensor exactly as published (the preset "paper"), and the default one
+    "paper_adaptation_and_faults": (CASES["adaptation_and_faults"][0],
+                                    {**PAPER_SENSOR, **CASES["adaptation_and_faults"][1]}),
+    "paper_collision": (CASES["collision"][0], PAPER_SENSOR),
+    "default_program_collision": (("program", dict(collision_after_s=12.0, cycles=10)), {}),
 })
 
 
@@ -96,15 +107,15 @@ def test_c_core_equals_python(case):
 
 def _c_envelope_arrays(state: bytes, n: int, used: int, n_segments: int) -> dict:
     """The envelope's arrays at the end of a C core state (vcs_sensor_state_get): per
-    joint yp, dp, vlo, vhi, off; per bin and joint rlo, rhi, lo, hi; per segment
-    seg_first, seg_nb."""
-    seg = 2 * n_segments * 4
-    start = len(state) - seg - (5 * n + 4 * used * n) * 8
+    joint yp, dp, vlo, vhi, off, wlo, whi; per bin and joint rlo, rhi, lo, hi; per
+    segment seg_first, seg_nb; per bin rep."""
+    seg = (2 * n_segments + used) * 4
+    start = len(state) - seg - (7 * n + 4 * used * n) * 8
     body = np.frombuffer(state[start:len(state) - seg], dtype=np.float64)
-    out = {}
-    for k, name in enumerate(("yp", "dp", "vlo", "vhi", "off")):
+    out = {"rep": np.frombuffer(state[len(state) - used * 4:], dtype=np.int32)}
+    for k, name in enumerate(("yp", "dp", "vlo", "vhi", "off", "wlo", "whi")):
         out[name] = body[k * n:(k + 1) * n]
-    rest = body[5 * n:]
+    rest = body[7 * n:]
     for k, name in enumerate(("rlo", "rhi", "lo", "hi")):
         out[name] = rest[k * used * n:(k + 1) * used * n]
     return out
@@ -139,9 +150,11 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
         for name in ("rlo", "rhi", "lo", "hi"):
             np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)[:used]),
                                           err_msg=f"{case} {name} at {end}")
-        for name in ("vlo", "vhi", "yp", "dp", "off"):
+        for name in ("vlo", "vhi", "yp", "dp", "off", "wlo", "whi"):
             np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)),
                                           err_msg=f"{case} {name} at {end}")
+        np.testing.assert_array_equal(arrays["rep"], np.asarray(E.rep[:E.used]),
+                                      err_msg=f"{case} rep at {end}")
 
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])

@@ -22,7 +22,8 @@ import pytest
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
-from vcs_fmu.envelope import ARMED, OFF, STANDBY, StandbyReason
+from vcs_fmu.envelope import ARMED, OFF, STANDBY, WAITING, StandbyReason
+from vcs_fmu.sensor_state import MOVING
 from vcs_fmu.synthetic import inject_collision, program_currents
 
 needs_cc = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
@@ -206,7 +207,8 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
     def band_change(offset_a):
         meas = tr.measured_current.copy()
         meas[k0:k1, 1] += offset_a
-        sensor = VirtualCollisionSensor(PARAMS.replace(alpha=100.0))
+        # (recurrence_cycles: a deviation at the same point of every cycle is not taught)
+        sensor = VirtualCollisionSensor(PARAMS.replace(alpha=100.0, recurrence_cycles=10**6))
         first = sensor.run(meas[:k0], tr.model_current[:k0], req[:k0])
         assert sensor._state.envelope.mode == ARMED and not first.collision_any.any()
         before = copy.deepcopy(sensor._state.envelope)
@@ -222,7 +224,8 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
         return change, out
 
     change, out = band_change(3.0)
-    assert out.envelope_collision[20:, 1].mean() > 0.99      # flagged all along ...
+    moving = out.joint_state[20:, 1] == MOVING    # (a still joint is the paper's test's)
+    assert out.envelope_collision[20:, 1][moving].mean() > 0.99      # flagged all along ...
     assert change < 0.01                                      # ... and never learned
     offset = 0.5 * PARAMS.envelope_margin
     change_small, out_small = band_change(offset)
@@ -231,10 +234,12 @@ def test_the_envelope_never_learns_from_flagged_samples(waits_trace):
 
 
 def test_the_envelope_leaves_the_papers_signals_unchanged(waits_trace):
-    """Off by default; switched on, the paper's own outputs are those of the paper's sensor
-    (it is additive), and on a collision-free trace ``collision`` is the same too."""
-    assert SensorParams().cycle_envelope is False
-    assert VirtualCollisionSensor(SensorParams())._state.envelope.mode == OFF
+    """On by default, off in the paper's preset; switched on, the paper's own outputs are
+    those of the paper's sensor (it is additive), and on a collision-free trace
+    ``collision`` is the same too."""
+    assert SensorParams().cycle_envelope is True
+    assert VirtualCollisionSensor(SensorParams())._state.envelope.mode == WAITING
+    assert VirtualCollisionSensor(SensorParams().paper())._state.envelope.mode == OFF
     tr = waits_trace
     k = int(45.0 / 0.001)
     short = type(tr)(tr.time[:k], tr.measured_current[:k], tr.model_current[:k],

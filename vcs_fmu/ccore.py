@@ -443,10 +443,10 @@ class CSensor:
         """The largest the serialised state (:meth:`get_state`) can be, in bytes: its size
         grows as the model-error buffers fill, up to ``us_buffer_len`` samples each, and
         with the cycle envelope on as its bins fill (up to ``envelope_bins``: 4 doubles
-        per bin and joint, 2 int32 per bin)."""
+        per bin and joint, 3 int32 per bin)."""
         p = self.params
         now = int(self._lib.vcs_sensor_state_size(self._h))
-        envelope = (4 * 8 * p.n_joints + 2 * 4) * p.envelope_bins if p.cycle_envelope else 0
+        envelope = (4 * 8 * p.n_joints + 3 * 4) * p.envelope_bins if p.cycle_envelope else 0
         return now + 2 * p.n_joints * p.us_buffer_len * 8 + envelope
 
     @staticmethod

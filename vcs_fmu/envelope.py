@@ -167,7 +167,7 @@ class EnvelopeState:
     Per bin (``envelope_bins`` of them) and joint, flat ``[bin * n + joint]``:
     ``rlo``, ``rhi`` (range of I_DM,f, A), ``lo``, ``hi`` (band of R - off, A).
     Per segment (at most one per bin): ``seg_first`` (its first bin), ``seg_nb``
-    (its bins). :meth:`empty` makes the state of a new sensor; ``copy.deepcopy``
+    (its bins). Per bin: ``rep``, the visits in a row the envelope's test flagged. :meth:`empty` makes the state of a new sensor; ``copy.deepcopy``
     and the faster :meth:`copy` give independent copies.
     """
 
@@ -196,15 +196,20 @@ class EnvelopeState:
     v_spoiled: bool = False           # a sample of that visit was flagged or muted
     v_muted: bool = False             # ... muted (supervision_scale != 1, input fault)
     v_frozen: bool = False            # its segment froze while on it
+    w_muted: bool = False             # a sample of the still window was muted
+    v_flagged: bool = False           # the envelope's test flagged a sample of that visit
     vlo: list = dataclasses.field(default_factory=list)  # range of R - off over that visit
     vhi: list = dataclasses.field(default_factory=list)
     off: list = dataclasses.field(default_factory=list)  # offset of R per joint, A
+    wlo: list = dataclasses.field(default_factory=list)  # range of R - off over the window
+    whi: list = dataclasses.field(default_factory=list)  # of still samples (step f)
     rlo: array = dataclasses.field(default_factory=lambda: array("d"))
     rhi: array = dataclasses.field(default_factory=lambda: array("d"))
     lo: array = dataclasses.field(default_factory=lambda: array("d"))
     hi: array = dataclasses.field(default_factory=lambda: array("d"))
     seg_first: array = dataclasses.field(default_factory=lambda: array("i"))
     seg_nb: array = dataclasses.field(default_factory=lambda: array("i"))
+    rep: array = dataclasses.field(default_factory=lambda: array("i"))  # per bin
 
     @classmethod
     def empty(cls, n_joints: int, capacity: int, enabled: bool) -> EnvelopeState:
@@ -215,9 +220,11 @@ class EnvelopeState:
                    yp=[0.0] * n_joints, dp=[0.0] * n_joints,
                    vlo=[math.inf] * n_joints, vhi=[-math.inf] * n_joints,
                    off=[0.0] * n_joints,
+                   wlo=[math.inf] * n_joints, whi=[-math.inf] * n_joints,
                    rlo=array("d", bytes(8 * size)), rhi=array("d", bytes(8 * size)),
                    lo=array("d", bytes(8 * size)), hi=array("d", bytes(8 * size)),
-                   seg_first=array("i", bytes(4 * cap)), seg_nb=array("i", bytes(4 * cap)))
+                   seg_first=array("i", bytes(4 * cap)), seg_nb=array("i", bytes(4 * cap)),
+                   rep=array("i", bytes(4 * cap)))
 
     def copy(self) -> EnvelopeState:
         """An independent copy: every field, its lists and arrays copied."""
@@ -329,6 +336,7 @@ def _open_bin(E: EnvelopeState, ym, res, col, fault) -> None:
         else:
             E.hi[base + i] = res[i]
             E.lo[base + i] = res[i]
+    E.rep[E.used] = 0
     E.used += 1
     E.seg_nb[E.n_occ - 1] += 1
 
@@ -375,7 +383,7 @@ def _on_program(E: EnvelopeState, ym, first: int, nb: int, b: int, tol, fault) -
 
 
 def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
-                  scale: float = 1.0) -> list:
+                  scale: float = 1.0, paper_tests=None) -> list:
     """The first half of a sample: steps a to e of the module docstring.
 
     Parameters
@@ -388,6 +396,10 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
         The sensitivity FSM is in INIT (this is the sample of the Init service).
     scale : float
         ``supervision_scale`` of this sample (1 normal, above 1 less sensitive, 0 muted).
+    paper_tests : list of bool, optional
+        Per joint, the paper's test tested the joint on the previous sample (its state
+        was not moving); while the program is still the envelope leaves such a joint to
+        it (default: no joint).
 
     Returns
     -------
@@ -399,6 +411,8 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
     if E.mode == OFF:
         return ecol
     tol = p.envelope_match_tol
+    if paper_tests is None:
+        paper_tests = ecol
 
     # a. Mode, and the learning clock.
     if init:
@@ -444,13 +458,14 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
     # e. Visits: adaptation at the end of a bin's visit; then the test.
     k = first + b
     if E.move_start or k != E.v_bin:
-        if E.v_bin >= 0 and not E.v_spoiled and not E.v_frozen:
-            _adapt(E, p, E.v_bin)
+        if E.v_bin >= 0 and not E.v_frozen:
+            _end_visit(E, p, E.v_bin)
         E.v_bin = k
         E.v_len = 0
         E.v_spoiled = False
         E.v_muted = False
         E.v_frozen = False
+        E.v_flagged = False
         for i in range(n):
             E.vlo[i] = math.inf
             E.vhi[i] = -math.inf
@@ -462,6 +477,7 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
         k0 = first + (b - 1 if b > 0 else b)
         k1 = first + (b + 1 if b + 1 < nb else b)
         margin_k, bias0 = p.envelope_margin, p.coll_bias0
+        still = E.quiet > 0
         for i in range(n):
             if fault[i]:
                 continue
@@ -476,7 +492,12 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
             if lw <= h:
                 m = margin_k * bias0[i] * scale
                 if r > h + m or r < lw - m:
-                    ecol[i] = True
+                    # outside: the visit teaches nothing; flagged unless left to the
+                    # paper's test (the program still, the joint not moving)
+                    E.v_spoiled = True
+                    if not (still and paper_tests[i]):
+                        ecol[i] = True
+                        E.v_flagged = True
     return ecol
 
 
@@ -510,8 +531,30 @@ def envelope_learn(E: EnvelopeState, p, ym, res, col, fault, scale: float = 1.0)
         if scale != 1.0 or faulty:
             E.v_spoiled = True
             E.v_muted = True
-        if E.v_frozen and not E.v_muted and E.v_len == 2 * p.envelope_bin_samples:
-            _track_offset(E, p, E.v_bin)
+        # the window of still samples: every 2 B of them the offset follows R (step f)
+        wlo, whi = E.wlo, E.whi
+        if E.quiet == 0:
+            E.w_muted = False
+            for i in range(E.n):
+                wlo[i] = math.inf
+                whi[i] = -math.inf
+        else:
+            for i in range(E.n):
+                if not fault[i]:
+                    r = res[i] - off[i]
+                    if r > whi[i]:
+                        whi[i] = r
+                    if r < wlo[i]:
+                        wlo[i] = r
+            if scale != 1.0 or faulty:
+                E.w_muted = True
+            if E.quiet % (2 * p.envelope_bin_samples) == 0:
+                if not E.w_muted:
+                    _track_offset(E, p, E.v_bin)
+                E.w_muted = False
+                for i in range(E.n):
+                    wlo[i] = math.inf
+                    whi[i] = -math.inf
 
 
 def _program_clock(E: EnvelopeState, p, ym, fault) -> tuple[bool, bool]:
@@ -589,6 +632,35 @@ def _record_sample(E: EnvelopeState, ym, res, col, fault) -> None:
             _record(E, ym, res, col, fault)
 
 
+def _end_visit(E: EnvelopeState, p, k: int) -> None:
+    """Step e: the end of a visit of bin k (not frozen). Flagged by the envelope's
+    test: one more visit in a row; the ``recurrence_cycles``-th teaches the band the
+    visit's range. Otherwise, unless spoiled, the slow adaptation and the count
+    back to 0."""
+    if E.v_flagged:
+        E.rep[k] += 1
+        if E.rep[k] >= p.recurrence_cycles:
+            _teach(E, k)
+            E.rep[k] = 0
+    elif not E.v_spoiled:
+        E.rep[k] = 0
+        _adapt(E, p, k)
+
+
+def _teach(E: EnvelopeState, k: int) -> None:
+    """The band of bin k takes in the range of R - off over the visit."""
+    n = E.n
+    lo, hi, vlo, vhi = E.lo, E.hi, E.vlo, E.vhi
+    base = k * n
+    for i in range(n):
+        j = base + i
+        if vlo[i] <= vhi[i]:
+            if vhi[i] > hi[j]:
+                hi[j] = vhi[i]
+            if vlo[i] < lo[j]:
+                lo[j] = vlo[i]
+
+
 def _adapt(E: EnvelopeState, p, k: int) -> None:
     """Step e: the band of bin k moves towards the range of R - off over its visit,
     both bounds, both ways."""
@@ -607,13 +679,17 @@ def _adapt(E: EnvelopeState, p, k: int) -> None:
 
 def _track_offset(E: EnvelopeState, p, k: int) -> None:
     """Step f: the offset of every joint moves by the shift of the middle of its
-    range over this frozen visit from the middle of the band of bin k."""
+    range over the window of still samples from the middle of the band of bin k, when
+    the residue held still over the window (its spread at most the band's plus the
+    margin: a change still rising through the filter is taken in a later window) and
+    the shift is at most coll_bias0 (a larger step is a collision)."""
     n = E.n
-    lo, hi, vlo, vhi, off = E.lo, E.hi, E.vlo, E.vhi, E.off
+    lo, hi, vlo, vhi, off = E.lo, E.hi, E.wlo, E.whi, E.off
     base = k * n
     for i in range(n):
         j = base + i
         if lo[j] <= hi[j] and vlo[i] <= vhi[i]:
             dev = 0.5 * (vlo[i] + vhi[i]) - 0.5 * (lo[j] + hi[j])
-            if abs(dev) <= p.coll_bias0[i]:
+            flat = vhi[i] - vlo[i] <= hi[j] - lo[j] + p.envelope_margin * p.coll_bias0[i]
+            if flat and abs(dev) <= p.coll_bias0[i]:
                 off[i] += dev

@@ -25,15 +25,33 @@ import numpy as np
 
 __all__ = [
     "BASIC_SENSOR",
+    "PAPER_SENSOR",
     "PER_JOINT_FIELDS",
+    "PRESETS",
     "SensorParams",
 ]
 
+#: What makes the sensor the paper's, exactly as published, wherever "paper" is named
+#: (:meth:`SensorParams.paper`, ``preset = "paper"`` in a parameter file or a scenario's
+#: ``[sensor]`` table, the evaluation, campaigns): none of the additions beyond the
+#: paper. No cycle envelope, no start-up hold, every flagged episode teaches the
+#: bias block (eq. 13, ``recurrence_cycles`` 1), no steady rebase of eq. (7), the
+#: unsafe states tested with the held model error alone (``unsafe_model_ratio`` 0).
+#: The readings of ``docs/design/paper-readings.md`` that the text needs (the unsafe
+#: states tested with the model error from before the episode, the FSM's hysteresis,
+#: learning ending on a reliable estimate) stay.
+PAPER_SENSOR = {"cycle_envelope": False, "startup_hold_s": 0.0, "recurrence_cycles": 1,
+                "steady_rebase_s": 0.0, "unsafe_model_ratio": 0.0}
+
 #: What makes the sensor the paper's *basic* one wherever "basic" is named
-#: (:meth:`SensorParams.basic`, the evaluation, campaigns, ``result.json``): these
-#: field changes, and no adaptation request (Remark 4: the basic version of [15] is
-#: S = m_err + Coll_bias0, without alpha).
-BASIC_SENSOR = {"alpha": 1.0}
+#: (:meth:`SensorParams.basic`, ``preset = "basic"``, the evaluation, campaigns,
+#: ``result.json``): the paper's sensor with alpha = 1, and no adaptation request
+#: (Remark 4: the basic version of [15] is S = m_err + Coll_bias0, without alpha).
+BASIC_SENSOR = {**PAPER_SENSOR, "alpha": 1.0}
+
+#: The named presets a parameter file or a scenario's ``[sensor]`` table selects with
+#: ``preset = "NAME"`` (its other keys apply on top).
+PRESETS = {"paper": PAPER_SENSOR, "basic": BASIC_SENSOR}
 
 #: Fields that hold one value per joint.
 PER_JOINT_FIELDS = (
@@ -256,7 +274,7 @@ class SensorParams:
         minutes. A collision is stopped by the reaction within tens of ms; a
         residue flagged without a break for a second on a still joint is a
         changed model, or a contact the robot is already stopped in, so the
-        estimate takes it from there. Positive.
+        estimate takes it from there. 0 disables it (the paper's eq. 7 alone).
     stat_start_samples : int
         Samples over which the noise statistics of the motion FSM start as a
         plain mean and variance before the exponential weight of
@@ -265,14 +283,16 @@ class SensorParams:
         and flag impulses on noise, for hundreds of samples). At least 1.
     cycle_envelope : bool
         Beyond the paper: the cycle envelope, a second collision test that
-        runs in every state, moving included (default False: the sensor is
-        the paper's). From an adaptation request on it learns the band of the
+        runs in every state, moving included (default True: the paper's test
+        is off in the moving state, eq. 3, where a joint of a cell spends
+        most of its cycle; :meth:`paper` switches it off with the other
+        additions). From an adaptation request on it learns the band of the
         residue at each point of the program (located by the model current,
         not by a period) and arms at the first full repetition after the
         learning time; it flags `envelope_collision` when the residue leaves
         the band; `collision` is the OR of both tests. When the program
-        changes it stands down and re-learns on its own. See "Beyond the paper: cycle envelope" in
-        `vcs_fmu.sensor`.
+        changes it stands down and re-learns on its own. See "Beyond the
+        paper: cycle envelope" in `vcs_fmu.sensor`.
     envelope_bin_s : float
         Width of one envelope bin along a move, in s (default 0.01: ten
         samples at 1 kHz, shorter than the fastest residue change the 10-20
@@ -359,7 +379,7 @@ class SensorParams:
     startup_hold_s: float = 0.3
     steady_rebase_s: float = 1.0
     stat_start_samples: int = 50
-    cycle_envelope: bool = False
+    cycle_envelope: bool = True
     envelope_bin_s: float = 0.01
     envelope_bins: int = 8192
     envelope_quiet_s: float = 0.05
@@ -434,7 +454,7 @@ class SensorParams:
         need(1 <= self.recurrence_cycles <= 1_000_000, "recurrence_cycles", "must be 1 to 1e6")
         need(self.recurrence_match > 0, "recurrence_match", "must be positive")
         need(self.startup_hold_s >= 0, "startup_hold_s", "must be >= 0 (s)")
-        need(self.steady_rebase_s > 0, "steady_rebase_s", "must be positive (s)")
+        need(self.steady_rebase_s >= 0, "steady_rebase_s", "must be >= 0 (s; 0: off)")
         need(1 <= self.stat_start_samples <= 1_000_000, "stat_start_samples",
              "must be 1 to 1e6 samples")
         # the cycle envelope (checked also when off: a file that switches it on stays valid)
@@ -503,7 +523,9 @@ class SensorParams:
 
     @property
     def steady_rebase_samples(self) -> int:
-        """`steady_rebase_s` in samples, at least 1."""
+        """`steady_rebase_s` in samples, at least 1 (0: no rebase)."""
+        if self.steady_rebase_s <= 0:
+            return 0
         return max(1, int(round(self.steady_rebase_s / self.dt)))
 
     @property
@@ -522,13 +544,23 @@ class SensorParams:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], **overrides: Any) -> SensorParams:
-        """Build from a dict; unknown keys raise ``ValueError`` naming them."""
+        """Build from a dict; unknown keys raise ``ValueError`` naming them.
+
+        A key ``preset`` names one of :data:`PRESETS` (``"paper"``, ``"basic"``): its
+        field changes apply first, the dict's other keys on top of them.
+        """
         data = {**data, **overrides}
+        if "preset" in data:
+            name = data.pop("preset")
+            if not isinstance(name, str) or name not in PRESETS:
+                raise ValueError(f"preset: unknown sensor preset {name!r} "
+                                 f"(known: {', '.join(PRESETS)})")
+            data = {**PRESETS[name], **data}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown sensor parameter "
-                             f"(known: {', '.join(sorted(known))})")
+                             f"(known: preset, {', '.join(sorted(known))})")
         return cls(**data)
 
     @classmethod
@@ -568,8 +600,14 @@ class SensorParams:
 
         Path(path).write_text(tomli_w.dumps({"sensor": self.to_dict()}))
 
+    def paper(self) -> SensorParams:
+        """These parameters as the paper's sensor exactly as published:
+        :data:`PAPER_SENSOR` (none of the additions beyond the paper)."""
+        return self.replace(**PAPER_SENSOR)
+
     def basic(self) -> SensorParams:
-        """These parameters as the basic sensor of [15] (Remark 4): :data:`BASIC_SENSOR`.
+        """These parameters as the basic sensor of [15] (Remark 4): :data:`BASIC_SENSOR`,
+        the paper's sensor with alpha = 1.
 
         Run it without an adaptation request (Remark 3: Coll_bias0 throughout),
         so S = m_err + Coll_bias0 is the threshold of the collision test.

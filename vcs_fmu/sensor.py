@@ -437,7 +437,8 @@ class VirtualCollisionSensor:
         ym = [j.ym for j in joints]
         env = S.envelope
         flagged = envelope_test(env, self.params, ym, residue, fault,
-                                S.adapt_state == AdaptState.INIT, S.supervision_scale)
+                                S.adapt_state == AdaptState.INIT, S.supervision_scale,
+                                [j.init and j.state != MOVING for j in joints])
         collision = [True] * n           # asserted on an input fault
         for i in range(n):
             if not fault[i]:
@@ -495,7 +496,7 @@ class VirtualCollisionSensor:
         # afresh from the next sample (a changed model, not a collision).
         if state == STEADY and col and learn:
             j.ss_flagged_n += 1
-            if j.ss_flagged_n >= self._rebase_samples:
+            if self._rebase_samples and j.ss_flagged_n >= self._rebase_samples:
                 j.ss_restart = True
                 j.ss_flagged_n = 0
         else:

@@ -94,16 +94,31 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
 
 def program_trace(n_joints: int = 6, cycles: int = 7, adapt_request_time_s: float = 0.1,
                   collision_after_s: float | None = None, nan_samples: tuple[int, ...] = (),
-                  **program) -> Trace:
+                  bump_from_cycle: int | None = None,
+                  dwell_offset_after_s: float | None = None, **program) -> Trace:
     """A cyclic program with dwells and random waits (``vcs_fmu.synthetic.program_currents``),
     short moves by default; optionally a held collision (2.5 A reached in 80 ms on joints 1
     and 2, 0-based) from the middle of the first move that starts after
-    ``collision_after_s``, and NaN samples on joint 0."""
-    from vcs_fmu.synthetic import inject_collision, program_currents
+    ``collision_after_s``, NaN samples on joint 0, a 1 A bump of 60 ms on joint 1 in the
+    middle of the second move of every cycle from ``bump_from_cycle`` on (a false alarm
+    that recurs), and +0.3 A on joint 0 from the middle of the first dwell after
+    ``dwell_offset_after_s`` (an offset that appears while the arm is still)."""
+    from vcs_fmu.synthetic import add_offset, inject_collision, program_currents
 
     kw = dict(moves=3, move_s=(0.25, 0.4), dwell_s=0.12, wait_s=(0.0, 0.3), seed=2)
     kw.update(program)
     tr = program_currents(n_joints=n_joints, cycles=cycles, **kw)
+    per_cycle = kw["moves"]
+    if bump_from_cycle is not None:
+        for c in range(bump_from_cycle, cycles):
+            start, end = tr.moves[c * per_cycle + 1]
+            onset = 0.5 * (start + end)
+            bumped = inject_collision(tr, onset, joints=(1,), rise_a_per_s=1.0 / 0.02,
+                                      peak_a=1.0, duration_s=0.04)
+            tr = dataclasses.replace(tr, measured_current=bumped.measured_current)
+    if dwell_offset_after_s is not None:
+        end = next(m[1] for m in tr.moves if m[1] > dwell_offset_after_s)
+        tr = add_offset(tr, end + 0.5 * kw["dwell_s"], joints=(0,), offset_a=0.3)
     col_k = None
     if collision_after_s is not None:
         start, end = next(m for m in tr.moves if m[0] > collision_after_s)

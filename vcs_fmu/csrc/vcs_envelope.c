@@ -22,6 +22,8 @@ void vcs_envelope_reset(VcsSensor *s) {
         s->env_vlo[i] = INFINITY;
         s->env_vhi[i] = -INFINITY;
         s->env_off[i] = 0.0;
+        s->env_wlo[i] = INFINITY;
+        s->env_whi[i] = -INFINITY;
     }
 }
 
@@ -136,6 +138,7 @@ static void env_open_bin(VcsSensor *s, int mute) {
             s->env_lo[base + i] = j->out.residue;
         }
     }
+    s->env_rep[E->used] = 0;
     E->used += 1;
     s->env_seg_nb[E->n_occ - 1] += 1;
 }
@@ -225,18 +228,54 @@ static void env_adapt(VcsSensor *s, int32_t k) {
     }
 }
 
+/* The band of bin k takes in the range of R - off over the visit. */
+static void env_teach(VcsSensor *s, int32_t k) {
+    const size_t n = (size_t)s->n_joints;
+    const size_t base = (size_t)k * n;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        size_t j = base + i;
+        if (s->env_vlo[i] <= s->env_vhi[i]) {
+            if (s->env_vhi[i] > s->env_hi[j]) s->env_hi[j] = s->env_vhi[i];
+            if (s->env_vlo[i] < s->env_lo[j]) s->env_lo[j] = s->env_vlo[i];
+        }
+    }
+}
+
+/* Step e: the end of a visit of bin k (not frozen).  Flagged by the envelope's
+ * test: one more visit in a row; the recurrence_cycles-th teaches the band the
+ * visit's range.  Otherwise, unless spoiled, the slow adaptation and the count
+ * back to 0. */
+static void env_end_visit(VcsSensor *s, int32_t k) {
+    if (s->env.v_flagged) {
+        s->env_rep[k] += 1;
+        if (s->env_rep[k] >= s->params.recurrence_cycles) {
+            env_teach(s, k);
+            s->env_rep[k] = 0;
+        }
+    } else if (!s->env.v_spoiled) {
+        s->env_rep[k] = 0;
+        env_adapt(s, k);
+    }
+}
+
 /* Step f: the offset of every joint moves by the shift of the middle of its
- * range over this frozen visit from the middle of the band of bin k. */
+ * range over the window of still samples from the middle of the band of bin k,
+ * when the residue held still over the window (spread at most the band's plus
+ * the margin) and the shift is at most coll_bias0. */
 static void env_track_offset(VcsSensor *s, int32_t k) {
     const size_t n = (size_t)s->n_joints;
     const size_t base = (size_t)k * n;
     size_t i;
     for (i = 0; i < n; i++) {
         size_t j = base + i;
-        if (s->env_lo[j] <= s->env_hi[j] && s->env_vlo[i] <= s->env_vhi[i]) {
-            double dev = 0.5 * (s->env_vlo[i] + s->env_vhi[i]) -
+        if (s->env_lo[j] <= s->env_hi[j] && s->env_wlo[i] <= s->env_whi[i]) {
+            double dev = 0.5 * (s->env_wlo[i] + s->env_whi[i]) -
                          0.5 * (s->env_lo[j] + s->env_hi[j]);
-            if (fabs(dev) <= s->jparams[i].coll_bias0) s->env_off[i] += dev;
+            int flat = s->env_whi[i] - s->env_wlo[i] <=
+                       s->env_hi[j] - s->env_lo[j] +
+                           s->params.envelope_margin * s->jparams[i].coll_bias0;
+            if (flat && fabs(dev) <= s->jparams[i].coll_bias0) s->env_off[i] += dev;
         }
     }
 }
@@ -366,12 +405,13 @@ int vcs_envelope_step(VcsSensor *s) {
         const int32_t k0 = first + (b > 0 ? b - 1 : b), k1 = first + (b + 1 < nb ? b + 1 : b);
         int faulty = 0;
         if (move_start || kb != E->v_bin) {
-            if (E->v_bin >= 0 && !E->v_spoiled && !E->v_frozen) env_adapt(s, E->v_bin);
+            if (E->v_bin >= 0 && !E->v_frozen) env_end_visit(s, E->v_bin);
             E->v_bin = kb;
             E->v_len = 0;
             E->v_spoiled = 0;
             E->v_muted = 0;
             E->v_frozen = 0;
+            E->v_flagged = 0;
             for (i = 0; i < n; i++) {
                 s->env_vlo[i] = INFINITY;
                 s->env_vhi[i] = -INFINITY;
@@ -402,7 +442,14 @@ int vcs_envelope_step(VcsSensor *s) {
                 }
                 if (lw <= h) {
                     double m = p->envelope_margin * s->jparams[i].coll_bias0 * scale;
-                    if (r > h + m || r < lw - m) {
+                    /* outside: the visit teaches nothing; flagged unless left to the
+                     * paper's test (the program still, the joint not moving on the
+                     * previous sample) */
+                    const int outside = r > h + m || r < lw - m;
+                    const int left = E->quiet > 0 && s->scratch[i].prev_state >= 0 &&
+                                     s->scratch[i].prev_state != VCS_MOVING;
+                    if (outside) E->v_spoiled = 1;
+                    if (outside && !left) {
                         if (!o->collision && s->log != NULL) {
                             char buf[160];
                             snprintf(buf, sizeof buf, "sample %lld: joint %d: envelope"
@@ -414,6 +461,7 @@ int vcs_envelope_step(VcsSensor *s) {
                         o->envelope_collision = 1;
                         o->collision = 1;
                         any_env = 1;
+                        E->v_flagged = 1;
                     }
                 }
             }
@@ -425,8 +473,31 @@ int vcs_envelope_step(VcsSensor *s) {
             E->v_spoiled = 1;
             E->v_muted = 1;
         }
-        if (E->v_frozen && !E->v_muted && E->v_len == 2 * s->envelope_bin_samples)
-            env_track_offset(s, E->v_bin);
+        /* the window of still samples: every 2 B of them the offset follows R (step f) */
+        if (E->quiet == 0) {
+            E->w_muted = 0;
+            for (i = 0; i < n; i++) {
+                s->env_wlo[i] = INFINITY;
+                s->env_whi[i] = -INFINITY;
+            }
+        } else {
+            for (i = 0; i < n; i++) {
+                double r;
+                if (s->joints[i].out.input_fault) continue;
+                r = s->joints[i].out.residue - s->env_off[i];
+                if (r > s->env_whi[i]) s->env_whi[i] = r;
+                if (r < s->env_wlo[i]) s->env_wlo[i] = r;
+            }
+            if (scale != 1.0 || faulty) E->w_muted = 1;
+            if (E->quiet % (2 * s->envelope_bin_samples) == 0) {
+                if (!E->w_muted) env_track_offset(s, E->v_bin);
+                E->w_muted = 0;
+                for (i = 0; i < n; i++) {
+                    s->env_wlo[i] = INFINITY;
+                    s->env_whi[i] = -INFINITY;
+                }
+            }
+        }
     } else if (E->mode == VCS_ENV_LEARNING || E->mode == VCS_ENV_STANDBY) {
         env_record_sample(s, move_start, new_bin);
     }

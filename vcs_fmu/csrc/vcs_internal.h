@@ -108,9 +108,9 @@ typedef struct {
 
 /* Scalar state of the cycle envelope (EnvelopeState in vcs_fmu/envelope.py,
  * same names).  Its arrays live in the instance's single allocation:
- * per joint yp, dp, vlo, vhi, off; per bin and joint rlo, rhi, lo, hi (bin-major);
- * per bin seg_first, seg_nb.  Memory: 32 bytes per bin of capacity and joint,
- * plus 8 bytes per bin, plus 40 bytes per joint. */
+ * per joint yp, dp, vlo, vhi, off, wlo, whi; per bin and joint rlo, rhi, lo, hi (bin-major);
+ * per bin seg_first, seg_nb, rep.  Memory: 32 bytes per bin of capacity and joint,
+ * plus 12 bytes per bin, plus 56 bytes per joint. */
 typedef struct {
     int32_t mode;               /* VcsEnvelopeMode             */
     int32_t why;                /* reason of the latest stand-down (StandbyReason) */
@@ -132,6 +132,8 @@ typedef struct {
     int32_t v_spoiled;          /* a sample of that visit was flagged or muted */
     int32_t v_muted;            /* ... muted (supervision_scale != 1, input fault) */
     int32_t v_frozen;           /* its segment froze while on it */
+    int32_t w_muted;            /* a sample of the still window was muted */
+    int32_t v_flagged;          /* the envelope's test flagged a sample of that visit */
 } VcsEnvelope;
 
 /* One instance (the opaque VcsSensor of vcs_core.h). */
@@ -187,9 +189,11 @@ struct VcsSensor {
     double *env_yp, *env_dp;    /* n_joints each                */
     double *env_vlo, *env_vhi;  /* n_joints each: R - off over the visit */
     double *env_off;            /* n_joints: offset of R (step f)  */
+    double *env_wlo, *env_whi;  /* n_joints each: R - off over the still window */
     double *env_rlo, *env_rhi;  /* envelope_capacity x n_joints  */
     double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
     int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
+    int32_t *env_rep;           /* envelope_capacity: visits in a row flagged */
     VcsJointScratch *scratch;   /* n_joints entries: one sample's, not state */
 };
 

@@ -35,9 +35,10 @@ size_t vcs_sensor_memory_size(const VcsCapacities *caps) {
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
            align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
            2 * n * c * sizeof(double) +
-           /* the cycle envelope: yp, dp, vlo, vhi, off; rlo, rhi, lo, hi; seg_first, seg_nb */
-           5 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
-           align8(2 * ec * sizeof(int32_t));
+           /* the cycle envelope: yp, dp, vlo, vhi, off, wlo, whi; rlo, rhi, lo, hi;
+            * seg_first, seg_nb, rep */
+           7 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
+           align8(3 * ec * sizeof(int32_t));
 }
 
 VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
@@ -76,12 +77,15 @@ VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
     s->env_vlo = s->env_dp + n_joints;
     s->env_vhi = s->env_vlo + n_joints;
     s->env_off = s->env_vhi + n_joints;
-    s->env_rlo = s->env_off + n_joints;
+    s->env_wlo = s->env_off + n_joints;
+    s->env_whi = s->env_wlo + n_joints;
+    s->env_rlo = s->env_whi + n_joints;
     s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
     s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
     s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
     s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
     s->env_seg_nb = s->env_seg_first + env_capacity;
+    s->env_rep = s->env_seg_nb + env_capacity;
     s->envelope_capacity = env_capacity;
     s->alloc = alloc;
     s->free = free_fn;
@@ -148,7 +152,9 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         s->learning_max_samples = (int64_t)lm < s->learning_samples ? s->learning_samples
                                                                      : (int64_t)lm;
         s->startup_hold_samples = (int64_t)sh;
-        s->steady_rebase_samples = rb < 1.0 ? 1 : (int64_t)rb;
+        /* 0: no rebase (SensorParams.steady_rebase_samples) */
+        s->steady_rebase_samples = s->params.steady_rebase_s <= 0 ? 0
+                                   : rb < 1.0 ? 1 : (int64_t)rb;
     }
     s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
                                              s->params.filter_cutoff_hz, s->params.dt);

@@ -53,7 +53,7 @@ static const ParamEntry PARAM_TABLE[] = {
     P_SCALAR(startup_hold_s, VCS_PARAM_REAL, 0.3),
     P_SCALAR(steady_rebase_s, VCS_PARAM_REAL, 1.0),
     P_SCALAR(stat_start_samples, VCS_PARAM_INT, 50),
-    P_SCALAR(cycle_envelope, VCS_PARAM_BOOL, 0),
+    P_SCALAR(cycle_envelope, VCS_PARAM_BOOL, 1),
     P_SCALAR(envelope_bin_s, VCS_PARAM_REAL, 0.01),
     P_SCALAR(envelope_bins, VCS_PARAM_INT, 8192),
     P_SCALAR(envelope_quiet_s, VCS_PARAM_REAL, 0.05),
@@ -264,8 +264,8 @@ int vcs_params_check(const VcsParams *p, const VcsJointParams *jp, int32_t capac
         return fail(e, "recurrence_cycles", 0, "must be 1 to 1e6");
     if (!(p->recurrence_match > 0)) return fail(e, "recurrence_match", 0, "must be positive");
     if (!(p->startup_hold_s >= 0)) return fail(e, "startup_hold_s", 0, "must be >= 0 (s)");
-    if (!(p->steady_rebase_s > 0))
-        return fail(e, "steady_rebase_s", 0, "must be positive (s)");
+    if (!(p->steady_rebase_s >= 0))
+        return fail(e, "steady_rebase_s", 0, "must be >= 0 (s; 0: off)");
     if (!(1 <= p->stat_start_samples && p->stat_start_samples <= 1000000))
         return fail(e, "stat_start_samples", 0, "must be 1 to 1e6 samples");
     /* the cycle envelope (checked also when off, as SensorParams) */

@@ -328,7 +328,7 @@ static int steps_5_to_7(VcsSensor *s, int32_t i, SampleContext *c) {
      * afresh from the next sample (a changed model, not a collision). */
     if (state == VCS_STEADY && col && c->learn) {
         j->ss_flagged_n += 1;
-        if (j->ss_flagged_n >= c->rebase_n) {
+        if (c->rebase_n > 0 && j->ss_flagged_n >= c->rebase_n) {
             j->ss_restart = 1;
             j->ss_flagged_n = 0;
         }

@@ -11,8 +11,8 @@
 /*
  * Layout: header, VcsParams, n VcsJointParams, the scalar state, n VcsJoint,
  * then per joint buf_n values of buf_err and of buf_dev; then the cycle
- * envelope: EnvScalars, yp, dp, vlo, vhi and off (n each), rlo, rhi, lo and hi of the bins in use
- * (used x n each) and seg_first, seg_nb of its segments (env_seg_count).  A
+ * envelope: EnvScalars, yp, dp, vlo, vhi, off, wlo and whi (n each), rlo, rhi, lo and hi of the bins in use
+ * (used x n each), seg_first, seg_nb of its segments (env_seg_count) and rep (used).  A
  * raw copy of the structs: a state restores into the same build on the same
  * platform (what FMI asks of a serialised FMU state).
  */
@@ -60,9 +60,9 @@ static int32_t env_seg_count(const VcsEnvelope *E) {
 
 /* Bytes of the envelope part of a serialised state. */
 static size_t env_state_size(int32_t n, const VcsEnvelope *E) {
-    return sizeof(EnvScalars) + 5 * (size_t)n * sizeof(double) +
+    return sizeof(EnvScalars) + 7 * (size_t)n * sizeof(double) +
            4 * (size_t)E->used * (size_t)n * sizeof(double) +
-           2 * (size_t)env_seg_count(E) * sizeof(int32_t);
+           2 * (size_t)env_seg_count(E) * sizeof(int32_t) + (size_t)E->used * sizeof(int32_t);
 }
 
 size_t vcs_sensor_state_size(const VcsSensor *s) {
@@ -153,6 +153,10 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         w += n * sizeof(double);
         memcpy(w, s->env_off, n * sizeof(double));
         w += n * sizeof(double);
+        memcpy(w, s->env_wlo, n * sizeof(double));
+        w += n * sizeof(double);
+        memcpy(w, s->env_whi, n * sizeof(double));
+        w += n * sizeof(double);
         memcpy(w, s->env_rlo, m);
         w += m;
         memcpy(w, s->env_rhi, m);
@@ -165,6 +169,8 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         w += g;
         memcpy(w, s->env_seg_nb, g);
         w += g;
+        memcpy(w, s->env_rep, (size_t)s->env.used * sizeof(int32_t));
+        w += (size_t)s->env.used * sizeof(int32_t);
     }
     return need;
 }
@@ -231,7 +237,7 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
             env_off = total;
             total += env_state_size(s->n_joints, E);
             if (total != size) return -1;
-            first = r + total - 2 * (size_t)g * sizeof(int32_t);
+            first = r + total - (2 * (size_t)g + (size_t)E->used) * sizeof(int32_t);
             nb = first + (size_t)g * sizeof(int32_t);
             for (k = 0; k < g; k++) {
                 int32_t f, c;
@@ -297,6 +303,10 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         e += n * sizeof(double);
         memcpy(s->env_off, e, n * sizeof(double));
         e += n * sizeof(double);
+        memcpy(s->env_wlo, e, n * sizeof(double));
+        e += n * sizeof(double);
+        memcpy(s->env_whi, e, n * sizeof(double));
+        e += n * sizeof(double);
         memcpy(s->env_rlo, e, m);
         e += m;
         memcpy(s->env_rhi, e, m);
@@ -308,6 +318,8 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         memcpy(s->env_seg_first, e, g);
         e += g;
         memcpy(s->env_seg_nb, e, g);
+        e += g;
+        memcpy(s->env_rep, e, (size_t)env_sc.env.used * sizeof(int32_t));
     }
     return 0;
 }
