@@ -16,8 +16,8 @@ import pytest
 from support.fmu_traces import built_fmu, program_trace, run_fmu_per_sample, synthetic_trace
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
-from vcs_fmu.params import PAPER_SENSOR
 from vcs_fmu.ccore import CSensor, find_c_compiler
+from vcs_fmu.params import PAPER_SENSOR
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 

@@ -80,7 +80,7 @@ def test_a_program_that_repeats_exactly_is_folded_and_a_light_collision_is_caugh
     armed_from = np.flatnonzero(~clean.envelope_standby & (tr.time > 30.0))[0]
     assert not clean.envelope_standby[armed_from:].any()
     assert not clean.envelope_collision.any()
-    for onset, armed, delay, by_envelope, early in delays_in_last_cycle(
+    for onset, armed, delay, _by_envelope, early in delays_in_last_cycle(
             tr, clean, 0.5, 0.1, (0.1, 0.3, 0.5, 0.7, 0.9)):
         assert armed and early == 0, onset
         assert delay is not None and delay <= 0.1, (onset, delay)
@@ -136,7 +136,7 @@ def test_a_changed_start_alternating_variants_and_an_override_raise_no_envelope_
         down = np.flatnonzero(clean.envelope_standby & (tr.time >= change_s))
         assert down.size and tr.time[down[0]] <= tr.moves[12 * 4][1]    # within its move
     moves = 8 if case == "two variants" else 4
-    for onset, armed, delay, by_envelope, early in delays_in_last_cycle(
+    for onset, armed, delay, _by_envelope, early in delays_in_last_cycle(
             tr, clean, 2.5, 0.08, (0.5,), request_s=request_s, cycle_moves=moves):
         assert armed and early == 0, onset
         assert delay is not None and delay <= 0.06, (onset, delay)
@@ -170,7 +170,7 @@ def test_the_envelope_ends_its_own_learning_with_default_parameters_on_a_long_cy
     # repetition may close a little earlier than at a move's start)
     assert REQUEST_S + 10.0 + tr.cycle_period_s <= armed_at <= repeated + 0.15, armed_at
     _, clean = run(tr)
-    for onset, armed, delay, by_envelope, early in delays_in_last_cycle(
+    for onset, armed, delay, _by_envelope, early in delays_in_last_cycle(
             tr, clean, 0.5, 0.1, (0.5,)):
         assert armed and early == 0 and delay is not None and delay <= 0.1, \
             onset

@@ -167,7 +167,8 @@ class EnvelopeState:
     Per bin (``envelope_bins`` of them) and joint, flat ``[bin * n + joint]``:
     ``rlo``, ``rhi`` (range of I_DM,f, A), ``lo``, ``hi`` (band of R - off, A).
     Per segment (at most one per bin): ``seg_first`` (its first bin), ``seg_nb``
-    (its bins). Per bin: ``rep``, the visits in a row the envelope's test flagged. :meth:`empty` makes the state of a new sensor; ``copy.deepcopy``
+    (its bins). Per bin: ``rep``, the visits in a row the envelope's test flagged.
+    :meth:`empty` makes the state of a new sensor; ``copy.deepcopy``
     and the faster :meth:`copy` give independent copies.
     """
 
