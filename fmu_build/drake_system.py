@@ -31,7 +31,7 @@ SENSOR_INPUTS = names(INPUTS)
 SENSOR_OUTPUTS = names(PACKED_OUTPUTS)
 #: Inputs that may stay unconnected, with the value they then take.
 OPTIONAL_INPUTS = {s.name: s.default for s in INPUTS
-                   if s.name in ("adapt_request", "supervision_scale")}
+                   if s.name in ("adapt_request", "supervision_scale", "acknowledge")}
 
 
 @add_port_accessors
@@ -39,7 +39,8 @@ class FmuSensorSystem(FmuSystem):
     """The sensor FMU as a Drake system (ports as the Python sensor system).
 
     Input ports measured_current, model_current, adapt_request (optional: no
-    request) and supervision_scale (optional: 1); output ports those of
+    request), supervision_scale (optional: 1) and acknowledge (optional: never); output
+    ports those of
     :class:`vcs_fmu.drake.CollisionSensorSystem`, ``signals`` included, with
     the same ``get_*_port`` accessors; stepped every ``params.dt``; every
     parameter, the learning ones included, from ``params``.

@@ -58,10 +58,23 @@ CASES.update({
     "envelope_dwell_offset_and_recurrence": (
         ("program", dict(cycles=14, dwell_s=0.3, bump_from_cycle=8,
                          dwell_offset_after_s=6.0)), ENVELOPE),
+    # acknowledged false alarms: the envelope's (a bump) and the paper's (in a dwell)
+    "envelope_acknowledge": (
+        ("program", dict(cycles=12, dwell_s=0.3, bump_from_cycle=7,
+                         acknowledge_at_s=(16.0, 20.5))), {**ENVELOPE, "recurrence_cycles": 50}),
     # the paper's sensor exactly as published (the preset "paper"), and the default one
     "paper_adaptation_and_faults": (CASES["adaptation_and_faults"][0],
                                     {**PAPER_SENSOR, **CASES["adaptation_and_faults"][1]}),
     "paper_collision": (CASES["collision"][0], PAPER_SENSOR),
+    # a held contact in a dwell flagged by the paper's test, then acknowledged: before any
+    # adaptation (Coll_bias raised) and after the Set service (Coll_Ident applied at once)
+    "paper_flag_acknowledged": (
+        dict(duration_s=3.0, collision_time_s=1.0, collision_peak_a=1.5,
+             acknowledge_at_s=(1.5,)), PAPER_SENSOR),
+    "adaptive_flag_acknowledged": (
+        dict(duration_s=5.0, adapt_request_time_s=0.3, collision_time_s=3.0,
+             collision_peak_a=1.5, acknowledge_at_s=(3.5,)),
+        dict(learning_time_s=1.0, tau_a_s=1.5)),
     "default_program_collision": (("program", dict(collision_after_s=12.0, cycles=10)), {}),
 })
 
@@ -88,7 +101,8 @@ def assert_same(ref, other, label):
 
 def reference(trace, params):
     return VirtualCollisionSensor(params).run(trace.measured_current, trace.model_current,
-                                              trace.adapt_request)
+                                              trace.adapt_request,
+                                              acknowledge=trace.acknowledge)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -97,7 +111,8 @@ def test_c_core_equals_python(case):
     trace = make_trace(tkw)
     params = SensorParams(**pkw)
     ref = reference(trace, params)
-    c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request)
+    c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request,
+                            acknowledge=trace.acknowledge)
     assert_same(ref, c.as_dict(), f"C {case}")
     if trace.collision_sample is not None:
         assert ref.first_detection()[0] is not None   # the trace exercises detection
@@ -139,8 +154,9 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
         c = CSensor(params)
         args = (trace.measured_current[:end], trace.model_current[:end],
                 trace.adapt_request[:end])
-        py.run(*args)
-        c.run(*args)
+        ack = None if trace.acknowledge is None else trace.acknowledge[:end]
+        py.run(*args, acknowledge=ack)
+        c.run(*args, acknowledge=ack)
         E = py._state.envelope
         assert E.mode == c.envelope_mode
         g = E.n_seg if E.n_seg > 0 else E.n_occ

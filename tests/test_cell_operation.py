@@ -183,7 +183,7 @@ def test_a_collision_starting_within_a_move_is_still_flagged_in_the_unsafe_state
 
 # -- intended contact: supervision_scale ------------------------------------------------
 
-def _held_contact(scale_during: float):
+def _held_contact(scale_during: float, params: SensorParams | None = None):
     tr = cell_program(8)
     onset = dwell_point(tr, 6)
     hit = inject_collision(tr, onset, joints=(1,), rise_a_per_s=60.0, peak_a=2.0,
@@ -192,7 +192,7 @@ def _held_contact(scale_during: float):
     k0 = int(round((onset - 0.05) / 0.001))
     k1 = int(round((onset + 0.6) / 0.001))
     scale[k0:k1] = scale_during
-    p = SensorParams()
+    p = params if params is not None else SensorParams()
     sensor = CSensor(p)
     out = sensor.run(hit.measured_current, hit.model_current, request_at_start(tr),
                      supervision_scale=scale)
@@ -216,10 +216,12 @@ def test_a_held_contact_at_supervision_scale_0_raises_no_flag_and_teaches_nothin
 
 
 def test_supervision_scale_above_1_relaxes_the_test_by_its_factor():
-    # a contact flagged at 1 (2 A, about 5 x the threshold) is not at 10
-    _, _, out10, k0, k1 = _held_contact(10.0)
+    # the paper's test: a contact flagged at 1 (2 A, about 5 x the threshold) is not at 10
+    # (the cycle envelope's margin is times the scale: tests/test_envelope.py)
+    paper = SensorParams().paper()
+    _, _, out10, k0, k1 = _held_contact(10.0, paper)
     assert not out10.collision[k0:k1].any()
-    _, _, out1, _, _ = _held_contact(1.0)
+    _, _, out1, _, _ = _held_contact(1.0, paper)
     assert out1.collision[k0:k1, 1].any()
 
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from support.reference import piecewise_ramp
 
-from vcs_fmu.params import SensorParams
+from vcs_fmu.params import PAPER_SENSOR, SensorParams
 from vcs_fmu.sensor import AdaptState, JointState, VirtualCollisionSensor
 
 DT = 0.001
@@ -46,8 +46,11 @@ def test_basic_params_carry_alpha_one_and_keep_every_other_field():
                           cycle_period_s=8.0)
     basic = params.basic()
     assert basic.alpha == 1.0 and params.alpha == 1.1
-    assert basic.replace(alpha=params.alpha) == params
+    # the paper's sensor with alpha = 1: every field but those of the preset "paper"
+    assert basic.replace(alpha=params.alpha) == params.paper()
+    assert params.paper().replace(**{k: getattr(params, k) for k in PAPER_SENSOR}) == params
     assert basic.to_dict()["alpha"] == 1.0          # what a result.json records
+    assert not basic.cycle_envelope and basic.startup_hold_s == 0.0
 
 
 def test_an_adaptation_request_with_alpha_one_is_ignored():

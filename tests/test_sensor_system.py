@@ -146,14 +146,15 @@ def test_collision_is_detected_on_its_joint_and_earlier_with_adapted_sensitivity
 
 def test_collision_in_an_acceleration_ramp_is_not_tested_while_moving(program):
     """Section 3.2: moving is a safe state. A collision that starts while both
-    derivatives rise together stays 'moving' and is not flagged there, even on
-    samples where |R| exceeds S_coll (a collision that starts in a ramp may even
-    be absorbed by m_err and never be flagged: eqs. 9-11 track the residue)."""
+    derivatives rise together stays 'moving' and is not flagged there by the paper's
+    sensor (the preset "paper": no cycle envelope), even on samples where |R| exceeds
+    S_coll (a collision that starts in a ramp may even be absorbed by m_err and never be
+    flagged: eqs. 9-11 track the residue)."""
     trace, _, clean = program
     j, k_on = 3, int(round(9.1 / DT))                      # joint 4, ramp of the 2nd move
     assert np.all(clean.joint_state[k_on - 20:k_on + 10, j] == JointState.MOVING)
     hit = inject_collision(trace, k_on * DT, joints=(j,))
-    _, out = run(hit)
+    _, out = run(hit, params=PARAMS.paper())
     states = out.joint_state[k_on:k_on + 300, j]
     moving = states == JointState.MOVING
     r = np.abs(out.residue[k_on:k_on + 300, j])

@@ -264,6 +264,16 @@ def design_lowpass(order: int, cutoff_hz: float, dt: float) -> np.ndarray:
     return buf[:n].copy()
 
 
+#: Bit of the C core's adapt_request argument that carries the acknowledge input
+#: (``VCS_ACKNOWLEDGE``; bit 0 is the adaptation request).
+ACKNOWLEDGE = 2
+
+
+def requests(adapt_request: bool, acknowledge: bool = False) -> int:
+    """The C core's adapt_request argument: bit 0 the request, bit 1 acknowledge."""
+    return (1 if adapt_request else 0) | (ACKNOWLEDGE if acknowledge else 0)
+
+
 def _ptr(a: np.ndarray | None) -> int | None:
     return None if a is None else a.ctypes.data
 
@@ -388,7 +398,7 @@ class CSensor:
 
     # -- stepping ------------------------------------------------------------------
     def step(self, measured_current, model_current, adapt_request: bool = False,
-             supervision_scale: float = 1.0) -> SensorSample:
+             supervision_scale: float = 1.0, acknowledge: bool = False) -> SensorSample:
         """One sample, as :meth:`VirtualCollisionSensor.step`."""
         n = self.params.n_joints
         meas = np.ascontiguousarray(measured_current, dtype=float).reshape(-1)
@@ -397,7 +407,8 @@ class CSensor:
             if a.shape[0] != n:
                 raise ValueError(f"{name}: expected {n} values, got {a.shape[0]}")
         if self._lib.vcs_sensor_step(self._h, meas.ctypes.data, model.ctypes.data,
-                                     int(bool(adapt_request)), float(supervision_scale)) != 0:
+                                     requests(adapt_request, acknowledge),
+                                     float(supervision_scale)) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         outs = [self._lib.vcs_sensor_output(self._h, i).contents for i in range(n)]
         per_joint = {s.name: np.array([getattr(o, s.name) for o in outs],
@@ -407,7 +418,8 @@ class CSensor:
                             envelope_standby=bool(self._lib.vcs_sensor_envelope_standby(self._h)))
 
     def step_packed(self, measured_current: np.ndarray, model_current: np.ndarray,
-                    adapt_request: bool, out: np.ndarray, supervision_scale: float = 1.0) -> None:
+                    adapt_request: bool, out: np.ndarray, supervision_scale: float = 1.0,
+                    acknowledge: bool = False) -> None:
         """One sample, every output written into ``out`` in the layout of ``signals``.
 
         For a host's inner loop (the Drake system): no checks; the currents are
@@ -416,7 +428,8 @@ class CSensor:
         """
         lib = self._lib
         if lib.vcs_sensor_step(self._h, measured_current.ctypes.data,
-                               model_current.ctypes.data, int(adapt_request),
+                               model_current.ctypes.data,
+                               requests(adapt_request, acknowledge),
                                float(supervision_scale)) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         lib.vcs_sensor_outputs_packed(self._h, out.ctypes.data)
@@ -457,7 +470,7 @@ class CSensor:
 
     def run(self, measured_current, model_current, adapt_request=None,
             store: bool = True, out: dict[str, np.ndarray] | None = None,
-            supervision_scale=None) -> SensorTrace | None:
+            supervision_scale=None, acknowledge=None) -> SensorTrace | None:
         """Whole arrays through the batch entry point ``vcs_sensor_run``.
 
         Parameters
@@ -475,6 +488,8 @@ class CSensor:
             ``out``.
         supervision_scale : array_like of float, shape (T,), optional
             As :meth:`VirtualCollisionSensor.run` (default: 1).
+        acknowledge : array_like of bool, shape (T,), optional
+            As :meth:`VirtualCollisionSensor.run` (default: never).
         """
         n = self.params.n_joints
         meas, model, req, scale = check_run_inputs(n, measured_current, model_current,
@@ -484,6 +499,12 @@ class CSensor:
         T = meas.shape[0]
         if req is not None:
             req = np.ascontiguousarray(req, dtype=np.uint8)
+        if acknowledge is not None:
+            ack = np.asarray(acknowledge).reshape(-1)
+            if ack.shape[0] != T:
+                raise ValueError(f"acknowledge: expected {T} samples, got {ack.shape[0]}")
+            bits = np.where(ack.astype(bool), ACKNOWLEDGE, 0).astype(np.uint8)
+            req = bits if req is None else (req | bits)
         if scale is not None:
             scale = np.ascontiguousarray(scale, dtype=np.float64)
         t0 = self.sample_count
@@ -537,9 +558,11 @@ class BoundStepper:
         self._args = (measured.ctypes.data, model.ctypes.data)
         self._out = out.ctypes.data
 
-    def step(self, adapt_request: bool, supervision_scale: float = 1.0) -> None:
+    def step(self, adapt_request: bool, supervision_scale: float = 1.0,
+             acknowledge: bool = False) -> None:
         """One sample from the bound inputs; every output written into ``out``."""
-        if self._step(self._h, *self._args, 1 if adapt_request else 0,
+        if self._step(self._h, *self._args,
+                      (1 if adapt_request else 0) | (ACKNOWLEDGE if acknowledge else 0),
                       supervision_scale) != 0:
             raise RuntimeError("vcs_sensor_step failed")
         self._packed(self._h, self._out)

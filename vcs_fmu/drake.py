@@ -92,8 +92,10 @@ class CollisionSensorSystem(LeafSystem):
     rising edge starts Init, Learning, Set and Adapt (Section 4).
     ``supervision_scale`` (1 normal, above 1 less sensitive, 0 muted; nothing
     is learned while it is not 1) is the program's own relaxation of the
-    supervision for an intended contact. Both are optional: unconnected,
-    ``adapt_request`` is never raised and ``supervision_scale`` is 1. Boolean outputs are 0.0 / 1.0;
+    supervision for an intended contact. ``acknowledge`` (above 0.5 high) is the
+    operator's word after a stop: its rising edge says the latest flagged episode
+    was no collision and teaches it. All three are optional: unconnected,
+    ``adapt_request`` and ``acknowledge`` are never raised and ``supervision_scale`` is 1. Boolean outputs are 0.0 / 1.0;
     ``joint_state`` and ``adapt_state`` carry the integer codes of
     :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
     packs every other output in one vector of size 9 n + 3 (in the order of
@@ -134,6 +136,7 @@ class CollisionSensorSystem(LeafSystem):
         self._model = self._ports["model_current"]
         self._request = self._ports["adapt_request"]
         self._scale = self._ports["supervision_scale"]
+        self._ack = self._ports["acknowledge"]
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=self.params.dt, offset_sec=0.0, update=self._update)
         self._declare_outputs()
@@ -163,23 +166,25 @@ class CollisionSensorSystem(LeafSystem):
         return self.DeclareVectorOutputPort(name, sl.stop - sl.start, calc,
                                             prerequisites_of_calc=ticket)
 
-    def _optional_inputs(self, context) -> tuple[bool, float]:
-        """``adapt_request`` (False unconnected) and ``supervision_scale`` (1 unconnected)."""
+    def _optional_inputs(self, context) -> tuple[bool, float, bool]:
+        """``adapt_request`` (False unconnected), ``supervision_scale`` (1 unconnected) and
+        ``acknowledge`` (False unconnected)."""
         request = self._request.HasValue(context) and bool(self._request.Eval(context)[0] > 0.5)
         scale = float(self._scale.Eval(context)[0]) if self._scale.HasValue(context) else 1.0
-        return request, scale
+        ack = self._ack.HasValue(context) and bool(self._ack.Eval(context)[0] > 0.5)
+        return request, scale, ack
 
     def _update(self, context, state) -> None:
         measured = self._measured.Eval(context)
         model = self._model.Eval(context)
-        request, scale = self._optional_inputs(context)
-        packed = self._advance(context, state, measured, model, request, scale)
+        request, scale, ack = self._optional_inputs(context)
+        packed = self._advance(context, state, measured, model, request, scale, ack)
         discrete = state.get_mutable_discrete_state()
         discrete.set_value(0, packed)
         discrete.set_value(1, packed[self._any])
 
     def _advance(self, context, state, measured: np.ndarray, model: np.ndarray,
-                 request: bool, scale: float) -> np.ndarray:
+                 request: bool, scale: float, ack: bool) -> np.ndarray:
         """One sample: advance the sensor state held in ``context`` into ``state``
         and return the outputs in the layout of ``signals``."""
         raise NotImplementedError
@@ -243,10 +248,10 @@ class VirtualCollisionSensorSystem(CollisionSensorSystem):
         """The sensor state held in ``context`` (read only)."""
         return context.get_abstract_state(self._state_index).get_value().state
 
-    def _advance(self, context, state, measured, model, request, scale) -> np.ndarray:
+    def _advance(self, context, state, measured, model, request, scale, ack) -> np.ndarray:
         sensor_state = advanced_state(context, state, self._state_index)
         last = self._engine.advance(sensor_state, measured.tolist(), model.tolist(), request,
-                                    scale)
+                                    scale, ack)
         return _pack(last, sensor_state, self._packed_size)
 
 
@@ -321,8 +326,8 @@ class CoreCollisionSensorSystem(CollisionSensorSystem):
     def _update(self, context, state) -> None:
         np.copyto(self._meas_buf, self._measured.Eval(context))
         np.copyto(self._model_buf, self._model.Eval(context))
-        request, scale = self._optional_inputs(context)
-        advanced_state(context, state, self._state_index).stepper.step(request, scale)
+        request, scale, ack = self._optional_inputs(context)
+        advanced_state(context, state, self._state_index).stepper.step(request, scale, ack)
         # DiscreteValues.set_value: one call per group (half the cost of
         # get_mutable_vector(i).SetFromVector)
         discrete = state.get_mutable_discrete_state()

@@ -120,6 +120,7 @@ from array import array
 from enum import IntEnum
 
 __all__ = [
+    "ACK_VISITS",
     "ARMED",
     "LEARNING",
     "OFF",
@@ -128,9 +129,15 @@ __all__ = [
     "EnvelopeMode",
     "EnvelopeState",
     "StandbyReason",
+    "envelope_acknowledge",
+    "envelope_episode_starts",
     "envelope_learn",
     "envelope_test",
 ]
+
+#: Flagged visits of the latest flagged episode that an ``acknowledge`` can teach (the
+#: first ones of a longer episode; 2.56 s of flagged bins with the default bin).
+ACK_VISITS = 256
 
 
 class EnvelopeMode(IntEnum):
@@ -211,6 +218,10 @@ class EnvelopeState:
     seg_first: array = dataclasses.field(default_factory=lambda: array("i"))
     seg_nb: array = dataclasses.field(default_factory=lambda: array("i"))
     rep: array = dataclasses.field(default_factory=lambda: array("i"))  # per bin
+    ack_n: int = 0                    # flagged visits of the latest episode recorded
+    ack_bin: array = dataclasses.field(default_factory=lambda: array("i"))  # their bins
+    ack_lo: array = dataclasses.field(default_factory=lambda: array("d"))   # and ranges
+    ack_hi: array = dataclasses.field(default_factory=lambda: array("d"))   # of R - off
 
     @classmethod
     def empty(cls, n_joints: int, capacity: int, enabled: bool) -> EnvelopeState:
@@ -225,7 +236,10 @@ class EnvelopeState:
                    rlo=array("d", bytes(8 * size)), rhi=array("d", bytes(8 * size)),
                    lo=array("d", bytes(8 * size)), hi=array("d", bytes(8 * size)),
                    seg_first=array("i", bytes(4 * cap)), seg_nb=array("i", bytes(4 * cap)),
-                   rep=array("i", bytes(4 * cap)))
+                   rep=array("i", bytes(4 * cap)),
+                   ack_bin=array("i", bytes(4 * ACK_VISITS)),
+                   ack_lo=array("d", bytes(8 * ACK_VISITS * n_joints)),
+                   ack_hi=array("d", bytes(8 * ACK_VISITS * n_joints)))
 
     def copy(self) -> EnvelopeState:
         """An independent copy: every field, its lists and arrays copied."""
@@ -249,6 +263,7 @@ def _restart(E: EnvelopeState, mode: EnvelopeMode, why: StandbyReason) -> None:
     E.n_late = 0
     E.n_seg = 0
     E.v_bin = -1
+    E.ack_n = 0
     for i in range(E.n):
         E.off[i] = 0.0
 
@@ -639,6 +654,13 @@ def _end_visit(E: EnvelopeState, p, k: int) -> None:
     visit's range. Otherwise, unless spoiled, the slow adaptation and the count
     back to 0."""
     if E.v_flagged:
+        if E.ack_n < ACK_VISITS:         # for an acknowledge of this episode
+            base = E.ack_n * E.n
+            for i in range(E.n):
+                E.ack_lo[base + i] = E.vlo[i]
+                E.ack_hi[base + i] = E.vhi[i]
+            E.ack_bin[E.ack_n] = k
+            E.ack_n += 1
         E.rep[k] += 1
         if E.rep[k] >= p.recurrence_cycles:
             _teach(E, k)
@@ -662,6 +684,38 @@ def _teach(E: EnvelopeState, k: int) -> None:
                 lo[j] = vlo[i]
 
 
+def envelope_episode_starts(E: EnvelopeState) -> None:
+    """A flagged episode starts (a flag of either test after T_s without one): the
+    visits recorded for an acknowledge are those of the episode before; drop them."""
+    E.ack_n = 0
+
+
+def envelope_acknowledge(E: EnvelopeState) -> None:
+    """``acknowledge``: the latest flagged episode was no collision. Every bin the
+    envelope flagged in it (recorded visits, and the visit in progress when flagged)
+    takes in the range of R - off over that visit; nothing else changes."""
+    if E.mode != ARMED:
+        E.ack_n = 0
+        return
+    n = E.n
+    lo, hi = E.lo, E.hi
+    for m in range(E.ack_n):
+        k = E.ack_bin[m]
+        for i in range(n):
+            a, b = E.ack_lo[m * n + i], E.ack_hi[m * n + i]
+            j = k * n + i
+            if a <= b:
+                if b > hi[j]:
+                    hi[j] = b
+                if a < lo[j]:
+                    lo[j] = a
+        E.rep[k] = 0
+    E.ack_n = 0
+    if E.v_bin >= 0 and E.v_flagged:
+        _teach(E, E.v_bin)
+        E.rep[E.v_bin] = 0
+
+
 def _adapt(E: EnvelopeState, p, k: int) -> None:
     """Step e: the band of bin k moves towards the range of R - off over its visit,
     both bounds, both ways."""
@@ -683,7 +737,8 @@ def _track_offset(E: EnvelopeState, p, k: int) -> None:
     range over the window of still samples from the middle of the band of bin k, when
     the residue held still over the window (its spread at most the band's plus the
     margin: a change still rising through the filter is taken in a later window) and
-    the shift is at most coll_bias0 (a larger step is a collision)."""
+    the offset it gives is at most coll_bias0 (a residue further from the learned one
+    is a collision; a return towards it is always taken)."""
     n = E.n
     lo, hi, vlo, vhi, off = E.lo, E.hi, E.wlo, E.whi, E.off
     base = k * n
@@ -692,5 +747,5 @@ def _track_offset(E: EnvelopeState, p, k: int) -> None:
         if lo[j] <= hi[j] and vlo[i] <= vhi[i]:
             dev = 0.5 * (vlo[i] + vhi[i]) - 0.5 * (lo[j] + hi[j])
             flat = vhi[i] - vlo[i] <= hi[j] - lo[j] + p.envelope_margin * p.coll_bias0[i]
-            if flat and abs(dev) <= p.coll_bias0[i]:
+            if flat and abs(off[i] + dev) <= p.coll_bias0[i]:
                 off[i] += dev

@@ -151,6 +151,8 @@ import numpy as np
 from vcs_fmu.envelope import (
     STANDBY,
     EnvelopeMode,
+    envelope_acknowledge,
+    envelope_episode_starts,
     envelope_learn,
     envelope_test,
 )
@@ -312,7 +314,7 @@ class VirtualCollisionSensor:
 
     # -- one sample ------------------------------------------------------------
     def step(self, measured_current, model_current, adapt_request: bool = False,
-             supervision_scale: float = 1.0) -> SensorSample:
+             supervision_scale: float = 1.0, acknowledge: bool = False) -> SensorSample:
         """Process one sample.
 
         Parameters
@@ -327,6 +329,11 @@ class VirtualCollisionSensor:
             1 normal supervision; above 1 less sensitive (both tests' thresholds
             times the scale), below 1 more sensitive, 0 (or below) muted; while it
             is not 1 nothing is learned. NaN counts as 1.
+        acknowledge : bool
+            Its rising edge (after a stop) says the latest flagged episode was no
+            collision: it teaches the test that flagged it, where it flagged (the
+            paper's test: the Coll_Ident of the episode applied at once; the envelope:
+            the band of the bins it flagged), and nothing else.
 
         Returns
         -------
@@ -336,13 +343,13 @@ class VirtualCollisionSensor:
         meas = as_vector("measured_current", measured_current, n)
         model = as_vector("model_current", model_current, n)
         per_joint = per_joint_arrays(self._update(meas, model, bool(adapt_request),
-                                                  float(supervision_scale)))
+                                                  float(supervision_scale), bool(acknowledge)))
         return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
                             adapt_state=self._state.adapt_state,
                             envelope_standby=self._state.envelope.mode == STANDBY)
 
     def run(self, measured_current, model_current, adapt_request=None,
-            progress=None, supervision_scale=None) -> SensorTrace:
+            progress=None, supervision_scale=None, acknowledge=None) -> SensorTrace:
         """Process whole arrays, sample after sample, from the current state.
 
         Parameters
@@ -355,6 +362,8 @@ class VirtualCollisionSensor:
             Called as ``progress(k, T)`` every 10,000 samples.
         supervision_scale : array_like of float, shape (T,), optional
             The ``supervision_scale`` of :meth:`step` per sample (default: 1).
+        acknowledge : array_like of bool, shape (T,), optional
+            The ``acknowledge`` of :meth:`step` per sample (default: never).
 
         Returns
         -------
@@ -366,6 +375,13 @@ class VirtualCollisionSensor:
         T = meas.shape[0]
         req = [False] * T if req_arr is None else [bool(v) for v in req_arr]
         scale = [1.0] * T if scale_arr is None else scale_arr.tolist()
+        if acknowledge is None:
+            ack = [False] * T
+        else:
+            ack_arr = np.asarray(acknowledge).reshape(-1)
+            if ack_arr.shape[0] != T:
+                raise ValueError(f"acknowledge: expected {T} samples, got {ack_arr.shape[0]}")
+            ack = [bool(v) for v in ack_arr]
         t0 = self._state.k
         # one flat list per output, sample after sample (no list kept per sample:
         # millions of them would keep the garbage collector busy)
@@ -377,7 +393,7 @@ class VirtualCollisionSensor:
         model_l = model.tolist()
         for k in range(T):
             for add, values in zip(extend, self._update(meas_l[k], model_l[k], req[k],
-                                                                scale[k]),
+                                                                scale[k], ack[k]),
                                    strict=True):
                 add(values)
             adapt.append(self._state.adapt_state)
@@ -394,7 +410,7 @@ class VirtualCollisionSensor:
 
     def advance(self, state: SensorState, measured_current: list[float],
                 model_current: list[float], adapt_request: bool,
-                supervision_scale: float = 1.0) -> tuple:
+                supervision_scale: float = 1.0, acknowledge: bool = False) -> tuple:
         """Advance ``state`` by one sample, in place, and make it this sensor's state.
 
         For a host that keeps the state itself (the Drake system keeps it in
@@ -408,10 +424,10 @@ class VirtualCollisionSensor:
         """
         self._state = state
         return self._update(measured_current, model_current, adapt_request,
-                            supervision_scale)
+                            supervision_scale, acknowledge)
 
     # -- the algorithm: one sample, the steps of the module docstring in order ---
-    def _update(self, meas, model, req: bool, scale: float) -> tuple:
+    def _update(self, meas, model, req: bool, scale: float, ack: bool = False) -> tuple:
         """One sample for all joints; returns the per-joint output lists."""
         S = self._state
         joints = S.joints
@@ -422,6 +438,9 @@ class VirtualCollisionSensor:
             scale = 0.0                  # the start-up hold: the sensor only watches
         S.supervision_scale = scale
         self._sensitivity_fsm(req)                                  # step 0
+        if ack and not S.ack_prev:
+            self._acknowledge()
+        S.ack_prev = ack
         learning = S.adapt_state == AdaptState.INIT or S.adapt_state == AdaptState.LEARNING
         fault = [False] * n
         for i in range(n):
@@ -440,10 +459,21 @@ class VirtualCollisionSensor:
                                 S.adapt_state == AdaptState.INIT, S.supervision_scale,
                                 [j.init and j.state != MOVING for j in joints])
         collision = [True] * n           # asserted on an input fault
+        tested_flag = False
         for i in range(n):
             if not fault[i]:
-                collision[i] = self._joint_steps(i, joints[i], flagged[i], learning, scale) \
-                    or flagged[i]
+                paper = self._joint_steps(i, joints[i], flagged[i], learning, scale)
+                collision[i] = paper or flagged[i]
+                if collision[i]:
+                    if not tested_flag:
+                        tested_flag = True
+                        self._flagged_sample()
+                    if paper:
+                        x = abs(residue[i]) - joints[i].m_err
+                        if x > joints[i].ack_peak:
+                            joints[i].ack_peak = x
+        if not tested_flag and S.ack_quiet < self._ts_samples:
+            S.ack_quiet += 1
         envelope_learn(env, self.params, ym, residue, collision, fault, S.supervision_scale)
         S.k += 1
         S.last = (residue, [j.m_err for j in joints], [j.o_cb for j in joints],
@@ -596,6 +626,36 @@ class VirtualCollisionSensor:
                     st = AdaptState.ADAPT
             S.learn_count += 1
         S.adapt_state = st
+
+    def _flagged_sample(self) -> None:
+        """A sample flagged by either test: after T_s without one, a new flagged
+        episode, the one an ``acknowledge`` teaches."""
+        S = self._state
+        if S.ack_quiet >= self._ts_samples:
+            for j in S.joints:
+                j.ack_peak = 0.0
+            envelope_episode_starts(S.envelope)
+        S.ack_quiet = 0
+
+    def _acknowledge(self) -> None:
+        """``acknowledge`` (its rising edge): the latest flagged episode was no collision.
+        Each joint the paper's test flagged in it learns the episode's estimate of eq. (13),
+        the largest abs(R) - m_err flagged, applied at once (as Set applies the learned
+        estimate; before any adaptation as Coll_bias, Remark 3); the envelope takes the
+        bins it flagged into their bands. Nothing else changes."""
+        S = self._state
+        for i, j in enumerate(S.joints):
+            if j.ack_peak > 0.0:
+                if j.ack_peak > j.c_ident:
+                    j.c_ident = j.ack_peak
+                if S.adapt_active:
+                    j.c_target = max(j.c_ident, self._bias_floor(i, j))
+                    j.c0 = j.c_target
+                    j.adapt_count = 0
+                elif j.ack_peak > j.c0:
+                    j.c0 = j.ack_peak
+                j.ack_peak = 0.0
+        envelope_acknowledge(S.envelope)
 
     def _preprocess(self, j: _Joint, x_i: float, x_m: float) -> None:
         """Step 1: the same low-pass on both currents, then backward differences."""

@@ -127,6 +127,8 @@ class _Joint:
     rep_n: int = 0                   # consecutive episodes at the same point of the program
     rep_ym: float = 0.0              # filtered I_DM at the start of the latest episode
     rep_away: bool = False           # I_DM left that point since (the program went on)
+    # acknowledge: what the paper's test flagged in the latest flagged episode
+    ack_peak: float = 0.0            # largest abs(R) - m_err it flagged (eq. 13's estimate)
 
     @classmethod
     def initial(cls, n_sections: int, buffer_len: int, coll_bias0: float,
@@ -167,6 +169,8 @@ class SensorState:
     #: supervision_scale of the sample being processed (set at the start of each
     #: step: 0 during the start-up hold, a NaN input read as 1); both tests read it
     supervision_scale: float = 1.0
+    ack_prev: bool = False           # acknowledge of the previous sample
+    ack_quiet: int = 0               # samples since the latest flag of either test (saturates)
 
     @classmethod
     def initial(cls, params: SensorParams, n_sections: int) -> SensorState:
@@ -174,7 +178,7 @@ class SensorState:
                                  params.coll_bias_min[i]) for i in range(params.n_joints)]
         envelope = EnvelopeState.empty(params.n_joints, params.envelope_bins,
                                        params.cycle_envelope)
-        return cls(joints=joints, envelope=envelope)
+        return cls(joints=joints, envelope=envelope, ack_quiet=params.ts_steady_samples)
 
     def copy(self) -> SensorState:
         """An independent copy of every joint, the FSM and the envelope."""

@@ -85,6 +85,9 @@ INPUTS = (
            "beyond the paper: 1 normal supervision; above 1 less sensitive (both tests'"
            " thresholds times it), 0 muted (intended contact); learns nothing unless 1",
            default=1.0),
+    Signal("acknowledge", False, "bool", "",
+           "beyond the paper: its rising edge after a stop says the latest flagged episode"
+           " was no collision; it teaches the test that flagged it, where it flagged"),
 )
 
 #: The sensor's outputs, in the order of a sample and a trace.

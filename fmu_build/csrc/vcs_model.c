@@ -91,7 +91,13 @@ static const OutputField JOINT_OUTPUTS[] = {
 };
 
 /* What an input or an output variable is (VcsBinding.ref). */
-typedef enum { IN_MEASURED, IN_MODEL, IN_ADAPT_REQUEST, IN_SUPERVISION_SCALE } VcsInputRef;
+typedef enum {
+    IN_MEASURED,
+    IN_MODEL,
+    IN_ADAPT_REQUEST,
+    IN_SUPERVISION_SCALE,
+    IN_ACKNOWLEDGE
+} VcsInputRef;
 typedef enum {
     OUT_JOINT,            /* a field of the joint's VcsJointOutput (VcsBinding.offset) */
     OUT_COLLISION_ANY,
@@ -119,6 +125,11 @@ static int bind_variable(const VcsVariableInfo *v, int32_t n_joints, VcsBinding 
     }
     if (strcmp(v->base, "adapt_request") == 0) {
         b->type = VT_BOOL; b->kind = VK_INPUT; b->ref = IN_ADAPT_REQUEST;
+        return 0;
+    }
+    if (strcmp(v->base, "acknowledge") == 0) {
+        if (v->count != 1) return -1;
+        b->type = VT_BOOL; b->kind = VK_INPUT; b->ref = IN_ACKNOWLEDGE;
         return 0;
     }
     if (strcmp(v->base, "supervision_scale") == 0) {
@@ -196,7 +207,7 @@ static int32_t read_int(const VcsModel *m, const VcsBinding *b, int k) {
     int32_t v = 0;
     switch (b->kind) {
     case VK_TIME: return 0;
-    case VK_INPUT: return m->adapt_request;
+    case VK_INPUT: return b->ref == IN_ACKNOWLEDGE ? m->acknowledge : m->adapt_request;
     case VK_OUTPUT:
         switch ((VcsOutputRef)b->ref) {
         case OUT_JOINT:
@@ -230,7 +241,9 @@ static void write_real(VcsModel *m, const VcsBinding *b, int k, double v) {
 }
 
 static void write_int(VcsModel *m, const VcsBinding *b, int k, int32_t v) {
-    if (b->kind == VK_INPUT)
+    if (b->kind == VK_INPUT && b->ref == IN_ACKNOWLEDGE)
+        m->acknowledge = v;
+    else if (b->kind == VK_INPUT)
         m->adapt_request = v;
     else if (b->kind == VK_PARAM)
         (void)vcs_param_set_int(m->core, b->ref, b->first + k, v);
@@ -474,9 +487,13 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
         return VCS_ERROR;
     }
     samples = (int64_t)n;
-    vcs_sensor_run(m->core, samples, m->measured_current, m->model_current,
-                   m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
-                   &m->supervision_scale, 1, NULL);
+    {
+        /* the two discrete inputs as the core's request bits, held over the step */
+        const uint8_t req = (uint8_t)((m->adapt_request ? VCS_ADAPT_REQUEST : 0) |
+                                      (m->acknowledge ? VCS_ACKNOWLEDGE : 0));
+        vcs_sensor_run(m->core, samples, m->measured_current, m->model_current, &req,
+                       &m->supervision_scale, 1, NULL);
+    }
     m->time = t + h;
     return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;
 }
@@ -643,7 +660,7 @@ typedef struct {
     double start_time, time;
     int64_t step_k0;
     int32_t adapt_request;
-    int32_t pad;
+    int32_t acknowledge;
     double supervision_scale;
 } ModelStateHeader;
 /* After the header: measured_current and model_current (n_joints doubles each), then the
@@ -725,6 +742,7 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     h.time = m->time;
     h.step_k0 = m->step_k0;
     h.adapt_request = m->adapt_request;
+    h.acknowledge = m->acknowledge;
     h.supervision_scale = m->supervision_scale;
     memcpy(buf, &h, sizeof h);
     memcpy(buf + sizeof h, m->measured_current, CURRENTS_SIZE(m) / 2);
@@ -767,6 +785,7 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
     memcpy(m->measured_current, buf + sizeof h, CURRENTS_SIZE(m) / 2);
     memcpy(m->model_current, buf + sizeof h + CURRENTS_SIZE(m) / 2, CURRENTS_SIZE(m) / 2);
     m->adapt_request = h.adapt_request;
+    m->acknowledge = h.acknowledge;
     m->supervision_scale = h.supervision_scale;
     return VCS_OK;
 }

@@ -115,6 +115,7 @@ typedef struct {
     double *measured_current;   /* n_joints each, allocated at instantiation */
     double *model_current;
     int32_t adapt_request;
+    int32_t acknowledge;
     double supervision_scale;
     VcsSensor *core;
     /* The FMU states this instance handed out and has not freed: a state is

@@ -17,13 +17,14 @@ import numpy as np
 
 @dataclasses.dataclass
 class Trace:
-    """Inputs of the sensor, time first: currents (T, n) in A, request (T,)."""
+    """Inputs of the sensor, time first: currents (T, n) in A, request and acknowledge (T,)."""
 
     dt: float
     measured_current: np.ndarray
     model_current: np.ndarray
     adapt_request: np.ndarray
     collision_sample: int | None = None
+    acknowledge: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -39,7 +40,8 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
                     seed: int = 0, cycle_s: float = 2.0, collision_time_s: float | None = None,
                     collision_joints: tuple[int, ...] = (1, 2), collision_rate_a_s: float = 60.0,
                     noise_a: float = 0.01, adapt_request_time_s: float | None = None,
-                    nan_samples: tuple[int, ...] = ()) -> Trace:
+                    nan_samples: tuple[int, ...] = (), collision_peak_a: float | None = None,
+                    acknowledge_at_s: tuple[float, ...] = ()) -> Trace:
     """A reproducible trace (see the module docstring).
 
     Parameters
@@ -51,6 +53,10 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
         ``adapt_request`` is True from this time on.
     nan_samples : tuple of int
         Samples whose measured current of joint 0 is NaN (input faults).
+    collision_peak_a : float, optional
+        The collision's current stops growing (and holds) at this value.
+    acknowledge_at_s : tuple of float
+        The acknowledge input is high for 0.1 s from each of these times.
     """
     rng = np.random.default_rng(seed)
     T = int(round(duration_s / dt))
@@ -81,6 +87,8 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
     if collision_time_s is not None:
         col_k = int(round(collision_time_s / dt))
         ramp = np.clip(t - collision_time_s, 0.0, None) * collision_rate_a_s
+        if collision_peak_a is not None:
+            ramp = np.minimum(ramp, collision_peak_a)
         for j in [j for j in collision_joints if j < n_joints]:
             meas[:, j] += ramp * (1 if j % 2 == 0 else -1)
     req = np.zeros(T, dtype=bool)
@@ -88,21 +96,28 @@ def synthetic_trace(n_joints: int = 6, duration_s: float = 4.0, dt: float = 0.00
         req[t >= adapt_request_time_s] = True
     for k in nan_samples:
         meas[k, 0] = np.nan
+    ack = None
+    if acknowledge_at_s:
+        ack = np.zeros(T, dtype=bool)
+        for a_s in acknowledge_at_s:
+            ack[(t >= a_s) & (t < a_s + 0.1)] = True
     return Trace(dt=dt, measured_current=meas, model_current=model, adapt_request=req,
-                 collision_sample=col_k)
+                 collision_sample=col_k, acknowledge=ack)
 
 
 def program_trace(n_joints: int = 6, cycles: int = 7, adapt_request_time_s: float = 0.1,
                   collision_after_s: float | None = None, nan_samples: tuple[int, ...] = (),
                   bump_from_cycle: int | None = None,
-                  dwell_offset_after_s: float | None = None, **program) -> Trace:
+                  dwell_offset_after_s: float | None = None,
+                  acknowledge_at_s: tuple[float, ...] = (), **program) -> Trace:
     """A cyclic program with dwells and random waits (``vcs_fmu.synthetic.program_currents``),
     short moves by default; optionally a held collision (2.5 A reached in 80 ms on joints 1
     and 2, 0-based) from the middle of the first move that starts after
     ``collision_after_s``, NaN samples on joint 0, a 1 A bump of 60 ms on joint 1 in the
     middle of the second move of every cycle from ``bump_from_cycle`` on (a false alarm
-    that recurs), and +0.3 A on joint 0 from the middle of the first dwell after
-    ``dwell_offset_after_s`` (an offset that appears while the arm is still)."""
+    that recurs), +0.3 A on joint 0 from the middle of the first dwell after
+    ``dwell_offset_after_s`` (an offset that appears while the arm is still), and the
+    acknowledge input high for 0.1 s from each of ``acknowledge_at_s``."""
     from vcs_fmu.synthetic import add_offset, inject_collision, program_currents
 
     kw = dict(moves=3, move_s=(0.25, 0.4), dwell_s=0.12, wait_s=(0.0, 0.3), seed=2)
@@ -129,8 +144,13 @@ def program_trace(n_joints: int = 6, cycles: int = 7, adapt_request_time_s: floa
     for k in nan_samples:
         meas[k, 0] = np.nan
     req = tr.time >= adapt_request_time_s
+    ack = None
+    if acknowledge_at_s:
+        ack = np.zeros(tr.time.shape, dtype=bool)
+        for t in acknowledge_at_s:
+            ack[(tr.time >= t) & (tr.time < t + 0.1)] = True
     return Trace(dt=0.001, measured_current=meas, model_current=tr.model_current,
-                 adapt_request=req, collision_sample=col_k)
+                 adapt_request=req, collision_sample=col_k, acknowledge=ack)
 
 
 _BUILT: dict[tuple[str, int], object] = {}
@@ -158,6 +178,8 @@ def run_fmu_per_sample(fmu, trace: Trace) -> dict[str, np.ndarray]:
         fmu.set("measured_current", trace.measured_current[k])
         fmu.set("model_current", trace.model_current[k])
         fmu.set("adapt_request", bool(trace.adapt_request[k]))
+        if trace.acknowledge is not None:
+            fmu.set("acknowledge", bool(trace.acknowledge[k]))
         fmu.do_step(trace.dt)
         for name in names:
             out[name].append(fmu.get(name))

@@ -99,3 +99,34 @@ void vcs_adapt_fsm(VcsSensor *s, int req) {
         vcs_log(s, VCS_LOG_EVENT, buf);
     }
 }
+
+/* The rising edge of acknowledge (VirtualCollisionSensor._acknowledge): the latest
+ * flagged episode was no collision.  Each joint the paper's test flagged in it
+ * learns the episode's estimate of eq. (13), the largest abs(R) - m_err flagged,
+ * applied at once (as Set applies the learned estimate; before any adaptation as
+ * Coll_bias, Remark 3); the envelope takes the bins it flagged into their bands. */
+void vcs_acknowledge(VcsSensor *s) {
+    int32_t i;
+    for (i = 0; i < s->n_joints; i++) {
+        VcsJoint *j = &s->joints[i];
+        if (j->ack_peak > 0.0) {
+            if (j->ack_peak > j->c_ident) j->c_ident = j->ack_peak;
+            if (s->adapt_active) {
+                double mn = vcs_bias_floor(s, i);
+                j->c_target = (mn > j->c_ident) ? mn : j->c_ident;
+                j->c0 = j->c_target;
+                j->adapt_count = 0;
+            } else if (j->ack_peak > j->c0) {
+                j->c0 = j->ack_peak;
+            }
+            j->ack_peak = 0.0;
+        }
+    }
+    vcs_envelope_acknowledge(s);
+    if (s->log != NULL) {
+        char buf[96];
+        snprintf(buf, sizeof buf, "sample %lld: acknowledged: the latest flagged episode"
+                 " taught", (long long)s->k);
+        vcs_log(s, VCS_LOG_EVENT, buf);
+    }
+}

@@ -71,7 +71,7 @@ int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *mo
     if (out != NULL && stores_all(out)) {
         for (t = 0; t < T; t++) {
             const size_t row = hold ? 0 : (size_t)t * n;
-            int r = req == NULL ? 0 : (req[hold ? 0 : t] != 0);
+            int r = req == NULL ? 0 : req[hold ? 0 : t] & (VCS_ADAPT_REQUEST | VCS_ACKNOWLEDGE);
             double g = scale == NULL ? 1.0 : scale[hold ? 0 : t];
             vcs_sensor_update(s, meas + row, model + row, r, g);
             store_all(s, t, out);
@@ -80,7 +80,7 @@ int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *mo
     }
     for (t = 0; t < T; t++) {
         const size_t row = hold ? 0 : (size_t)t * n;
-        int r = req == NULL ? 0 : (req[hold ? 0 : t] != 0);
+        int r = req == NULL ? 0 : req[hold ? 0 : t] & (VCS_ADAPT_REQUEST | VCS_ACKNOWLEDGE);
         double g = scale == NULL ? 1.0 : scale[hold ? 0 : t];
         vcs_sensor_update(s, meas + row, model + row, r, g);
         if (out != NULL) store(s, t, out);

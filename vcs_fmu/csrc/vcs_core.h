@@ -35,7 +35,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 5
+#define VCS_CORE_VERSION 6
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -65,6 +65,14 @@ typedef enum {
     VCS_ENV_ARMED = 3,
     VCS_ENV_STANDBY = 4
 } VcsEnvelopeMode;
+
+/* Bits of the adapt_request argument of vcs_sensor_step (and of each byte of
+ * vcs_sensor_run's adapt_request): bit 0 AdaptReq, bit 1 acknowledge (its rising
+ * edge after a stop says the latest flagged episode was no collision). */
+#define VCS_ADAPT_REQUEST 1
+#define VCS_ACKNOWLEDGE 2
+/* Flagged visits of an episode the envelope records for an acknowledge. */
+#define VCS_ACK_VISITS 256
 
 /* Message levels of the log callback. */
 typedef enum { VCS_LOG_EVENT = 0, VCS_LOG_WARNING = 1, VCS_LOG_ERROR = 2 } VcsLogLevel;
@@ -193,7 +201,8 @@ void vcs_sensor_reset(VcsSensor *sensor);
 
 /* -- stepping ------------------------------------------------------------------- */
 
-/* One sample: currents in A (n values each), adapt_request 0 or 1,
+/* One sample: currents in A (n values each), adapt_request 0 or 1 (or with
+ * VCS_ACKNOWLEDGE or-ed in: the acknowledge input high),
  * supervision_scale 1 for normal supervision (above 1 less sensitive: both
  * tests' thresholds times the scale; 0 or below muted; anything but 1 learns
  * nothing; NaN counts as 1).
@@ -203,7 +212,8 @@ int vcs_sensor_step(VcsSensor *sensor, const double *measured_current,
                     double supervision_scale);
 
 /* T samples in one call (vcs_batch.c): measured and model currents T x n
- * row-major, adapt_request T values (NULL: never), supervision_scale T values
+ * row-major, adapt_request T values (NULL: never; bits as for vcs_sensor_step),
+ * supervision_scale T values
  * (NULL: 1 throughout), outputs stored into *out (NULL: none).  hold_inputs
  * != 0 uses row 0 of the inputs (and adapt_request[0], supervision_scale[0])
  * for every sample: the inputs held over a communication step.  Returns 0 or -1. */

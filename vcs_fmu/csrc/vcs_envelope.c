@@ -40,6 +40,7 @@ static void env_restart(VcsSensor *s, int32_t mode, int32_t why) {
     E->n_late = 0;
     E->n_seg = 0;
     E->v_bin = -1;
+    E->ack_n = 0;
     for (i = 0; i < s->n_joints; i++) s->env_off[i] = 0.0;
 }
 
@@ -248,6 +249,17 @@ static void env_teach(VcsSensor *s, int32_t k) {
  * back to 0. */
 static void env_end_visit(VcsSensor *s, int32_t k) {
     if (s->env.v_flagged) {
+        VcsEnvelope *E = &s->env;
+        if (E->ack_n < s->ack_capacity) { /* for an acknowledge of this episode */
+            const size_t n = (size_t)s->n_joints, base = (size_t)E->ack_n * n;
+            size_t i;
+            for (i = 0; i < n; i++) {
+                s->env_ack_lo[base + i] = s->env_vlo[i];
+                s->env_ack_hi[base + i] = s->env_vhi[i];
+            }
+            s->env_ack_bin[E->ack_n] = k;
+            E->ack_n += 1;
+        }
         s->env_rep[k] += 1;
         if (s->env_rep[k] >= s->params.recurrence_cycles) {
             env_teach(s, k);
@@ -262,7 +274,7 @@ static void env_end_visit(VcsSensor *s, int32_t k) {
 /* Step f: the offset of every joint moves by the shift of the middle of its
  * range over the window of still samples from the middle of the band of bin k,
  * when the residue held still over the window (spread at most the band's plus
- * the margin) and the shift is at most coll_bias0. */
+ * the margin) and the offset it gives is at most coll_bias0. */
 static void env_track_offset(VcsSensor *s, int32_t k) {
     const size_t n = (size_t)s->n_joints;
     const size_t base = (size_t)k * n;
@@ -275,8 +287,39 @@ static void env_track_offset(VcsSensor *s, int32_t k) {
             int flat = s->env_whi[i] - s->env_wlo[i] <=
                        s->env_hi[j] - s->env_lo[j] +
                            s->params.envelope_margin * s->jparams[i].coll_bias0;
-            if (flat && fabs(dev) <= s->jparams[i].coll_bias0) s->env_off[i] += dev;
+            if (flat && fabs(s->env_off[i] + dev) <= s->jparams[i].coll_bias0)
+                s->env_off[i] += dev;
         }
+    }
+}
+
+void vcs_envelope_episode_starts(VcsSensor *s) { s->env.ack_n = 0; }
+
+void vcs_envelope_acknowledge(VcsSensor *s) {
+    VcsEnvelope *E = &s->env;
+    const size_t n = (size_t)s->n_joints;
+    int32_t m;
+    size_t i;
+    if (E->mode != VCS_ENV_ARMED) {
+        E->ack_n = 0;
+        return;
+    }
+    for (m = 0; m < E->ack_n; m++) {
+        const int32_t k = s->env_ack_bin[m];
+        for (i = 0; i < n; i++) {
+            const double a = s->env_ack_lo[(size_t)m * n + i], b = s->env_ack_hi[(size_t)m * n + i];
+            const size_t j = (size_t)k * n + i;
+            if (a <= b) {
+                if (b > s->env_hi[j]) s->env_hi[j] = b;
+                if (a < s->env_lo[j]) s->env_lo[j] = a;
+            }
+        }
+        s->env_rep[k] = 0;
+    }
+    E->ack_n = 0;
+    if (E->v_bin >= 0 && E->v_flagged) {
+        env_teach(s, E->v_bin);
+        s->env_rep[E->v_bin] = 0;
     }
 }
 

@@ -89,6 +89,9 @@ typedef struct {
     int32_t rep_away, ss_restart;
     int64_t ss_flagged_n;           /* steady samples flagged without a break */
     int64_t ep_quiet;
+    /* acknowledge: the largest abs(R) - m_err the paper's test flagged in the
+     * latest flagged episode (eq. 13's estimate of it) */
+    double ack_peak;
     VcsJointOutput out;             /* outputs of the last sample */
 } VcsJoint;
 
@@ -102,6 +105,7 @@ typedef struct {
 typedef struct {
     double r, r_abs, m_err, cb, thr, thri, dev, band;
     int32_t tested, push, state, prev_state, taken, fault;
+    int32_t paper_col, pad;     /* the paper's test flagged this sample */
     double t_us_max, t_sum_err, t_sum_dev, t_buf_err, t_buf_dev, t_m_us;
     int32_t t_buf_pos, t_buf_n;
 } VcsJointScratch;
@@ -134,6 +138,7 @@ typedef struct {
     int32_t v_frozen;           /* its segment froze while on it */
     int32_t w_muted;            /* a sample of the still window was muted */
     int32_t v_flagged;          /* the envelope's test flagged a sample of that visit */
+    int32_t ack_n;              /* flagged visits of the latest episode recorded */
 } VcsEnvelope;
 
 /* One instance (the opaque VcsSensor of vcs_core.h). */
@@ -164,6 +169,8 @@ struct VcsSensor {
     /* state of the sensitivity FSM and the clock */
     int32_t adapt_state;
     int32_t req_prev;
+    int32_t ack_prev;           /* acknowledge of the previous sample */
+    int64_t ack_quiet;          /* samples since the latest flag of either test (saturates) */
     int64_t learn_count;
     int32_t adapt_active;
     int64_t k;                  /* samples processed            */
@@ -194,6 +201,9 @@ struct VcsSensor {
     double *env_lo, *env_hi;    /* envelope_capacity x n_joints  */
     int32_t *env_seg_first, *env_seg_nb; /* envelope_capacity    */
     int32_t *env_rep;           /* envelope_capacity: visits in a row flagged */
+    int32_t ack_capacity;       /* VCS_ACK_VISITS with the envelope, else 0 */
+    int32_t *env_ack_bin;       /* ack_capacity: bins of the recorded flagged visits */
+    double *env_ack_lo, *env_ack_hi; /* ack_capacity x n_joints: their ranges of R - off */
     VcsJointScratch *scratch;   /* n_joints entries: one sample's, not state */
 };
 
@@ -256,6 +266,9 @@ static inline double vcs_filter_step(const double (*sos)[5], int ns, double *z, 
 
 /* Step 0: the sensitivity FSM and its services, on the adaptation request. */
 void vcs_adapt_fsm(VcsSensor *sensor, int adapt_request);
+/* The rising edge of acknowledge (sensor.py _acknowledge): the latest flagged
+ * episode was no collision; it teaches the test that flagged it, where it flagged. */
+void vcs_acknowledge(VcsSensor *sensor);
 /* Smallest Coll_bias the Set service or a new estimate applies on joint i:
  * max(coll_bias_min, noise_bias_k sigma_R). */
 double vcs_bias_floor(const VcsSensor *sensor, int32_t joint);
@@ -274,6 +287,10 @@ void vcs_envelope_reset(VcsSensor *sensor);
  * before their steps 8 to 10: sets out.envelope_collision, OR-s it into
  * out.collision and returns 1 if it flagged a joint. */
 int vcs_envelope_step(VcsSensor *sensor);
+/* A flagged episode starts: drop the visits recorded for an acknowledge. */
+void vcs_envelope_episode_starts(VcsSensor *sensor);
+/* acknowledge: the bins the envelope flagged in the latest episode take in their ranges. */
+void vcs_envelope_acknowledge(VcsSensor *sensor);
 
 /* -- messages ----------------------------------------------------------------- */
 

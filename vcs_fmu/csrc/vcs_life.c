@@ -27,18 +27,19 @@ static int capacities_fit(const VcsCapacities *c) {
 }
 
 size_t vcs_sensor_memory_size(const VcsCapacities *caps) {
-    size_t n, c, ec;
+    size_t n, c, ec, ac;
     if (!capacities_fit(caps)) return 0;
     n = (size_t)caps->n_joints;
     c = (size_t)caps->max_buffer_len;
     ec = (size_t)caps->envelope_capacity;
+    ac = ec > 0 ? VCS_ACK_VISITS : 0;
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
            align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
            2 * n * c * sizeof(double) +
            /* the cycle envelope: yp, dp, vlo, vhi, off, wlo, whi; rlo, rhi, lo, hi;
-            * seg_first, seg_nb, rep */
-           7 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
-           align8(3 * ec * sizeof(int32_t));
+            * ack_lo, ack_hi; seg_first, seg_nb, rep; ack_bin */
+           7 * n * sizeof(double) + 4 * ec * n * sizeof(double) + 2 * ac * n * sizeof(double) +
+           align8((3 * ec + ac) * sizeof(int32_t));
 }
 
 VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
@@ -83,9 +84,13 @@ VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
     s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
     s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
     s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
-    s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
+    s->ack_capacity = env_capacity > 0 ? VCS_ACK_VISITS : 0;
+    s->env_ack_lo = s->env_hi + (size_t)env_capacity * (size_t)n_joints;
+    s->env_ack_hi = s->env_ack_lo + (size_t)s->ack_capacity * (size_t)n_joints;
+    s->env_seg_first = (int32_t *)(s->env_ack_hi + (size_t)s->ack_capacity * (size_t)n_joints);
     s->env_seg_nb = s->env_seg_first + env_capacity;
     s->env_rep = s->env_seg_nb + env_capacity;
+    s->env_ack_bin = s->env_rep + env_capacity;
     s->envelope_capacity = env_capacity;
     s->alloc = alloc;
     s->free = free_fn;
@@ -184,6 +189,8 @@ void vcs_sensor_reset(VcsSensor *s) {
     }
     s->adapt_state = VCS_IDLE;
     s->req_prev = 0;
+    s->ack_prev = 0;
+    s->ack_quiet = s->ts_steady_samples;
     s->learn_count = 0;
     s->adapt_active = 0;
     s->k = 0;

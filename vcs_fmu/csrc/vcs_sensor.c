@@ -512,8 +512,13 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
     c.learn = scale == 1.0;
     c.learn_noise = c.learn || s->k < s->startup_hold_samples;
 
-    /* 0. The sensitivity FSM and its services. */
-    vcs_adapt_fsm(s, req);
+    /* 0. The sensitivity FSM and its services; then an acknowledge. */
+    vcs_adapt_fsm(s, (req & VCS_ADAPT_REQUEST) != 0);
+    {
+        const int ack = (req & VCS_ACKNOWLEDGE) != 0;
+        if (ack && !s->ack_prev) vcs_acknowledge(s);
+        s->ack_prev = ack;
+    }
     c.env_on = s->env.mode != VCS_ENV_OFF;
     c.active = s->adapt_active;
     c.learning = s->adapt_state == VCS_INIT || s->adapt_state == VCS_LEARNING;
@@ -537,9 +542,34 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
             continue;
         }
         any_col |= steps_5_to_7(s, i, &c);
+        s->scratch[i].paper_col = s->joints[i].out.collision;
     }
     /* Beyond the paper: the cycle envelope, OR-ed into the collision flags. */
     any_col |= vcs_envelope_step(s);
+
+    /* The flagged episode an acknowledge teaches: a flag of either test after T_s
+     * without one starts it; the paper's test records its largest abs(R) - m_err. */
+    {
+        int flagged = 0;
+        for (i = 0; i < s->n_joints; i++)
+            if (!s->scratch[i].fault && s->joints[i].out.collision) flagged = 1;
+        if (flagged) {
+            if (s->ack_quiet >= s->ts_steady_samples) {
+                for (i = 0; i < s->n_joints; i++) s->joints[i].ack_peak = 0.0;
+                vcs_envelope_episode_starts(s);
+            }
+            s->ack_quiet = 0;
+            for (i = 0; i < s->n_joints; i++) {
+                VcsJoint *j = &s->joints[i];
+                if (!s->scratch[i].fault && s->scratch[i].paper_col) {
+                    const double x = fabs(j->out.residue) - j->out.model_error;
+                    if (x > j->ack_peak) j->ack_peak = x;
+                }
+            }
+        } else if (s->ack_quiet < s->ts_steady_samples) {
+            s->ack_quiet += 1;
+        }
+    }
 
     /* Steps 8 to 10 of every joint come after both tests: a sample the envelope
      * flagged on joint i stays out of joint i's learning (the bias block, eq. 13,
@@ -561,6 +591,7 @@ void vcs_sensor_update(VcsSensor *s, const double *meas, const double *model, in
 int vcs_sensor_step(VcsSensor *s, const double *meas, const double *model, int req,
                     double supervision_scale) {
     if (s == NULL || meas == NULL || model == NULL || !s->configured) return -1;
-    vcs_sensor_update(s, meas, model, req ? 1 : 0, supervision_scale);
+    vcs_sensor_update(s, meas, model, req & (VCS_ADAPT_REQUEST | VCS_ACKNOWLEDGE),
+                      supervision_scale);
     return 0;
 }

@@ -11,7 +11,8 @@
 /*
  * Layout: header, VcsParams, n VcsJointParams, the scalar state, n VcsJoint,
  * then per joint buf_n values of buf_err and of buf_dev; then the cycle
- * envelope: EnvScalars, yp, dp, vlo, vhi, off, wlo and whi (n each), rlo, rhi, lo and hi of the bins in use
+ * envelope: EnvScalars, the recorded flagged visits (ack_bin, ack_lo, ack_hi: ack_n
+ * entries), yp, dp, vlo, vhi, off, wlo and whi (n each), rlo, rhi, lo and hi of the bins in use
  * (used x n each), seg_first, seg_nb of its segments (env_seg_count) and rep (used).  A
  * raw copy of the structs: a state restores into the same build on the same
  * platform (what FMI asks of a serialised FMU state).
@@ -34,6 +35,8 @@ typedef struct {
     double noise_ratio;
     int32_t adapt_state, req_prev;
     int64_t learn_count;
+    int32_t ack_prev, pad2;
+    int64_t ack_quiet;
     int32_t adapt_active;
     int64_t k, set_sample, learn_end_sample, growth_sample;
     int32_t collision_any, input_fault_any;
@@ -60,7 +63,8 @@ static int32_t env_seg_count(const VcsEnvelope *E) {
 
 /* Bytes of the envelope part of a serialised state. */
 static size_t env_state_size(int32_t n, const VcsEnvelope *E) {
-    return sizeof(EnvScalars) + 7 * (size_t)n * sizeof(double) +
+    return sizeof(EnvScalars) + (size_t)E->ack_n * (sizeof(int32_t) + 2 * (size_t)n * sizeof(double)) +
+           7 * (size_t)n * sizeof(double) +
            4 * (size_t)E->used * (size_t)n * sizeof(double) +
            2 * (size_t)env_seg_count(E) * sizeof(int32_t) + (size_t)E->used * sizeof(int32_t);
 }
@@ -106,6 +110,8 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
     sc.growth_sample = s->growth_sample;
     sc.adapt_state = s->adapt_state;
     sc.req_prev = s->req_prev;
+    sc.ack_prev = s->ack_prev;
+    sc.ack_quiet = s->ack_quiet;
     sc.learn_count = s->learn_count;
     sc.adapt_active = s->adapt_active;
     sc.k = s->k;
@@ -143,6 +149,15 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         es.env = s->env;
         memcpy(w, &es, sizeof es);
         w += sizeof es;
+        {   /* the flagged visits recorded for an acknowledge */
+            const size_t a = (size_t)s->env.ack_n;
+            memcpy(w, s->env_ack_bin, a * sizeof(int32_t));
+            w += a * sizeof(int32_t);
+            memcpy(w, s->env_ack_lo, a * n * sizeof(double));
+            w += a * n * sizeof(double);
+            memcpy(w, s->env_ack_hi, a * n * sizeof(double));
+            w += a * n * sizeof(double);
+        }
         memcpy(w, s->env_yp, n * sizeof(double));
         w += n * sizeof(double);
         memcpy(w, s->env_dp, n * sizeof(double));
@@ -227,6 +242,7 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
                 E->n_seg > E->n_occ || E->cur < 0 || (E->n_seg > 0 && E->cur >= E->n_seg) ||
                 E->t_bin < 0 || E->t_pos < 0 || E->quiet < 0 || E->learn_k < 0 ||
                 E->v_len < 0 || E->why < 0 || E->why > 4 ||
+                E->ack_n < 0 || E->ack_n > s->ack_capacity ||
                 E->v_bin < -1 || E->v_bin >= cap ||
                 (E->n_occ > 0 && E->used < 1) ||
                 env_sc.envelope_bin_samples < 1 || env_sc.envelope_quiet_samples < 1 ||
@@ -237,6 +253,11 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
             env_off = total;
             total += env_state_size(s->n_joints, E);
             if (total != size) return -1;
+            for (k = 0; k < E->ack_n; k++) { /* recorded visits name bins in use */
+                int32_t b;
+                memcpy(&b, r + env_off + sizeof env_sc + (size_t)k * sizeof b, sizeof b);
+                if (b < 0 || b >= E->used) return -1;
+            }
             first = r + total - (2 * (size_t)g + (size_t)E->used) * sizeof(int32_t);
             nb = first + (size_t)g * sizeof(int32_t);
             for (k = 0; k < g; k++) {
@@ -268,6 +289,8 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     s->growth_sample = sc.growth_sample;
     s->adapt_state = sc.adapt_state;
     s->req_prev = sc.req_prev;
+    s->ack_prev = sc.ack_prev;
+    s->ack_quiet = sc.ack_quiet;
     s->learn_count = sc.learn_count;
     s->adapt_active = sc.adapt_active;
     s->k = sc.k;
@@ -287,12 +310,19 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
     {
         /* the cycle envelope */
         const char *e = r + env_off + sizeof env_sc;
+        const size_t a = (size_t)env_sc.env.ack_n;
         size_t m = (size_t)env_sc.env.used * n * sizeof(double);
         size_t g = (size_t)env_seg_count(&env_sc.env) * sizeof(int32_t);
         s->envelope_bin_samples = env_sc.envelope_bin_samples;
         s->envelope_quiet_samples = env_sc.envelope_quiet_samples;
         s->envelope_standby = env_sc.envelope_standby;
         s->env = env_sc.env;
+        memcpy(s->env_ack_bin, e, a * sizeof(int32_t));
+        e += a * sizeof(int32_t);
+        memcpy(s->env_ack_lo, e, a * n * sizeof(double));
+        e += a * n * sizeof(double);
+        memcpy(s->env_ack_hi, e, a * n * sizeof(double));
+        e += a * n * sizeof(double);
         memcpy(s->env_yp, e, n * sizeof(double));
         e += n * sizeof(double);
         memcpy(s->env_dp, e, n * sizeof(double));
