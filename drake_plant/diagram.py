@@ -11,6 +11,7 @@ sensor needs around it and wires it:
 - :class:`MeasuredCurrentSystem`: the plant's applied actuation (or measured joint
   torques) as the drives' measured currents, with optional noise and quantisation;
 - :class:`AdaptRequestSource`: the adaptation request, a rising edge at a given time;
+- :class:`AcknowledgeSource`: the operator's acknowledge, a pulse at given times;
 - the sensor itself (``sensor="c"``, the C core; ``"python"``, the reference;
   ``"fmu"``, the FMU), returned with the others in a :class:`CollisionSensor`.
 
@@ -48,7 +49,7 @@ from drake_plant.plant.ground_truth import ContactMonitor
 from drake_plant.sensors import SENSOR_KINDS, make_sensor_system
 from vcs_fmu.params import SensorParams
 
-__all__ = ["AdaptRequestSource", "CollisionSensor", "MeasuredCurrentSystem",
+__all__ = ["AcknowledgeSource", "AdaptRequestSource", "CollisionSensor", "MeasuredCurrentSystem",
            "ModelCurrentSystem", "add_collision_sensor", "add_contact_monitor",
            "internal_model_context", "torque_per_ampere"]
 
@@ -282,6 +283,49 @@ class AdaptRequestSource(LeafSystem):
 
     def _calc(self, context, output: BasicVector) -> None:
         on = self.time_s is not None and context.get_time() >= self.time_s - 1e-9
+        output.SetAtIndex(0, 1.0 if on else 0.0)
+
+
+class AcknowledgeSource(LeafSystem):
+    """The operator's acknowledge: 1 for ``pulse_s`` from each of ``times_s``, else 0.
+
+    .. pydrake_system::
+
+        name: AcknowledgeSource
+        output_ports:
+        - acknowledge
+
+    Each rising edge tells the sensor that its latest flagged episode was no
+    collision (``VirtualCollisionSensor.step``'s ``acknowledge``).
+
+    Parameters
+    ----------
+    times_s : sequence of float
+        Times of the rising edges, s.
+    pulse_s : float
+        How long the input stays high, s (default 0.1: a button press).
+    """
+
+    def __init__(self, times_s, pulse_s: float = 0.1) -> None:
+        super().__init__()
+        times = [float(t) for t in times_s]
+        if not all(math.isfinite(t) and t >= 0 for t in times):
+            raise ValueError(f"times_s: must be finite times >= 0, got {times_s!r}")
+        if not (math.isfinite(pulse_s) and pulse_s > 0):
+            raise ValueError(f"pulse_s: must be a positive time, got {pulse_s!r}")
+        self.times_s = sorted(times)
+        self.pulse_s = float(pulse_s)
+        self.DeclareVectorOutputPort("acknowledge", 1, self._calc,
+                                     prerequisites_of_calc={self.time_ticket()})
+        self.set_name("acknowledge")
+
+    def get_acknowledge_output_port(self):
+        """The ``acknowledge`` output port (0.0 or 1.0)."""
+        return self.get_output_port(0)
+
+    def _calc(self, context, output: BasicVector) -> None:
+        t = context.get_time()
+        on = any(t0 - 1e-9 <= t < t0 + self.pulse_s - 1e-9 for t0 in self.times_s)
         output.SetAtIndex(0, 1.0 if on else 0.0)
 
 

@@ -256,12 +256,15 @@ class Reaction(_Section):
 
 @dataclass
 class Run(_Section):
-    """``[run]``: how long (default 5 cycles), the adaptation request, ground truth, solver."""
+    """``[run]``: how long (default 5 cycles), the adaptation request, the operator's
+    acknowledge (``acknowledge_s``: times at which the sensor's ``acknowledge`` input is
+    raised for 0.1 s), ground truth, solver."""
 
     cycles: float | None = _key("float", None)
     duration_s: float | None = _key("float", None)
     adapt_request_s: float | None = _key("float", None)
     adapt_request_cycle: int | None = _key("int", None)
+    acknowledge_s: float | list[float] | None = _key("vec", None)
     contact_threshold_n: float = _key("float", 1.0)
     detection_window_s: float = _key("float", 0.5)
     contact_gap_s: float = _key("float", 1.0)
@@ -637,7 +640,7 @@ def scenario_from_raw(raw: RawScenario) -> Scenario:
         run.cycles = 5.0
     _positive(w, run, ("cycles",), upper=1e5)
     _positive(w, run, ("duration_s",), upper=1e6)
-    _positive(w, run, ("adapt_request_s",), allow_zero=True)
+    _positive(w, run, ("adapt_request_s", "acknowledge_s"), allow_zero=True)
     _positive(w, run, ("contact_threshold_n", "detection_window_s", "contact_gap_s"))
     _positive(w, run, ("min_collision_force_n",), allow_zero=True)
     if run.time_step_s != 0.001:

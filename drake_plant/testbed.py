@@ -317,6 +317,14 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
         if sensor_system.HasInputPort("supervision_scale"):
             builder.Connect(drives_sys.GetOutputPort("supervision_scale"),
                             sensor_system.GetInputPort("supervision_scale"))
+        ack_s = scenario.run.acknowledge_s
+        if ack_s is not None and sensor_system.HasInputPort("acknowledge"):
+            from drake_plant.diagram import AcknowledgeSource
+
+            ack = builder.AddSystem(AcknowledgeSource(
+                ack_s if isinstance(ack_s, list) else [ack_s]))
+            builder.Connect(ack.get_acknowledge_output_port(),
+                            sensor_system.GetInputPort("acknowledge"))
         builder.Connect(sensor_system.GetOutputPort("collision_any"),
                         drives_sys.GetInputPort("collision_any"))
         if sensor_system.HasOutputPort("signals"):

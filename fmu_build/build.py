@@ -355,10 +355,12 @@ def _documentation(n_joints: int, fmi_version: str, integer_enum_copies: bool = 
 <h1>Virtual collision sensor (FMI {fmi_version}.0 co-simulation, {n_joints} joints)</h1>
 <p>{md.DESCRIPTION}</p>
 <p>Inputs per joint: measured_current, model_current (A); adapt_request (its rising edge
-starts Init, Learning, Set and Adapt). Outputs: residue, model_error, coll_bias, threshold,
-threshold_ident (A), collision, joint_state, input_fault, envelope_collision per joint;
-collision_any, adapt_state, envelope_standby, input_fault_any (envelope_*: the optional cycle
-envelope beyond the paper, parameter cycle_envelope). Parameters: the fields of
+starts Init, Learning, Set and Adapt), supervision_scale, acknowledge (its rising edge after
+a stop says the latest flagged episode was no collision). Outputs: residue, model_error,
+coll_bias, threshold, threshold_ident (A), collision, joint_state, input_fault,
+envelope_collision, envelope_tested per joint; collision_any, adapt_state, envelope_standby,
+envelope_armed, input_fault_any (envelope_*: the cycle envelope beyond the paper, parameter
+cycle_envelope, on by default; the preset "paper" switches it off). Parameters: the fields of
 vcs_fmu.SensorParams.</p>
 <p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
 dt; the inputs are held over the step and every internal sample is run. The outputs after a

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler
 
 FLOATS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
 EXACT = ("collision", "joint_state", "input_fault", "collision_any", "adapt_state",
-         "envelope_collision", "envelope_standby")
+         "envelope_collision", "envelope_tested", "envelope_standby", "envelope_armed")
 TOL = 1e-9
 
 CASES = {

@@ -478,7 +478,7 @@ def _two_segment_cycle(n_cycles, residue):
     def envelope_step(E, p, joints, adapt_state, res, col, fault):
         """One sample of the envelope; ``adapt_state`` that of the sensitivity FSM."""
         ym = [j.ym for j in joints]
-        flags = envelope_test(E, p, ym, res, fault, adapt_state == 1)
+        flags, _ = envelope_test(E, p, ym, res, fault, adapt_state == 1)
         envelope_learn(E, p, ym, res, [c or f for c, f in zip(col, flags, strict=True)],
                        fault)
         return flags

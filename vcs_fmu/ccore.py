@@ -198,6 +198,7 @@ def load_core(path: str | Path | None = None) -> ctypes.CDLL:
         "vcs_sensor_memory_size": (ctypes.c_size_t, [ctypes.POINTER(_Capacities)]),
         "vcs_sensor_envelope_mode": (ctypes.c_int, [vp]),
         "vcs_sensor_envelope_standby": (ctypes.c_int, [vp]),
+        "vcs_sensor_envelope_armed": (ctypes.c_int, [vp]),
         "vcs_sensor_free": (None, [vp]),
         "vcs_param_set_real": (ctypes.c_int, [vp, ctypes.c_int, i32, d]),
         "vcs_param_set_int": (ctypes.c_int, [vp, ctypes.c_int, i32, i32]),
@@ -415,7 +416,8 @@ class CSensor:
                                       dtype=TRACE_DTYPES[s.kind]) for s in PER_JOINT_OUTPUTS}
         return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
                             adapt_state=self.adapt_state,
-                            envelope_standby=bool(self._lib.vcs_sensor_envelope_standby(self._h)))
+                            envelope_standby=bool(self._lib.vcs_sensor_envelope_standby(self._h)),
+                            envelope_armed=bool(self._lib.vcs_sensor_envelope_armed(self._h)))
 
     def step_packed(self, measured_current: np.ndarray, model_current: np.ndarray,
                     adapt_request: bool, out: np.ndarray, supervision_scale: float = 1.0,
@@ -423,7 +425,7 @@ class CSensor:
         """One sample, every output written into ``out`` in the layout of ``signals``.
 
         For a host's inner loop (the Drake system): no checks; the currents are
-        C-contiguous float64 arrays of n values, ``out`` one of 9 n + 3
+        C-contiguous float64 arrays of n values, ``out`` one of 10 n + 4
         (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
         """
         lib = self._lib
@@ -446,7 +448,7 @@ class CSensor:
         ----------
         measured_current, model_current : ndarray of float64, shape (n,)
             Inputs of :meth:`BoundStepper.step`.
-        out : ndarray of float64, shape (9 n + 3,)
+        out : ndarray of float64, shape (10 n + 4,)
             Outputs in the layout of ``signals`` (:data:`vcs_fmu.signals.PACKED_OUTPUTS`).
         """
         return BoundStepper(self, measured_current, model_current, out)

@@ -16,7 +16,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from vcs_fmu.envelope import STANDBY
+from vcs_fmu.envelope import ARMED, STANDBY
 from vcs_fmu.params import SensorParams
 from vcs_fmu.sensor import SensorState, VirtualCollisionSensor
 from vcs_fmu.shared_state import SharedState as _SharedState
@@ -42,7 +42,8 @@ __all__ = [
 
 #: Index of ``collision`` in ``SensorState.last`` (for ``collision_any``).
 _COLLISION = names(PER_JOINT_OUTPUTS).index("collision")
-if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state", "envelope_standby"):
+if names(SCALAR_OUTPUTS) != ("collision_any", "adapt_state", "envelope_standby",
+                              "envelope_armed"):
     raise ImportError("vcs_fmu.drake: _pack does not know the scalar outputs")  # it appends them
 
 
@@ -59,11 +60,12 @@ def _initial_packed(params: SensorParams) -> np.ndarray:
 
 
 def _pack(last, state: SensorState, size: int) -> np.ndarray:
-    """``SensorState.last``, the sensitivity state and the cycle envelope's standby flag
-    in the layout of ``signals`` (``size`` values)."""
+    """``SensorState.last``, the sensitivity state and the cycle envelope's standby and
+    armed flags in the layout of ``signals`` (``size`` values)."""
     return np.fromiter(itertools.chain(
         *last, (1.0 if any(last[_COLLISION]) else 0.0, float(state.adapt_state),
-                1.0 if state.envelope.mode == STANDBY else 0.0)), float, size)
+                1.0 if state.envelope.mode == STANDBY else 0.0,
+                1.0 if state.envelope.mode == ARMED else 0.0)), float, size)
 
 
 def _pydrake_system_block(name: str) -> str:
@@ -98,7 +100,7 @@ class CollisionSensorSystem(LeafSystem):
     ``adapt_request`` and ``acknowledge`` are never raised and ``supervision_scale`` is 1. Boolean outputs are 0.0 / 1.0;
     ``joint_state`` and ``adapt_state`` carry the integer codes of
     :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
-    packs every other output in one vector of size 9 n + 3 (in the order of
+    packs every other output in one vector of size 10 n + 4 (in the order of
     the ports, :data:`vcs_fmu.signals.PACKED_OUTPUTS`): one logger on it
     records a whole run at a fraction of the cost of ten;
     :func:`unpack_signals` splits it. Every port has its accessor in Drake's

@@ -419,13 +419,14 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
 
     Returns
     -------
-    list of bool
-        ``envelope_collision`` per joint.
+    (list of bool, list of bool)
+        ``envelope_collision`` and ``envelope_tested`` per joint.
     """
     n = E.n
     ecol = [False] * n
+    tested = [False] * n
     if E.mode == OFF:
-        return ecol
+        return ecol, tested
     tol = p.envelope_match_tol
     if paper_tests is None:
         paper_tests = ecol
@@ -452,7 +453,7 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
                 E.overflow = False
                 E.n_late = 0
     if E.mode != ARMED:
-        return ecol
+        return ecol, tested
 
     # d. Tracking: the live segment must follow the learned program.
     if E.move_start:
@@ -469,7 +470,7 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
         why = StandbyReason.OFF_PROGRAM
     if why != StandbyReason.NONE:
         _restart(E, STANDBY, why)
-        return ecol
+        return ecol, tested
 
     # e. Visits: adaptation at the end of a bin's visit; then the test.
     k = first + b
@@ -507,14 +508,16 @@ def envelope_test(E: EnvelopeState, p, ym, res, fault, init: bool,
                     lw = lo[kk * n + i]
             if lw <= h:
                 m = margin_k * bias0[i] * scale
+                left = still and paper_tests[i]     # to the paper's test
+                tested[i] = not left
                 if r > h + m or r < lw - m:
                     # outside: the visit teaches nothing; flagged unless left to the
                     # paper's test (the program still, the joint not moving)
                     E.v_spoiled = True
-                    if not (still and paper_tests[i]):
+                    if not left:
                         ecol[i] = True
                         E.v_flagged = True
-    return ecol
+    return ecol, tested
 
 
 def envelope_learn(E: EnvelopeState, p, ym, res, col, fault, scale: float = 1.0) -> None:

@@ -149,6 +149,7 @@ import math
 import numpy as np
 
 from vcs_fmu.envelope import (
+    ARMED,
     STANDBY,
     EnvelopeMode,
     envelope_acknowledge,
@@ -346,7 +347,8 @@ class VirtualCollisionSensor:
                                                   float(supervision_scale), bool(acknowledge)))
         return SensorSample(**per_joint, collision_any=bool(per_joint["collision"].any()),
                             adapt_state=self._state.adapt_state,
-                            envelope_standby=self._state.envelope.mode == STANDBY)
+                            envelope_standby=self._state.envelope.mode == STANDBY,
+                            envelope_armed=self._state.envelope.mode == ARMED)
 
     def run(self, measured_current, model_current, adapt_request=None,
             progress=None, supervision_scale=None, acknowledge=None) -> SensorTrace:
@@ -389,6 +391,7 @@ class VirtualCollisionSensor:
         extend = [c.extend for c in cols]
         adapt = []
         standby = []
+        armed = []
         meas_l = meas.tolist()
         model_l = model.tolist()
         for k in range(T):
@@ -398,6 +401,7 @@ class VirtualCollisionSensor:
                 add(values)
             adapt.append(self._state.adapt_state)
             standby.append(self._state.envelope.mode == STANDBY)
+            armed.append(self._state.envelope.mode == ARMED)
             if progress is not None and k % 10_000 == 0:
                 progress(k, T)
         per_joint = {name: a.reshape(T, n) for name, a in per_joint_arrays(cols).items()}
@@ -406,6 +410,7 @@ class VirtualCollisionSensor:
             collision_any=per_joint["collision"].any(axis=1),
             adapt_state=np.array(adapt, dtype=TRACE_DTYPES["enum"]),
             envelope_standby=np.array(standby, dtype=TRACE_DTYPES["bool"]),
+            envelope_armed=np.array(armed, dtype=TRACE_DTYPES["bool"]),
         )
 
     def advance(self, state: SensorState, measured_current: list[float],
@@ -455,9 +460,9 @@ class VirtualCollisionSensor:
         residue = [j.o_res for j in joints]
         ym = [j.ym for j in joints]
         env = S.envelope
-        flagged = envelope_test(env, self.params, ym, residue, fault,
+        flagged, env_tested = envelope_test(env, self.params, ym, residue, fault,
                                 S.adapt_state == AdaptState.INIT, S.supervision_scale,
-                                [j.init and j.state != MOVING for j in joints])
+                                            [j.init and j.state != MOVING for j in joints])
         collision = [True] * n           # asserted on an input fault
         tested_flag = False
         for i in range(n):
@@ -478,7 +483,7 @@ class VirtualCollisionSensor:
         S.k += 1
         S.last = (residue, [j.m_err for j in joints], [j.o_cb for j in joints],
                   [j.o_thr for j in joints], [j.o_thri for j in joints], collision,
-                  [j.state for j in joints], fault, flagged)
+                  [j.state for j in joints], fault, flagged, env_tested)
         return S.last
 
     def _joint_steps(self, i: int, j: _Joint, flagged: bool, learning: bool,

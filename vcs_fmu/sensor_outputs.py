@@ -38,9 +38,12 @@ class SensorSample:
     input_fault : NaN or Inf seen on joint i in this sample.
     envelope_collision : the cycle envelope's test fired on joint i (always
         false with ``cycle_envelope`` off); ``collision`` includes it.
+    envelope_tested : the cycle envelope's test ran on joint i (armed, a learned
+        band at this point of the program, the joint not left to the paper's test).
     envelope_standby : the cycle envelope stands down: the program no longer
-        matches the learned one (or did not repeat during learning), until
-        the next adaptation request.
+        matches the learned one (or did not repeat during learning), until it
+        has re-learned the program.
+    envelope_armed : the cycle envelope is armed.
     """
 
     residue: np.ndarray
@@ -54,7 +57,9 @@ class SensorSample:
     adapt_state: int
     input_fault: np.ndarray
     envelope_collision: np.ndarray
+    envelope_tested: np.ndarray
     envelope_standby: bool
+    envelope_armed: bool
 
 
 @dataclasses.dataclass
@@ -64,8 +69,8 @@ class SensorTrace:
     Float signals have shape (T, n) in A; ``collision`` and ``input_fault``
     are bool (T, n); ``joint_state`` int (T, n); ``collision_any`` bool (T,);
     ``adapt_state`` int (T,); ``time`` in s, (T,), sample k at k dt;
-    ``envelope_collision`` bool (T, n) and ``envelope_standby`` bool (T,) (the
-    cycle envelope, see :class:`SensorSample`).
+    ``envelope_collision`` and ``envelope_tested`` bool (T, n), ``envelope_standby``
+    and ``envelope_armed`` bool (T,) (the cycle envelope, see :class:`SensorSample`).
     """
 
     time: np.ndarray
@@ -80,7 +85,9 @@ class SensorTrace:
     adapt_state: np.ndarray
     input_fault: np.ndarray
     envelope_collision: np.ndarray
+    envelope_tested: np.ndarray
     envelope_standby: np.ndarray
+    envelope_armed: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """Every signal by name (``time`` first)."""

@@ -15,7 +15,7 @@ Orders
     That of a sample and a trace (and of the C trace buffers).
 :data:`PACKED_OUTPUTS`
     The per-joint outputs (blocks of n, in the order of :data:`OUTPUTS`),
-    then the scalar ones: the layout of the ``signals`` port (9 n + 3
+    then the scalar ones: the layout of the ``signals`` port (10 n + 4
     values), of the C core's packed outputs, and the order of the Drake
     systems' output ports.
 """
@@ -113,9 +113,14 @@ OUTPUTS = (
     Signal("envelope_collision", True, "bool", "",
            "beyond the paper: the cycle envelope's test fired (R outside the band learned at"
            " this point of the program, in any state); included in collision"),
+    Signal("envelope_tested", True, "bool", "",
+           "beyond the paper: the cycle envelope's test ran on this joint (armed, a learned"
+           " band here, not left to the paper's test while the program is still)"),
     Signal("envelope_standby", False, "bool", "",
            "beyond the paper: the cycle envelope stands down (the model current no longer"
-           " matches the learned program) until the next adaptation request"),
+           " matches the learned program) until it has re-learned the program"),
+    Signal("envelope_armed", False, "bool", "",
+           "beyond the paper: the cycle envelope is armed (it follows the learned program)"),
 )
 
 #: The outputs of the FMU: those of the sensor, then one FMU-only flag.
@@ -152,15 +157,15 @@ def packed_slices(n_joints: int) -> dict[str, slice]:
 
 
 def packed_size(n_joints: int) -> int:
-    """Length of the packed ``signals`` vector (9 n + 3)."""
+    """Length of the packed ``signals`` vector (10 n + 4)."""
     return sum(s.size(n_joints) for s in PACKED_OUTPUTS)
 
 
 def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
-    """Split logged ``signals`` (T, 9 n + 3) into arrays by output name.
+    """Split logged ``signals`` (T, 10 n + 4) into arrays by output name.
 
-    Per-joint signals come back as (T, n), ``collision_any``, ``adapt_state``
-    and ``envelope_standby`` as (T,); flags stay 0.0 / 1.0 floats, as on the
+    Per-joint signals come back as (T, n), ``collision_any``, ``adapt_state``,
+    ``envelope_standby`` and ``envelope_armed`` as (T,); flags stay 0.0 / 1.0 floats, as on the
     ports.
     """
     data = np.asarray(data)

@@ -88,6 +88,7 @@ static const OutputField JOINT_OUTPUTS[] = {
     {"joint_state", VT_ENUM, offsetof(VcsJointOutput, joint_state)},
     {"input_fault", VT_BOOL, offsetof(VcsJointOutput, input_fault)},
     {"envelope_collision", VT_BOOL, offsetof(VcsJointOutput, envelope_collision)},
+    {"envelope_tested", VT_BOOL, offsetof(VcsJointOutput, envelope_tested)},
 };
 
 /* What an input or an output variable is (VcsBinding.ref). */
@@ -103,6 +104,7 @@ typedef enum {
     OUT_COLLISION_ANY,
     OUT_INPUT_FAULT_ANY,
     OUT_ENVELOPE_STANDBY,
+    OUT_ENVELOPE_ARMED,
     OUT_ADAPT_STATE
 } VcsOutputRef;
 
@@ -166,6 +168,10 @@ static int bind_variable(const VcsVariableInfo *v, int32_t n_joints, VcsBinding 
         b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_ENVELOPE_STANDBY;
         return 0;
     }
+    if (strcmp(v->base, "envelope_armed") == 0) {
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_ENVELOPE_ARMED;
+        return 0;
+    }
     if (strcmp(v->base, "adapt_state") == 0) {
         b->type = VT_ENUM; b->kind = VK_OUTPUT; b->ref = OUT_ADAPT_STATE;
         return 0;
@@ -216,6 +222,7 @@ static int32_t read_int(const VcsModel *m, const VcsBinding *b, int k) {
         case OUT_COLLISION_ANY: return vcs_sensor_collision_any(m->core);
         case OUT_INPUT_FAULT_ANY: return vcs_sensor_input_fault_any(m->core);
         case OUT_ENVELOPE_STANDBY: return vcs_sensor_envelope_standby(m->core);
+        case OUT_ENVELOPE_ARMED: return vcs_sensor_envelope_armed(m->core);
         case OUT_ADAPT_STATE: return vcs_sensor_adapt_state(m->core);
         }
         return 0;

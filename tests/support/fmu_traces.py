@@ -172,7 +172,7 @@ def run_fmu_per_sample(fmu, trace: Trace) -> dict[str, np.ndarray]:
     """Step an initialised FmuCoSimulation one sample at a time; outputs (T, n) per signal."""
     names = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident",
              "collision", "joint_state", "input_fault", "collision_any", "adapt_state",
-             "envelope_collision", "envelope_standby")
+             "envelope_collision", "envelope_tested", "envelope_standby", "envelope_armed")
     out = {k: [] for k in names}
     for k in range(trace.n_samples):
         fmu.set("measured_current", trace.measured_current[k])
@@ -183,5 +183,6 @@ def run_fmu_per_sample(fmu, trace: Trace) -> dict[str, np.ndarray]:
         fmu.do_step(trace.dt)
         for name in names:
             out[name].append(fmu.get(name))
-    return {k: np.array(v) if k not in ("collision_any", "adapt_state", "envelope_standby")
+    return {k: np.array(v) if k not in ("collision_any", "adapt_state", "envelope_standby",
+                                        "envelope_armed")
             else np.array(v)[:, 0] for k, v in out.items()}

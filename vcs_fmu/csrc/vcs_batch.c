@@ -21,10 +21,12 @@ static void store(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
         if (o->input_fault) o->input_fault[row + i] = (uint8_t)jo->input_fault;
         if (o->envelope_collision)
             o->envelope_collision[row + i] = (uint8_t)jo->envelope_collision;
+        if (o->envelope_tested) o->envelope_tested[row + i] = (uint8_t)jo->envelope_tested;
     }
     if (o->collision_any) o->collision_any[t] = (uint8_t)s->collision_any;
     if (o->adapt_state) o->adapt_state[t] = (int8_t)s->adapt_state;
     if (o->envelope_standby) o->envelope_standby[t] = (uint8_t)s->envelope_standby;
+    if (o->envelope_armed) o->envelope_armed[t] = (uint8_t)s->envelope_armed;
 }
 
 /* store() with every pointer given: no test per value. */
@@ -36,7 +38,7 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
     double *restrict cb = o->coll_bias + row, *restrict thr = o->threshold + row;
     double *restrict thri = o->threshold_ident + row;
     uint8_t *restrict col = o->collision + row, *restrict flt = o->input_fault + row;
-    uint8_t *restrict ecol = o->envelope_collision + row;
+    uint8_t *restrict ecol = o->envelope_collision + row, *restrict etst = o->envelope_tested + row;
     int8_t *restrict st = o->joint_state + row;
     size_t i;
     for (i = 0; i < n; i++) {
@@ -50,16 +52,19 @@ static void store_all(const VcsSensor *s, int64_t t, const VcsTraceBuffers *o) {
         st[i] = (int8_t)jo->joint_state;
         flt[i] = (uint8_t)jo->input_fault;
         ecol[i] = (uint8_t)jo->envelope_collision;
+        etst[i] = (uint8_t)jo->envelope_tested;
     }
     o->collision_any[t] = (uint8_t)s->collision_any;
     o->adapt_state[t] = (int8_t)s->adapt_state;
     o->envelope_standby[t] = (uint8_t)s->envelope_standby;
+    o->envelope_armed[t] = (uint8_t)s->envelope_armed;
 }
 
 static int stores_all(const VcsTraceBuffers *o) {
     return o->residue && o->model_error && o->coll_bias && o->threshold &&
            o->threshold_ident && o->collision && o->collision_any && o->joint_state &&
-           o->adapt_state && o->input_fault && o->envelope_collision && o->envelope_standby;
+           o->adapt_state && o->input_fault && o->envelope_collision && o->envelope_tested &&
+           o->envelope_standby && o->envelope_armed;
 }
 
 int vcs_sensor_run(VcsSensor *s, int64_t T, const double *meas, const double *model,
@@ -108,10 +113,12 @@ int vcs_sensor_outputs_packed(const VcsSensor *s, double *out) {
         out[6 * n + i] = (double)jo->joint_state;
         out[7 * n + i] = jo->input_fault ? 1.0 : 0.0;
         out[8 * n + i] = jo->envelope_collision ? 1.0 : 0.0;
+        out[9 * n + i] = jo->envelope_tested ? 1.0 : 0.0;
     }
-    out[9 * n] = s->collision_any ? 1.0 : 0.0;
-    out[9 * n + 1] = (double)s->adapt_state;
-    out[9 * n + 2] = s->envelope_standby ? 1.0 : 0.0;
+    out[10 * n] = s->collision_any ? 1.0 : 0.0;
+    out[10 * n + 1] = (double)s->adapt_state;
+    out[10 * n + 2] = s->envelope_standby ? 1.0 : 0.0;
+    out[10 * n + 3] = s->envelope_armed ? 1.0 : 0.0;
     return 0;
 }
 
@@ -129,6 +136,9 @@ int vcs_sensor_set_by_limit(const VcsSensor *s) { return s == NULL ? 0 : s->set_
 int vcs_sensor_envelope_mode(const VcsSensor *s) { return s == NULL ? 0 : s->env.mode; }
 int vcs_sensor_envelope_standby(const VcsSensor *s) {
     return s == NULL ? 0 : s->envelope_standby;
+}
+int vcs_sensor_envelope_armed(const VcsSensor *s) {
+    return s == NULL ? 0 : s->envelope_armed;
 }
 
 double vcs_sensor_coll_ident(const VcsSensor *s, int32_t joint) {

@@ -121,6 +121,7 @@ typedef struct {
     int32_t joint_state;    /* VcsJointState                */
     int32_t input_fault;    /* NaN or Inf in this sample    */
     int32_t envelope_collision; /* the cycle envelope's test fired */
+    int32_t envelope_tested;    /* the cycle envelope's test ran on this joint */
 } VcsJointOutput;
 
 /* Pointers to caller-owned arrays that vcs_sensor_run() fills, sample after
@@ -139,7 +140,9 @@ typedef struct {
     int8_t *adapt_state;
     uint8_t *input_fault;
     uint8_t *envelope_collision;
+    uint8_t *envelope_tested;
     uint8_t *envelope_standby;
+    uint8_t *envelope_armed;
 } VcsTraceBuffers;
 
 /* -- parameters (vcs_params.c): one table, names as SensorParams ------------- */
@@ -226,10 +229,10 @@ int vcs_sensor_run(VcsSensor *sensor, int64_t T, const double *measured_current,
 
 /* Outputs of the last sample. */
 const VcsJointOutput *vcs_sensor_output(const VcsSensor *sensor, int32_t joint);
-/* Every output of the last sample as 9 n + 3 doubles: per joint (blocks of n)
+/* Every output of the last sample as 10 n + 4 doubles: per joint (blocks of n)
  * residue, model_error, coll_bias, threshold, threshold_ident, collision,
- * joint_state, input_fault, envelope_collision; then collision_any, adapt_state
- * and envelope_standby (flags 0 / 1).
+ * joint_state, input_fault, envelope_collision, envelope_tested; then
+ * collision_any, adapt_state, envelope_standby and envelope_armed (flags 0 / 1).
  * The layout of the Drake systems' `signals` port, vcs_fmu.signals.PACKED_OUTPUTS
  * (checked by tests/test_signals.py).  Returns 0 or -1. */
 int vcs_sensor_outputs_packed(const VcsSensor *sensor, double *out);
@@ -253,6 +256,7 @@ double vcs_sensor_coll_ident(const VcsSensor *sensor, int32_t joint);
 /* Mode of the cycle envelope (VcsEnvelopeMode) and its standby flag. */
 int vcs_sensor_envelope_mode(const VcsSensor *sensor);
 int vcs_sensor_envelope_standby(const VcsSensor *sensor);
+int vcs_sensor_envelope_armed(const VcsSensor *sensor);
 
 /* -- state serialisation (vcs_state.c) ------------------------------------------ */
 

@@ -16,6 +16,7 @@ void vcs_envelope_reset(VcsSensor *s) {
     s->env.mode = s->params.cycle_envelope ? VCS_ENV_WAITING : VCS_ENV_OFF;
     s->env.v_bin = -1;
     s->envelope_standby = 0;
+    s->envelope_armed = 0;
     for (i = 0; i < s->n_joints; i++) {
         s->env_yp[i] = 0.0;
         s->env_dp[i] = 0.0;
@@ -357,7 +358,10 @@ int vcs_envelope_step(VcsSensor *s) {
     int32_t i, nb = 0, b = 0, first = 0;
     int active = 0, move_start, new_bin = 0, froze = 0, any_col = 0, any_env = 0;
 
-    for (i = 0; i < n; i++) s->joints[i].out.envelope_collision = 0;
+    for (i = 0; i < n; i++) {
+        s->joints[i].out.envelope_collision = 0;
+        s->joints[i].out.envelope_tested = 0;
+    }
     if (E->mode == VCS_ENV_OFF) return 0;
 
     /* a. Mode, and the learning clock. */
@@ -491,6 +495,7 @@ int vcs_envelope_step(VcsSensor *s) {
                     const int outside = r > h + m || r < lw - m;
                     const int left = E->quiet > 0 && s->scratch[i].prev_state >= 0 &&
                                      s->scratch[i].prev_state != VCS_MOVING;
+                    o->envelope_tested = !left;
                     if (outside) E->v_spoiled = 1;
                     if (outside && !left) {
                         if (!o->collision && s->log != NULL) {
@@ -546,5 +551,6 @@ int vcs_envelope_step(VcsSensor *s) {
     }
     env_log_mode(s, prev_mode);
     s->envelope_standby = E->mode == VCS_ENV_STANDBY;
+    s->envelope_armed = E->mode == VCS_ENV_ARMED;
     return any_env;
 }

@@ -192,6 +192,7 @@ struct VcsSensor {
     int64_t envelope_bin_samples;
     int64_t envelope_quiet_samples;
     int32_t envelope_standby;   /* output: mode is STANDBY      */
+    int32_t envelope_armed;     /* output: mode is ARMED        */
     VcsEnvelope env;
     double *env_yp, *env_dp;    /* n_joints each                */
     double *env_vlo, *env_vhi;  /* n_joints each: R - off over the visit */

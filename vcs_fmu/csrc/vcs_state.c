@@ -46,7 +46,7 @@ typedef struct {
 
 typedef struct {
     int64_t envelope_bin_samples, envelope_quiet_samples;
-    int32_t envelope_standby, pad;
+    int32_t envelope_standby, envelope_armed;
     VcsEnvelope env;
 } EnvScalars;
 
@@ -146,6 +146,7 @@ size_t vcs_sensor_state_get(const VcsSensor *s, void *buf, size_t size) {
         es.envelope_bin_samples = s->envelope_bin_samples;
         es.envelope_quiet_samples = s->envelope_quiet_samples;
         es.envelope_standby = s->envelope_standby;
+        es.envelope_armed = s->envelope_armed;
         es.env = s->env;
         memcpy(w, &es, sizeof es);
         w += sizeof es;
@@ -316,6 +317,7 @@ int vcs_sensor_state_set(VcsSensor *s, const void *buf, size_t size) {
         s->envelope_bin_samples = env_sc.envelope_bin_samples;
         s->envelope_quiet_samples = env_sc.envelope_quiet_samples;
         s->envelope_standby = env_sc.envelope_standby;
+        s->envelope_armed = env_sc.envelope_armed;
         s->env = env_sc.env;
         memcpy(s->env_ack_bin, e, a * sizeof(int32_t));
         e += a * sizeof(int32_t);
