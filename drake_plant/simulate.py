@@ -180,6 +180,18 @@ def _envelope_record(sig: dict, params) -> dict | None:
     return log.record()
 
 
+def _coverage_record(sig: dict, params) -> dict | None:
+    """The ``coverage`` record of ``result.json`` (:class:`vcs_fmu.results.CoverageLog`)."""
+    from vcs_fmu.results import CoverageLog
+
+    if params is None or "joint_state" not in sig or "envelope_tested" not in sig:
+        return None
+    log = CoverageLog(params.n_joints, params.startup_hold_s)
+    log.add(sig["time"], np.rint(sig["joint_state"]), sig["input_fault"] > 0.5,
+            sig["envelope_tested"] > 0.5, np.asarray(sig["envelope_armed"]) > 0.5)
+    return log.record()
+
+
 def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
     """The ``result.json`` dict of a run (the common fields and a ``testbed`` record)."""
     sig = res.signals
@@ -199,6 +211,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "false_alarms": res.false_alarms,
         "adaptation": _adaptation_with_reason(tb, res, params),
         "envelope": _envelope_record(sig, params),
+        "coverage": _coverage_record(sig, params),
         "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),
@@ -241,13 +254,14 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
     per_joint = ("measured_current", "model_current", "command_current", "motor_current",
                  "position", "reference_position", "residue", "threshold", "threshold_ident",
                  "model_error",
-                 "coll_bias", "collision", "joint_state", "input_fault", "envelope_collision")
+                 "coll_bias", "collision", "joint_state", "input_fault", "envelope_collision",
+                 "envelope_tested")
     for key in per_joint:
         if key in sig:
             names += [f"{key}_{i + 1}" for i in range(n)]
             cols.append(sig[key][:, :n])
     for key in ("collision_any", "adapt_request", "adapt_state", "envelope_standby",
-                "path_rate"):
+                "envelope_armed", "path_rate"):
         if key in sig:
             names.append(key)
             cols.append(np.reshape(sig[key], (-1, 1)))

@@ -20,7 +20,9 @@ ONSET = 14.4
 
 @pytest.fixture(scope="module")
 def labelled_csv(tmp_path_factory):
-    tr = inject_collision(cyclic_currents(cycles=8, seed=1), ONSET, joints=(1,))
+    # (cleared after 0.2 s as labelled: a contact held on would be flagged again by the
+    # cycle envelope as the program moves on, past the label)
+    tr = inject_collision(cyclic_currents(cycles=8, seed=1), ONSET, joints=(1,), duration_s=0.2)
     label = ((tr.time >= ONSET) & (tr.time < ONSET + 0.2)).astype(float)
     path = tmp_path_factory.mktemp("rec") / "run.csv"
     write_signals_csv(path, tr.time, {"measured_current": tr.measured_current,

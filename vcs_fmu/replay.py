@@ -40,7 +40,9 @@ from vcs_fmu.logs import (
 )
 from vcs_fmu.params import SensorParams
 from vcs_fmu.results import (
+    CoverageLog,
     EnvelopeLog,
+    coverage_lines,
     envelope_lines,
     score_flagged,
     summary_lines,
@@ -120,6 +122,7 @@ class _Pass:
     plot: Any = None
     writer: Any = None
     envelope: Any = None             # EnvelopeLog, once the parameters are known
+    coverage: Any = None             # CoverageLog, likewise
     #: the last sample of the previous block: a detection flagged, a label on
     centres_state: dict = field(default_factory=lambda: {"any": False, "on": False})
 
@@ -416,6 +419,10 @@ def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
             if run.envelope is None:
                 run.envelope = EnvelopeLog(run.params.cycle_envelope)
             run.envelope.add(time, tr.envelope_standby, tr.envelope_collision)
+            if run.coverage is None:
+                run.coverage = CoverageLog(run.params.n_joints, run.params.startup_hold_s)
+            run.coverage.add(time, tr.joint_state, tr.input_fault, tr.envelope_tested,
+                             tr.envelope_armed)
             if run.labels is not None:
                 run.labels.add(time, label)
             if run.plot is not None:
@@ -478,6 +485,7 @@ def _result(job: ReplayJob, run: _Pass) -> dict:
             "coll_bias": np.asarray(run.last_coll_bias).tolist(),
         },
         "envelope": None if run.envelope is None else run.envelope.record(),
+        "coverage": None if run.coverage is None else run.coverage.record(),
         "columns": {"measured": layout.measured, "model": layout.model},
         "sensor_params": params.to_dict(),
     }
@@ -556,7 +564,7 @@ def cli_replay(args) -> int:
             print(f"  collision flagged at {d['time']:.3f} s by axes {d['axes']}")
         if len(dets) > 10:
             print(f"  ... and {len(dets) - 10} more")
-        for line in envelope_lines(result):
+        for line in envelope_lines(result) + coverage_lines(result):
             print(line)
     else:
         for line in summary_lines(result):

@@ -29,7 +29,11 @@ from typing import Any
 
 import numpy as np
 
+from vcs_fmu.sensor_state import MOVING
+
 __all__ = [
+    "CoverageLog",
+    "coverage_lines",
     "episodes",
     "events_from_labels",
     "json_default",
@@ -248,6 +252,74 @@ class EnvelopeLog:
                 "flagged_samples": self.flagged, "first_flag_time": self.first_flag}
 
 
+class CoverageLog:
+    """Which test covered each joint's samples over a run, block by block, for
+    ``result.json``'s ``coverage``.
+
+    A sample of joint i is tested by the paper's test when its motion FSM is not in
+    the moving state (eq. 3), its input is not faulty and it is past the start-up
+    hold (``startup_hold_s``: the sensor only watches); by the cycle envelope when
+    its output ``envelope_tested`` is set. :meth:`add` takes each block's ``time``
+    (T,), ``joint_state``, ``input_fault`` and ``envelope_tested`` (T, n) and
+    ``envelope_armed`` (T,); :meth:`record` gives per joint the fractions of the
+    samples tested by the paper's test, by the envelope, by either and by neither,
+    and the time the envelope was armed. (A sample at a ``supervision_scale`` of 0,
+    an intended contact, counts as tested.)
+    """
+
+    def __init__(self, n_joints: int, hold_s: float = 0.0) -> None:
+        self.n = n_joints
+        self.hold_s = hold_s
+        self.samples = 0
+        self.paper = np.zeros(n_joints, dtype=np.int64)
+        self.envelope = np.zeros(n_joints, dtype=np.int64)
+        self.either = np.zeros(n_joints, dtype=np.int64)
+        self.armed = 0
+        self.dt = 0.0
+
+    def add(self, time, joint_state, input_fault, envelope_tested, envelope_armed) -> None:
+        time = np.asarray(time, dtype=float).reshape(-1)
+        if time.size == 0:
+            return
+        if time.size > 1 and self.dt == 0.0:
+            self.dt = float(time[1] - time[0])
+        watched = (time >= self.hold_s - 1e-9)[:, None]
+        paper = (np.asarray(joint_state).reshape(time.size, -1) != MOVING) \
+            & ~np.asarray(input_fault, bool).reshape(time.size, -1) & watched
+        env = np.asarray(envelope_tested, bool).reshape(time.size, -1)
+        self.samples += time.size
+        self.paper += paper.sum(axis=0)
+        self.envelope += env.sum(axis=0)
+        self.either += (paper | env).sum(axis=0)
+        self.armed += int(np.asarray(envelope_armed, bool).sum())
+
+    def record(self) -> dict[str, Any] | None:
+        if self.samples == 0:
+            return None
+        f = 1.0 / self.samples
+        joints = [{"joint": i + 1, "paper": float(self.paper[i] * f),
+                   "envelope": float(self.envelope[i] * f),
+                   "either": float(self.either[i] * f),
+                   "neither": float(1.0 - self.either[i] * f)} for i in range(self.n)]
+        return {"joints": joints, "envelope_armed_s": self.armed * self.dt,
+                "samples": self.samples}
+
+
+def coverage_lines(result: dict[str, Any]) -> list[str]:
+    """Summary lines of a ``result.json`` dict's ``coverage`` (none without one)."""
+    cov = result.get("coverage")
+    if not cov:
+        return []
+    js = cov["joints"]
+
+    def pct(key):
+        return " ".join(f"{100 * j[key]:.0f}" for j in js)
+
+    return [f"  coverage per joint, % of samples: paper's test {pct('paper')}; "
+            f"envelope {pct('envelope')}; neither {pct('neither')}",
+            f"    (the envelope armed {cov['envelope_armed_s']:.1f} s)"]
+
+
 #: Sections of a result written exactly (the parameters of the run).
 _EXACT_KEYS = frozenset({"sensor_params", "params", "dt", "wall_s"})
 #: Rounding of result.json: times to the microsecond, forces to 0.1 N.
@@ -367,6 +439,7 @@ def summary_lines(result: dict[str, Any], action: str | None = None) -> list[str
     lines.append(f"  false alarms: {len(fa)}"
                  + (f" (first at {fa[0]['time']:.3f} s, axes {fa[0]['axes']})" if fa else ""))
     lines += envelope_lines(result)
+    lines += coverage_lines(result)
     ad = result.get("adaptation") or {}
     if ad.get("requested"):
         st = ad.get("set_time")
