@@ -11,19 +11,24 @@ the others' dependencies.
 
 from __future__ import annotations
 
-from vcs_fmu.params import BASIC_SENSOR
+from vcs_fmu.params import BASIC_SENSOR, PAPER_SENSOR
 
-__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "REPLAY_KINDS", "SENSOR_KINDS", "SENSOR_MODES",
-           "default_sensor_kind", "make_sensor_system", "replay_kind"]
+__all__ = ["BASIC_SENSOR", "ENVELOPE_SENSOR", "PAPER_SENSOR", "REPLAY_KINDS", "SENSOR_KINDS",
+           "SENSOR_MODES", "default_sensor_kind", "make_sensor_system", "replay_kind"]
 
-#: What makes the sensor the *envelope* one (beyond the paper): the adaptive sensor's
-#: parameters and adaptation request, plus the cycle envelope.
+#: What makes the sensor the *envelope* one: the adaptive sensor's parameters and
+#: adaptation request with the cycle envelope on (the default sensor).
 ENVELOPE_SENSOR = {"cycle_envelope": True}
 
 #: The sensor detectors the evaluation replays on every recording, and the campaigns
 #: register by the same names: name -> (adaptation requested, ``SensorParams`` changes).
+#: "basic" and "paper" are the paper's sensors exactly as published (Remark 4's basic
+#: one, and the adaptive one: the preset "paper"); "adaptive" is the default sensor
+#: with an adaptation request (the cycle envelope on), "envelope" the same named for
+#: what it adds.
 SENSOR_MODES: dict[str, tuple[bool, dict]] = {
     "basic": (False, BASIC_SENSOR),
+    "paper": (True, PAPER_SENSOR),
     "adaptive": (True, {}),
     "envelope": (True, ENVELOPE_SENSOR),
 }

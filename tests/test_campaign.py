@@ -268,8 +268,7 @@ def test_the_envelope_detector_gives_rows_and_results_on_the_tiny_campaign(tmp_p
     result = json.loads((tmp_path / "out" / "cases" / "1" / "result.json").read_text())
     env = result["sensors"]["envelope"]
     assert env["sensor_params"]["cycle_envelope"] and env["adaptation"]["requested"]
-    assert not result["sensors"]["adaptive"]["sensor_params"]["cycle_envelope"]
-    assert result["sensors"]["adaptive"]["envelope_standby"] is None
+    assert result["sensors"]["adaptive"]["sensor_params"]["cycle_envelope"]   # the default
     assert isinstance(env["envelope_standby"]["stood_down"], bool)
     assert "envelope" in C.DETECTORS and "envelope" in C.load_campaign(
         ROOT / "scenarios" / "campaigns" / "box_spread.toml").sensors

@@ -224,7 +224,9 @@ def test_replays_of_the_basic_sensor_run_with_alpha_1():
     p = SensorParams(n_joints=2, alpha=1.2)
     assert tasks.replay_params(p, "basic").alpha == 1.0
     assert tasks.replay_params(p, "adaptive").alpha == 1.2
-    assert not tasks.replay_params(p, "adaptive").cycle_envelope
+    assert tasks.replay_params(p, "adaptive").cycle_envelope        # the default sensor
+    assert not tasks.replay_params(p, "paper").cycle_envelope      # the paper's
+    assert not tasks.replay_params(p, "basic").cycle_envelope
 
 
 def test_the_envelope_mode_is_the_adaptive_sensor_with_the_cycle_envelope():
@@ -233,8 +235,9 @@ def test_the_envelope_mode_is_the_adaptive_sensor_with_the_cycle_envelope():
     p = SensorParams(n_joints=2, alpha=1.2)
     env = tasks.replay_params(p, "envelope")
     assert env.cycle_envelope and env.alpha == 1.2
-    assert env.replace(cycle_envelope=False) == p
-    assert list(tasks.SENSOR_MODES) == ["basic", "adaptive", "envelope"]
+    assert env == p                                   # the envelope is on by default
+    assert tasks.replay_params(p, "paper") == p.paper()
+    assert list(tasks.SENSOR_MODES) == ["basic", "paper", "adaptive", "envelope"]
     assert tasks.SENSOR_MODES["envelope"][0] and not tasks.SENSOR_MODES["basic"][0]
 
 
@@ -249,7 +252,7 @@ def test_envelope_standby_says_whether_and_when_it_stood_down():
     got = tasks.envelope_standby(on, sb, 0.001, t0=1.0)
     assert got["stood_down"] and got["first_time_s"] == pytest.approx(1.040)
     assert got["standby_s"] == pytest.approx(0.020)
-    assert tasks.envelope_standby(SensorParams(n_joints=2), sb, 0.001) is None
+    assert tasks.envelope_standby(SensorParams(n_joints=2).paper(), sb, 0.001) is None
 
 
 def test_tables_have_an_envelope_column_beside_basic_adaptive_observer():
@@ -257,10 +260,10 @@ def test_tables_have_an_envelope_column_beside_basic_adaptive_observer():
                               "false_alarms": [{"time": 2.0, "axes": [1]}]},
                     observer={"collisions": [_coll(delay=0.004)], "false_alarms": []})
     t1 = table1({"tests": [row]})
-    assert "envelope DT (s)" in t1[0] and t1[2].rstrip(" |").endswith("0.003")
+    assert "default sensor DT (s)" in t1[0] and t1[2].rstrip(" |").endswith("0.003")
     fa = false_alarm_table({"tests": [row]})
-    assert fa[0] == "| Run | simulated (s) | basic | adaptive | envelope | observer |"
-    assert fa[2] == "| t | 10.0 | 0 | 0 | 1 | 0 |"
+    assert fa[0] == "| Run | simulated (s) | basic | paper | adaptive | envelope | observer |"
+    assert fa[2] == "| t | 10.0 | 0 | – | 0 | 1 | 0 |"          # (no run of the paper's)
     pay = payload_table({"payload_left": [{"added_kg": 3.0, "meta": {}, **row}]})
     assert "envelope" in pay[0] and pay[2].count("flagged after 3 ms") == 1
 
@@ -359,4 +362,4 @@ def test_reduced_evaluation_detects_every_collision_without_false_alarm(tmp_path
     for t in ev["tests"]:
         assert t["envelope"]["collisions"][0]["detected"]
     assert "envelope_standby" in ev["soak"]["envelope"]
-    assert "| basic | adaptive | envelope | observer |" in report
+    assert "| basic | paper | adaptive | envelope | observer |" in report

@@ -97,7 +97,8 @@ class CollisionSensorSystem(LeafSystem):
     supervision for an intended contact. ``acknowledge`` (above 0.5 high) is the
     operator's word after a stop: its rising edge says the latest flagged episode
     was no collision and teaches it. All three are optional: unconnected,
-    ``adapt_request`` and ``acknowledge`` are never raised and ``supervision_scale`` is 1. Boolean outputs are 0.0 / 1.0;
+    ``adapt_request`` and ``acknowledge`` are never raised and ``supervision_scale``
+    is 1. Boolean outputs are 0.0 / 1.0;
     ``joint_state`` and ``adapt_state`` carry the integer codes of
     :class:`vcs_fmu.JointState` and :class:`vcs_fmu.AdaptState`. ``signals``
     packs every other output in one vector of size 10 n + 4 (in the order of

@@ -60,21 +60,34 @@ def _fa(summary: dict | None) -> str:
     return str(len(summary.get("false_alarms", [])))
 
 
+def _paper_adaptive(t: dict):
+    """The paper's adaptive sensor of a test: the preset "paper" (an evaluation from
+    before it existed: "adaptive")."""
+    return t["paper"] if t.get("paper") is not None else t["adaptive"]
+
+
+def _default_sensor(t: dict):
+    """The default sensor of a test (the cycle envelope on): "adaptive" beside the
+    paper's preset, else "envelope"."""
+    return t.get("adaptive") if t.get("paper") is not None else t.get("envelope")
+
+
 def table1(ev: dict) -> list[str]:
-    """Table 1: detection times basic vs adaptive, ours and the paper's."""
+    """Table 1: detection times basic vs adaptive (the paper's sensor, preset "paper"),
+    ours and the paper's; the observer's and the default sensor's beside them."""
     lines = ["| Performed test | DT adapt (s) | DT basic (s) | Reduction % | "
              "paper DT adapt (s) | paper DT basic (s) | paper reduction % | "
-             "observer DT (s) | envelope DT (s) |",
+             "observer DT (s) | default sensor DT (s) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for t in ev["tests"]:
         if t["table"] != 1:
             continue
-        a, b = _dt(t["adaptive"]), _dt(t["basic"])
+        a, b = _dt(_paper_adaptive(t)), _dt(t["basic"])
         red = reduction_pct(b, a)
         lines.append(f"| {t['label']} | {_s(a)} | {_s(b)} | {_f(red, 1)} | "
                      f"{_s(t.get('paper_dt_adapt_s'))} | {_s(t.get('paper_dt_basic_s'))} | "
                      f"{_f(t.get('paper_reduction_pct'), 1)} | {_s(_dt(t.get('observer')))} | "
-                     f"{_s(_dt(t.get('envelope')))} |")
+                     f"{_s(_dt(_default_sensor(t)))} |")
     return lines
 
 
@@ -94,15 +107,16 @@ def table2(ev: dict) -> list[str]:
 
 
 def table3(ev: dict) -> list[str]:
-    """Table 3: detection times per material (adaptive), ours and the paper's."""
+    """Table 3: detection times per material (adaptive: the preset "paper"), ours and the
+    paper's; the observer's and the default sensor's beside them."""
     lines = ["| Performed test | DT adapt (s) | paper DT adapt (s) | DT basic (s) | "
-             "observer DT (s) | envelope DT (s) |", "|---|---|---|---|---|---|"]
+             "observer DT (s) | default sensor DT (s) |", "|---|---|---|---|---|---|"]
     for t in ev["tests"]:
         if t["table"] != 3:
             continue
-        lines.append(f"| {t['label']} | {_s(_dt(t['adaptive']))} | "
+        lines.append(f"| {t['label']} | {_s(_dt(_paper_adaptive(t)))} | "
                      f"{_s(t.get('paper_dt_adapt_s'))} | {_s(_dt(t['basic']))} | "
-                     f"{_s(_dt(t.get('observer')))} | {_s(_dt(t.get('envelope')))} |")
+                     f"{_s(_dt(t.get('observer')))} | {_s(_dt(_default_sensor(t)))} |")
     return lines
 
 
@@ -112,14 +126,14 @@ def table4(ev: dict) -> list[str]:
              "|---|---|---|---|---|---|---|---|"]
     for who in ("ours", "paper", "envelope"):
         for t in ev["tests"]:
-            if t["table"] != 3 or (who == "envelope" and t.get("envelope") is None):
+            if t["table"] != 3 or (who == "envelope" and _default_sensor(t) is None):
                 continue
             if who == "paper":
                 axes = t.get("paper_axes_adapt") or []
             else:
-                c = _first(t["adaptive" if who == "ours" else "envelope"])
+                c = _first(_paper_adaptive(t) if who == "ours" else _default_sensor(t))
                 axes = c["axes_detected"] if c else []
-            title = "Envelope (ours)" if who == "envelope" else f"Adaptive ({who})"
+            title = "Default sensor (ours)" if who == "envelope" else f"Adaptive ({who})"
             lines.append(f"| {title} | {t['label']} | {_axes_cells(axes)} |")
     return lines
 
