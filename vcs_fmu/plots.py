@@ -129,6 +129,40 @@ def _states(ax, time: np.ndarray, states: np.ndarray, t0: float = -np.inf,
         ax.axvspan(time[a], time[b - 1] + dt, color=STATE_COLOURS[s][1], lw=0, zorder=0)
 
 
+#: Colour of the band along the bottom edge of a joint panel where neither test ran.
+BLIND_COLOUR = "0.25"
+
+
+def _blind(ax, time: np.ndarray, blind: np.ndarray, t0: float = -np.inf,
+           t1: float = np.inf) -> None:
+    """A band along the bottom edge of ``ax`` over the samples where neither the paper's
+    test nor the cycle envelope tested the joint (within [t0, t1])."""
+    time = np.asarray(time)
+    blind = np.asarray(blind, dtype=bool)
+    if time.size == 0 or not blind.any():
+        return
+    dt = float(time[1] - time[0]) if time.size > 1 else 1.0
+    edges = np.diff(np.concatenate(([0], blind.astype(np.int8), [0])))
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+        if time[b - 1] + dt < t0 or time[a] > t1:
+            continue
+        ax.axvspan(time[a], time[b - 1] + dt, ymin=0.0, ymax=0.04, color=BLIND_COLOUR, lw=0,
+                   zorder=1)
+
+
+def blind_samples(signals: dict, joint: int, hold_s: float = 0.0) -> np.ndarray | None:
+    """Samples of ``joint`` (0-based) that neither test tested: the paper's test is off in
+    the moving state (eq. 3), on an input fault and in the start-up hold, the envelope
+    when ``envelope_tested`` is 0. None when the signals lack the envelope's output."""
+    if "envelope_tested" not in signals or "joint_state" not in signals:
+        return None
+    time = np.asarray(signals["time"])
+    state = np.rint(np.asarray(signals["joint_state"])[:, joint])
+    fault = np.asarray(signals.get("input_fault", np.zeros_like(signals["joint_state"])))
+    paper = (state != 1) & (fault[:, joint] < 0.5) & (time >= hold_s - 1e-9)
+    return ~paper & ~(np.asarray(signals["envelope_tested"])[:, joint] > 0.5)
+
+
 def _state_handles(prefix: str = "") -> list:
     return [Patch(color=c, label=f"{prefix}{name}", ec="0.7") for name, c in STATE_COLOURS.values()]
 
@@ -281,10 +315,12 @@ def whole_run_title(title: str, shown: float, duration: float) -> str:
 
 
 def _joint_panel(ax, time, res, thr, ident, col, state, t0, t1, markers,
-                 max_points: int | None) -> None:
+                 max_points: int | None, blind=None) -> None:
     sel = (time >= t0) & (time <= t1)
     t = time[sel]
     _states(ax, t, state[sel], t0, t1)
+    if blind is not None:
+        _blind(ax, t, blind[sel], t0, t1)
     lines = np.column_stack([np.abs(res[sel]), thr[sel]]
                             + ([ident[sel]] if ident is not None else []))
     td, ld = (t, lines) if max_points is None else minmax_decimate(t, lines, max_points)
@@ -317,15 +353,19 @@ def joint_figure(signals: dict, result: dict, title: str, duration_s: float, joi
             None if ident is None else np.asarray(ident)[:, i],
             np.asarray(signals["collision"])[:, i] > 0.5,
             np.asarray(signals["joint_state"])[:, i])
+    hold = (result.get("sensor_params") or {}).get("startup_hold_s", 0.0) or 0.0
+    blind = blind_samples(signals, i, hold)
+    if blind is not None:
+        states = states + [Patch(color=BLIND_COLOUR, label="neither test (blind)")]
     fig, (top,), zooms = panels_figure(len(windows))
-    _joint_panel(top, time, *args, 0.0, shown, markers, max_points)
+    _joint_panel(top, time, *args, 0.0, shown, markers, max_points, blind)
     top.set_title(whole_run_title(f"{title} axis {i + 1}", shown, duration_s), fontsize=10)
     top.set_ylabel("current (A)")
     handles, _ = top.get_legend_handles_labels()
     top.legend(handles=handles + marker_handles(markers) + states, fontsize=7,
                loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)
     for j, (ax, (t0, t1)) in enumerate(zip(zooms, windows, strict=True)):
-        _joint_panel(ax, time, *args, t0, t1, markers, None)
+        _joint_panel(ax, time, *args, t0, t1, markers, None, blind)
         ax.set_title(zoom_title(result, j, n_col), fontsize=9)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("current (A)")
