@@ -28,13 +28,15 @@ def hour():
 
 
 def params_for(trace, mode):
-    base = dict(n_joints=6, learning_cycles=3, cycle_period_s=trace.cycle_period_s)
-    return SensorParams(**base, alpha=1.0 if mode == "basic" else 1.1)
+    """"basic" and "paper": the paper's sensors as published (the presets); "adaptive":
+    the default sensor (the cycle envelope on)."""
+    p = SensorParams(n_joints=6, learning_cycles=3, cycle_period_s=trace.cycle_period_s)
+    return {"basic": p.basic(), "paper": p.paper(), "adaptive": p}[mode]
 
 
 def request(trace, mode):
     req = np.zeros(len(trace.time), dtype=bool)
-    if mode == "adaptive":
+    if mode != "basic":
         req[5:] = True                      # adaptation requested at the start
     return req
 
@@ -54,7 +56,7 @@ def collision_at_minute(trace, minute):
     return onset, inject_collision(trace, onset, joints=(1, 2), rise_a_per_s=30.0, peak_a=2.0)
 
 
-@pytest.mark.parametrize("mode", ["basic", "adaptive"])
+@pytest.mark.parametrize("mode", ["basic", "paper", "adaptive"])
 def test_an_hour_of_work_cell_has_no_false_alarm(hour, mode):
     sensor, out = run(hour, mode)
     assert not out.collision_any.any()
@@ -62,6 +64,8 @@ def test_an_hour_of_work_cell_has_no_false_alarm(hour, mode):
     ratio = np.where(tested, np.abs(out.residue) / out.threshold, 0.0)
     assert ratio.max() < 1.0
     if mode == "adaptive":
+        assert sensor.envelope_mode == 3           # the cycle envelope armed to the end
+    if mode != "basic":
         assert sensor.set_time is not None and sensor.set_time < 120.0
         applied = out.coll_bias[int(round(sensor.set_time / sensor.params.dt))]
         assert np.all(applied < 0.5)          # the learned sensitivity, far below Coll_bias0
@@ -69,7 +73,7 @@ def test_an_hour_of_work_cell_has_no_false_alarm(hour, mode):
         assert sensor.set_time is None and np.all(out.coll_bias == 1.0)
 
 
-@pytest.mark.parametrize("mode", ["basic", "adaptive"])
+@pytest.mark.parametrize("mode", ["basic", "paper", "adaptive"])
 def test_a_collision_at_minute_60_is_detected_as_the_same_at_minute_2(hour, mode):
     delays, axes = [], []
     for minute in (2, 60):
@@ -80,7 +84,8 @@ def test_a_collision_at_minute_60_is_detected_as_the_same_at_minute_2(hour, mode
         flagged = np.flatnonzero(out.collision_any[k0:k0 + 500])
         assert flagged.size, f"minute {minute}: missed"
         delays.append(int(flagged[0]))
-        axes.append(np.flatnonzero(out.collision[k0 + flagged[0]]).tolist())   # first axes
+        first = k0 + flagged[0]                 # the axes flagged in the first 10 ms
+        axes.append(np.flatnonzero(out.collision[first:first + 10].any(axis=0)).tolist())
     assert abs(delays[1] - delays[0]) <= 10, delays          # ms
     assert max(delays) <= 100
     assert axes[0] == axes[1]
