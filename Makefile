@@ -14,7 +14,8 @@ C_SOURCES := $(wildcard vcs_fmu/csrc/*.[ch] drake_plant/plant/csrc/*.[ch] fmu_bu
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml setup.py vcs_fmu/native.py $(C_SOURCES)
+$(STAMP): pyproject.toml setup.py vcs_fmu/native.py fmu_build/native_binary.py \
+		drake_plant/plant/native_library.py $(C_SOURCES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,docs]'
@@ -22,16 +23,20 @@ $(STAMP): pyproject.toml setup.py vcs_fmu/native.py $(C_SOURCES)
 
 native: $(STAMP)
 	$(PY) -m vcs_fmu.native
+	$(PY) -m drake_plant.plant.native_library
+	$(PY) -m fmu_build.native_binary
 
 demo: $(STAMP)
 	$(VENV)/bin/vcs simulate scenarios/default.toml --out out/demo
 
+# The suite runs over every core (pytest-xdist), one test file per worker at a time:
+# a file's module fixtures (a built testbed, the site) are made once.
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -n auto --dist loadfile -m "not slow"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -12,7 +12,7 @@
    the C sources (the core from ``vcs_fmu/csrc``, the model and FMI wrappers
    from ``fmu_build/csrc``) and, for FMI 3, ``sources/buildDescription.xml``;
 3. the binary built with the package for this FMI version
-   (:func:`vcs_fmu.native.fmu_binary_path`; the same for any number of joints)
+   (:func:`fmu_build.native_binary.fmu_binary_path`; the same for any number of joints)
    goes into ``binaries/<platform>/``: no compiler needed. With ``compile=True``
    (``vcs build-fmu --compile``) the staged sources are compiled instead, with
    the machine's C compiler against the FMI headers that ship with fmpy;
@@ -25,22 +25,27 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import zipfile
 from pathlib import Path
 
 from fmu_build import model_description as md
-from fmu_build.variables import build_variables, check_units_cover_params
-from vcs_fmu.ccore import cache_dir
-from vcs_fmu.native import (
+from fmu_build.documentation import documentation_html
+from fmu_build.native_binary import (
     FMI_HEADERS,
-    find_c_compiler,
     fmu_binary_path,
     fmu_compile_command,
-    shared_library_suffix,
     stage_fmu_sources,
+)
+from fmu_build.variables import build_variables, check_units_cover_params
+from vcs_fmu.native import (
+    CORE,
+    cache_dir,
+    compile_to,
+    find_c_compiler,
+    require_c_compiler,
+    shared_library_suffix,
 )
 from vcs_fmu.outputs import OutputError, check_output_file
 from vcs_fmu.params import SensorParams
@@ -65,7 +70,6 @@ __all__ = [
 ]
 
 HERE = Path(__file__).resolve().parent
-CORE_SRC = HERE.parent / "vcs_fmu" / "csrc"
 #: Joints of ``vcs build-fmu`` when neither --joints nor --params says.
 DEFAULT_JOINTS = 6
 #: FMI version of ``vcs build-fmu`` without --fmi-version.
@@ -117,11 +121,12 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
         blob += (sources / name).read_bytes()
     blob += str(buffer_capacity).encode()
     blob += b"/" + str(envelope_capacity).encode()
-    token = md.instantiation_token(fmi_version, variables, blob)
+    body = md.variables_table_body(variables, n_joints, buffer_capacity, envelope_capacity)
+    token = md.instantiation_token(fmi_version, variables, blob, body)
     resources = stage / "resources"
     resources.mkdir(exist_ok=True)
-    (resources / "vcs_variables.txt").write_text(
-        md.variables_table(variables, n_joints, token, buffer_capacity, envelope_capacity))
+    (resources / "vcs_variables.txt").write_text(md.variables_table(token, body),
+                                                  encoding="utf-8", newline="\n")
     if fmi_version == "2":
         xml = md.model_description_fmi2(variables, token, params.dt)
     else:
@@ -130,29 +135,26 @@ def stage_sources(stage: Path, n_joints: int, fmi_version: str,
     (stage / "modelDescription.xml").write_bytes(xml)
     doc = stage / "documentation"
     doc.mkdir(exist_ok=True)
-    (doc / "index.html").write_text(_documentation(n_joints, fmi_version, integer_enum_copies))
+    (doc / "index.html").write_text(
+        documentation_html(variables, n_joints, fmi_version, params.dt, md.DESCRIPTION,
+                           integer_enum_copies), encoding="utf-8")
     return token, params.dt
 
 
 def compile_binary(stage: Path, fmi_version: str, cc: str | None = None,
                    extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile ``stage/sources`` into ``stage/binaries/<platform>/<id><suffix>``."""
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
-                         "(e.g. apt-get install gcc) or set CC")
+    cc = require_c_compiler("the FMU from its sources", cc)
     out_dir = stage / "binaries" / platform_dir(fmi_version)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / (md.MODEL_IDENTIFIER + shared_library_suffix())
-    cmd = fmu_compile_command(stage / "sources", cc, lib, extra_flags)
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise BuildError(f"compiling the FMU failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    compile_to(lambda part: fmu_compile_command(stage / "sources", cc, part, extra_flags), lib,
+               "the FMU")
     return lib
 
 
 def copy_binary(stage: Path, fmi_version: str) -> Path:
-    """Put the prebuilt binary (:func:`vcs_fmu.native.fmu_binary_path`) into
+    """Put the prebuilt binary (:func:`fmu_build.native_binary.fmu_binary_path`) into
     ``stage/binaries/<platform>/``."""
     prebuilt = fmu_binary_path(fmi_version)
     out_dir = stage / "binaries" / platform_dir(fmi_version)
@@ -215,7 +217,7 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     compile : bool
         Compile the binary from the FMU's sources with the machine's C compiler,
         instead of packing the binary built with the package (the same for every
-        number of joints, read from :func:`vcs_fmu.native.fmu_binary_path`).
+        number of joints, read from :func:`fmu_build.native_binary.fmu_binary_path`).
 
     Returns
     -------
@@ -247,9 +249,8 @@ def build_fmu(out: str | Path = "VirtualCollisionSensor.fmu", n_joints: int = 6,
     out = Path(out)
     if out.suffix.lower() != ".fmu":
         raise ValueError(f"out: an FMU file name ends in .fmu, got {str(out)!r}")
-    if compile and (cc or find_c_compiler()) is None:
-        raise ValueError("no C compiler found (looked for $CC, cc, gcc, clang): install one "
-                         "(e.g. apt-get install gcc) or set CC")
+    if compile:
+        cc = require_c_compiler("the FMU from its sources", cc)
     check_output_file(out)
     with tempfile.TemporaryDirectory(prefix="vcs-fmu-") as tmp:
         stage = Path(tmp) / "fmu"
@@ -291,8 +292,9 @@ def sensor_fmu_path(n_joints: int, fmi_version: str = "2") -> Path:
     sources, this package, and the parameters and signals of ``vcs_fmu``.
     """
     digest = hashlib.sha256()
-    files = (sorted(CORE_SRC.glob("*.[ch]")) + sorted(HERE.rglob("*.[chp]*"))
-             + [CORE_SRC.parent / "params.py", CORE_SRC.parent / "signals.py"])
+    core = CORE.src_dir
+    files = (sorted(core.glob("*.[ch]")) + sorted(HERE.rglob("*.[chp]*"))
+             + [core.parent / "params.py", core.parent / "signals.py"])
     for p in files:
         if p.is_file() and p.suffix in (".c", ".h", ".py"):
             digest.update(p.read_bytes())
@@ -340,33 +342,7 @@ def cli_build_fmu(args) -> int:
         print(f"vcs build-fmu: error: {exc}", file=sys.stderr)
         return 1
     extra = ", Integer copies of the enumeration outputs" if copies else ""
-    print(f"{path}: FMI {version}.0 co-simulation FMU, {n} joints{extra}, "
+    joints = "1 joint" if n == 1 else f"{n} joints"
+    print(f"{path}: FMI {version}.0 co-simulation FMU, {joints}{extra}, "
           f"binary for {platform_dir(version)}, sources included; fmpy validation: no problems")
     return 0
-
-
-def _documentation(n_joints: int, fmi_version: str, integer_enum_copies: bool = False) -> str:
-    copies = ("<p>joint_state_code and adapt_state_code: Integer copies of the enumeration "
-              "outputs joint_state and adapt_state, for importers that drop enumerations.</p>"
-              if integer_enum_copies else "")
-    return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>VirtualCollisionSensor</title></head>
-<body>
-<h1>Virtual collision sensor (FMI {fmi_version}.0 co-simulation, {n_joints} joints)</h1>
-<p>{md.DESCRIPTION}</p>
-<p>Inputs per joint: measured_current, model_current (A); adapt_request (its rising edge
-starts Init, Learning, Set and Adapt), supervision_scale, acknowledge (its rising edge after
-a stop says the latest flagged episode was no collision). Outputs: residue, model_error,
-coll_bias, threshold, threshold_ident (A), collision, joint_state, input_fault,
-envelope_collision, envelope_tested per joint; collision_any, adapt_state, envelope_standby,
-envelope_armed, input_fault_any (envelope_*: the cycle envelope beyond the paper, parameter
-cycle_envelope, on by default; the preset "paper" switches it off). Parameters: the fields of
-vcs_fmu.SensorParams.</p>
-<p>The sensor samples every <code>dt</code>: a communication step must be a whole multiple of
-dt; the inputs are held over the step and every internal sample is run. The outputs after a
-step are those of its last sample (sample-and-hold, no direct feedthrough).</p>
-<p>n_joints is a constant ({n_joints}): the FMU's arrays are sized for it when it is
-instantiated (resources/vcs_variables.txt).</p>
-{copies}
-</body></html>
-"""

@@ -28,7 +28,6 @@ __all__ = [
     "build_variables",
     "check_units_cover_params",
     "param_descriptions",
-    "sensor_start_values",
 ]
 
 #: Unit of every parameter ("" for dimensionless or integer).
@@ -232,9 +231,12 @@ def build_variables(n_joints: int, fmi_version: str,
     for sig in INPUTS:
         typ = FMI_TYPES[sig.kind]
         zero = bool(sig.default) if typ == "Boolean" else float(sig.default)
-        # Real inputs are continuous-time signals the FMU samples at the communication
-        # points (fmpy 0.3.32 cannot feed array inputs declared discrete)
-        variability = "continuous" if typ == "Real" else "discrete"
+        # the currents are continuous-time signals the FMU samples at the communication
+        # points (fmpy 0.3.32 cannot feed array inputs declared discrete); a scalar input
+        # is a mode held between changes (supervision_scale: 1, 0 or a scale per move):
+        # discrete (fmpy 0.3.32 cannot feed FMI 3 arrays and a scalar of one type as
+        # continuous inputs together)
+        variability = "continuous" if typ == "Real" and sig.per_joint else "discrete"
         add(sig.name, typ, sig.per_joint, "input", variability, None,
             [zero] * sig.size(n), sig.unit, sig.enum, sig.description)
     for sig in FMU_OUTPUTS:
@@ -271,13 +273,3 @@ def check_units_cover_params() -> None:
     if missing:
         raise KeyError(f"{missing[0]}: SensorParams field without a unit in "
                        "fmu_build.variables.PARAM_UNITS")
-
-
-def sensor_start_values(params: SensorParams) -> dict:
-    """Every SensorParams field as an FMU start value (per-joint fields as vectors).
-
-    ``n_joints`` is left out: it is the FMU's constant, fixed when it is built.
-    """
-    values = params.to_dict()
-    del values["n_joints"]
-    return values

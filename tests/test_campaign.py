@@ -108,7 +108,7 @@ def test_bad_campaign_file_gets_a_one_line_error_naming_file_section_and_key(
 
 
 def test_cli_prints_a_bad_campaign_file_as_one_line_with_status_2(tmp_path, capsys):
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     path = _write(tmp_path, 'method = "latin"\n')
     assert main(["campaign", str(path), "--out", str(tmp_path / "o")]) == 2
@@ -277,7 +277,7 @@ def test_the_envelope_detector_gives_rows_and_results_on_the_tiny_campaign(tmp_p
 def test_case_k_reruns_one_case_alone_with_the_same_rows(serial_run, tmp_path, capsys):
     import shutil
 
-    from vcs_fmu.cli import main
+    from vcs_cli import main
 
     out = tmp_path / "copy"
     shutil.copytree(serial_run[0], out)
@@ -326,6 +326,22 @@ def test_every_worker_imports_the_testbed_before_the_first_task_and_closes_in_th
         engine.close(wait=False)
     engine.wait_closed()
     assert engine.client is None and engine.cluster is None and cluster.status.name == "closed"
+
+
+@pytest.mark.skipif("forkserver" not in __import__("multiprocessing").get_all_start_methods(),
+                    reason="no fork server on this platform")
+def test_local_workers_are_forked_from_a_server_that_imported_the_testbed():
+    """The workers' parent is the fork server (not this process, which spawns otherwise),
+    and the server imported the warm-up modules: forked workers start with them."""
+    import multiprocessing
+    import os
+
+    from drake_plant.evaluation.engine import Engine
+
+    with Engine(workers=2, warm_up=C.WORKER_MODULES) as engine:
+        parents = set(engine.client.run(os.getppid).values())
+    assert os.getpid() not in parents and len(parents) == 1
+    assert set(multiprocessing.forkserver._forkserver._preload_modules) >= set(C.WORKER_MODULES)
 
 
 def test_workers_that_cannot_import_the_project_stop_the_campaign_at_the_start():

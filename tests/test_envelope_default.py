@@ -14,7 +14,7 @@ import pytest
 from vcs_fmu import SensorParams
 from vcs_fmu.ccore import CSensor, find_c_compiler
 from vcs_fmu.envelope import ARMED
-from vcs_fmu.synthetic import (
+from vcs_fmu.testing.synthetic import (
     JointMotion,
     OneLinkJoints,
     RealRobot,

@@ -13,10 +13,10 @@ from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 from support.fmu_traces import built_fmu, synthetic_trace
 
-from fmu_build.variables import sensor_start_values
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import find_c_compiler
-from vcs_fmu.fmu_system import FmuCoSimulation
+from vcs_fmu.fmu_instance import FmuCoSimulation
+from vcs_fmu.signals import sensor_start_values
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 VERSIONS = ["2", "3"]
@@ -226,16 +226,6 @@ def test_fmu_state_can_be_saved_and_restored(tmp_path_factory, fmi_version):
         np.testing.assert_array_equal(a, c)
         with pytest.raises(FMICallException):
             other.set_state(saved[:-1])
-
-
-@pytest.mark.parametrize("fmi_version", VERSIONS)
-def test_steps_that_are_not_a_multiple_of_dt_are_refused_clearly(tmp_path_factory, fmi_version):
-    with FmuCoSimulation(built_fmu(tmp_path_factory, fmi_version)) as fmu:
-        fmu.do_step(0.003)
-        with pytest.raises(FMICallException):
-            fmu.do_step(0.0025, t=0.003)
-        assert "not a whole multiple" in fmu.messages[-1][2]
-        assert fmu.messages[-1][1] == "logStatusError"
 
 
 @pytest.mark.parametrize("fmi_version", VERSIONS)

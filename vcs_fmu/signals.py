@@ -7,7 +7,7 @@ vector (:mod:`vcs_fmu.drake`), the ctypes structures of the C core binding
 (:mod:`vcs_fmu.ccore`), the FMU's variables (:mod:`fmu_build.variables`).
 The C tables that repeat the order (``VcsJointOutput``, ``VcsTraceBuffers``
 and ``vcs_sensor_outputs_packed`` in ``vcs_core``, ``JOINT_OUTPUTS`` in
-``vcs_model.c``) are checked against it by ``tests/test_signals.py``.
+``vcs_model_variables.c``) are checked against it by ``tests/test_signals.py``.
 
 Orders
 ------
@@ -39,6 +39,7 @@ __all__ = [
     "names",
     "packed_size",
     "packed_slices",
+    "sensor_start_values",
     "unpack_signals",
 ]
 
@@ -178,3 +179,14 @@ def unpack_signals(data: np.ndarray, n_joints: int) -> dict[str, np.ndarray]:
         sl = slices[s.name]
         out[s.name] = data[:, sl] if s.per_joint else data[:, sl.start]
     return out
+
+
+def sensor_start_values(params) -> dict:
+    """Every ``SensorParams`` field of ``params`` as an FMU start value, by variable name
+    (per-joint fields as vectors): the FMU's parameters are named as the fields.
+
+    ``n_joints`` is left out: it is the FMU's constant, fixed when it is built.
+    """
+    values = params.to_dict()
+    del values["n_joints"]
+    return values

@@ -110,15 +110,15 @@ def program_trace(n_joints: int = 6, cycles: int = 7, adapt_request_time_s: floa
                   bump_from_cycle: int | None = None,
                   dwell_offset_after_s: float | None = None,
                   acknowledge_at_s: tuple[float, ...] = (), **program) -> Trace:
-    """A cyclic program with dwells and random waits (``vcs_fmu.synthetic.program_currents``),
-    short moves by default; optionally a held collision (2.5 A reached in 80 ms on joints 1
-    and 2, 0-based) from the middle of the first move that starts after
-    ``collision_after_s``, NaN samples on joint 0, a 1 A bump of 60 ms on joint 1 in the
-    middle of the second move of every cycle from ``bump_from_cycle`` on (a false alarm
-    that recurs), +0.3 A on joint 0 from the middle of the first dwell after
-    ``dwell_offset_after_s`` (an offset that appears while the arm is still), and the
-    acknowledge input high for 0.1 s from each of ``acknowledge_at_s``."""
-    from vcs_fmu.synthetic import add_offset, inject_collision, program_currents
+    """A cyclic program with dwells and random waits
+    (``vcs_fmu.testing.synthetic.program_currents``), short moves by default; optionally a
+    held collision (2.5 A reached in 80 ms on joints 1 and 2, 0-based) from the middle of
+    the first move that starts after ``collision_after_s``, NaN samples on joint 0, a 1 A
+    bump of 60 ms on joint 1 in the middle of the second move of every cycle from
+    ``bump_from_cycle`` on (a false alarm that recurs), +0.3 A on joint 0 from the middle
+    of the first dwell after ``dwell_offset_after_s`` (an offset that appears while the arm
+    is still), and the acknowledge input high for 0.1 s from each of ``acknowledge_at_s``."""
+    from vcs_fmu.testing.synthetic import add_offset, inject_collision, program_currents
 
     kw = dict(moves=3, move_s=(0.25, 0.4), dwell_s=0.12, wait_s=(0.0, 0.3), seed=2)
     kw.update(program)
