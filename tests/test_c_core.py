@@ -221,7 +221,7 @@ def test_packed_outputs_are_the_last_sample_in_the_signals_layout():
     tr = synthetic_trace(n_joints=3, duration_s=7.0, collision_time_s=5.0)
     p = SensorParams(n_joints=3)
     c = CSensor(p)
-    packed = np.zeros(9 * 3 + 3)
+    packed = np.zeros(10 * 3 + 4)
     ref = VirtualCollisionSensor(p)
     seen_collision = False
     for k in range(tr.measured_current.shape[0]):
@@ -233,8 +233,9 @@ def test_packed_outputs_are_the_last_sample_in_the_signals_layout():
             continue
         expect = np.concatenate([out.residue, out.model_error, out.coll_bias, out.threshold,
                                  out.threshold_ident, out.collision, out.joint_state,
-                                 out.input_fault, out.envelope_collision,
-                                 [out.collision_any, out.adapt_state, out.envelope_standby]])
+                                 out.input_fault, out.envelope_collision, out.envelope_tested,
+                                 [out.collision_any, out.adapt_state, out.envelope_standby,
+                                  out.envelope_armed]])
         np.testing.assert_array_equal(packed, expect.astype(float))
         seen_collision |= bool(out.collision_any)
     assert seen_collision          # the flags are compared set, not only clear
