@@ -13,10 +13,12 @@ from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.drake import CoreCollisionSensorSystem, VirtualCollisionSensorSystem
 from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 
-PORTS_IN = ["measured_current", "model_current", "adapt_request", "supervision_scale"]
+PORTS_IN = ["measured_current", "model_current", "adapt_request", "supervision_scale",
+            "acknowledge"]
 PORTS_OUT = ["residue", "model_error", "coll_bias", "threshold", "threshold_ident", "collision",
              "collision_any", "joint_state", "adapt_state", "input_fault",
-             "envelope_collision", "envelope_standby", "signals"]
+             "envelope_collision", "envelope_tested", "envelope_standby", "envelope_armed",
+             "signals"]
 
 
 SYSTEMS = [VirtualCollisionSensorSystem, CoreCollisionSensorSystem]

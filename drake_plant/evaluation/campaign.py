@@ -50,12 +50,15 @@ def _outcome_row(campaign, k, sensor, out, rec, wall_s) -> dict[str, Any]:
     delays = [c["detection_delay"] for c in cols if c["detected"]]
     forces = [c["force_at_detection_n"] for c in cols
               if c.get("force_at_detection_n") is not None]
+    cov = out.get("coverage")
     return _row(campaign, k, sensor, status="ok", n_collisions=len(cols),
                 detected=all(c["detected"] for c in cols) if cols else None,
                 detection_delay=max(delays) if delays else None,
                 force_at_detection=max(forces) if forces else None,
                 false_alarms=len(out["false_alarms"]), simulated_s=rec.duration_s,
-                wall_s=wall_s)
+                wall_s=wall_s,
+                blind=max(j["neither"] for j in cov["joints"]) if cov else None,
+                envelope_armed_s=cov["envelope_armed_s"] if cov else None)
 
 
 def _error(exc: BaseException) -> str:

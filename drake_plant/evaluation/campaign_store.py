@@ -20,8 +20,11 @@ __all__ = ["ROW_COLUMNS", "ResultStore", "write_text"]
 _JSON_DEFAULT = functools.partial(json_default, unknown=str)
 
 #: The columns of ``cases.parquet`` before the factor columns (DESIGN.md, "Campaigns").
+#: ``blind``: the largest fraction of a joint's samples that neither test tested
+#: (``coverage`` of the case's result.json); ``envelope_armed_s``: the envelope's armed time.
 ROW_COLUMNS = ("case", "sensor", "status", "error", "n_collisions", "detected",
-               "detection_delay", "force_at_detection", "false_alarms", "simulated_s", "wall_s")
+               "detection_delay", "force_at_detection", "false_alarms", "simulated_s", "wall_s",
+               "blind", "envelope_armed_s")
 
 
 # -- the results on disk -------------------------------------------------------------------
@@ -32,7 +35,8 @@ def _arrow_schema(campaign: Campaign):
               ("error", pa.string()), ("n_collisions", pa.int64()), ("detected", pa.bool_()),
               ("detection_delay", pa.float64()), ("force_at_detection", pa.float64()),
               ("false_alarms", pa.int64()), ("simulated_s", pa.float64()),
-              ("wall_s", pa.float64())]
+              ("wall_s", pa.float64()), ("blind", pa.float64()),
+              ("envelope_armed_s", pa.float64())]
     for i, f in enumerate(campaign.factors):
         vals = [c[i] for c in campaign.cases]
         if all(isinstance(v, bool) for v in vals):

@@ -74,7 +74,7 @@ def sensor_detector(name: str, adaptive: bool, description: str = "",
     def score(sc: Scenario, rec, campaign: Any) -> dict:
         from drake_plant.evaluation.tasks import envelope_standby, force_at
         from vcs_fmu.interface import make_sensor
-        from vcs_fmu.results import score_detections
+        from vcs_fmu.results import CoverageLog, score_detections
 
         params = rec.params.replace(**param_changes) if param_changes else rec.params
         sensor = make_sensor(campaign.replay, params)
@@ -84,6 +84,9 @@ def sensor_detector(name: str, adaptive: bool, description: str = "",
                                      window_s=rec.window_s)
         for c in cols:
             c["force_at_detection_n"] = force_at(rec, c)
+        coverage = CoverageLog(params.n_joints, params.startup_hold_s)
+        coverage.add(trace.time, trace.joint_state, trace.input_fault, trace.envelope_tested,
+                     trace.envelope_armed)
         return {"sensor": f"{name} ({campaign.replay}, replayed)", "collisions": cols,
                 "false_alarms": fas, "sensor_params": params.to_dict(),
                 "adaptation": {"requested": adaptive, "set_time": sensor.set_time,
@@ -91,7 +94,8 @@ def sensor_detector(name: str, adaptive: bool, description: str = "",
                                if len(trace.time) else None},
                 "envelope_standby": envelope_standby(params, trace.envelope_standby, rec.dt,
                                                      float(rec.time[0]) if len(rec.time)
-                                                     else 0.0)}
+                                                     else 0.0),
+                "coverage": coverage.record()}
 
     return Detector(name, description or f"virtual sensor, adaptive={adaptive}, "
                     f"changes {param_changes}", score)
