@@ -177,7 +177,8 @@ def _envelope_record(sig: dict, params) -> dict | None:
     on = params is not None and params.cycle_envelope and "envelope_standby" in sig
     log = EnvelopeLog(bool(on))
     if on:
-        log.add(sig["time"], sig["envelope_standby"], sig["envelope_collision"] > 0.5)
+        log.add(sig["time"], sig["envelope_standby"], sig["envelope_collision"] > 0.5,
+                np.asarray(sig["envelope_armed"]) > 0.5 if "envelope_armed" in sig else None)
     return log.record()
 
 

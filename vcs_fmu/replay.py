@@ -407,7 +407,8 @@ def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
             run.flags.add(k, time, tr.collision, adapt)
             if run.envelope is None:
                 run.envelope = EnvelopeLog(run.params.cycle_envelope)
-            run.envelope.add(time, tr.envelope_standby, tr.envelope_collision)
+            run.envelope.add(time, tr.envelope_standby, tr.envelope_collision,
+                             tr.envelope_armed)
             if run.coverage is None:
                 run.coverage = CoverageLog(run.params.n_joints, run.params.startup_hold_s)
             run.coverage.add(time, tr.joint_state, tr.input_fault, tr.envelope_tested,

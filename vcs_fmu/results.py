@@ -220,10 +220,13 @@ class EnvelopeLog:
         self.flagged = 0
         self.first_flag: float | None = None
 
-    def add(self, time, standby, envelope_collision) -> None:
+    def add(self, time, standby, envelope_collision, armed=None) -> None:
+        """One block; ``armed`` (T,), the ``envelope_armed`` output, tells a stand-down
+        after arming from one before (without it, only a re-arm or a flag tells)."""
         if not self.enabled or len(time) == 0:
             return
         sb = np.asarray(standby, bool).reshape(-1)
+        was_armed = None if armed is None else np.asarray(armed, bool).reshape(-1)
         dt = float(time[1] - time[0]) if len(time) > 1 else 0.0
         self.standby_s += float(sb.sum()) * dt
         flags = np.asarray(envelope_collision, bool)
@@ -233,6 +236,8 @@ class EnvelopeLog:
         self.flagged += int(flags.sum())
         edges = np.flatnonzero(np.diff(np.concatenate(([self.prev], sb)).astype(np.int8)))
         for k in edges:
+            if sb[k] and was_armed is not None and was_armed[:k].any():
+                self.ever_armed = True
             if sb[k]:
                 reason = ("the model currents left the learned program" if self.ever_armed
                           else "the program had not repeated by the end of the learning time")
@@ -240,7 +245,7 @@ class EnvelopeLog:
             else:
                 self.up.append(float(time[k]))
                 self.ever_armed = True
-        if flags.any():
+        if flags.any() or (was_armed is not None and was_armed.any()):
             self.ever_armed = True
         self.prev = bool(sb[-1])
 
