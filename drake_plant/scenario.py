@@ -291,12 +291,15 @@ class Reaction(_Section):
 
 
 class Run(_Section):
-    """``[run]``: how long (default 5 cycles), the adaptation request, ground truth, solver."""
+    """``[run]``: how long (default 5 cycles), the adaptation request, the operator's
+    acknowledge (``acknowledge_s``: times at which the sensor's ``acknowledge`` input is
+    raised for 0.1 s), ground truth, solver."""
 
     cycles: _key("float", lo="gt", upper=1e5) = None
     duration_s: _key("float", lo="gt", upper=1e6) = None
     adapt_request_s: _key("float", lo="ge") = None
     adapt_request_cycle: _key("int", count_from_1=True) = None
+    acknowledge_s: _key("vec", lo="ge") = None
     contact_threshold_n: _key("float", lo="gt") = 1.0
     detection_window_s: _key("float", lo="gt") = 0.5
     contact_gap_s: _key("float", lo="gt") = 1.0

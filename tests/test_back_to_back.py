@@ -17,12 +17,13 @@ from support.fmu_traces import built_fmu, program_trace, run_fmu_per_sample, syn
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.ccore import CSensor, find_c_compiler
+from vcs_fmu.params import PAPER_SENSOR
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler")
 
 FLOATS = ("residue", "model_error", "coll_bias", "threshold", "threshold_ident")
 EXACT = ("collision", "joint_state", "input_fault", "collision_any", "adapt_state",
-         "envelope_collision", "envelope_standby")
+         "envelope_collision", "envelope_tested", "envelope_standby", "envelope_armed")
 TOL = 1e-9
 
 CASES = {
@@ -52,6 +53,29 @@ CASES.update({
         ("program", dict(collision_after_s=8.0, nan_samples=(5330, 5331))), ENVELOPE),
     "envelope_program_change": (
         ("program", dict(changed_program_seed=7, change_after_cycles=5)), ENVELOPE),
+    # an offset that appears in a dwell (taken in there) and a false alarm that recurs
+    # at the same point of every cycle (taught to the band)
+    "envelope_dwell_offset_and_recurrence": (
+        ("program", dict(cycles=14, dwell_s=0.3, bump_from_cycle=8,
+                         dwell_offset_after_s=6.0)), ENVELOPE),
+    # acknowledged false alarms: the envelope's (a bump) and the paper's (in a dwell)
+    "envelope_acknowledge": (
+        ("program", dict(cycles=12, dwell_s=0.3, bump_from_cycle=7,
+                         acknowledge_at_s=(16.0, 20.5))), {**ENVELOPE, "recurrence_cycles": 50}),
+    # the paper's sensor exactly as published (the preset "paper"), and the default one
+    "paper_adaptation_and_faults": (CASES["adaptation_and_faults"][0],
+                                    {**PAPER_SENSOR, **CASES["adaptation_and_faults"][1]}),
+    "paper_collision": (CASES["collision"][0], PAPER_SENSOR),
+    # a held contact in a dwell flagged by the paper's test, then acknowledged: before any
+    # adaptation (Coll_bias raised) and after the Set service (Coll_Ident applied at once)
+    "paper_flag_acknowledged": (
+        dict(duration_s=3.0, collision_time_s=1.0, collision_peak_a=1.5,
+             acknowledge_at_s=(1.5,)), PAPER_SENSOR),
+    "adaptive_flag_acknowledged": (
+        dict(duration_s=5.0, adapt_request_time_s=0.3, collision_time_s=3.0,
+             collision_peak_a=1.5, acknowledge_at_s=(3.5,)),
+        dict(learning_time_s=1.0, tau_a_s=1.5)),
+    "default_program_collision": (("program", dict(collision_after_s=12.0, cycles=10)), {}),
 })
 
 
@@ -77,7 +101,8 @@ def assert_same(ref, other, label):
 
 def reference(trace, params):
     return VirtualCollisionSensor(params).run(trace.measured_current, trace.model_current,
-                                              trace.adapt_request)
+                                              trace.adapt_request,
+                                              acknowledge=trace.acknowledge)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -86,7 +111,8 @@ def test_c_core_equals_python(case):
     trace = make_trace(tkw)
     params = SensorParams(**pkw)
     ref = reference(trace, params)
-    c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request)
+    c = CSensor(params).run(trace.measured_current, trace.model_current, trace.adapt_request,
+                            acknowledge=trace.acknowledge)
     assert_same(ref, c.as_dict(), f"C {case}")
     if trace.collision_sample is not None:
         assert ref.first_detection()[0] is not None   # the trace exercises detection
@@ -96,15 +122,15 @@ def test_c_core_equals_python(case):
 
 def _c_envelope_arrays(state: bytes, n: int, used: int, n_segments: int) -> dict:
     """The envelope's arrays at the end of a C core state (vcs_sensor_state_get): per
-    joint yp, dp, vlo, vhi, off; per bin and joint rlo, rhi, lo, hi; per segment
-    seg_first, seg_nb."""
-    seg = 2 * n_segments * 4
-    start = len(state) - seg - (5 * n + 4 * used * n) * 8
+    joint yp, dp, vlo, vhi, off, wlo, whi; per bin and joint rlo, rhi, lo, hi; per
+    segment seg_first, seg_nb; per bin rep."""
+    seg = (2 * n_segments + used) * 4
+    start = len(state) - seg - (7 * n + 4 * used * n) * 8
     body = np.frombuffer(state[start:len(state) - seg], dtype=np.float64)
-    out = {}
-    for k, name in enumerate(("yp", "dp", "vlo", "vhi", "off")):
+    out = {"rep": np.frombuffer(state[len(state) - used * 4:], dtype=np.int32)}
+    for k, name in enumerate(("yp", "dp", "vlo", "vhi", "off", "wlo", "whi")):
         out[name] = body[k * n:(k + 1) * n]
-    rest = body[5 * n:]
+    rest = body[7 * n:]
     for k, name in enumerate(("rlo", "rhi", "lo", "hi")):
         out[name] = rest[k * used * n:(k + 1) * used * n]
     return out
@@ -128,8 +154,9 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
         c = CSensor(params)
         args = (trace.measured_current[:end], trace.model_current[:end],
                 trace.adapt_request[:end])
-        py.run(*args)
-        c.run(*args)
+        ack = None if trace.acknowledge is None else trace.acknowledge[:end]
+        py.run(*args, acknowledge=ack)
+        c.run(*args, acknowledge=ack)
         E = py._state.envelope
         assert E.mode == c.envelope_mode
         g = E.n_seg if E.n_seg > 0 else E.n_occ
@@ -139,9 +166,11 @@ def test_the_c_core_learns_and_adapts_the_same_envelope(case, tau_s):
         for name in ("rlo", "rhi", "lo", "hi"):
             np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)[:used]),
                                           err_msg=f"{case} {name} at {end}")
-        for name in ("vlo", "vhi", "yp", "dp", "off"):
+        for name in ("vlo", "vhi", "yp", "dp", "off", "wlo", "whi"):
             np.testing.assert_array_equal(arrays[name], np.asarray(getattr(E, name)),
                                           err_msg=f"{case} {name} at {end}")
+        np.testing.assert_array_equal(arrays["rep"], np.asarray(E.rep[:E.used]),
+                                      err_msg=f"{case} rep at {end}")
 
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])

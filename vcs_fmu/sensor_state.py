@@ -133,6 +133,8 @@ class _Joint:
     bl_mm: float = 0.0               # sum of the filtered I squared
     bl_dm: float = 0.0               # sum of the filtered I_DM squared
     o_blind: bool = False            # cannot_see of the latest finite sample
+    # acknowledge: what the paper's test flagged in the latest flagged episode
+    ack_peak: float = 0.0            # largest abs(R) - m_err it flagged (eq. 13's estimate)
 
     @classmethod
     def initial(cls, n_sections: int, buffer_len: int, coll_bias0: float,
@@ -173,6 +175,8 @@ class SensorState:
     #: supervision_scale of the sample being processed (set at the start of each
     #: step: 0 during the start-up hold, a NaN input read as 1); both tests read it
     supervision_scale: float = 1.0
+    ack_prev: bool = False           # acknowledge of the previous sample
+    ack_quiet: int = 0               # samples since the latest flag of either test (saturates)
 
     @classmethod
     def initial(cls, params: SensorParams, n_sections: int) -> SensorState:
@@ -180,7 +184,7 @@ class SensorState:
                                  params.coll_bias_min[i]) for i in range(params.n_joints)]
         envelope = EnvelopeState.empty(params.n_joints, params.envelope_bins,
                                        params.cycle_envelope)
-        return cls(joints=joints, envelope=envelope)
+        return cls(joints=joints, envelope=envelope, ack_quiet=params.ts_steady_samples)
 
     def copy(self) -> SensorState:
         """An independent copy of every joint, the FSM and the envelope."""

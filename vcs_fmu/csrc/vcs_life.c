@@ -27,17 +27,19 @@ static int capacities_fit(const VcsCapacities *c) {
 }
 
 size_t vcs_sensor_memory_size(const VcsCapacities *caps) {
-    size_t n, c, ec;
+    size_t n, c, ec, ac;
     if (!capacities_fit(caps)) return 0;
     n = (size_t)caps->n_joints;
     c = (size_t)caps->max_buffer_len;
     ec = (size_t)caps->envelope_capacity;
+    ac = ec > 0 ? VCS_ACK_VISITS : 0;
     return align8(sizeof(VcsSensor)) + align8(n * sizeof(VcsJointParams)) +
            align8(n * sizeof(VcsJoint)) + align8(n * sizeof(VcsJointScratch)) +
            2 * n * c * sizeof(double) +
-           /* the cycle envelope: yp, dp, vlo, vhi, off; rlo, rhi, lo, hi; seg_first, seg_nb */
-           5 * n * sizeof(double) + 4 * ec * n * sizeof(double) +
-           align8(2 * ec * sizeof(int32_t));
+           /* the cycle envelope: yp, dp, vlo, vhi, off, wlo, whi; rlo, rhi, lo, hi;
+            * ack_lo, ack_hi; seg_first, seg_nb, rep; ack_bin */
+           7 * n * sizeof(double) + 4 * ec * n * sizeof(double) + 2 * ac * n * sizeof(double) +
+           align8((3 * ec + ac) * sizeof(int32_t));
 }
 
 VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
@@ -76,12 +78,19 @@ VcsSensor *vcs_sensor_new(const VcsCapacities *caps) {
     s->env_vlo = s->env_dp + n_joints;
     s->env_vhi = s->env_vlo + n_joints;
     s->env_off = s->env_vhi + n_joints;
-    s->env_rlo = s->env_off + n_joints;
+    s->env_wlo = s->env_off + n_joints;
+    s->env_whi = s->env_wlo + n_joints;
+    s->env_rlo = s->env_whi + n_joints;
     s->env_rhi = s->env_rlo + (size_t)env_capacity * (size_t)n_joints;
     s->env_lo = s->env_rhi + (size_t)env_capacity * (size_t)n_joints;
     s->env_hi = s->env_lo + (size_t)env_capacity * (size_t)n_joints;
-    s->env_seg_first = (int32_t *)(s->env_hi + (size_t)env_capacity * (size_t)n_joints);
+    s->ack_capacity = env_capacity > 0 ? VCS_ACK_VISITS : 0;
+    s->env_ack_lo = s->env_hi + (size_t)env_capacity * (size_t)n_joints;
+    s->env_ack_hi = s->env_ack_lo + (size_t)s->ack_capacity * (size_t)n_joints;
+    s->env_seg_first = (int32_t *)(s->env_ack_hi + (size_t)s->ack_capacity * (size_t)n_joints);
     s->env_seg_nb = s->env_seg_first + env_capacity;
+    s->env_rep = s->env_seg_nb + env_capacity;
+    s->env_ack_bin = s->env_rep + env_capacity;
     s->envelope_capacity = env_capacity;
     s->alloc = alloc;
     s->free = free_fn;
@@ -149,7 +158,9 @@ int vcs_sensor_configure(VcsSensor *s, VcsParamError *e) {
         s->learning_max_samples = (int64_t)lm < s->learning_samples ? s->learning_samples
                                                                      : (int64_t)lm;
         s->startup_hold_samples = (int64_t)sh;
-        s->steady_rebase_samples = rb < 1.0 ? 1 : (int64_t)rb;
+        /* 0: no rebase (SensorParams.steady_rebase_samples) */
+        s->steady_rebase_samples = s->params.steady_rebase_s <= 0 ? 0
+                                   : rb < 1.0 ? 1 : (int64_t)rb;
         s->blind_check_samples = bc < 1.0 ? 1 : (int64_t)bc;
     }
     s->noise_ratio = vcs_residue_noise_ratio((const double (*)[5])s->sos, s->n_sections,
@@ -180,6 +191,8 @@ void vcs_sensor_reset(VcsSensor *s) {
     }
     s->adapt_state = VCS_IDLE;
     s->req_prev = 0;
+    s->ack_prev = 0;
+    s->ack_quiet = s->ts_steady_samples;
     s->learn_count = 0;
     s->adapt_active = 0;
     s->k = 0;
