@@ -374,7 +374,9 @@ class Reaction(_Section):
 
 
 class Run(_Section):
-    """``[run]``: how long (default 5 cycles), the adaptation request, ground truth, solver."""
+    """``[run]``: how long (default 5 cycles), the adaptation request, the operator's
+    acknowledge (``acknowledge_s``: times at which the sensor's ``acknowledge`` input is
+    raised for 0.1 s), ground truth, solver."""
 
     cycles: _key("float", lo="gt", upper=1e5) = None
     """How many program cycles to run (or duration_s; default 5)."""
@@ -384,6 +386,9 @@ class Run(_Section):
     """Time of the sensor's adaptation request, s (or adapt_request_cycle; none: never)."""
     adapt_request_cycle: _key("int", count_from_1=True) = None
     """The cycle at whose start the adaptation is requested, from 1."""
+    acknowledge_s: _key("vec", lo="ge") = None
+    """Times at which the operator says the last flagged stop was no collision (a rising
+    edge of the sensor's acknowledge input at each), s."""
     contact_threshold_n: _key("float", lo="gt") = 1.0
     """Contact force above which the ground truth counts a contact, N."""
     detection_window_s: _key("float", lo="gt") = 0.5

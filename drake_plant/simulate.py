@@ -191,7 +191,20 @@ def _envelope_record(sig: dict, params) -> dict | None:
     on = params is not None and params.cycle_envelope and "envelope_standby" in sig
     log = EnvelopeLog(bool(on))
     if on:
-        log.add(sig["time"], sig["envelope_standby"], sig["envelope_collision"] > 0.5)
+        log.add(sig["time"], sig["envelope_standby"], sig["envelope_collision"] > 0.5,
+                np.asarray(sig["envelope_armed"]) > 0.5 if "envelope_armed" in sig else None)
+    return log.record()
+
+
+def _coverage_record(sig: dict, params) -> dict | None:
+    """The ``coverage`` record of ``result.json`` (:class:`vcs_fmu.results.CoverageLog`)."""
+    from vcs_fmu.results import CoverageLog
+
+    if params is None or "joint_state" not in sig or "envelope_tested" not in sig:
+        return None
+    log = CoverageLog(params.n_joints, params.startup_hold_s)
+    log.add(sig["time"], np.rint(sig["joint_state"]), sig["input_fault"] > 0.5,
+            sig["envelope_tested"] > 0.5, np.asarray(sig["envelope_armed"]) > 0.5)
     return log.record()
 
 
@@ -257,6 +270,7 @@ def make_result(tb: Testbed, res: RunResult, sensor: str, params) -> dict:
         "validity": run_validity(tb, res, adaptation),
         "envelope": _envelope_record(sig, params),
         "cannot_see": _cannot_see_record(sig),
+        "coverage": _coverage_record(sig, params),
         "sensor_params": params.to_dict() if params is not None else None,
         "testbed": {
             "arm_file": str(tb.scenario.arm_path),
@@ -299,13 +313,14 @@ def trace_columns(tb: Testbed, res: RunResult) -> tuple[list[str], np.ndarray]:
     per_joint = ("measured_current", "model_current", "command_current", "motor_current",
                  "position", "reference_position", "residue", "threshold", "threshold_ident",
                  "model_error",
-                 "coll_bias", "collision", "joint_state", "input_fault", "envelope_collision")
+                 "coll_bias", "collision", "joint_state", "input_fault", "envelope_collision",
+                 "envelope_tested")
     for key in per_joint:
         if key in sig:
             names += [f"{key}_{i + 1}" for i in range(n)]
             cols.append(sig[key][:, :n])
     for key in ("collision_any", "adapt_request", "adapt_state", "envelope_standby",
-                "path_rate"):
+                "envelope_armed", "path_rate"):
         if key in sig:
             names.append(key)
             cols.append(np.reshape(sig[key], (-1, 1)))

@@ -310,13 +310,21 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     loggers["contact_force"] = LogVectorOutput(monitor.GetOutputPort("contact_force"), builder,
                                                dt)
     if sensor_system is not None:
+        ack_s = scenario.run.acknowledge_s
+        ack = None
+        if ack_s is not None and sensor_system.HasInputPort("acknowledge"):
+            from vcs_fmu.drake.diagram import AcknowledgeSource
+
+            ack = builder.AddSystem(AcknowledgeSource(
+                ack_s if isinstance(ack_s, list) else [ack_s])).get_acknowledge_output_port()
         connect_sensor(
             builder, sensor_system,
             measured_current=drives_sys.GetOutputPort("measured_current"),
             model_current=drives_sys.GetOutputPort("model_current"),
             adapt_request=drives_sys.GetOutputPort("adapt_request"),
             supervision_scale=(drives_sys.GetOutputPort("supervision_scale")
-                               if sensor_system.HasInputPort("supervision_scale") else None))
+                               if sensor_system.HasInputPort("supervision_scale") else None),
+            acknowledge=ack)
         builder.Connect(sensor_system.GetOutputPort("collision_any"),
                         drives_sys.GetInputPort("collision_any"))
         if sensor_system.HasOutputPort("signals"):

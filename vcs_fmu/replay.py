@@ -42,7 +42,9 @@ from vcs_fmu.logs import (
 from vcs_fmu.params import SensorParams
 from vcs_fmu.results import (
     CannotSeeLog,
+    CoverageLog,
     EnvelopeLog,
+    coverage_lines,
     envelope_lines,
     score_flagged,
     summary_lines,
@@ -123,6 +125,7 @@ class _Pass:
     writer: Any = None
     envelope: Any = None             # EnvelopeLog, once the parameters are known
     blind: Any = None                # CannotSeeLog
+    coverage: Any = None             # CoverageLog, likewise
     #: the last sample of the previous block: a detection flagged, a label on
     centres_state: dict = field(default_factory=lambda: {"any": False, "on": False})
 
@@ -425,7 +428,12 @@ def _replay_blocks(job: ReplayJob, fast: bool) -> _Pass:
             run.flags.add(k, time, tr.collision, adapt)
             if run.envelope is None:
                 run.envelope = EnvelopeLog(run.params.cycle_envelope)
-            run.envelope.add(time, tr.envelope_standby, tr.envelope_collision)
+            run.envelope.add(time, tr.envelope_standby, tr.envelope_collision,
+                             tr.envelope_armed)
+            if run.coverage is None:
+                run.coverage = CoverageLog(run.params.n_joints, run.params.startup_hold_s)
+            run.coverage.add(time, tr.joint_state, tr.input_fault, tr.envelope_tested,
+                             tr.envelope_armed)
             if run.blind is None:
                 run.blind = CannotSeeLog()
             run.blind.add(time, tr.cannot_see)
@@ -492,6 +500,7 @@ def _result(job: ReplayJob, run: _Pass) -> dict:
         },
         "envelope": None if run.envelope is None else run.envelope.record(),
         "cannot_see": (CannotSeeLog() if run.blind is None else run.blind).record(),
+        "coverage": None if run.coverage is None else run.coverage.record(),
         "columns": {"measured": layout.measured, "model": layout.model},
         "sensor_params": params.to_dict(),
     }
@@ -570,7 +579,7 @@ def cli_replay(args) -> int:
             print(f"  collision flagged at {d['time']:.3f} s by axes {d['axes']}")
         if len(dets) > 10:
             print(f"  ... and {len(dets) - 10} more")
-        for line in envelope_lines(result):
+        for line in envelope_lines(result) + coverage_lines(result):
             print(line)
     else:
         for line in summary_lines(result):

@@ -20,7 +20,7 @@ typedef struct {
     double start_time, time;
     int64_t step_k0;
     int32_t adapt_request;
-    int32_t pad;
+    int32_t acknowledge;
     double supervision_scale;
 } ModelStateHeader;
 /* After the header: measured_current and model_current (n_joints doubles each), then the
@@ -102,6 +102,7 @@ VcsStatus vcs_model_get_state(VcsModel *m, void **state) {
     h.time = m->time;
     h.step_k0 = m->step_k0;
     h.adapt_request = m->adapt_request;
+    h.acknowledge = m->acknowledge;
     h.supervision_scale = m->supervision_scale;
     memcpy(buf, &h, sizeof h);
     memcpy(buf + sizeof h, m->measured_current, CURRENTS_SIZE(m) / 2);
@@ -144,6 +145,7 @@ VcsStatus vcs_model_set_state(VcsModel *m, const void *state) {
     memcpy(m->measured_current, buf + sizeof h, CURRENTS_SIZE(m) / 2);
     memcpy(m->model_current, buf + sizeof h + CURRENTS_SIZE(m) / 2, CURRENTS_SIZE(m) / 2);
     m->adapt_request = h.adapt_request;
+    m->acknowledge = h.acknowledge;
     m->supervision_scale = h.supervision_scale;
     return VCS_OK;
 }

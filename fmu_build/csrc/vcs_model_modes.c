@@ -288,10 +288,13 @@ VcsStatus vcs_model_do_step(VcsModel *m, double t, double h) {
                       target - (double)done, dt, VCS_MAX_STEP_SAMPLES);
         return VCS_ERROR;
     }
-    if (target > (double)done)
+    if (target > (double)done) {
+        /* the two discrete inputs as the core's request bits, held over the step */
+        const uint8_t req = (uint8_t)((m->adapt_request ? VCS_ADAPT_REQUEST : 0) |
+                                      (m->acknowledge ? VCS_ACKNOWLEDGE : 0));
         vcs_sensor_run(m->core, (int64_t)target - done, m->measured_current, m->model_current,
-                       m->adapt_request ? (const uint8_t *)"\1" : (const uint8_t *)"\0",
-                       &m->supervision_scale, 1, NULL);
+                       &req, &m->supervision_scale, 1, NULL);
+    }
     m->time = t + h;
     log_cannot_see(m);
     return vcs_sensor_input_fault_any(m->core) ? VCS_WARNING : VCS_OK;

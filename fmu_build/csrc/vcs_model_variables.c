@@ -29,16 +29,24 @@ static const OutputField JOINT_OUTPUTS[] = {
     {"joint_state", VT_ENUM, offsetof(VcsJointOutput, joint_state)},
     {"input_fault", VT_BOOL, offsetof(VcsJointOutput, input_fault)},
     {"envelope_collision", VT_BOOL, offsetof(VcsJointOutput, envelope_collision)},
+    {"envelope_tested", VT_BOOL, offsetof(VcsJointOutput, envelope_tested)},
     {"cannot_see", VT_BOOL, offsetof(VcsJointOutput, cannot_see)},
 };
 
 /* What an input or an output variable is (VcsBinding.ref). */
-typedef enum { IN_MEASURED, IN_MODEL, IN_ADAPT_REQUEST, IN_SUPERVISION_SCALE } VcsInputRef;
+typedef enum {
+    IN_MEASURED,
+    IN_MODEL,
+    IN_ADAPT_REQUEST,
+    IN_SUPERVISION_SCALE,
+    IN_ACKNOWLEDGE
+} VcsInputRef;
 typedef enum {
     OUT_JOINT,            /* a field of the joint's VcsJointOutput (VcsBinding.offset) */
     OUT_COLLISION_ANY,
     OUT_INPUT_FAULT_ANY,
     OUT_ENVELOPE_STANDBY,
+    OUT_ENVELOPE_ARMED,
     OUT_ADAPT_STATE
 } VcsOutputRef;
 
@@ -62,6 +70,11 @@ int vcs_model_bind(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b) {
     }
     if (strcmp(v->base, "adapt_request") == 0) {
         b->type = VT_BOOL; b->kind = VK_INPUT; b->ref = IN_ADAPT_REQUEST;
+        return 0;
+    }
+    if (strcmp(v->base, "acknowledge") == 0) {
+        if (v->count != 1) return -1;
+        b->type = VT_BOOL; b->kind = VK_INPUT; b->ref = IN_ACKNOWLEDGE;
         return 0;
     }
     if (strcmp(v->base, "supervision_scale") == 0) {
@@ -96,6 +109,10 @@ int vcs_model_bind(const VcsVariableInfo *v, int32_t n_joints, VcsBinding *b) {
     }
     if (strcmp(v->base, "envelope_standby") == 0) {
         b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_ENVELOPE_STANDBY;
+        return 0;
+    }
+    if (strcmp(v->base, "envelope_armed") == 0) {
+        b->type = VT_BOOL; b->kind = VK_OUTPUT; b->ref = OUT_ENVELOPE_ARMED;
         return 0;
     }
     if (strcmp(v->base, "adapt_state") == 0) {
@@ -165,7 +182,7 @@ static int32_t read_int(const VcsModel *m, const VcsBinding *b, int k) {
     int32_t v = 0;
     switch (b->kind) {
     case VK_TIME: return 0;
-    case VK_INPUT: return m->adapt_request;
+    case VK_INPUT: return b->ref == IN_ACKNOWLEDGE ? m->acknowledge : m->adapt_request;
     case VK_OUTPUT:
         switch ((VcsOutputRef)b->ref) {
         case OUT_JOINT:
@@ -174,6 +191,7 @@ static int32_t read_int(const VcsModel *m, const VcsBinding *b, int k) {
         case OUT_COLLISION_ANY: return vcs_sensor_collision_any(m->core);
         case OUT_INPUT_FAULT_ANY: return vcs_sensor_input_fault_any(m->core);
         case OUT_ENVELOPE_STANDBY: return vcs_sensor_envelope_standby(m->core);
+        case OUT_ENVELOPE_ARMED: return vcs_sensor_envelope_armed(m->core);
         case OUT_ADAPT_STATE: return vcs_sensor_adapt_state(m->core);
         }
         return 0;
@@ -199,7 +217,9 @@ static void write_real(VcsModel *m, const VcsBinding *b, int k, double v) {
 }
 
 static void write_int(VcsModel *m, const VcsBinding *b, int k, int32_t v) {
-    if (b->kind == VK_INPUT)
+    if (b->kind == VK_INPUT && b->ref == IN_ACKNOWLEDGE)
+        m->acknowledge = v;
+    else if (b->kind == VK_INPUT)
         m->adapt_request = v;
     else if (b->kind == VK_PARAM)
         (void)vcs_param_set_int(m->core, b->ref, b->first + k, v);

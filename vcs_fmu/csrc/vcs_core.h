@@ -35,7 +35,7 @@
 extern "C" {
 #endif
 
-#define VCS_CORE_VERSION 6
+#define VCS_CORE_VERSION 7
 /* filter_order is 1..8, so at most 4 second-order sections. */
 #define VCS_MAX_FILTER_ORDER 8
 #define VCS_MAX_SECTIONS 4
@@ -65,6 +65,14 @@ typedef enum {
     VCS_ENV_ARMED = 3,
     VCS_ENV_STANDBY = 4
 } VcsEnvelopeMode;
+
+/* Bits of the adapt_request argument of vcs_sensor_step (and of each byte of
+ * vcs_sensor_run's adapt_request): bit 0 AdaptReq, bit 1 acknowledge (its rising
+ * edge after a stop says the latest flagged episode was no collision). */
+#define VCS_ADAPT_REQUEST 1
+#define VCS_ACKNOWLEDGE 2
+/* Flagged visits of an episode the envelope records for an acknowledge. */
+#define VCS_ACK_VISITS 256
 
 /* Message levels of the log callback. */
 typedef enum { VCS_LOG_EVENT = 0, VCS_LOG_WARNING = 1, VCS_LOG_ERROR = 2 } VcsLogLevel;
@@ -113,6 +121,7 @@ typedef struct {
     int32_t joint_state;    /* VcsJointState                */
     int32_t input_fault;    /* NaN or Inf in this sample    */
     int32_t envelope_collision; /* the cycle envelope's test fired */
+    int32_t envelope_tested;    /* the cycle envelope's test ran on this joint */
     int32_t cannot_see;     /* currents of another scale, or a sensitivity out of scale */
 } VcsJointOutput;
 
@@ -132,7 +141,9 @@ typedef struct {
     int8_t *adapt_state;
     uint8_t *input_fault;
     uint8_t *envelope_collision;
+    uint8_t *envelope_tested;
     uint8_t *envelope_standby;
+    uint8_t *envelope_armed;
     uint8_t *cannot_see;
 } VcsTraceBuffers;
 
@@ -195,7 +206,8 @@ void vcs_sensor_reset(VcsSensor *sensor);
 
 /* -- stepping ------------------------------------------------------------------- */
 
-/* One sample: currents in A (n values each), adapt_request 0 or 1,
+/* One sample: currents in A (n values each), adapt_request 0 or 1 (or with
+ * VCS_ACKNOWLEDGE or-ed in: the acknowledge input high),
  * supervision_scale 1 for normal supervision (above 1 less sensitive: both
  * tests' thresholds times the scale; 0 or below muted; anything but 1 learns
  * nothing; NaN counts as 1).
@@ -205,7 +217,8 @@ int vcs_sensor_step(VcsSensor *sensor, const double *measured_current,
                     double supervision_scale);
 
 /* T samples in one call (vcs_batch.c): measured and model currents T x n
- * row-major, adapt_request T values (NULL: never), supervision_scale T values
+ * row-major, adapt_request T values (NULL: never; bits as for vcs_sensor_step),
+ * supervision_scale T values
  * (NULL: 1 throughout), outputs stored into *out (NULL: none).  hold_inputs
  * != 0 uses row 0 of the inputs (and adapt_request[0], supervision_scale[0])
  * for every sample: the inputs held over a communication step.  Returns 0 or -1. */
@@ -218,10 +231,10 @@ int vcs_sensor_run(VcsSensor *sensor, int64_t T, const double *measured_current,
 
 /* Outputs of the last sample. */
 const VcsJointOutput *vcs_sensor_output(const VcsSensor *sensor, int32_t joint);
-/* Every output of the last sample as 10 n + 3 doubles: per joint (blocks of n)
+/* Every output of the last sample as 11 n + 4 doubles: per joint (blocks of n)
  * residue, model_error, coll_bias, threshold, threshold_ident, collision,
- * joint_state, input_fault, envelope_collision, cannot_see; then collision_any,
- * adapt_state and envelope_standby (flags 0 / 1).
+ * joint_state, input_fault, envelope_collision, envelope_tested, cannot_see; then
+ * collision_any, adapt_state, envelope_standby and envelope_armed (flags 0 / 1).
  * The layout of the Drake systems' `signals` port, vcs_fmu.signals.PACKED_OUTPUTS
  * (checked by tests/test_signals.py).  Returns 0 or -1. */
 int vcs_sensor_outputs_packed(const VcsSensor *sensor, double *out);
@@ -245,6 +258,7 @@ double vcs_sensor_coll_ident(const VcsSensor *sensor, int32_t joint);
 /* Mode of the cycle envelope (VcsEnvelopeMode) and its standby flag. */
 int vcs_sensor_envelope_mode(const VcsSensor *sensor);
 int vcs_sensor_envelope_standby(const VcsSensor *sensor);
+int vcs_sensor_envelope_armed(const VcsSensor *sensor);
 
 /* -- state serialisation (vcs_state.c) ------------------------------------------ */
 
