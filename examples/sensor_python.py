@@ -8,8 +8,12 @@ measured current rises at 60 A/s, the model current does not). The adaptation is
 trace at once (:meth:`~vcs_fmu.VirtualCollisionSensor.run`), and again one sample at a
 time (:meth:`~vcs_fmu.VirtualCollisionSensor.step`).
 
-The figure is what the sensor sees on the joint that is hit: the residue against the
-threshold, and where it flags a collision.
+The first figure is what the sensor sees on the joint that is hit: the residue against
+the threshold, and where it flags a collision. The second is its coverage
+(:class:`vcs_fmu.results.CoverageLog`, the ``coverage`` record of ``result.json``): per
+joint, the share of the samples the paper's test checks (every motion state but moving),
+the share the cycle envelope checks (once it has learned the program, moving included),
+and the share neither checks.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 
 from vcs_fmu import SensorParams, VirtualCollisionSensor
 from vcs_fmu.plots import subplots
+from vcs_fmu.results import CoverageLog
 from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
 
 ONSET_S = 14.4
@@ -76,7 +81,24 @@ def main(argv=None) -> None:
     zoom.set_xlabel("time (s)")
     whole.legend(loc="upper left", fontsize="small", ncols=2)
     fig.savefig(folder / "joint2.png", dpi=110)
-    print(f"figure: {folder / 'joint2.png'}")
+
+    coverage = CoverageLog(params.n_joints, params.startup_hold_s)
+    coverage.add(out.time, out.joint_state, out.input_fault, out.envelope_tested,
+                 out.envelope_armed)
+    joints = coverage.record()["joints"]
+    print("tested by the paper's test / the envelope / neither (share of samples): "
+          + ", ".join(f"joint {j['joint']} {j['paper']:.2f}/{j['envelope']:.2f}/"
+                      f"{j['neither']:.2f}" for j in joints))
+    fig, ax = subplots(figsize=(8, 3), layout="constrained")
+    x = np.arange(1, params.n_joints + 1)
+    for k, (key, label) in enumerate((("paper", "paper's test"), ("envelope", "cycle envelope"),
+                                      ("neither", "neither"))):
+        ax.bar(x + (k - 1) * 0.27, [j[key] for j in joints], width=0.27, label=label)
+    ax.set(xlabel="joint", ylabel="share of the samples", ylim=(0, 1.05), xticks=x,
+           title="coverage: which test checked each sample")
+    ax.legend(loc="upper right", fontsize="small", ncols=3)
+    fig.savefig(folder / "coverage.png", dpi=110)
+    print(f"figures: {folder / 'joint2.png'}, {folder / 'coverage.png'}")
 
 
 if __name__ == "__main__":
