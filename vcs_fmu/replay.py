@@ -275,14 +275,15 @@ def replay(path, params: SensorParams | None = None, out_dir=None, plots: bool =
     >>> from vcs_fmu.replay import replay
     >>> from vcs_fmu.testing.synthetic import cyclic_currents, inject_collision
     >>> from vcs_fmu.tracefile import write_signals_csv
-    >>> trace = inject_collision(cyclic_currents(n_joints=2, cycles=4, seed=1), 6.4, joints=(1,))
+    >>> trace = inject_collision(cyclic_currents(n_joints=2, cycles=4, seed=1), 6.4, joints=(1,),
+    ...                          duration_s=0.2)      # a contact of 0.2 s on joint 2
     >>> log = Path(tempfile.mkdtemp()) / "run.csv"
     >>> _ = write_signals_csv(log, trace.time, {"measured_current": trace.measured_current,
     ...                                         "model_current": trace.model_current,
     ...                                         "adapt_request": (trace.time >= 0.5) * 1.0})
     >>> result = replay(log, SensorParams(n_joints=2, learning_cycles=2, cycle_period_s=2.0))
     >>> result["detections"]               # without a label column: every flagged episode
-    [{'time': 6.412, 'end_time': 6.598, 'axes': [2]}]
+    [{'time': 6.412, 'end_time': 6.676, 'axes': [2]}]
     """
     path = Path(path)
     header, layout, rows = open_log(path, read_options, params.n_joints if params else None)
