@@ -213,7 +213,7 @@ def add_cell(builder: DiagramBuilder, scenario: Scenario, cycle_period_s: float,
 def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
                   arm: ArmModel | None = None,
                   reference: ReferenceTable | None = None,
-                  drives_backend: str = "auto") -> Testbed:
+                  drives_backend: str = "auto", check_drives: bool = True) -> Testbed:
     """Build the diagram of a scenario.
 
     Parameters
@@ -234,6 +234,9 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     drives_backend : {"auto", "c", "numpy"}
         Who computes the drives' step (:class:`ArmDrivesAndController` ``backend``):
         the same results to the last bit, C faster.
+    check_drives : bool
+        Refuse a program the drives cannot deliver (:func:`check_drives_deliver`,
+        default); False builds it anyway, for a study of what saturation does.
 
     Returns
     -------
@@ -254,7 +257,8 @@ def build_testbed(scenario: Scenario, sensor_system=None, meshcat=None,
     ref = reference if reference is not None else cycle_reference(scenario, arm, dt)
     model = InternalModel(arm.plant, arm.instance, arm.drives, scenario)
     i_dm = model.table(ref.q, ref.qd, ref.qdd)
-    check_drives_deliver(scenario, arm, i_dm, dt)
+    if check_drives:
+        check_drives_deliver(scenario, arm, i_dm, dt)
     duration, adapt_s = run_length(scenario, ref.period_s, dt)
     n_steps = int(round(duration / dt))
 

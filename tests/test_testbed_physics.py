@@ -248,7 +248,7 @@ def test_current_saturation_with_anti_windup_bounds_the_integrator():
         # Axis 2 limited to 6 A: it cannot hold the arm at the bottom of the move.
         sc = _scenario(drives=dict(current_limit_a=[25.0, 6.0, 25.0, 15.0, 15.0, 15.0]),
                        controller=dict(anti_windup=aw))
-        tb = build_testbed(sc)
+        tb = build_testbed(sc, check_drives=False)     # saturation is what is studied
         res = run_testbed(tb)
         cmd = res.signals["command_current"]
         assert np.max(np.abs(cmd[:, 1])) == pytest.approx(6.0)

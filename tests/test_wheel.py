@@ -109,7 +109,10 @@ def test_replay_runs_the_c_core_without_a_compiler(fresh_venv, tmp_path):
     write_signals_csv(log, tr.time, {"measured_current": tr.measured_current,
                                    "model_current": tr.model_current,
                                    "adapt_request": (tr.time >= 0.5).astype(float)})
-    proc = _vcs(fresh_venv, "replay", str(log), "--out", "out", cwd=tmp_path)
+    params = tmp_path / "paper.toml"
+    params.write_text('preset = "paper"\n')        # the published sensor: one episode
+    proc = _vcs(fresh_venv, "replay", str(log), "--out", "out", "--params", str(params),
+                cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     assert result["sensor"] == "c" and len(result["detections"]) == 1

@@ -71,7 +71,12 @@ static VcsSensor *new_sensor_env(int n, int cap, int env_cap, Counter *c) {
     return s;
 }
 
-static VcsSensor *new_sensor(int n, int cap, Counter *c) { return new_sensor_env(n, cap, 0, c); }
+/* A sensor without room for the cycle envelope: the envelope off (it is on by default). */
+static VcsSensor *new_sensor(int n, int cap, Counter *c) {
+    VcsSensor *s = new_sensor_env(n, cap, 0, c);
+    CHECK(vcs_param_set_int(s, vcs_param_index("cycle_envelope"), 0, 0) == 0);
+    return s;
+}
 
 /* a scalar parameter by name */
 static void set_real(VcsSensor *s, const char *name, double v) {
